@@ -1,0 +1,3 @@
+fn main() {
+    println!("occ-server: not built yet");
+}

@@ -1,0 +1,1 @@
+//! The vehicle. Only this crate knows rapier3d.

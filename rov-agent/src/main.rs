@@ -1,0 +1,3 @@
+fn main() {
+    println!("rov-agent: not built yet");
+}
