@@ -2,8 +2,12 @@
 //! seeded RNG: no async runtime, no network, no clock reads, no global state. That is what makes the
 //! hard parts (learning, kinematics, the link model) fast and deterministic to test.
 
+pub mod align;
 pub mod demo;
+pub mod gmm;
+pub mod gmr;
 pub mod keys;
+pub mod math;
 pub mod pose;
 pub mod protocol;
 pub mod scene;

@@ -1,0 +1,143 @@
+//! Time alignment: every demonstration is resampled onto one common normalised time base.
+//!
+//! Demonstrations differ in length and duration (the operator is faster or slower). Each one is mapped
+//! to phase `u = (t - t_0) / (t_end - t_0)` in [0, 1] and sampled at the same `samples` phases
+//! (positions linearly, orientations by slerp); the common time axis is `u * T`, with `T` the mean
+//! duration. Orientations are made sign-consistent along each demonstration and then across
+//! demonstrations (every demonstration's last quaternion in the hemisphere of the first one's), so
+//! averages and GMM fits in R^4 or in a tangent space see continuous data.
+
+use crate::demo::{DemoError, DemonstrationSet, Trajectory};
+use crate::math::{make_sign_consistent, qdot, qneg, qnormalize, slerp, Quat, Vec3};
+
+/// One demonstration on the common time base.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AlignedDemo {
+    pub position: Vec<Vec3>,
+    pub orientation: Vec<Quat>,
+}
+
+/// All demonstrations on one time base `t` (seconds, `t[0] = 0`, `t[last] = duration`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Aligned {
+    pub duration: f64,
+    pub t: Vec<f64>,
+    pub demos: Vec<AlignedDemo>,
+}
+
+impl Aligned {
+    /// Uniform step of the time base.
+    pub fn dt(&self) -> f64 {
+        self.duration / (self.t.len().saturating_sub(1).max(1)) as f64
+    }
+
+    /// The plain sample-by-sample mean of the aligned demonstrations: positions averaged, orientations
+    /// averaged in R^4 (they are sign-consistent) and re-normalised.
+    pub fn mean(&self) -> Trajectory {
+        let n = self.t.len();
+        let m = self.demos.len() as f64;
+        let mut position = vec![[0.0; 3]; n];
+        let mut orientation = vec![[0.0; 4]; n];
+        for d in &self.demos {
+            for i in 0..n {
+                for a in 0..3 {
+                    position[i][a] += d.position[i][a] / m;
+                }
+                for a in 0..4 {
+                    orientation[i][a] += d.orientation[i][a] / m;
+                }
+            }
+        }
+        for q in &mut orientation {
+            *q = qnormalize(q).unwrap_or([1.0, 0.0, 0.0, 0.0]);
+        }
+        Trajectory { t: self.t.clone(), position, orientation }
+    }
+}
+
+/// Validates the set and resamples every demonstration onto `samples` (at least 2) common phases.
+pub fn align(set: &DemonstrationSet, samples: usize) -> Result<Aligned, DemoError> {
+    set.validate()?;
+    let samples = samples.max(2);
+    let duration = set.demonstrations.iter().map(Trajectory::duration).sum::<f64>() / set.demonstrations.len() as f64;
+    let t: Vec<f64> = (0..samples).map(|j| duration * j as f64 / (samples - 1) as f64).collect();
+    let mut demos = Vec::with_capacity(set.demonstrations.len());
+    for (index, d) in set.demonstrations.iter().enumerate() {
+        let mut qs: Vec<Quat> = Vec::with_capacity(d.len());
+        for (i, q) in d.orientation.iter().enumerate() {
+            qs.push(qnormalize(q).ok_or(DemoError::ZeroQuaternion { demo: index, index: i })?);
+        }
+        make_sign_consistent(&mut qs);
+        demos.push(resample(&d.t, &d.position, &qs, samples));
+    }
+    // Across demonstrations: put every demonstration in the hemisphere of the first one's goal.
+    if let Some(reference) = demos.first().and_then(|d| d.orientation.last().copied()) {
+        for d in demos.iter_mut().skip(1) {
+            if d.orientation.last().is_some_and(|q| qdot(q, &reference) < 0.0) {
+                d.orientation.iter_mut().for_each(|q| *q = qneg(q));
+            }
+        }
+    }
+    Ok(Aligned { duration, t, demos })
+}
+
+fn resample(t: &[f64], position: &[Vec3], orientation: &[Quat], samples: usize) -> AlignedDemo {
+    let t0 = t[0];
+    let span = t[t.len() - 1] - t0;
+    let mut out_p = Vec::with_capacity(samples);
+    let mut out_q = Vec::with_capacity(samples);
+    let mut seg = 0usize;
+    for j in 0..samples {
+        let target = t0 + span * j as f64 / (samples - 1) as f64;
+        while seg + 2 < t.len() && t[seg + 1] < target {
+            seg += 1;
+        }
+        let (a, b) = (seg, seg + 1);
+        let u = ((target - t[a]) / (t[b] - t[a])).clamp(0.0, 1.0);
+        let pa = position[a];
+        let pb = position[b];
+        out_p.push([pa[0] + u * (pb[0] - pa[0]), pa[1] + u * (pb[1] - pa[1]), pa[2] + u * (pb[2] - pa[2])]);
+        out_q.push(slerp(&orientation[a], &orientation[b], u));
+    }
+    make_sign_consistent(&mut out_q);
+    AlignedDemo { position: out_p, orientation: out_q }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::math::from_rpy;
+
+    #[test]
+    fn demos_of_different_duration_land_on_one_time_base() {
+        // x(t) linear over 2 s in one demo and over 4 s in the other; same path in phase.
+        let make = |dur: f64, n: usize| {
+            let t: Vec<f64> = (0..n).map(|i| dur * i as f64 / (n - 1) as f64).collect();
+            let position = t.iter().map(|ti| [ti / dur, 0.0, 0.0]).collect();
+            let orientation = t.iter().map(|ti| from_rpy(0.0, 0.0, 0.5 * ti / dur)).collect();
+            Trajectory { t, position, orientation }
+        };
+        let mut b = make(4.0, 17);
+        // Shift the second demo's clock and flip the sign of its quaternions: neither may matter.
+        b.t.iter_mut().for_each(|t| *t += 100.0);
+        b.orientation.iter_mut().for_each(|q| *q = qneg(q));
+        let set = DemonstrationSet { demonstrations: vec![make(2.0, 9), b] };
+        let al = align(&set, 11).unwrap();
+        assert!((al.duration - 3.0).abs() < 1e-12);
+        assert_eq!(al.t.len(), 11);
+        for j in 0..11 {
+            let u = j as f64 / 10.0;
+            for d in &al.demos {
+                assert!((d.position[j][0] - u).abs() < 1e-12);
+                let want = from_rpy(0.0, 0.0, 0.5 * u);
+                assert!((qdot(&d.orientation[j], &want) - 1.0).abs() < 1e-12);
+            }
+        }
+    }
+
+    #[test]
+    fn invalid_sets_are_rejected() {
+        let set = DemonstrationSet { demonstrations: vec![] };
+        assert_eq!(align(&set, 10), Err(DemoError::Empty));
+    }
+}
