@@ -4,10 +4,12 @@
 
 pub mod align;
 pub mod demo;
+pub mod dmp;
 pub mod gmm;
 pub mod gmr;
 pub mod keys;
 pub mod math;
 pub mod pose;
 pub mod protocol;
+pub mod qdmp;
 pub mod scene;

@@ -1,0 +1,492 @@
+//! The extended position DMP of the paper (eq. 10-15), the phase and basis functions it shares with
+//! the quaternion DMP ([`crate::qdmp`]), and the forcing term both use.
+//!
+//! Transformation system (eq. 12), per axis, with `v = tau * xdot`:
+//! `tau v' = K (g - x) - D v - K (g - x0) s + K f(s)`,  `tau x' = v`,
+//! canonical system (eq. 10): `tau s' = -alpha s`, `s(0) = 1`, so `s(t) = exp(-alpha t / tau)`.
+//! The forcing term carries no `(g - x0)` factor, so a new goal neither mirrors nor blows up the path
+//! when `g ~ x0`; the `- K (g - x0) s` term removes the initial offset and vanishes with the phase, so
+//! the system converges to `g` (critically damped with `D = 2 sqrt(K)`) from any start. `g` may change
+//! during the run (a moving goal): every step uses the current one.
+//!
+//! Forcing term (eq. 11): `f(s) = sum_i w_i psi_i(s) / sum_i psi_i(s) * s` with Gaussian basis
+//! functions `psi_i(s) = exp(-h_i (s - c_i)^2)` whose centres are spread evenly in time
+//! (`c_i = exp(-alpha i / (N - 1))`) and whose widths give neighbours an overlap `psi_i(c_{i+1})`.
+//! The weights are fitted to the target forcing term (eq. 13) either by the paper's per-basis locally
+//! weighted regression (eq. 14-15) or by one global least-squares fit of all weights to the whole
+//! target (the default: it reproduces the learned trajectory about ten times more closely, because
+//! LWR ignores that neighbouring basis functions overlap).
+//!
+//! Rollouts integrate with classic RK4 on `(x, v)` with the phase evaluated exactly at each stage.
+
+use crate::gmr::Gmr;
+use crate::math::{local_quadratic, Vec3};
+use nalgebra::{DMatrix, DVector};
+use serde::{Deserialize, Serialize};
+
+/// Gains of one transformation system, plus the decay of its canonical system.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Gains {
+    /// Canonical decay `alpha` (eq. 10).
+    pub alpha: f64,
+    /// Spring `K`.
+    pub k: f64,
+    /// Damper `D` (critical: `2 sqrt(K)`).
+    pub d: f64,
+}
+
+impl Gains {
+    /// Critically damped gains: `D = 2 sqrt(K)`.
+    pub fn critical(alpha: f64, k: f64) -> Self {
+        Self { alpha, k, d: 2.0 * k.sqrt() }
+    }
+
+    /// Phase after `t` seconds of a run of time constant `tau`.
+    #[inline]
+    pub fn phase(&self, t: f64, tau: f64) -> f64 {
+        (-self.alpha * t / tau).exp()
+    }
+}
+
+/// How the basis weights are fitted to the target forcing term.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum WeightFit {
+    /// Per-basis locally weighted regression, the paper's eq. 15.
+    Lwr,
+    /// One least-squares fit of all weights to the whole target forcing term.
+    LeastSquares,
+}
+
+/// Gaussian basis functions over the phase.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Basis {
+    centres: Vec<f64>,
+    widths: Vec<f64>,
+}
+
+/// Beyond this exponent a basis function is below 2e-22 of its peak and is skipped: most of the 50
+/// functions are negligible at any phase, and skipping them is what keeps a rollout step cheap.
+const CUTOFF: f64 = 50.0;
+
+impl Basis {
+    /// `n` functions (at least 1) with centres evenly spaced in time over a run whose phase decays to
+    /// `exp(-alpha)`, and widths such that `psi_i(c_{i+1}) = overlap` (0 < overlap < 1).
+    pub fn new(n: usize, alpha: f64, overlap: f64) -> Self {
+        let n = n.max(1);
+        let overlap = overlap.clamp(1e-6, 1.0 - 1e-9);
+        let centres: Vec<f64> = if n == 1 {
+            vec![1.0]
+        } else {
+            (0..n).map(|i| (-alpha * i as f64 / (n - 1) as f64).exp()).collect()
+        };
+        let mut widths = Vec::with_capacity(n);
+        for i in 0..n {
+            let gap = if n == 1 {
+                1.0
+            } else if i + 1 < n {
+                centres[i] - centres[i + 1]
+            } else {
+                centres[i - 1] - centres[i]
+            };
+            widths.push(-overlap.ln() / (gap * gap).max(1e-300));
+        }
+        Self { centres, widths }
+    }
+
+    pub fn len(&self) -> usize {
+        self.centres.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.centres.is_empty()
+    }
+
+    /// Unnormalised activations `psi_i(s)` into `out`.
+    pub fn activations(&self, s: f64, out: &mut [f64]) {
+        for (o, (c, h)) in out.iter_mut().zip(self.centres.iter().zip(&self.widths)) {
+            let e = h * (s - c) * (s - c);
+            *o = if e > CUTOFF { 0.0 } else { (-e).exp() };
+        }
+    }
+
+    /// `sum_i w_i psi_i(s) / sum_i psi_i(s) * s` (eq. 11), without allocation. If every function is
+    /// negligible (far outside the run's phase range) the nearest one's weight is used.
+    #[inline]
+    pub fn forcing(&self, s: f64, weights: &[Vec3]) -> Vec3 {
+        let mut num = [0.0; 3];
+        let mut den = 0.0;
+        let mut nearest = (f64::INFINITY, 0usize);
+        for (i, (c, h)) in self.centres.iter().zip(&self.widths).enumerate() {
+            let e = h * (s - c) * (s - c);
+            if e > CUTOFF {
+                if e < nearest.0 {
+                    nearest = (e, i);
+                }
+                continue;
+            }
+            let p = (-e).exp();
+            den += p;
+            let w = &weights[i];
+            num[0] += w[0] * p;
+            num[1] += w[1] * p;
+            num[2] += w[2] * p;
+        }
+        if den <= 1e-300 {
+            let w = weights[nearest.1];
+            return [w[0] * s, w[1] * s, w[2] * s];
+        }
+        let k = s / den;
+        [num[0] * k, num[1] * k, num[2] * k]
+    }
+
+    /// Fits weights to target forcing values `fd` at phases `s`.
+    pub fn fit(&self, s: &[f64], fd: &[Vec3], how: WeightFit) -> Vec<Vec3> {
+        let n = self.len();
+        let mut psi = vec![0.0; n];
+        match how {
+            WeightFit::Lwr => {
+                // w_i = s^T Psi_i f_d / s^T Psi_i s  (eq. 15), per axis.
+                let mut num = vec![[0.0; 3]; n];
+                let mut den = vec![0.0; n];
+                for (si, f) in s.iter().zip(fd) {
+                    self.activations(*si, &mut psi);
+                    for i in 0..n {
+                        let p = psi[i] * si;
+                        den[i] += p * si;
+                        for a in 0..3 {
+                            num[i][a] += p * f[a];
+                        }
+                    }
+                }
+                (0..n)
+                    .map(|i| {
+                        if den[i] > 1e-300 {
+                            [num[i][0] / den[i], num[i][1] / den[i], num[i][2] / den[i]]
+                        } else {
+                            [0.0; 3]
+                        }
+                    })
+                    .collect()
+            }
+            WeightFit::LeastSquares => {
+                // Normal equations of min |Phi w - f_d|^2 with Phi_ti = psi_i(s_t) s_t / sum_j psi_j(s_t),
+                // with a tiny ridge so unexcited functions get zero weight instead of a singular solve.
+                let mut a = DMatrix::<f64>::zeros(n, n);
+                let mut b = [DVector::<f64>::zeros(n), DVector::<f64>::zeros(n), DVector::<f64>::zeros(n)];
+                let mut phi = vec![0.0; n];
+                for (si, f) in s.iter().zip(fd) {
+                    self.activations(*si, &mut psi);
+                    let den: f64 = psi.iter().sum();
+                    if den <= 1e-300 {
+                        continue;
+                    }
+                    for i in 0..n {
+                        phi[i] = psi[i] * si / den;
+                    }
+                    for i in 0..n {
+                        if phi[i] == 0.0 {
+                            continue;
+                        }
+                        for j in i..n {
+                            a[(i, j)] += phi[i] * phi[j];
+                        }
+                        for ax in 0..3 {
+                            b[ax][i] += phi[i] * f[ax];
+                        }
+                    }
+                }
+                for i in 0..n {
+                    for j in 0..i {
+                        a[(i, j)] = a[(j, i)];
+                    }
+                }
+                let trace: f64 = (0..n).map(|i| a[(i, i)]).sum();
+                let ridge = 1e-10 * trace.max(1e-300) / n as f64;
+                for i in 0..n {
+                    a[(i, i)] += ridge;
+                }
+                let Some(ch) = a.cholesky() else {
+                    return self.fit(s, fd, WeightFit::Lwr);
+                };
+                let sol: Vec<DVector<f64>> = b.iter().map(|bv| ch.solve(bv)).collect();
+                (0..n).map(|i| [sol[0][i], sol[1][i], sol[2][i]]).collect()
+            }
+        }
+    }
+}
+
+/// A forcing term `f(s)`: basis functions with weights (UDMP), or the GMR `E[f | s]` of a GMM over
+/// stacked `(s, f)` pairs (the baseline of the paper's reference [12]).
+#[derive(Debug, Clone, PartialEq)]
+pub enum Forcing {
+    Basis { basis: Basis, weights: Vec<Vec3> },
+    Gmr(Gmr<4>),
+}
+
+impl Forcing {
+    #[inline]
+    pub fn at(&self, s: f64) -> Vec3 {
+        match self {
+            Forcing::Basis { basis, weights } => basis.forcing(s, weights),
+            Forcing::Gmr(g) => {
+                let m = g.mean(s);
+                [m[1], m[2], m[3]]
+            }
+        }
+    }
+}
+
+/// Target values for a forcing term: phases and `f_d` at every sample.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Targets {
+    pub s: Vec<f64>,
+    pub f: Vec<Vec3>,
+}
+
+/// The target forcing term (eq. 13) of a trajectory sampled every `dt` seconds, learned with time
+/// constant `tau` (normally the trajectory's duration): `f_d = (tau^2 x'' - K (g - x) + D tau x'
+/// + K (g - x0) s) / K`, derivatives from a local quadratic over `2 * smooth_half + 1` samples
+/// (1 = central differences). Returns the targets and the velocity `x'(0)`.
+pub fn position_targets(x: &[Vec3], dt: f64, tau: f64, gains: &Gains, smooth_half: usize) -> (Targets, Vec3) {
+    let n = x.len();
+    let (val, d1, d2) = local_quadratic(x, dt, smooth_half);
+    let x0 = val[0];
+    let g = val[n - 1];
+    let mut s = Vec::with_capacity(n);
+    let mut f = Vec::with_capacity(n);
+    for i in 0..n {
+        let si = gains.phase(i as f64 * dt, tau);
+        let mut fi = [0.0; 3];
+        for a in 0..3 {
+            fi[a] = (tau * tau * d2[i][a] - gains.k * (g[a] - val[i][a]) + gains.d * tau * d1[i][a]
+                + gains.k * (g[a] - x0[a]) * si)
+                / gains.k;
+        }
+        s.push(si);
+        f.push(fi);
+    }
+    (Targets { s, f }, d1[0])
+}
+
+/// The extended position DMP: gains plus forcing term.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PositionDmp {
+    pub gains: Gains,
+    pub forcing: Forcing,
+}
+
+/// One running position DMP: the state of eq. 12 between steps. Stepping allocates nothing.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PositionRun {
+    dmp: PositionDmp,
+    tau: f64,
+    x0: Vec3,
+    x: Vec3,
+    /// `v = tau * x'`.
+    v: Vec3,
+    t: f64,
+}
+
+impl PositionDmp {
+    /// Starts a run at `x0` with velocity `xdot0` (m/s) and time constant `tau` (seconds; the learned
+    /// duration reproduces the demonstration's timing, a larger one slows it down).
+    pub fn start(&self, x0: Vec3, xdot0: Vec3, tau: f64) -> PositionRun {
+        PositionRun {
+            dmp: self.clone(),
+            tau,
+            x0,
+            x: x0,
+            v: [xdot0[0] * tau, xdot0[1] * tau, xdot0[2] * tau],
+            t: 0.0,
+        }
+    }
+}
+
+impl PositionRun {
+    #[inline]
+    fn deriv(&self, x: &Vec3, v: &Vec3, g: &Vec3, s: f64, f: &Vec3) -> (Vec3, Vec3) {
+        let gn = &self.dmp.gains;
+        let it = 1.0 / self.tau;
+        let mut dx = [0.0; 3];
+        let mut dv = [0.0; 3];
+        for a in 0..3 {
+            dx[a] = v[a] * it;
+            dv[a] = (gn.k * (g[a] - x[a]) - gn.d * v[a] - gn.k * (g[a] - self.x0[a]) * s + gn.k * f[a]) * it;
+        }
+        (dx, dv)
+    }
+
+    /// Advances `dt` seconds towards goal `g` (RK4; the goal is held over the step).
+    pub fn step(&mut self, g: &Vec3, dt: f64) {
+        let gn = self.dmp.gains;
+        let s0 = gn.phase(self.t, self.tau);
+        let sm = gn.phase(self.t + 0.5 * dt, self.tau);
+        let s1 = gn.phase(self.t + dt, self.tau);
+        let f0 = self.dmp.forcing.at(s0);
+        let fm = self.dmp.forcing.at(sm);
+        let f1 = self.dmp.forcing.at(s1);
+        let (x, v) = (self.x, self.v);
+        let (k1x, k1v) = self.deriv(&x, &v, g, s0, &f0);
+        let x2 = add_scaled(&x, &k1x, 0.5 * dt);
+        let v2 = add_scaled(&v, &k1v, 0.5 * dt);
+        let (k2x, k2v) = self.deriv(&x2, &v2, g, sm, &fm);
+        let x3 = add_scaled(&x, &k2x, 0.5 * dt);
+        let v3 = add_scaled(&v, &k2v, 0.5 * dt);
+        let (k3x, k3v) = self.deriv(&x3, &v3, g, sm, &fm);
+        let x4 = add_scaled(&x, &k3x, dt);
+        let v4 = add_scaled(&v, &k3v, dt);
+        let (k4x, k4v) = self.deriv(&x4, &v4, g, s1, &f1);
+        for a in 0..3 {
+            self.x[a] += dt / 6.0 * (k1x[a] + 2.0 * k2x[a] + 2.0 * k3x[a] + k4x[a]);
+            self.v[a] += dt / 6.0 * (k1v[a] + 2.0 * k2v[a] + 2.0 * k3v[a] + k4v[a]);
+        }
+        self.t += dt;
+    }
+
+    pub fn position(&self) -> Vec3 {
+        self.x
+    }
+
+    /// `x'` in m/s.
+    pub fn velocity(&self) -> Vec3 {
+        [self.v[0] / self.tau, self.v[1] / self.tau, self.v[2] / self.tau]
+    }
+
+    pub fn phase(&self) -> f64 {
+        self.dmp.gains.phase(self.t, self.tau)
+    }
+
+    pub fn time(&self) -> f64 {
+        self.t
+    }
+}
+
+#[inline]
+fn add_scaled(a: &Vec3, b: &Vec3, k: f64) -> Vec3 {
+    [a[0] + b[0] * k, a[1] + b[1] * k, a[2] + b[2] * k]
+}
+
+/// Learns a basis-function position DMP from one trajectory sampled every `dt` seconds.
+pub fn learn_position(
+    x: &[Vec3],
+    dt: f64,
+    gains: Gains,
+    basis_n: usize,
+    overlap: f64,
+    how: WeightFit,
+) -> (PositionDmp, Vec3) {
+    let tau = dt * (x.len() - 1) as f64;
+    let (targets, v0) = position_targets(x, dt, tau, &gains, 1);
+    let basis = Basis::new(basis_n, gains.alpha, overlap);
+    let weights = basis.fit(&targets.s, &targets.f, how);
+    (PositionDmp { gains, forcing: Forcing::Basis { basis, weights } }, v0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A smooth minimum-jerk-like 3-D path with a bump, sampled at 100 Hz over 4 s.
+    fn demo() -> (Vec<Vec3>, f64) {
+        let dt = 0.01;
+        let n = 401;
+        let x = (0..n)
+            .map(|i| {
+                let u = i as f64 / (n - 1) as f64;
+                let mj = 10.0 * u.powi(3) - 15.0 * u.powi(4) + 6.0 * u.powi(5);
+                let bump = (std::f64::consts::PI * u).sin().powi(2);
+                [0.5 + 0.7 * mj, 0.1 * bump, 0.2 - 0.1 * mj + 0.05 * bump]
+            })
+            .collect();
+        (x, dt)
+    }
+
+    fn run(dmp: &PositionDmp, x0: Vec3, v0: Vec3, tau: f64, g: Vec3, steps: usize, dt: f64) -> Vec<Vec3> {
+        let mut r = dmp.start(x0, v0, tau);
+        let mut out = vec![r.position()];
+        for _ in 0..steps {
+            r.step(&g, dt);
+            out.push(r.position());
+        }
+        out
+    }
+
+    fn rmse(a: &[Vec3], b: &[Vec3]) -> f64 {
+        let n = a.len().min(b.len());
+        let s: f64 = (0..n).map(|i| (0..3).map(|k| (a[i][k] - b[i][k]).powi(2)).sum::<f64>()).sum();
+        (s / n as f64).sqrt()
+    }
+
+    #[test]
+    fn reproduces_a_smooth_demonstration() {
+        let (x, dt) = demo();
+        let gains = Gains::critical(4.0, 400.0);
+        for (how, tol) in [(WeightFit::LeastSquares, 2e-4), (WeightFit::Lwr, 3e-3)] {
+            let (dmp, v0) = learn_position(&x, dt, gains, 50, 0.5, how);
+            let out = run(&dmp, x[0], v0, 4.0, x[400], 400, dt);
+            let e = rmse(&out, &x);
+            assert!(e < tol, "{how:?}: rmse {e}");
+        }
+    }
+
+    #[test]
+    fn converges_to_the_goal_from_another_start_and_to_a_new_goal() {
+        let (x, dt) = demo();
+        let (dmp, _) = learn_position(&x, dt, Gains::critical(4.0, 400.0), 50, 0.5, WeightFit::LeastSquares);
+        let g = [1.4, -0.3, 0.5];
+        // The phase term K (g - x0) s fades as s -> 0: after 3 tau, s = exp(-12) ~ 6e-6.
+        let out = run(&dmp, [0.3, 0.2, 0.0], [0.0; 3], 4.0, g, 1200, dt);
+        let last = out[out.len() - 1];
+        for a in 0..3 {
+            assert!((last[a] - g[a]).abs() < 1e-4, "axis {a}: {} vs {}", last[a], g[a]);
+        }
+        // The goal equal to the start is no special case for the extended DMP (no g - x0 factor).
+        let out = run(&dmp, x[0], [0.0; 3], 4.0, x[0], 1200, dt);
+        assert!(out.iter().all(|p| p.iter().all(|v| v.is_finite() && v.abs() < 5.0)));
+        let last = out[out.len() - 1];
+        assert!((0..3).all(|a| (last[a] - x[0][a]).abs() < 1e-4));
+    }
+
+    #[test]
+    fn tracks_a_goal_moved_mid_rollout() {
+        let (x, dt) = demo();
+        let (dmp, v0) = learn_position(&x, dt, Gains::critical(4.0, 400.0), 50, 0.5, WeightFit::LeastSquares);
+        let mut r = dmp.start(x[0], v0, 4.0);
+        let g1 = x[400];
+        let g2 = [g1[0] + 0.1, g1[1] - 0.05, g1[2] + 0.02];
+        for i in 0..1200 {
+            let g = if i < 200 { g1 } else { g2 };
+            r.step(&g, dt);
+        }
+        let p = r.position();
+        for a in 0..3 {
+            assert!((p[a] - g2[a]).abs() < 1e-4, "axis {a}");
+        }
+    }
+
+    #[test]
+    fn temporal_scaling_keeps_the_path() {
+        let (x, dt) = demo();
+        let (dmp, v0) = learn_position(&x, dt, Gains::critical(4.0, 400.0), 50, 0.5, WeightFit::LeastSquares);
+        // Twice as slow: tau = 8 s, 800 steps; sample every other step and compare with the demo.
+        let out = run(&dmp, x[0], [v0[0] / 2.0, v0[1] / 2.0, v0[2] / 2.0], 8.0, x[400], 800, dt);
+        let every_other: Vec<Vec3> = out.iter().step_by(2).copied().collect();
+        let e = rmse(&every_other, &x);
+        assert!(e < 5e-4, "rmse {e}");
+    }
+
+    #[test]
+    fn least_squares_fits_a_target_in_the_span_exactly() {
+        let basis = Basis::new(10, 3.0, 0.5);
+        let w: Vec<Vec3> = (0..10).map(|i| [i as f64, -(i as f64), 1.0]).collect();
+        let s: Vec<f64> = (0..300).map(|i| (-3.0 * i as f64 / 299.0).exp()).collect();
+        let f: Vec<Vec3> = s.iter().map(|si| basis.forcing(*si, &w)).collect();
+        let fit = basis.fit(&s, &f, WeightFit::LeastSquares);
+        for i in 0..10 {
+            for a in 0..3 {
+                assert!((fit[i][a] - w[i][a]).abs() < 1e-4, "w[{i}][{a}] = {}", fit[i][a]);
+            }
+        }
+    }
+}
