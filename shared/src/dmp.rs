@@ -218,10 +218,15 @@ impl Basis {
 
 /// A forcing term `f(s)`: basis functions with weights (UDMP), or the GMR `E[f | s]` of a GMM over
 /// stacked `(s, f)` pairs (the baseline of the paper's reference [12]).
+///
+/// The GMR term does not vanish by itself: at the end of a demonstration the target forcing term is
+/// `(g - x0) s(T)`, a few millimetres, and GMR extrapolates it. Without help the baseline would settle
+/// `f(0)` away from its goal. So below `gate` (the phase at the end of the demonstrated duration) it
+/// fades linearly with `s`: unchanged over the demonstrated motion, zero at rest.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Forcing {
     Basis { basis: Basis, weights: Vec<Vec3> },
-    Gmr(Gmr<4>),
+    Gmr { gmr: Gmr<4>, gate: f64 },
 }
 
 impl Forcing {
@@ -229,9 +234,10 @@ impl Forcing {
     pub fn at(&self, s: f64) -> Vec3 {
         match self {
             Forcing::Basis { basis, weights } => basis.forcing(s, weights),
-            Forcing::Gmr(g) => {
-                let m = g.mean(s);
-                [m[1], m[2], m[3]]
+            Forcing::Gmr { gmr, gate } => {
+                let m = gmr.mean(s);
+                let k = if s < *gate { s / gate } else { 1.0 };
+                [m[1] * k, m[2] * k, m[3] * k]
             }
         }
     }

@@ -122,33 +122,36 @@ impl<const D: usize> Gmm<D> {
     }
 }
 
-/// Per-component constants of the E-step: Cholesky factor and log normaliser.
+/// Per-component constants of the E-step: inverse Cholesky factor and log normaliser.
 struct Components<const D: usize> {
-    chol: Vec<SMatrix<f64, D, D>>,
+    /// `L^-1` (lower triangular), so the Mahalanobis distance is `|L^-1 (x - mu)|^2` without divisions.
+    inv_l: Vec<SMatrix<f64, D, D>>,
     log_norm: Vec<f64>,
     means: Vec<SVector<f64, D>>,
 }
 
 impl<const D: usize> Components<D> {
     fn new(g: &Gmm<D>, reg: f64) -> Self {
-        let mut chol = Vec::with_capacity(g.components());
+        let mut inv_l = Vec::with_capacity(g.components());
         let mut log_norm = Vec::with_capacity(g.components());
         for (c, w) in g.covariances.iter().zip(&g.weights) {
             let l = cholesky_robust(c, reg);
             let logdet: f64 = (0..D).map(|i| l[(i, i)].ln()).sum::<f64>() * 2.0;
-            chol.push(l);
+            inv_l.push(lower_inverse(&l));
             log_norm.push(w.max(f64::MIN_POSITIVE).ln() - 0.5 * (D as f64 * LN_2PI + logdet));
         }
-        Self { chol, log_norm, means: g.means.clone() }
+        Self { inv_l, log_norm, means: g.means.clone() }
     }
 
-    /// Fills `lp[k] = ln(alpha_k N(x; k))` and returns `ln sum_k exp(lp[k])`.
+    /// Fills `lp[k] = exp(ln(alpha_k N(x; k)) - max)` and returns `(max, sum_k lp[k])`, so that
+    /// `ln p(x) = max + ln(sum)` and the responsibilities are `lp[k] / sum`: the max-shifted
+    /// log-sum-exp with one `exp` per component.
     #[inline]
-    fn log_sum_exp(&self, x: &SVector<f64, D>, lp: &mut [f64]) -> f64 {
+    fn shifted(&self, x: &SVector<f64, D>, lp: &mut [f64]) -> (f64, f64) {
         let mut max = f64::NEG_INFINITY;
         for k in 0..self.means.len() {
             let diff = x - self.means[k];
-            let m = mahalanobis2(&self.chol[k], &diff);
+            let m = mahalanobis2(&self.inv_l[k], &diff);
             let v = self.log_norm[k] - 0.5 * m;
             lp[k] = v;
             if v > max {
@@ -156,28 +159,47 @@ impl<const D: usize> Components<D> {
             }
         }
         let mut sum = 0.0;
-        for v in lp.iter() {
-            sum += (v - max).exp();
+        for v in lp.iter_mut() {
+            *v = (*v - max).exp();
+            sum += *v;
         }
+        (max, sum)
+    }
+
+    #[inline]
+    fn log_sum_exp(&self, x: &SVector<f64, D>, lp: &mut [f64]) -> f64 {
+        let (max, sum) = self.shifted(x, lp);
         max + sum.ln()
     }
 }
 
-/// `|L^-1 d|^2` by forward substitution with the lower Cholesky factor.
+/// `|L^-1 d|^2` with the precomputed lower-triangular inverse factor.
 #[inline]
-fn mahalanobis2<const D: usize>(l: &SMatrix<f64, D, D>, d: &SVector<f64, D>) -> f64 {
-    let mut y = [0.0; D];
+fn mahalanobis2<const D: usize>(inv_l: &SMatrix<f64, D, D>, d: &SVector<f64, D>) -> f64 {
     let mut acc = 0.0;
     for i in 0..D {
-        let mut s = d[i];
-        for (j, yj) in y.iter().enumerate().take(i) {
-            s -= l[(i, j)] * yj;
+        let mut y = 0.0;
+        for j in 0..=i {
+            y += inv_l[(i, j)] * d[j];
         }
-        let yi = s / l[(i, i)];
-        y[i] = yi;
-        acc += yi * yi;
+        acc += y * y;
     }
     acc
+}
+
+/// Inverse of a lower-triangular matrix with a positive diagonal (forward substitution per column).
+fn lower_inverse<const D: usize>(l: &SMatrix<f64, D, D>) -> SMatrix<f64, D, D> {
+    let mut inv = SMatrix::<f64, D, D>::zeros();
+    for c in 0..D {
+        for i in c..D {
+            let mut s = if i == c { 1.0 } else { 0.0 };
+            for j in c..i {
+                s -= l[(i, j)] * inv[(j, c)];
+            }
+            inv[(i, c)] = s / l[(i, i)];
+        }
+    }
+    inv
 }
 
 /// Lower Cholesky factor of a symmetric matrix; if it is not positive definite, adds a growing ridge
@@ -252,11 +274,12 @@ fn fit_standardised<const D: usize>(
         let comps = Components::new(&gmm, 0.0);
         ll = 0.0;
         for (i, x) in z.iter().enumerate() {
-            let lse = comps.log_sum_exp(x, &mut lp);
-            ll += lse;
+            let (max, sum) = comps.shifted(x, &mut lp);
+            ll += max + sum.ln();
+            let inv = 1.0 / sum;
             let row = &mut resp[i * k..(i + 1) * k];
             for (r, v) in row.iter_mut().zip(&lp) {
-                *r = (v - lse).exp();
+                *r = v * inv;
             }
         }
         if (ll - prev).abs() <= opts.tol * ll.abs() {

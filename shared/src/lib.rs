@@ -12,4 +12,6 @@ pub mod math;
 pub mod pose;
 pub mod protocol;
 pub mod qdmp;
+pub mod sample;
 pub mod scene;
+pub mod skill;
