@@ -65,9 +65,9 @@ pub struct Basis {
     widths: Vec<f64>,
 }
 
-/// Beyond this exponent a basis function is below 2e-22 of its peak and is skipped: most of the 50
+/// Beyond this exponent a basis function is below 3e-16 of its peak and is skipped: most of the 50
 /// functions are negligible at any phase, and skipping them is what keeps a rollout step cheap.
-const CUTOFF: f64 = 50.0;
+const CUTOFF: f64 = 36.0;
 
 impl Basis {
     /// `n` functions (at least 1) with centres evenly spaced in time over a run whose phase decays to
@@ -292,6 +292,8 @@ pub struct PositionRun {
     /// `v = tau * x'`.
     v: Vec3,
     t: f64,
+    /// The forcing term at the end of the last step, which is the start of the next one.
+    f_next: Vec3,
 }
 
 impl PositionDmp {
@@ -305,6 +307,7 @@ impl PositionDmp {
             x: x0,
             v: [xdot0[0] * tau, xdot0[1] * tau, xdot0[2] * tau],
             t: 0.0,
+            f_next: self.forcing.at(1.0),
         }
     }
 }
@@ -329,9 +332,10 @@ impl PositionRun {
         let s0 = gn.phase(self.t, self.tau);
         let sm = gn.phase(self.t + 0.5 * dt, self.tau);
         let s1 = gn.phase(self.t + dt, self.tau);
-        let f0 = self.dmp.forcing.at(s0);
+        let f0 = self.f_next;
         let fm = self.dmp.forcing.at(sm);
         let f1 = self.dmp.forcing.at(s1);
+        self.f_next = f1;
         let (x, v) = (self.x, self.v);
         let (k1x, k1v) = self.deriv(&x, &v, g, s0, &f0);
         let x2 = add_scaled(&x, &k1x, 0.5 * dt);

@@ -78,6 +78,8 @@ pub struct OrientationRun {
     /// `eta = tau * omega`.
     eta: Vec3,
     t: f64,
+    /// The forcing term at the end of the last step, which is the start of the next one.
+    f_next: Vec3,
 }
 
 impl OrientationDmp {
@@ -91,6 +93,7 @@ impl OrientationDmp {
             q: q0,
             eta: [omega0[0] * tau, omega0[1] * tau, omega0[2] * tau],
             t: 0.0,
+            f_next: self.forcing.at(1.0),
         }
     }
 }
@@ -118,9 +121,10 @@ impl OrientationRun {
         let s0 = gn.phase(self.t, self.tau);
         let sm = gn.phase(self.t + 0.5 * dt, self.tau);
         let s1 = gn.phase(self.t + dt, self.tau);
-        let f0 = self.dmp.forcing.at(s0);
+        let f0 = self.f_next;
         let fm = self.dmp.forcing.at(sm);
         let f1 = self.dmp.forcing.at(s1);
+        self.f_next = f1;
         let z = [0.0; 3];
         let eta = self.eta;
         let (k1r, k1e) = self.deriv(&z, &eta, g, &e0, s0, &f0);

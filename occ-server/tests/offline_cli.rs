@@ -1,0 +1,167 @@
+//! The offline commands through the real binary: the happy path end to end, and every bad-input case
+//! of the contracts (one line naming the problem, non-zero exit, no output file).
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_occ-server"))
+}
+
+/// A fresh scratch folder per test, removed on drop.
+struct Scratch(PathBuf);
+
+impl Scratch {
+    fn new(name: &str) -> Self {
+        let dir = std::env::temp_dir().join(format!("occ-offline-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        Scratch(dir)
+    }
+    fn path(&self, f: &str) -> PathBuf {
+        self.0.join(f)
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+fn run(cmd: &mut Command) -> Output {
+    cmd.output().expect("binary runs")
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn sample(dir: &Scratch) -> PathBuf {
+    let demos = dir.path("demos.json");
+    let o = run(bin().args(["sample-demos", "--seed", "3", "--rate", "50", "--out"]).arg(&demos));
+    assert!(o.status.success(), "{}", stderr(&o));
+    demos
+}
+
+fn learn(demos: &Path, method: &str, out: &Path, report: Option<&Path>) -> Output {
+    let mut c = bin();
+    c.args(["learn", "--demos"]).arg(demos).args(["--method", method, "--out"]).arg(out);
+    if let Some(r) = report {
+        c.arg("--report").arg(r);
+    }
+    run(&mut c)
+}
+
+#[test]
+fn learn_then_rollout_to_a_new_goal() {
+    let dir = Scratch::new("happy");
+    let demos = sample(&dir);
+    for method in ["udmp", "dmp"] {
+        let skill = dir.path(&format!("{method}.json"));
+        let report = dir.path(&format!("{method}-report.json"));
+        let o = learn(&demos, method, &skill, Some(&report));
+        assert!(o.status.success(), "{}", stderr(&o));
+        let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+        assert_eq!(r["method"], method);
+        assert!(r["k_position"].as_u64().unwrap() >= 1);
+        assert_eq!(r["bic_position"].as_array().unwrap().len(), 20);
+        assert!(r["timings_ms"]["total"].as_f64().unwrap() > 0.0);
+        for key in ["x", "y", "z", "roll", "pitch", "yaw"] {
+            assert!(r["reproduction_vs_typical"]["rmse"][key].is_f64());
+            assert!(r["reproduction_vs_mean"]["max_error"][key].is_f64());
+        }
+        let traj = dir.path(&format!("{method}-traj.json"));
+        let o = run(bin()
+            .args(["rollout", "--skill"])
+            .arg(&skill)
+            .arg("--out")
+            .arg(&traj)
+            .args(["--goal", "1.15,-0.05,0.32", "--start", "0.5,0.02,0.45", "--dt", "0.02"]));
+        assert!(o.status.success(), "{}", stderr(&o));
+        let t: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&traj).unwrap()).unwrap();
+        let pos = t["position"].as_array().unwrap();
+        let n = pos.len();
+        assert_eq!(t["t"].as_array().unwrap().len(), n);
+        assert_eq!(t["orientation"].as_array().unwrap().len(), n);
+        let first: Vec<f64> = pos[0].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+        let last: Vec<f64> = pos[n - 1].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+        assert_eq!(first, vec![0.5, 0.02, 0.45]);
+        for (a, b) in last.iter().zip([1.15, -0.05, 0.32]) {
+            assert!((a - b).abs() < 1e-4, "{last:?}");
+        }
+        assert!((t["t"][1].as_f64().unwrap() - 0.02).abs() < 1e-12);
+    }
+}
+
+/// Asserts a failed run: non-zero exit, exactly one line on stderr containing `needle`, no `out`.
+fn assert_rejected(o: &Output, needle: &str, out: &Path) {
+    let e = stderr(o);
+    assert!(!o.status.success(), "expected failure for {needle}");
+    assert_eq!(e.trim_end().lines().count(), 1, "one line: {e:?}");
+    assert!(e.to_lowercase().contains(&needle.to_lowercase()), "{needle:?} not in {e:?}");
+    assert!(!out.exists(), "no output file may be written");
+    let leftovers: Vec<_> = std::fs::read_dir(out.parent().unwrap())
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().contains(".tmp-"))
+        .collect();
+    assert!(leftovers.is_empty(), "temporary files left behind");
+}
+
+#[test]
+fn every_bad_demonstration_file_is_rejected() {
+    let dir = Scratch::new("bad");
+    let good_q = "[1,0,0,0]";
+    let demo = |t: &str, p: &str, q: &str| format!(r#"{{"demonstrations": [{{"t": {t}, "position": {p}, "orientation": {q}}}]}}"#);
+    let cases: Vec<(&str, String, &str)> = vec![
+        ("malformed", "{\"demonstrations\": [".to_string(), "malformed JSON"),
+        ("nan", demo("[0, 0.1]", "[[0,0,0],[NaN,0,0]]", &format!("[{good_q},{good_q}]")), "not finite"),
+        ("huge", demo("[0, 0.1]", "[[0,0,0],[1e999,0,0]]", &format!("[{good_q},{good_q}]")), "malformed JSON"),
+        ("short", demo("[0]", "[[0,0,0]]", &format!("[{good_q}]")), "fewer than two samples"),
+        ("lengths", demo("[0, 0.1, 0.2]", "[[0,0,0],[1,0,0]]", &format!("[{good_q},{good_q},{good_q}]")), "lengths disagree"),
+        ("zeroq", demo("[0, 0.1]", "[[0,0,0],[1,0,0]]", &format!("[{good_q},[0,0,0,0]]")), "zero quaternion"),
+        ("time", demo("[0, 0.1, 0.1]", "[[0,0,0],[1,0,0],[2,0,0]]", &format!("[{good_q},{good_q},{good_q}]")), "not strictly increasing"),
+        ("empty", r#"{"demonstrations": []}"#.to_string(), "no demonstrations"),
+    ];
+    for (name, text, needle) in cases {
+        let input = dir.path(&format!("{name}.json"));
+        std::fs::write(&input, text).unwrap();
+        let out = dir.path(&format!("{name}-skill.json"));
+        let report = dir.path(&format!("{name}-report.json"));
+        let o = learn(&input, "udmp", &out, Some(&report));
+        assert_rejected(&o, needle, &out);
+        assert!(!report.exists());
+    }
+    let out = dir.path("missing-skill.json");
+    let o = learn(&dir.path("does-not-exist.json"), "udmp", &out, None);
+    assert_rejected(&o, "cannot read demonstrations", &out);
+}
+
+#[test]
+fn bad_rollout_arguments_are_rejected() {
+    let dir = Scratch::new("rollout");
+    let demos = sample(&dir);
+    let skill = dir.path("skill.json");
+    assert!(learn(&demos, "udmp", &skill, None).status.success());
+    let out = dir.path("traj.json");
+    let cases: Vec<(Vec<&str>, &str)> = vec![
+        (vec!["--goal", "1,2"], "3 comma-separated"),
+        (vec!["--goal", "1,x,2"], "not a number"),
+        (vec!["--goal-orientation", "0,0,0,0"], "zero quaternion"),
+        (vec!["--dt", "-1"], "dt must be"),
+        (vec!["--start", "nan,0,0"], "not a finite number"),
+    ];
+    for (args, needle) in cases {
+        let o = run(bin().args(["rollout", "--skill"]).arg(&skill).arg("--out").arg(&out).args(&args));
+        assert!(!o.status.success() && stderr(&o).contains(needle), "{args:?}: {}", stderr(&o));
+        assert!(!out.exists());
+    }
+    // A skill file that is not one.
+    let not_skill = dir.path("not-skill.json");
+    std::fs::write(&not_skill, r#"{"format": "something", "version": 1}"#).unwrap();
+    let o = run(bin().args(["rollout", "--skill"]).arg(&not_skill).arg("--out").arg(&out));
+    assert_rejected(&o, "not a skill file", &out);
+    let o = run(bin().args(["rollout", "--skill"]).arg(dir.path("nope.json")).arg("--out").arg(&out));
+    assert_rejected(&o, "cannot read skill", &out);
+}
