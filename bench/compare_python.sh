@@ -15,7 +15,7 @@ trap 'rm -rf "$WORK"' EXIT
 if [ ! -x "$VENV/bin/python" ]; then
   python3 -m venv "$VENV"
 fi
-"$VENV/bin/pip" install --quiet --disable-pip-version-check scikit-learn gmr movement_primitives scipy
+"$VENV/bin/pip" install --quiet --disable-pip-version-check scikit-learn gmr movement_primitives pytransform3d scipy
 
 cargo build --release --quiet -p occ-server
 BIN="$CARGO_TARGET_DIR/release/occ-server"
