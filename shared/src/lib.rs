@@ -4,6 +4,7 @@
 
 pub mod demo;
 pub mod keys;
+pub mod link;
 pub mod pose;
 pub mod protocol;
 pub mod scene;
