@@ -40,6 +40,39 @@ pub fn reply(vehicle: &str) -> String {
     format!("{ROOT}/{vehicle}/reply")
 }
 
+/// Matches every vehicle's replies.
+pub const ALL_REPLY: &str = "rov/*/reply";
+
+/// What a vehicle key is for, from its shape `rov/<id>/<what>[/...]`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum KeyKind<'a> {
+    Alive,
+    Status,
+    Video,
+    Reply,
+    /// `rov/<id>/cmd/<kind>`
+    Command(&'a str),
+    /// Any other key under `rov/<id>/`.
+    Other,
+}
+
+/// Parses a vehicle key into (vehicle id, kind); None when it is not under `rov/<id>/`.
+pub fn parse(key: &str) -> Option<(&str, KeyKind<'_>)> {
+    let id = vehicle_of(key)?;
+    let rest = key.get(ROOT.len() + 1 + id.len()..)?.strip_prefix('/').unwrap_or("");
+    let kind = match rest {
+        "alive" => KeyKind::Alive,
+        "status" => KeyKind::Status,
+        "video" => KeyKind::Video,
+        "reply" => KeyKind::Reply,
+        r => match r.strip_prefix("cmd/") {
+            Some(kind) if !kind.is_empty() => KeyKind::Command(kind),
+            _ => KeyKind::Other,
+        },
+    };
+    Some((id, kind))
+}
+
 /// The vehicle id in a key of the form `rov/<id>/...`, if it has that form.
 pub fn vehicle_of(key: &str) -> Option<&str> {
     let rest = key.strip_prefix(ROOT)?.strip_prefix('/')?;
@@ -68,5 +101,13 @@ mod tests {
         assert!(!is_valid_vehicle_id("a/b"));
         assert!(!is_valid_vehicle_id("*"));
         assert!(is_valid_vehicle_id("rov-2"));
+        assert_eq!(parse("rov/rov-1/cmd/execute"), Some(("rov-1", KeyKind::Command("execute"))));
+        assert_eq!(parse("rov/rov-1/video"), Some(("rov-1", KeyKind::Video)));
+        assert_eq!(parse("rov/rov-1/alive"), Some(("rov-1", KeyKind::Alive)));
+        assert_eq!(parse("rov/rov-1/status"), Some(("rov-1", KeyKind::Status)));
+        assert_eq!(parse("rov/rov-1/reply"), Some(("rov-1", KeyKind::Reply)));
+        assert_eq!(parse("rov/rov-1/cmd"), Some(("rov-1", KeyKind::Other)));
+        assert_eq!(parse("rov/rov-1"), Some(("rov-1", KeyKind::Other)));
+        assert_eq!(parse("x/rov-1/status"), None);
     }
 }

@@ -5,6 +5,7 @@
 pub mod demo;
 pub mod keys;
 pub mod link;
+pub mod netcfg;
 pub mod pose;
 pub mod protocol;
 pub mod scene;

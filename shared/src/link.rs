@@ -43,6 +43,19 @@ pub enum TrafficClass {
 }
 
 impl TrafficClass {
+    /// The class of a message by its key: liveliness is control; commands, teleop input and the
+    /// vehicle's replies are commands; status is telemetry; video is video. Unknown keys travel as
+    /// telemetry.
+    pub fn for_key(key: &str) -> TrafficClass {
+        use crate::keys::KeyKind;
+        match crate::keys::parse(key).map(|(_, k)| k) {
+            Some(KeyKind::Alive) => TrafficClass::Control,
+            Some(KeyKind::Command(_)) | Some(KeyKind::Reply) => TrafficClass::Command,
+            Some(KeyKind::Video) => TrafficClass::Video,
+            _ => TrafficClass::Telemetry,
+        }
+    }
+
     pub const ALL: [TrafficClass; 4] =
         [TrafficClass::Control, TrafficClass::Command, TrafficClass::Telemetry, TrafficClass::Video];
 

@@ -1,0 +1,60 @@
+//! Zenoh configuration for this system, as the JSON5 text zenoh reads (`zenoh::Config::from_json5`).
+//! Lives here so the server, the agent and the tests build the same configuration, while `shared`
+//! stays free of zenoh itself.
+//!
+//! Every node is a peer with multicast scouting off and explicit endpoints: the ground and vehicle
+//! networks must never find each other by themselves (the only path between them is the link
+//! emulator), and tests must never leave loopback.
+
+/// The default endpoint of the vehicle-side network (contracts: `--vehicle-listen`).
+pub const DEFAULT_VEHICLE_ENDPOINT: &str = "tcp/127.0.0.1:7448";
+/// The default endpoint of the ground-side network (where the OCC's own session connects).
+pub const DEFAULT_GROUND_ENDPOINT: &str = "tcp/127.0.0.1:7449";
+
+/// A peer that listens on `listen` and connects to `connect`, multicast scouting off.
+pub fn peer_config_json5(listen: &[&str], connect: &[&str]) -> String {
+    let list = |eps: &[&str]| serde_json::to_string(eps).unwrap_or_else(|_| "[]".into());
+    format!(
+        r#"{{
+  mode: "peer",
+  listen: {{ endpoints: {listen} }},
+  connect: {{ endpoints: {connect} }},
+  scouting: {{ multicast: {{ enabled: false }}, gossip: {{ enabled: true }} }},
+}}"#,
+        listen = list(listen),
+        connect = list(connect),
+    )
+}
+
+/// Checks that an endpoint looks like `tcp/HOST:PORT` (or another zenoh protocol) and names a port.
+pub fn validate_endpoint(endpoint: &str) -> Result<(), String> {
+    let (proto, addr) =
+        endpoint.split_once('/').ok_or_else(|| format!("zenoh endpoint `{endpoint}` has no protocol (e.g. tcp/127.0.0.1:7448)"))?;
+    if !["tcp", "udp", "tls", "quic", "unixsock-stream"].contains(&proto) {
+        return Err(format!("zenoh endpoint `{endpoint}`: unknown protocol `{proto}`"));
+    }
+    if proto != "unixsock-stream" {
+        let port = addr.rsplit_once(':').map(|(_, p)| p).unwrap_or("");
+        if port.parse::<u16>().is_err() {
+            return Err(format!("zenoh endpoint `{endpoint}` has no valid port"));
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn config_names_the_endpoints_and_turns_multicast_off() {
+        let c = peer_config_json5(&["tcp/127.0.0.1:0"], &[DEFAULT_VEHICLE_ENDPOINT]);
+        assert!(c.contains(r#"listen: { endpoints: ["tcp/127.0.0.1:0"] }"#), "{c}");
+        assert!(c.contains(r#"connect: { endpoints: ["tcp/127.0.0.1:7448"] }"#), "{c}");
+        assert!(c.contains("multicast: { enabled: false }"));
+        assert!(validate_endpoint("tcp/127.0.0.1:7448").is_ok());
+        assert!(validate_endpoint("127.0.0.1:7448").is_err());
+        assert!(validate_endpoint("tcp/127.0.0.1").is_err());
+        assert!(validate_endpoint("carrier-pigeon/x:1").is_err());
+    }
+}
