@@ -724,6 +724,12 @@ impl LinkDirection {
         None
     }
 
+    /// Brings the model to `now` without delivering anything (starts the transmissions due), so
+    /// that queue depth and the rate in use are current when read.
+    pub fn advance_to(&mut self, now: f64) {
+        self.advance(now);
+    }
+
     /// Messages lost on the link since the last call (payloads to forget).
     pub fn take_lost(&mut self) -> Vec<Lost> {
         self.lost.drain(..).collect()
