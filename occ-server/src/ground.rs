@@ -447,10 +447,10 @@ impl Ground {
 }
 
 /// Signs and publishes commands in call order.
-async fn sender_task(inner: std::sync::Weak<Inner>, mut rx: mpsc::UnboundedReceiver<Outgoing>, first_seq: u64) {
+async fn sender_task(weak: std::sync::Weak<Inner>, mut rx: mpsc::UnboundedReceiver<Outgoing>, first_seq: u64) {
     let mut seq = first_seq;
     while let Some(out) = rx.recv().await {
-        let Some(inner) = inner.upgrade() else { return };
+        let Some(inner) = weak.upgrade() else { return };
         let Some(key) = inner.config.keys.key_for(&out.vehicle) else { continue };
         let msg = SignedCommand::sign(&key, &out.vehicle, &out.command_id, seq, (*out.command).clone());
         seq += 1;
@@ -502,9 +502,8 @@ async fn timer_task(weak: std::sync::Weak<Inner>) {
         }
         // Wake for the next retransmission, a new command, or the 0.5 s freshness check.
         let check = Duration::from_millis(500);
-        let wait = deadline.map_or(check, |d| Duration::from_secs_f64((d - inner.now()).max(0.0)).min(check));
+        let wait = deadline.map_or(check, |d| Duration::from_secs_f64((d - inner.now()).clamp(0.0, 0.5)));
         let notified = inner.timer.notified();
-        drop(inner);
         tokio::select! {
             _ = tokio::time::sleep(wait) => {}
             _ = notified => {}

@@ -5,6 +5,8 @@
 //! sample on the other side once the link model ([`shared::link`]) says it has arrived: uplink =
 //! ground to vehicle (commands), downlink = vehicle to ground (status, video, replies). Vehicle
 //! liveliness tokens (`rov/<id>/alive`) are mirrored onto the ground network after the downlink delay.
+//! Key, payload, encoding, attachment, priority and congestion control are kept; re-publications are
+//! always express (unbatched).
 //!
 //! Timing: a dedicated forwarder thread sleeps on a condition variable until the model's next event
 //! time (or until a new message is offered) and publishes what is due. Tokio's timer wheel has a
@@ -87,7 +89,7 @@ pub struct DeliveryRecord {
 }
 
 enum Payload {
-    Put { payload: ZBytes, encoding: Encoding, attachment: Option<ZBytes>, priority: Priority, congestion: CongestionControl, express: bool },
+    Put { payload: ZBytes, encoding: Encoding, attachment: Option<ZBytes>, priority: Priority, congestion: CongestionControl },
     Delete,
     AliveUp,
     AliveDown,
@@ -105,6 +107,10 @@ struct State {
     next_id: u64,
     stop: bool,
     log: Option<Vec<DeliveryRecord>>,
+    /// The time the forwarder sleeps until (infinity: until notified; NaN: awake). A new message
+    /// wakes it only when the model's next event moved before that, so a busy link does not
+    /// cost a wake-up per message.
+    sleeping_until: f64,
 }
 
 struct Shared {
@@ -140,8 +146,11 @@ impl Shared {
                 st.pending.remove(&e);
             }
             st.pending.insert(id, Pending { direction, key, payload });
+            let wake = st.link.next_event_time().is_some_and(|t| t < st.sleeping_until);
             drop(st);
-            self.wake.notify_one();
+            if wake {
+                self.wake.notify_one();
+            }
         }
     }
 }
@@ -173,6 +182,7 @@ impl LinkEmulator {
                 next_id: 0,
                 stop: false,
                 log: config.record_deliveries.then(Vec::new),
+                sleeping_until: f64::NAN,
             }),
             wake: Condvar::new(),
             epoch: Instant::now(),
@@ -328,7 +338,6 @@ fn forward_sample(shared: &Shared, direction: Direction, sample: Sample) {
                 attachment: att,
                 priority: sample.priority(),
                 congestion: sample.congestion_control(),
-                express: sample.express(),
             };
             (bytes, payload)
         }
@@ -364,13 +373,16 @@ fn forward_loop(shared: &Shared, ground: &Session, vehicle: &Session) {
                 if !due.is_empty() {
                     break;
                 }
-                st = match st.link.next_event_time() {
+                let next = st.link.next_event_time();
+                st.sleeping_until = next.unwrap_or(f64::INFINITY);
+                st = match next {
                     Some(t) => {
-                        let wait = Duration::from_secs_f64((t - now).max(0.0));
+                        let wait = Duration::from_secs_f64((t - now).clamp(0.0, 3600.0));
                         shared.wake.wait_timeout(st, wait).unwrap_or_else(|p| p.into_inner()).0
                     }
                     None => shared.wake.wait(st).unwrap_or_else(|p| p.into_inner()),
                 };
+                st.sleeping_until = f64::NAN;
             }
         }
         let mut records = Vec::new();
@@ -399,13 +411,15 @@ fn forward_loop(shared: &Shared, ground: &Session, vehicle: &Session) {
 
 fn publish(session: &Session, key: &str, payload: Payload, tokens: &mut HashMap<String, LivelinessToken>) {
     let result = match payload {
-        Payload::Put { payload, encoding, attachment, priority, congestion, express } => {
+        Payload::Put { payload, encoding, attachment, priority, congestion } => {
             let mut put = session
                 .put(key, payload)
                 .encoding(encoding)
                 .priority(priority)
                 .congestion_control(congestion)
-                .express(express)
+                // The model already decided when this message arrives: zenoh's batching (up to
+                // 1 ms by default) would only add error.
+                .express(true)
                 .allowed_destination(Locality::Remote);
             if let Some(a) = attachment {
                 put = put.attachment(a);
