@@ -5,8 +5,7 @@
 //! sample on the other side once the link model ([`shared::link`]) says it has arrived: uplink =
 //! ground to vehicle (commands), downlink = vehicle to ground (status, video, replies). Vehicle
 //! liveliness tokens (`rov/<id>/alive`) are mirrored onto the ground network after the downlink delay.
-//! Key, payload, encoding, attachment, priority and congestion control are kept; re-publications are
-//! always express (unbatched).
+//! Key, payload, encoding, attachment, priority and congestion control are kept.
 //!
 //! Timing: a dedicated forwarder thread sleeps on a condition variable until the model's next event
 //! time (or until a new message is offered) and publishes what is due. Tokio's timer wheel has a
@@ -23,7 +22,7 @@ use std::time::{Duration, Instant};
 use thiserror::Error;
 use zenoh::bytes::{Encoding, ZBytes};
 use zenoh::liveliness::LivelinessToken;
-use zenoh::pubsub::Subscriber;
+use zenoh::pubsub::{Publisher, Subscriber};
 use zenoh::qos::{CongestionControl, Priority};
 use zenoh::sample::{Locality, Sample, SampleKind};
 use zenoh::{Session, Wait};
@@ -349,6 +348,8 @@ fn forward_sample(shared: &Shared, direction: Direction, sample: Sample) {
 /// The forwarder: wait for the next event, publish what arrived, repeat.
 fn forward_loop(shared: &Shared, ground: &Session, vehicle: &Session) {
     let mut tokens: HashMap<String, LivelinessToken> = HashMap::new();
+    let mut publishers: Publishers = HashMap::new();
+    let recording = shared.lock().log.is_some();
     let mut due: Vec<(Pending, shared::link::Delivered)> = Vec::new();
     loop {
         {
@@ -385,46 +386,102 @@ fn forward_loop(shared: &Shared, ground: &Session, vehicle: &Session) {
                 st.sleeping_until = f64::NAN;
             }
         }
+        // Within one round, every message but the last of its direction and priority goes into
+        // zenoh's current batch; the last one is express, which sends that batch at once. A burst
+        // then costs one write instead of one per message, and nothing waits for batching.
+        let mut last_of_group: HashMap<(Direction, u8), usize> = HashMap::new();
+        for (i, (p, _)) in due.iter().enumerate() {
+            last_of_group.insert((p.direction, p.priority_code()), i);
+        }
         let mut records = Vec::new();
-        for (p, d) in due.drain(..) {
+        for (i, (p, d)) in due.drain(..).enumerate() {
             let session = match p.direction {
                 Direction::Uplink => vehicle,
                 Direction::Downlink => ground,
             };
-            publish(session, &p.key, p.payload, &mut tokens);
-            records.push(DeliveryRecord {
-                direction: p.direction,
-                key: p.key,
-                bytes: d.meta.bytes,
-                class: d.meta.class,
-                offered_at: d.offered_at,
-                deliver_at: d.deliver_at,
-                published_at: shared.now(),
-            });
+            let express = last_of_group.get(&(p.direction, p.priority_code())) == Some(&i);
+            publish(session, p.direction, &p.key, p.payload, express, &mut publishers, &mut tokens);
+            if recording {
+                records.push(DeliveryRecord {
+                    direction: p.direction,
+                    key: p.key,
+                    bytes: d.meta.bytes,
+                    class: d.meta.class,
+                    offered_at: d.offered_at,
+                    deliver_at: d.deliver_at,
+                    published_at: shared.now(),
+                });
+            }
         }
-        let mut st = shared.lock();
-        if let Some(log) = st.log.as_mut() {
-            log.extend(records);
+        if recording {
+            let mut st = shared.lock();
+            if let Some(log) = st.log.as_mut() {
+                log.extend(records);
+            }
         }
     }
 }
 
-fn publish(session: &Session, key: &str, payload: Payload, tokens: &mut HashMap<String, LivelinessToken>) {
+/// Declared publishers by (direction, key, priority, congestion control, express): declaring once
+/// saves resolving the key on every message.
+type Publishers = HashMap<(Direction, String, u8, bool, bool), Publisher<'static>>;
+
+/// At most this many cached publishers (keys are per vehicle and kind, so this is generous).
+const MAX_PUBLISHERS: usize = 4096;
+
+impl Pending {
+    fn priority_code(&self) -> u8 {
+        match &self.payload {
+            Payload::Put { priority, .. } => *priority as u8,
+            _ => 0,
+        }
+    }
+}
+
+fn publish(
+    session: &Session,
+    direction: Direction,
+    key: &str,
+    payload: Payload,
+    express: bool,
+    publishers: &mut Publishers,
+    tokens: &mut HashMap<String, LivelinessToken>,
+) {
     let result = match payload {
         Payload::Put { payload, encoding, attachment, priority, congestion } => {
-            let mut put = session
-                .put(key, payload)
-                .encoding(encoding)
-                .priority(priority)
-                .congestion_control(congestion)
-                // The model already decided when this message arrives: zenoh's batching (up to
-                // 1 ms by default) would only add error.
-                .express(true)
-                .allowed_destination(Locality::Remote);
-            if let Some(a) = attachment {
-                put = put.attachment(a);
+            let block = congestion == CongestionControl::Block;
+            let cache_key = (direction, key.to_string(), priority as u8, block, express);
+            if !publishers.contains_key(&cache_key) {
+                if publishers.len() >= MAX_PUBLISHERS {
+                    publishers.clear();
+                }
+                match session
+                    .declare_publisher(key.to_string())
+                    .priority(priority)
+                    .congestion_control(congestion)
+                    .express(express)
+                    .allowed_destination(Locality::Remote)
+                    .wait()
+                {
+                    Ok(p) => {
+                        publishers.insert(cache_key.clone(), p);
+                    }
+                    Err(e) => {
+                        tracing::warn!(key, error = %e, "link emulator could not declare a publisher");
+                        return;
+                    }
+                }
             }
-            put.wait()
+            match publishers.get(&cache_key) {
+                Some(publisher) => {
+                    let mut put = publisher.put(payload).encoding(encoding);
+                    if let Some(a) = attachment {
+                        put = put.attachment(a);
+                    }
+                    put.wait()
+                }
+                None => Ok(()),
+            }
         }
         Payload::Delete => session.delete(key).allowed_destination(Locality::Remote).wait(),
         Payload::AliveUp => match session.liveliness().declare_token(key).wait() {
