@@ -1,5 +1,6 @@
 //! The link emulator and the ground side through real zenoh sessions on 127.0.0.1 (multicast
 //! scouting off, explicit endpoints). Every test bounds its own time.
+#![allow(clippy::unwrap_used)]
 
 use occ_server::ground::{ExecuteRequest, Ground, GroundConfig, KeyStore};
 use occ_server::link_emulator::{wire_bytes, EmulatorConfig, LinkEmulator};
@@ -382,9 +383,10 @@ async fn a_command_lost_several_times_is_delivered_and_executed_exactly_once() {
         "{:?}",
         vehicle.gate.lock().unwrap().counters()
     );
-    let ex = vehicle.executions.lock().unwrap();
-    assert!(!ex.contains_key("evil-1") && !ex.contains_key("evil-2"));
-    drop(ex);
+    {
+        let ex = vehicle.executions.lock().unwrap();
+        assert!(!ex.contains_key("evil-1") && !ex.contains_key("evil-2"));
+    }
     emu.stop().await;
 }
 

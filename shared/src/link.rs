@@ -706,7 +706,7 @@ impl LinkDirection {
             if top.arrive_at > self.now {
                 return None;
             }
-            let Some(Reverse(f)) = self.in_flight.pop() else { return None };
+            let Reverse(f) = self.in_flight.pop()?;
             if let Some(cause) = f.lost {
                 self.record_drop(f.item.meta.class, cause);
                 self.lost.push_back(Lost { meta: f.item.meta, cause });
