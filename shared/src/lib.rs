@@ -4,6 +4,9 @@
 
 pub mod demo;
 pub mod keys;
+pub mod kinematics;
 pub mod pose;
 pub mod protocol;
 pub mod scene;
+pub mod teleop;
+pub mod vehicle;
