@@ -1,1 +1,20 @@
 //! The vehicle. Only this crate knows rapier3d.
+//!
+//! - [`sim::Simulation`]: one vehicle with its arm in its scene, a fixed-step `tick`.
+//! - [`config`]: simulation settings and vehicle profiles (data files, two built in).
+//! - [`camera`]: the video stand-in (ray-cast image, PNG).
+//! - [`demonstrator`]: a simulated operator that records valve-grip demonstrations through the
+//!   teleop mapping.
+//! - [`agent`]: the process that joins the vehicle zenoh network (`run_agent`).
+
+pub mod agent;
+pub mod camera;
+pub mod config;
+pub mod control;
+pub mod convert;
+pub mod demonstrator;
+pub mod sim;
+pub mod world;
+
+pub use config::SimConfig;
+pub use sim::{ArmCommand, ControlInput, GripperCommand, IkStatus, SimError, Simulation, VehicleCommand};

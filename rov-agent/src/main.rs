@@ -1,3 +1,181 @@
-fn main() {
-    println!("rov-agent: not built yet");
+//! `rov-agent`: one simulated vehicle on the vehicle zenoh network, or the scripted demonstrator.
+//!
+//! ```text
+//! rov-agent --id rov-1 --connect tcp/127.0.0.1:7448 [--config FILE] [--profile work-class|bluerov2-heavy|FILE]
+//!           [--seed N] [--rate 1.0] [--mode peer|client] [--depth 95] [--status-hz 20]
+//!           [--video 160x120] [--video-hz 2] [--no-video] [--current-speed M_S]
+//! rov-agent demonstrate --count 6 --out demos.json [--seed N] [--profile ...]
+//! ```
+
+use std::path::PathBuf;
+
+use anyhow::{anyhow, Context};
+use clap::{Parser, Subcommand};
+use rov_agent::agent::{open_session, run_agent, AgentConfig, StationKeeper};
+use rov_agent::camera::CameraConfig;
+use rov_agent::config::{load_profile, SimConfig};
+use rov_agent::demonstrator::{record_set, OperatorConfig};
+use serde::Deserialize;
+use shared::scene::Scene;
+use shared::vehicle::CurrentConfig;
+
+#[derive(Parser, Debug)]
+#[command(name = "rov-agent", about = "A simulated intervention ROV on the vehicle zenoh network", version)]
+struct Cli {
+    /// Vehicle id: every key of the vehicle starts with rov/<id>/.
+    #[arg(long)]
+    id: Option<String>,
+    /// Zenoh endpoint of the vehicle network, e.g. tcp/127.0.0.1:7448.
+    #[arg(long)]
+    connect: Option<String>,
+    /// TOML config file (fields as the flags); flags override it.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Vehicle profile: a built-in name or a path to a profile TOML file.
+    #[arg(long)]
+    profile: Option<String>,
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Vehicle seconds per wall-clock second (1 = real time, 0 = as fast as possible).
+    #[arg(long)]
+    rate: Option<f64>,
+    /// Zenoh mode: peer or client.
+    #[arg(long)]
+    mode: Option<String>,
+    /// Working depth (m).
+    #[arg(long)]
+    depth: Option<f64>,
+    #[arg(long)]
+    status_hz: Option<f64>,
+    /// Video size WIDTHxHEIGHT.
+    #[arg(long)]
+    video: Option<String>,
+    #[arg(long)]
+    video_hz: Option<f64>,
+    #[arg(long)]
+    no_video: bool,
+    /// Mean current speed (m/s).
+    #[arg(long)]
+    current_speed: Option<f64>,
+    #[command(subcommand)]
+    command: Option<Command>,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Record valve-grip demonstrations with the scripted operator (contracts' JSON format).
+    Demonstrate {
+        #[arg(long, default_value_t = 6)]
+        count: usize,
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        #[arg(long, default_value = "work-class")]
+        profile: String,
+    },
+}
+
+/// The config file: every field optional, flags win.
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct FileConfig {
+    id: Option<String>,
+    connect: Option<String>,
+    profile: Option<String>,
+    seed: Option<u64>,
+    rate: Option<f64>,
+    mode: Option<String>,
+    depth_m: Option<f64>,
+    status_hz: Option<f64>,
+    camera: Option<CameraConfig>,
+    video: Option<bool>,
+    current: Option<CurrentConfig>,
+    control_hz: Option<f64>,
+    substeps: Option<u32>,
+}
+
+fn parse_size(s: &str) -> anyhow::Result<(u32, u32)> {
+    let (w, h) = s.split_once('x').ok_or_else(|| anyhow!("--video must be WIDTHxHEIGHT, got `{s}`"))?;
+    Ok((w.parse().context("--video width")?, h.parse().context("--video height")?))
+}
+
+#[tokio::main]
+async fn main() -> anyhow::Result<()> {
+    tracing_subscriber::fmt().with_env_filter(tracing_subscriber::EnvFilter::from_default_env()).init();
+    let cli = Cli::parse();
+    if let Some(Command::Demonstrate { count, out, seed, profile }) = &cli.command {
+        let sim = SimConfig::with_profile(load_profile(profile)?);
+        let (set, recs) = record_set(&sim, &Scene::default(), *count, *seed, &OperatorConfig::default())?;
+        for (i, r) in recs.iter().enumerate() {
+            eprintln!(
+                "demonstration {i}: {:.1} s, {} samples, grasped {}, final distance {:.4} m, base sway up to {:.3} m, {} re-clutches",
+                r.trajectory.duration(),
+                r.trajectory.len(),
+                r.grasped,
+                r.final_distance_m,
+                r.max_base_sway_m,
+                r.clutches
+            );
+        }
+        let tmp = out.with_extension("json.tmp");
+        std::fs::write(&tmp, serde_json::to_vec(&set)?).with_context(|| format!("writing {}", tmp.display()))?;
+        std::fs::rename(&tmp, out).with_context(|| format!("writing {}", out.display()))?;
+        return Ok(());
+    }
+
+    let file: FileConfig = match &cli.config {
+        Some(path) => {
+            let text = std::fs::read_to_string(path).with_context(|| format!("reading config {}", path.display()))?;
+            toml::from_str(&text).with_context(|| format!("config {} is not valid", path.display()))?
+        }
+        None => FileConfig::default(),
+    };
+    let id = cli.id.or(file.id).ok_or_else(|| anyhow!("--id is required"))?;
+    let connect = cli.connect.or(file.connect).ok_or_else(|| anyhow!("--connect is required"))?;
+    let profile = load_profile(cli.profile.or(file.profile).as_deref().unwrap_or("work-class"))?;
+    let mut sim = SimConfig::with_profile(profile);
+    if let Some(c) = file.current {
+        sim.current = c;
+    }
+    if let Some(s) = cli.current_speed {
+        sim.current.speed = s;
+    }
+    if let Some(hz) = file.control_hz {
+        sim.control_hz = hz;
+    }
+    if let Some(n) = file.substeps {
+        sim.substeps = n;
+    }
+    let mut config = AgentConfig::new(&id);
+    config.sim = sim;
+    config.scene = Scene::at_depth(cli.depth.or(file.depth_m).unwrap_or(shared::scene::DEFAULT_DEPTH_M));
+    config.seed = cli.seed.or(file.seed).unwrap_or(1);
+    config.rate = cli.rate.or(file.rate).unwrap_or(1.0);
+    config.status_hz = cli.status_hz.or(file.status_hz).unwrap_or(20.0);
+    let mut camera = file.camera.unwrap_or_default();
+    if let Some(size) = &cli.video {
+        (camera.width, camera.height) = parse_size(size)?;
+    }
+    if let Some(hz) = cli.video_hz {
+        camera.rate_hz = hz;
+    }
+    config.camera = if cli.no_video || file.video == Some(false) { None } else { Some(camera) };
+    config.validate()?;
+
+    let mode = cli.mode.or(file.mode).unwrap_or_else(|| "peer".to_string());
+    let session = open_session(&mode, &connect).await?;
+    let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
+    tokio::spawn(async move {
+        let _ = tokio::signal::ctrl_c().await;
+        let _ = stop_tx.send(true);
+    });
+    eprintln!("rov-agent {id}: joined {connect} ({mode}), profile {}", config.sim.profile.name);
+    let summary = run_agent(config, session.clone(), Box::new(StationKeeper), stop_rx).await?;
+    eprintln!(
+        "rov-agent {id}: stopped after {:.1} s vehicle time ({} status, {} video, {} dropped)",
+        summary.vehicle_time_s, summary.status_sent, summary.video_sent, summary.dropped
+    );
+    session.close().await.map_err(|e| anyhow!("closing zenoh session: {e}"))?;
+    Ok(())
 }

@@ -69,7 +69,7 @@ impl Hydrodynamics {
             quadratic_damping: Vector6::from(p.quadratic_damping),
             weight: p.mass_kg * G,
             buoyancy: density * p.displaced_volume_m3 * G,
-            r_b: Vector3::new(0.0, 0.0, -p.cb_above_cg_m),
+            r_b: Vector3::from(p.centre_of_buoyancy_m),
         }
     }
 

@@ -28,8 +28,10 @@ pub struct VehicleProfile {
     pub inertia_kg_m2: [f64; 3],
     /// Displaced volume of the body without the manipulator (m^3).
     pub displaced_volume_m3: f64,
-    /// Centre of buoyancy above the centre of gravity (m, positive = up, i.e. -z body).
-    pub cb_above_cg_m: f64,
+    /// Centre of buoyancy of the body in the body frame, relative to the centre of gravity (m). Its
+    /// z is negative: the centre of buoyancy sits above the centre of gravity. A forward x trims
+    /// the nose-down moment of the arm's submerged weight, as ballast and foam do on a real vehicle.
+    pub centre_of_buoyancy_m: [f64; 3],
     /// Outer envelope (length x, width y, height z) in metres: collider and camera placement.
     pub size_m: [f64; 3],
     /// Diagonal added mass: surge, sway, heave (kg) and roll, pitch, yaw (kg m^2).
@@ -100,8 +102,12 @@ impl VehicleProfile {
         for (i, v) in self.size_m.iter().enumerate() {
             positive(&format!("size_m[{i}]"), *v)?;
         }
-        if !self.cb_above_cg_m.is_finite() {
-            return Err(bad("cb_above_cg_m", "finite", self.cb_above_cg_m.to_string()));
+        if !self.centre_of_buoyancy_m.iter().all(|v| v.is_finite()) || self.centre_of_buoyancy_m[2] >= 0.0 {
+            return Err(bad(
+                "centre_of_buoyancy_m",
+                "finite with a negative z (above the centre of gravity)",
+                format!("{:?}", self.centre_of_buoyancy_m),
+            ));
         }
         for i in 0..6 {
             non_negative(&format!("added_mass[{i}]"), self.added_mass[i])?;

@@ -1,0 +1,89 @@
+//! Simulation speed: one vehicle with its arm at 250 Hz physics / 50 Hz control, for several solver
+//! settings, with the arm tracking checked against the IK tolerance; then the cost of N vehicles.
+//! Prints a table. Run: `cargo bench -p rov-agent --bench sim` (one thread; the simulation is serial).
+
+use std::time::Instant;
+
+use rov_agent::config::{SimConfig, SolverConfig};
+use rov_agent::sim::{ArmCommand, ControlInput, Simulation};
+use shared::pose::Pose;
+use shared::scene::Scene;
+
+/// A target that moves like a skill: a slow circle in front of the base, then a hold.
+fn target(t: f64) -> Pose {
+    let s = (t * 0.4).min(std::f64::consts::TAU);
+    Pose::new([1.05 + 0.1 * s.cos(), 0.15 * s.sin(), 0.25], [1.0, 0.0, 0.0, 0.0])
+}
+
+struct Row {
+    label: String,
+    realtime_factor: f64,
+    us_per_tick: f64,
+    moving_err_mm: f64,
+    static_err_mm: f64,
+}
+
+fn measure(label: &str, cfg: SimConfig, seconds: f64) -> Row {
+    let mut sim = Simulation::new(cfg, Scene::default(), 1).expect("sim");
+    let ticks = (seconds * sim.config().control_hz) as usize;
+    let mut moving: f64 = 0.0;
+    let start = Instant::now();
+    for k in 0..ticks {
+        let t = sim.time();
+        let cmd = ControlInput { arm: ArmCommand::EndEffector(target(t)), ..ControlInput::station_keeping() };
+        sim.tick(&cmd);
+        if k > ticks / 10 && t < std::f64::consts::TAU / 0.4 {
+            moving = moving.max((sim.ee_pose_base().translation() - target(sim.time()).translation()).norm());
+        }
+    }
+    let wall = start.elapsed().as_secs_f64();
+    let static_err = (sim.ee_pose_base().translation() - target(sim.time()).translation()).norm();
+    Row {
+        label: label.to_string(),
+        realtime_factor: sim.time() / wall,
+        us_per_tick: wall / ticks as f64 * 1e6,
+        moving_err_mm: moving * 1e3,
+        static_err_mm: static_err * 1e3,
+    }
+}
+
+fn main() {
+    let seconds = 30.0;
+    println!("one work-class vehicle + 6-joint arm multibody, {seconds} s of vehicle time, single thread");
+    println!("{:<34} {:>10} {:>10} {:>16} {:>16}", "setting", "x realtime", "us/tick", "moving err mm", "static err mm");
+    let mut rows = Vec::new();
+    for (hz, sub, it) in [(50.0, 5, 1), (50.0, 5, 2), (50.0, 5, 4), (50.0, 10, 2), (100.0, 5, 2)] {
+        let mut cfg = SimConfig::default();
+        cfg.control_hz = hz;
+        cfg.substeps = sub;
+        cfg.solver = SolverConfig { iterations: it, pgs_iterations: 1 };
+        let label = format!("{hz:.0} Hz x {sub} = {:.0} Hz, {it} it", hz * f64::from(sub));
+        rows.push(measure(&label, cfg, seconds));
+    }
+    let mut bare = SimConfig::default();
+    bare.arm_enabled = false;
+    rows.push(measure("no arm, 250 Hz, 2 it", bare, seconds));
+    for r in &rows {
+        println!(
+            "{:<34} {:>10.0} {:>10.1} {:>16.2} {:>16.3}",
+            r.label, r.realtime_factor, r.us_per_tick, r.moving_err_mm, r.static_err_mm
+        );
+    }
+
+    println!("\ncost of N vehicles (each its own world, stepped in turn on one thread, default settings)");
+    println!("{:>4} {:>14} {:>18}", "N", "x realtime", "us/tick/vehicle");
+    for n in [1usize, 2, 4, 8] {
+        let mut sims: Vec<Simulation> =
+            (0..n).map(|i| Simulation::new(SimConfig::default(), Scene::default(), i as u64).expect("sim")).collect();
+        let ticks = (10.0 * 50.0) as usize;
+        let start = Instant::now();
+        for _ in 0..ticks {
+            for s in &mut sims {
+                let cmd = ControlInput { arm: ArmCommand::EndEffector(target(s.time())), ..ControlInput::station_keeping() };
+                s.tick(&cmd);
+            }
+        }
+        let wall = start.elapsed().as_secs_f64();
+        println!("{:>4} {:>14.0} {:>18.1}", n, 10.0 / wall, wall / (ticks * n) as f64 * 1e6);
+    }
+}

@@ -1,0 +1,259 @@
+//! The rapier world of one vehicle: the vehicle body, the manipulator as a multibody rooted on it,
+//! the panel, the valve handle and the seabed. Built once from the scene and the profile; the
+//! simulation applies the forces and steps it.
+
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use rapier3d::prelude::*;
+use shared::kinematics::{ArmModel, Joints, N_JOINTS};
+use shared::scene::Scene;
+use shared::vehicle::{Hydrodynamics, VehicleProfile};
+
+use crate::convert::{iso_r, vec_r};
+
+/// Collider tags in `user_data`: what a camera ray or a contact hit.
+pub const TAG_VEHICLE: u128 = 1;
+pub const TAG_PANEL: u128 = 2;
+pub const TAG_VALVE: u128 = 3;
+pub const TAG_SEABED: u128 = 4;
+/// Arm link i (0-based) is tagged `TAG_ARM + i`.
+pub const TAG_ARM: u128 = 10;
+
+const GROUP_ENV: Group = Group::GROUP_1;
+const GROUP_VEHICLE: Group = Group::GROUP_2;
+const GROUP_ARM: Group = Group::GROUP_3;
+
+/// Mass fractions of the six links (turret, upper arm, elbow, forearm, wrist, tool with gripper):
+/// heavy shoulder, light wrist, as on hydraulic work-class arms.
+const LINK_MASS_FRACTION: [f64; N_JOINTS] = [0.15, 0.35, 0.10, 0.25, 0.08, 0.07];
+
+/// One arm link's physical data, in its own frame (origin on its joint axis, axes parallel to the
+/// base frame in the home configuration).
+#[derive(Debug, Clone)]
+pub struct LinkPhysics {
+    pub mass: f64,
+    pub volume: f64,
+    /// Centre of mass (and of buoyancy) in the link frame.
+    pub com: Vector3<f64>,
+    /// Segment end in the link frame (start is the origin): the next joint or the tool point.
+    pub end: Vector3<f64>,
+    pub radius: f64,
+}
+
+pub fn link_physics(model: &ArmModel, profile: &VehicleProfile) -> [LinkPhysics; N_JOINTS] {
+    let scale = model.reach() / 1.6;
+    std::array::from_fn(|i| {
+        let start = Vector3::from(model.joints[i].point);
+        let end = if i + 1 < N_JOINTS { Vector3::from(model.joints[i + 1].point) } else { Vector3::from(model.tool_home) };
+        let seg = end - start;
+        let radius = if seg.norm() < 1e-9 { 0.09 * scale } else { 0.065 * scale };
+        LinkPhysics {
+            mass: profile.arm.mass_kg * LINK_MASS_FRACTION[i],
+            volume: profile.arm.displaced_volume_m3 * LINK_MASS_FRACTION[i],
+            com: seg * 0.5,
+            end: seg,
+            radius,
+        }
+    })
+}
+
+/// Principal inertia of a link modelled as a solid rod along x (or a ball when it has no length).
+fn link_inertia(l: &LinkPhysics) -> Vector3<f64> {
+    let len = l.end.norm();
+    let r = l.radius;
+    if len < 1e-9 {
+        let i = 0.4 * l.mass * r * r;
+        return Vector3::new(i, i, i);
+    }
+    let axial = 0.5 * l.mass * r * r;
+    let transverse = l.mass * (len * len / 12.0 + r * r / 4.0);
+    Vector3::new(axial, transverse, transverse)
+}
+
+pub struct Handles {
+    pub vehicle: RigidBodyHandle,
+    pub panel: ColliderHandle,
+    pub valve_handle: ColliderHandle,
+    pub valve_stem: ColliderHandle,
+    pub links: Vec<RigidBodyHandle>,
+    pub joints: Vec<MultibodyJointHandle>,
+}
+
+pub struct BuiltWorld {
+    pub physics: PhysicsWorld,
+    pub handles: Handles,
+    pub links: [LinkPhysics; N_JOINTS],
+}
+
+/// Pose of the valve handle bar: rapier cylinders lie along their local y, the bar along the valve
+/// pose's z.
+pub fn handle_pose(valve: &Isometry3<f64>) -> Isometry3<f64> {
+    valve * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::FRAC_PI_2)
+}
+
+/// The stem from the panel face to the bar, along the valve's x (into the panel).
+pub fn stem_pose(valve: &Isometry3<f64>, length: f64) -> Isometry3<f64> {
+    valve
+        * Translation3::new(0.5 * length, 0.0, 0.0)
+        * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::FRAC_PI_2)
+}
+
+#[allow(clippy::cast_possible_truncation)]
+fn f(v: f64) -> f32 {
+    v as f32
+}
+
+pub fn build(
+    scene: &Scene,
+    profile: &VehicleProfile,
+    hydro: &Hydrodynamics,
+    model: &ArmModel,
+    arm_enabled: bool,
+    initial_joints: &Joints,
+    physics_dt: f64,
+    solver: &crate::config::SolverConfig,
+) -> Result<BuiltWorld, crate::sim::SimError> {
+    let mut w = PhysicsWorld { gravity: Vector::ZERO, ..PhysicsWorld::default() };
+    w.integration_parameters.dt = f(physics_dt);
+    w.integration_parameters.num_solver_iterations = solver.iterations;
+    w.integration_parameters.num_internal_pgs_iterations = solver.pgs_iterations;
+
+    let env_groups = InteractionGroups::new(GROUP_ENV, GROUP_VEHICLE | GROUP_ARM, InteractionTestMode::And);
+    let vehicle_groups = InteractionGroups::new(GROUP_VEHICLE, GROUP_ENV, InteractionTestMode::And);
+    let arm_groups = InteractionGroups::new(GROUP_ARM, GROUP_ENV, InteractionTestMode::And);
+    let nothing = InteractionGroups::new(Group::NONE, Group::NONE, InteractionTestMode::And);
+
+    // Seabed: a thick slab whose top is the seabed depth (z down).
+    let seabed_half = 2.0;
+    let (_, _) = w.insert(
+        RigidBodyBuilder::fixed().translation(Vector::new(0.0, 0.0, f(scene.seabed_depth_m + seabed_half))),
+        ColliderBuilder::cuboid(200.0, 200.0, f(seabed_half)).user_data(TAG_SEABED).collision_groups(env_groups),
+    );
+
+    let panel_iso = scene.panel.to_isometry();
+    let [px, py, pz] = scene.panel_size_m;
+    let (_, panel) = w.insert(
+        RigidBodyBuilder::fixed().pose(iso_r(&panel_iso)),
+        ColliderBuilder::cuboid(f(0.5 * px), f(0.5 * py), f(0.5 * pz)).user_data(TAG_PANEL).collision_groups(env_groups),
+    );
+
+    // The valve handle is a sensor: the grasp is checked geometrically (see sim.rs), and the jaws
+    // must be able to close around the bar without the contact solver fighting them.
+    let valve_iso = scene.valve.to_isometry();
+    let valve_handle = w.insert_collider(
+        ColliderBuilder::cylinder(f(0.5 * scene.handle_length_m), f(scene.handle_radius_m))
+            .position(iso_r(&handle_pose(&valve_iso)))
+            .sensor(true)
+            .user_data(TAG_VALVE)
+            .collision_groups(nothing),
+        None,
+    );
+    let stem_len = stem_length(scene);
+    let valve_stem = w.insert_collider(
+        ColliderBuilder::cylinder(f(0.5 * stem_len), f(0.6 * scene.handle_radius_m))
+            .position(iso_r(&stem_pose(&valve_iso, stem_len)))
+            .sensor(true)
+            .user_data(TAG_VALVE)
+            .collision_groups(nothing),
+        None,
+    );
+
+    let start = scene.vehicle_start.to_isometry();
+    let m_int = hydro.integrator_mass();
+    let i_int = hydro.integrator_inertia();
+    let [sx, sy, sz] = profile.size_m;
+    let (vehicle, _) = w.insert(
+        RigidBodyBuilder::dynamic()
+            .pose(iso_r(&start))
+            .additional_mass_properties(MassProperties::new(Vector::ZERO, f(m_int), vec_r(&i_int)))
+            .can_sleep(false)
+            .user_data(TAG_VEHICLE),
+        ColliderBuilder::cuboid(f(0.5 * sx), f(0.5 * sy), f(0.5 * sz))
+            .density(0.0)
+            .user_data(TAG_VEHICLE)
+            .collision_groups(vehicle_groups),
+    );
+
+    let links = link_physics(model, profile);
+    let mut link_handles = Vec::new();
+    let mut joint_handles = Vec::new();
+    if arm_enabled {
+        let mount = Vector3::from(profile.arm.mount_m);
+        let base = start * Translation3::from(mount);
+        let mut parent = vehicle;
+        let mut parent_point = -mount; // the vehicle origin expressed relative to the base frame
+        for (i, lp) in links.iter().enumerate() {
+            let spec = &model.joints[i];
+            let point = Vector3::from(spec.point);
+            let pose = base * Translation3::from(point);
+            let inertia = link_inertia(lp);
+            let body = w.insert_body(
+                RigidBodyBuilder::dynamic()
+                    .pose(iso_r(&pose))
+                    .additional_mass_properties(MassProperties::new(vec_r(&lp.com), f(lp.mass), vec_r(&inertia)))
+                    .can_sleep(false)
+                    .user_data(TAG_ARM + i as u128),
+            );
+            let shape = if lp.end.norm() < 1e-9 {
+                ColliderBuilder::ball(f(lp.radius))
+            } else {
+                ColliderBuilder::capsule_from_endpoints(Vector::ZERO, vec_r(&lp.end), f(lp.radius))
+            };
+            w.insert_collider(
+                shape.density(0.0).user_data(TAG_ARM + i as u128).collision_groups(arm_groups),
+                Some(body),
+            );
+            let (min, max) = (spec.min, spec.max);
+            let limit = profile.arm.torque_limit_nm[i];
+            let joint = RevoluteJointBuilder::new(vec_r(&Vector3::from(spec.axis).normalize()))
+                .local_anchor1(vec_r(&(point - parent_point)))
+                .local_anchor2(Vector::ZERO)
+                .limits([f(min), f(max)])
+                .motor_model(MotorModel::ForceBased)
+                .motor_velocity(0.0, f(limit / 0.02))
+                .motor_max_force(f(limit));
+            // Inserting a joint between a body already in a multibody and a fresh body never makes
+            // a loop; if rapier refused anyway the arm would be incomplete, so that is an error.
+            let handle = w
+                .multibody_joints
+                .insert(parent, body, joint, true)
+                .ok_or(crate::sim::SimError::Build(format!("rapier refused arm joint {}", i + 1)))?;
+            link_handles.push(body);
+            joint_handles.push(handle);
+            parent = body;
+            parent_point = point;
+        }
+        // Start in the given configuration: displace every joint, then place the links by forward
+        // kinematics from the vehicle's pose.
+        for (i, h) in joint_handles.iter().enumerate() {
+            if let Some((mb, link_id)) = w.multibody_joints.get_mut(*h) {
+                if let Some(link) = mb.link_mut(link_id) {
+                    link.joint.apply_displacement(&[f(initial_joints[i])]);
+                }
+            }
+        }
+        if let Some(h) = joint_handles.first() {
+            if let Some((mb, _)) = w.multibody_joints.get_mut(*h) {
+                mb.set_self_contacts_enabled(false);
+                mb.forward_kinematics(&w.bodies, true);
+                mb.update_rigid_bodies(&mut w.bodies, true);
+            }
+        }
+    }
+
+    Ok(BuiltWorld {
+        physics: w,
+        handles: Handles { vehicle, panel, valve_handle, valve_stem, links: link_handles, joints: joint_handles },
+        links,
+    })
+}
+
+/// Distance from the valve pose (the bar's axis) to the panel face along the valve's x.
+pub fn stem_length(scene: &Scene) -> f64 {
+    let panel = scene.panel.to_isometry();
+    let valve = scene.valve.to_isometry();
+    // Panel face towards the vehicle: the panel's -x face.
+    let face_point = panel * nalgebra::Point3::new(-0.5 * scene.panel_size_m[0], 0.0, 0.0);
+    let normal = panel.rotation * Vector3::x();
+    let d = (face_point.coords - valve.translation.vector).dot(&normal);
+    d.clamp(0.02, 1.0)
+}
