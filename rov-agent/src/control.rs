@@ -7,7 +7,7 @@ use shared::vehicle::Hydrodynamics;
 ///
 /// Gains come from the vehicle's own mass matrix (rigid body plus added mass) so one tuning fits
 /// every profile: each axis behaves like a critically damped second-order system of natural
-/// frequency `omega`, with a slow integral (a tenth of the bandwidth) that takes up the current's
+/// frequency `omega`, with a slow integral (a sixth of the bandwidth) that takes up the current's
 /// drag and the arm's load.
 #[derive(Debug, Clone)]
 pub struct DpController {
@@ -25,7 +25,7 @@ pub struct DpController {
 /// Natural frequency of the translational and rotational loops (rad/s). Below the thrusters' lag
 /// (1/0.25 s) and far below the 50 Hz control rate.
 const OMEGA_LIN: f64 = 0.8;
-const OMEGA_ROT: f64 = 1.0;
+const OMEGA_ROT: f64 = 1.6;
 
 impl DpController {
     /// `extra_mass` is carried by the body but not in `hydro` (the arm); `wrench_limit` is what the
@@ -38,7 +38,7 @@ impl DpController {
         let omega = Vector6::from_fn(|i, _| if i < 3 { OMEGA_LIN } else { OMEGA_ROT });
         let kp = Vector6::from_fn(|i, _| mass[i] * omega[i] * omega[i]);
         let kd = Vector6::from_fn(|i, _| (2.0 * mass[i] * omega[i] - hydro.linear_damping[i]).max(0.0));
-        let ki = Vector6::from_fn(|i, _| kp[i] * omega[i] / 10.0);
+        let ki = Vector6::from_fn(|i, _| kp[i] * omega[i] / 6.0);
         Self { kp, ki, kd, kv: 1.5, mass, integral: Vector6::zeros(), integral_limit: wrench_limit * 0.5 }
     }
 

@@ -409,6 +409,7 @@ impl Simulation {
         let (force, torque) = (r * w.force, r * w.torque);
         if let Some(rb) = self.world.bodies.get_mut(self.h.vehicle) {
             rb.reset_forces(false);
+            rb.reset_torques(false);
             rb.add_force(vec_r(&force), false);
             rb.add_torque(vec_r(&torque), false);
         }
@@ -430,6 +431,8 @@ impl Simulation {
                 let drag = -v_rel * (0.5 * rho * 1.0 * area * v_rel.norm());
                 let net_weight = Vector3::z() * ((lp.mass - rho * lp.volume) * G);
                 rb.reset_forces(false);
+                rb.reset_torques(false);
+            rb.reset_torques(false);
                 rb.add_force(vec_r(&(net_weight + drag)), false);
             }
         }
@@ -447,6 +450,14 @@ impl Simulation {
     }
 
     // ----- accessors ------------------------------------------------------------------------
+
+    /// Mass and principal inertia of the vehicle body as rapier holds them (diagnostics).
+    pub fn vehicle_mass_properties(&self) -> (f64, [f64; 3]) {
+        let Some(rb) = self.world.bodies.get(self.h.vehicle) else { return (0.0, [0.0; 3]) };
+        let mp = rb.mass_properties().local_mprops;
+        let i = mp.principal_inertia();
+        (f64::from(rb.mass()), [f64::from(i.x), f64::from(i.y), f64::from(i.z)])
+    }
 
     pub fn config(&self) -> &SimConfig {
         &self.config

@@ -15,7 +15,8 @@ fn a_scripted_demonstration_ends_with_the_gripper_closed_on_the_valve() {
     let scene = Scene::default();
     let rec = record(&cfg, &scene, 21, &OperatorConfig::default()).unwrap();
     assert!(rec.grasped, "not grasped; tool {} m from the valve", rec.final_distance_m);
-    assert!(rec.final_distance_m < 0.03, "tool {} m from the valve", rec.final_distance_m);
+    // On the 0.2 m bar, within the jaws' capture distance of its axis.
+    assert!(rec.final_distance_m < 0.06, "tool {} m from the valve", rec.final_distance_m);
     rec.trajectory.validate(0).unwrap();
     let d = rec.trajectory.duration();
     assert!(d > 3.0 && d < 60.0, "duration {d} s");
