@@ -103,9 +103,23 @@ fn constant_surge_thrust_reaches_the_terminal_speed_of_the_damping_model() {
     let force = -2000.0;
     let expected = hydro.terminal_speed(0, force);
     let mut sim = Simulation::new(cfg, Scene::default(), 1).unwrap();
-    run(&mut sim, &input(VehicleCommand::Wrench([force, 0.0, 0.0, 0.0, 0.0, 0.0])), 60.0);
+    // A box moving straight is directionally unstable (the Munk moment turns it broadside), so the
+    // test holds the heading with a yaw moment; surge gets exactly `force`.
+    for _ in 0..(60 * 50) {
+        let yaw = sim.rpy()[2];
+        let r = sim.body_velocity()[5];
+        let n = -4000.0 * yaw - 6000.0 * r;
+        sim.tick(&input(VehicleCommand::Wrench([force, 0.0, 0.0, 0.0, 0.0, n])));
+    }
     let u = sim.body_velocity()[0];
-    assert!((u - expected).abs() / expected.abs() < 0.01, "surge {u} m/s vs hand {expected} m/s");
+    assert!(
+        (u - expected).abs() / expected.abs() < 0.01,
+        "surge {u} m/s vs hand {expected} m/s; nu {:?} rpy {:?} thrust {:?} pose {:?}",
+        sim.body_velocity().as_slice(),
+        sim.rpy(),
+        sim.thrusts(),
+        sim.vehicle_pose()
+    );
     let thrust: f64 = sim.thrusts().iter().take(4).map(|t| t * std::f64::consts::FRAC_1_SQRT_2).sum();
     assert!((thrust - force).abs() < 1.0, "allocated surge thrust {thrust}");
 }
