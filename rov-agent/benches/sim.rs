@@ -48,7 +48,7 @@ fn measure(label: &str, cfg: SimConfig, seconds: f64) -> Row {
 }
 
 fn main() {
-    let seconds = 30.0;
+    let seconds = 20.0;
     println!("one work-class vehicle + 6-joint arm multibody, {seconds} s of vehicle time, single thread");
     println!("{:<34} {:>10} {:>10} {:>16} {:>16}", "setting", "x realtime", "us/tick", "moving err mm", "static err mm");
     let mut rows = Vec::new();
@@ -62,7 +62,7 @@ fn main() {
     }
     let mut bare = SimConfig::default();
     bare.arm_enabled = false;
-    rows.push(measure("no arm, 250 Hz, 2 it", bare, seconds));
+    rows.push(measure("no arm, 250 Hz, 1 it (no arm: err n/a)", bare, seconds));
     for r in &rows {
         println!(
             "{:<34} {:>10.0} {:>10.1} {:>16.2} {:>16.3}",

@@ -65,8 +65,9 @@ impl Default for SolverConfig {
     fn default() -> Self {
         // Chosen by the benchmark (docs/vehicle.md): the arm is a reduced-coordinate multibody whose
         // free motion is exact without iterations; iterations only resolve motors, limits and
-        // contacts, and two keep joint tracking well inside the IK tolerance.
-        Self { iterations: 2, pgs_iterations: 1 }
+        // contacts. One keeps joint tracking inside the IK tolerance (0.47 mm static, the same as
+        // with 2 or 4) at about 1.6x the speed of two.
+        Self { iterations: 1, pgs_iterations: 1 }
     }
 }
 

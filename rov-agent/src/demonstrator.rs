@@ -166,12 +166,6 @@ pub fn record(config: &SimConfig, scene: &Scene, seed: u64, op: &OperatorConfig)
             seen.pop_front();
         }
         let (ee_seen, valve_seen) = seen.front().copied().unwrap_or((ee, valve_now));
-        if std::env::var_os("UDMP_DEMO_DEBUG").is_some() && sim.ticks() % 10 == 0 {
-            eprintln!(
-                "t {t:.2} phase {phase:?} ee {:?} valve {:?} joints {:?} targets {:?} vehicle {:?} master {master:?} engaged {}",
-                ee.position, valve_now.position, sim.joints(), sim.joint_targets(), sim.vehicle_pose().position, recentring == 0
-            );
-        }
         let approach = valve_seen.rotation() * Vector3::x();
         let goal = match phase {
             Phase::Approach => valve_seen.translation() - approach * op.pregrasp_m,
