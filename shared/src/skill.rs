@@ -942,6 +942,30 @@ mod tests {
         assert_eq!(r.bic_position[r.k_position - 1].1, r.bic_position.iter().map(|b| b.1).fold(f64::INFINITY, f64::min));
     }
 
+    /// Issue 2's goal "UDMP's reproduction_vs_mean RMSE is below the baseline's on every position
+    /// axis". NOT MET: the BIC-chosen GMM's components follow individual demonstrations, so the GMR
+    /// typical trajectory sits 2-4 mm off the plain mean where the demonstrations spread, while the
+    /// baseline (linear in the demonstrations) sits 1.4-3.5 mm off it (docs/learning.md, "Why UDMP is
+    /// not closer to the plain mean"; `cargo run --release -p shared --example fidelity_probe`).
+    /// Run with `cargo test --release -p shared -- --ignored udmp_is_closer` to check a fix.
+    #[test]
+    #[ignore = "issue 2 goal not met: GMR of the BIC GMM is 2-4 mm off the plain mean (docs/learning.md)"]
+    fn udmp_is_closer_to_the_mean_than_the_baseline_on_every_position_axis() {
+        let mut failures = Vec::new();
+        for seed in [2u64, 3, 11] {
+            let set = valve_grip_demos(&SampleSpec { rate_hz: 50.0, seed, ..SampleSpec::default() });
+            let (_, u) = learn(&set, &LearnParams::default()).unwrap();
+            let (_, b) = learn(&set, &LearnParams { method: Method::Dmp, ..LearnParams::default() }).unwrap();
+            let (u, b) = (u.reproduction_vs_mean.rmse, b.reproduction_vs_mean.rmse);
+            for (axis, ue, be) in [("x", u.x, b.x), ("y", u.y, b.y), ("z", u.z, b.z)] {
+                if ue >= be {
+                    failures.push(format!("seed {seed} {axis}: udmp {:.2} mm >= dmp {:.2} mm", ue * 1e3, be * 1e3));
+                }
+            }
+        }
+        assert!(failures.is_empty(), "{failures:?}");
+    }
+
     #[test]
     fn baseline_learns_its_forcing_term_gmm_and_reaches_the_goal() {
         let (skill, r) = learned(Method::Dmp);
