@@ -4,6 +4,7 @@
 
 pub mod demo;
 pub mod keys;
+pub mod operator;
 pub mod pose;
 pub mod protocol;
 pub mod scene;
