@@ -4,6 +4,8 @@
 
 pub mod demo;
 pub mod keys;
+pub mod link;
+pub mod netcfg;
 pub mod operator;
 pub mod pose;
 pub mod protocol;
