@@ -6,3 +6,4 @@ pub mod plot;
 pub mod progress;
 pub mod recording;
 pub mod report;
+pub mod simlink;
