@@ -11,6 +11,7 @@ pub mod agent;
 pub mod camera;
 pub mod config;
 pub mod control;
+pub mod core;
 pub mod convert;
 pub mod demonstrator;
 pub mod sim;

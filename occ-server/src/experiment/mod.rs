@@ -1,9 +1,306 @@
 //! The latency experiment: direct teleoperation against autonomous skills across injected delay
-//! (issue 7). `report` is the output contract and the table of runs, `plot` draws the SVG figures,
-//! `progress` the terminal bar, `recording` the MCAP of one run.
+//! (issue 7). `harness` runs one run on one simulated clock, `report` is the output contract and the
+//! table of runs, `plot` draws the SVG figures, `progress` the terminal bar, `recording` the MCAP of
+//! one run, `simlink` the link model carrying payloads.
 
+pub mod cli;
+pub mod fixture;
+pub mod harness;
 pub mod plot;
 pub mod progress;
 pub mod recording;
 pub mod report;
 pub mod simlink;
+
+use anyhow::{Context, Result};
+use report::{Condition, Mode, RunRecord, Summary};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Mutex;
+
+/// The sweep to run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Sweep {
+    pub modes: Vec<Mode>,
+    pub delays_s: Vec<f64>,
+    pub bandwidths_bps: Vec<f64>,
+    pub losses: Vec<f64>,
+    pub currents: Vec<String>,
+    pub seeds: u64,
+}
+
+impl Sweep {
+    /// For CI: both modes at 0 and 1 s one-way delay, a good link, the default current, 3 seeds.
+    pub fn quick() -> Self {
+        Self {
+            modes: vec![Mode::Skill, Mode::Teleop],
+            delays_s: vec![0.0, 1.0],
+            bandwidths_bps: vec![1e6],
+            losses: vec![0.0],
+            currents: vec!["moderate".into()],
+            seeds: 3,
+        }
+    }
+
+    /// Issue 7's sweep: delay 0, 0.1, 0.3, 1, 3 s; downlink from acoustic-modem rates to 10 Mbit/s;
+    /// loss 0 and 2 %; two current strengths; ten seeds per cell.
+    pub fn full() -> Self {
+        Self {
+            modes: Mode::ALL.to_vec(),
+            delays_s: vec![0.0, 0.1, 0.3, 1.0, 3.0],
+            bandwidths_bps: vec![1e4, 1e6, 1e7],
+            losses: vec![0.0, 0.02],
+            currents: vec!["moderate".into(), "strong".into()],
+            seeds: 10,
+        }
+    }
+
+    pub fn preset(name: &str) -> Result<Self> {
+        match name {
+            "quick" => Ok(Self::quick()),
+            "full" => Ok(Self::full()),
+            other => anyhow::bail!("unknown preset {other:?} (quick, full)"),
+        }
+    }
+
+    /// Every run, in a fixed order (mode, delay, bandwidth, loss, current, seed).
+    pub fn runs(&self) -> Vec<harness::RunSpec> {
+        let mut out = Vec::new();
+        for &mode in &self.modes {
+            for &delay_s in &self.delays_s {
+                for &bandwidth_bps in &self.bandwidths_bps {
+                    for &loss in &self.losses {
+                        for current in &self.currents {
+                            for seed in 0..self.seeds {
+                                out.push(harness::RunSpec {
+                                    condition: Condition { mode, delay_s, bandwidth_bps, loss, current: current.clone() },
+                                    seed,
+                                    record: false,
+                                });
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        out
+    }
+}
+
+/// Runs `specs` on `threads` worker threads (independent runs; results in spec order, so the output
+/// does not depend on the thread count).
+pub fn run_all(
+    fixture: &harness::Fixture,
+    specs: &[harness::RunSpec],
+    threads: usize,
+    show_progress: bool,
+) -> Result<Vec<RunRecord>> {
+    let next = AtomicUsize::new(0);
+    let results: Mutex<Vec<Option<Result<RunRecord>>>> = Mutex::new((0..specs.len()).map(|_| None).collect());
+    let progress = Mutex::new(progress::Progress::new(specs.len(), show_progress));
+    std::thread::scope(|scope| {
+        for _ in 0..threads.max(1) {
+            scope.spawn(|| loop {
+                let i = next.fetch_add(1, Ordering::Relaxed);
+                let Some(spec) = specs.get(i) else { break };
+                let outcome = harness::run(fixture, spec).map(|(r, _)| r);
+                let label = format!(
+                    "{} d={}s bw={} loss={} {} seed {}",
+                    spec.condition.mode.as_str(),
+                    spec.condition.delay_s,
+                    spec.condition.bandwidth_bps,
+                    spec.condition.loss,
+                    spec.condition.current,
+                    spec.seed
+                );
+                if let Ok(mut r) = results.lock() {
+                    r[i] = Some(outcome);
+                }
+                if let Ok(mut p) = progress.lock() {
+                    p.advance(&label);
+                }
+            });
+        }
+    });
+    let results = results.into_inner().map_err(|_| anyhow::anyhow!("a worker thread panicked"))?;
+    results
+        .into_iter()
+        .zip(specs)
+        .map(|(r, spec)| {
+            r.unwrap_or_else(|| Err(anyhow::anyhow!("run not done")))
+                .with_context(|| format!("run {:?} seed {}", spec.condition, spec.seed))
+        })
+        .collect()
+}
+
+/// The x categories (delays) of the plots and the per-mode series of one statistic, pooled over the
+/// other conditions.
+fn series_by_mode(runs: &[RunRecord], delays: &[f64], stat: impl Fn(&[&RunRecord]) -> Option<f64>) -> Vec<plot::Series> {
+    let mut modes: Vec<Mode> = runs.iter().map(|r| r.condition.mode).collect();
+    modes.sort();
+    modes.dedup();
+    modes
+        .into_iter()
+        .map(|mode| plot::Series {
+            name: mode.as_str().to_string(),
+            values: delays
+                .iter()
+                .map(|&d| {
+                    let cell: Vec<&RunRecord> =
+                        runs.iter().filter(|r| r.condition.mode == mode && r.condition.delay_s == d).collect();
+                    if cell.is_empty() { None } else { stat(&cell) }
+                })
+                .collect(),
+        })
+        .collect()
+}
+
+/// The two figures of the experiment as SVG: (time_vs_delay, success_vs_delay).
+pub fn figures(runs: &[RunRecord]) -> (String, String) {
+    let mut delays: Vec<f64> = runs.iter().map(|r| r.condition.delay_s).collect();
+    delays.sort_by(f64::total_cmp);
+    delays.dedup();
+    let categories: Vec<String> = delays.iter().map(|d| format!("{d}")).collect();
+    let pooled = {
+        let cells: std::collections::BTreeSet<String> = runs
+            .iter()
+            .map(|r| format!("{}/{}/{}", r.condition.bandwidth_bps, r.condition.loss, r.condition.current))
+            .collect();
+        if cells.len() > 1 { " (all link and current conditions pooled)" } else { "" }
+    };
+    let time = plot::LinePlot {
+        title: format!("Completion time vs delay{pooled}"),
+        x_label: "one-way delay (s)".into(),
+        y_label: "median completion time of successful runs (s)".into(),
+        x_categories: categories.clone(),
+        series: series_by_mode(runs, &delays, |cell| {
+            let t: Vec<f64> = cell.iter().filter(|r| r.success).filter_map(|r| r.completion_time_s).collect();
+            report::median(&t)
+        }),
+        y_range: None,
+    };
+    let success = plot::LinePlot {
+        title: format!("Success vs delay{pooled}"),
+        x_label: "one-way delay (s)".into(),
+        y_label: "success rate".into(),
+        x_categories: categories,
+        series: series_by_mode(runs, &delays, |cell| {
+            Some(cell.iter().filter(|r| r.success).count() as f64 / cell.len() as f64)
+        }),
+        y_range: Some((0.0, 1.0)),
+    };
+    (time.to_svg(), success.to_svg())
+}
+
+/// Writes summary.json, runs.csv, runs.json and the two SVG figures into `out`.
+pub fn write_outputs(out: &Path, runs: &[RunRecord]) -> Result<Summary> {
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let summary = report::summarise(runs);
+    let w = |name: &str, bytes: &[u8]| -> Result<()> {
+        let path = out.join(name);
+        report::write_atomic(&path, bytes).with_context(|| format!("writing {}", path.display()))
+    };
+    w("summary.json", &serde_json::to_vec_pretty(&summary)?)?;
+    w("runs.json", &serde_json::to_vec_pretty(runs)?)?;
+    w("runs.csv", report::runs_csv(runs).as_bytes())?;
+    let (time, success) = figures(runs);
+    w("time_vs_delay.svg", time.as_bytes())?;
+    w("success_vs_delay.svg", success.as_bytes())?;
+    Ok(summary)
+}
+
+/// `--mcap MODE,DELAY,SEED`: which single run to record.
+#[derive(Debug, Clone, PartialEq)]
+pub struct McapRequest {
+    pub mode: Mode,
+    pub delay_s: f64,
+    pub seed: u64,
+}
+
+impl std::str::FromStr for McapRequest {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        let parts: Vec<&str> = s.split(',').collect();
+        let [mode, delay, seed] = parts.as_slice() else {
+            return Err(format!("expected MODE,DELAY,SEED (e.g. teleop,1,0), got {s:?}"));
+        };
+        let mode = match *mode {
+            "skill" => Mode::Skill,
+            "skill-dmp" => Mode::SkillDmp,
+            "teleop" => Mode::Teleop,
+            other => return Err(format!("unknown mode {other:?} (skill, skill-dmp, teleop)")),
+        };
+        let delay_s: f64 = delay.parse().map_err(|_| format!("delay {delay:?} is not a number"))?;
+        let seed: u64 = seed.parse().map_err(|_| format!("seed {seed:?} is not a whole number"))?;
+        if !(delay_s.is_finite() && delay_s >= 0.0) {
+            return Err(format!("delay must be a non-negative number of seconds, got {delay_s}"));
+        }
+        Ok(Self { mode, delay_s, seed })
+    }
+}
+
+/// Options of `occ-server experiment latency`.
+#[derive(Debug, Clone)]
+pub struct LatencyOptions {
+    pub sweep: Sweep,
+    pub out: PathBuf,
+    pub threads: usize,
+    pub progress: bool,
+    pub mcap: Option<McapRequest>,
+}
+
+/// The whole command: build the fixture, run the sweep, write the outputs (and the MCAP asked for).
+pub fn latency(opts: &LatencyOptions) -> Result<Summary> {
+    let fixture = fixture::build(&opts.sweep.modes).context("preparing the experiment (demonstrations and skills)")?;
+    let specs = opts.sweep.runs();
+    let runs = run_all(&fixture, &specs, opts.threads, opts.progress)?;
+    let summary = write_outputs(&opts.out, &runs)?;
+    if let Some(req) = &opts.mcap {
+        let c = &opts.sweep;
+        let spec = harness::RunSpec {
+            condition: Condition {
+                mode: req.mode,
+                delay_s: req.delay_s,
+                bandwidth_bps: c.bandwidths_bps.first().copied().unwrap_or(1e6),
+                loss: c.losses.first().copied().unwrap_or(0.0),
+                current: c.currents.first().cloned().unwrap_or_else(|| "moderate".into()),
+            },
+            seed: req.seed,
+            record: true,
+        };
+        let fixture = if fixture.skills.contains_key(&req.mode) || req.mode == Mode::Teleop {
+            fixture
+        } else {
+            fixture::build(&[req.mode])?
+        };
+        let (record, trace) = harness::run(&fixture, &spec)?;
+        let path = opts.out.join(format!("run-{}-{}-{}.mcap", req.mode.as_str(), req.delay_s, req.seed));
+        let file = std::fs::File::create(&path).with_context(|| format!("creating {}", path.display()))?;
+        recording::write_mcap(std::io::BufWriter::new(file), &record, &trace.unwrap_or_default())?;
+    }
+    Ok(summary)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn presets_have_the_issues_cells() {
+        let q = Sweep::quick();
+        assert_eq!(q.runs().len(), 2 * 2 * 3);
+        let f = Sweep::full();
+        assert_eq!(f.delays_s, [0.0, 0.1, 0.3, 1.0, 3.0]);
+        assert_eq!(f.runs().len(), 3 * 5 * 3 * 2 * 2 * 10);
+        assert!(Sweep::preset("medium").is_err());
+    }
+
+    #[test]
+    fn mcap_request_parses_and_rejects_bad_input() {
+        let r: McapRequest = "teleop,1,4".parse().unwrap();
+        assert_eq!(r, McapRequest { mode: Mode::Teleop, delay_s: 1.0, seed: 4 });
+        assert!("teleop,1".parse::<McapRequest>().unwrap_err().contains("MODE,DELAY,SEED"));
+        assert!("walk,1,0".parse::<McapRequest>().unwrap_err().contains("unknown mode"));
+        assert!("skill,-1,0".parse::<McapRequest>().is_err());
+    }
+}

@@ -1,0 +1,108 @@
+//! The latency experiment's CI checks (issue 7), on the quick preset: at zero delay both modes
+//! succeed; at 1 s one-way delay the skill still succeeds within its own zero-delay time plus one
+//! round trip plus 10 %; teleoperation's time grows with delay; one seed repeats exactly; the
+//! outputs are written as the contracts say.
+
+use occ_server::experiment::harness::{self, RunSpec};
+use occ_server::experiment::report::{Condition, Mode, RunRecord};
+use occ_server::experiment::{fixture, latency, LatencyOptions, McapRequest, Sweep};
+
+fn cell<'a>(runs: &'a [RunRecord], mode: Mode, delay: f64) -> Vec<&'a RunRecord> {
+    runs.iter().filter(|r| r.condition.mode == mode && r.condition.delay_s == delay).collect()
+}
+
+fn median_time(cell: &[&RunRecord]) -> f64 {
+    let t: Vec<f64> = cell.iter().filter_map(|r| r.completion_time_s).collect();
+    occ_server::experiment::report::median(&t).expect("some run succeeded")
+}
+
+#[test]
+fn quick_preset_meets_the_issue_checks_and_writes_the_contract_outputs() {
+    let out = std::env::temp_dir().join(format!("udmp-latency-quick-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    let opts = LatencyOptions {
+        sweep: Sweep::quick(),
+        out: out.clone(),
+        threads: 2,
+        progress: false,
+        mcap: Some(McapRequest { mode: Mode::Teleop, delay_s: 1.0, seed: 0 }),
+    };
+    let summary = latency(&opts).expect("the quick preset runs");
+    let runs: Vec<RunRecord> =
+        serde_json::from_slice(&std::fs::read(out.join("runs.json")).expect("runs.json")).expect("runs parse");
+    assert_eq!(runs.len(), 12);
+    for r in &runs {
+        eprintln!(
+            "{} d={} seed={} ok={} t={:?} err={:.1}mm/{:.2}deg up={}B inputs={} moves={} fail={:?}",
+            r.condition.mode.as_str(),
+            r.condition.delay_s,
+            r.seed,
+            r.success,
+            r.completion_time_s,
+            r.final_position_error_m * 1e3,
+            r.final_orientation_error_deg,
+            r.uplink_bytes,
+            r.operator_inputs,
+            r.operator_moves,
+            r.failure
+        );
+    }
+    // At zero delay both modes succeed.
+    for mode in [Mode::Skill, Mode::Teleop] {
+        for r in cell(&runs, mode, 0.0) {
+            assert!(r.success, "{} at zero delay, seed {}: {:?}", mode.as_str(), r.seed, r.failure);
+        }
+    }
+    // At 1 s one way the skill still succeeds, within its zero-delay time + one round trip + 10 %.
+    let skill0 = median_time(&cell(&runs, Mode::Skill, 0.0));
+    for r in cell(&runs, Mode::Skill, 1.0) {
+        assert!(r.success, "skill at 1 s, seed {}: {:?}", r.seed, r.failure);
+        let t = r.completion_time_s.unwrap_or(f64::INFINITY);
+        assert!(t <= 1.1 * (skill0 + 2.0), "skill at 1 s took {t:.2} s, zero-delay median {skill0:.2} s");
+    }
+    // Teleoperation's time grows with delay (by more than the one extra round trip a skill pays).
+    let tele0 = median_time(&cell(&runs, Mode::Teleop, 0.0));
+    let tele1 = median_time(&cell(&runs, Mode::Teleop, 1.0));
+    assert!(tele1 > tele0 + 2.0, "teleop {tele0:.2} s at 0 s, {tele1:.2} s at 1 s");
+
+    // summary.json: exactly the contract's fields, one row per cell.
+    let text = std::fs::read_to_string(out.join("summary.json")).expect("summary.json");
+    let v: serde_json::Value = serde_json::from_str(&text).expect("summary parses");
+    let rows = v["rows"].as_array().expect("rows");
+    assert_eq!(rows.len(), 4);
+    assert_eq!(summary.rows.len(), 4);
+    for row in rows {
+        let mut keys: Vec<&str> = row.as_object().expect("row object").keys().map(String::as_str).collect();
+        keys.sort_unstable();
+        assert_eq!(
+            keys,
+            [
+                "bandwidth_bps", "current", "delay_s", "loss", "median_final_error_m", "median_time_s",
+                "median_uplink_bytes", "mode", "runs", "success_rate"
+            ]
+        );
+        assert_eq!(row["runs"], 3);
+    }
+    for name in ["runs.csv", "time_vs_delay.svg", "success_vs_delay.svg", "run-teleop-1-0.mcap"] {
+        let bytes = std::fs::read(out.join(name)).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert!(!bytes.is_empty(), "{name} is empty");
+    }
+    let svg = std::fs::read_to_string(out.join("time_vs_delay.svg")).expect("svg");
+    assert!(svg.contains(">skill<") && svg.contains(">teleop<") && svg.contains("one-way delay (s)"));
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn one_seed_repeats_exactly() {
+    let fixture = fixture::build(&[Mode::Skill]).expect("fixture");
+    for mode in [Mode::Skill, Mode::Teleop] {
+        let spec = RunSpec {
+            condition: Condition { mode, delay_s: 0.3, bandwidth_bps: 1e6, loss: 0.02, current: "strong".into() },
+            seed: 5,
+            record: false,
+        };
+        let (a, _) = harness::run(&fixture, &spec).expect("run");
+        let (b, _) = harness::run(&fixture, &spec).expect("run");
+        assert_eq!(a, b, "{}", mode.as_str());
+    }
+}
