@@ -16,7 +16,7 @@ use std::collections::HashMap;
 /// the teleoperation mapping, in the manipulator base frame, with the floating-base sway of the
 /// paper's Figures 4-5.
 pub fn demonstrations(sim: &SimConfig, scene: &Scene) -> Result<DemonstrationSet> {
-    let (set, _) = rov_agent::demonstrator::record_set(sim, scene, 6, 1, &rov_agent::demonstrator::OperatorConfig::default())
+    let (set, _) = rov_agent::demonstrator::record_set(sim, scene, 6, 21, &rov_agent::demonstrator::OperatorConfig::default())
         .context("recording the demonstrations")?;
     Ok(set)
 }
