@@ -2,6 +2,7 @@
 //! the server itself runs (its run mode lands with the server issue).
 
 use clap::{Parser, Subcommand};
+use occ_server::experiment::cli::{self as experiment_cli, ExperimentArgs};
 use occ_server::offline;
 use std::process::ExitCode;
 
@@ -20,6 +21,8 @@ enum Command {
     Rollout(offline::RolloutArgs),
     /// Generate a seeded set of noisy valve-grip demonstrations.
     SampleDemos(offline::SampleArgs),
+    /// Experiments that measure the system (`experiment latency`).
+    Experiment(ExperimentArgs),
 }
 
 fn main() -> ExitCode {
@@ -42,6 +45,7 @@ fn main() -> ExitCode {
         Some(Command::Learn(args)) => offline::learn_command(&args),
         Some(Command::Rollout(args)) => offline::rollout_command(&args),
         Some(Command::SampleDemos(args)) => offline::sample_command(&args),
+        Some(Command::Experiment(args)) => experiment_cli::run(&args),
         None => {
             println!("occ-server: the server run mode is not built yet; offline commands: learn, rollout, sample-demos (see --help)");
             Ok(())
