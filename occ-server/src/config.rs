@@ -1,0 +1,204 @@
+//! Server configuration: command-line flags over an optional TOML file over built-in defaults,
+//! parsed once, validated, and passed down as one `ServerConfig`.
+
+use clap::Args;
+use serde::Deserialize;
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use thiserror::Error;
+
+pub const DEFAULT_HTTP: &str = "127.0.0.1:8080";
+pub const DEFAULT_VEHICLE_LISTEN: &str = "tcp/127.0.0.1:7448";
+pub const DEFAULT_GROUND_LISTEN: &str = "tcp/127.0.0.1:7449";
+pub const DEFAULT_DATA: &str = "./data";
+pub const LINK_PROFILES: [&str; 4] = ["direct", "leo", "geo", "acoustic"];
+
+/// Flags of the server run mode (the default when no subcommand is given).
+#[derive(Debug, Clone, Default, Args)]
+pub struct ServeArgs {
+    /// Address the HTTP API and the web console listen on (port 0: any free port; the chosen one is printed).
+    #[arg(long, value_name = "ADDR:PORT")]
+    pub http: Option<String>,
+    /// Data folder: demonstrations, skills, recordings, the generated token.
+    #[arg(long, value_name = "DIR")]
+    pub data: Option<PathBuf>,
+    /// Operator token; without it one is generated, printed and written to DATA/operator-token.
+    #[arg(long, value_name = "TOKEN")]
+    pub token: Option<String>,
+    /// Where the vehicle-side zenoh network listens (rov-agents connect here).
+    #[arg(long, value_name = "ZENOH_ENDPOINT")]
+    pub vehicle_listen: Option<String>,
+    /// Where the ground-side zenoh network listens (the link emulator's ground side).
+    #[arg(long, value_name = "ZENOH_ENDPOINT")]
+    pub ground_listen: Option<String>,
+    /// Start no simulated ROV of our own (split deployment: run `rov-agent` separately).
+    #[arg(long)]
+    pub no_agent: bool,
+    /// Number of simulated ROVs to run in-process (rov-1 ... rov-N); ignored with --no-agent.
+    #[arg(long, value_name = "N")]
+    pub vehicles: Option<u32>,
+    /// Link profile at start-up: direct | leo | geo | acoustic.
+    #[arg(long, value_name = "PROFILE")]
+    pub link_profile: Option<String>,
+    /// Do not record vehicle telemetry to MCAP.
+    #[arg(long)]
+    pub no_record: bool,
+    /// TOML configuration file (flags given on the command line win over it).
+    #[arg(long, value_name = "FILE.toml")]
+    pub config: Option<PathBuf>,
+}
+
+/// The TOML file: every key optional, unknown keys are an error (a typo must not pass silently).
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FileConfig {
+    pub http: Option<String>,
+    pub data: Option<PathBuf>,
+    pub token: Option<String>,
+    pub vehicle_listen: Option<String>,
+    pub ground_listen: Option<String>,
+    /// false = like --no-agent.
+    pub agent: Option<bool>,
+    pub vehicles: Option<u32>,
+    pub link_profile: Option<String>,
+    pub record_telemetry: Option<bool>,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct ServerConfig {
+    pub http: SocketAddr,
+    pub data: PathBuf,
+    pub token: Option<String>,
+    pub vehicle_listen: String,
+    pub ground_listen: String,
+    pub agent: bool,
+    pub vehicles: u32,
+    pub link_profile: String,
+    pub record_telemetry: bool,
+}
+
+#[derive(Debug, Error)]
+pub enum ConfigError {
+    #[error("cannot read config file {path}: {source}")]
+    Read { path: PathBuf, source: std::io::Error },
+    #[error("config file {path}: {message}")]
+    Parse { path: PathBuf, message: String },
+    #[error("--http {0:?} is not ADDR:PORT (e.g. 127.0.0.1:8080)")]
+    Http(String),
+    #[error("--token must be at least 8 printable ASCII characters without spaces")]
+    Token,
+    #[error("{flag} {value:?} is not a zenoh endpoint (e.g. tcp/127.0.0.1:7448)")]
+    Endpoint { flag: &'static str, value: String },
+    #[error("--vehicles must be between 1 and 64, got {0}")]
+    Vehicles(u32),
+    #[error("--link-profile {0:?} is not one of direct, leo, geo, acoustic")]
+    Profile(String),
+}
+
+impl ServeArgs {
+    /// Merges flags over the config file over defaults and validates the result.
+    pub fn resolve(&self) -> Result<ServerConfig, ConfigError> {
+        let file = match &self.config {
+            Some(path) => read_file(path)?,
+            None => FileConfig::default(),
+        };
+        let http_text = self.http.clone().or(file.http).unwrap_or_else(|| DEFAULT_HTTP.to_string());
+        let http: SocketAddr = http_text.parse().map_err(|_| ConfigError::Http(http_text.clone()))?;
+        let token = self.token.clone().or(file.token);
+        if let Some(t) = &token {
+            if t.len() < 8 || !t.bytes().all(|b| b.is_ascii_graphic()) {
+                return Err(ConfigError::Token);
+            }
+        }
+        let vehicle_listen =
+            self.vehicle_listen.clone().or(file.vehicle_listen).unwrap_or_else(|| DEFAULT_VEHICLE_LISTEN.to_string());
+        check_endpoint("--vehicle-listen", &vehicle_listen)?;
+        let ground_listen =
+            self.ground_listen.clone().or(file.ground_listen).unwrap_or_else(|| DEFAULT_GROUND_LISTEN.to_string());
+        check_endpoint("--ground-listen", &ground_listen)?;
+        let vehicles = self.vehicles.or(file.vehicles).unwrap_or(1);
+        if !(1..=64).contains(&vehicles) {
+            return Err(ConfigError::Vehicles(vehicles));
+        }
+        let link_profile = self.link_profile.clone().or(file.link_profile).unwrap_or_else(|| "geo".to_string());
+        if !LINK_PROFILES.contains(&link_profile.as_str()) {
+            return Err(ConfigError::Profile(link_profile));
+        }
+        Ok(ServerConfig {
+            http,
+            data: self.data.clone().or(file.data).unwrap_or_else(|| PathBuf::from(DEFAULT_DATA)),
+            token,
+            vehicle_listen,
+            ground_listen,
+            agent: !self.no_agent && file.agent.unwrap_or(true),
+            vehicles,
+            link_profile,
+            record_telemetry: !self.no_record && file.record_telemetry.unwrap_or(true),
+        })
+    }
+}
+
+fn read_file(path: &Path) -> Result<FileConfig, ConfigError> {
+    let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read { path: path.to_path_buf(), source })?;
+    toml::from_str(&text).map_err(|e| ConfigError::Parse { path: path.to_path_buf(), message: e.message().to_string() })
+}
+
+/// A zenoh locator is `<protocol>/<address>`; zenoh itself checks the rest when it listens.
+fn check_endpoint(flag: &'static str, value: &str) -> Result<(), ConfigError> {
+    let ok = value
+        .split_once('/')
+        .is_some_and(|(proto, addr)| !proto.is_empty() && proto.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'-') && !addr.is_empty());
+    if ok {
+        Ok(())
+    } else {
+        Err(ConfigError::Endpoint { flag, value: value.to_string() })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_are_the_all_in_one_system() {
+        let c = ServeArgs::default().resolve().unwrap();
+        assert_eq!(c.http.to_string(), DEFAULT_HTTP);
+        assert_eq!(c.vehicle_listen, DEFAULT_VEHICLE_LISTEN);
+        assert!(c.agent);
+        assert_eq!(c.vehicles, 1);
+        assert_eq!(c.link_profile, "geo");
+        assert!(c.record_telemetry);
+    }
+
+    #[test]
+    fn flags_win_over_the_file_and_typos_in_the_file_are_errors() {
+        let dir = std::env::temp_dir().join(format!("occ-config-{}", rand::random::<u64>()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("c.toml");
+        std::fs::write(&file, "http = \"127.0.0.1:9000\"\nagent = false\nvehicles = 3\n").unwrap();
+        let args = ServeArgs { config: Some(file.clone()), http: Some("127.0.0.1:0".into()), ..Default::default() };
+        let c = args.resolve().unwrap();
+        assert_eq!(c.http.port(), 0);
+        assert!(!c.agent);
+        assert_eq!(c.vehicles, 3);
+        std::fs::write(&file, "htp = \"127.0.0.1:9000\"\n").unwrap();
+        let err = ServeArgs { config: Some(file), ..Default::default() }.resolve().unwrap_err();
+        assert!(err.to_string().contains("htp"), "{err}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn bad_values_name_the_flag() {
+        let bad = [
+            ServeArgs { http: Some("localhost".into()), ..Default::default() },
+            ServeArgs { token: Some("short".into()), ..Default::default() },
+            ServeArgs { vehicle_listen: Some("127.0.0.1:7448".into()), ..Default::default() },
+            ServeArgs { vehicles: Some(0), ..Default::default() },
+            ServeArgs { link_profile: Some("mars".into()), ..Default::default() },
+        ];
+        for (args, word) in bad.iter().zip(["--http", "--token", "--vehicle-listen", "--vehicles", "--link-profile"]) {
+            let err = args.resolve().unwrap_err().to_string();
+            assert!(err.contains(word), "{err}");
+        }
+    }
+}

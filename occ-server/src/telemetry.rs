@@ -1,0 +1,152 @@
+//! Telemetry of every vehicle recorded to MCAP, by default. One writer thread per vehicle, fed
+//! through a bounded channel (a slow disk drops telemetry, counted, rather than slowing the server).
+//! Files are written as `<name>.mcap.part` and renamed to `<name>.mcap` once complete (summary and
+//! footer written), every ten minutes and at shutdown.
+
+use crate::mcap_io::TelemetryWriter;
+use crate::store::{now_unix_ns, rfc3339};
+use shared::protocol::Status;
+use std::collections::HashMap;
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::mpsc::{sync_channel, SyncSender, TrySendError};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+const ROTATE_AFTER: Duration = Duration::from_secs(600);
+const QUEUE: usize = 2048;
+
+enum Item {
+    Status { ns: u64, raw: Vec<u8>, status: Box<Status> },
+    Video { ns: u64, format: String, data: Vec<u8> },
+}
+
+struct VehicleRecorder {
+    tx: SyncSender<Item>,
+    thread: JoinHandle<()>,
+}
+
+/// Records every vehicle's telemetry under `DATA/recordings/<vehicle>/`.
+pub struct TelemetryRecorder {
+    dir: PathBuf,
+    vehicles: Mutex<HashMap<String, VehicleRecorder>>,
+    pub dropped: Arc<AtomicU64>,
+    pub written: Arc<AtomicU64>,
+}
+
+impl TelemetryRecorder {
+    pub fn new(dir: &Path) -> Self {
+        Self {
+            dir: dir.to_path_buf(),
+            vehicles: Mutex::new(HashMap::new()),
+            dropped: Arc::new(AtomicU64::new(0)),
+            written: Arc::new(AtomicU64::new(0)),
+        }
+    }
+
+    pub fn status(&self, raw: &[u8], status: &Status) {
+        let item = Item::Status { ns: now_unix_ns(), raw: raw.to_vec(), status: Box::new(status.clone()) };
+        self.push(&status.vehicle, item);
+    }
+
+    pub fn video(&self, vehicle: &str, format: &str, data: &[u8]) {
+        self.push(vehicle, Item::Video { ns: now_unix_ns(), format: format.to_string(), data: data.to_vec() });
+    }
+
+    fn push(&self, vehicle: &str, item: Item) {
+        if !shared::keys::is_valid_vehicle_id(vehicle) {
+            return;
+        }
+        let mut map = self.vehicles.lock().unwrap_or_else(|p| p.into_inner());
+        let rec = map.entry(vehicle.to_string()).or_insert_with(|| self.spawn(vehicle));
+        match rec.tx.try_send(item) {
+            Ok(()) => {}
+            Err(TrySendError::Full(_)) | Err(TrySendError::Disconnected(_)) => {
+                self.dropped.fetch_add(1, Ordering::Relaxed);
+            }
+        }
+    }
+
+    fn spawn(&self, vehicle: &str) -> VehicleRecorder {
+        let (tx, rx) = sync_channel::<Item>(QUEUE);
+        let dir = self.dir.join(vehicle);
+        let vehicle = vehicle.to_string();
+        let written = self.written.clone();
+        let thread = std::thread::spawn(move || {
+            let mut current: Option<(TelemetryWriter<BufWriter<File>>, PathBuf, Instant)> = None;
+            for item in rx {
+                if current.as_ref().is_some_and(|(_, _, since)| since.elapsed() > ROTATE_AFTER) {
+                    if let Some((w, part, _)) = current.take() {
+                        close(w, &part);
+                    }
+                }
+                if current.is_none() {
+                    match open(&dir, &vehicle) {
+                        Ok(c) => current = Some(c),
+                        Err(e) => {
+                            tracing::warn!("cannot record telemetry of {vehicle}: {e}");
+                            continue;
+                        }
+                    }
+                }
+                let Some((w, _, _)) = current.as_mut() else { continue };
+                let r = match &item {
+                    Item::Status { ns, raw, status } => w.status(*ns, raw, status),
+                    Item::Video { ns, format, data } => w.video(*ns, format, data),
+                };
+                match r {
+                    Ok(()) => {
+                        written.fetch_add(1, Ordering::Relaxed);
+                    }
+                    Err(e) => tracing::warn!("telemetry of {vehicle}: {e}"),
+                }
+            }
+            if let Some((w, part, _)) = current.take() {
+                close(w, &part);
+            }
+        });
+        VehicleRecorder { tx, thread }
+    }
+
+    /// Completes every open file (waits for the writer threads).
+    pub fn finish(&self) {
+        let all: Vec<VehicleRecorder> =
+            self.vehicles.lock().unwrap_or_else(|p| p.into_inner()).drain().map(|(_, r)| r).collect();
+        for r in all {
+            drop(r.tx);
+            let _ = r.thread.join();
+        }
+    }
+}
+
+fn open(dir: &Path, vehicle: &str) -> anyhow::Result<(TelemetryWriter<BufWriter<File>>, PathBuf, Instant)> {
+    std::fs::create_dir_all(dir)?;
+    // File names sort by time and contain no ':' (which some file systems refuse).
+    let stamp = rfc3339(now_unix_ns()).replace([':', '.'], "-");
+    let part = dir.join(format!("{vehicle}-{stamp}.mcap.part"));
+    let file = File::create(&part)?;
+    let w = TelemetryWriter::new(BufWriter::new(file), vehicle)?;
+    Ok((w, part, Instant::now()))
+}
+
+fn close(w: TelemetryWriter<BufWriter<File>>, part: &Path) {
+    let done = w.finish().map_err(anyhow::Error::from).and_then(|buf| {
+        let file = buf.into_inner().map_err(|e| anyhow::anyhow!("{e}"))?;
+        file.sync_all()?;
+        Ok(())
+    });
+    match done {
+        Ok(()) => {
+            let final_path = part.with_extension("");
+            if let Err(e) = std::fs::rename(part, &final_path) {
+                tracing::warn!("cannot complete {}: {e}", part.display());
+            } else if let Some(dir) = final_path.parent() {
+                let _ = File::open(dir).and_then(|d| d.sync_all());
+            }
+        }
+        Err(e) => tracing::warn!("cannot complete {}: {e}", part.display()),
+    }
+}
