@@ -9,6 +9,8 @@ pub mod gmm;
 pub mod gmr;
 pub mod keys;
 pub mod math;
+pub mod link;
+pub mod netcfg;
 pub mod pose;
 pub mod protocol;
 pub mod qdmp;
