@@ -6,6 +6,7 @@ pub mod auth;
 pub mod config;
 pub mod error;
 pub mod mcap_io;
+pub mod reach;
 pub mod server;
 pub mod state;
 pub mod store;

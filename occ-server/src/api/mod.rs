@@ -4,6 +4,7 @@
 pub mod demos;
 pub mod extract;
 pub mod openapi;
+pub mod skills;
 pub mod system;
 
 use crate::error::ApiError;
@@ -83,6 +84,21 @@ pub fn routes() -> Vec<Route> {
             .responds(&[(204, "deleted"), (401, "no operator token"), (404, "unknown demonstration")]),
         route(Method::GET, "/demonstrations/{id}/export", "The demonstration as a file: ?format=json|mcap", get(demos::export))
             .responds(&[(200, "the file"), (400, "unknown format"), (404, "unknown demonstration")]),
+        route(Method::POST, "/skills", "Learn a skill from stored demonstrations", post(skills::create))
+            .body(json!({"type": "object", "required": ["name", "demonstrations"], "properties": {
+                "name": {"type": "string"}, "demonstrations": {"type": "array", "items": {"type": "string"}},
+                "method": {"type": "string", "enum": ["udmp", "dmp"]},
+                "params": {"type": "object", "description": "learning parameters (kmax, basis, ...), see docs/learning.md"}}}))
+            .responds(&[(201, "{\"id\", \"report\"}"), (401, "no operator token"), (422, "invalid request, unknown demonstration, or learning failed (named)")]),
+        route(Method::GET, "/skills", "List skills", get(skills::list)),
+        route(Method::GET, "/skills/{id}", "One skill with report, GMR band and reproduction", get(skills::get_one))
+            .responds(&[(200, "OK"), (404, "unknown skill")]),
+        route(Method::DELETE, "/skills/{id}", "Delete a skill", delete(skills::delete_one))
+            .responds(&[(204, "deleted"), (401, "no operator token"), (404, "unknown skill")]),
+        route(Method::POST, "/skills/{id}/generalize", "Preview the skill's trajectory for a new goal (manipulator base frame)", post(skills::generalize))
+            .body(json!({"type": "object", "required": ["goal"], "properties": {"goal": pose_schema(), "start": pose_schema(),
+                "duration_s": {"type": "number"}, "dt": {"type": "number"}}}))
+            .responds(&[(200, "trajectory {t, position, orientation}"), (404, "unknown skill"), (422, "invalid or unreachable goal")]),
     ]
 }
 

@@ -1,0 +1,199 @@
+//! The server's side of the vehicle network: the link emulator (ground network <-> vehicle network),
+//! the ground side of the protocol on the ground network, and the pump that turns every ground event
+//! into WebSocket messages, telemetry recordings and demonstration samples as it arrives.
+
+use crate::error::{ApiError, ApiResult};
+use crate::ground::{Ground, GroundConfig, GroundError, GroundEvent, KeyStore, TeleopInput};
+use crate::link_emulator::{EmulatorConfig, LinkEmulator};
+use crate::recording::Recordings;
+use crate::telemetry::TelemetryRecorder;
+use base64::Engine;
+use serde_json::{json, Value};
+use shared::link::{LinkConfig, LinkStats};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+use tokio::sync::broadcast;
+
+pub struct Gateway {
+    pub ground: Ground,
+    emulator: Mutex<Option<LinkEmulator>>,
+}
+
+/// Maps the ground's refusals to API errors.
+pub fn ground_error(e: GroundError) -> ApiError {
+    match e {
+        GroundError::BadVehicle(_) | GroundError::BadTarget(_) | GroundError::BadTeleop(_) | GroundError::UnknownSkill(_) => {
+            ApiError::unprocessable(e.to_string())
+        }
+        GroundError::NoKey(v) => ApiError::conflict(format!("no command key for vehicle {v}")),
+        GroundError::Stopped => ApiError::unavailable("the ground side has stopped"),
+        other => ApiError::internal("sending to the vehicle network", other),
+    }
+}
+
+impl Gateway {
+    /// Starts the link emulator (listening on both networks) and the ground side on the ground network.
+    pub async fn start(
+        vehicle_listen: &str,
+        ground_listen: &str,
+        link: LinkConfig,
+        site_secret: Vec<u8>,
+    ) -> anyhow::Result<Self> {
+        use anyhow::Context;
+        let emulator = LinkEmulator::start(EmulatorConfig {
+            vehicle_listen: vehicle_listen.to_string(),
+            ground_listen: ground_listen.to_string(),
+            link,
+            seed: rand::random(),
+            record_deliveries: false,
+        })
+        .await
+        .context("cannot start the link emulator")?;
+        let session = crate::zenoh_net::open_peer(&[], &[emulator.ground_endpoint()])
+            .await
+            .context("cannot join the ground network")?;
+        let config = GroundConfig {
+            keys: KeyStore { site_secret: Some(site_secret), ..Default::default() },
+            ..Default::default()
+        };
+        let ground = Ground::start(session, config).await.map_err(|e| anyhow::anyhow!("cannot start the ground side: {e}"))?;
+        Ok(Self { ground, emulator: Mutex::new(Some(emulator)) })
+    }
+
+    fn with_emulator<T>(&self, f: impl FnOnce(&LinkEmulator) -> T) -> ApiResult<T> {
+        let guard = self.emulator.lock().unwrap_or_else(|p| p.into_inner());
+        guard.as_ref().map(f).ok_or_else(|| ApiError::unavailable("the link emulator has stopped"))
+    }
+
+    pub fn vehicle_endpoint(&self) -> ApiResult<String> {
+        self.with_emulator(|e| e.vehicle_endpoint().to_string())
+    }
+
+    pub fn link_config(&self) -> ApiResult<LinkConfig> {
+        self.with_emulator(|e| e.config())
+    }
+
+    pub fn set_link(&self, config: LinkConfig) -> ApiResult<()> {
+        self.with_emulator(|e| e.set_config(config))?.map_err(|e| ApiError::unprocessable(e.to_string()))
+    }
+
+    pub fn link_stats(&self) -> ApiResult<LinkStats> {
+        self.with_emulator(|e| e.stats())
+    }
+
+    pub fn vehicle_ids(&self) -> Vec<String> {
+        self.ground.vehicles().into_iter().map(|v| v.id).collect()
+    }
+
+    pub async fn teleop(&self, input: &crate::ws::TeleopInput) -> ApiResult<()> {
+        let t = TeleopInput {
+            master: input.master,
+            master_orientation: input.master_orientation,
+            target: input.target,
+            gripper: input.gripper,
+            deadman: input.deadman,
+        };
+        self.ground.send_teleop(&input.vehicle, t).map_err(ground_error)
+    }
+
+    /// Tells the vehicle to hold (dead-man released or input stopped).
+    pub async fn hold(&self, vehicle: &str, why: &str) {
+        let t = TeleopInput {
+            master: [0.0; 3],
+            master_orientation: [1.0, 0.0, 0.0, 0.0],
+            target: shared::protocol::TeleopTarget::Arm,
+            gripper: None,
+            deadman: false,
+        };
+        tracing::info!(vehicle, why, "teleop dead-man: vehicle told to hold");
+        if let Err(e) = self.ground.send_teleop(vehicle, t) {
+            tracing::warn!(vehicle, "cannot tell the vehicle to hold: {e}");
+        }
+        if let Err(e) = self.ground.set_mode(vehicle, shared::protocol::Mode::Hold) {
+            tracing::warn!(vehicle, "cannot tell the vehicle to hold: {e}");
+        }
+    }
+
+    pub async fn stop(&self) {
+        let em = self.emulator.lock().unwrap_or_else(|p| p.into_inner()).take();
+        if let Some(em) = em {
+            em.stop().await;
+        }
+    }
+}
+
+/// The JSON of a command as the API shows it.
+pub fn command_json(c: &shared::protocol::TrackedCommand) -> Value {
+    serde_json::to_value(c).unwrap_or(Value::Null)
+}
+
+/// Forwards every ground event, as it arrives, to the WebSocket clients, the telemetry recorder and
+/// the demonstration recordings. Ends when the ground's channel closes.
+pub fn spawn_event_pump(
+    ground: &Ground,
+    live: broadcast::Sender<Arc<str>>,
+    telemetry: Option<Arc<TelemetryRecorder>>,
+    recordings: Arc<Recordings>,
+) -> tokio::task::JoinHandle<()> {
+    let mut rx = ground.subscribe();
+    tokio::spawn(async move {
+        loop {
+            let ev = match rx.recv().await {
+                Ok(ev) => ev,
+                Err(broadcast::error::RecvError::Lagged(n)) => {
+                    tracing::warn!("event pump lagged: {n} ground events skipped");
+                    continue;
+                }
+                Err(broadcast::error::RecvError::Closed) => break,
+            };
+            let msg = match &ev {
+                GroundEvent::Status { vehicle, status, raw, received_s } => {
+                    recordings.on_status(status);
+                    if let Some(t) = &telemetry {
+                        let bytes = serde_json::to_vec(raw.as_ref()).unwrap_or_default();
+                        t.status(&bytes, status);
+                    }
+                    json!({"type": "status", "vehicle": vehicle, "status": raw.as_ref(), "received_s": received_s})
+                }
+                GroundEvent::Video { vehicle, encoding, meta, data, received_s } => {
+                    let format = encoding.rsplit('/').next().unwrap_or(encoding).to_string();
+                    if let Some(t) = &telemetry {
+                        t.video(vehicle, &format, data);
+                    }
+                    let (width, height) = meta.as_ref().map(|m| (m.width, m.height)).unwrap_or((0, 0));
+                    json!({"type": "video", "vehicle": vehicle, "format": format, "width": width, "height": height,
+                           "data": base64::engine::general_purpose::STANDARD.encode(data.as_slice()), "received_s": received_s})
+                }
+                GroundEvent::Command(c) => json!({"type": "command", "command": command_json(c)}),
+                GroundEvent::Vehicle { vehicle, alive } => json!({"type": "vehicle", "vehicle": vehicle, "alive": alive}),
+                GroundEvent::Alert { vehicle, level, message } => {
+                    json!({"type": "alert", "vehicle": vehicle, "level": level, "message": message})
+                }
+            };
+            crate::ws::publish(&live, &msg);
+        }
+    })
+}
+
+/// Pushes link statistics and configuration to the WebSocket clients once a second.
+pub fn spawn_link_ticker(gateway: Arc<Gateway>, live: broadcast::Sender<Arc<str>>) -> tokio::task::JoinHandle<()> {
+    tokio::spawn(async move {
+        let mut tick = tokio::time::interval(Duration::from_secs(1));
+        loop {
+            tick.tick().await;
+            let (Ok(stats), Ok(config)) = (gateway.link_stats(), gateway.link_config()) else { break };
+            if live.receiver_count() == 0 {
+                continue;
+            }
+            crate::ws::publish(&live, &json!({"type": "link", "stats": link_stats_json(&stats), "config": link_config_json(&config)}));
+        }
+    })
+}
+
+pub fn link_config_json(c: &LinkConfig) -> Value {
+    json!({"uplink": c.uplink, "downlink": c.downlink, "profile": c.profile})
+}
+
+pub fn link_stats_json(s: &LinkStats) -> Value {
+    json!({"uplink": s.uplink, "downlink": s.downlink})
+}
