@@ -43,6 +43,10 @@ pub struct ServeArgs {
     /// Do not record vehicle telemetry to MCAP.
     #[arg(long)]
     pub no_record: bool,
+    /// Site secret (hex, >= 16 bytes) from which every vehicle's command key is derived; without it
+    /// one is generated and kept in DATA/site-secret. Vehicles must be given the same secret.
+    #[arg(long, value_name = "HEX")]
+    pub site_secret: Option<String>,
     /// TOML configuration file (flags given on the command line win over it).
     #[arg(long, value_name = "FILE.toml")]
     pub config: Option<PathBuf>,
@@ -62,6 +66,7 @@ pub struct FileConfig {
     pub vehicles: Option<u32>,
     pub link_profile: Option<String>,
     pub record_telemetry: Option<bool>,
+    pub site_secret: Option<String>,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -75,6 +80,7 @@ pub struct ServerConfig {
     pub vehicles: u32,
     pub link_profile: String,
     pub record_telemetry: bool,
+    pub site_secret: Option<Vec<u8>>,
 }
 
 #[derive(Debug, Error)]
@@ -91,6 +97,8 @@ pub enum ConfigError {
     Endpoint { flag: &'static str, value: String },
     #[error("--vehicles must be between 1 and 64, got {0}")]
     Vehicles(u32),
+    #[error("--site-secret must be hex of at least 16 bytes")]
+    SiteSecret,
     #[error("--link-profile {0:?} is not one of direct, leo, geo, acoustic")]
     Profile(String),
 }
@@ -124,7 +132,12 @@ impl ServeArgs {
         if !LINK_PROFILES.contains(&link_profile.as_str()) {
             return Err(ConfigError::Profile(link_profile));
         }
+        let site_secret = match self.site_secret.clone().or(file.site_secret) {
+            Some(h) => Some(hex::decode(h.trim()).ok().filter(|b| b.len() >= 16).ok_or(ConfigError::SiteSecret)?),
+            None => None,
+        };
         Ok(ServerConfig {
+            site_secret,
             http,
             data: self.data.clone().or(file.data).unwrap_or_else(|| PathBuf::from(DEFAULT_DATA)),
             token,

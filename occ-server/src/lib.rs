@@ -1,8 +1,10 @@
 //! The operation control centre as a library, so the binary stays thin and the end-to-end tests can
 //! start every part of it in-process.
 
+pub mod agents;
 pub mod api;
 pub mod auth;
+pub mod bundled;
 pub mod config;
 pub mod error;
 pub mod gateway;

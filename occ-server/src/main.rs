@@ -44,6 +44,7 @@ fn serve(args: ServeArgs) -> anyhow::Result<()> {
         if server.token_generated {
             println!("(generated; also written to {})", server.state.config.data.join("operator-token").display());
         }
+        println!("vehicle network: {}", server.vehicle_endpoint);
         tokio::signal::ctrl_c().await.context("cannot wait for Ctrl-C")?;
         println!("shutting down");
         server.shutdown().await

@@ -1,13 +1,18 @@
-//! Starting and stopping the whole server: data folder, token, HTTP listener.
+//! Starting and stopping the whole server: data folder, token, link emulator and ground side,
+//! event pump, HTTP listener, and (all-in-one) the simulated vehicles.
 
 use crate::auth::{generate_token, write_token_file, Leases, OperatorToken};
 use crate::config::ServerConfig;
+use crate::gateway::{spawn_event_pump, spawn_link_ticker, Gateway};
+use crate::recording::Recordings;
 use crate::state::AppState;
 use crate::store::Store;
+use crate::telemetry::TelemetryRecorder;
 use anyhow::Context;
 use std::net::SocketAddr;
+use std::path::Path;
 use std::sync::Arc;
-use tokio::sync::watch;
+use tokio::sync::{broadcast, watch};
 use tokio::task::JoinHandle;
 
 /// A running server. Dropping it does not stop it; call [`RunningServer::shutdown`].
@@ -16,25 +21,74 @@ pub struct RunningServer {
     pub token: String,
     /// True when the token was generated (and written to the data folder).
     pub token_generated: bool,
+    /// Where vehicles join (the vehicle side of the link emulator).
+    pub vehicle_endpoint: String,
     pub state: Arc<AppState>,
     stop: watch::Sender<bool>,
     http: JoinHandle<std::io::Result<()>>,
+    tasks: Vec<JoinHandle<()>>,
+    agents: crate::agents::Agents,
 }
 
 impl RunningServer {
     /// The console's URL as a person types it.
     pub fn console_url(&self) -> String {
-        let host = if self.addr.ip().is_unspecified() { "127.0.0.1".to_string() } else { self.addr.ip().to_string() };
-        let host = if self.addr.is_ipv6() && !self.addr.ip().is_unspecified() { format!("[{host}]") } else { host };
+        let ip = self.addr.ip();
+        let host = if ip.is_unspecified() {
+            "127.0.0.1".to_string()
+        } else if ip.is_ipv6() {
+            format!("[{ip}]")
+        } else {
+            ip.to_string()
+        };
         format!("http://{host}:{}/", self.addr.port())
     }
 
-    /// Stops accepting requests, lets running ones finish, and waits for everything to end.
+    /// Stops accepting requests, lets running ones finish, stops the vehicles, the link and the
+    /// recorders, and completes every recording file.
     pub async fn shutdown(self) -> anyhow::Result<()> {
         let _ = self.stop.send(true);
-        self.http.await.context("HTTP task panicked")?.context("HTTP server failed")?;
+        let http = self.http.await;
+        self.agents.stop().await;
+        for t in &self.tasks {
+            t.abort();
+        }
+        self.state.gateway.stop().await;
+        if let Some(t) = self.state.telemetry.clone() {
+            tokio::task::spawn_blocking(move || t.finish()).await.ok();
+        }
+        http.context("HTTP task panicked")?.context("HTTP server failed")?;
         Ok(())
     }
+}
+
+/// The site secret: given, or kept in `DATA/site-secret` (generated on first start).
+fn site_secret(config: &ServerConfig) -> anyhow::Result<Vec<u8>> {
+    if let Some(s) = &config.site_secret {
+        return Ok(s.clone());
+    }
+    let path = config.data.join("site-secret");
+    if let Ok(text) = std::fs::read_to_string(&path) {
+        if let Ok(bytes) = hex::decode(text.trim()) {
+            if bytes.len() >= 16 {
+                return Ok(bytes);
+            }
+        }
+        anyhow::bail!("{} is not a hex secret of at least 16 bytes", path.display());
+    }
+    let bytes: [u8; 32] = rand::random();
+    write_secret_file(&path, &hex::encode(bytes))?;
+    Ok(bytes.to_vec())
+}
+
+fn write_secret_file(path: &Path, text: &str) -> anyhow::Result<()> {
+    crate::store::atomic_write(path, format!("{text}\n").as_bytes())?;
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        std::fs::set_permissions(path, std::fs::Permissions::from_mode(0o600))?;
+    }
+    Ok(())
 }
 
 /// Starts everything the configuration asks for and returns once the HTTP listener is bound.
@@ -45,6 +99,7 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
     for w in warnings {
         tracing::warn!("{w}");
     }
+    crate::bundled::ensure_bundled_demos(&store);
     let (token, token_generated) = match &config.token {
         Some(t) => (t.clone(), false),
         None => {
@@ -53,19 +108,42 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
             (t, true)
         }
     };
+    let secret = site_secret(&config)?;
+    let link = shared::link::Profile::parse(&config.link_profile)
+        .map_err(|e| anyhow::anyhow!("{e}"))?
+        .config();
+    let gateway = Arc::new(Gateway::start(&config.vehicle_listen, &config.ground_listen, link, secret.clone()).await?);
+    let vehicle_endpoint = gateway.vehicle_endpoint().map_err(|e| anyhow::anyhow!(e.message))?;
     let listener = tokio::net::TcpListener::bind(config.http)
         .await
         .with_context(|| format!("cannot listen on {}", config.http))?;
     let addr = listener.local_addr()?;
+    let (live, _) = broadcast::channel(1024);
+    let recordings = Arc::new(Recordings::default());
+    let telemetry = config.record_telemetry.then(|| Arc::new(TelemetryRecorder::new(&store.recordings_dir())));
+    let tasks = vec![
+        spawn_event_pump(&gateway.ground, live.clone(), telemetry.clone(), recordings.clone()),
+        spawn_link_ticker(gateway.clone(), live.clone()),
+    ];
+    let agents = if config.agent {
+        crate::agents::Agents::start(config.vehicles, &vehicle_endpoint, &secret).await?
+    } else {
+        crate::agents::Agents::none()
+    };
+    let (stop, mut stopped) = watch::channel(false);
     let state = Arc::new(AppState {
+        stopping: stop.subscribe(),
         config,
         store,
         token: OperatorToken::new(&token),
         leases: Leases::default(),
+        gateway,
+        live,
+        recordings,
+        telemetry,
         started: std::time::Instant::now(),
     });
     let app = crate::api::router(state.clone());
-    let (stop, mut stopped) = watch::channel(false);
     let http = tokio::spawn(async move {
         axum::serve(listener, app)
             .with_graceful_shutdown(async move {
@@ -73,5 +151,5 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
             })
             .await
     });
-    Ok(RunningServer { addr, token, token_generated, state, stop, http })
+    Ok(RunningServer { addr, token, token_generated, vehicle_endpoint, state, stop, http, tasks, agents })
 }

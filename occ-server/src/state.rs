@@ -2,13 +2,25 @@
 
 use crate::auth::{Leases, OperatorToken};
 use crate::config::ServerConfig;
+use crate::gateway::Gateway;
+use crate::recording::Recordings;
 use crate::store::Store;
+use crate::telemetry::TelemetryRecorder;
+use std::sync::Arc;
+use tokio::sync::broadcast;
 
 pub struct AppState {
     pub config: ServerConfig,
     pub store: Store,
     pub token: OperatorToken,
     pub leases: Leases,
+    pub gateway: Arc<Gateway>,
+    /// Every live event as WebSocket JSON text, serialised once for all clients.
+    pub live: broadcast::Sender<Arc<str>>,
+    pub recordings: Arc<Recordings>,
+    pub telemetry: Option<Arc<TelemetryRecorder>>,
+    /// Becomes true when the server shuts down (long-lived connections end then).
+    pub stopping: tokio::sync::watch::Receiver<bool>,
     /// Server start, for `server_time_s`.
     pub started: std::time::Instant,
 }

@@ -26,8 +26,12 @@ pub struct WsQuery {
     token: Option<String>,
 }
 
-pub async fn upgrade(ws: WebSocketUpgrade, State(st): State<Shared>, query: Option<Query<WsQuery>>) -> Response {
-    let operator = query.and_then(|Query(q)| q.token).is_some_and(|t| st.token.matches(&t));
+pub async fn upgrade(
+    ws: WebSocketUpgrade,
+    State(st): State<Shared>,
+    query: Result<Query<WsQuery>, axum::extract::rejection::QueryRejection>,
+) -> Response {
+    let operator = query.ok().and_then(|Query(q)| q.token).is_some_and(|t| st.token.matches(&t));
     ws.max_message_size(64 * 1024).on_upgrade(move |socket| session(socket, st, operator))
 }
 
@@ -88,6 +92,11 @@ struct Flying {
 
 async fn session(mut socket: WebSocket, st: Shared, operator: bool) {
     let mut events = st.live.subscribe();
+    let mut stopping = st.stopping.clone();
+    // The guard `wait_for` returns must not live across an await: finish it inside its own future.
+    let mut stop_signal = Box::pin(async move {
+        let _ = stopping.wait_for(|s| *s).await;
+    });
     let hello = json!({"type": "hello", "server_time_s": st.now_s(),
                        "vehicles": st.gateway.vehicle_ids(), "watch_only": !operator});
     if socket.send(Message::Text(hello.to_string().into())).await.is_err() {
@@ -123,6 +132,10 @@ async fn session(mut socket: WebSocket, st: Shared, operator: bool) {
                 Some(Ok(_)) => {}
                 Some(Err(_)) | None => break,
             },
+            _ = &mut stop_signal => {
+                let _ = socket.send(Message::Close(None)).await;
+                break;
+            }
             _ = watchdog.tick() => {
                 for (vehicle, f) in flying.iter_mut() {
                     if f.deadman && f.last_input.elapsed() > DEADMAN_TIMEOUT {

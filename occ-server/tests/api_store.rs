@@ -24,6 +24,8 @@ async fn server(data: &Path) -> RunningServer {
         token: Some(TOKEN.into()),
         no_agent: true,
         no_record: true,
+        vehicle_listen: Some("tcp/127.0.0.1:0".into()),
+        ground_listen: Some("tcp/127.0.0.1:0".into()),
         ..Default::default()
     };
     start(args.resolve().unwrap()).await.unwrap()
@@ -106,7 +108,7 @@ fn walk(dir: &Path) -> Vec<PathBuf> {
     out
 }
 
-#[tokio::test]
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn health_and_openapi_describe_exactly_the_served_routes() {
     let data = temp_dir("openapi");
     let s = server(&data).await;
@@ -154,7 +156,7 @@ async fn health_and_openapi_describe_exactly_the_served_routes() {
     std::fs::remove_dir_all(&data).unwrap();
 }
 
-#[tokio::test]
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn demonstrations_upload_list_get_export_delete_and_survive_restart() {
     let data = temp_dir("demos");
     let s = server(&data).await;
@@ -164,7 +166,10 @@ async fn demonstrations_upload_list_get_export_delete_and_survive_restart() {
     let ids: Vec<String> = serde_json::from_value(v["ids"].clone()).unwrap();
     assert_eq!(ids.len(), 2);
     let (_, list) = c.get("/demonstrations").await;
-    let rows = list.as_array().unwrap();
+    let all = list.as_array().unwrap();
+    // The bundled example set is there from the first start.
+    assert_eq!(all.iter().filter(|r| r["source"] == "bundled").count(), 6);
+    let rows: Vec<&Value> = all.iter().filter(|r| r["source"] == "upload").collect();
     assert_eq!(rows.len(), 2);
     assert_eq!(rows[0]["samples"], 50);
     assert_eq!(rows[1]["samples"], 70);
@@ -199,7 +204,7 @@ async fn demonstrations_upload_list_get_export_delete_and_survive_restart() {
     std::fs::remove_dir_all(&data).unwrap();
 }
 
-#[tokio::test]
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn bad_input_gets_a_named_4xx_and_changes_nothing() {
     let data = temp_dir("bad");
     let s = server(&data).await;

@@ -2,10 +2,12 @@
 //! built, so the document cannot drift from what the server serves.
 
 pub mod demos;
+pub mod link;
 pub mod extract;
 pub mod openapi;
 pub mod skills;
 pub mod system;
+pub mod vehicles;
 
 use crate::error::ApiError;
 use axum::extract::DefaultBodyLimit;
@@ -60,6 +62,13 @@ pub(crate) fn pose_schema() -> Value {
                         "description": "unit quaternion [w, x, y, z]"}}})
 }
 
+pub(crate) fn link_schema() -> Value {
+    json!({"type": "object", "required": ["delay_ms", "bandwidth_bps"], "properties": {
+        "delay_ms": {"type": "number"}, "jitter_ms": {"type": "number"}, "bandwidth_bps": {"type": "number"},
+        "loss": {"type": "number"}, "queue_bytes": {"type": "integer"}, "queue_messages": {"type": "integer"},
+        "reorder": {"type": "boolean"}, "up": {"type": "boolean"}}})
+}
+
 pub(crate) fn trajectory_schema() -> Value {
     json!({"type": "object", "required": ["t", "position", "orientation"], "properties": {
         "t": {"type": "array", "items": {"type": "number"}},
@@ -99,6 +108,40 @@ pub fn routes() -> Vec<Route> {
             .body(json!({"type": "object", "required": ["goal"], "properties": {"goal": pose_schema(), "start": pose_schema(),
                 "duration_s": {"type": "number"}, "dt": {"type": "number"}}}))
             .responds(&[(200, "trajectory {t, position, orientation}"), (404, "unknown skill"), (422, "invalid or unreachable goal")]),
+        route(Method::GET, "/link", "Link configuration {uplink, downlink, profile}", get(link::get)),
+        route(Method::PUT, "/link", "Set the link: {profile} preset or {uplink, downlink}", axum::routing::put(link::put))
+            .body(json!({"type": "object", "properties": {"profile": {"type": "string", "enum": ["direct", "leo", "geo", "acoustic"]},
+                "uplink": link_schema(), "downlink": link_schema()}}))
+            .responds(&[(200, "the new configuration"), (401, "no operator token"), (422, "invalid configuration (named)")]),
+        route(Method::GET, "/link/stats", "Live link statistics per direction", get(link::stats)),
+        route(Method::GET, "/vehicles", "Every vehicle seen on the vehicle network, with its latest status", get(vehicles::list)),
+        route(Method::POST, "/vehicles/{id}/execute", "Execute a learned skill at a world-frame target", post(vehicles::execute))
+            .body(json!({"type": "object", "required": ["skill", "target"], "properties": {"skill": {"type": "string"}, "target": pose_schema(),
+                "tolerance": {"type": "object", "properties": {"position_m": {"type": "number"}, "orientation_rad": {"type": "number"}}},
+                "deadline_s": {"type": "number"}, "lease": {"type": "string"}}}))
+            .responds(&[(202, "{\"command_id\"}"), (401, "no operator token"), (404, "unknown vehicle"), (409, "vehicle not reachable or lease taken over"), (422, "invalid or unreachable target, unknown skill")]),
+        route(Method::POST, "/vehicles/{id}/abort", "Abort the running skill", post(vehicles::abort))
+            .responds(&[(202, "{\"command_id\"}"), (404, "unknown vehicle")]),
+        route(Method::GET, "/commands", "Every command, newest first", get(vehicles::commands)),
+        route(Method::GET, "/commands/{id}", "One command's state and progress", get(vehicles::command))
+            .responds(&[(200, "OK"), (404, "unknown command")]),
+        route(Method::POST, "/vehicles/{id}/control", "Take the control lease ({operator}, optional takeover)", post(vehicles::take_control))
+            .body(json!({"type": "object", "required": ["operator"], "properties": {"operator": {"type": "string"}, "takeover": {"type": "boolean"}}}))
+            .responds(&[(200, "{\"lease\", \"operator\"}"), (404, "unknown vehicle"), (409, "controlled by someone else")]),
+        route(Method::DELETE, "/vehicles/{id}/control", "Release the control lease", delete(vehicles::release_control))
+            .responds(&[(204, "released"), (409, "nobody in control")]),
+        route(Method::PUT, "/vehicles/{id}/mode", "Set the vehicle's mode (needs the lease)", axum::routing::put(vehicles::set_mode))
+            .body(json!({"type": "object", "required": ["mode"], "properties": {"mode": {"type": "string", "enum": ["station_keeping", "teleoperation", "hold"]}, "lease": {"type": "string"}}}))
+            .responds(&[(202, "{\"command_id\"}"), (404, "unknown vehicle"), (409, "no lease / lease taken over"), (422, "unknown mode")]),
+        route(Method::POST, "/vehicles/{id}/recording/start", "Start recording a demonstration from live status", post(vehicles::start_recording))
+            .body(json!({"type": "object", "properties": {"name": {"type": "string"}}}))
+            .responds(&[(201, "{\"recording_id\"}"), (404, "unknown vehicle"), (409, "already recording or not reachable")]),
+        route(Method::POST, "/vehicles/{id}/recording/stop", "Stop recording; store the demonstration", post(vehicles::stop_recording))
+            .responds(&[(201, "{\"ids\": [demonstration id]}"), (409, "not recording"), (422, "too few samples")]),
+        route(Method::GET, "/experiments/latency/last", "The last latency experiment's summary.json", get(system::last_experiment))
+            .responds(&[(200, "summary.json"), (404, "no experiment yet")]),
+        route(Method::GET, "/ws", "WebSocket of live events and teleoperation input (?token=...)", get(crate::ws::upgrade))
+            .responds(&[(101, "switching protocols")]),
     ]
 }
 

@@ -16,3 +16,14 @@ pub async fn console_asset(uri: Uri) -> Response {
         None => (StatusCode::NOT_FOUND, [(header::CONTENT_TYPE, "text/plain; charset=utf-8")], "not found").into_response(),
     }
 }
+
+/// The latest latency experiment's summary, from `DATA/experiments/latency/summary.json`.
+pub async fn last_experiment(
+    axum::extract::State(st): axum::extract::State<super::extract::Shared>,
+) -> crate::error::ApiResult<Json<serde_json::Value>> {
+    let path = st.config.data.join("experiments").join("latency").join("summary.json");
+    let text = std::fs::read_to_string(&path)
+        .map_err(|_| crate::error::ApiError::not_found("no latency experiment has been run yet"))?;
+    let v = serde_json::from_str(&text).map_err(|e| crate::error::ApiError::internal("reading the experiment summary", e))?;
+    Ok(Json(v))
+}

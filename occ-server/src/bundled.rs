@@ -1,0 +1,31 @@
+//! The example demonstration set present on first start, so a new user can learn and execute a
+//! skill at once. It is generated from the learning core's seeded valve-grip generator (the same set
+//! every time) and stored once; a marker file keeps a user's deletions deleted across restarts.
+
+use crate::api::demos::new_demos;
+use crate::store::Store;
+use shared::sample::{valve_grip_demos, SampleSpec};
+
+const MARKER: &str = ".bundled-demos-installed";
+
+pub fn ensure_bundled_demos(store: &Store) {
+    let marker = store.root().join(MARKER);
+    if marker.exists() {
+        return;
+    }
+    let set = valve_grip_demos(&SampleSpec { demonstrations: 6, rate_hz: 50.0, seed: 1, ..SampleSpec::default() });
+    if let Err(e) = set.validate() {
+        tracing::warn!("bundled demonstrations are invalid ({e}); not installed");
+        return;
+    }
+    let demos = new_demos(set.demonstrations, "valve grip (bundled example)", "bundled");
+    match store.add_demos(demos) {
+        Ok(ids) => {
+            tracing::info!("installed {} bundled example demonstrations", ids.len());
+            if let Err(e) = crate::store::atomic_write(&marker, b"bundled example demonstrations installed\n") {
+                tracing::warn!("{e}");
+            }
+        }
+        Err(e) => tracing::warn!("cannot install the bundled demonstrations: {e}"),
+    }
+}
