@@ -78,7 +78,7 @@ pub struct RolloutArgs {
     #[arg(long, value_parser = parse_vec3, allow_hyphen_values = true)]
     pub start: Option<[f64; 3]>,
     /// Time step of the output, seconds (default 0.01).
-    #[arg(long, value_parser = parse_dt)]
+    #[arg(long, value_parser = parse_dt, allow_hyphen_values = true)]
     pub dt: Option<f64>,
 }
 
