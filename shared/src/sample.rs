@@ -20,7 +20,17 @@ use crate::demo::{DemonstrationSet, Trajectory};
 use crate::math::{from_rpy, qmul, qexp, qnormalize, slerp, Quat, Vec3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, Normal};
+use rand_distr::{Distribution, StandardNormal};
+
+/// Zero-mean Gaussian noise with this standard deviation.
+struct Noise(f64);
+
+impl Noise {
+    fn sample(&self, rng: &mut ChaCha8Rng) -> f64 {
+        let z: f64 = StandardNormal.sample(rng);
+        self.0 * z
+    }
+}
 
 /// What to generate.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -67,8 +77,10 @@ pub fn valve_grip_demos(spec: &SampleSpec) -> DemonstrationSet {
     let grasp: Quat = from_rpy(unit(&mut rng, -0.05, 0.05), unit(&mut rng, 0.05, 0.15), unit(&mut rng, -0.1, 0.1));
     let stowed: Vec3 = [unit(&mut rng, 0.45, 0.55), unit(&mut rng, -0.05, 0.05), unit(&mut rng, 0.45, 0.55)];
     let stowed_q: Quat = from_rpy(0.0, 0.45, 0.0);
-    let pos_noise = Normal::new(0.0, spec.position_noise.max(0.0)).unwrap_or(Normal::new(0.0, 0.0).expect("zero sd"));
-    let rot_noise = Normal::new(0.0, spec.orientation_noise.max(0.0)).unwrap_or(Normal::new(0.0, 0.0).expect("zero sd"));
+    // Standard normal samples scaled by the deviation (a non-finite or negative one means no noise).
+    let sd = |v: f64| if v.is_finite() && v > 0.0 { v } else { 0.0 };
+    let pos_noise = Noise(sd(spec.position_noise));
+    let rot_noise = Noise(sd(spec.orientation_noise));
     let rate = if spec.rate_hz.is_finite() && spec.rate_hz > 0.0 { spec.rate_hz } else { 100.0 };
 
     let mut demonstrations = Vec::with_capacity(spec.demonstrations);
