@@ -63,6 +63,8 @@ pub enum WeightFit {
 pub struct Basis {
     centres: Vec<f64>,
     widths: Vec<f64>,
+    /// Index spacing per unit of `-ln s`: centre `i` sits at `-ln s = i / per_log`.
+    per_log: f64,
 }
 
 /// Beyond this exponent a basis function is below 3e-16 of its peak and is skipped: most of the 50
@@ -91,7 +93,8 @@ impl Basis {
             };
             widths.push(-overlap.ln() / (gap * gap).max(1e-300));
         }
-        Self { centres, widths }
+        let per_log = if n > 1 && alpha > 0.0 { (n - 1) as f64 / alpha } else { 0.0 };
+        Self { centres, widths, per_log }
     }
 
     pub fn len(&self) -> usize {
@@ -110,20 +113,28 @@ impl Basis {
         }
     }
 
-    /// `sum_i w_i psi_i(s) / sum_i psi_i(s) * s` (eq. 11), without allocation. If every function is
-    /// negligible (far outside the run's phase range) the nearest one's weight is used.
+    /// `sum_i w_i psi_i(s) / sum_i psi_i(s) * s` (eq. 11), without allocation. Only the functions
+    /// around the phase are evaluated: starting at the centre nearest to `s` (centres are evenly
+    /// spaced in `-ln s`), the walk goes outwards in both directions until a function falls below
+    /// the cutoff; further ones are smaller still (their centres are further away and, towards
+    /// s -> 0, narrower). If every function is negligible the nearest one's weight is used.
     #[inline]
     pub fn forcing(&self, s: f64, weights: &[Vec3]) -> Vec3 {
+        let n = self.centres.len();
+        let start = if self.per_log > 0.0 && s > 0.0 {
+            ((-s.ln() * self.per_log).round().max(0.0) as usize).min(n - 1)
+        } else if s <= 0.0 {
+            n - 1
+        } else {
+            0
+        };
         let mut num = [0.0; 3];
         let mut den = 0.0;
-        let mut nearest = (f64::INFINITY, 0usize);
-        for (i, (c, h)) in self.centres.iter().zip(&self.widths).enumerate() {
-            let e = h * (s - c) * (s - c);
+        let mut add = |i: usize| -> bool {
+            let c = self.centres[i];
+            let e = self.widths[i] * (s - c) * (s - c);
             if e > CUTOFF {
-                if e < nearest.0 {
-                    nearest = (e, i);
-                }
-                continue;
+                return false;
             }
             let p = (-e).exp();
             den += p;
@@ -131,13 +142,42 @@ impl Basis {
             num[0] += w[0] * p;
             num[1] += w[1] * p;
             num[2] += w[2] * p;
+            true
+        };
+        let mut i = start;
+        loop {
+            if !add(i) && i != start {
+                break;
+            }
+            if i == 0 {
+                break;
+            }
+            i -= 1;
+        }
+        let mut i = start + 1;
+        while i < n && add(i) {
+            i += 1;
         }
         if den <= 1e-300 {
-            let w = weights[nearest.1];
+            let w = weights[start];
             return [w[0] * s, w[1] * s, w[2] * s];
         }
         let k = s / den;
         [num[0] * k, num[1] * k, num[2] * k]
+    }
+
+    /// Eq. 11 summed over every function (the reference for the windowed [`Basis::forcing`]).
+    pub fn forcing_all(&self, s: f64, weights: &[Vec3]) -> Vec3 {
+        let mut psi = vec![0.0; self.len()];
+        self.activations(s, &mut psi);
+        let den: f64 = psi.iter().sum();
+        let mut out = [0.0; 3];
+        for (p, w) in psi.iter().zip(weights) {
+            for a in 0..3 {
+                out[a] += w[a] * p * s / den;
+            }
+        }
+        out
     }
 
     /// Fits weights to target forcing values `fd` at phases `s`.
@@ -484,6 +524,26 @@ mod tests {
         let every_other: Vec<Vec3> = out.iter().step_by(2).copied().collect();
         let e = rmse(&every_other, &x);
         assert!(e < 5e-4, "rmse {e}");
+    }
+
+    #[test]
+    fn windowed_forcing_equals_the_full_sum() {
+        for (n, alpha, overlap) in [(50, 4.6, 0.5), (50, 0.05, 0.5), (50, 1.0, 0.8), (7, 3.0, 0.3)] {
+            let basis = Basis::new(n, alpha, overlap);
+            let w: Vec<Vec3> = (0..n).map(|i| [(i as f64).sin(), 1.0 + i as f64, -(i as f64) * 0.5]).collect();
+            for k in 0..=400 {
+                let s = (-alpha * 1.3 * k as f64 / 400.0).exp();
+                let a = basis.forcing(s, &w);
+                let b = basis.forcing_all(s, &w);
+                if b.iter().any(|v| !v.is_finite()) {
+                    // Far past the last centre every function is below the cutoff: no reference.
+                    continue;
+                }
+                for ax in 0..3 {
+                    assert!((a[ax] - b[ax]).abs() <= 1e-12 * (1.0 + b[ax].abs()), "n {n} alpha {alpha} s {s}: {a:?} vs {b:?}");
+                }
+            }
+        }
     }
 
     #[test]
