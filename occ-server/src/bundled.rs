@@ -1,10 +1,12 @@
 //! The example demonstration set present on first start, so a new user can learn and execute a
-//! skill at once. It is generated from the learning core's seeded valve-grip generator (the same set
-//! every time) and stored once; a marker file keeps a user's deletions deleted across restarts.
+//! skill at once: `examples/valve-grip-demos.json`, compiled into the binary, stored once; a marker
+//! file keeps a user's deletions deleted across restarts.
 
 use crate::api::demos::new_demos;
 use crate::store::Store;
-use shared::sample::{valve_grip_demos, SampleSpec};
+use shared::demo::DemonstrationSet;
+
+const EXAMPLE: &str = include_str!("../../examples/valve-grip-demos.json");
 
 const MARKER: &str = ".bundled-demos-installed";
 
@@ -13,11 +15,13 @@ pub fn ensure_bundled_demos(store: &Store) {
     if marker.exists() {
         return;
     }
-    let set = valve_grip_demos(&SampleSpec { demonstrations: 6, rate_hz: 50.0, seed: 1, ..SampleSpec::default() });
-    if let Err(e) = set.validate() {
-        tracing::warn!("bundled demonstrations are invalid ({e}); not installed");
-        return;
-    }
+    let set = match DemonstrationSet::from_json(EXAMPLE) {
+        Ok(set) => set,
+        Err(e) => {
+            tracing::warn!("bundled demonstrations are invalid ({e}); not installed");
+            return;
+        }
+    };
     let demos = new_demos(set.demonstrations, "valve grip (bundled example)", "bundled");
     match store.add_demos(demos) {
         Ok(ids) => {

@@ -11,6 +11,7 @@ pub mod gateway;
 pub mod ground;
 pub mod link_emulator;
 pub mod mcap_io;
+pub mod offline;
 pub mod reach;
 pub mod recording;
 pub mod server;

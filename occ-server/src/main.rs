@@ -4,27 +4,61 @@
 use anyhow::Context;
 use clap::{Parser, Subcommand};
 use occ_server::config::ServeArgs;
+use occ_server::offline;
+use std::process::ExitCode;
 
-#[derive(Parser)]
-#[command(name = "occ-server", version, about = "Operation control centre of the UDMP ROV system")]
+#[derive(Debug, Parser)]
+#[command(name = "occ-server", version, about = "Operation control centre for learned ROV intervention skills")]
 struct Cli {
     #[command(subcommand)]
     command: Option<Command>,
+    /// Server flags (the run mode when no subcommand is given).
     #[command(flatten)]
     serve: ServeArgs,
 }
 
-#[derive(Subcommand)]
+#[derive(Debug, Subcommand)]
 enum Command {
     /// Run the server (the default when no subcommand is given).
     Serve(ServeArgs),
+    /// Learn a skill from demonstrations (UDMP or the dmp baseline).
+    Learn(offline::LearnArgs),
+    /// Roll a learned skill out to a trajectory, optionally to a new goal or from a new start.
+    Rollout(offline::RolloutArgs),
+    /// Generate a seeded set of noisy valve-grip demonstrations.
+    SampleDemos(offline::SampleArgs),
 }
 
-fn main() -> anyhow::Result<()> {
-    let cli = Cli::parse();
-    match cli.command {
-        None => serve(cli.serve),
+fn main() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) if !e.use_stderr() => {
+            // --help and --version.
+            let _ = e.print();
+            return ExitCode::SUCCESS;
+        }
+        Err(e) => {
+            // Bad arguments: clap's first line names the problem; the usage hints are dropped so
+            // every failure is one line.
+            let text = e.to_string();
+            eprintln!("{}", text.lines().next().unwrap_or("error: bad arguments"));
+            return ExitCode::from(2);
+        }
+    };
+    let result = match cli.command {
+        Some(Command::Learn(args)) => offline::learn_command(&args),
+        Some(Command::Rollout(args)) => offline::rollout_command(&args),
+        Some(Command::SampleDemos(args)) => offline::sample_command(&args),
         Some(Command::Serve(args)) => serve(args),
+        None => serve(cli.serve),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            // One line naming the problem: the context chain joined by ": ".
+            eprintln!("error: {}", format!("{e:#}").replace('\n', " "));
+            ExitCode::FAILURE
+        }
     }
 }
 
