@@ -126,7 +126,14 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
         spawn_link_ticker(gateway.clone(), live.clone()),
     ];
     let agents = if config.agent {
-        crate::agents::Agents::start(config.vehicles, &vehicle_endpoint, &secret).await?
+        match crate::agents::Agents::start(config.vehicles, &vehicle_endpoint, &secret).await {
+            Ok(a) => a,
+            // The server is still useful without its own vehicle (split deployment); say so loudly.
+            Err(e) => {
+                tracing::error!("no simulated vehicle: {e:#}");
+                crate::agents::Agents::none()
+            }
+        }
     } else {
         crate::agents::Agents::none()
     };
