@@ -1,8 +1,23 @@
 //! The operation control centre as a library, so the binary stays thin and the end-to-end tests can
 //! start every part of it in-process.
 
+pub mod agents;
+pub mod api;
+pub mod auth;
+pub mod bundled;
+pub mod config;
+pub mod error;
 pub mod experiment;
+pub mod gateway;
 pub mod ground;
 pub mod link_emulator;
+pub mod mcap_io;
 pub mod offline;
+pub mod reach;
+pub mod recording;
+pub mod server;
+pub mod state;
+pub mod store;
+pub mod telemetry;
+pub mod ws;
 pub mod zenoh_net;

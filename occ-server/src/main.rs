@@ -1,7 +1,9 @@
-//! `occ-server`: the operation control centre. Subcommands run offline tools; without a subcommand
-//! the server itself runs (its run mode lands with the server issue).
+//! `occ-server`: without a subcommand, the whole system (server, link emulator, simulated ROV);
+//! with one, an offline tool.
 
+use anyhow::Context;
 use clap::{Parser, Subcommand};
+use occ_server::config::ServeArgs;
 use occ_server::experiment::cli::{self as experiment_cli, ExperimentArgs};
 use occ_server::offline;
 use std::process::ExitCode;
@@ -11,10 +13,15 @@ use std::process::ExitCode;
 struct Cli {
     #[command(subcommand)]
     command: Option<Command>,
+    /// Server flags (the run mode when no subcommand is given).
+    #[command(flatten)]
+    serve: ServeArgs,
 }
 
 #[derive(Debug, Subcommand)]
 enum Command {
+    /// Run the server (the default when no subcommand is given).
+    Serve(ServeArgs),
     /// Learn a skill from demonstrations (UDMP or the dmp baseline).
     Learn(offline::LearnArgs),
     /// Roll a learned skill out to a trajectory, optionally to a new goal or from a new start.
@@ -46,10 +53,8 @@ fn main() -> ExitCode {
         Some(Command::Rollout(args)) => offline::rollout_command(&args),
         Some(Command::SampleDemos(args)) => offline::sample_command(&args),
         Some(Command::Experiment(args)) => experiment_cli::run(&args),
-        None => {
-            println!("occ-server: the server run mode is not built yet; offline commands: learn, rollout, sample-demos (see --help)");
-            Ok(())
-        }
+        Some(Command::Serve(args)) => serve(args),
+        None => serve(cli.serve),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -59,4 +64,27 @@ fn main() -> ExitCode {
             ExitCode::FAILURE
         }
     }
+}
+
+fn serve(args: ServeArgs) -> anyhow::Result<()> {
+    let config = args.resolve()?;
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info,zenoh=warn".into()),
+        )
+        .init();
+    let runtime = tokio::runtime::Runtime::new().context("cannot start the async runtime")?;
+    runtime.block_on(async move {
+        let server = occ_server::server::start(config).await?;
+        println!("OCC console: {}", server.console_url());
+        // The token is printed for the person starting the server, never written to the log.
+        println!("operator token: {}", server.token);
+        if server.token_generated {
+            println!("(generated; also written to {})", server.state.config.data.join("operator-token").display());
+        }
+        println!("vehicle network: {}", server.vehicle_endpoint);
+        tokio::signal::ctrl_c().await.context("cannot wait for Ctrl-C")?;
+        println!("shutting down");
+        server.shutdown().await
+    })
 }

@@ -1,0 +1,164 @@
+//! The HTTP API: one route table from which both the axum router and the OpenAPI document are
+//! built, so the document cannot drift from what the server serves.
+
+pub mod demos;
+pub mod link;
+pub mod extract;
+pub mod openapi;
+pub mod skills;
+pub mod system;
+pub mod vehicles;
+
+use crate::error::ApiError;
+use axum::extract::DefaultBodyLimit;
+use axum::http::Method;
+use axum::routing::MethodRouter;
+use axum::Router;
+use extract::Shared;
+use serde_json::{json, Value};
+
+/// Body limit of every endpoint but the demonstration upload.
+pub const BODY_LIMIT: usize = 1 << 20;
+/// Body limit of `POST /api/v1/demonstrations`.
+pub const DEMO_BODY_LIMIT: usize = 32 << 20;
+
+pub const PREFIX: &str = "/api/v1";
+
+/// One endpoint: what the router serves and what the OpenAPI document says about it.
+pub struct Route {
+    pub method: Method,
+    /// Path below [`PREFIX`], axum syntax (`/skills/{id}`), which is also OpenAPI's.
+    pub path: &'static str,
+    pub summary: &'static str,
+    /// Needs `Authorization: Bearer TOKEN`.
+    pub operator: bool,
+    /// JSON schema of the request body, if it takes one.
+    pub request: Option<Value>,
+    /// Status codes it answers with and what they mean.
+    pub responses: Vec<(u16, &'static str)>,
+    pub handler: MethodRouter<Shared>,
+}
+
+fn route(method: Method, path: &'static str, summary: &'static str, handler: MethodRouter<Shared>) -> Route {
+    let operator = method != Method::GET;
+    Route { method, path, summary, operator, request: None, responses: vec![(200, "OK")], handler }
+}
+
+impl Route {
+    fn body(mut self, schema: Value) -> Self {
+        self.request = Some(schema);
+        self
+    }
+    fn responds(mut self, codes: &[(u16, &'static str)]) -> Self {
+        self.responses = codes.to_vec();
+        self
+    }
+}
+
+pub(crate) fn pose_schema() -> Value {
+    json!({"type": "object", "required": ["position", "orientation"], "properties": {
+        "position": {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3},
+        "orientation": {"type": "array", "items": {"type": "number"}, "minItems": 4, "maxItems": 4,
+                        "description": "unit quaternion [w, x, y, z]"}}})
+}
+
+pub(crate) fn link_schema() -> Value {
+    json!({"type": "object", "required": ["delay_ms", "bandwidth_bps"], "properties": {
+        "delay_ms": {"type": "number"}, "jitter_ms": {"type": "number"}, "bandwidth_bps": {"type": "number"},
+        "loss": {"type": "number"}, "queue_bytes": {"type": "integer"}, "queue_messages": {"type": "integer"},
+        "reorder": {"type": "boolean"}, "up": {"type": "boolean"}}})
+}
+
+pub(crate) fn trajectory_schema() -> Value {
+    json!({"type": "object", "required": ["t", "position", "orientation"], "properties": {
+        "t": {"type": "array", "items": {"type": "number"}},
+        "position": {"type": "array", "items": {"type": "array", "items": {"type": "number"}}},
+        "orientation": {"type": "array", "items": {"type": "array", "items": {"type": "number"}}}}})
+}
+
+/// Every endpoint of the API.
+pub fn routes() -> Vec<Route> {
+    use axum::routing::{delete, get, post};
+    vec![
+        route(Method::GET, "/health", "Liveness: {\"status\":\"ok\",\"version\"}", get(system::health)),
+        route(Method::GET, "/openapi.json", "This OpenAPI 3 document", get(openapi::document)),
+        route(Method::POST, "/demonstrations", "Upload demonstrations (JSON set, or one MCAP file as application/x-mcap or application/octet-stream)", post(demos::upload).layer(DefaultBodyLimit::max(DEMO_BODY_LIMIT)))
+            .body(json!({"type": "object", "required": ["demonstrations"], "properties": {
+                "name": {"type": "string"}, "demonstrations": {"type": "array", "items": trajectory_schema()}}}))
+            .responds(&[(201, "{\"ids\": [...]}"), (400, "malformed JSON or MCAP"), (401, "no operator token"), (413, "body over 32 MiB"), (415, "unsupported content type"), (422, "invalid demonstration (named)")]),
+        route(Method::GET, "/demonstrations", "List demonstrations", get(demos::list)),
+        route(Method::GET, "/demonstrations/{id}", "One demonstration with its trajectory", get(demos::get_one))
+            .responds(&[(200, "OK"), (404, "unknown demonstration")]),
+        route(Method::DELETE, "/demonstrations/{id}", "Delete a demonstration", delete(demos::delete_one))
+            .responds(&[(204, "deleted"), (401, "no operator token"), (404, "unknown demonstration")]),
+        route(Method::GET, "/demonstrations/{id}/export", "The demonstration as a file: ?format=json|mcap", get(demos::export))
+            .responds(&[(200, "the file"), (400, "unknown format"), (404, "unknown demonstration")]),
+        route(Method::POST, "/skills", "Learn a skill from stored demonstrations", post(skills::create))
+            .body(json!({"type": "object", "required": ["name", "demonstrations"], "properties": {
+                "name": {"type": "string"}, "demonstrations": {"type": "array", "items": {"type": "string"}},
+                "method": {"type": "string", "enum": ["udmp", "dmp"]},
+                "params": {"type": "object", "description": "learning parameters (kmax, basis, ...), see docs/learning.md"}}}))
+            .responds(&[(201, "{\"id\", \"report\"}"), (401, "no operator token"), (422, "invalid request, unknown demonstration, or learning failed (named)")]),
+        route(Method::GET, "/skills", "List skills", get(skills::list)),
+        route(Method::GET, "/skills/{id}", "One skill with report, GMR band and reproduction", get(skills::get_one))
+            .responds(&[(200, "OK"), (404, "unknown skill")]),
+        route(Method::DELETE, "/skills/{id}", "Delete a skill", delete(skills::delete_one))
+            .responds(&[(204, "deleted"), (401, "no operator token"), (404, "unknown skill")]),
+        route(Method::POST, "/skills/{id}/generalize", "Preview the skill's trajectory for a new goal (manipulator base frame)", post(skills::generalize))
+            .body(json!({"type": "object", "required": ["goal"], "properties": {"goal": pose_schema(), "start": pose_schema(),
+                "duration_s": {"type": "number"}, "dt": {"type": "number"}}}))
+            .responds(&[(200, "trajectory {t, position, orientation}"), (404, "unknown skill"), (422, "invalid or unreachable goal")]),
+        route(Method::GET, "/link", "Link configuration {uplink, downlink, profile}", get(link::get)),
+        route(Method::PUT, "/link", "Set the link: {profile} preset or {uplink, downlink}", axum::routing::put(link::put))
+            .body(json!({"type": "object", "properties": {"profile": {"type": "string", "enum": ["direct", "leo", "geo", "acoustic"]},
+                "uplink": link_schema(), "downlink": link_schema()}}))
+            .responds(&[(200, "the new configuration"), (401, "no operator token"), (422, "invalid configuration (named)")]),
+        route(Method::GET, "/link/stats", "Live link statistics per direction", get(link::stats)),
+        route(Method::GET, "/vehicles", "Every vehicle seen on the vehicle network, with its latest status", get(vehicles::list)),
+        route(Method::POST, "/vehicles/{id}/execute", "Execute a learned skill at a world-frame target", post(vehicles::execute))
+            .body(json!({"type": "object", "required": ["skill", "target"], "properties": {"skill": {"type": "string"}, "target": pose_schema(),
+                "tolerance": {"type": "object", "properties": {"position_m": {"type": "number"}, "orientation_rad": {"type": "number"}}},
+                "deadline_s": {"type": "number"}, "lease": {"type": "string"}}}))
+            .responds(&[(202, "{\"command_id\"}"), (401, "no operator token"), (404, "unknown vehicle"), (409, "vehicle not reachable or lease taken over"), (422, "invalid or unreachable target, unknown skill")]),
+        route(Method::POST, "/vehicles/{id}/abort", "Abort the running skill", post(vehicles::abort))
+            .responds(&[(202, "{\"command_id\"}"), (404, "unknown vehicle")]),
+        route(Method::GET, "/commands", "Every command, newest first", get(vehicles::commands)),
+        route(Method::GET, "/commands/{id}", "One command's state and progress", get(vehicles::command))
+            .responds(&[(200, "OK"), (404, "unknown command")]),
+        route(Method::POST, "/vehicles/{id}/control", "Take the control lease ({operator}, optional takeover)", post(vehicles::take_control))
+            .body(json!({"type": "object", "required": ["operator"], "properties": {"operator": {"type": "string"}, "takeover": {"type": "boolean"}}}))
+            .responds(&[(200, "{\"lease\", \"operator\"}"), (404, "unknown vehicle"), (409, "controlled by someone else")]),
+        route(Method::DELETE, "/vehicles/{id}/control", "Release the control lease", delete(vehicles::release_control))
+            .responds(&[(204, "released"), (409, "nobody in control")]),
+        route(Method::PUT, "/vehicles/{id}/mode", "Set the vehicle's mode (needs the lease)", axum::routing::put(vehicles::set_mode))
+            .body(json!({"type": "object", "required": ["mode"], "properties": {"mode": {"type": "string", "enum": ["station_keeping", "teleoperation", "hold"]}, "lease": {"type": "string"}}}))
+            .responds(&[(202, "{\"command_id\"}"), (404, "unknown vehicle"), (409, "no lease / lease taken over"), (422, "unknown mode")]),
+        route(Method::POST, "/vehicles/{id}/recording/start", "Start recording a demonstration from live status", post(vehicles::start_recording))
+            .body(json!({"type": "object", "properties": {"name": {"type": "string"}}}))
+            .responds(&[(201, "{\"recording_id\"}"), (404, "unknown vehicle"), (409, "already recording or not reachable")]),
+        route(Method::POST, "/vehicles/{id}/recording/stop", "Stop recording; store the demonstration", post(vehicles::stop_recording))
+            .responds(&[(201, "{\"ids\": [demonstration id]}"), (409, "not recording"), (422, "too few samples")]),
+        route(Method::GET, "/experiments/latency/last", "The last latency experiment's summary.json", get(system::last_experiment))
+            .responds(&[(200, "summary.json"), (404, "no experiment yet")]),
+        route(Method::GET, "/ws", "WebSocket of live events and teleoperation input (?token=...)", get(crate::ws::upgrade))
+            .responds(&[(101, "switching protocols")]),
+    ]
+}
+
+/// The router of the whole API plus the console's static files.
+pub fn router(state: Shared) -> Router {
+    let mut api: Router<Shared> = Router::new();
+    for r in routes() {
+        api = api.route(r.path, r.handler);
+    }
+    let api = api
+        .fallback(|| async { ApiError::not_found("no such endpoint (see /api/v1/openapi.json)") })
+        .method_not_allowed_fallback(|| async {
+            ApiError::new(axum::http::StatusCode::METHOD_NOT_ALLOWED, "method not allowed on this endpoint")
+        });
+    Router::new()
+        .nest(PREFIX, api)
+        .fallback(system::console_asset)
+        .layer(DefaultBodyLimit::max(BODY_LIMIT))
+        .with_state(state)
+}
