@@ -104,13 +104,25 @@ function showView(name) {
 for (const b of $$(".view-tabs button")) b.onclick = () => showView(b.dataset.view);
 
 // ---------- 3D ----------
-const view = new SceneView($("#three-host"), {
-  onValvePicked: (valve) => {
-    setTarget(valve);
-    notify("info", `target set to the valve at ${fmtVec(valve.position)}`);
-  },
-  onVehiclePicked: (id) => selectVehicle(id),
-});
+/** The 3D view; without WebGL the rest of the console still works and the view says why it is empty. */
+function createView() {
+  const handlers = {
+    onValvePicked: (valve) => {
+      setTarget(valve);
+      notify("info", `target set to the valve at ${fmtVec(valve.position)}`);
+    },
+    onVehiclePicked: (id) => selectVehicle(id),
+  };
+  try {
+    return new SceneView($("#three-host"), handlers);
+  } catch (e) {
+    $("#three-host").innerHTML = `<p class="hint" style="padding:120px 20px;text-align:center">The 3D view needs WebGL, which this browser refused (${e.message}). Everything else works; use "Use the valve" in Act to target.</p>`;
+    notify("warning", "3D view unavailable: WebGL is off in this browser");
+    const nothing = () => {};
+    return new Proxy({}, { get: (_, name) => (name === "screenOf" ? () => null : nothing) });
+  }
+}
+const view = createView();
 for (const box of $$("#layers input[data-layer]")) box.onchange = () => view.setLayer(box.dataset.layer, box.checked);
 $("#camera-follow").onclick = () => view.followVehicle();
 const thrust = new ThrustBars($("#thrust-bars"));

@@ -86,7 +86,7 @@ class VehicleModel {
     this.id = id;
     this.group = new THREE.Group();
     this.group.name = `vehicle ${id}`;
-    const hullMat = new THREE.MeshLambertMaterial({ color: COLORS.vehicle, transparent: true, opacity: 0.55 });
+    const hullMat = new THREE.MeshLambertMaterial({ color: COLORS.vehicle, transparent: true, opacity: 0.35, depthWrite: false });
     const hull = new THREE.Mesh(new THREE.BoxGeometry(...HULL), hullMat);
     hull.userData.vehicle = id;
     this.hullMat = hullMat;
@@ -289,13 +289,14 @@ export class SceneView {
     this.camera.updateProjectionMatrix();
   }
 
-  /** The fixed scenario: seabed, panel and valve (GET /scene). */
+  /** The fixed scenario: seabed, panel and valve (GET /scene), with the defaults of shared::scene. */
   setScene(sceneDef) {
     disposeChildren(this.sceneGroup);
     this.valveMeshes = [];
     this.sceneDef = sceneDef;
+    const size = sceneDef.panel_size_m || [0.1, 2.0, 1.6];
     const depth = Number.isFinite(sceneDef.depth_m) ? sceneDef.depth_m : sceneDef.valve.position[2];
-    const seabedZ = Math.max(depth, sceneDef.panel ? sceneDef.panel.position[2] : depth) + 2.5;
+    const seabedZ = Number.isFinite(sceneDef.seabed_depth_m) ? sceneDef.seabed_depth_m : depth + 2;
     const seabed = new THREE.Mesh(new THREE.PlaneGeometry(80, 80), new THREE.MeshLambertMaterial({ color: 0x2e3b33, side: THREE.DoubleSide }));
     // The plane lies in x-y (north-east) at the seabed depth.
     seabed.position.set(sceneDef.valve.position[0], sceneDef.valve.position[1], seabedZ);
@@ -306,33 +307,38 @@ export class SceneView {
     this.sceneGroup.add(grid);
 
     if (sceneDef.panel) {
-      // The panel: a plate whose normal is its local x axis (facing the vehicle), 1.2 m wide, 1.0 m high,
-      // on a post to the seabed.
+      // The panel: a plate of panel_size_m (thickness along its x, width y, height z) at its centre,
+      // on a post down to the seabed.
       const panel = new THREE.Group();
       panel.position.copy(vec(sceneDef.panel.position));
       panel.quaternion.copy(quat(sceneDef.panel.orientation));
-      const plate = new THREE.Mesh(new THREE.BoxGeometry(0.06, 1.2, 1.0), new THREE.MeshLambertMaterial({ color: COLORS.panel }));
-      plate.position.x = 0.03;
-      panel.add(plate);
+      panel.add(new THREE.Mesh(new THREE.BoxGeometry(size[0], size[1], size[2]), new THREE.MeshLambertMaterial({ color: COLORS.panel })));
       this.sceneGroup.add(panel);
-      const postLen = Math.max(0.1, seabedZ - sceneDef.panel.position[2] - 0.5);
-      const post = new THREE.Mesh(new THREE.CylinderGeometry(0.06, 0.08, postLen, 10), new THREE.MeshLambertMaterial({ color: COLORS.panel }));
-      post.rotation.x = Math.PI / 2;
-      post.position.set(sceneDef.panel.position[0], sceneDef.panel.position[1], sceneDef.panel.position[2] + 0.5 + postLen / 2);
-      this.sceneGroup.add(post);
+      const bottom = sceneDef.panel.position[2] + size[2] / 2;
+      const postLen = seabedZ - bottom;
+      if (postLen > 0.05) {
+        const post = new THREE.Mesh(new THREE.CylinderGeometry(0.06, 0.08, postLen, 10), new THREE.MeshLambertMaterial({ color: COLORS.panel }));
+        post.rotation.x = Math.PI / 2;
+        post.position.set(sceneDef.panel.position[0], sceneDef.panel.position[1], bottom + postLen / 2);
+        this.sceneGroup.add(post);
+      }
     }
 
-    // The valve: a handle bar across its local y axis on a short stem along its local x axis. Larger
-    // pick targets than they look, so a click lands.
+    // The valve handle at its grasp pose: the bar along the valve's z axis, a stem along its x axis
+    // (the approach direction) into the panel. An invisible sphere makes it easy to click.
     const valve = new THREE.Group();
     valve.position.copy(vec(sceneDef.valve.position));
     valve.quaternion.copy(quat(sceneDef.valve.orientation));
     const mat = new THREE.MeshLambertMaterial({ color: COLORS.valve, emissive: 0x331100 });
-    const handle = new THREE.Mesh(new THREE.CylinderGeometry(0.025, 0.025, 0.3, 12), mat);
-    const stem = new THREE.Mesh(new THREE.CylinderGeometry(0.03, 0.03, 0.12, 12), mat);
-    stem.rotation.z = Math.PI / 2;
-    stem.position.x = 0.06;
-    const pick = new THREE.Mesh(new THREE.SphereGeometry(0.2, 12, 8), new THREE.MeshBasicMaterial({ visible: false }));
+    const radius = sceneDef.handle_radius_m || 0.025;
+    const length = sceneDef.handle_length_m || 0.2;
+    const handle = new THREE.Mesh(new THREE.CylinderGeometry(radius, radius, length, 12), mat);
+    handle.rotation.x = Math.PI / 2;
+    const stemLen = sceneDef.panel ? Math.max(0.02, Math.abs(sceneDef.panel.position[0] - size[0] / 2 - sceneDef.valve.position[0])) : 0.1;
+    const stem = new THREE.Mesh(new THREE.CylinderGeometry(radius * 1.2, radius * 1.2, stemLen, 12), mat);
+    stem.rotation.z = -Math.PI / 2;
+    stem.position.x = stemLen / 2;
+    const pick = new THREE.Mesh(new THREE.SphereGeometry(Math.max(0.15, length), 12, 8), new THREE.MeshBasicMaterial({ visible: false }));
     valve.add(handle, stem, pick);
     for (const m of [handle, stem, pick]) {
       m.userData.valve = true;
@@ -347,7 +353,8 @@ export class SceneView {
     this.framed = true;
     const target = new THREE.Vector3(...p).applyMatrix4(this.world.matrix);
     this.controls.target.copy(target);
-    this.camera.position.copy(target).add(new THREE.Vector3(5, 3.2, 5.5));
+    // From starboard and a little above and behind: the vehicle, the arm and the panel side by side.
+    this.camera.position.copy(target).add(new THREE.Vector3(6.3, 2.8, 2.6));
     this.controls.update();
   }
 
@@ -366,7 +373,9 @@ export class SceneView {
         this.base.quaternion.copy(quat(base.orientation));
       }
       if (this.follow && status.pose) {
-        const target = vec(status.pose.position).applyMatrix4(this.world.matrix);
+        // Keep the middle between the vehicle and its end effector in the centre of the view.
+        const centre = status.ee ? status.pose.position.map((c, i) => (c + status.ee.position[i]) / 2) : status.pose.position;
+        const target = vec(centre).applyMatrix4(this.world.matrix);
         const delta = target.clone().sub(this.controls.target);
         this.controls.target.add(delta);
         this.camera.position.add(delta);
@@ -389,7 +398,11 @@ export class SceneView {
   followVehicle() {
     this.follow = true;
     const model = this.vehicles.get(this.selected);
-    if (model) this.frameOn(model.group.position.toArray());
+    if (model) {
+      const p = model.group.position.toArray();
+      const ee = model.gripper.position.toArray();
+      this.frameOn(p.map((c, i) => (c + ee[i]) / 2));
+    }
   }
 
   setLayer(name, on) {

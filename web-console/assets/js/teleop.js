@@ -72,7 +72,11 @@ export class Teleop {
 
   keyup(e) {
     const k = e.key.toLowerCase();
-    if (k === " ") this.deadman.key = false;
+    if (k === " ") {
+      this.deadman.key = false;
+      // Releasing the dead-man must not also press whatever button has the focus.
+      if (!this.typing(e)) e.preventDefault();
+    }
     this.keys.delete(k);
     this.onChange(this);
   }
@@ -102,7 +106,13 @@ export class Teleop {
   }
 
   pollGamepad() {
-    const pads = navigator.getGamepads ? [...navigator.getGamepads()].filter(Boolean) : [];
+    let pads = [];
+    try {
+      pads = navigator.getGamepads ? [...navigator.getGamepads()].filter(Boolean) : [];
+    } catch {
+      // Gamepads are refused outside a secure context (plain http from another host): keyboard and
+      // on-screen controls still work.
+    }
     const pad = pads[0];
     if (!pad) {
       if (this.gamepadName) {

@@ -1,0 +1,187 @@
+//! End-to-end test of the web console: the real all-in-one `occ-server` (HTTP on a free loopback
+//! port, a temporary data folder, a known token, its own bundled simulated ROV) driven by headless
+//! Chromium through `web-console/e2e/console.e2e.mjs` (playwright-core with Debian's chromium).
+//!
+//! The script checks: the page loads without console errors; live status updates appear; recording a
+//! demonstration through the page works; learning shows the plots and the error table; executing at
+//! the clicked valve ends with "succeeded" on screen; an API error is shown in words. Screenshots of
+//! the main views go to `<target>/console-screenshots/`.
+//!
+//! Needs `node`, `/usr/bin/chromium` and `npm ci` in `web-console/` (all done by `.ci/run`). When one
+//! is missing outside CI, the test says so loudly and passes without running; under `CI=true` it fails.
+
+use std::io::{BufRead, BufReader, Read, Write};
+use std::net::{TcpListener, TcpStream};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+const TOKEN: &str = "console-e2e-token";
+/// Whole-run budget for the browser script (it has its own, slightly shorter, watchdog).
+const SCRIPT_BUDGET: Duration = Duration::from_secs(300);
+const SERVER_START_BUDGET: Duration = Duration::from_secs(90);
+
+fn workspace_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).parent().expect("tests/ has a parent").to_path_buf()
+}
+
+/// target/<profile>/ of this build: the test binary is target/<profile>/deps/console-<hash>.
+fn profile_dir() -> PathBuf {
+    let exe = std::env::current_exe().expect("current exe");
+    exe.parent().and_then(Path::parent).expect("target/<profile>/deps/<exe>").to_path_buf()
+}
+
+/// Builds the server binary (a no-op when it is up to date) and returns its path. The nested cargo
+/// inherits CARGO_TARGET_DIR, so it builds into the same target folder as this test.
+fn server_binary() -> PathBuf {
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let status = Command::new(cargo)
+        .args(["build", "--release", "-p", "occ-server", "--bin", "occ-server"])
+        .current_dir(workspace_root())
+        .status()
+        .expect("run cargo build for occ-server");
+    assert!(status.success(), "building occ-server failed");
+    let bin = profile_dir().join("occ-server");
+    assert!(bin.exists(), "occ-server binary not found at {}", bin.display());
+    bin
+}
+
+fn free_port() -> u16 {
+    TcpListener::bind("127.0.0.1:0").expect("bind a free port").local_addr().expect("addr").port()
+}
+
+fn http_get_status(port: u16, path: &str) -> Option<u16> {
+    let mut stream = TcpStream::connect_timeout(&([127, 0, 0, 1], port).into(), Duration::from_millis(500)).ok()?;
+    stream.set_read_timeout(Some(Duration::from_secs(2))).ok()?;
+    write!(stream, "GET {path} HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n").ok()?;
+    let mut head = [0u8; 64];
+    let n = stream.read(&mut head).ok()?;
+    let line = String::from_utf8_lossy(&head[..n]);
+    line.split_whitespace().nth(1)?.parse().ok()
+}
+
+/// Kills the child on drop, so that a failing assertion never leaves a server running.
+struct Killed(Child);
+
+impl Drop for Killed {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// Forwards a child's output to this test's output with a prefix, and keeps the last lines.
+fn forward(reader: impl Read + Send + 'static, prefix: &'static str) -> mpsc::Receiver<String> {
+    let (tx, rx) = mpsc::channel();
+    std::thread::spawn(move || {
+        for line in BufReader::new(reader).lines().map_while(Result::ok) {
+            eprintln!("{prefix} {line}");
+            let _ = tx.send(line);
+        }
+    });
+    rx
+}
+
+fn missing_tools(console_dir: &Path) -> Vec<String> {
+    let mut missing = Vec::new();
+    if Command::new("node").arg("--version").output().map(|o| !o.status.success()).unwrap_or(true) {
+        missing.push("node".to_string());
+    }
+    let chromium = std::env::var("CHROMIUM").unwrap_or_else(|_| "/usr/bin/chromium".into());
+    if !Path::new(&chromium).exists() {
+        missing.push(format!("{chromium} (apt-get install -y chromium)"));
+    }
+    if !console_dir.join("node_modules/playwright-core").exists() {
+        missing.push("web-console/node_modules/playwright-core (npm ci in web-console/)".to_string());
+    }
+    missing
+}
+
+#[test]
+fn console_end_to_end_in_headless_chromium() {
+    let root = workspace_root();
+    let console_dir = root.join("web-console");
+    let missing = missing_tools(&console_dir);
+    if !missing.is_empty() {
+        let msg = format!("console end-to-end test cannot run: missing {}", missing.join(", "));
+        if std::env::var("CI").map(|v| v == "true").unwrap_or(false) {
+            panic!("{msg}");
+        }
+        eprintln!("\n!!!!!!!! SKIPPED: {msg} !!!!!!!!\n");
+        return;
+    }
+
+    let bin = server_binary();
+    let data = std::env::temp_dir().join(format!("occ-console-e2e-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&data);
+    std::fs::create_dir_all(&data).expect("create data dir");
+    let http_port = free_port();
+    let vehicle_port = free_port();
+    let mut server = Command::new(&bin)
+        .arg("--http")
+        .arg(format!("127.0.0.1:{http_port}"))
+        .arg("--data")
+        .arg(&data)
+        .arg("--token")
+        .arg(TOKEN)
+        .arg("--vehicle-listen")
+        .arg(format!("tcp/127.0.0.1:{vehicle_port}"))
+        .env("RUST_LOG", "warn")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("start occ-server");
+    let _server_out = forward(server.stdout.take().expect("stdout"), "[occ-server]");
+    let _server_err = forward(server.stderr.take().expect("stderr"), "[occ-server]");
+    let mut server = Killed(server);
+
+    let start = Instant::now();
+    loop {
+        if http_get_status(http_port, "/api/v1/health") == Some(200) {
+            break;
+        }
+        if let Ok(Some(status)) = server.0.try_wait() {
+            panic!("occ-server exited before it served /api/v1/health: {status}");
+        }
+        assert!(start.elapsed() < SERVER_START_BUDGET, "occ-server did not answer /api/v1/health within {SERVER_START_BUDGET:?}");
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    eprintln!("occ-server up on 127.0.0.1:{http_port} after {:.1} s", start.elapsed().as_secs_f64());
+
+    let shots = profile_dir().parent().unwrap_or(&root).join("console-screenshots");
+    let demo_file = root.join("examples/valve-grip-demos.json");
+    let mut node = Command::new("node");
+    node.arg("e2e/console.e2e.mjs")
+        .current_dir(&console_dir)
+        .env("OCC_URL", format!("http://127.0.0.1:{http_port}"))
+        .env("OCC_TOKEN", TOKEN)
+        .env("SCREENSHOT_DIR", &shots)
+        .env("OCC_E2E_TIMEOUT_S", (SCRIPT_BUDGET.as_secs() - 10).to_string())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped());
+    if demo_file.exists() {
+        node.env("OCC_DEMO_FILE", &demo_file);
+    }
+    let mut node = Killed(node.spawn().expect("start node"));
+    let out = forward(node.0.stdout.take().expect("stdout"), "[console-e2e]");
+    let _err = forward(node.0.stderr.take().expect("stderr"), "[console-e2e stderr]");
+
+    let start = Instant::now();
+    let status = loop {
+        if let Some(status) = node.0.try_wait().expect("wait for node") {
+            break status;
+        }
+        assert!(start.elapsed() < SCRIPT_BUDGET, "the browser script did not finish within {SCRIPT_BUDGET:?}");
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    // Give the output threads a moment to drain the pipes.
+    std::thread::sleep(Duration::from_millis(200));
+    let lines: Vec<String> = out.try_iter().collect();
+    let verdict = lines.iter().rev().find(|l| l.starts_with("PASS") || l.starts_with("FAIL")).cloned();
+    drop(server);
+    let _ = std::fs::remove_dir_all(&data);
+    assert!(status.success(), "console end-to-end failed: {}", verdict.unwrap_or_else(|| format!("node exited {status}")));
+    assert_eq!(verdict.as_deref(), Some("PASS: console end-to-end"));
+    eprintln!("screenshots in {}", shots.display());
+}

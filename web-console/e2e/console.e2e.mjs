@@ -1,0 +1,255 @@
+// End-to-end test of the console in headless Chromium (Debian's /usr/bin/chromium through
+// playwright-core) against a running occ-server. Started by tests/tests/console.rs, which starts the
+// real all-in-one server first; it can also be run by hand against any server:
+//
+//   OCC_URL=http://127.0.0.1:8080 OCC_TOKEN=... SCREENSHOT_DIR=/tmp/shots node e2e/console.e2e.mjs
+//
+// Every step prints one line; the first failure prints "FAIL: <what>" and exits 1. The whole run is
+// bounded by OCC_E2E_TIMEOUT_S (default 300 s).
+
+import { mkdirSync, mkdtempSync, rmSync } from "node:fs";
+import { tmpdir } from "node:os";
+import { join } from "node:path";
+import { chromium } from "playwright-core";
+
+const BASE = (process.env.OCC_URL || "http://127.0.0.1:8080").replace(/\/$/, "");
+const TOKEN = process.env.OCC_TOKEN || "";
+const SHOTS = process.env.SCREENSHOT_DIR || "";
+const UPLOAD = process.env.OCC_DEMO_FILE || "";
+const BUDGET_S = Number(process.env.OCC_E2E_TIMEOUT_S || 300);
+const CHROMIUM = process.env.CHROMIUM || "/usr/bin/chromium";
+
+const started = Date.now();
+const log = (msg) => console.log(`[console-e2e ${((Date.now() - started) / 1000).toFixed(1)}s] ${msg}`);
+let failed = false;
+function fail(msg) {
+  failed = true;
+  throw new Error(msg);
+}
+function check(cond, msg) {
+  if (!cond) fail(msg);
+}
+const watchdog = setTimeout(() => {
+  console.log(`FAIL: the console end-to-end run exceeded its ${BUDGET_S} s budget`);
+  process.exit(1);
+}, BUDGET_S * 1000);
+
+const profile = mkdtempSync(join(tmpdir(), "occ-console-e2e-"));
+if (SHOTS) mkdirSync(SHOTS, { recursive: true });
+
+const context = await chromium.launchPersistentContext(profile, {
+  executablePath: CHROMIUM,
+  headless: true,
+  viewport: { width: 1366, height: 768 },
+  args: ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking", "--disable-component-update", "--disable-sync"],
+});
+const page = context.pages()[0] || (await context.newPage());
+
+// Console errors are collected by phase: none is allowed before the deliberate API error at the end.
+let phase = "normal";
+const consoleErrors = [];
+page.on("console", (m) => {
+  if (m.type() === "error") consoleErrors.push({ phase, text: m.text() });
+});
+page.on("pageerror", (e) => consoleErrors.push({ phase, text: `uncaught: ${e.message}` }));
+
+async function shot(name) {
+  if (!SHOTS) return;
+  await page.screenshot({ path: join(SHOTS, `${name}.png`) });
+  log(`screenshot ${name}.png`);
+}
+const tab = (id) => page.click(`button[data-tab=${id}]`);
+const view = (id) => page.click(`.view-tabs button[data-view=${id}]`);
+const messages = () => page.locator("#messages").innerText();
+async function noErrorMessages(step) {
+  const text = await messages();
+  const errors = await page.locator("#messages li.error").allInnerTexts();
+  check(errors.length === 0, `${step}: the page showed errors: ${errors.join(" | ")}`);
+  return text;
+}
+
+try {
+  // 1. The page loads, with its data, without console errors.
+  await page.goto(`${BASE}/?token=${encodeURIComponent(TOKEN)}`);
+  await page.waitForFunction(() => document.body.dataset.ready, null, { timeout: 30000 });
+  check((await page.evaluate(() => document.body.dataset.ready)) === "true", `not every initial request succeeded: ${await messages()}`);
+  check(!page.url().includes("token="), "the token stays in the address bar");
+  check((await page.evaluate(() => localStorage.getItem("occ-operator-token"))) === TOKEN, "the token from ?token= is not stored");
+  log("page loaded");
+
+  // 2. Live status updates appear: the vehicle time shown advances.
+  await page.waitForFunction(() => document.querySelector("#ws-state").textContent === "live", null, { timeout: 15000 });
+  await page.waitForFunction(() => /vehicle time/.test(document.querySelector("#status-table").innerText), null, { timeout: 30000 });
+  const t1 = await page.evaluate(() => document.querySelector("#status-table").innerText.match(/vehicle time\s+([\d.]+)/)[1]);
+  await page.waitForTimeout(1500);
+  const t2 = await page.evaluate(() => document.querySelector("#status-table").innerText.match(/vehicle time\s+([\d.]+)/)[1]);
+  check(Number(t2) > Number(t1), `status does not update live (vehicle time ${t1} then ${t2})`);
+  check((await page.locator("#watch-pill").innerText()) === "operator", "the server did not accept the operator token on the socket");
+  log(`live status: vehicle time ${t1} s -> ${t2} s`);
+  await page.waitForTimeout(1000);
+  await shot("console-3d");
+
+  // 3. Link panel shows configuration and measurements.
+  await tab("tab-link");
+  await page.waitForFunction(() => /measured/.test(document.querySelector("#link-table").innerText), null, { timeout: 10000 });
+  await page.waitForFunction(() => !/no measurements yet/.test(document.querySelector("#link-table").innerText), null, { timeout: 10000 });
+  log(`link: ${(await page.locator("#link-table").innerText()).split("\n").slice(1, 3).join(" | ").replace(/\s+/g, " ")}`);
+  await shot("console-link");
+
+  // 4. Record a demonstration through the page: take control, start, fly a little with the keyboard
+  // and the dead-man, stop; the new demonstration is listed.
+  await tab("tab-fly");
+  await page.fill("#operator-name", "e2e");
+  await page.click("#take-control");
+  await page.waitForFunction(() => /you control/.test(document.querySelector("#lease-pill").textContent), null, { timeout: 10000 });
+  await tab("tab-teach");
+  const demoName = `e2e-recording-${Date.now() % 100000}`;
+  await page.fill("#record-name", demoName);
+  await page.click("#record-start");
+  await page.waitForFunction(() => /REC/.test(document.querySelector("#record-state").textContent), null, { timeout: 10000 });
+  // Keys go to the page, not to a focused field or button.
+  await page.evaluate(() => document.activeElement && document.activeElement.blur());
+  await page.keyboard.down(" ");
+  await page.keyboard.down("w");
+  await page.waitForTimeout(1200);
+  await page.keyboard.up("w");
+  await page.keyboard.down("d");
+  await page.waitForTimeout(800);
+  await page.keyboard.up("d");
+  await page.keyboard.up(" ");
+  await page.waitForTimeout(500);
+  await shot("console-teach-recording");
+  await page.click("#record-stop");
+  await page.waitForFunction((name) => document.querySelector("#demo-table").innerText.includes(name), demoName, { timeout: 15000 });
+  check(/recording stopped/.test(await messages()), "no confirmation of the stopped recording");
+  const sent = await page.locator("#teleop-sent").innerText();
+  log(`recorded ${demoName} (${sent})`);
+  await noErrorMessages("recording");
+
+  // 5. Learn from the bundled demonstrations with both methods: plots and the error table appear.
+  let sources = await page.$$eval("#demo-table tr[data-id]", (rows) => rows.map((r) => r.children[4].textContent.trim()));
+  if (!sources.includes("bundled") && UPLOAD) {
+    log(`no bundled demonstrations: uploading ${UPLOAD} through the page`);
+    await page.setInputFiles("#demo-upload", UPLOAD);
+    await page.waitForFunction(() => document.querySelectorAll("#demo-table tr[data-id]").length > 1, null, { timeout: 30000 });
+    sources = await page.$$eval("#demo-table tr[data-id]", (rows) => rows.map((r) => r.children[4].textContent.trim()));
+  }
+  const learnFrom = sources.includes("bundled") ? "bundled" : "upload";
+  check(sources.includes(learnFrom), `no demonstrations to learn from (sources: ${sources.join(", ")})`);
+  await page.$$eval(
+    "#demo-table tr[data-id]",
+    (rows, src) => {
+      for (const r of rows) {
+        const box = r.querySelector(".demo-check");
+        const want = r.children[4].textContent.trim() === src;
+        if (box.checked !== want) box.click();
+      }
+    },
+    learnFrom,
+  );
+  await tab("tab-learn");
+  check(/(\d+) demonstration/.test(await page.locator("#learn-selection").innerText()), "the learn tab does not show the selection");
+  await page.selectOption("#learn-method", "udmp");
+  await page.check("#learn-compare");
+  const learnStart = Date.now();
+  await page.click("#learn-go");
+  await page.waitForSelector("#learn-bar:not([hidden])", { timeout: 5000 }).catch(() => log("learning finished before its progress bar was seen"));
+  await page.waitForSelector("#error-table", { timeout: 180000 });
+  const learnSecs = (Date.now() - learnStart) / 1000;
+  const table = await page.locator("#error-table").innerText();
+  check(/UDMP/.test(table) && /DMP/.test(table.replace(/UDMP/g, "")), `error table lacks a method: ${table}`);
+  const numbers = (table.match(/\d+\.\d{4}/g) || []).length;
+  check(numbers >= 24, `error table has ${numbers} figures, want 2 methods x 2 statistics x 6 axes`);
+  for (const id of ["plot-bic", "plot-band-position", "plot-band-orientation", "plot-repro-position", "plot-repro-orientation"]) {
+    const lines = await page.locator(`#${id} svg polyline`).count();
+    check(lines > 0, `plot ${id} has no curves`);
+  }
+  log(`learned UDMP + DMP in ${learnSecs.toFixed(1)} s; error table:\n${table}`);
+  await noErrorMessages("learning");
+  await page.waitForTimeout(300);
+  await shot("console-learn-plots");
+  await page.locator("#error-table-section").scrollIntoViewIfNeeded();
+  await shot("console-learn-table");
+
+  // 6. Act: target by clicking the valve in the 3D view, preview, execute; wait for "succeeded".
+  await view("view3d");
+  await tab("tab-act");
+  await page.click("#camera-follow");
+  await page.waitForTimeout(500);
+  for (const id of ["tx", "ty", "tz"]) await page.fill(`#${id}`, "");
+  const valve = await page.evaluate(() => window.occConsole.valveOnScreen());
+  check(valve, "the page does not know where the valve is");
+  const onCanvas = await page.evaluate(({ x, y }) => {
+    const el = document.elementFromPoint(x, y);
+    return el ? el.tagName : null;
+  }, valve);
+  check(onCanvas === "CANVAS", `the valve is not visible on the 3D canvas at (${valve.x.toFixed(0)}, ${valve.y.toFixed(0)}): ${onCanvas} is there`);
+  await page.mouse.click(valve.x, valve.y);
+  await page.waitForFunction(() => document.querySelector("#tx").value !== "", null, { timeout: 5000 });
+  const target = await page.evaluate(() => ["tx", "ty", "tz"].map((k) => Number(document.querySelector(`#${k}`).value)));
+  log(`clicked the valve at screen (${valve.x.toFixed(0)}, ${valve.y.toFixed(0)}): target ${target.join(", ")}`);
+  check(/target set to the valve/.test(await messages()), "clicking the valve did not set the target");
+  await page.click("#act-preview");
+  await page.waitForFunction(() => /preview: \d+ samples/.test(document.querySelector("#messages").innerText), null, { timeout: 30000 });
+  const execStart = Date.now();
+  await page.click("#act-execute");
+  await page.waitForFunction(() => document.querySelector("#command-id").textContent !== "none", null, { timeout: 15000 });
+  let lastState = "";
+  let shotRunning = false;
+  for (;;) {
+    const st = await page.locator("#command-state").innerText();
+    if (st !== lastState) {
+      log(`command state: ${st} (${((Date.now() - execStart) / 1000).toFixed(1)} s)`);
+      lastState = st;
+    }
+    if (st === "running" && !shotRunning) {
+      shotRunning = true;
+      await shot("console-act-running");
+    }
+    if (["succeeded", "failed", "aborted"].includes(st)) break;
+    check(Date.now() - execStart < 150000, `the skill did not finish within 150 s (state ${st})`);
+    await page.waitForTimeout(250);
+  }
+  const detail = await page.locator("#command-detail").innerText();
+  check(lastState === "succeeded", `the skill ended ${lastState}: ${detail}`);
+  log(`executed at the clicked valve: succeeded in ${((Date.now() - execStart) / 1000).toFixed(1)} s; ${detail}`);
+  await page.waitForTimeout(500);
+  await shot("console-act-succeeded");
+
+  // No console error so far.
+  const early = consoleErrors.filter((e) => e.phase === "normal");
+  check(early.length === 0, `console errors: ${early.map((e) => e.text).join(" | ")}`);
+  await noErrorMessages("acting");
+
+  // 7. An API error is shown to the operator in words: a wrong token cannot take control.
+  phase = "deliberate-error";
+  await page.fill("#token-input", "not-the-token");
+  await page.click("#token-save");
+  await tab("tab-fly");
+  await page.click("#take-control");
+  await page.waitForFunction(() => /failed \(401\)/.test(document.querySelector("#messages").innerText), null, { timeout: 10000 });
+  const shown = (await page.locator("#messages li.error").allInnerTexts()).find((t) => /401/.test(t));
+  check(/token/i.test(shown), `the 401 is shown without the server's words: ${shown}`);
+  check(await page.locator(".toast.error").count() > 0, "the error was not shown as a toast");
+  log(`API error shown: ${shown}`);
+  await shot("console-api-error");
+  const unexpected = consoleErrors.filter((e) => e.phase !== "normal" && !/status of 401/.test(e.text));
+  check(unexpected.length === 0, `unexpected console errors: ${unexpected.map((e) => e.text).join(" | ")}`);
+
+  // Put the real token back and release control, leaving the server as it was.
+  await page.fill("#token-input", TOKEN);
+  await page.click("#token-save");
+  await page.click("#release-control");
+  await page.waitForTimeout(300);
+  console.log("PASS: console end-to-end");
+} catch (e) {
+  console.log(`FAIL: ${e.message}`);
+  if (!failed) console.log(e.stack);
+  failed = true;
+  await shot("console-failure").catch(() => {});
+} finally {
+  await context.close().catch(() => {});
+  rmSync(profile, { recursive: true, force: true });
+  clearTimeout(watchdog);
+}
+process.exit(failed ? 1 : 0);
