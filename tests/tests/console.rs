@@ -185,3 +185,26 @@ fn console_end_to_end_in_headless_chromium() {
     assert_eq!(verdict.as_deref(), Some("PASS: console end-to-end"));
     eprintln!("screenshots in {}", shots.display());
 }
+
+/// The page's own frame maths (world target -> arm-base goal, base frame from a status, roll/pitch/yaw)
+/// against closed forms, with node's test runner on web-console/test/.
+#[test]
+fn console_frame_maths_match_closed_forms() {
+    let console_dir = workspace_root().join("web-console");
+    if Command::new("node").arg("--version").output().map(|o| !o.status.success()).unwrap_or(true) {
+        if std::env::var("CI").map(|v| v == "true").unwrap_or(false) {
+            panic!("node is missing");
+        }
+        eprintln!("\n!!!!!!!! SKIPPED: node is missing !!!!!!!!\n");
+        return;
+    }
+    let out = Command::new("node")
+        .args(["--test", "test/"])
+        .current_dir(&console_dir)
+        .output()
+        .expect("run node --test");
+    let text = String::from_utf8_lossy(&out.stdout);
+    eprintln!("{text}");
+    assert!(out.status.success(), "node --test failed:\n{text}\n{}", String::from_utf8_lossy(&out.stderr));
+    assert!(text.contains("# fail 0"), "{text}");
+}

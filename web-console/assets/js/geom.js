@@ -115,3 +115,42 @@ export function fmtBps(bps) {
   if (bps >= 1e3) return `${(bps / 1e3).toFixed(1)} kbit/s`;
   return `${bps.toFixed(0)} bit/s`;
 }
+
+/**
+ * The default six-joint arm of shared::kinematics (ArmModel::work_class, 1.6 m reach), in the arm base
+ * frame (x forward, y starboard, z down): joint axes and points in the home configuration, and the tool
+ * centre point at home. The console draws the arm from the reported joint angles with it, by the same
+ * product of exponentials, and checks the result against the reported end-effector pose.
+ */
+const LINKS = [0.15, 0.7, 0.55, 0.2];
+const JOINT_AXES = [[0, 0, 1], [0, 1, 0], [0, 1, 0], [1, 0, 0], [0, 1, 0], [1, 0, 0]];
+const JOINT_X = [0, LINKS[0], LINKS[0] + LINKS[1], LINKS[0] + LINKS[1], LINKS[0] + LINKS[1] + LINKS[2], LINKS[0] + LINKS[1] + LINKS[2]];
+const TOOL_HOME = [LINKS[0] + LINKS[1] + LINKS[2] + LINKS[3], 0, 0];
+
+function axisAngle(axis, angle) {
+  const s = Math.sin(angle / 2);
+  return [Math.cos(angle / 2), axis[0] * s, axis[1] * s, axis[2] * s];
+}
+
+/**
+ * Forward kinematics by product of exponentials: the world-free chain of the arm in its base frame.
+ * Returns {points: [joint 1..6 positions, tool], tool: {position, orientation}}, or null when the joint
+ * list is not six finite angles.
+ */
+export function armChain(joints) {
+  if (!Array.isArray(joints) || joints.length !== 6 || !joints.every(Number.isFinite)) return null;
+  let t = { position: [0, 0, 0], orientation: [1, 0, 0, 0] };
+  const points = [];
+  for (let i = 0; i < 6; i++) {
+    const p = [JOINT_X[i], 0, 0];
+    const r = axisAngle(JOINT_AXES[i], joints[i]);
+    // exp([S] q) = rotation r about the axis through p: x -> r x + (p - r p).
+    const motion = { position: sub(p, qrotate(r, p)), orientation: r };
+    t = compose(t, motion);
+    // A point on joint i's own axis is not moved by joint i: its place is T_1..i applied to it.
+    points.push(add(t.position, qrotate(t.orientation, p)));
+  }
+  const tool = compose(t, { position: TOOL_HOME, orientation: [1, 0, 0, 0] });
+  points.push(tool.position);
+  return { points, tool };
+}

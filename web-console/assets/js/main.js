@@ -116,7 +116,7 @@ function createView() {
   try {
     return new SceneView($("#three-host"), handlers);
   } catch (e) {
-    $("#three-host").innerHTML = `<p class="hint" style="padding:120px 20px;text-align:center">The 3D view needs WebGL, which this browser refused (${e.message}). Everything else works; use "Use the valve" in Act to target.</p>`;
+    $("#three-host").innerHTML = `<p class="hint" style="padding:300px 20px 0;text-align:center">The 3D view needs WebGL, which this browser refused (${e.message}). Everything else works; use "Use the valve" in Act to target.</p>`;
     notify("warning", "3D view unavailable: WebGL is off in this browser");
     const nothing = () => {};
     return new Proxy({}, { get: (_, name) => (name === "screenOf" ? () => null : nothing) });
@@ -327,10 +327,20 @@ function renderStatus() {
   const pushed = state.alerts.filter((a) => a.vehicle === state.selected && Date.now() / 1000 - a.at < 120);
   const items = [...active.map((m) => `<li class="error">${m} <span class="muted">(active)</span></li>`), ...pushed.map((a) => `<li class="${a.level}">${a.message} <span class="muted">(${new Date(a.at * 1000).toLocaleTimeString()})</span></li>`)];
   $("#alert-list").innerHTML = items.join("") || "<li class='muted'>none</li>";
+  // Stale: nothing new from the vehicle for 2 s at the OCC (the link may be down).
+  const stale = age && age.atOcc > 2;
   const pill = $("#alert-pill");
-  pill.hidden = active.length === 0 && !(v && !v.alive);
-  pill.textContent = v && !v.alive ? "vehicle lost" : active.length ? `⚠ ${active[0]}${active.length > 1 ? ` (+${active.length - 1})` : ""}` : "";
+  const lost = v && !v.alive;
+  pill.hidden = active.length === 0 && !lost && !stale;
+  pill.textContent = lost
+    ? "vehicle lost"
+    : active.length
+      ? `⚠ ${active[0]}${active.length > 1 ? ` (+${active.length - 1})` : ""}`
+      : stale
+        ? `no status for ${fmt(age.atOcc, 0)} s`
+        : "";
   pill.className = "pill err";
+  $("#hud").classList.toggle("stale", !!stale);
 
   const lease = $("#lease-pill");
   const controller = v ? v.controller : null;
@@ -854,4 +864,5 @@ start();
 window.occConsole = {
   valveOnScreen: () => (state.scene ? view.screenOf(state.scene.valve.position) : null),
   state,
+  view,
 };

@@ -6,7 +6,7 @@
 
 import * as THREE from "three";
 import { OrbitControls } from "three/addons/controls/OrbitControls.js";
-import { baseInWorld, norm } from "./geom.js";
+import { armChain, baseInWorld, compose, norm } from "./geom.js";
 
 const COLORS = {
   vehicle: 0xf2c230, vehicleOther: 0x9aa7b4, arm: 0xd8dde3, panel: 0x46586b, valve: 0xff7a1a,
@@ -137,7 +137,15 @@ class VehicleModel {
 
     const base = baseInWorld(status);
     const ee = status.ee;
-    if (base && ee) this.placeArm(vec(base.position), vec(ee.position), quat(status.pose.orientation), quat(ee.orientation), status.gripper);
+    if (base && ee) {
+      const chain = armChain(status.joints);
+      // The joint chain is drawn when the default arm model reproduces the reported tool position
+      // (within 3 cm); another arm, or no joints, gets the schematic from base to tool.
+      const fits = chain && status.ee_base && norm(chain.tool.position.map((c, i) => c - status.ee_base.position[i])) < 0.03;
+      if (fits) this.placeChain(chain.points.map((p) => compose(base, { position: p, orientation: [1, 0, 0, 0] }).position), quat(ee.orientation), status.gripper);
+      else this.placeArm(vec(base.position), vec(ee.position), quat(status.pose.orientation), quat(ee.orientation), status.gripper);
+      this.armFromJoints = !!fits;
+    }
 
     if (ee && layers.flown) this.appendFlown(ee.position);
     this.flown.visible = layers.flown;
@@ -179,6 +187,39 @@ class VehicleModel {
     seg(this.fore, elbow, ee);
     this.elbow.position.copy(elbow);
     this.shoulder.position.copy(base);
+    if (this.chain) this.chain.visible = false;
+    for (const m of [this.upper, this.fore, this.elbow, this.shoulder]) m.visible = true;
+    this.placeGripper(ee, eeQ, gripper);
+  }
+
+  /** The arm from its joint chain (world points of joints 1..6 and the tool). */
+  placeChain(points, eeQ, gripper) {
+    if (!this.links) {
+      const mat = new THREE.MeshLambertMaterial({ color: COLORS.arm });
+      this.links = points.slice(1).map(() => new THREE.Mesh(new THREE.CylinderGeometry(0.045, 0.045, 1, 10), mat));
+      this.joints = points.map(() => new THREE.Mesh(new THREE.SphereGeometry(0.065, 12, 8), mat));
+      this.chain = new THREE.Group();
+      this.chain.add(...this.links, ...this.joints);
+      this.arm.add(this.chain);
+    }
+    this.chain.visible = true;
+    for (const m of [this.upper, this.fore, this.elbow, this.shoulder]) m.visible = false;
+    const v = points.map(vec);
+    for (let i = 0; i + 1 < v.length; i++) {
+      const d = v[i + 1].clone().sub(v[i]);
+      const link = this.links[i];
+      link.visible = d.length() > 1e-3;
+      if (!link.visible) continue;
+      link.position.copy(v[i]).addScaledVector(d, 0.5);
+      link.scale.set(1, d.length(), 1);
+      link.quaternion.setFromUnitVectors(new THREE.Vector3(0, 1, 0), d.normalize());
+    }
+    v.slice(0, -1).forEach((p, i) => this.joints[i].position.copy(p));
+    this.joints[v.length - 1].visible = false;
+    this.placeGripper(v[v.length - 1], eeQ, gripper);
+  }
+
+  placeGripper(ee, eeQ, gripper) {
     this.gripper.position.copy(ee);
     this.gripper.quaternion.copy(eeQ);
     const opening = gripper && Number.isFinite(gripper.opening) ? gripper.opening : 0.5;
