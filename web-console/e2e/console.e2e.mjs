@@ -102,6 +102,9 @@ try {
   await page.fill("#operator-name", "e2e");
   await page.click("#take-control");
   await page.waitForFunction(() => /you control/.test(document.querySelector("#lease-pill").textContent), null, { timeout: 10000 });
+  await page.click("[data-mode=teleoperation]");
+  await page.waitForFunction(() => /teleoperation/.test(document.querySelector("#mode-pill").textContent), null, { timeout: 15000 });
+  log("took control; the vehicle reports mode teleoperation");
   await tab("tab-teach");
   const demoName = `e2e-recording-${Date.now() % 100000}`;
   await page.fill("#record-name", demoName);
@@ -123,6 +126,10 @@ try {
   await page.waitForFunction((name) => document.querySelector("#demo-table").innerText.includes(name), demoName, { timeout: 15000 });
   check(/recording stopped/.test(await messages()), "no confirmation of the stopped recording");
   const sent = await page.locator("#teleop-sent").innerText();
+  await tab("tab-fly");
+  await page.click("[data-mode=station_keeping]");
+  await page.waitForFunction(() => /station_keeping/.test(document.querySelector("#mode-pill").textContent), null, { timeout: 15000 });
+  await tab("tab-teach");
   log(`recorded ${demoName} (${sent})`);
   await noErrorMessages("recording");
 
