@@ -32,17 +32,40 @@ fn profile_dir() -> PathBuf {
     exe.parent().and_then(Path::parent).expect("target/<profile>/deps/<exe>").to_path_buf()
 }
 
-/// Builds the server binary (a no-op when it is up to date) and returns its path. The nested cargo
-/// inherits CARGO_TARGET_DIR, so it builds into the same target folder as this test.
+/// Newest modification time of any file under `dir` (recursively).
+fn newest_mtime(dir: &Path) -> Option<std::time::SystemTime> {
+    let mut newest = None;
+    for entry in std::fs::read_dir(dir).ok()?.flatten() {
+        let path = entry.path();
+        let t = if path.is_dir() { newest_mtime(&path) } else { entry.metadata().ok().and_then(|m| m.modified().ok()) };
+        newest = newest.max(t);
+    }
+    newest
+}
+
+/// The server binary. `cargo test --workspace` has built it already (occ-server has integration
+/// tests, so cargo builds its binary with the workspace's features); it is rebuilt here only when it
+/// is missing or older than the sources it is made of (e.g. when only this test was asked for), so
+/// that CI does not build the server a second time with another feature set.
 fn server_binary() -> PathBuf {
-    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-    let status = Command::new(cargo)
-        .args(["build", "--release", "-p", "occ-server", "--bin", "occ-server"])
-        .current_dir(workspace_root())
-        .status()
-        .expect("run cargo build for occ-server");
-    assert!(status.success(), "building occ-server failed");
     let bin = profile_dir().join("occ-server");
+    let root = workspace_root();
+    let sources = ["occ-server/src", "rov-agent/src", "shared/src", "web-console/assets", "web-console/src"]
+        .iter()
+        .filter_map(|d| newest_mtime(&root.join(d)))
+        .max();
+    let built = std::fs::metadata(&bin).and_then(|m| m.modified()).ok();
+    let fresh = matches!((built, sources), (Some(b), Some(s)) if b >= s);
+    if !fresh {
+        eprintln!("building occ-server ({})", if built.is_some() { "older than its sources" } else { "missing" });
+        let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+        let status = Command::new(cargo)
+            .args(["build", "--release", "-p", "occ-server", "--bin", "occ-server"])
+            .current_dir(&root)
+            .status()
+            .expect("run cargo build for occ-server");
+        assert!(status.success(), "building occ-server failed");
+    }
     assert!(bin.exists(), "occ-server binary not found at {}", bin.display());
     bin
 }

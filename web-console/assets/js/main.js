@@ -584,6 +584,7 @@ $("#demo-upload").onchange = async (e) => {
   const file = e.target.files[0];
   e.target.value = "";
   if (!file || !needToken()) return;
+  notify("info", `uploading ${file.name} (${(file.size / 1024).toFixed(0)} KiB)…`);
   try {
     const isJson = file.name.endsWith(".json") || file.type === "application/json";
     const res = isJson ? await api.post("/demonstrations", JSON.parse(await file.text())) : await api.request("POST", "/demonstrations", await file.arrayBuffer(), { contentType: "application/x-mcap" });
@@ -703,6 +704,11 @@ action($("#learn-go"), async () => {
       const res = await api.post("/skills", body);
       learned.push({ method: m, id: res.id, report: res.report });
     }
+  } catch (e) {
+    clearInterval(tick);
+    progress.textContent = `learning ${learned.length ? `${methods[learned.length]} ` : ""}failed after ${((performance.now() - started) / 1000).toFixed(1)} s: ${e.detail || e.message}`;
+    if (learned.length) await loadSkills();
+    throw e;
   } finally {
     clearInterval(tick);
     bar.hidden = true;
