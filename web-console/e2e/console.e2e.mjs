@@ -165,7 +165,7 @@ try {
   const learnSecs = (Date.now() - learnStart) / 1000;
   const table = await page.locator("#error-table").innerText();
   check(/UDMP/.test(table) && /DMP/.test(table.replace(/UDMP/g, "")), `error table lacks a method: ${table}`);
-  const numbers = (table.match(/\d+\.\d{4}/g) || []).length;
+  const numbers = (table.match(/\d+\.\d{3}/g) || []).length;
   check(numbers >= 24, `error table has ${numbers} figures, want 2 methods x 2 statistics x 6 axes`);
   for (const id of ["plot-bic", "plot-band-position", "plot-band-orientation", "plot-repro-position", "plot-repro-orientation"]) {
     const lines = await page.locator(`#${id} svg polyline`).count();

@@ -154,11 +154,15 @@ export function renderLearning(host, demos, skills) {
         ],
       }))));
       if (typical) {
+        // Errors over the typical trajectory's duration, where the table compares (afterwards the
+        // reproduction only settles at the goal).
+        const tEnd = band.t[band.t.length - 1];
         sec.append(row(names.map((name, axis) => linePlot({
           title: `error in ${name} vs typical (${unit})`, xlabel: "t (s)", height: 130,
           series: repro.map((m) => {
             const t = skills[m].reproduction.t;
-            return { x: t, y: t.map((ti, i) => rep[m][axis][i] - interp(band.t, typical[axis], ti)), color: C[m], width: 1.2 };
+            const idx = t.map((ti, i) => i).filter((i) => t[i] <= tEnd + 1e-9);
+            return { x: idx.map((i) => t[i]), y: idx.map((i) => rep[m][axis][i] - interp(band.t, typical[axis], t[i])), color: C[m], width: 1.2 };
           }),
         }))));
       }
@@ -183,12 +187,14 @@ function errorTable(skills, methods) {
     const table = document.createElement("table");
     table.className = "errors";
     if (key === "reproduction_vs_typical") table.id = "error-table";
-    table.innerHTML = "<tr><th>method</th><th></th><th>x (m)</th><th>y (m)</th><th>z (m)</th><th>roll (rad)</th><th>pitch (rad)</th><th>yaw (rad)</th></tr>";
+    // Millimetres and milliradians, three decimals: the paper's metres and radians with four decimals
+    // would print today's sub-0.1 mm errors as 0.0000.
+    table.innerHTML = "<tr><th>method</th><th></th><th>x (mm)</th><th>y (mm)</th><th>z (mm)</th><th>roll (mrad)</th><th>pitch (mrad)</th><th>yaw (mrad)</th></tr>";
     for (const m of rows) {
       const e = skills[m].report[key];
       for (const [stat, name] of [["rmse", "rmse"], ["max_error", "max. error"]]) {
         const tr = document.createElement("tr");
-        const cells = [m === "udmp" ? "UDMP" : "DMP", name, ...["x", "y", "z", "roll", "pitch", "yaw"].map((a) => (e[stat] && Number.isFinite(e[stat][a]) ? e[stat][a].toFixed(4) : "—"))];
+        const cells = [m === "udmp" ? "UDMP" : "DMP", name, ...["x", "y", "z", "roll", "pitch", "yaw"].map((a) => (e[stat] && Number.isFinite(e[stat][a]) ? (1000 * e[stat][a]).toFixed(3) : "—"))];
         for (const c of cells) {
           const td = document.createElement("td");
           td.textContent = c;

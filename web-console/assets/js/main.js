@@ -871,4 +871,5 @@ window.occConsole = {
   valveOnScreen: () => (state.scene ? view.screenOf(state.scene.valve.position) : null),
   state,
   view,
+  showSkills,
 };

@@ -113,7 +113,9 @@ export function linePlot(spec) {
   }
   for (const k of spec.markers || []) {
     svg.append(el("circle", { cx: sx(k.x), cy: sy(k.y), r: 4, fill: k.color }));
-    if (k.label) svg.append(el("text", { x: sx(k.x) + 6, y: sy(k.y) - 6, fill: k.color }, k.label));
+    // Labels near the right edge go to the left of their marker, so they are not cut off.
+    const right = sx(k.x) > W - m.r - 40;
+    if (k.label) svg.append(el("text", { x: sx(k.x) + (right ? -6 : 6), y: sy(k.y) - 6, fill: k.color, "text-anchor": right ? "end" : "start" }, k.label));
   }
   return svg;
 }
