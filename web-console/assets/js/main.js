@@ -81,6 +81,11 @@ function action(button, fn) {
   });
 }
 
+/** Our lease on the selected vehicle, to name in requests (the server then says if it was taken over). */
+function leaseFor(vehicleId) {
+  return state.lease && state.lease.vehicle === vehicleId ? { lease: state.lease.lease } : {};
+}
+
 function needToken() {
   if (!state.token) {
     notify("warning", "enter the operator token (top right) first: without it the console only watches");
@@ -178,6 +183,13 @@ function onLive(msg) {
     case "command":
       onCommand(msg.command);
       break;
+    case "vehicle": {
+      const v = vehicle(msg.vehicle);
+      v.alive = !!msg.alive;
+      if (!msg.alive) notify("error", `${msg.vehicle}: liveliness lost`);
+      renderVehicleTable();
+      break;
+    }
     case "alert":
       state.alerts.unshift({ vehicle: msg.vehicle, level: msg.level, message: msg.message, at: Date.now() / 1000 });
       state.alerts.length = Math.min(state.alerts.length, 50);
@@ -234,6 +246,14 @@ async function refreshVehicles() {
     v.alive = item.alive;
     v.controller = item.controller;
     v.last_seen_s = item.last_seen_s;
+    // A recording started earlier (another tab, before a reload) can still be stopped here.
+    if (item.recording && !state.recording) {
+      state.recording = { vehicle: item.id, name: "recording in progress", started: Date.now() };
+      renderRecording();
+    } else if (item.recording === false && state.recording && state.recording.vehicle === item.id && Date.now() - state.recording.started > 5000) {
+      state.recording = null;
+      renderRecording();
+    }
     if (item.status && !v.status) {
       v.status = item.status;
       view.updateVehicle(item.id, item.status);
@@ -423,7 +443,7 @@ action($("#link-reload"), loadLink);
 
 // ---------- fly ----------
 const teleop = new Teleop({
-  send: (msg) => live.send(msg),
+  send: (msg) => live.send({ ...msg, ...leaseFor(msg.vehicle) }),
   onChange: () => renderFly(),
   canFly: () => !!(state.lease && state.lease.vehicle === state.selected),
 });
@@ -456,7 +476,7 @@ action($("#release-control"), async () => {
 for (const b of $$("[data-mode]")) {
   action(b, async () => {
     if (!needToken() || !state.selected) return;
-    await api.put(`/vehicles/${state.selected}/mode`, { mode: b.dataset.mode });
+    await api.put(`/vehicles/${state.selected}/mode`, { mode: b.dataset.mode, ...leaseFor(state.selected) });
     notify("info", `mode ${b.dataset.mode} requested for ${state.selected} (takes effect after the uplink delay)`);
   });
 }
@@ -779,7 +799,7 @@ action($("#act-execute"), async () => {
   if (!skill) throw new Error("learn a skill first (Learn tab)");
   const target = readTarget();
   view.clearFlown();
-  const res = await api.post(`/vehicles/${state.selected}/execute`, { skill, target });
+  const res = await api.post(`/vehicles/${state.selected}/execute`, { skill, target, ...leaseFor(state.selected) });
   state.command = res.command_id;
   onCommand({ command_id: res.command_id, vehicle: state.selected, skill, state: "sent", progress: 0, sent_at_s: null });
   notify("info", `command ${res.command_id} sent to ${state.selected}: one short message across the link`);
