@@ -141,6 +141,7 @@ fn console_end_to_end_in_headless_chromium() {
     std::fs::create_dir_all(&data).expect("create data dir");
     let http_port = free_port();
     let vehicle_port = free_port();
+    let ground_port = free_port();
     let mut server = Command::new(&bin)
         .arg("--http")
         .arg(format!("127.0.0.1:{http_port}"))
@@ -150,6 +151,8 @@ fn console_end_to_end_in_headless_chromium() {
         .arg(TOKEN)
         .arg("--vehicle-listen")
         .arg(format!("tcp/127.0.0.1:{vehicle_port}"))
+        .arg("--ground-listen")
+        .arg(format!("tcp/127.0.0.1:{ground_port}"))
         .env("RUST_LOG", "warn")
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
