@@ -81,6 +81,11 @@ function action(button, fn) {
   });
 }
 
+/** Our lease on the selected vehicle, to name in requests (the server then says if it was taken over). */
+function leaseFor(vehicleId) {
+  return state.lease && state.lease.vehicle === vehicleId ? { lease: state.lease.lease } : {};
+}
+
 function needToken() {
   if (!state.token) {
     notify("warning", "enter the operator token (top right) first: without it the console only watches");
@@ -104,13 +109,25 @@ function showView(name) {
 for (const b of $$(".view-tabs button")) b.onclick = () => showView(b.dataset.view);
 
 // ---------- 3D ----------
-const view = new SceneView($("#three-host"), {
-  onValvePicked: (valve) => {
-    setTarget(valve);
-    notify("info", `target set to the valve at ${fmtVec(valve.position)}`);
-  },
-  onVehiclePicked: (id) => selectVehicle(id),
-});
+/** The 3D view; without WebGL the rest of the console still works and the view says why it is empty. */
+function createView() {
+  const handlers = {
+    onValvePicked: (valve) => {
+      setTarget(valve);
+      notify("info", `target set to the valve at ${fmtVec(valve.position)}`);
+    },
+    onVehiclePicked: (id) => selectVehicle(id),
+  };
+  try {
+    return new SceneView($("#three-host"), handlers);
+  } catch (e) {
+    $("#three-host").innerHTML = `<p class="hint" style="padding:300px 20px 0;text-align:center">The 3D view needs WebGL, which this browser refused (${e.message}). Everything else works; use "Use the valve" in Act to target.</p>`;
+    notify("warning", "3D view unavailable: WebGL is off in this browser");
+    const nothing = () => {};
+    return new Proxy({}, { get: (_, name) => (name === "screenOf" ? () => null : nothing) });
+  }
+}
+const view = createView();
 for (const box of $$("#layers input[data-layer]")) box.onchange = () => view.setLayer(box.dataset.layer, box.checked);
 $("#camera-follow").onclick = () => view.followVehicle();
 const thrust = new ThrustBars($("#thrust-bars"));
@@ -166,6 +183,13 @@ function onLive(msg) {
     case "command":
       onCommand(msg.command);
       break;
+    case "vehicle": {
+      const v = vehicle(msg.vehicle);
+      v.alive = !!msg.alive;
+      if (!msg.alive) notify("error", `${msg.vehicle}: liveliness lost`);
+      renderVehicleTable();
+      break;
+    }
     case "alert":
       state.alerts.unshift({ vehicle: msg.vehicle, level: msg.level, message: msg.message, at: Date.now() / 1000 });
       state.alerts.length = Math.min(state.alerts.length, 50);
@@ -222,6 +246,14 @@ async function refreshVehicles() {
     v.alive = item.alive;
     v.controller = item.controller;
     v.last_seen_s = item.last_seen_s;
+    // A recording started earlier (another tab, before a reload) can still be stopped here.
+    if (item.recording && !state.recording) {
+      state.recording = { vehicle: item.id, name: "recording in progress", started: Date.now() };
+      renderRecording();
+    } else if (item.recording === false && state.recording && state.recording.vehicle === item.id && Date.now() - state.recording.started > 5000) {
+      state.recording = null;
+      renderRecording();
+    }
     if (item.status && !v.status) {
       v.status = item.status;
       view.updateVehicle(item.id, item.status);
@@ -315,10 +347,20 @@ function renderStatus() {
   const pushed = state.alerts.filter((a) => a.vehicle === state.selected && Date.now() / 1000 - a.at < 120);
   const items = [...active.map((m) => `<li class="error">${m} <span class="muted">(active)</span></li>`), ...pushed.map((a) => `<li class="${a.level}">${a.message} <span class="muted">(${new Date(a.at * 1000).toLocaleTimeString()})</span></li>`)];
   $("#alert-list").innerHTML = items.join("") || "<li class='muted'>none</li>";
+  // Stale: nothing new from the vehicle for 2 s at the OCC (the link may be down).
+  const stale = age && age.atOcc > 2;
   const pill = $("#alert-pill");
-  pill.hidden = active.length === 0 && !(v && !v.alive);
-  pill.textContent = v && !v.alive ? "vehicle lost" : active.length ? `⚠ ${active[0]}${active.length > 1 ? ` (+${active.length - 1})` : ""}` : "";
+  const lost = v && !v.alive;
+  pill.hidden = active.length === 0 && !lost && !stale;
+  pill.textContent = lost
+    ? "vehicle lost"
+    : active.length
+      ? `⚠ ${active[0]}${active.length > 1 ? ` (+${active.length - 1})` : ""}`
+      : stale
+        ? `no status for ${fmt(age.atOcc, 0)} s`
+        : "";
   pill.className = "pill err";
+  $("#hud").classList.toggle("stale", !!stale);
 
   const lease = $("#lease-pill");
   const controller = v ? v.controller : null;
@@ -401,7 +443,7 @@ action($("#link-reload"), loadLink);
 
 // ---------- fly ----------
 const teleop = new Teleop({
-  send: (msg) => live.send(msg),
+  send: (msg) => live.send({ ...msg, ...leaseFor(msg.vehicle) }),
   onChange: () => renderFly(),
   canFly: () => !!(state.lease && state.lease.vehicle === state.selected),
 });
@@ -434,7 +476,7 @@ action($("#release-control"), async () => {
 for (const b of $$("[data-mode]")) {
   action(b, async () => {
     if (!needToken() || !state.selected) return;
-    await api.put(`/vehicles/${state.selected}/mode`, { mode: b.dataset.mode });
+    await api.put(`/vehicles/${state.selected}/mode`, { mode: b.dataset.mode, ...leaseFor(state.selected) });
     notify("info", `mode ${b.dataset.mode} requested for ${state.selected} (takes effect after the uplink delay)`);
   });
 }
@@ -562,6 +604,7 @@ $("#demo-upload").onchange = async (e) => {
   const file = e.target.files[0];
   e.target.value = "";
   if (!file || !needToken()) return;
+  notify("info", `uploading ${file.name} (${(file.size / 1024).toFixed(0)} KiB)…`);
   try {
     const isJson = file.name.endsWith(".json") || file.type === "application/json";
     const res = isJson ? await api.post("/demonstrations", JSON.parse(await file.text())) : await api.request("POST", "/demonstrations", await file.arrayBuffer(), { contentType: "application/x-mcap" });
@@ -681,6 +724,11 @@ action($("#learn-go"), async () => {
       const res = await api.post("/skills", body);
       learned.push({ method: m, id: res.id, report: res.report });
     }
+  } catch (e) {
+    clearInterval(tick);
+    progress.textContent = `learning ${learned.length ? `${methods[learned.length]} ` : ""}failed after ${((performance.now() - started) / 1000).toFixed(1)} s: ${e.detail || e.message}`;
+    if (learned.length) await loadSkills();
+    throw e;
   } finally {
     clearInterval(tick);
     bar.hidden = true;
@@ -751,7 +799,7 @@ action($("#act-execute"), async () => {
   if (!skill) throw new Error("learn a skill first (Learn tab)");
   const target = readTarget();
   view.clearFlown();
-  const res = await api.post(`/vehicles/${state.selected}/execute`, { skill, target });
+  const res = await api.post(`/vehicles/${state.selected}/execute`, { skill, target, ...leaseFor(state.selected) });
   state.command = res.command_id;
   onCommand({ command_id: res.command_id, vehicle: state.selected, skill, state: "sent", progress: 0, sent_at_s: null });
   notify("info", `command ${res.command_id} sent to ${state.selected}: one short message across the link`);
@@ -842,4 +890,6 @@ start();
 window.occConsole = {
   valveOnScreen: () => (state.scene ? view.screenOf(state.scene.valve.position) : null),
   state,
+  view,
+  showSkills,
 };

@@ -6,7 +6,7 @@
 
 import * as THREE from "three";
 import { OrbitControls } from "three/addons/controls/OrbitControls.js";
-import { baseInWorld, norm } from "./geom.js";
+import { armChain, baseInWorld, compose, norm } from "./geom.js";
 
 const COLORS = {
   vehicle: 0xf2c230, vehicleOther: 0x9aa7b4, arm: 0xd8dde3, panel: 0x46586b, valve: 0xff7a1a,
@@ -86,7 +86,7 @@ class VehicleModel {
     this.id = id;
     this.group = new THREE.Group();
     this.group.name = `vehicle ${id}`;
-    const hullMat = new THREE.MeshLambertMaterial({ color: COLORS.vehicle, transparent: true, opacity: 0.55 });
+    const hullMat = new THREE.MeshLambertMaterial({ color: COLORS.vehicle, transparent: true, opacity: 0.35, depthWrite: false });
     const hull = new THREE.Mesh(new THREE.BoxGeometry(...HULL), hullMat);
     hull.userData.vehicle = id;
     this.hullMat = hullMat;
@@ -137,7 +137,15 @@ class VehicleModel {
 
     const base = baseInWorld(status);
     const ee = status.ee;
-    if (base && ee) this.placeArm(vec(base.position), vec(ee.position), quat(status.pose.orientation), quat(ee.orientation), status.gripper);
+    if (base && ee) {
+      const chain = armChain(status.joints);
+      // The joint chain is drawn when the default arm model reproduces the reported tool position
+      // (within 3 cm); another arm, or no joints, gets the schematic from base to tool.
+      const fits = chain && status.ee_base && norm(chain.tool.position.map((c, i) => c - status.ee_base.position[i])) < 0.03;
+      if (fits) this.placeChain(chain.points.map((p) => compose(base, { position: p, orientation: [1, 0, 0, 0] }).position), quat(ee.orientation), status.gripper);
+      else this.placeArm(vec(base.position), vec(ee.position), quat(status.pose.orientation), quat(ee.orientation), status.gripper);
+      this.armFromJoints = !!fits;
+    }
 
     if (ee && layers.flown) this.appendFlown(ee.position);
     this.flown.visible = layers.flown;
@@ -179,6 +187,39 @@ class VehicleModel {
     seg(this.fore, elbow, ee);
     this.elbow.position.copy(elbow);
     this.shoulder.position.copy(base);
+    if (this.chain) this.chain.visible = false;
+    for (const m of [this.upper, this.fore, this.elbow, this.shoulder]) m.visible = true;
+    this.placeGripper(ee, eeQ, gripper);
+  }
+
+  /** The arm from its joint chain (world points of joints 1..6 and the tool). */
+  placeChain(points, eeQ, gripper) {
+    if (!this.links) {
+      const mat = new THREE.MeshLambertMaterial({ color: COLORS.arm });
+      this.links = points.slice(1).map(() => new THREE.Mesh(new THREE.CylinderGeometry(0.045, 0.045, 1, 10), mat));
+      this.joints = points.map(() => new THREE.Mesh(new THREE.SphereGeometry(0.065, 12, 8), mat));
+      this.chain = new THREE.Group();
+      this.chain.add(...this.links, ...this.joints);
+      this.arm.add(this.chain);
+    }
+    this.chain.visible = true;
+    for (const m of [this.upper, this.fore, this.elbow, this.shoulder]) m.visible = false;
+    const v = points.map(vec);
+    for (let i = 0; i + 1 < v.length; i++) {
+      const d = v[i + 1].clone().sub(v[i]);
+      const link = this.links[i];
+      link.visible = d.length() > 1e-3;
+      if (!link.visible) continue;
+      link.position.copy(v[i]).addScaledVector(d, 0.5);
+      link.scale.set(1, d.length(), 1);
+      link.quaternion.setFromUnitVectors(new THREE.Vector3(0, 1, 0), d.normalize());
+    }
+    v.slice(0, -1).forEach((p, i) => this.joints[i].position.copy(p));
+    this.joints[v.length - 1].visible = false;
+    this.placeGripper(v[v.length - 1], eeQ, gripper);
+  }
+
+  placeGripper(ee, eeQ, gripper) {
     this.gripper.position.copy(ee);
     this.gripper.quaternion.copy(eeQ);
     const opening = gripper && Number.isFinite(gripper.opening) ? gripper.opening : 0.5;
@@ -289,13 +330,14 @@ export class SceneView {
     this.camera.updateProjectionMatrix();
   }
 
-  /** The fixed scenario: seabed, panel and valve (GET /scene). */
+  /** The fixed scenario: seabed, panel and valve (GET /scene), with the defaults of shared::scene. */
   setScene(sceneDef) {
     disposeChildren(this.sceneGroup);
     this.valveMeshes = [];
     this.sceneDef = sceneDef;
+    const size = sceneDef.panel_size_m || [0.1, 2.0, 1.6];
     const depth = Number.isFinite(sceneDef.depth_m) ? sceneDef.depth_m : sceneDef.valve.position[2];
-    const seabedZ = Math.max(depth, sceneDef.panel ? sceneDef.panel.position[2] : depth) + 2.5;
+    const seabedZ = Number.isFinite(sceneDef.seabed_depth_m) ? sceneDef.seabed_depth_m : depth + 2;
     const seabed = new THREE.Mesh(new THREE.PlaneGeometry(80, 80), new THREE.MeshLambertMaterial({ color: 0x2e3b33, side: THREE.DoubleSide }));
     // The plane lies in x-y (north-east) at the seabed depth.
     seabed.position.set(sceneDef.valve.position[0], sceneDef.valve.position[1], seabedZ);
@@ -306,33 +348,38 @@ export class SceneView {
     this.sceneGroup.add(grid);
 
     if (sceneDef.panel) {
-      // The panel: a plate whose normal is its local x axis (facing the vehicle), 1.2 m wide, 1.0 m high,
-      // on a post to the seabed.
+      // The panel: a plate of panel_size_m (thickness along its x, width y, height z) at its centre,
+      // on a post down to the seabed.
       const panel = new THREE.Group();
       panel.position.copy(vec(sceneDef.panel.position));
       panel.quaternion.copy(quat(sceneDef.panel.orientation));
-      const plate = new THREE.Mesh(new THREE.BoxGeometry(0.06, 1.2, 1.0), new THREE.MeshLambertMaterial({ color: COLORS.panel }));
-      plate.position.x = 0.03;
-      panel.add(plate);
+      panel.add(new THREE.Mesh(new THREE.BoxGeometry(size[0], size[1], size[2]), new THREE.MeshLambertMaterial({ color: COLORS.panel })));
       this.sceneGroup.add(panel);
-      const postLen = Math.max(0.1, seabedZ - sceneDef.panel.position[2] - 0.5);
-      const post = new THREE.Mesh(new THREE.CylinderGeometry(0.06, 0.08, postLen, 10), new THREE.MeshLambertMaterial({ color: COLORS.panel }));
-      post.rotation.x = Math.PI / 2;
-      post.position.set(sceneDef.panel.position[0], sceneDef.panel.position[1], sceneDef.panel.position[2] + 0.5 + postLen / 2);
-      this.sceneGroup.add(post);
+      const bottom = sceneDef.panel.position[2] + size[2] / 2;
+      const postLen = seabedZ - bottom;
+      if (postLen > 0.05) {
+        const post = new THREE.Mesh(new THREE.CylinderGeometry(0.06, 0.08, postLen, 10), new THREE.MeshLambertMaterial({ color: COLORS.panel }));
+        post.rotation.x = Math.PI / 2;
+        post.position.set(sceneDef.panel.position[0], sceneDef.panel.position[1], bottom + postLen / 2);
+        this.sceneGroup.add(post);
+      }
     }
 
-    // The valve: a handle bar across its local y axis on a short stem along its local x axis. Larger
-    // pick targets than they look, so a click lands.
+    // The valve handle at its grasp pose: the bar along the valve's z axis, a stem along its x axis
+    // (the approach direction) into the panel. An invisible sphere makes it easy to click.
     const valve = new THREE.Group();
     valve.position.copy(vec(sceneDef.valve.position));
     valve.quaternion.copy(quat(sceneDef.valve.orientation));
     const mat = new THREE.MeshLambertMaterial({ color: COLORS.valve, emissive: 0x331100 });
-    const handle = new THREE.Mesh(new THREE.CylinderGeometry(0.025, 0.025, 0.3, 12), mat);
-    const stem = new THREE.Mesh(new THREE.CylinderGeometry(0.03, 0.03, 0.12, 12), mat);
-    stem.rotation.z = Math.PI / 2;
-    stem.position.x = 0.06;
-    const pick = new THREE.Mesh(new THREE.SphereGeometry(0.2, 12, 8), new THREE.MeshBasicMaterial({ visible: false }));
+    const radius = sceneDef.handle_radius_m || 0.025;
+    const length = sceneDef.handle_length_m || 0.2;
+    const handle = new THREE.Mesh(new THREE.CylinderGeometry(radius, radius, length, 12), mat);
+    handle.rotation.x = Math.PI / 2;
+    const stemLen = sceneDef.panel ? Math.max(0.02, Math.abs(sceneDef.panel.position[0] - size[0] / 2 - sceneDef.valve.position[0])) : 0.1;
+    const stem = new THREE.Mesh(new THREE.CylinderGeometry(radius * 1.2, radius * 1.2, stemLen, 12), mat);
+    stem.rotation.z = -Math.PI / 2;
+    stem.position.x = stemLen / 2;
+    const pick = new THREE.Mesh(new THREE.SphereGeometry(Math.max(0.15, length), 12, 8), new THREE.MeshBasicMaterial({ visible: false }));
     valve.add(handle, stem, pick);
     for (const m of [handle, stem, pick]) {
       m.userData.valve = true;
@@ -347,7 +394,8 @@ export class SceneView {
     this.framed = true;
     const target = new THREE.Vector3(...p).applyMatrix4(this.world.matrix);
     this.controls.target.copy(target);
-    this.camera.position.copy(target).add(new THREE.Vector3(5, 3.2, 5.5));
+    // From starboard and a little above and behind: the vehicle, the arm and the panel side by side.
+    this.camera.position.copy(target).add(new THREE.Vector3(6.3, 2.8, 2.6));
     this.controls.update();
   }
 
@@ -366,7 +414,9 @@ export class SceneView {
         this.base.quaternion.copy(quat(base.orientation));
       }
       if (this.follow && status.pose) {
-        const target = vec(status.pose.position).applyMatrix4(this.world.matrix);
+        // Keep the middle between the vehicle and its end effector in the centre of the view.
+        const centre = status.ee ? status.pose.position.map((c, i) => (c + status.ee.position[i]) / 2) : status.pose.position;
+        const target = vec(centre).applyMatrix4(this.world.matrix);
         const delta = target.clone().sub(this.controls.target);
         this.controls.target.add(delta);
         this.camera.position.add(delta);
@@ -389,7 +439,11 @@ export class SceneView {
   followVehicle() {
     this.follow = true;
     const model = this.vehicles.get(this.selected);
-    if (model) this.frameOn(model.group.position.toArray());
+    if (model) {
+      const p = model.group.position.toArray();
+      const ee = model.gripper.position.toArray();
+      this.frameOn(p.map((c, i) => (c + ee[i]) / 2));
+    }
   }
 
   setLayer(name, on) {
