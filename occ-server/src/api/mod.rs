@@ -82,6 +82,7 @@ pub fn routes() -> Vec<Route> {
     vec![
         route(Method::GET, "/health", "Liveness: {\"status\":\"ok\",\"version\"}", get(system::health)),
         route(Method::GET, "/openapi.json", "This OpenAPI 3 document", get(openapi::document)),
+        route(Method::GET, "/scene", "The intervention scene in the world frame (NED): valve, panel, vehicle start, depth", get(system::scene)),
         route(Method::POST, "/demonstrations", "Upload demonstrations (JSON set, or one MCAP file as application/x-mcap or application/octet-stream)", post(demos::upload).layer(DefaultBodyLimit::max(DEMO_BODY_LIMIT)))
             .body(json!({"type": "object", "required": ["demonstrations"], "properties": {
                 "name": {"type": "string"}, "demonstrations": {"type": "array", "items": trajectory_schema()}}}))

@@ -9,6 +9,11 @@ pub async fn health() -> Json<serde_json::Value> {
     Json(json!({"status": "ok", "version": env!("CARGO_PKG_VERSION")}))
 }
 
+/// The scenario every bundled vehicle runs: valve and panel poses in the world frame (NED).
+pub async fn scene() -> Json<shared::scene::Scene> {
+    Json(shared::scene::Scene::default())
+}
+
 /// Everything outside `/api/v1` is the console, embedded in the binary by the `web-console` crate.
 pub async fn console_asset(uri: Uri) -> Response {
     match web_console::asset(uri.path()) {
