@@ -675,6 +675,8 @@ impl Simulation {
             current: [c.x, c.y, c.z],
             alerts,
             seq: 0,
+            commands: Vec::new(),
+            command_gate: Default::default(),
         }
     }
 }
