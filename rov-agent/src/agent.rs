@@ -1,41 +1,38 @@
 //! The agent: one simulated vehicle on the vehicle zenoh network.
 //!
 //! [`run_agent`] is the whole process minus argument parsing, so the OCC server can run its bundled
-//! vehicle in-process through the same code path. The control loop runs on a blocking thread at a
-//! fixed step; it hands status and video frames to the zenoh task through a bounded channel with
-//! `try_send` (a full channel drops the frame and counts it) and never awaits. Commands reach it the
-//! same way, through the [`Autopilot`] the caller supplies.
+//! vehicle in-process and the end-to-end tests can run it on their own session, through the same
+//! code path. The vehicle-side command handling is [`AgentCore`], the same code the latency
+//! experiment drives from its simulated clock:
+//!
+//! - a zenoh subscriber on `rov/<id>/cmd/**` hands every command to a bounded channel with
+//!   `try_send` (a full channel drops the message and counts it; the ground retransmits);
+//! - the control loop runs on a blocking thread at a fixed step; each tick drains the channel with
+//!   `try_recv` into [`AgentCore::step`] and never blocks or awaits;
+//! - what the step returns goes out through two bounded channels to publisher tasks: replies on
+//!   their own channel (never queued behind video), status and video on the telemetry channel.
+//!
+//! At real time the loop measures its own tick overruns (a tick that finishes after the moment the
+//! next tick is due) and reports them in the [`AgentSummary`].
 
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use anyhow::{anyhow, Context};
-use serde::{Deserialize, Serialize};
 use shared::keys;
+use shared::protocol::{AuthKey, DEFAULT_SITE_SECRET};
 use shared::scene::Scene;
 use tokio::sync::{mpsc, watch};
 use zenoh::bytes::Encoding;
+use zenoh::sample::Sample;
 
 use crate::camera::{self, CameraConfig};
 use crate::config::SimConfig;
-use crate::sim::{ControlInput, Simulation};
+use crate::core::{AgentCore, CoreConfig, Message};
+use crate::sim::Simulation;
 
-/// Decides the control input of every tick. The agent's default keeps station; the command and
-/// skill layer supplies its own (reading its commands from channels with `try_recv`).
-pub trait Autopilot: Send {
-    fn control(&mut self, sim: &Simulation) -> ControlInput;
-}
-
-/// Keeps station at the scene's start pose with the arm and gripper as they are.
-#[derive(Debug, Clone, Default)]
-pub struct StationKeeper;
-
-impl Autopilot for StationKeeper {
-    fn control(&mut self, sim: &Simulation) -> ControlInput {
-        ControlInput::hold_at(sim.scene().vehicle_start)
-    }
-}
-
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone)]
 pub struct AgentConfig {
     pub id: String,
     pub sim: SimConfig,
@@ -48,11 +45,18 @@ pub struct AgentConfig {
     /// Vehicle seconds per wall-clock second: 1 is real time (operators), 0 runs as fast as the CPU
     /// allows (tests).
     pub rate: f64,
-    /// Capacity of the channel from the control loop to the zenoh task (messages).
+    /// Capacity of each channel between the control loop and the zenoh tasks (messages).
     pub channel_capacity: usize,
+    /// The site secret the vehicle's command key (HMAC) is derived from, as on the ground side
+    /// (`KeyStore::site_secret`, [`AuthKey::derive`]); at least 16 bytes.
+    pub site_secret: Vec<u8>,
+    /// Teleoperation input older than this makes the vehicle hold station (s).
+    pub teleop_timeout_s: f64,
 }
 
 impl AgentConfig {
+    /// Defaults; the site secret is [`DEFAULT_SITE_SECRET`] (what the ground side uses when none is
+    /// configured).
     pub fn new(id: &str) -> Self {
         Self {
             id: id.to_string(),
@@ -63,7 +67,15 @@ impl AgentConfig {
             camera: Some(CameraConfig::default()),
             rate: 1.0,
             channel_capacity: 64,
+            site_secret: DEFAULT_SITE_SECRET.as_bytes().to_vec(),
+            // ArduSub's pilot-input failsafe fires after 3 s without input.
+            teleop_timeout_s: 3.0,
         }
+    }
+
+    /// The vehicle's command key: the same derivation as the ground side's `KeyStore`.
+    pub fn key(&self) -> anyhow::Result<AuthKey> {
+        AuthKey::derive(&self.site_secret, &self.id).map_err(|e| anyhow!("site secret: {e}"))
     }
 
     pub fn validate(&self) -> anyhow::Result<()> {
@@ -84,15 +96,20 @@ impl AgentConfig {
         if self.channel_capacity == 0 {
             return Err(anyhow!("channel_capacity must be at least 1"));
         }
+        self.key()?;
+        if !(self.teleop_timeout_s.is_finite() && self.teleop_timeout_s > 0.0) {
+            return Err(anyhow!("teleop_timeout_s must be > 0, got {}", self.teleop_timeout_s));
+        }
         Ok(())
     }
 }
 
-/// What the control loop hands to the zenoh task.
+/// What the control loop hands to the telemetry publisher task.
 #[derive(Debug)]
-enum Outbound {
+enum Telemetry {
     Status(Vec<u8>),
-    Video(Vec<u8>),
+    /// PNG bytes and the frame's metadata (JSON, sent as the sample's attachment).
+    Video(Vec<u8>, Vec<u8>),
 }
 
 /// How a run ended.
@@ -102,8 +119,20 @@ pub struct AgentSummary {
     pub vehicle_time_s: f64,
     pub status_sent: u64,
     pub video_sent: u64,
-    /// Messages dropped because the zenoh task was behind (bounded channel full).
+    pub replies_sent: u64,
+    /// Command messages handed to the control loop.
+    pub commands_received: u64,
+    /// Command messages dropped because the control loop's inbox was full.
+    pub commands_dropped: u64,
+    /// Outgoing messages dropped because a publisher task was behind (bounded channel full).
     pub dropped: u64,
+    /// Real time only (rate > 0): ticks that finished after the next tick was due.
+    pub late_ticks: u64,
+    /// Real time only: the largest such lateness (s).
+    pub max_lateness_s: f64,
+    /// Compute time of one tick (core step, simulation, frame rendering): mean and max (s).
+    pub mean_tick_s: f64,
+    pub max_tick_s: f64,
 }
 
 /// Opens a zenoh session for the vehicle network: the given mode (`peer` or `client`), multicast
@@ -125,109 +154,153 @@ pub async fn open_session(mode: &str, connect: &str) -> anyhow::Result<zenoh::Se
     zenoh::open(cfg).await.map_err(|e| anyhow!("cannot open zenoh session to {connect}: {e}"))
 }
 
-/// Runs one vehicle until `shutdown` becomes true: holds `rov/<id>/alive`, publishes status on
-/// `rov/<id>/status` (JSON) and video on `rov/<id>/video` (PNG, encoding on the sample).
-pub async fn run_agent(
-    config: AgentConfig,
-    session: zenoh::Session,
-    autopilot: Box<dyn Autopilot>,
-    shutdown: watch::Receiver<bool>,
-) -> anyhow::Result<AgentSummary> {
+/// Runs one vehicle until `shutdown` becomes true: holds `rov/<id>/alive`, takes commands on
+/// `rov/<id>/cmd/**`, replies on `rov/<id>/reply`, publishes status on `rov/<id>/status` (JSON) and
+/// video on `rov/<id>/video` (PNG, the [`shared::protocol::VideoFrameMeta`] as attachment).
+pub async fn run_agent(config: AgentConfig, session: zenoh::Session, shutdown: watch::Receiver<bool>) -> anyhow::Result<AgentSummary> {
     config.validate()?;
     let id = config.id.clone();
-    let token = session
-        .liveliness()
-        .declare_token(keys::alive(&id))
-        .await
-        .map_err(|e| anyhow!("cannot declare liveliness token: {e}"))?;
+    let zerr = |what: &'static str| move |e: zenoh::Error| anyhow!("cannot declare {what}: {e}");
+    let token = session.liveliness().declare_token(keys::alive(&id)).await.map_err(zerr("liveliness token"))?;
     let status_pub = session
         .declare_publisher(keys::status(&id))
         .encoding(Encoding::APPLICATION_JSON)
         .await
-        .map_err(|e| anyhow!("cannot declare status publisher: {e}"))?;
+        .map_err(zerr("status publisher"))?;
     let video_pub = session
         .declare_publisher(keys::video(&id))
         .encoding(Encoding::IMAGE_PNG)
         .await
-        .map_err(|e| anyhow!("cannot declare video publisher: {e}"))?;
+        .map_err(zerr("video publisher"))?;
+    let reply_pub = session
+        .declare_publisher(keys::reply(&id))
+        .encoding(Encoding::APPLICATION_JSON)
+        .await
+        .map_err(zerr("reply publisher"))?;
 
-    let (tx, mut rx) = mpsc::channel::<Outbound>(config.channel_capacity);
-    let sim_thread = tokio::task::spawn_blocking(move || control_loop(&config, autopilot, &tx, &shutdown));
-
-    let mut sent = (0u64, 0u64);
-    while let Some(msg) = rx.recv().await {
-        match msg {
-            Outbound::Status(bytes) => {
-                status_pub.put(bytes).await.map_err(|e| anyhow!("status put: {e}"))?;
-                sent.0 += 1;
+    let (cmd_tx, cmd_rx) = std::sync::mpsc::sync_channel::<Message>(config.channel_capacity);
+    let inbox_drops = Arc::new(AtomicU64::new(0));
+    let drops = inbox_drops.clone();
+    let commands = session
+        .declare_subscriber(keys::cmd_all(&id))
+        .callback(move |sample: Sample| {
+            let msg = Message { key: sample.key_expr().as_str().to_string(), payload: sample.payload().to_bytes().into_owned() };
+            if cmd_tx.try_send(msg).is_err() {
+                drops.fetch_add(1, Ordering::Relaxed);
             }
-            Outbound::Video(bytes) => {
-                video_pub.put(bytes).await.map_err(|e| anyhow!("video put: {e}"))?;
-                sent.1 += 1;
+        })
+        .await
+        .map_err(zerr("command subscriber"))?;
+
+    let (reply_tx, mut reply_rx) = mpsc::channel::<Vec<u8>>(config.channel_capacity);
+    let (tele_tx, mut tele_rx) = mpsc::channel::<Telemetry>(config.channel_capacity);
+    let control = tokio::task::spawn_blocking(move || control_loop(&config, &cmd_rx, &reply_tx, &tele_tx, &shutdown));
+
+    let replies = async {
+        let mut n = 0u64;
+        while let Some(bytes) = reply_rx.recv().await {
+            reply_pub.put(bytes).await.map_err(|e| anyhow!("reply put: {e}"))?;
+            n += 1;
+        }
+        anyhow::Ok(n)
+    };
+    let telemetry = async {
+        let mut sent = (0u64, 0u64);
+        while let Some(msg) = tele_rx.recv().await {
+            match msg {
+                Telemetry::Status(bytes) => {
+                    status_pub.put(bytes).await.map_err(|e| anyhow!("status put: {e}"))?;
+                    sent.0 += 1;
+                }
+                Telemetry::Video(png, meta) => {
+                    video_pub.put(png).attachment(meta).await.map_err(|e| anyhow!("video put: {e}"))?;
+                    sent.1 += 1;
+                }
             }
         }
-    }
-    let mut summary = sim_thread.await.context("control loop panicked")??;
-    summary.status_sent = sent.0;
-    summary.video_sent = sent.1;
+        anyhow::Ok(sent)
+    };
+    let (replies, telemetry) = tokio::join!(replies, telemetry);
+    let mut summary = control.await.context("control loop panicked")??;
+    summary.replies_sent = replies?;
+    (summary.status_sent, summary.video_sent) = telemetry?;
+    summary.commands_dropped = inbox_drops.load(Ordering::Relaxed);
+    commands.undeclare().await.map_err(|e| anyhow!("undeclare command subscriber: {e}"))?;
     token.undeclare().await.map_err(|e| anyhow!("undeclare liveliness token: {e}"))?;
     Ok(summary)
 }
 
 fn control_loop(
     config: &AgentConfig,
-    mut autopilot: Box<dyn Autopilot>,
-    tx: &mpsc::Sender<Outbound>,
+    commands: &std::sync::mpsc::Receiver<Message>,
+    replies: &mpsc::Sender<Vec<u8>>,
+    telemetry: &mpsc::Sender<Telemetry>,
     shutdown: &watch::Receiver<bool>,
 ) -> anyhow::Result<AgentSummary> {
     let mut sim = Simulation::new(config.sim.clone(), config.scene.clone(), config.seed)?;
-    let status_period = 1.0 / config.status_hz;
-    let video_period = config.camera.map(|c| 1.0 / c.rate_hz);
-    let mut next_status = 0.0;
-    let mut next_video = 0.0;
+    let mut core_config = CoreConfig::new(&config.id, config.key()?);
+    core_config.status_hz = config.status_hz;
+    core_config.video_hz = config.camera.map_or(0.0, |c| c.rate_hz);
+    core_config.teleop_timeout_s = config.teleop_timeout_s;
+    let mut core = AgentCore::new(core_config);
+    let status_key = keys::status(&config.id);
     let mut summary = AgentSummary::default();
-    let mut seq = 0u64;
+    let mut busy_s = 0.0;
     let started = Instant::now();
     loop {
         if *shutdown.borrow() {
             break;
         }
-        let input = autopilot.control(&sim);
-        sim.tick(&input);
-        let t = sim.time();
-        if t + 1e-9 >= next_status {
-            next_status += status_period;
-            seq += 1;
-            let mut status = sim.status(&config.id);
-            status.seq = seq;
-            let bytes = serde_json::to_vec(&status)?;
-            if tx.try_send(Outbound::Status(bytes)).is_err() {
+        let tick_start = Instant::now();
+        // Everything that arrived since the last tick; bounded by the channel's capacity.
+        let inbox: Vec<Message> = commands.try_iter().collect();
+        summary.commands_received += inbox.len() as u64;
+        let out = core.step(&mut sim, inbox);
+        for m in out.messages {
+            let sent = if m.key == status_key {
+                telemetry.try_send(Telemetry::Status(m.payload)).is_ok()
+            } else {
+                replies.try_send(m.payload).is_ok()
+            };
+            if !sent {
                 summary.dropped += 1;
             }
         }
-        if let (Some(period), Some(cam)) = (video_period, &config.camera) {
-            if t + 1e-9 >= next_video {
-                next_video += period;
-                let png = camera::encode_png(&camera::render(&sim, cam))?;
-                if tx.try_send(Outbound::Video(png)).is_err() {
-                    summary.dropped += 1;
-                }
+        if let (Some(mut meta), Some(cam)) = (out.video, &config.camera) {
+            let image = camera::render(&sim, cam);
+            meta.width = image.width;
+            meta.height = image.height;
+            let png = camera::encode_png(&image)?;
+            if telemetry.try_send(Telemetry::Video(png, serde_json::to_vec(&meta)?)).is_err() {
+                summary.dropped += 1;
             }
         }
-        if tx.is_closed() {
+        let tick_s = tick_start.elapsed().as_secs_f64();
+        busy_s += tick_s;
+        summary.max_tick_s = summary.max_tick_s.max(tick_s);
+        if replies.is_closed() || telemetry.is_closed() {
             break;
         }
         // Pacing happens between ticks, never inside one: sleep until the wall clock has caught up
-        // with vehicle time divided by the rate.
+        // with vehicle time divided by the rate. A tick that ends after that moment has overrun
+        // its period (the next tick starts late).
         if config.rate > 0.0 {
-            let due = started + Duration::from_secs_f64(t / config.rate);
+            let due = started + Duration::from_secs_f64(sim.time() / config.rate);
             let now = Instant::now();
             if due > now {
                 std::thread::sleep(due - now);
+            } else {
+                let late = (now - due).as_secs_f64();
+                // Sub-microsecond lateness is the clock's resolution, not an overrun.
+                if late > 1e-6 {
+                    summary.late_ticks += 1;
+                    summary.max_lateness_s = summary.max_lateness_s.max(late);
+                }
             }
         }
     }
     summary.ticks = sim.ticks();
     summary.vehicle_time_s = sim.time();
+    summary.mean_tick_s = if summary.ticks > 0 { busy_s / summary.ticks as f64 } else { 0.0 };
     Ok(summary)
 }

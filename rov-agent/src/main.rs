@@ -4,6 +4,7 @@
 //! rov-agent --id rov-1 --connect tcp/127.0.0.1:7448 [--config FILE] [--profile work-class|bluerov2-heavy|FILE]
 //!           [--seed N] [--rate 1.0] [--mode peer|client] [--depth 95] [--status-hz 20]
 //!           [--video 160x120] [--video-hz 2] [--no-video] [--current-speed M_S]
+//!           [--site-secret SECRET] [--teleop-timeout S]
 //! rov-agent demonstrate --count 6 --out demos.json [--seed N] [--profile ...]
 //! ```
 
@@ -11,7 +12,7 @@ use std::path::PathBuf;
 
 use anyhow::{anyhow, Context};
 use clap::{Parser, Subcommand};
-use rov_agent::agent::{open_session, run_agent, AgentConfig, StationKeeper};
+use rov_agent::agent::{open_session, run_agent, AgentConfig};
 use rov_agent::camera::CameraConfig;
 use rov_agent::config::{load_profile, SimConfig};
 use rov_agent::demonstrator::{record_set, OperatorConfig};
@@ -57,6 +58,13 @@ struct Cli {
     /// Mean current speed (m/s).
     #[arg(long)]
     current_speed: Option<f64>,
+    /// Site secret the command key is derived from (as on the OCC); default: the development
+    /// secret both sides share out of the box.
+    #[arg(long)]
+    site_secret: Option<String>,
+    /// Seconds without teleoperation input before the vehicle holds station.
+    #[arg(long)]
+    teleop_timeout: Option<f64>,
     #[command(subcommand)]
     command: Option<Command>,
 }
@@ -93,6 +101,8 @@ struct FileConfig {
     current: Option<CurrentConfig>,
     control_hz: Option<f64>,
     substeps: Option<u32>,
+    site_secret: Option<String>,
+    teleop_timeout_s: Option<f64>,
 }
 
 fn parse_size(s: &str) -> anyhow::Result<(u32, u32)> {
@@ -160,6 +170,12 @@ async fn main() -> anyhow::Result<()> {
     if let Some(hz) = cli.video_hz {
         camera.rate_hz = hz;
     }
+    if let Some(secret) = cli.site_secret.or(file.site_secret) {
+        config.site_secret = secret.into_bytes();
+    }
+    if let Some(t) = cli.teleop_timeout.or(file.teleop_timeout_s) {
+        config.teleop_timeout_s = t;
+    }
     config.camera = if cli.no_video || file.video == Some(false) { None } else { Some(camera) };
     config.validate()?;
 
@@ -171,10 +187,21 @@ async fn main() -> anyhow::Result<()> {
         let _ = stop_tx.send(true);
     });
     eprintln!("rov-agent {id}: joined {connect} ({mode}), profile {}", config.sim.profile.name);
-    let summary = run_agent(config, session.clone(), Box::new(StationKeeper), stop_rx).await?;
+    let summary = run_agent(config, session.clone(), stop_rx).await?;
     eprintln!(
-        "rov-agent {id}: stopped after {:.1} s vehicle time ({} status, {} video, {} dropped)",
-        summary.vehicle_time_s, summary.status_sent, summary.video_sent, summary.dropped
+        "rov-agent {id}: stopped after {:.1} s vehicle time, {} ticks: {} status, {} video, {} replies sent, {} commands received ({} dropped at the inbox), {} outgoing dropped; tick compute mean {:.2} ms, max {:.2} ms; {} late ticks (max lateness {:.2} ms)",
+        summary.vehicle_time_s,
+        summary.ticks,
+        summary.status_sent,
+        summary.video_sent,
+        summary.replies_sent,
+        summary.commands_received,
+        summary.commands_dropped,
+        summary.dropped,
+        summary.mean_tick_s * 1e3,
+        summary.max_tick_s * 1e3,
+        summary.late_ticks,
+        summary.max_lateness_s * 1e3
     );
     session.close().await.map_err(|e| anyhow!("closing zenoh session: {e}"))?;
     Ok(())

@@ -25,6 +25,11 @@ pub use tracker::{CommandTracker, RetransmitPolicy, TrackedCommand};
 /// The protocol version this build speaks.
 pub const PROTOCOL_VERSION: u32 = 1;
 
+/// The site secret that the ground side and the agent use when none is configured, so that a
+/// development setup works out of the box. Every real deployment configures its own
+/// (`--site-secret` on both sides); each vehicle's key is derived from it with [`AuthKey::derive`].
+pub const DEFAULT_SITE_SECRET: &str = "udmp-rov development site secret (replace in deployment)";
+
 #[derive(Debug, Error)]
 pub enum ProtocolError {
     #[error("malformed message: {0}")]
