@@ -1,9 +1,15 @@
 //! The simulated vehicles of the all-in-one system, run in-process through the same function the
-//! `rov-agent` binary runs.
+//! `rov-agent` binary runs (`rov_agent::agent::run_agent`), each on its own zenoh session that joins
+//! the vehicle network like any separately started vehicle would.
+
+use anyhow::Context;
+use rov_agent::agent::{open_session, run_agent, AgentConfig};
+use tokio::sync::watch;
+use tokio::task::JoinHandle;
 
 pub struct Agents {
-    stop: Option<tokio::sync::watch::Sender<bool>>,
-    handles: Vec<tokio::task::JoinHandle<()>>,
+    stop: Option<watch::Sender<bool>>,
+    handles: Vec<JoinHandle<()>>,
 }
 
 impl Agents {
@@ -11,12 +17,29 @@ impl Agents {
         Self { stop: None, handles: Vec::new() }
     }
 
-    /// Starts `n` vehicles `rov-1` ... `rov-n` joining the vehicle network at `endpoint`.
-    pub async fn start(n: u32, endpoint: &str, _site_secret: &[u8]) -> anyhow::Result<Self> {
-        anyhow::bail!(
-            "this build has no in-process vehicle yet (rov-agent's run_agent is not merged); start with --no-agent \
-             and run `rov-agent --id rov-1 --connect {endpoint}` ({n} vehicle(s) asked for)"
-        )
+    /// Starts `n` vehicles `rov-1` ... `rov-n` joining the vehicle network at `endpoint`, with the
+    /// command keys derived from `site_secret` (the same derivation the ground side uses).
+    pub async fn start(n: u32, endpoint: &str, site_secret: &[u8]) -> anyhow::Result<Self> {
+        let (stop, stop_rx) = watch::channel(false);
+        let mut handles = Vec::new();
+        for i in 1..=n {
+            let id = format!("rov-{i}");
+            let mut config = AgentConfig::new(&id);
+            config.seed = u64::from(i);
+            config.site_secret = site_secret.to_vec();
+            config.validate().with_context(|| format!("vehicle {id}"))?;
+            let session = open_session("peer", endpoint)
+                .await
+                .with_context(|| format!("vehicle {id} cannot join the vehicle network at {endpoint}"))?;
+            let shutdown = stop_rx.clone();
+            handles.push(tokio::spawn(async move {
+                match run_agent(config, session, shutdown).await {
+                    Ok(summary) => tracing::info!(vehicle = %id, ticks = summary.ticks, late_ticks = summary.late_ticks, "vehicle stopped"),
+                    Err(e) => tracing::error!(vehicle = %id, "vehicle stopped with an error: {e:#}"),
+                }
+            }));
+        }
+        Ok(Self { stop: Some(stop), handles })
     }
 
     pub async fn stop(self) {
