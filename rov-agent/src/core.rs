@@ -183,7 +183,7 @@ impl AgentCore {
         self.after_tick(sim, &mut out);
         let t = sim.time();
         if self.config.status_hz > 0.0 && t + 1e-9 >= self.next_status {
-            self.next_status = t + 1.0 / self.config.status_hz;
+            self.next_status = next_due(self.next_status, t, 1.0 / self.config.status_hz);
             let status = self.status(sim);
             out.messages.push(Message {
                 key: keys::status(&self.config.vehicle_id),
@@ -191,7 +191,7 @@ impl AgentCore {
             });
         }
         if self.config.video_hz > 0.0 && t + 1e-9 >= self.next_video {
-            self.next_video = t + 1.0 / self.config.video_hz;
+            self.next_video = next_due(self.next_video, t, 1.0 / self.config.video_hz);
             self.video_seq += 1;
             out.video = Some(VideoFrameMeta {
                 v: PROTOCOL_VERSION,
@@ -302,8 +302,23 @@ impl AgentCore {
                 match mode {
                     Mode::StationKeeping => self.activity = Activity::StationKeeping,
                     Mode::Hold => self.activity = Activity::Hold { reason: "hold commanded by the operator".into() },
-                    // Teleoperation starts with its first input, a skill with its command.
-                    Mode::Teleoperation | Mode::Skill => {}
+                    // Teleoperation is entered at once with the clutch released (the arm holds); the
+                    // input-loss failsafe counts only from the first input that arrives, so an
+                    // operator who switches mode and then reaches for the master is not put on hold.
+                    Mode::Teleoperation => {
+                        if !matches!(self.activity, Activity::Teleop(_) | Activity::Skill(_)) {
+                            let sample = MasterSample {
+                                position: [0.0; 3],
+                                orientation: [1.0, 0.0, 0.0, 0.0],
+                                target: TeleopTarget::Arm,
+                                engaged: false,
+                            };
+                            self.activity =
+                                Activity::Teleop(TeleopState { sample, gripper: None, received_at: f64::INFINITY });
+                        }
+                    }
+                    // A skill starts with its execute command.
+                    Mode::Skill => {}
                 }
                 self.result(out, &id, now, Outcome::Succeeded, None, None);
             }
@@ -456,5 +471,17 @@ impl AgentCore {
             self.activity = Activity::StationKeeping;
             self.result(out, &id, now, outcome, Some(error), reason);
         }
+    }
+}
+
+/// The next due time of a periodic message. Adding the period to the previous due time keeps the
+/// average rate exact when the period is not a whole number of control ticks (20 Hz status on a 50 Hz
+/// tick alternates 2 and 3 ticks); after a stall it restarts from now instead of bursting to catch up.
+fn next_due(previous_due: f64, now: f64, period: f64) -> f64 {
+    let next = previous_due + period;
+    if next + period <= now {
+        now + period
+    } else {
+        next
     }
 }
