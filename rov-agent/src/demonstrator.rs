@@ -111,6 +111,7 @@ pub fn record(config: &SimConfig, scene: &Scene, seed: u64, op: &OperatorConfig)
     #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
     for _ in 0..((op.settle_s / dt) as usize) {
         sim.tick(&ControlInput { mode: Mode::StationKeeping, ..hold });
+        sim.check()?;
     }
 
     let mut seen: VecDeque<(Pose, Pose)> = VecDeque::new();
@@ -236,6 +237,8 @@ pub fn record(config: &SimConfig, scene: &Scene, seed: u64, op: &OperatorConfig)
             master: Some(sample),
             mode: Mode::Teleoperation,
         });
+        // A diverged simulation is an error, never a recording of NaN or 1e14 m poses.
+        sim.check()?;
     }
 
     let valve = Pose::from_isometry(&(sim.arm_base_isometry().inverse() * scene.valve.to_isometry()));

@@ -3,7 +3,7 @@
 
 use rov_agent::camera::{encode_png, render, CameraConfig};
 use rov_agent::config::SimConfig;
-use rov_agent::demonstrator::{record, OperatorConfig};
+use rov_agent::demonstrator::{record, record_set, OperatorConfig};
 use rov_agent::sim::Simulation;
 use rov_agent::world::{TAG_ARM, TAG_PANEL, TAG_VALVE};
 use shared::pose::Pose;
@@ -71,4 +71,28 @@ fn the_camera_sees_panel_valve_and_arm_and_encodes_png() {
     let png = encode_png(&img).unwrap();
     assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
     assert!(png.len() > 500 && png.len() < 100_000, "{} bytes", png.len());
+}
+
+/// The demonstrator on thirty seeds (thirty operators and current realisations) in one run: every
+/// demonstration ends grasped, with the tool on the bar, and every recorded pose is finite and
+/// within the arm's reach of its base. This is the case that diverged ("tool 6.7e14 m from the
+/// valve") when the vehicle's torques were never reset between physics steps.
+#[test]
+fn thirty_seeds_all_grasp_and_stay_physical() {
+    let cfg = SimConfig::default();
+    let scene = Scene::default();
+    let reach = rov_agent::sim::Simulation::new(cfg.clone(), scene.clone(), 0).unwrap().arm_model().reach();
+    let (set, recs) = record_set(&cfg, &scene, 30, 1, &OperatorConfig::default()).unwrap();
+    assert_eq!(set.demonstrations.len(), 30);
+    for (k, r) in recs.iter().enumerate() {
+        let seed = k + 1;
+        assert!(r.grasped, "seed {seed}: not grasped");
+        assert!(r.final_distance_m < rov_agent::sim::GRASP_CAPTURE_M, "seed {seed}: {} m", r.final_distance_m);
+        assert!(r.max_base_sway_m < 1.0, "seed {seed}: base sway {} m", r.max_base_sway_m);
+        for p in &r.trajectory.position {
+            let n = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt();
+            assert!(n.is_finite() && n <= reach * 1.01, "seed {seed}: tool at {p:?} ({n} m from the base, reach {reach} m)");
+        }
+        assert!(r.trajectory.orientation.iter().flatten().all(|v| v.is_finite()), "seed {seed}");
+    }
 }
