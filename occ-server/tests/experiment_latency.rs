@@ -17,7 +17,7 @@ fn median_time(cell: &[&RunRecord]) -> f64 {
 }
 
 #[test]
-#[ignore = "blocked: the scripted demonstrator diverges in the merged tree (tool 6.7e14 m from the valve); run with --ignored once the vehicle simulation is fixed"]
+#[ignore = "fails: the simulated teleoperator (seed 2) reports done with the tool 12.6 mm (0 s delay) / 10.3 mm (1 s) from the valve, over the 10 mm task tolerance; the demonstrations themselves now record fine"]
 fn quick_preset_meets_the_issue_checks_and_writes_the_contract_outputs() {
     let out = std::env::temp_dir().join(format!("udmp-latency-quick-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&out);
@@ -94,7 +94,6 @@ fn quick_preset_meets_the_issue_checks_and_writes_the_contract_outputs() {
 }
 
 #[test]
-#[ignore = "blocked: the scripted demonstrator diverges in the merged tree (tool 6.7e14 m from the valve); run with --ignored once the vehicle simulation is fixed"]
 fn one_seed_repeats_exactly() {
     let fixture = fixture::build(&[Mode::Skill]).expect("fixture");
     for mode in [Mode::Skill, Mode::Teleop] {
