@@ -387,6 +387,8 @@ pub fn run(fixture: &Fixture, spec: &RunSpec) -> Result<(RunRecord, Option<Trace
         let inbox: Vec<Message> =
             link.receive(t, Direction::Uplink).into_iter().map(|w| Message { key: w.key, payload: w.payload }).collect();
         let out = core.step(&mut sim, inbox);
+        // A diverged simulation ends the run with an error naming the body, never with NaN results.
+        sim.check().context("the vehicle simulation")?;
         let now = sim.time();
         for m in out.messages {
             link.send(now, Direction::Downlink, m.key, m.payload);
