@@ -57,7 +57,7 @@ pub const DIVERGENCE_MAX_REACH_FACTOR: f64 = 1.5;
 
 /// Checks one rigid body's state: finite and within the speed bounds.
 fn check_body(name: &str, pos: &Vector3<f64>, v: &Vector3<f64>, w: &Vector3<f64>) -> Result<(), String> {
-    if !(pos.iter().chain(v.iter()).chain(w.iter()).all(|x| x.is_finite())) {
+    if !pos.iter().chain(v.iter()).chain(w.iter()).all(|x| x.is_finite()) {
         return Err(format!("{name}: non-finite state (position {pos:?}, velocity {v:?}, rate {w:?})"));
     }
     if v.norm() > DIVERGENCE_MAX_SPEED_M_S {
@@ -342,7 +342,7 @@ impl Simulation {
         if self.config.arm_enabled {
             let reach = (self.ee_isometry_world().translation.vector - self.arm_base_isometry().translation.vector).norm();
             let bound = DIVERGENCE_MAX_REACH_FACTOR * self.arm.reach();
-            if !(reach <= bound) {
+            if !reach.is_finite() || reach > bound {
                 return Err(format!("tool {reach:.3e} m from the manipulator base (reach {:.2} m)", self.arm.reach()));
             }
         }
