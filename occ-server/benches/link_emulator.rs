@@ -55,17 +55,28 @@ async fn run(target_rate: Option<f64>, n: usize) -> Row {
         .await
         .expect("subscriber");
     tokio::time::sleep(Duration::from_millis(700)).await;
-    let payload = vec![b'x'; 64];
     let start = Instant::now();
-    for i in 0..n {
-        if let Some(rate) = target_rate {
-            let due = start + Duration::from_secs_f64(i as f64 / rate);
-            while Instant::now() < due {
-                std::hint::spin_loop();
+    // The sender sleeps until each message is due instead of spinning: a spinning sender would
+    // take one of the machine's two cores away from the emulator it is measuring. It wakes at most
+    // every 0.2 ms and sends whatever has become due, as a paced real publisher does.
+    let sender = {
+        let ground = ground.clone();
+        let key = key.clone();
+        std::thread::spawn(move || {
+            let payload = vec![b'x'; 64];
+            for i in 0..n {
+                if let Some(rate) = target_rate {
+                    let due = start + Duration::from_secs_f64(i as f64 / rate);
+                    let now = Instant::now();
+                    if due > now {
+                        std::thread::sleep((due - now).max(Duration::from_micros(200)));
+                    }
+                }
+                ground.put(&key, payload.clone()).congestion_control(CongestionControl::Block).wait().expect("put");
             }
-        }
-        ground.put(&key, payload.clone()).congestion_control(CongestionControl::Block).wait().expect("put");
-    }
+        })
+    };
+    tokio::task::spawn_blocking(move || sender.join().expect("sender thread")).await.expect("join");
     let deadline = Instant::now() + Duration::from_secs(20);
     while arrivals.lock().unwrap_or_else(|p| p.into_inner()).len() < n && Instant::now() < deadline {
         tokio::time::sleep(Duration::from_millis(20)).await;

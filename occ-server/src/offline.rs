@@ -39,9 +39,11 @@ impl From<MethodArg> for Method {
 
 #[derive(Debug, Args)]
 pub struct LearnArgs {
-    /// Demonstrations JSON ({"demonstrations": [{"t", "position", "orientation"}, ...]}).
-    #[arg(long)]
-    pub demos: PathBuf,
+    /// Demonstrations: a JSON file ({"demonstrations": [{"t", "position", "orientation"}, ...]}) or
+    /// an MCAP file written by the system (a demonstration export or recording). Give several
+    /// (`--demos a.mcap --demos b.mcap`, or `--demos a.mcap b.mcap`) to learn from all of them.
+    #[arg(long, required = true, num_args = 1..)]
+    pub demos: Vec<PathBuf>,
     #[arg(long, value_enum, default_value = "udmp")]
     pub method: MethodArg,
     /// Where the skill JSON goes.
@@ -142,14 +144,16 @@ fn parse_rate(s: &str) -> Result<f64, String> {
     Ok(v)
 }
 
-/// Reads and validates a demonstrations file.
+/// Reads and validates a demonstrations file: JSON as in the contracts, or MCAP as the server
+/// writes it (`udmp.DemonstrationSample` channels, or else `foxglove.PoseInFrame` channels; one
+/// demonstration per channel).
 pub fn read_demonstrations(path: &Path) -> Result<DemonstrationSet> {
     let bytes = std::fs::read(path).with_context(|| format!("cannot read demonstrations {}", path.display()))?;
     if bytes.starts_with(b"\x89MCAP") {
-        bail!(
-            "{}: MCAP recordings are read by the server's recording store, not by this offline command; export the demonstrations as JSON",
-            path.display()
-        );
+        let read = crate::mcap_io::demonstrations_from_mcap(&bytes).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        let set = DemonstrationSet { demonstrations: read.into_iter().map(|d| d.trajectory).collect() };
+        set.validate().map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        return Ok(set);
     }
     let text = std::str::from_utf8(&bytes).with_context(|| format!("{}: not UTF-8 text", path.display()))?;
     DemonstrationSet::from_json(text).map_err(|e| {
@@ -160,6 +164,15 @@ pub fn read_demonstrations(path: &Path) -> Result<DemonstrationSet> {
         };
         anyhow::anyhow!("{}: {e}{hint}", path.display())
     })
+}
+
+/// Reads every file and puts their demonstrations into one set, in the order given.
+pub fn read_all_demonstrations(paths: &[PathBuf]) -> Result<DemonstrationSet> {
+    let mut all = DemonstrationSet { demonstrations: Vec::new() };
+    for path in paths {
+        all.demonstrations.extend(read_demonstrations(path)?.demonstrations);
+    }
+    Ok(all)
 }
 
 /// Writes `contents` to `path` through a temporary file in the same folder and a rename.
@@ -198,7 +211,7 @@ fn write_all_atomic(files: &[(&Path, String)]) -> Result<()> {
 }
 
 pub fn learn_command(args: &LearnArgs) -> Result<()> {
-    let demos = read_demonstrations(&args.demos)?;
+    let demos = read_all_demonstrations(&args.demos)?;
     let method: Method = args.method.into();
     let mut params = match args.preset {
         Preset::Default => LearnParams { method, ..LearnParams::default() },
@@ -211,7 +224,10 @@ pub fn learn_command(args: &LearnArgs) -> Result<()> {
         params.basis = n as usize;
     }
     let started = Instant::now();
-    let (skill, mut report) = learn(&demos, &params).with_context(|| format!("cannot learn from {}", args.demos.display()))?;
+    let (skill, mut report) = learn(&demos, &params).with_context(|| {
+        let files: Vec<String> = args.demos.iter().map(|p| p.display().to_string()).collect();
+        format!("cannot learn from {}", files.join(", "))
+    })?;
     report.timings_ms.total = started.elapsed().as_secs_f64() * 1e3;
     let skill_json = skill.to_json();
     let mut files = vec![(args.out.as_path(), skill_json)];

@@ -165,3 +165,53 @@ fn bad_rollout_arguments_are_rejected() {
     let o = run(bin().args(["rollout", "--skill"]).arg(dir.path("nope.json")).arg("--out").arg(&out));
     assert_rejected(&o, "cannot read skill", &out);
 }
+
+/// MCAP demonstrations (as the server exports them, one file per demonstration) learn into the same
+/// skill as the JSON they came from; a file that is not a demonstration MCAP is refused by name.
+#[test]
+fn learn_reads_mcap_demonstrations() {
+    use occ_server::mcap_io::{demonstration_to_mcap, DemoMeta};
+    let dir = Scratch::new("mcap");
+    let demos = sample(&dir);
+    let set = shared::demo::DemonstrationSet::from_json(&std::fs::read_to_string(&demos).unwrap()).unwrap();
+    let mut files = Vec::new();
+    for (i, d) in set.demonstrations.iter().enumerate() {
+        let meta = DemoMeta {
+            id: format!("d{i}"),
+            name: "valve grip".into(),
+            source: "upload".into(),
+            created: "2026-12-12T00:00:00Z".into(),
+            created_unix_ns: 1_796_000_000_000_000_000,
+        };
+        let f = dir.path(&format!("d{i}.mcap"));
+        std::fs::write(&f, demonstration_to_mcap(&meta, d).unwrap()).unwrap();
+        files.push(f);
+    }
+    let (json_skill, json_report) = (dir.path("json-skill.json"), dir.path("json-report.json"));
+    let o = learn(&demos, "udmp", &json_skill, Some(&json_report));
+    assert!(o.status.success(), "{}", stderr(&o));
+    let (mcap_skill, mcap_report) = (dir.path("mcap-skill.json"), dir.path("mcap-report.json"));
+    let o = run(bin().arg("learn").arg("--demos").args(&files).args(["--method", "udmp", "--out"]).arg(&mcap_skill).arg("--report").arg(&mcap_report));
+    assert!(o.status.success(), "{}", stderr(&o));
+    let read = |p: &Path| -> serde_json::Value { serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap() };
+    let (a, b) = (read(&json_report), read(&mcap_report));
+    assert_eq!(b["demonstrations"], a["demonstrations"]);
+    assert_eq!(b["k_position"], a["k_position"]);
+    assert_eq!(b["k_orientation"], a["k_orientation"]);
+    for axis in ["x", "y", "z", "roll", "pitch", "yaw"] {
+        let (x, y) = (a["reproduction_vs_mean"]["rmse"][axis].as_f64().unwrap(), b["reproduction_vs_mean"]["rmse"][axis].as_f64().unwrap());
+        assert!((x - y).abs() <= 1e-9 + 1e-6 * x.abs(), "{axis}: json {x}, mcap {y}");
+    }
+
+    // A truncated MCAP and an MCAP without demonstration channels are refused, naming the file.
+    let bytes = std::fs::read(&files[0]).unwrap();
+    let truncated = dir.path("truncated.mcap");
+    std::fs::write(&truncated, &bytes[..bytes.len() / 3]).unwrap();
+    let out = dir.path("truncated-skill.json");
+    assert_rejected(&learn(&truncated, "udmp", &out, None), "truncated.mcap", &out);
+    let telemetry = dir.path("telemetry.mcap");
+    let w = occ_server::mcap_io::TelemetryWriter::new(std::io::Cursor::new(Vec::new()), "rov-1").unwrap();
+    std::fs::write(&telemetry, w.finish().unwrap().into_inner()).unwrap();
+    let out = dir.path("telemetry-skill.json");
+    assert_rejected(&learn(&telemetry, "udmp", &out, None), "telemetry.mcap", &out);
+}

@@ -98,7 +98,8 @@ struct RunningSkill {
 struct TeleopState {
     sample: MasterSample,
     gripper: Option<GripperCommand>,
-    received_at: f64,
+    /// When the latest input arrived; `None` until the first one (the failsafe waits for it).
+    received_at: Option<f64>,
 }
 
 enum Activity {
@@ -296,7 +297,7 @@ impl AgentCore {
                 // The deadman (enabling) switch released = the clutch: the mapping goes idle and
                 // the arm holds; teleoperation resumes from the next engaged sample.
                 let sample = MasterSample { position: master, orientation: master_orientation, target, engaged: deadman };
-                self.activity = Activity::Teleop(TeleopState { sample, gripper, received_at: now });
+                self.activity = Activity::Teleop(TeleopState { sample, gripper, received_at: Some(now) });
             }
             Command::SetMode { mode } => {
                 match mode {
@@ -314,7 +315,7 @@ impl AgentCore {
                                 engaged: false,
                             };
                             self.activity =
-                                Activity::Teleop(TeleopState { sample, gripper: None, received_at: f64::INFINITY });
+                                Activity::Teleop(TeleopState { sample, gripper: None, received_at: None });
                         }
                     }
                     // A skill starts with its execute command.
@@ -389,7 +390,7 @@ impl AgentCore {
             Activity::StationKeeping => ControlInput { gripper: self.gripper, mode, ..ControlInput::station_keeping() },
             Activity::Hold { .. } => ControlInput { mode, ..ControlInput::station_keeping() },
             Activity::Teleop(state) => {
-                if now - state.received_at > self.config.teleop_timeout_s {
+                if state.received_at.is_some_and(|t| now - t > self.config.teleop_timeout_s) {
                     self.activity = Activity::Hold {
                         reason: format!("teleoperation input lost for {:.1} s: holding station", self.config.teleop_timeout_s),
                     };

@@ -65,6 +65,16 @@ fn main() {
     });
     println!("{:<58} {:>9.3} ms {:>9.3} ms", format!("rollout 6-D, {} steps (1000 + settling)", n - 1), m, b);
 
+    // Exactly 1000 steps over the skill's duration, every pose kept: the issue's "1000-step 6-D
+    // rollout" without the settling tail that `Skill::rollout` adds.
+    let (m, b) = median_ms(51, || {
+        let mut ex = skill.executor(skill.start(), skill.goal(), skill.duration() / 1000.0);
+        let goal = skill.goal();
+        let poses: Vec<_> = (0..1000).map(|_| ex.step(&goal)).collect();
+        std::hint::black_box(poses);
+    });
+    println!("{:<58} {:>9.3} ms {:>9.3} ms", "rollout 6-D, exactly 1000 steps (executor, poses kept)", m, b);
+
     let mut ex = skill.executor(skill.start(), skill.goal(), 0.02);
     let goal = skill.goal();
     let t = Instant::now();

@@ -127,6 +127,38 @@ try {
   check(/recording stopped/.test(await messages()), "no confirmation of the stopped recording");
   const sent = await page.locator("#teleop-sent").innerText();
   await tab("tab-fly");
+
+  // 4b. A gamepad (standard mapping), as the Gamepad API presents one to the page: RB held is the
+  // dead-man, the sticks set the master position, A closes the gripper. Headless Chromium has no
+  // gamepad device, so the page's navigator.getGamepads returns a synthetic one; everything after
+  // that (polling, mapping, sending through the WebSocket, the vehicle's gripper) is the real path.
+  const sentCount = async () => Number((await page.locator("#teleop-sent").innerText()).match(/\d+/)[0]);
+  const before = await sentCount();
+  await page.evaluate(() => {
+    const buttons = Array.from({ length: 17 }, () => ({ pressed: false, touched: false, value: 0 }));
+    window.__e2ePad = { id: "e2e pad (STANDARD GAMEPAD)", index: 0, connected: true, mapping: "standard", axes: [0.5, -0.6, 0, 0.4], buttons };
+    navigator.getGamepads = () => (window.__e2ePad ? [window.__e2ePad] : []);
+    buttons[5].pressed = true; buttons[5].value = 1;
+    buttons[0].pressed = true; buttons[0].value = 1;
+  });
+  await page.waitForFunction(() => /e2e pad/.test(document.querySelector("#gamepad-state").textContent), null, { timeout: 5000 });
+  await page.waitForFunction(() => {
+    const t = document.querySelector("#master-readout").innerText;
+    return /master x 6\.0 cm/.test(t) && /master y 5\.0 cm/.test(t) && /master z 2\.6 cm/.test(t) && /gripper close/.test(t);
+  }, null, { timeout: 5000 });
+  await page.waitForTimeout(1500);
+  const during = await sentCount();
+  check(during > before + 10, `the gamepad's dead-man sent no teleoperation (${before} -> ${during} messages)`);
+  await page.waitForFunction(() => {
+    const m = document.querySelector("#hud-text").innerText.match(/gripper (\d+)% open/);
+    return m && Number(m[1]) < 90;
+  }, null, { timeout: 15000 });
+  log(`gamepad: sticks -> master 6.0 / 5.0 / 2.6 cm, RB dead-man sent ${during - before} messages, A closed the gripper`);
+  await page.evaluate(() => {
+    window.__e2ePad = null;
+  });
+  await page.waitForFunction(() => /no gamepad/.test(document.querySelector("#gamepad-state").textContent), null, { timeout: 5000 });
+
   await page.click("[data-mode=station_keeping]");
   await page.waitForFunction(() => /station_keeping/.test(document.querySelector("#mode-pill").textContent), null, { timeout: 15000 });
   await tab("tab-teach");
