@@ -417,6 +417,26 @@ fn add_scaled(a: &Vec3, b: &Vec3, k: f64) -> Vec3 {
     [a[0] + b[0] * k, a[1] + b[1] * k, a[2] + b[2] * k]
 }
 
+/// Fits a basis-function forcing term to one trajectory sampled every `dt` seconds, learned with
+/// `tau` = its duration: `targets(samples, dt, tau, gains)` gives the target forcing term (eq. 13
+/// for positions, eq. 18 solved for `f` for orientations) and the start velocity, and the weights
+/// are fitted to it. Shared by [`learn_position`] and [`crate::qdmp::learn_orientation`].
+pub fn learn_forcing<T>(
+    samples: &[T],
+    dt: f64,
+    gains: &Gains,
+    basis_n: usize,
+    overlap: f64,
+    how: WeightFit,
+    targets: impl FnOnce(&[T], f64, f64, &Gains) -> (Targets, Vec3),
+) -> (Forcing, Vec3) {
+    let tau = dt * samples.len().saturating_sub(1) as f64;
+    let (t, v0) = targets(samples, dt, tau, gains);
+    let basis = Basis::new(basis_n, gains.alpha, overlap);
+    let weights = basis.fit(&t.s, &t.f, how);
+    (Forcing::Basis { basis, weights }, v0)
+}
+
 /// Learns a basis-function position DMP from one trajectory sampled every `dt` seconds.
 pub fn learn_position(
     x: &[Vec3],
@@ -426,11 +446,31 @@ pub fn learn_position(
     overlap: f64,
     how: WeightFit,
 ) -> (PositionDmp, Vec3) {
-    let tau = dt * (x.len() - 1) as f64;
-    let (targets, v0) = position_targets(x, dt, tau, &gains, 1);
-    let basis = Basis::new(basis_n, gains.alpha, overlap);
-    let weights = basis.fit(&targets.s, &targets.f, how);
-    (PositionDmp { gains, forcing: Forcing::Basis { basis, weights } }, v0)
+    let (forcing, v0) =
+        learn_forcing(x, dt, &gains, basis_n, overlap, how, |x, dt, tau, g| position_targets(x, dt, tau, g, 1));
+    (PositionDmp { gains, forcing }, v0)
+}
+
+/// Test fixtures shared by the DMP tests.
+#[cfg(test)]
+pub(crate) mod testutil {
+    /// Samples of a 4 s demonstration at 100 Hz.
+    pub const N: usize = 401;
+    pub const DT: f64 = 0.01;
+
+    /// The minimum-jerk profile `10u^3 - 15u^4 + 6u^5` and the bump `sin^2(pi u)` at every sample
+    /// `u = i / (N - 1)`: smooth (zero velocity and acceleration at both ends for the profile, zero at
+    /// both ends for the bump), the shape both DMP test demonstrations are made of.
+    pub fn min_jerk_and_bump() -> Vec<(f64, f64)> {
+        (0..N)
+            .map(|i| {
+                let u = i as f64 / (N - 1) as f64;
+                let mj = 10.0 * u.powi(3) - 15.0 * u.powi(4) + 6.0 * u.powi(5);
+                let bump = (std::f64::consts::PI * u).sin().powi(2);
+                (mj, bump)
+            })
+            .collect()
+    }
 }
 
 #[cfg(test)]
@@ -439,17 +479,11 @@ mod tests {
 
     /// A smooth minimum-jerk-like 3-D path with a bump, sampled at 100 Hz over 4 s.
     fn demo() -> (Vec<Vec3>, f64) {
-        let dt = 0.01;
-        let n = 401;
-        let x = (0..n)
-            .map(|i| {
-                let u = i as f64 / (n - 1) as f64;
-                let mj = 10.0 * u.powi(3) - 15.0 * u.powi(4) + 6.0 * u.powi(5);
-                let bump = (std::f64::consts::PI * u).sin().powi(2);
-                [0.5 + 0.7 * mj, 0.1 * bump, 0.2 - 0.1 * mj + 0.05 * bump]
-            })
+        let x = testutil::min_jerk_and_bump()
+            .into_iter()
+            .map(|(mj, bump)| [0.5 + 0.7 * mj, 0.1 * bump, 0.2 - 0.1 * mj + 0.05 * bump])
             .collect();
-        (x, dt)
+        (x, testutil::DT)
     }
 
     fn run(dmp: &PositionDmp, x0: Vec3, v0: Vec3, tau: f64, g: Vec3, steps: usize, dt: f64) -> Vec<Vec3> {

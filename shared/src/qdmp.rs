@@ -176,31 +176,23 @@ pub fn learn_orientation(
     overlap: f64,
     how: crate::dmp::WeightFit,
 ) -> (OrientationDmp, Vec3) {
-    let tau = dt * (q.len() - 1) as f64;
-    let (targets, w0) = orientation_targets(q, dt, tau, &gains);
-    let basis = crate::dmp::Basis::new(basis_n, gains.alpha, overlap);
-    let weights = basis.fit(&targets.s, &targets.f, how);
-    (OrientationDmp { gains, forcing: Forcing::Basis { basis, weights } }, w0)
+    let (forcing, w0) = crate::dmp::learn_forcing(q, dt, &gains, basis_n, overlap, how, orientation_targets);
+    (OrientationDmp { gains, forcing }, w0)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::dmp::WeightFit;
+    use crate::dmp::{testutil, WeightFit};
     use crate::math::{from_rpy, qdot, qneg};
 
+    /// A smooth orientation path of the same minimum-jerk + bump shape as the position tests'.
     fn demo() -> (Vec<Quat>, f64) {
-        let dt = 0.01;
-        let n = 401;
-        let q = (0..n)
-            .map(|i| {
-                let u = i as f64 / (n - 1) as f64;
-                let mj = 10.0 * u.powi(3) - 15.0 * u.powi(4) + 6.0 * u.powi(5);
-                let bump = (std::f64::consts::PI * u).sin().powi(2);
-                from_rpy(0.3 * mj + 0.1 * bump, -0.2 * mj, 0.8 * mj - 0.2 * bump)
-            })
+        let q = testutil::min_jerk_and_bump()
+            .into_iter()
+            .map(|(mj, bump)| from_rpy(0.3 * mj + 0.1 * bump, -0.2 * mj, 0.8 * mj - 0.2 * bump))
             .collect();
-        (q, dt)
+        (q, testutil::DT)
     }
 
     fn angle(a: &Quat, b: &Quat) -> f64 {
