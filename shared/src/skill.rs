@@ -76,6 +76,32 @@ impl std::fmt::Display for Method {
     }
 }
 
+/// The state of every aligned sample that the typical trajectory's GMMs are fitted over. The paper
+/// (section 3) fits `P(t, a)` with `a_{n,m}` "the position, orientation, velocity and acceleration"
+/// of the aligned demonstrations; `Pose` keeps only the pose. GMR always conditions on `t`, and the
+/// typical trajectory is the pose part of its conditional mean.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum GmmState {
+    /// `[t, x, y, z]` and `[t, r]` (D = 4 each).
+    Pose,
+    /// `[t, p, p']` and `[t, r, r']` (D = 7 each).
+    PoseVelocity,
+    /// `[t, p, p', p'']` and `[t, r, r', r'']` (D = 10 each).
+    PoseVelocityAcceleration,
+}
+
+impl GmmState {
+    /// Time derivatives per pose dimension in the GMM.
+    pub fn derivatives(&self) -> usize {
+        match self {
+            GmmState::Pose => 0,
+            GmmState::PoseVelocity => 1,
+            GmmState::PoseVelocityAcceleration => 2,
+        }
+    }
+}
+
 /// Everything `learn` can be told. `Default` is what reproduces best (see docs/learning.md);
 /// [`LearnParams::table2`] is the paper's Table 2.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -94,6 +120,11 @@ pub struct LearnParams {
     pub position: Gains,
     /// Quaternion DMP gains (eq. 18).
     pub orientation: Gains,
+    /// What each aligned sample contributes to the typical trajectory's GMMs (see [`GmmState`]).
+    pub gmm_state: GmmState,
+    /// Half-width (seconds) of the local quadratic that differentiates the aligned demonstrations
+    /// for the velocity and acceleration dimensions of [`GmmState`] (unused for `Pose`).
+    pub derivative_smoothing_s: f64,
     /// Points per demonstration the GMMs are fitted on (the demonstrations are resampled to this).
     pub gmm_points: usize,
     /// Rate of the typical trajectory, the references and the DMP fit (Hz).
@@ -121,6 +152,8 @@ impl Default for LearnParams {
             weight_fit: WeightFit::LeastSquares,
             position: Gains::critical(4.6, 400.0),
             orientation: Gains::critical(4.6, 400.0),
+            gmm_state: GmmState::Pose,
+            derivative_smoothing_s: 0.1,
             gmm_points: 100,
             rate_hz: 100.0,
             band_points: 100,
@@ -167,6 +200,9 @@ impl LearnParams {
         }
         if !(self.baseline_smoothing_s.is_finite() && self.baseline_smoothing_s >= 0.0) {
             return bad("baseline_smoothing_s must be finite and non-negative");
+        }
+        if !(self.derivative_smoothing_s.is_finite() && self.derivative_smoothing_s >= 0.0) {
+            return bad("derivative_smoothing_s must be finite and non-negative");
         }
         Ok(())
     }
@@ -626,29 +662,37 @@ impl Skill {
 // Learning
 
 struct Typical {
-    sweep_p: BicSweep<4>,
-    sweep_o: BicSweep<4>,
+    k_p: usize,
+    k_o: usize,
+    curve_p: Vec<(usize, f64)>,
+    curve_o: Vec<(usize, f64)>,
     g_ref: Quat,
     traj: Trajectory,
     band: GmrBand,
 }
 
-fn to_points_position(al: &Aligned) -> Vec<SVector<f64, 4>> {
-    let mut out = Vec::with_capacity(al.t.len() * al.demos.len());
-    for d in &al.demos {
-        for (t, p) in al.t.iter().zip(&d.position) {
-            out.push(SVector::<f64, 4>::new(*t, p[0], p[1], p[2]));
-        }
-    }
-    out
-}
-
-fn to_points_orientation(al: &Aligned, g_ref: &Quat) -> Vec<SVector<f64, 4>> {
-    let mut out = Vec::with_capacity(al.t.len() * al.demos.len());
-    for d in &al.demos {
-        for (t, q) in al.t.iter().zip(&d.orientation) {
-            let r = rotation_error(q, g_ref);
-            out.push(SVector::<f64, 4>::new(*t, r[0], r[1], r[2]));
+/// GMM rows `[t, v, v', v'']` of every demonstration's series `v` (as many derivative orders as
+/// `D = 1 + 3 (orders + 1)` holds) at the sample indices `picks` of the time base `t` (step `dt`).
+/// The values are the series' own samples; the derivatives come from a local quadratic over
+/// `2 half + 1` samples (a Savitzky-Golay differentiator; `half` 1 = central differences).
+fn state_points<const D: usize>(t: &[f64], series: &[Vec<Vec3>], picks: &[usize], dt: f64, half: usize) -> Vec<SVector<f64, D>> {
+    let orders = (D - 1) / 3 - 1;
+    let mut out = Vec::with_capacity(picks.len() * series.len());
+    for v in series {
+        let (_, d1, d2) = if orders > 0 { local_quadratic(v, dt, half) } else { (Vec::new(), Vec::new(), Vec::new()) };
+        for &i in picks {
+            let mut row = SVector::<f64, D>::zeros();
+            row[0] = t[i];
+            for a in 0..3 {
+                row[1 + a] = v[i][a];
+                if orders >= 1 {
+                    row[4 + a] = d1[i][a];
+                }
+                if orders >= 2 {
+                    row[7 + a] = d2[i][a];
+                }
+            }
+            out.push(row);
         }
     }
     out
@@ -668,11 +712,11 @@ fn mean_goal_orientation(al: &Aligned) -> Quat {
 }
 
 /// Runs two independent BIC sweeps, on two threads when allowed.
-fn two_sweeps(
-    a: &[SVector<f64, 4>],
-    b: &[SVector<f64, 4>],
+fn two_sweeps<const D: usize>(
+    a: &[SVector<f64, D>],
+    b: &[SVector<f64, D>],
     params: &LearnParams,
-) -> Result<(BicSweep<4>, BicSweep<4>), LearnError> {
+) -> Result<(BicSweep<D>, BicSweep<D>), LearnError> {
     if params.threads >= 2 {
         let (ra, rb) = std::thread::scope(|scope| {
             let hb = scope.spawn(|| bic_sweep(b, params.kmax, &params.em, 1));
@@ -686,10 +730,47 @@ fn two_sweeps(
     }
 }
 
-fn typical(coarse: &Aligned, fine_t: &[f64], params: &LearnParams) -> Result<Typical, LearnError> {
+/// The GMR typical trajectory (on `fine.t`) and its band, from GMMs over the state `params.gmm_state`.
+///
+/// `Pose` fits the `gmm_points` samples per demonstration of `coarse`. The derivative states fit the
+/// same number of samples, evenly picked from `fine` (at `rate_hz`), with derivatives from a local
+/// quadratic over +-`derivative_smoothing_s` there (enough samples to smooth the sensor noise); with
+/// `derivative_smoothing_s` = 0 they take plain central differences on `coarse` instead (no
+/// smoothing beyond the resampling's own).
+fn typical(coarse: &Aligned, fine: &Aligned, params: &LearnParams) -> Result<Typical, LearnError> {
+    let all = |al: &Aligned| (0..al.t.len()).collect::<Vec<usize>>();
+    let (src, picks, half) = if params.gmm_state == GmmState::Pose || params.derivative_smoothing_s == 0.0 {
+        (coarse, all(coarse), 1)
+    } else {
+        let half = ((params.derivative_smoothing_s * params.rate_hz).round() as usize).max(1);
+        (fine, pick(fine.t.len(), params.gmm_points).collect(), half)
+    };
     let g_ref = mean_goal_orientation(coarse);
-    let pts_p = to_points_position(coarse);
-    let pts_o = to_points_orientation(coarse, &g_ref);
+    let sampled = Sampled { al: src, picks: &picks, half, g_ref };
+    match params.gmm_state {
+        GmmState::Pose => typical_over::<4>(&sampled, &fine.t, params),
+        GmmState::PoseVelocity => typical_over::<7>(&sampled, &fine.t, params),
+        GmmState::PoseVelocityAcceleration => typical_over::<10>(&sampled, &fine.t, params),
+    }
+}
+
+/// Where the typical trajectory's GMM samples come from: these sample indices of these aligned
+/// demonstrations, differentiated over `2 half + 1` samples, orientations in the tangent space at
+/// `g_ref`.
+struct Sampled<'a> {
+    al: &'a Aligned,
+    picks: &'a [usize],
+    half: usize,
+    g_ref: Quat,
+}
+
+fn typical_over<const D: usize>(src: &Sampled, fine_t: &[f64], params: &LearnParams) -> Result<Typical, LearnError> {
+    let (al, g_ref) = (src.al, src.g_ref);
+    let positions: Vec<Vec<Vec3>> = al.demos.iter().map(|d| d.position.clone()).collect();
+    let rotations: Vec<Vec<Vec3>> =
+        al.demos.iter().map(|d| d.orientation.iter().map(|q| rotation_error(q, &g_ref)).collect()).collect();
+    let pts_p = state_points::<D>(&al.t, &positions, src.picks, al.dt(), src.half);
+    let pts_o = state_points::<D>(&al.t, &rotations, src.picks, al.dt(), src.half);
     let (sweep_p, sweep_o) = two_sweeps(&pts_p, &pts_o, params)?;
     let gp = Gmr::new(&sweep_p.best.gmm);
     let go = Gmr::new(&sweep_o.best.gmm);
@@ -720,7 +801,15 @@ fn typical(coarse: &Aligned, fine_t: &[f64], params: &LearnParams) -> Result<Typ
         band.orientation_mean.push(rotate_by(&[r[1], r[2], r[3]], &g_ref));
         band.orientation_var.push([rc[(1, 1)], rc[(2, 2)], rc[(3, 3)]]);
     }
-    Ok(Typical { sweep_p, sweep_o, g_ref, traj: Trajectory { t: fine_t.to_vec(), position, orientation }, band })
+    Ok(Typical {
+        k_p: sweep_p.best_k,
+        k_o: sweep_o.best_k,
+        curve_p: sweep_p.curve,
+        curve_o: sweep_o.curve,
+        g_ref,
+        traj: Trajectory { t: fine_t.to_vec(), position, orientation },
+        band,
+    })
 }
 
 /// Evenly picks `m` of `n` indices (first and last included).
@@ -826,7 +915,7 @@ pub fn learn(demos: &DemonstrationSet, params: &LearnParams) -> Result<(Skill, L
     let fine = align(demos, n_fine)?;
     let coarse = align(demos, params.gmm_points)?;
     let dt = fine.dt();
-    let typ = typical(&coarse, &fine.t, params)?;
+    let typ = typical(&coarse, &fine, params)?;
     let tau = fine.duration;
     let reference = &typ.traj;
     let n = reference.len();
@@ -850,10 +939,10 @@ pub fn learn(demos: &DemonstrationSet, params: &LearnParams) -> Result<(Skill, L
                     gains: params.orientation,
                     forcing: ForcingSpec::Basis { n: params.basis, overlap: params.basis_overlap, fit: params.weight_fit, weights: wo },
                 },
-                typ.sweep_p.best_k,
-                typ.sweep_o.best_k,
-                typ.sweep_p.curve.clone(),
-                typ.sweep_o.curve.clone(),
+                typ.k_p,
+                typ.k_o,
+                typ.curve_p.clone(),
+                typ.curve_o.clone(),
             )
         }
         Method::Dmp => {
@@ -891,8 +980,8 @@ pub fn learn(demos: &DemonstrationSet, params: &LearnParams) -> Result<(Skill, L
         k_orientation: k_o,
         bic_position: bic_p,
         bic_orientation: bic_o,
-        k_typical_position: typ.sweep_p.best_k,
-        k_typical_orientation: typ.sweep_o.best_k,
+        k_typical_position: typ.k_p,
+        k_typical_orientation: typ.k_o,
         reproduction_vs_typical: vs_typical,
         reproduction_vs_mean: vs_mean,
         timings_ms: Timings::default(),
@@ -964,6 +1053,53 @@ mod tests {
             }
         }
         assert!(failures.is_empty(), "{failures:?}");
+    }
+
+    #[test]
+    fn state_points_hold_the_series_and_its_exact_derivatives() {
+        // A quadratic in t: the local quadratic differentiates it exactly, at the ends too.
+        let dt = 0.05;
+        let t: Vec<f64> = (0..41).map(|i| i as f64 * dt).collect();
+        let x = |t: f64| [0.5 + 0.2 * t - 0.03 * t * t, -0.1 * t, 0.3 + 0.01 * t * t];
+        let v = |t: f64| [0.2 - 0.06 * t, -0.1, 0.02 * t];
+        let a = [-0.06, 0.0, 0.02];
+        let series = vec![t.iter().map(|ti| x(*ti)).collect::<Vec<Vec3>>(); 2];
+        let picks = [0usize, 7, 20, 40];
+        let p4 = state_points::<4>(&t, &series, &picks, dt, 3);
+        let p10 = state_points::<10>(&t, &series, &picks, dt, 3);
+        assert_eq!(p4.len(), 8);
+        assert_eq!(p10.len(), 8);
+        for (j, (r4, r10)) in p4.iter().zip(&p10).enumerate() {
+            let ti = t[picks[j % 4]];
+            assert_eq!(r4[0], ti);
+            assert_eq!(r10[0], ti);
+            for k in 0..3 {
+                assert_eq!(r4[1 + k], x(ti)[k]);
+                assert_eq!(r10[1 + k], x(ti)[k]);
+                assert!((r10[4 + k] - v(ti)[k]).abs() < 1e-12, "velocity {k} at {ti}");
+                assert!((r10[7 + k] - a[k]).abs() < 1e-10, "acceleration {k} at {ti}");
+            }
+        }
+        let p7 = state_points::<7>(&t, &series, &picks, dt, 1);
+        assert!((p7[2][4] - v(t[20])[0]).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_velocity_state_gives_its_own_typical_reference_and_reproduces_it() {
+        let p = LearnParams { gmm_state: GmmState::PoseVelocity, ..LearnParams::default() };
+        let (skill, r) = learn(demos(), &p).unwrap();
+        // The report's typical reference is the GMR of this [t, p, v] model: the skill starts at its
+        // t = 0 mean, which is also the first sample of the band this model drew.
+        let band = skill.band().unwrap();
+        assert_eq!(band.position_mean[0], skill.start().position);
+        assert_eq!(r.k_typical_position, r.k_position);
+        assert_eq!(r.bic_position.len(), 20);
+        let e = r.reproduction_vs_typical.rmse;
+        assert!(e.x < 0.5e-3 && e.y < 0.5e-3 && e.z < 0.5e-3, "{e:?}");
+        assert!(e.roll < 3.0e-3 && e.pitch < 5.7e-3 && e.yaw < 7.2e-3, "{e:?}");
+        // It is a different model from the pose-only one (more parameters per component).
+        let (_, pose) = learned(Method::Udmp);
+        assert_ne!(r.bic_position, pose.bic_position);
     }
 
     #[test]
@@ -1104,6 +1240,9 @@ mod tests {
         assert_eq!(p.weight_fit, WeightFit::Lwr);
         let bad = LearnParams { kmax: 0, ..LearnParams::default() };
         assert!(matches!(learn(demos(), &bad), Err(LearnError::Params(_))));
+        let bad = LearnParams { derivative_smoothing_s: -0.1, ..LearnParams::default() };
+        assert!(matches!(learn(demos(), &bad), Err(LearnError::Params(_))));
+        assert_eq!(serde_json::to_string(&GmmState::PoseVelocityAcceleration).unwrap(), "\"pose_velocity_acceleration\"");
         let empty = DemonstrationSet { demonstrations: vec![] };
         assert_eq!(learn(&empty, &LearnParams::default()).unwrap_err(), LearnError::Demo(DemoError::Empty));
     }
