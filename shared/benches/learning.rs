@@ -7,7 +7,7 @@
 use shared::align::align;
 use shared::gmm::bic_sweep;
 use shared::sample::{valve_grip_demos, SampleSpec};
-use shared::skill::{learn, LearnParams, Method, RolloutSpec};
+use shared::skill::{learn, GmmState, LearnParams, Method, RolloutSpec};
 use std::time::Instant;
 
 fn median_ms<F: FnMut()>(runs: usize, mut f: F) -> (f64, f64) {
@@ -39,6 +39,14 @@ fn main() {
         learn(&set, &one_thread).unwrap();
     });
     println!("{:<58} {:>9.1} ms {:>9.1} ms", "learn udmp, one thread", m, b);
+
+    for (state, name) in [(GmmState::PoseVelocity, "[t, p, v]"), (GmmState::PoseVelocityAcceleration, "[t, p, v, a]")] {
+        let p = LearnParams { gmm_state: state, ..LearnParams::default() };
+        let (m, b) = median_ms(5, || {
+            learn(&set, &p).unwrap();
+        });
+        println!("{:<58} {:>9.1} ms {:>9.1} ms", format!("learn udmp, GMMs over {name} (not the default)"), m, b);
+    }
 
     let dmp = LearnParams { method: Method::Dmp, ..LearnParams::default() };
     let (m, b) = median_ms(5, || {

@@ -1034,8 +1034,10 @@ mod tests {
     /// Issue 2's goal "UDMP's reproduction_vs_mean RMSE is below the baseline's on every position
     /// axis". NOT MET: the BIC-chosen GMM's components follow individual demonstrations, so the GMR
     /// typical trajectory sits 2-4 mm off the plain mean where the demonstrations spread, while the
-    /// baseline (linear in the demonstrations) sits 1.4-3.5 mm off it (docs/learning.md, "Why UDMP is
-    /// not closer to the plain mean"; `cargo run --release -p shared --example fidelity_probe`).
+    /// baseline (linear in the demonstrations) sits 1.4-3.5 mm off it. GMMs over the pose with its
+    /// velocity (and acceleration), `GmmState::PoseVelocity*`, do not meet it on any of 13 sets
+    /// either (docs/learning.md, "Why UDMP is not closer to the plain mean";
+    /// `cargo run --release -p shared --example fidelity_probe`).
     /// Run with `cargo test --release -p shared -- --ignored udmp_is_closer` to check a fix.
     #[test]
     #[ignore = "issue 2 goal not met: GMR of the BIC GMM is 2-4 mm off the plain mean (docs/learning.md)"]
