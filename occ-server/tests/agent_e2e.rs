@@ -4,22 +4,23 @@
 //! stops every agent it started.
 #![allow(clippy::unwrap_used)]
 
+mod common;
+
 use occ_server::ground::{ExecuteRequest, Ground, GroundConfig, KeyStore, TeleopInput};
-use occ_server::link_emulator::{EmulatorConfig, LinkEmulator};
-use occ_server::zenoh_net::open_peer;
+use common::{peer, wait_for};
+use occ_server::link_emulator::LinkEmulator;
 use rov_agent::agent::{run_agent, AgentConfig, AgentSummary};
 use shared::demo::DemonstrationSet;
 use shared::keys;
-use shared::link::{Direction, DirectionConfig, LinkConfig};
+use shared::link::{Direction, DirectionConfig};
 use shared::protocol::{CommandState, Mode, Reply, ReplyBody, TeleopTarget, Tolerance, DEFAULT_SITE_SECRET};
 use shared::scene::Scene;
 use shared::skill::{learn, LearnParams};
 use std::sync::{Arc, Mutex};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 use tokio::sync::watch;
 use tokio::task::JoinHandle;
 use zenoh::sample::Sample;
-use zenoh::Session;
 
 /// Real-time agents on a 2-core machine: one test at a time.
 static SERIAL: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
@@ -30,19 +31,7 @@ fn satellite() -> DirectionConfig {
 }
 
 async fn emulator(seed: u64) -> LinkEmulator {
-    LinkEmulator::start(EmulatorConfig {
-        vehicle_listen: "tcp/127.0.0.1:0".into(),
-        ground_listen: "tcp/127.0.0.1:0".into(),
-        link: LinkConfig { uplink: satellite(), downlink: satellite(), profile: None },
-        seed,
-        record_deliveries: false,
-    })
-    .await
-    .expect("emulator starts")
-}
-
-async fn peer(connect: &str) -> Session {
-    open_peer(&["tcp/127.0.0.1:0"], &[connect]).await.expect("peer opens")
+    common::emulator(satellite(), satellite(), seed).await
 }
 
 async fn ground(emu: &LinkEmulator) -> Ground {
@@ -70,17 +59,6 @@ impl Agent {
         println!("agent summary: {summary:?}");
         summary
     }
-}
-
-async fn wait_for(timeout: Duration, mut cond: impl FnMut() -> bool) -> bool {
-    let end = Instant::now() + timeout;
-    while Instant::now() < end {
-        if cond() {
-            return true;
-        }
-        tokio::time::sleep(Duration::from_millis(20)).await;
-    }
-    cond()
 }
 
 fn learned_skill() -> serde_json::Value {

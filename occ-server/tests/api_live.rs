@@ -5,26 +5,23 @@
 //! as the same samples and learns into a skill, the control lease, mode, teleop rate limit and
 //! dead-man, execute validation, telemetry MCAP read back by an independent reader.
 
-use futures::{SinkExt, StreamExt};
+mod common;
+
+use common::{next_of_type, temp_dir, ws, Http};
+use futures::SinkExt;
 use occ_server::config::ServeArgs;
 use occ_server::server::{start, RunningServer};
 use reqwest::StatusCode;
-use serde_json::{json, Value};
+use serde_json::json;
 use shared::pose::Pose;
 use shared::protocol::{Command, Mode, SignedCommand, Status};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use tokio_tungstenite::tungstenite::Message;
 
 const TOKEN: &str = "live-operator-token";
 const VEHICLE: &str = "rov-t";
-
-fn temp_dir(tag: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("occ-{tag}-{}-{:x}", std::process::id(), rand::random::<u64>()));
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
 
 async fn server(data: &Path, record: bool) -> RunningServer {
     let args = ServeArgs {
@@ -134,32 +131,6 @@ impl FakeVehicle {
     }
 }
 
-struct Http {
-    c: reqwest::Client,
-    base: String,
-}
-
-impl Http {
-    fn new(s: &RunningServer) -> Self {
-        Self { c: reqwest::Client::builder().timeout(Duration::from_secs(30)).build().unwrap(), base: format!("http://{}/api/v1", s.addr) }
-    }
-    async fn get(&self, p: &str) -> (StatusCode, Value) {
-        let r = self.c.get(format!("{}{p}", self.base)).send().await.unwrap();
-        (r.status(), r.json().await.unwrap_or(Value::Null))
-    }
-    async fn send(&self, m: reqwest::Method, p: &str, body: Option<Value>) -> (StatusCode, Value) {
-        let mut r = self.c.request(m, format!("{}{p}", self.base)).bearer_auth(TOKEN);
-        if let Some(b) = body {
-            r = r.json(&b);
-        }
-        let r = r.send().await.unwrap();
-        (r.status(), r.json().await.unwrap_or(Value::Null))
-    }
-    async fn post(&self, p: &str, body: Value) -> (StatusCode, Value) {
-        self.send(reqwest::Method::POST, p, Some(body)).await
-    }
-}
-
 async fn wait_until<F: FnMut() -> bool>(what: &str, limit: Duration, mut f: F) {
     let t0 = Instant::now();
     while !f() {
@@ -168,34 +139,12 @@ async fn wait_until<F: FnMut() -> bool>(what: &str, limit: Duration, mut f: F) {
     }
 }
 
-type Ws = tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
-
-async fn ws(s: &RunningServer, token: Option<&str>) -> Ws {
-    let q = token.map(|t| format!("?token={t}")).unwrap_or_default();
-    let (w, _) = tokio_tungstenite::connect_async(format!("ws://{}/api/v1/ws{q}", s.addr)).await.unwrap();
-    w
-}
-
-async fn next_of_type(w: &mut Ws, ty: &str, limit: Duration) -> Value {
-    let t0 = Instant::now();
-    loop {
-        let left = limit.checked_sub(t0.elapsed()).unwrap_or_else(|| panic!("no {ty} message within {limit:?}"));
-        let m = tokio::time::timeout(left, w.next()).await.unwrap_or_else(|_| panic!("no {ty} message within {limit:?}"));
-        if let Some(Ok(Message::Text(t))) = m {
-            let v: Value = serde_json::from_str(t.as_str()).unwrap();
-            if v["type"] == ty {
-                return v;
-            }
-        }
-    }
-}
-
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn live_vehicle_websocket_recording_learning_lease_and_teleop() {
     let test = tokio::time::timeout(Duration::from_secs(120), async {
         let data = temp_dir("live");
         let s = server(&data, true).await;
-        let h = Http::new(&s);
+        let h = Http::new(&s, TOKEN);
         let vehicle = FakeVehicle::start(&s.vehicle_endpoint).await;
 
         // The WebSocket pushes the vehicle's status as it arrives; a watcher needs no token.

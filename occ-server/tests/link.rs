@@ -2,11 +2,13 @@
 //! scouting off, explicit endpoints). Every test bounds its own time.
 #![allow(clippy::unwrap_used)]
 
+mod common;
+
 use occ_server::ground::{ExecuteRequest, Ground, GroundConfig, KeyStore};
-use occ_server::link_emulator::{wire_bytes, EmulatorConfig, LinkEmulator};
-use occ_server::zenoh_net::open_peer;
+use common::{emulator, peer, wait_for};
+use occ_server::link_emulator::{wire_bytes, LinkEmulator};
 use shared::keys;
-use shared::link::{Direction, DirectionConfig, LinkConfig, TrafficClass};
+use shared::link::{Direction, DirectionConfig, TrafficClass};
 use shared::pose::Pose;
 use shared::protocol::{
     skill_sha256, AuthKey, Command, CommandGate, CommandState, Outcome, Reply, ReplyBody, RetransmitPolicy,
@@ -28,36 +30,9 @@ fn dir(delay_ms: f64, jitter_ms: f64, bandwidth_bps: f64, loss: f64) -> Directio
     DirectionConfig { delay_ms, jitter_ms, bandwidth_bps, loss, ..DirectionConfig::direct() }
 }
 
-async fn emulator(uplink: DirectionConfig, downlink: DirectionConfig, seed: u64) -> LinkEmulator {
-    LinkEmulator::start(EmulatorConfig {
-        vehicle_listen: "tcp/127.0.0.1:0".into(),
-        ground_listen: "tcp/127.0.0.1:0".into(),
-        link: LinkConfig { uplink, downlink, profile: None },
-        seed,
-        record_deliveries: true,
-    })
-    .await
-    .expect("emulator starts")
-}
-
-async fn peer(connect: &str) -> Session {
-    open_peer(&["tcp/127.0.0.1:0"], &[connect]).await.expect("peer opens")
-}
-
 /// Lets zenoh exchange declarations after sessions connect.
 async fn settle() {
     tokio::time::sleep(Duration::from_millis(600)).await;
-}
-
-async fn wait_for(timeout: Duration, mut cond: impl FnMut() -> bool) -> bool {
-    let end = Instant::now() + timeout;
-    while Instant::now() < end {
-        if cond() {
-            return true;
-        }
-        tokio::time::sleep(Duration::from_millis(10)).await;
-    }
-    cond()
 }
 
 fn quantile(sorted: &[f64], q: f64) -> f64 {

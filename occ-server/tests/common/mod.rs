@@ -1,0 +1,119 @@
+//! Helpers shared by the integration tests (each test file has `mod common;`): the link emulator and
+//! zenoh peers on 127.0.0.1 (multicast scouting off, explicit endpoints), bounded waits, temporary
+//! data folders, and a real HTTP and WebSocket client for the server. Not every test file uses every
+//! helper, hence the `dead_code` allowance.
+#![allow(dead_code, clippy::unwrap_used)]
+
+use futures::StreamExt;
+use occ_server::link_emulator::{EmulatorConfig, LinkEmulator};
+use occ_server::server::RunningServer;
+use occ_server::zenoh_net::open_peer;
+use reqwest::StatusCode;
+use serde_json::Value;
+use shared::link::{DirectionConfig, LinkConfig};
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+use tokio_tungstenite::tungstenite::Message;
+use zenoh::Session;
+
+/// A link emulator with both networks on free loopback ports. It keeps its delivery log (the
+/// tests compare arrivals with the model's delivery times; the log is small at test rates).
+pub async fn emulator(uplink: DirectionConfig, downlink: DirectionConfig, seed: u64) -> LinkEmulator {
+    LinkEmulator::start(EmulatorConfig {
+        vehicle_listen: "tcp/127.0.0.1:0".into(),
+        ground_listen: "tcp/127.0.0.1:0".into(),
+        link: LinkConfig { uplink, downlink, profile: None },
+        seed,
+        record_deliveries: true,
+    })
+    .await
+    .expect("emulator starts")
+}
+
+/// A zenoh peer on loopback that connects to `connect`.
+pub async fn peer(connect: &str) -> Session {
+    open_peer(&["tcp/127.0.0.1:0"], &[connect]).await.expect("peer opens")
+}
+
+/// Polls `cond` every 10 ms until it holds or `timeout` passes; returns its last value.
+pub async fn wait_for(timeout: Duration, mut cond: impl FnMut() -> bool) -> bool {
+    let end = Instant::now() + timeout;
+    while Instant::now() < end {
+        if cond() {
+            return true;
+        }
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    cond()
+}
+
+/// A fresh, empty folder under the system's temporary directory.
+pub fn temp_dir(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("occ-{tag}-{}-{:x}", std::process::id(), rand::random::<u64>()));
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// A real HTTP client for the server's API, sending the operator token on state-changing requests.
+pub struct Http {
+    pub c: reqwest::Client,
+    pub base: String,
+    pub token: String,
+}
+
+impl Http {
+    pub fn new(s: &RunningServer, token: &str) -> Self {
+        Self {
+            c: reqwest::Client::builder().timeout(Duration::from_secs(30)).build().unwrap(),
+            base: format!("http://{}/api/v1", s.addr),
+            token: token.to_string(),
+        }
+    }
+    pub async fn get(&self, p: &str) -> (StatusCode, Value) {
+        let r = self.c.get(format!("{}{p}", self.base)).send().await.unwrap();
+        (r.status(), r.json().await.unwrap_or(Value::Null))
+    }
+    pub async fn send(&self, m: reqwest::Method, p: &str, body: Option<Value>) -> (StatusCode, Value) {
+        let mut r = self.c.request(m, format!("{}{p}", self.base)).bearer_auth(&self.token);
+        if let Some(b) = body {
+            r = r.json(&b);
+        }
+        let r = r.send().await.unwrap();
+        (r.status(), r.json().await.unwrap_or(Value::Null))
+    }
+    pub async fn post(&self, p: &str, body: Value) -> (StatusCode, Value) {
+        self.send(reqwest::Method::POST, p, Some(body)).await
+    }
+}
+
+pub type Ws = tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
+
+/// The console WebSocket of a server, watch-only without a token.
+pub async fn ws(s: &RunningServer, token: Option<&str>) -> Ws {
+    let q = token.map(|t| format!("?token={t}")).unwrap_or_default();
+    let (w, _) = tokio_tungstenite::connect_async(format!("ws://{}/api/v1/ws{q}", s.addr)).await.unwrap();
+    w
+}
+
+/// The next message of type `ty` on the socket (others are skipped); panics after `limit`.
+pub async fn next_of_type(w: &mut Ws, ty: &str, limit: Duration) -> Value {
+    next_matching(w, limit, |v| v["type"] == ty).await.unwrap_or_else(|| panic!("no {ty} message within {limit:?}"))
+}
+
+/// The next message for which `want` holds, or None when `limit` passes (or the socket closes) first.
+pub async fn next_matching(w: &mut Ws, limit: Duration, mut want: impl FnMut(&Value) -> bool) -> Option<Value> {
+    let end = Instant::now() + limit;
+    loop {
+        let left = end.checked_duration_since(Instant::now())?;
+        match tokio::time::timeout(left, w.next()).await {
+            Err(_) | Ok(None) => return None,
+            Ok(Some(Ok(Message::Text(t)))) => {
+                let v: Value = serde_json::from_str(t.as_str()).unwrap();
+                if want(&v) {
+                    return Some(v);
+                }
+            }
+            Ok(Some(_)) => {}
+        }
+    }
+}
