@@ -27,9 +27,12 @@ pub fn peer_config_json5(listen: &[&str], connect: &[&str]) -> String {
 }
 
 /// Checks that an endpoint looks like `tcp/HOST:PORT` (or another zenoh protocol) and names a port.
+/// Zenoh's optional suffixes are allowed: `?metadata` and `#config` (e.g. the TLS files of a
+/// `quic/` or `tls/` endpoint: `quic/0.0.0.0:7448#listen_certificate_file=c.pem;listen_private_key_file=k.pem`).
 pub fn validate_endpoint(endpoint: &str) -> Result<(), String> {
-    let (proto, addr) =
+    let (proto, rest) =
         endpoint.split_once('/').ok_or_else(|| format!("zenoh endpoint `{endpoint}` has no protocol (e.g. tcp/127.0.0.1:7448)"))?;
+    let addr = rest.split(['?', '#']).next().unwrap_or("");
     if !["tcp", "udp", "tls", "quic", "unixsock-stream"].contains(&proto) {
         return Err(format!("zenoh endpoint `{endpoint}`: unknown protocol `{proto}`"));
     }
@@ -56,5 +59,8 @@ mod tests {
         assert!(validate_endpoint("127.0.0.1:7448").is_err());
         assert!(validate_endpoint("tcp/127.0.0.1").is_err());
         assert!(validate_endpoint("carrier-pigeon/x:1").is_err());
+        assert!(validate_endpoint("quic/127.0.0.1:7448#root_ca_certificate_file=/etc/occ/ca.pem").is_ok());
+        assert!(validate_endpoint("tls/127.0.0.1:7448?prio=1#listen_certificate_file=c.pem;listen_private_key_file=k.pem").is_ok());
+        assert!(validate_endpoint("tls/127.0.0.1#root_ca_certificate_file=c:7448").is_err());
     }
 }
