@@ -151,6 +151,15 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
         started: std::time::Instant::now(),
     });
     let app = crate::api::router(state.clone());
+    // TCP_NODELAY: WebSocket events are small writes pushed as they arrive. With Nagle's algorithm
+    // a write waits for the ACK of the previous one, which the client delays by up to 40 ms
+    // (delayed ACK), and status would reach the console tens of ms late whenever two events follow
+    // each other closely (measured by benches/server_load.rs: p99 45 ms -> a few ms).
+    let listener = axum::serve::ListenerExt::tap_io(listener, |tcp: &mut tokio::net::TcpStream| {
+        if let Err(e) = tcp.set_nodelay(true) {
+            tracing::debug!("cannot set TCP_NODELAY on an HTTP connection: {e}");
+        }
+    });
     let http = tokio::spawn(async move {
         axum::serve(listener, app)
             .with_graceful_shutdown(async move {

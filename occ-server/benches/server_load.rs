@@ -1,0 +1,369 @@
+//! The server's speed goal (issue 5): "With ten vehicles streaming status at 20 Hz and video, and ten
+//! console clients connected, the server uses under half a core, and status reaches the WebSocket
+//! clients with under 5 ms added to the link's delay."
+//!
+//! `cargo bench -p occ-server --bench server_load` (BENCH_SECS=N sets the measuring window, default
+//! 10 s) prints one table row per load. The server is the real binary, `occ-server serve --no-agent`,
+//! as a child process, so its CPU time (`/proc/<pid>/stat` utime + stime over the window) is its own
+//! and nobody else's. The vehicles are lightweight zenoh publishers in this process (one session
+//! each, holding `rov/<id>/alive`), sending the real wire messages at the agent's rates: a real
+//! `shared::protocol::Status` (taken from a rov-agent simulation) at 20 Hz and a real 160x120 PNG
+//! camera frame with its `VideoFrameMeta` attachment at 2 Hz. The console clients are real
+//! WebSocket clients of `/api/v1/ws` in this process.
+//!
+//! Added latency of a status = the time a WebSocket client has it, minus the time it was published,
+//! minus the link's configured one-way delay (fixed, no jitter, unlimited bandwidth, no loss, so the
+//! link model's delivery time is exactly publish + delay). It includes the emulator's forwarding,
+//! the ground side, the event pump, the WebSocket send, and this process's own scheduling of the
+//! reading client (so it is pessimistic on a busy machine). Every status received in the window
+//! counts, at every client.
+
+use futures::StreamExt;
+use rov_agent::camera::{encode_png, render, CameraConfig};
+use rov_agent::config::SimConfig;
+use rov_agent::sim::{ControlInput, Simulation};
+use serde::Deserialize;
+use shared::keys;
+use shared::protocol::{Status, VideoFrameMeta};
+use shared::scene::Scene;
+use std::io::Read;
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+use tokio_tungstenite::tungstenite::Message;
+use zenoh::bytes::Encoding;
+
+const TOKEN: &str = "bench-operator-token";
+const STATUS_HZ: f64 = 20.0;
+const VIDEO_HZ: f64 = 2.0;
+const WARMUP: Duration = Duration::from_secs(3);
+
+struct Load {
+    vehicles: usize,
+    clients: usize,
+    delay_ms: f64,
+    record: bool,
+}
+
+struct Row {
+    load: Load,
+    cpu_percent: f64,
+    bench_cpu_percent: f64,
+    p50_ms: f64,
+    p99_ms: f64,
+    max_ms: f64,
+    samples: usize,
+    delivered: f64,
+    loadavg: String,
+    /// The link model's own view of the downlink (delivery delay, drops), from GET /link/stats.
+    downlink: serde_json::Value,
+}
+
+/// Kills the server on drop (after asking it to stop cleanly), so no failure leaves it running.
+struct Server {
+    child: Child,
+    data: PathBuf,
+}
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        // SIGINT: the server's Ctrl-C path (closes recordings); then make sure it is gone.
+        let _ = Command::new("kill").args(["-INT", &self.child.id().to_string()]).status();
+        let end = Instant::now() + Duration::from_secs(10);
+        while Instant::now() < end {
+            if matches!(self.child.try_wait(), Ok(Some(_))) {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+        let _ = std::fs::remove_dir_all(&self.data);
+    }
+}
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0").expect("a free port").local_addr().expect("addr").port()
+}
+
+fn clock_ticks_per_second() -> f64 {
+    Command::new("getconf")
+        .arg("CLK_TCK")
+        .output()
+        .ok()
+        .and_then(|o| String::from_utf8(o.stdout).ok())
+        .and_then(|s| s.trim().parse().ok())
+        .unwrap_or(100.0)
+}
+
+/// utime + stime of a process, in clock ticks (`/proc/<pid>/stat` fields 14 and 15).
+fn cpu_ticks(pid: &str) -> u64 {
+    let mut text = String::new();
+    std::fs::File::open(format!("/proc/{pid}/stat")).and_then(|mut f| f.read_to_string(&mut text)).expect("read /proc stat");
+    // The command name (field 2) is in parentheses and may contain spaces: count after the last ')'.
+    let rest = &text[text.rfind(')').expect("stat format") + 1..];
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    f[11].parse::<u64>().expect("utime") + f[12].parse::<u64>().expect("stime")
+}
+
+fn loadavg() -> String {
+    std::fs::read_to_string("/proc/loadavg").map(|s| s.split_whitespace().take(3).collect::<Vec<_>>().join(" ")).unwrap_or_default()
+}
+
+fn q(sorted: &[f64], p: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    sorted[((sorted.len() as f64 - 1.0) * p).round() as usize]
+}
+
+fn start_server(load: &Load, vehicle_port: u16, http_port: u16) -> Server {
+    let data = std::env::temp_dir().join(format!("occ-bench-{}-{:x}", std::process::id(), rand::random::<u64>()));
+    std::fs::create_dir_all(&data).expect("data folder");
+    let log = std::fs::File::create(data.join("server.log")).expect("log file");
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_occ-server"));
+    cmd.arg("serve")
+        .args(["--no-agent", "--token", TOKEN, "--link-profile", "direct"])
+        .args(["--http", &format!("127.0.0.1:{http_port}")])
+        .args(["--data", data.to_str().expect("utf-8 path")])
+        .args(["--vehicle-listen", &format!("tcp/127.0.0.1:{vehicle_port}")])
+        .args(["--ground-listen", &format!("tcp/127.0.0.1:{}", free_port())]);
+    if !load.record {
+        cmd.arg("--no-record");
+    }
+    let child = cmd.stdout(Stdio::null()).stderr(log).spawn().expect("start occ-server");
+    Server { child, data }
+}
+
+/// One real status and one real camera frame of a simulated vehicle at the valve panel.
+fn real_messages() -> (Status, Vec<u8>, CameraConfig) {
+    let mut sim = Simulation::new(SimConfig::default(), Scene::default(), 1).expect("simulation");
+    for _ in 0..50 {
+        sim.tick(&ControlInput::station_keeping());
+    }
+    let camera = CameraConfig::default();
+    let png = encode_png(&render(&sim, &camera)).expect("png");
+    (sim.status("bench"), png, camera)
+}
+
+/// Send times per vehicle, indexed by status seq.
+type SendLog = Arc<Vec<Mutex<Vec<Instant>>>>;
+
+async fn vehicle(i: usize, endpoint: String, template: Status, png: Vec<u8>, camera: CameraConfig, log: SendLog, stop: Arc<AtomicBool>) {
+    let id = format!("bench-{i}");
+    let session = zenoh::open(
+        zenoh::Config::from_json5(&shared::netcfg::peer_config_json5(&[], &[&endpoint])).expect("config"),
+    )
+    .await
+    .expect("vehicle session");
+    let _alive = session.liveliness().declare_token(keys::alive(&id)).await.expect("token");
+    let status_pub = session.declare_publisher(keys::status(&id)).encoding(Encoding::APPLICATION_JSON).await.expect("pub");
+    let video_pub = session.declare_publisher(keys::video(&id)).encoding(Encoding::IMAGE_PNG).await.expect("pub");
+    let mut status = template;
+    status.vehicle = id.clone();
+    let per_video = (STATUS_HZ / VIDEO_HZ).round() as u64;
+    // Vehicles are not in phase with one another.
+    tokio::time::sleep(Duration::from_secs_f64(i as f64 * 0.05 / 10.0)).await;
+    let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / STATUS_HZ));
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    let mut seq = 0u64;
+    while !stop.load(Ordering::Relaxed) {
+        tick.tick().await;
+        status.seq = seq;
+        status.t = seq as f64 / STATUS_HZ;
+        let bytes = serde_json::to_vec(&status).expect("status json");
+        log[i].lock().expect("log").push(Instant::now());
+        let _ = status_pub.put(bytes).await;
+        if seq % per_video == 0 {
+            let meta = VideoFrameMeta {
+                v: 1,
+                vehicle: id.clone(),
+                seq: seq / per_video,
+                t: status.t,
+                format: "png".into(),
+                width: camera.width,
+                height: camera.height,
+            };
+            let _ = video_pub.put(png.clone()).attachment(serde_json::to_vec(&meta).expect("meta")).await;
+        }
+        seq += 1;
+    }
+    drop(session);
+}
+
+#[derive(Deserialize)]
+struct WsStatus {
+    #[serde(rename = "type")]
+    ty: String,
+    #[serde(default)]
+    vehicle: String,
+    status: Option<Seq>,
+}
+
+#[derive(Deserialize)]
+struct Seq {
+    seq: u64,
+}
+
+/// A console client: collects (vehicle index, seq, receive time) of every status in the window.
+async fn client(addr: String, log: SendLog, window: Arc<Mutex<Option<(Instant, Instant)>>>, delay: f64, out: Arc<Mutex<Vec<f64>>>, count: Arc<AtomicU64>, stop: Arc<AtomicBool>) {
+    let (mut ws, _) = tokio_tungstenite::connect_async(format!("ws://{addr}/api/v1/ws")).await.expect("websocket");
+    let mut mine = Vec::new();
+    while !stop.load(Ordering::Relaxed) {
+        let Ok(Some(Ok(msg))) = tokio::time::timeout(Duration::from_millis(200), ws.next()).await else { continue };
+        let at = Instant::now();
+        let Message::Text(text) = msg else { continue };
+        // Video frames are large and not what is timed here: skip them without parsing. The server
+        // writes keys in order, so "type" is near the end: look at the tail only.
+        let bytes = text.as_str().as_bytes();
+        let tail = &bytes[bytes.len().saturating_sub(96)..];
+        if !tail.windows(15).any(|w| w == br#""type":"status""#) {
+            continue;
+        }
+        let Ok(m) = serde_json::from_str::<WsStatus>(text.as_str()) else { continue };
+        let (Some(s), Some(i)) = (m.status, m.vehicle.strip_prefix("bench-").and_then(|i| i.parse::<usize>().ok())) else { continue };
+        if m.ty != "status" {
+            continue;
+        }
+        let Some(sent) = log[i].lock().expect("log").get(s.seq as usize).copied() else { continue };
+        let Some((from, to)) = *window.lock().expect("window") else { continue };
+        if sent >= from && sent < to {
+            mine.push(at.duration_since(sent).as_secs_f64() - delay);
+            count.fetch_add(1, Ordering::Relaxed);
+        }
+    }
+    out.lock().expect("out").extend(mine);
+}
+
+async fn run(load: Load, secs: f64) -> Row {
+    let vehicle_port = free_port();
+    let http_port = free_port();
+    let server = start_server(&load, vehicle_port, http_port);
+    let pid = server.child.id().to_string();
+    let addr = format!("127.0.0.1:{http_port}");
+    let http = reqwest::Client::new();
+    let base = format!("http://{addr}/api/v1");
+    let up = Instant::now();
+    while !http.get(format!("{base}/health")).send().await.is_ok_and(|r| r.status().is_success()) {
+        assert!(up.elapsed() < Duration::from_secs(30), "the server did not come up; see {}", server.data.join("server.log").display());
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    // A fixed one-way delay, no jitter, no bandwidth limit, no loss, both ways.
+    let mut link: serde_json::Value = http.get(format!("{base}/link")).send().await.expect("link").json().await.expect("json");
+    for d in ["uplink", "downlink"] {
+        link[d]["delay_ms"] = load.delay_ms.into();
+        link[d]["jitter_ms"] = 0.0.into();
+        link[d]["bandwidth_bps"] = 0.0.into();
+        link[d]["loss"] = 0.0.into();
+    }
+    link.as_object_mut().expect("object").remove("profile");
+    let r = http.put(format!("{base}/link")).bearer_auth(TOKEN).json(&link).send().await.expect("put link");
+    assert!(r.status().is_success(), "PUT /link: {} {}", r.status(), r.text().await.unwrap_or_default());
+
+    let (status, png, camera) = real_messages();
+    let log: SendLog = Arc::new((0..load.vehicles).map(|_| Mutex::new(Vec::with_capacity(4096))).collect());
+    let stop = Arc::new(AtomicBool::new(false));
+    let window = Arc::new(Mutex::new(None));
+    let latencies = Arc::new(Mutex::new(Vec::new()));
+    let count = Arc::new(AtomicU64::new(0));
+    let mut tasks = Vec::new();
+    for _ in 0..load.clients {
+        tasks.push(tokio::spawn(client(addr.clone(), log.clone(), window.clone(), load.delay_ms / 1e3, latencies.clone(), count.clone(), stop.clone())));
+    }
+    for i in 0..load.vehicles {
+        let endpoint = format!("tcp/127.0.0.1:{vehicle_port}");
+        tasks.push(tokio::spawn(vehicle(i, endpoint, status.clone(), png.clone(), camera.clone(), log.clone(), stop.clone())));
+    }
+    tokio::time::sleep(WARMUP).await;
+
+    let hz = clock_ticks_per_second();
+    let (t0, c0, b0) = (Instant::now(), cpu_ticks(&pid), cpu_ticks("self"));
+    *window.lock().expect("window") = Some((t0, t0 + Duration::from_secs_f64(secs)));
+    tokio::time::sleep(Duration::from_secs_f64(secs)).await;
+    let (c1, b1) = (cpu_ticks(&pid), cpu_ticks("self"));
+    let stats: serde_json::Value = http.get(format!("{base}/link/stats")).send().await.expect("stats").json().await.expect("json");
+    let wall = t0.elapsed().as_secs_f64();
+    let loadavg = loadavg();
+    // Let the last statuses of the window arrive (delay + margin), then stop everyone.
+    tokio::time::sleep(Duration::from_secs_f64(load.delay_ms / 1e3 + 0.5)).await;
+    stop.store(true, Ordering::Relaxed);
+    for t in tasks {
+        let _ = tokio::time::timeout(Duration::from_secs(5), t).await;
+    }
+    let sent_in_window: usize = log
+        .iter()
+        .map(|l| l.lock().expect("log").iter().filter(|s| **s >= t0 && s.duration_since(t0).as_secs_f64() < secs).count())
+        .sum();
+    let mut lat = latencies.lock().expect("latencies").clone();
+    lat.sort_by(f64::total_cmp);
+    let expected = (sent_in_window * load.clients).max(1);
+    drop(server);
+    Row {
+        cpu_percent: (c1 - c0) as f64 / hz / wall * 100.0,
+        bench_cpu_percent: (b1 - b0) as f64 / hz / wall * 100.0,
+        p50_ms: q(&lat, 0.5) * 1e3,
+        p99_ms: q(&lat, 0.99) * 1e3,
+        max_ms: lat.last().copied().unwrap_or(f64::NAN) * 1e3,
+        samples: lat.len(),
+        delivered: count.load(Ordering::Relaxed) as f64 / expected as f64,
+        loadavg,
+        load,
+        downlink: stats["downlink"].clone(),
+    }
+}
+
+fn main() {
+    let secs: f64 = std::env::var("BENCH_SECS").ok().and_then(|s| s.parse().ok()).unwrap_or(10.0);
+    let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().expect("runtime");
+    // BENCH_LOADS="VxCxD[xnorec],..." (vehicles x clients x delay ms) replaces the default rows.
+    let loads: Vec<Load> = match std::env::var("BENCH_LOADS") {
+        Ok(spec) => spec
+            .split(',')
+            .map(|row| {
+                let f: Vec<&str> = row.split('x').collect();
+                let n = |i: usize| f.get(i).and_then(|v| v.parse::<f64>().ok()).expect("BENCH_LOADS: VxCxD[xnorec],...");
+                Load { vehicles: n(0) as usize, clients: n(1) as usize, delay_ms: n(2), record: f.get(3) != Some(&"norec") }
+            })
+            .collect(),
+        Err(_) => vec![
+            Load { vehicles: 1, clients: 1, delay_ms: 260.0, record: true },
+            Load { vehicles: 10, clients: 10, delay_ms: 0.0, record: true },
+            Load { vehicles: 10, clients: 10, delay_ms: 260.0, record: true },
+            Load { vehicles: 10, clients: 10, delay_ms: 260.0, record: false },
+        ],
+    };
+    println!("server load: status {STATUS_HZ} Hz + PNG video {VIDEO_HZ} Hz per vehicle, {secs} s window after {} s warm-up", WARMUP.as_secs());
+    println!(
+        "| vehicles | clients | link delay | telemetry MCAP | server CPU (% of one core) | WS added latency p50 / p99 / max | statuses timed | delivered | bench process CPU | load avg (1/5/15 min) |"
+    );
+    println!("|---|---|---|---|---|---|---|---|---|---|");
+    let mut notes = Vec::new();
+    for load in loads {
+        let r = runtime.block_on(run(load, secs));
+        notes.push(r.downlink.clone());
+        println!(
+            "| {} | {} | {:.0} ms | {} | {:.1} % | {:.2} / {:.2} / {:.2} ms | {} | {:.1} % | {:.1} % | {} |",
+            r.load.vehicles,
+            r.load.clients,
+            r.load.delay_ms,
+            if r.load.record { "on" } else { "off" },
+            r.cpu_percent,
+            r.p50_ms,
+            r.p99_ms,
+            r.max_ms,
+            r.samples,
+            r.delivered * 100.0,
+            r.bench_cpu_percent,
+            r.loadavg
+        );
+    }
+    for (i, d) in notes.iter().enumerate() {
+        println!(
+            "row {}: link model downlink: {} messages, dropped {} {}, model delay p50/p99/max {}/{}/{} ms",
+            i + 1, d["messages"], d["dropped"], d["drops"], d["delay_ms"]["p50"], d["delay_ms"]["p99"], d["delay_ms"]["max"]
+        );
+    }
+    println!("goal: server CPU < 50 % of one core, added latency < 5 ms, at 10 vehicles and 10 clients");
+}
