@@ -3,7 +3,8 @@
 //! clients with under 5 ms added to the link's delay."
 //!
 //! `cargo bench -p occ-server --bench server_load` (BENCH_SECS=N sets the measuring window, default
-//! 10 s) prints one table row per load. The server is the real binary, `occ-server serve --no-agent`,
+//! 10 s; BENCH_LOADS="VxCxD[xnorec],..." replaces the default loads: vehicles x clients x one-way
+//! delay in ms, `norec` = --no-record) prints one table row per load. The server is the real binary, `occ-server serve --no-agent`,
 //! as a child process, so its CPU time (`/proc/<pid>/stat` utime + stime over the window) is its own
 //! and nobody else's. The vehicles are lightweight zenoh publishers in this process (one session
 //! each, holding `rov/<id>/alive`), sending the real wire messages at the agent's rates: a real
