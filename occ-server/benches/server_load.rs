@@ -177,7 +177,10 @@ async fn vehicle(i: usize, endpoint: String, template: Status, png: Vec<u8>, cam
         let bytes = serde_json::to_vec(&status).expect("status json");
         log[i].lock().expect("log").push(Instant::now());
         let _ = status_pub.put(bytes).await;
-        if seq % per_video == 0 {
+        // (Not `is_multiple_of`: the workspace's rust-version is 1.86.)
+        #[allow(clippy::manual_is_multiple_of)]
+        let video_due = seq % per_video == 0;
+        if video_due {
             let meta = VideoFrameMeta {
                 v: 1,
                 vehicle: id.clone(),
@@ -275,7 +278,7 @@ async fn run(load: Load, secs: f64) -> Row {
     }
     for i in 0..load.vehicles {
         let endpoint = format!("tcp/127.0.0.1:{vehicle_port}");
-        tasks.push(tokio::spawn(vehicle(i, endpoint, status.clone(), png.clone(), camera.clone(), log.clone(), stop.clone())));
+        tasks.push(tokio::spawn(vehicle(i, endpoint, status.clone(), png.clone(), camera, log.clone(), stop.clone())));
     }
     tokio::time::sleep(WARMUP).await;
 

@@ -4,6 +4,7 @@
 //! vehicle may. Covers: vehicles list, WebSocket status push, recording from live status reads back
 //! as the same samples and learns into a skill, the control lease, mode, teleop rate limit and
 //! dead-man, execute validation, telemetry MCAP read back by an independent reader.
+#![allow(clippy::unwrap_used)]
 
 mod common;
 

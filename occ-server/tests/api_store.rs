@@ -1,6 +1,7 @@
 //! The server's storage endpoints through the real server on port 0 with a real HTTP client:
 //! uploads (JSON and MCAP), bad input of every class gets its 4xx and leaves the data untouched,
 //! 401 without the token, restart keeps everything, the OpenAPI document matches the routes.
+#![allow(clippy::unwrap_used)]
 
 use occ_server::config::ServeArgs;
 use occ_server::server::{start, RunningServer};

@@ -1,5 +1,6 @@
 //! The offline commands through the real binary: the happy path end to end, and every bad-input case
 //! of the contracts (one line naming the problem, non-zero exit, no output file).
+#![allow(clippy::unwrap_used)]
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
