@@ -138,19 +138,10 @@ pub struct AgentSummary {
 /// Opens a zenoh session for the vehicle network: the given mode (`peer` or `client`), multicast
 /// scouting off, one explicit endpoint to connect to, no listener.
 pub async fn open_session(mode: &str, connect: &str) -> anyhow::Result<zenoh::Session> {
-    if mode != "peer" && mode != "client" {
-        return Err(anyhow!("zenoh mode must be `peer` or `client`, got `{mode}`"));
-    }
-    let mut cfg = zenoh::Config::default();
-    let set = |cfg: &mut zenoh::Config, k: &str, v: String| {
-        cfg.insert_json5(k, &v).map_err(|e| anyhow!("zenoh config {k} = {v}: {e}"))
-    };
-    set(&mut cfg, "mode", format!("\"{mode}\""))?;
-    set(&mut cfg, "scouting/multicast/enabled", "false".into())?;
-    set(&mut cfg, "connect/endpoints", serde_json::to_string(&[connect])?)?;
-    if mode == "peer" {
-        set(&mut cfg, "listen/endpoints", "[]".into())?;
-    }
+    let mode = shared::netcfg::SessionMode::parse(mode).map_err(|e| anyhow!(e))?;
+    shared::netcfg::validate_endpoint(connect).map_err(|e| anyhow!(e))?;
+    let text = shared::netcfg::session_config_json5(mode, &[], &[connect]);
+    let cfg = zenoh::Config::from_json5(&text).map_err(|e| anyhow!("zenoh config: {e}"))?;
     zenoh::open(cfg).await.map_err(|e| anyhow!("cannot open zenoh session to {connect}: {e}"))
 }
 

@@ -13,14 +13,45 @@ pub const DEFAULT_GROUND_ENDPOINT: &str = "tcp/127.0.0.1:7449";
 
 /// A peer that listens on `listen` and connects to `connect`, multicast scouting off.
 pub fn peer_config_json5(listen: &[&str], connect: &[&str]) -> String {
+    session_config_json5(SessionMode::Peer, listen, connect)
+}
+
+/// How a node joins its zenoh network: as a peer (the default everywhere here) or as a client of
+/// a router (a vehicle behind `zenohd`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SessionMode {
+    Peer,
+    Client,
+}
+
+impl SessionMode {
+    pub fn parse(mode: &str) -> Result<Self, String> {
+        match mode {
+            "peer" => Ok(Self::Peer),
+            "client" => Ok(Self::Client),
+            other => Err(format!("zenoh mode must be `peer` or `client`, got `{other}`")),
+        }
+    }
+
+    fn as_str(self) -> &'static str {
+        match self {
+            Self::Peer => "peer",
+            Self::Client => "client",
+        }
+    }
+}
+
+/// A session in `mode` that listens on `listen` and connects to `connect`, multicast scouting off.
+pub fn session_config_json5(mode: SessionMode, listen: &[&str], connect: &[&str]) -> String {
     let list = |eps: &[&str]| serde_json::to_string(eps).unwrap_or_else(|_| "[]".into());
     format!(
         r#"{{
-  mode: "peer",
+  mode: "{mode}",
   listen: {{ endpoints: {listen} }},
   connect: {{ endpoints: {connect} }},
   scouting: {{ multicast: {{ enabled: false }}, gossip: {{ enabled: true }} }},
 }}"#,
+        mode = mode.as_str(),
         listen = list(listen),
         connect = list(connect),
     )
@@ -59,6 +90,9 @@ mod tests {
         assert!(validate_endpoint("127.0.0.1:7448").is_err());
         assert!(validate_endpoint("tcp/127.0.0.1").is_err());
         assert!(validate_endpoint("carrier-pigeon/x:1").is_err());
+        assert_eq!(SessionMode::parse("client"), Ok(SessionMode::Client));
+        assert!(SessionMode::parse("router").is_err_and(|e| e.contains("`router`")));
+        assert!(session_config_json5(SessionMode::Client, &[], &["tcp/127.0.0.1:7447"]).contains(r#"mode: "client""#));
         assert!(validate_endpoint("quic/127.0.0.1:7448#root_ca_certificate_file=/etc/occ/ca.pem").is_ok());
         assert!(validate_endpoint("tls/127.0.0.1:7448?prio=1#listen_certificate_file=c.pem;listen_private_key_file=k.pem").is_ok());
         assert!(validate_endpoint("tls/127.0.0.1#root_ca_certificate_file=c:7448").is_err());
