@@ -17,7 +17,6 @@ fn median_time(cell: &[&RunRecord]) -> f64 {
 }
 
 #[test]
-#[ignore = "fails: the simulated teleoperator (seed 2) reports done with the tool 12.6 mm (0 s delay) / 10.3 mm (1 s) from the valve, over the 10 mm task tolerance; the demonstrations themselves now record fine"]
 fn quick_preset_meets_the_issue_checks_and_writes_the_contract_outputs() {
     let out = std::env::temp_dir().join(format!("udmp-latency-quick-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&out);

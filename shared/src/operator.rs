@@ -23,8 +23,11 @@
 //!   a round trip 2d more, so completion time grows with delay times the number of corrective moves.
 //! - A workspace smaller than the task is handled by indexing: release the clutch, recentre the hand,
 //!   engage again (standard master-device practice).
-//! - When the picture shows the jaws on the handle within the operator's own (tighter than required)
-//!   acceptance, close the gripper and wait to see the grasp; if it did not take, open and correct again.
+//! - When a picture taken after the arm came to rest shows the jaws on the handle within the operator's
+//!   own (tighter than required) acceptance, close the gripper and wait to see the grasp. A stale
+//!   picture (taken before the last movement ended) can justify a correction, never a grasp. Once the
+//!   grasp shows, check it on a picture taken after it took; if it did not take, or the picture shows
+//!   the jaws off the handle by more than the task allows, open and correct again.
 //!
 //! Pure and deterministic: time is an argument, randomness comes from a seeded ChaCha RNG.
 
@@ -79,6 +82,11 @@ pub struct OperatorParams {
     pub still_window_s: f64,
     /// Longest the operator waits for the arm to come to rest once the result of a move is visible (s).
     pub max_settle_wait_s: f64,
+    /// After a grasp, the operator accepts it only when a picture taken after it took shows the jaws
+    /// within this distance (m)...
+    pub verify_position_m: f64,
+    /// ... and this angle (rad) of the handle; otherwise opens and tries again.
+    pub verify_angle_rad: f64,
     /// Grasp attempts before the operator gives up.
     pub max_grasp_attempts: u32,
     /// Where the manipulator base sits in the vehicle body frame (known mounting geometry).
@@ -107,6 +115,10 @@ impl Default for OperatorParams {
             still_speed_m_s: 0.01,
             still_window_s: 0.3,
             max_settle_wait_s: 3.0,
+            // The task's 1 cm / 3 degrees less a margin for reading the picture (the perception
+            // error's ~2 sigma): a careful pilot does not report a grip that may be out of tolerance.
+            verify_position_m: 0.008,
+            verify_angle_rad: 2.4_f64.to_radians(),
             max_grasp_attempts: 5,
             arm_base_in_vehicle: Pose::IDENTITY,
         }
@@ -120,18 +132,24 @@ pub struct StatusView {
     pub stamp: f64,
     /// End effector in the manipulator base frame.
     pub ee_base: Pose,
+    /// End effector in the world frame (the vehicle's navigation combined with the arm's encoders,
+    /// as consoles show it): the operator judges whether the jaws are at rest relative to the
+    /// (fixed) panel from it, not only whether the arm is at rest on a swaying vehicle.
+    pub ee_world: Pose,
     /// Gripper opening, 0 closed .. 1 open.
     pub gripper_opening: f64,
     /// The vehicle's grasp check.
     pub grasped: bool,
 }
 
-/// A video frame as the operator reads it: where the handle's grasp pose is relative to the vehicle
-/// body at the time the frame was taken.
+/// A video frame as the operator reads it: where the handle's grasp pose and the jaws are relative to
+/// the vehicle body at the time the frame was taken (the work camera sees both in one picture).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct VideoView {
     pub stamp: f64,
     pub target_in_vehicle: Pose,
+    /// The jaws (tool centre point) in the same picture.
+    pub jaws_in_vehicle: Pose,
 }
 
 /// Gripper button state.
@@ -169,6 +187,8 @@ pub enum Activity {
     Clutching,
     /// Gripper closed, waiting to see whether the grasp took.
     Grasping,
+    /// The grasp took; waiting for a picture taken after it to check the jaws are on the handle.
+    Verifying,
     /// Sees the handle gripped: finished.
     Done,
     /// Gave up after too many failed grasps.
@@ -184,6 +204,8 @@ pub struct OperatorStats {
     pub clutches: u32,
     /// Times the gripper was closed.
     pub grasp_attempts: u32,
+    /// Grasps that took but that the check on the next picture showed off the handle (re-tried).
+    pub rejected_grasps: u32,
     /// Device samples produced (one per `step`).
     pub samples: u64,
     /// Total time spent waiting for the picture to show a result (s).
@@ -200,8 +222,10 @@ enum Action {
 
 #[derive(Debug, Clone, Copy)]
 enum State {
-    /// Waiting for a picture that shows the state after `since` (operator time of the last action).
-    Waiting { since: f64, result_seen_at: Option<f64> },
+    /// Waiting for a picture that shows the state after `since` (vehicle time at which the last
+    /// action's result can show). `need_fresh`: the last look at a stale picture put the jaws on the
+    /// handle; wait for a picture taken after `since` before deciding again.
+    Waiting { since: f64, result_seen_at: Option<f64>, need_fresh: bool },
     Reacting { until: f64, action: Action },
     Clutching { start: f64, end: f64, from: Vector3<f64>, to: Vector3<f64>, then: Action },
     Moving {
@@ -213,6 +237,8 @@ enum State {
         rot_to: UnitQuaternion<f64>,
     },
     Grasping { since: f64 },
+    /// The status stamped `since` showed the grasp; a picture at least as new decides.
+    Verifying { since: f64 },
     Done,
     GaveUp,
 }
@@ -238,6 +264,15 @@ pub struct Operator {
     latency_s: f64,
 }
 
+/// The handle's grasp pose relative to the jaws, both in one frame: position offset, and the rotation
+/// the jaws still need (target * jaws^-1 as a scaled axis, antipodal-safe).
+fn offset(target: &Isometry3<f64>, jaws: &Isometry3<f64>) -> (Vector3<f64>, Vector3<f64>) {
+    (
+        target.translation.vector - jaws.translation.vector,
+        (target.rotation * jaws.rotation.inverse()).scaled_axis(),
+    )
+}
+
 /// Minimum-jerk position fraction at normalised time tau in [0, 1] (Flash & Hogan 1985).
 pub fn minimum_jerk(tau: f64) -> f64 {
     let s = tau.clamp(0.0, 1.0);
@@ -252,7 +287,7 @@ impl Operator {
         Self {
             params,
             rng: ChaCha8Rng::seed_from_u64(seed),
-            state: State::Waiting { since: f64::NEG_INFINITY, result_seen_at: None },
+            state: State::Waiting { since: f64::NEG_INFINITY, result_seen_at: None, need_fresh: false },
             hand: Vector3::zeros(),
             handle: UnitQuaternion::identity(),
             engaged: true,
@@ -280,6 +315,7 @@ impl Operator {
             State::Clutching { .. } => Activity::Clutching,
             State::Moving { .. } => Activity::Moving,
             State::Grasping { .. } => Activity::Grasping,
+            State::Verifying { .. } => Activity::Verifying,
             State::Done => Activity::Done,
             State::GaveUp => Activity::GaveUp,
         }
@@ -320,7 +356,7 @@ impl Operator {
     pub fn step(&mut self, t: f64) -> HandSample {
         let dt = (t - self.last_t).max(0.0);
         self.last_t = t;
-        if matches!(self.state, State::Waiting { .. } | State::Grasping { .. }) {
+        if matches!(self.state, State::Waiting { .. } | State::Grasping { .. } | State::Verifying { .. }) {
             self.stats.waiting_s += dt;
         }
         // Several transitions may fall within one step (e.g. a move ends and its result is already on
@@ -344,21 +380,29 @@ impl Operator {
     /// One state transition if due at `t`; returns whether the state changed.
     fn advance(&mut self, t: f64) -> bool {
         match self.state {
-            State::Waiting { since, result_seen_at } => {
+            State::Waiting { since, result_seen_at, need_fresh } => {
                 let Some(latest) = self.statuses.back().copied() else { return false };
-                if self.video.is_none() || latest.stamp < since {
+                let Some(video) = self.video else { return false };
+                if latest.stamp < since || (need_fresh && video.stamp < since) {
                     return false;
                 }
                 let seen_at = result_seen_at.unwrap_or(t);
                 if result_seen_at.is_none() {
-                    self.state = State::Waiting { since, result_seen_at: Some(t) };
+                    self.state = State::Waiting { since, result_seen_at: Some(t), need_fresh };
                 }
                 let settled = self.arm_at_rest(since) || t - seen_at >= self.params.max_settle_wait_s;
                 if !settled {
                     return result_seen_at.is_none();
                 }
-                let action = self.decide();
-                self.state = State::Reacting { until: t + self.params.reaction_time_s, action };
+                match self.decide(since) {
+                    Some(action) => {
+                        self.state = State::Reacting { until: t + self.params.reaction_time_s, action };
+                    }
+                    None => {
+                        // The stale picture says "on the handle": look again at a fresh one.
+                        self.state = State::Waiting { since, result_seen_at: Some(seen_at), need_fresh: true };
+                    }
+                }
                 true
             }
             State::Reacting { until, action } => {
@@ -387,7 +431,7 @@ impl Operator {
                 if t < end {
                     return false;
                 }
-                self.state = State::Waiting { since: end + self.latency_s, result_seen_at: None };
+                self.state = State::Waiting { since: end + self.latency_s, result_seen_at: None, need_fresh: false };
                 true
             }
             State::Grasping { since } => {
@@ -398,15 +442,33 @@ impl Operator {
                     return false;
                 }
                 if latest.grasped {
+                    self.state = State::Verifying { since: latest.stamp };
+                } else {
+                    self.missed(t);
+                }
+                true
+            }
+            State::Verifying { since } => {
+                // The grip is lost again (the jaws slipped off): a miss.
+                if let Some(latest) = self.statuses.back().copied() {
+                    if latest.stamp > since && !latest.grasped {
+                        self.missed(t);
+                        return true;
+                    }
+                }
+                let Some(video) = self.video else { return false };
+                if video.stamp < since {
+                    return false;
+                }
+                let (pos_err, rot_err) = self.picture_offset(&video);
+                let pos_err = pos_err + self.gauss3(self.params.perception_sd_m);
+                let rot_err = rot_err + self.gauss3(self.params.perception_sd_rad);
+                if pos_err.norm() <= self.params.verify_position_m && rot_err.norm() <= self.params.verify_angle_rad {
                     self.stats.done_at = Some(t);
                     self.state = State::Done;
-                } else if self.stats.grasp_attempts >= self.params.max_grasp_attempts {
-                    self.gripper = GripperButton::Open;
-                    self.state = State::GaveUp;
                 } else {
-                    // Missed: open again and correct from the next picture.
-                    self.gripper = GripperButton::Open;
-                    self.state = State::Waiting { since: t + self.latency_s, result_seen_at: None };
+                    self.stats.rejected_grasps += 1;
+                    self.missed(t);
                 }
                 true
             }
@@ -414,7 +476,27 @@ impl Operator {
         }
     }
 
-    /// Whether the picture shows the arm at rest after `since`.
+    /// A grasp that did not take or was off: open again and correct from the next picture, or give
+    /// up after the last attempt.
+    fn missed(&mut self, t: f64) {
+        self.gripper = GripperButton::Open;
+        self.state = if self.stats.grasp_attempts >= self.params.max_grasp_attempts {
+            State::GaveUp
+        } else {
+            State::Waiting { since: t + self.latency_s, result_seen_at: None, need_fresh: false }
+        };
+    }
+
+    /// What a picture shows: the handle's grasp pose relative to the jaws, in the arm base frame
+    /// (position offset, and the rotation the jaws still need as a scaled axis), without reading error.
+    fn picture_offset(&self, video: &VideoView) -> (Vector3<f64>, Vector3<f64>) {
+        let base_in_vehicle: Isometry3<f64> = self.params.arm_base_in_vehicle.to_isometry();
+        let target = base_in_vehicle.inverse() * video.target_in_vehicle.to_isometry();
+        let jaws = base_in_vehicle.inverse() * video.jaws_in_vehicle.to_isometry();
+        offset(&target, &jaws)
+    }
+
+    /// Whether the picture shows the jaws at rest relative to the panel after `since`.
     fn arm_at_rest(&self, since: f64) -> bool {
         let Some(latest) = self.statuses.back() else { return false };
         let window = self.params.still_window_s;
@@ -426,28 +508,35 @@ impl Operator {
             return false;
         }
         let span = latest.stamp - earlier.stamp;
-        let moved = (latest.ee_base.translation() - earlier.ee_base.translation()).norm();
+        // In the world frame: an arm at rest on a drifting vehicle still moves the jaws off the handle.
+        let moved = (latest.ee_world.translation() - earlier.ee_world.translation()).norm();
         span > 0.0 && moved / span < self.params.still_speed_m_s
     }
 
     /// What the latest picture calls for: the perceived error of the jaws relative to the handle, in
-    /// the arm base frame, with the operator's perception error.
-    fn decide(&mut self) -> Action {
+    /// the arm base frame, with the operator's perception error. A picture taken after `since` (the
+    /// result of the last action) shows the jaws and the handle together, and the offset is read from
+    /// it alone. An older picture (a slow video stream) still shows where the handle is; the jaws are
+    /// then placed by the newest status (dead reckoning), good enough for a correction but not for a
+    /// grasp: `None` means "on the handle, but wait for a fresh picture before closing".
+    fn decide(&mut self, since: f64) -> Option<Action> {
         let (Some(status), Some(video)) = (self.statuses.back().copied(), self.video) else {
-            return Action::Move { hand_delta: Vector3::zeros(), rot_delta: Vector3::zeros() };
+            return Some(Action::Move { hand_delta: Vector3::zeros(), rot_delta: Vector3::zeros() });
         };
-        let base_in_vehicle: Isometry3<f64> = self.params.arm_base_in_vehicle.to_isometry();
-        let target_in_base = base_in_vehicle.inverse() * video.target_in_vehicle.to_isometry();
-        let ee = status.ee_base.to_isometry();
-        let pos_err = target_in_base.translation.vector - ee.translation.vector
-            + self.gauss3(self.params.perception_sd_m);
-        // Rotation the jaws still need, in the base frame: target * ee^-1 (scaled axis is antipodal-safe).
-        let rot_err = (target_in_base.rotation * ee.rotation.inverse()).scaled_axis()
-            + self.gauss3(self.params.perception_sd_rad);
+        let fresh = video.stamp >= since;
+        let (pos_err, rot_err) = if fresh {
+            self.picture_offset(&video)
+        } else {
+            let base_in_vehicle: Isometry3<f64> = self.params.arm_base_in_vehicle.to_isometry();
+            let target = base_in_vehicle.inverse() * video.target_in_vehicle.to_isometry();
+            offset(&target, &status.ee_base.to_isometry())
+        };
+        let pos_err = pos_err + self.gauss3(self.params.perception_sd_m);
+        let rot_err = rot_err + self.gauss3(self.params.perception_sd_rad);
         if pos_err.norm() < self.params.accept_position_m && rot_err.norm() < self.params.accept_angle_rad {
-            return Action::Grasp;
+            return fresh.then_some(Action::Grasp);
         }
-        Action::Move { hand_delta: pos_err / self.params.k_arm, rot_delta: rot_err }
+        Some(Action::Move { hand_delta: pos_err / self.params.k_arm, rot_delta: rot_err })
     }
 
     fn start(&mut self, t: f64, action: Action) {
@@ -544,7 +633,6 @@ mod tests {
     /// pure delay each way; status every 50 ms, video every 100 ms; the grasp takes when the jaws close
     /// within 1 cm and 3 degrees of the handle.
     struct Plant {
-        delay: f64,
         k_arm: f64,
         tau: f64,
         max_speed: f64,
@@ -557,17 +645,22 @@ mod tests {
         uplink: VecDeque<(f64, HandSample)>,
         status_down: VecDeque<(f64, StatusView)>,
         video_down: VecDeque<(f64, VideoView)>,
+        /// Distance within which the grasp check says "on the handle" (a loose check, as the
+        /// vehicle's physical one is: the bar between the jaws).
+        capture_m: f64,
+        /// Displacement of the jaws the first time they close (a base jolt while closing).
+        jolt_on_first_close: Vector3<f64>,
+        closes: u32,
     }
 
     impl Plant {
-        fn new(delay: f64, tau: f64) -> Self {
+        fn new(tau: f64) -> Self {
             let ee = Pose::new([0.6, 0.0, 0.3], [1.0, 0.0, 0.0, 0.0]).to_isometry();
             let target = Isometry3::from_parts(
                 nalgebra::Translation3::new(1.0, 0.25, 0.45),
                 UnitQuaternion::from_euler_angles(0.0, 0.2, -0.3),
             );
             Self {
-                delay,
                 k_arm: 4.0,
                 tau,
                 max_speed: 0.3,
@@ -580,6 +673,9 @@ mod tests {
                 uplink: VecDeque::new(),
                 status_down: VecDeque::new(),
                 video_down: VecDeque::new(),
+                capture_m: 0.01,
+                jolt_on_first_close: Vector3::zeros(),
+                closes: 0,
             }
         }
 
@@ -599,8 +695,13 @@ mod tests {
                 self.grasped = false;
             } else if self.opening > 0.0 && !self.grasped {
                 self.opening = 0.0;
+                self.closes += 1;
+                if self.closes == 1 {
+                    self.ee.translation.vector += self.jolt_on_first_close;
+                    self.cmd.translation.vector += self.jolt_on_first_close;
+                }
                 let (pe, ae) = self.error();
-                self.grasped = pe < 0.01 && ae < 3f64.to_radians();
+                self.grasped = pe < self.capture_m && ae < 3f64.to_radians();
             }
             self.last_hand = Some(h);
         }
@@ -631,23 +732,34 @@ mod tests {
 
     /// Runs operator + plant on one clock at 100 Hz; returns (operator's done time, stats, final error).
     fn run(delay: f64, tau: f64, seed: u64) -> (Option<f64>, OperatorStats, (f64, f64)) {
+        let (op, plant) = run_with(Plant::new(tau), delay, seed, |_| true, 300.0);
+        (op.stats().done_at, op.stats(), plant.error())
+    }
+
+    /// The same with a given plant, a video stream that sends a frame stamped t only when
+    /// `video_on(t)`, for at most `duration` seconds; returns the operator and the plant.
+    fn run_with(mut plant: Plant, delay: f64, seed: u64, video_on: impl Fn(f64) -> bool, duration: f64) -> (Operator, Plant) {
         let mut op = Operator::new(OperatorParams::default(), seed);
-        let mut plant = Plant::new(delay, tau);
         let dt = 0.01;
-        for k in 0..(300.0 / dt) as u64 {
+        for k in 0..(duration / dt) as u64 {
             let t = k as f64 * dt;
             plant.tick(t, dt);
             if k % 5 == 0 {
                 let s = StatusView {
                     stamp: t,
                     ee_base: Pose::from_isometry(&plant.ee),
+                    ee_world: Pose::from_isometry(&plant.ee),
                     gripper_opening: plant.opening,
                     grasped: plant.grasped,
                 };
                 plant.status_down.push_back((t + delay, s));
             }
-            if k % 10 == 0 {
-                let v = VideoView { stamp: t, target_in_vehicle: Pose::from_isometry(&plant.target) };
+            if k % 10 == 0 && video_on(t) {
+                let v = VideoView {
+                    stamp: t,
+                    target_in_vehicle: Pose::from_isometry(&plant.target),
+                    jaws_in_vehicle: Pose::from_isometry(&plant.ee),
+                };
                 plant.video_down.push_back((t + delay, v));
             }
             while plant.status_down.front().is_some_and(|(at, _)| *at <= t + 1e-9) {
@@ -668,7 +780,7 @@ mod tests {
                 break;
             }
         }
-        (op.stats().done_at, op.stats(), plant.error())
+        (op, plant)
     }
 
     #[test]
@@ -732,7 +844,7 @@ mod tests {
         let mut params = OperatorParams::default();
         params.k_arm = 1.0; // 0.5 m reach needs more than the 0.2 m workspace
         let mut op = Operator::new(params, 3);
-        let mut plant = Plant::new(0.0, 0.0);
+        let mut plant = Plant::new(0.0);
         plant.k_arm = 1.0;
         let dt = 0.01;
         let mut disengaged_motion = false;
@@ -740,8 +852,9 @@ mod tests {
             let t = k as f64 * dt;
             plant.tick(t, dt);
             if k % 5 == 0 {
-                op.see_status(t, StatusView { stamp: t, ee_base: Pose::from_isometry(&plant.ee), gripper_opening: plant.opening, grasped: plant.grasped });
-                op.see_video(t, VideoView { stamp: t, target_in_vehicle: Pose::from_isometry(&plant.target) });
+                let ee = Pose::from_isometry(&plant.ee);
+                op.see_status(t, StatusView { stamp: t, ee_base: ee, ee_world: ee, gripper_opening: plant.opening, grasped: plant.grasped });
+                op.see_video(t, VideoView { stamp: t, target_in_vehicle: Pose::from_isometry(&plant.target), jaws_in_vehicle: ee });
             }
             if k % 4 == 0 {
                 let h = op.step(t);
@@ -757,5 +870,39 @@ mod tests {
         }
         assert!(op.stats().clutches >= 1 && disengaged_motion);
         assert!(op.stats().done_at.is_some(), "{:?}", op.stats());
+    }
+
+    #[test]
+    fn a_stale_picture_justifies_corrections_but_never_a_grasp() {
+        // Video for the first second only: the operator still sees where the handle was and corrects
+        // by dead reckoning from the status, but never closes on a picture older than its last move.
+        let (op, _) = run_with(Plant::new(0.15), 0.3, 4, |t| t < 1.0, 60.0);
+        assert!(op.stats().moves >= 1, "{:?}", op.stats());
+        assert_eq!(op.stats().grasp_attempts, 0, "{:?}", op.stats());
+        assert_eq!(op.activity(), Activity::Waiting);
+        // The same with the video back after 20 s: a fresh picture, then the grasp.
+        let (op, plant) = run_with(Plant::new(0.15), 0.3, 4, |t| !(1.0..20.0).contains(&t), 120.0);
+        let done = op.stats().done_at.expect("grasps once the video is back");
+        assert!(done > 20.0, "{done}");
+        let (pe, ae) = plant.error();
+        assert!(pe < 0.01 && ae < 3f64.to_radians(), "{pe} m {ae} rad");
+    }
+
+    #[test]
+    fn a_grasp_the_next_picture_shows_off_the_handle_is_opened_and_retried() {
+        // A loose grasp check (2.5 cm) and a 15 mm jolt of the jaws as they first close: the vehicle
+        // says "grasped", the picture after it shows the jaws off by more than the task allows.
+        for delay in [0.0, 1.0] {
+            let mut plant = Plant::new(0.15);
+            plant.capture_m = 0.025;
+            plant.jolt_on_first_close = Vector3::new(0.0, 0.015, 0.0);
+            let (op, plant) = run_with(plant, delay, 6, |_| true, 300.0);
+            let stats = op.stats();
+            assert!(stats.done_at.is_some(), "delay {delay}: {stats:?}");
+            assert_eq!(stats.rejected_grasps, 1, "delay {delay}: {stats:?}");
+            assert!(stats.grasp_attempts >= 2, "delay {delay}: {stats:?}");
+            let (pe, ae) = plant.error();
+            assert!(pe < 0.01 && ae < 3f64.to_radians(), "delay {delay}: {pe} m {ae} rad");
+        }
     }
 }

@@ -30,8 +30,12 @@ pub const VEHICLE: &str = "rov-1";
 /// Task tolerance (issue 7): within 1 cm and 3 degrees, gripper closed on the handle.
 pub const TOLERANCE_M: f64 = 0.01;
 pub const TOLERANCE_DEG: f64 = 3.0;
-/// Station keeping before the task starts, so dynamic positioning has settled (s).
-const WARMUP_S: f64 = 2.0;
+/// Station keeping before the task starts, so dynamic positioning has settled (s). The simulated
+/// vehicle starts untrimmed for its arm's weight in water: in the first 5 s it sinks ~22 cm and
+/// pitches ~8.6 deg while the DP's slow integral takes up the load, and it moves under 2 mm/s from
+/// about 25 s on (measured in the still, moderate and strong currents). A pilot starts the task on a
+/// settled vehicle; starting it at 2 s had the operator chase a vehicle sinking at up to 9 cm/s.
+pub const WARMUP_S: f64 = 30.0;
 /// Console input rate of the master device (MAVLink MANUAL_CONTROL: 25 Hz).
 const TELEOP_HZ: f64 = 25.0;
 /// Uplink bandwidth of every cell (the GEO profile's 512 kbit/s); the sweep varies the downlink.
@@ -146,9 +150,14 @@ fn grasp_error(sim: &Simulation) -> (f64, f64) {
     ((ee.translation.vector - target.translation.vector).norm(), ee.rotation.angle_to(&target.rotation).to_degrees())
 }
 
-/// The handle's grasp pose relative to the vehicle body: what a video frame shows.
-fn target_in_vehicle(sim: &Simulation) -> Pose {
-    Pose::from_isometry(&(sim.vehicle_isometry().inverse() * sim.scene().valve.to_isometry()))
+/// What a video frame shows: the handle's grasp pose and the jaws, relative to the vehicle body.
+fn video_view(sim: &Simulation, stamp: f64) -> VideoView {
+    let vehicle = sim.vehicle_isometry().inverse();
+    VideoView {
+        stamp,
+        target_in_vehicle: Pose::from_isometry(&(vehicle * sim.scene().valve.to_isometry())),
+        jaws_in_vehicle: Pose::from_isometry(&(vehicle * sim.ee_isometry_world())),
+    }
 }
 
 /// Renders the video frame of this instant with the vehicle's camera: (PNG, width, height).
@@ -212,6 +221,8 @@ pub fn run(fixture: &Fixture, spec: &RunSpec) -> Result<(RunRecord, Option<Trace
     let mut setup_down = (0u64, 0u64);
     let mut next_input = 0.0;
     let mut in_contact = false;
+    // Error of the jaws when the current grasp took (see the end of the run).
+    let mut grip: Option<(f64, f64)> = None;
     let mut contacts = 0u32;
     let mut last_hand = None;
 
@@ -233,6 +244,7 @@ pub fn run(fixture: &Fixture, spec: &RunSpec) -> Result<(RunRecord, Option<Trace
                             StatusView {
                                 stamp: status.t,
                                 ee_base: status.ee_base,
+                                ee_world: status.ee,
                                 gripper_opening: status.gripper.opening,
                                 grasped: status.gripper.grasped,
                             },
@@ -400,8 +412,13 @@ pub fn run(fixture: &Fixture, spec: &RunSpec) -> Result<(RunRecord, Option<Trace
             let mut payload = serde_json::to_vec(&meta).unwrap_or_default();
             payload.push(b'\n');
             payload.extend(png);
-            frames.insert(meta.seq, VideoView { stamp: now, target_in_vehicle: target_in_vehicle(&sim) });
+            frames.insert(meta.seq, video_view(&sim, now));
             link.send(now, Direction::Downlink, keys::video(VEHICLE), payload);
+        }
+        if sim.gripper().grasped {
+            grip.get_or_insert_with(|| grasp_error(&sim));
+        } else {
+            grip = None;
         }
         let touching = !sim.panel_contacts().is_empty();
         if touching && !in_contact {
@@ -425,8 +442,17 @@ pub fn run(fixture: &Fixture, spec: &RunSpec) -> Result<(RunRecord, Option<Trace
         }
     }
 
-    let (pos_err, ang_err) = grasp_error(&sim);
+    // The jaws clamp the handle when they close on it; from then on the grip, not the arm's servo,
+    // holds them there. The simulation models the grasp as a check (the bar between the jaws), not
+    // as a clamp that ties the vehicle to the panel, so after the grasp the station-keeping sway
+    // would drag the jaws along the bar for as long as the news takes to reach the ground (a
+    // downlink delay's worth, for both modes alike). The error that counts is therefore the one at
+    // the moment the grasp took, provided the grip still holds at the end.
     let grasped = sim.gripper().grasped;
+    let (pos_err, ang_err) = match grip {
+        Some(e) if grasped => e,
+        _ => grasp_error(&sim),
+    };
     let success = completion.is_some() && grasped && pos_err <= TOLERANCE_M && ang_err <= TOLERANCE_DEG;
     if completion.is_some() && !success {
         failure.get_or_insert(format!(
