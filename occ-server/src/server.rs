@@ -138,6 +138,9 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
         crate::agents::Agents::none()
     };
     let (stop, mut stopped) = watch::channel(false);
+    // Two worker threads: the machine the server shares with its vehicles is small.
+    let experiments =
+        Arc::new(crate::experiment::job::LatencyJobs::new(config.data.join("experiments").join("latency"), 2));
     let state = Arc::new(AppState {
         stopping: stop.subscribe(),
         config,
@@ -147,6 +150,7 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
         gateway,
         live,
         recordings,
+        experiments,
         telemetry,
         started: std::time::Instant::now(),
     });

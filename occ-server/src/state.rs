@@ -23,6 +23,9 @@ pub struct AppState {
     pub stopping: tokio::sync::watch::Receiver<bool>,
     /// Server start, for `server_time_s`.
     pub started: std::time::Instant,
+    /// The latency experiment started from the API (one at a time), writing into
+    /// `DATA/experiments/latency/`.
+    pub experiments: Arc<crate::experiment::job::LatencyJobs>,
 }
 
 impl AppState {

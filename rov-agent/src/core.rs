@@ -407,6 +407,12 @@ impl AgentCore {
                 // The target stays put in the world; the base drifts: re-express it every tick.
                 let goal = Pose::from_isometry(&(sim.arm_base_isometry().inverse() * run.target.to_isometry()));
                 let step = run.executor.step(&goal);
+                // Once past its nominal duration the motion is at the handle: from then on the
+                // jaws track the handle itself (terminal servoing). The DMP's own spring-damper
+                // would follow a goal that sways with the base only with its time-constant's lag,
+                // which in a strong current keeps the jaws ~1 cm off.
+                let past_duration = run.executor.time() >= run.executor.duration();
+                let arm_pose = if past_duration || run.phase != SkillPhase::Moving { goal } else { step.pose };
                 let mut progress = None;
                 if now >= run.next_progress {
                     run.next_progress = now + self.config.progress_period_s;
@@ -414,8 +420,15 @@ impl AgentCore {
                     let error = final_error(&sim.ee_isometry_world(), &run.target.to_isometry());
                     progress = Some((run.command_id.clone(), ReplyBody::Progress { progress: fraction, error: Some(error) }));
                 }
+                // Close when the jaws are on the handle by the vehicle's own measure (within half the
+                // tolerance, so the ~1 s the jaws take to close leaves margin for the sway), or when
+                // the settle timeout says waiting longer will not help.
+                let error = final_error(&sim.ee_isometry_world(), &run.target.to_isometry());
+                let on_handle = error.position_m <= 0.5 * run.tolerance.position_m
+                    && error.orientation_rad <= 0.5 * run.tolerance.orientation_rad;
                 if run.phase == SkillPhase::Moving
-                    && (step.done || run.executor.time() > run.executor.duration() + self.config.settle_timeout_s)
+                    && ((past_duration && on_handle)
+                        || run.executor.time() > run.executor.duration() + self.config.settle_timeout_s)
                 {
                     run.phase = SkillPhase::Closing { since: now };
                     self.gripper = SimGripper::Close;
@@ -425,7 +438,7 @@ impl AgentCore {
                 }
                 ControlInput {
                     vehicle: VehicleCommand::HoldHere,
-                    arm: ArmCommand::EndEffector(step.pose),
+                    arm: ArmCommand::EndEffector(arm_pose),
                     gripper: self.gripper,
                     master: None,
                     mode,

@@ -139,8 +139,13 @@ pub fn routes() -> Vec<Route> {
             .responds(&[(201, "{\"recording_id\"}"), (404, "unknown vehicle"), (409, "already recording or not reachable")]),
         route(Method::POST, "/vehicles/{id}/recording/stop", "Stop recording; store the demonstration", post(vehicles::stop_recording))
             .responds(&[(201, "{\"ids\": [demonstration id]}"), (409, "not recording"), (422, "too few samples")]),
-        route(Method::GET, "/experiments/latency/last", "The last latency experiment's summary.json", get(system::last_experiment))
-            .responds(&[(200, "summary.json"), (404, "no experiment yet")]),
+        route(Method::GET, "/experiments/latency/last", "The last latency experiment's summary.json, with the run in progress (running) and the last failure", get(system::last_experiment))
+            .responds(&[(200, "summary.json {rows} plus running, last_failure"), (404, "no experiment yet")]),
+        route(Method::POST, "/experiments/latency", "Start the latency experiment in the background ({preset: quick|full, seeds}; empty body = quick)", post(system::start_experiment))
+            .body(json!({"type": "object", "properties": {
+                "preset": {"type": "string", "enum": ["quick", "full"]},
+                "seeds": {"type": "integer", "minimum": 1, "maximum": 20}}}))
+            .responds(&[(202, "started: {running}"), (401, "no token"), (409, "one is already running"), (422, "bad preset or seeds")]),
         route(Method::GET, "/ws", "WebSocket of live events and teleoperation input (?token=...)", get(crate::ws::upgrade))
             .responds(&[(101, "switching protocols")]),
     ]

@@ -22,13 +22,51 @@ pub async fn console_asset(uri: Uri) -> Response {
     }
 }
 
-/// The latest latency experiment's summary, from `DATA/experiments/latency/summary.json`.
+/// The latest latency experiment's summary (`DATA/experiments/latency/summary.json`, the contract's
+/// `{"rows": [...]}`), with `running` (the run in progress started from the API, or null) and
+/// `last_failure` (how the last API-started run failed, or null). 404 when there is neither a
+/// result nor a run in progress.
 pub async fn last_experiment(
     axum::extract::State(st): axum::extract::State<super::extract::Shared>,
 ) -> crate::error::ApiResult<Json<serde_json::Value>> {
-    let path = st.config.data.join("experiments").join("latency").join("summary.json");
-    let text = std::fs::read_to_string(&path)
-        .map_err(|_| crate::error::ApiError::not_found("no latency experiment has been run yet"))?;
-    let v = serde_json::from_str(&text).map_err(|e| crate::error::ApiError::internal("reading the experiment summary", e))?;
+    let path = st.experiments.out_dir().join("summary.json");
+    let (running, last_failure) = st.experiments.status();
+    let mut v = match std::fs::read_to_string(&path) {
+        Ok(text) => serde_json::from_str(&text).map_err(|e| crate::error::ApiError::internal("reading the experiment summary", e))?,
+        Err(_) if running.is_some() || last_failure.is_some() => json!({"rows": []}),
+        Err(_) => return Err(crate::error::ApiError::not_found("no latency experiment has been run yet")),
+    };
+    if let Some(obj) = v.as_object_mut() {
+        obj.insert("running".into(), json!(running));
+        obj.insert("last_failure".into(), json!(last_failure));
+    }
     Ok(Json(v))
+}
+
+/// The body of `POST /experiments/latency` (all optional).
+#[derive(Debug, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StartLatency {
+    /// quick (default) or full.
+    #[serde(default)]
+    pub preset: Option<String>,
+    /// Seeds per cell (the preset's when absent), 1..=20.
+    #[serde(default)]
+    pub seeds: Option<u64>,
+}
+
+/// Starts the latency experiment in the background: 202 with its progress, 409 while one runs.
+pub async fn start_experiment(
+    _: super::extract::Operator,
+    axum::extract::State(st): axum::extract::State<super::extract::Shared>,
+    super::extract::OptionalBody(req): super::extract::OptionalBody<StartLatency>,
+) -> crate::error::ApiResult<(StatusCode, Json<serde_json::Value>)> {
+    use crate::experiment::job::StartError;
+    let req = req.unwrap_or(StartLatency { preset: None, seeds: None });
+    let preset = req.preset.as_deref().unwrap_or("quick");
+    match st.experiments.start(preset, req.seeds) {
+        Ok(progress) => Ok((StatusCode::ACCEPTED, Json(json!({"running": progress})))),
+        Err(e @ StartError::Busy { .. }) => Err(crate::error::ApiError::conflict(e.to_string())),
+        Err(StartError::Invalid(msg)) => Err(crate::error::ApiError::unprocessable(msg)),
+    }
 }

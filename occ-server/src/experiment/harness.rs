@@ -169,14 +169,38 @@ fn render_frame(sim: &Simulation) -> (Vec<u8>, u32, u32) {
     (png, img.width, img.height)
 }
 
+/// The vehicle's simulation settings of a cell (the fixture's, with the cell's current).
+pub fn sim_config(fixture: &Fixture, c: &Condition) -> Result<SimConfig> {
+    let mut sim_config = fixture.sim.clone();
+    sim_config.current = current_profile(&c.current)?;
+    Ok(sim_config)
+}
+
+/// The scene of a run: the demonstrations' scene with the valve moved by seed.
+pub fn run_scene(fixture: &Fixture, seed: u64) -> Scene {
+    fixture.demo_scene.clone().with_valve(moved_valve(&fixture.demo_scene.valve, seed))
+}
+
+/// The ground's retransmission policy for a link of one-way delay `delay_s` and a first upload of
+/// `upload_bytes`: a ground station configured for its link starts retransmitting after a round
+/// trip plus the time the upload takes to serialise, with margin (RFC 6298's 1 s would fire
+/// needlessly on GEO).
+pub fn retransmit_policy(delay_s: f64, upload_bytes: usize) -> RetransmitPolicy {
+    let upload_s = upload_bytes as f64 * 8.0 / UPLINK_BPS;
+    RetransmitPolicy { initial_rto_s: (3.0 * delay_s + upload_s + 1.0).max(2.0), ..RetransmitPolicy::default() }
+}
+
+/// How long a task may take before the run counts as failed (s): 90 s plus 25 round trips.
+pub fn max_task_s(delay_s: f64) -> f64 {
+    90.0 + 50.0 * delay_s
+}
+
 /// Runs one cell's run. Errors only for a broken setup (e.g. an invalid scene), never for a failed
 /// task: that is a result.
 pub fn run(fixture: &Fixture, spec: &RunSpec) -> Result<(RunRecord, Option<Trace>)> {
     let c = &spec.condition;
-    let mut sim_config = fixture.sim.clone();
-    sim_config.current = current_profile(&c.current)?;
-    let scene = fixture.demo_scene.clone().with_valve(moved_valve(&fixture.demo_scene.valve, spec.seed));
-    let mut sim = Simulation::new(sim_config, scene, spec.seed).context("building the simulation")?;
+    let scene = run_scene(fixture, spec.seed);
+    let mut sim = Simulation::new(sim_config(fixture, c)?, scene, spec.seed).context("building the simulation")?;
     let key = AuthKey::derive(b"latency-experiment-site-secret!!", VEHICLE).context("deriving the vehicle key")?;
 
     // Size the telemetry to the downlink like a vehicle configured for its link.
@@ -192,14 +216,9 @@ pub fn run(fixture: &Fixture, spec: &RunSpec) -> Result<(RunRecord, Option<Trace
 
     let mut link = SimLink::new(link_config(c), spec.seed);
     let rtt = 2.0 * c.delay_s;
-    // A ground station configured for its link starts retransmitting after a round trip plus the
-    // time the upload takes to serialise, with margin (RFC 6298's 1 s would fire needlessly on GEO).
     let upload = fixture.skills.get(&c.mode);
-    let upload_s = upload.map_or(0.0, |u| u.document.to_string().len() as f64 * 8.0 / UPLINK_BPS);
-    let mut tracker = CommandTracker::new(RetransmitPolicy {
-        initial_rto_s: (1.5 * rtt + upload_s + 1.0).max(2.0),
-        ..RetransmitPolicy::default()
-    });
+    let mut tracker =
+        CommandTracker::new(retransmit_policy(c.delay_s, upload.map_or(0, |u| u.document.to_string().len())));
     let mut sender = Sender { key, seq: 0 };
     let mut pending: HashMap<String, Command> = HashMap::new();
 
@@ -209,7 +228,7 @@ pub fn run(fixture: &Fixture, spec: &RunSpec) -> Result<(RunRecord, Option<Trace
     let mut operator = Operator::new(params, spec.seed);
     let mut frames: HashMap<u64, VideoView> = HashMap::new();
 
-    let max_task_s = 90.0 + 25.0 * rtt;
+    let max_task_s = max_task_s(c.delay_s);
     let mut trace = spec.record.then(Trace::default);
     let mut task_start: Option<f64> = None;
     let mut upload_id: Option<String> = None;

@@ -1,11 +1,13 @@
 //! The latency experiment: direct teleoperation against autonomous skills across injected delay
 //! (issue 7). `harness` runs one run on one simulated clock, `report` is the output contract and the
 //! table of runs, `plot` draws the SVG figures, `progress` the terminal bar, `recording` the MCAP of
-//! one run, `simlink` the link model carrying payloads.
+//! one run, `simlink` the link model carrying payloads, `job` the one-at-a-time background run the
+//! API starts.
 
 pub mod cli;
 pub mod fixture;
 pub mod harness;
+pub mod job;
 pub mod plot;
 pub mod progress;
 pub mod recording;
@@ -16,7 +18,7 @@ use anyhow::{Context, Result};
 use report::{Condition, Mode, RunRecord, Summary};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
-use std::sync::Mutex;
+use std::sync::{Arc, Mutex};
 
 /// The sweep to run.
 #[derive(Debug, Clone, PartialEq)]
@@ -88,12 +90,13 @@ impl Sweep {
 }
 
 /// Runs `specs` on `threads` worker threads (independent runs; results in spec order, so the output
-/// does not depend on the thread count).
+/// does not depend on the thread count). `done`, when given, counts finished runs (for the API).
 pub fn run_all(
     fixture: &harness::Fixture,
     specs: &[harness::RunSpec],
     threads: usize,
     show_progress: bool,
+    done: Option<&AtomicUsize>,
 ) -> Result<Vec<RunRecord>> {
     let next = AtomicUsize::new(0);
     let results: Mutex<Vec<Option<Result<RunRecord>>>> = Mutex::new((0..specs.len()).map(|_| None).collect());
@@ -118,6 +121,9 @@ pub fn run_all(
                 }
                 if let Ok(mut p) = progress.lock() {
                     p.advance(&label);
+                }
+                if let Some(d) = done {
+                    d.fetch_add(1, Ordering::Relaxed);
                 }
             });
         }
@@ -247,13 +253,15 @@ pub struct LatencyOptions {
     pub threads: usize,
     pub progress: bool,
     pub mcap: Option<McapRequest>,
+    /// Counts finished runs while the sweep goes (the API's progress); `None` from the terminal.
+    pub done: Option<Arc<AtomicUsize>>,
 }
 
 /// The whole command: build the fixture, run the sweep, write the outputs (and the MCAP asked for).
 pub fn latency(opts: &LatencyOptions) -> Result<Summary> {
     let fixture = fixture::build(&opts.sweep.modes).context("preparing the experiment (demonstrations and skills)")?;
     let specs = opts.sweep.runs();
-    let runs = run_all(&fixture, &specs, opts.threads, opts.progress)?;
+    let runs = run_all(&fixture, &specs, opts.threads, opts.progress, opts.done.as_deref())?;
     let summary = write_outputs(&opts.out, &runs)?;
     if let Some(req) = &opts.mcap {
         let c = &opts.sweep;

@@ -1,0 +1,169 @@
+//! Issue 7: "one cell is also run live, over real zenoh at real time, and the two must agree within
+//! the spread of the seeds, so the fast harness is known to tell the truth."
+//!
+//! The cell: skill mode (UDMP), 1 s one-way delay, 1 Mbit/s downlink, no loss, moderate current.
+//! Fast: `harness::run` on the simulated clock for seeds 0..5. Live: the same vehicle (simulation
+//! settings, scene with the valve moved by seed 0, seed 0) run by the real agent
+//! (`rov_agent::agent::run_agent`) at real time on its own zenoh session, the real link emulator
+//! between the vehicle and ground networks with the cell's link, and the real `Ground` on the
+//! ground network, all over tcp on 127.0.0.1 with multicast scouting off. The ground does what the
+//! harness's ground does: waits out the same station-keeping warm-up, uploads the skill (setup),
+//! then sends the one execute command and times it until the result arrives.
+//!
+//! The live completion time and final error must lie within the fast runs' min..max, widened by a
+//! stated allowance for wall-clock scheduling: for time, one control tick (20 ms) for the phase of
+//! the command's arrival within a tick, one 20 ms poll of the ground's command state, and the
+//! agent's own measured largest tick lateness (a late tick delays everything after it on the wall
+//! clock until the loop catches up); for the error, 0.5 mm (the jaws move ~0.1 mm per tick while
+//! closing, and the live command lands a few ticks off the simulated one, against a different
+//! phase of the current).
+#![allow(clippy::unwrap_used)]
+
+use occ_server::experiment::fixture;
+use occ_server::experiment::harness::{self, RunSpec, TOLERANCE_DEG, TOLERANCE_M, WARMUP_S};
+use occ_server::experiment::report::{Condition, Mode, RunRecord};
+use occ_server::ground::{ExecuteRequest, Ground, GroundConfig, KeyStore};
+use occ_server::link_emulator::{EmulatorConfig, LinkEmulator};
+use occ_server::zenoh_net::open_peer;
+use rov_agent::agent::{run_agent, AgentConfig};
+use shared::protocol::{CommandState, Tolerance, DEFAULT_SITE_SECRET};
+use std::time::{Duration, Instant};
+use tokio::sync::watch;
+
+const SEEDS: u64 = 5;
+const LIVE_SEED: u64 = 0;
+
+fn condition() -> Condition {
+    Condition { mode: Mode::Skill, delay_s: 1.0, bandwidth_bps: 1e6, loss: 0.0, current: "moderate".into() }
+}
+
+async fn wait_for(timeout: Duration, mut cond: impl FnMut() -> bool) -> bool {
+    let end = Instant::now() + timeout;
+    while Instant::now() < end {
+        if cond() {
+            return true;
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    cond()
+}
+
+fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
+    values.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| (lo.min(v), hi.max(v)))
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_live_skill_cell_agrees_with_the_fast_harness_within_the_spread_of_the_seeds() {
+    let started = Instant::now();
+    let c = condition();
+    let fixture = fixture::build(&[Mode::Skill]).expect("fixture");
+
+    // ---- fast: seeds 0..SEEDS on the simulated clock.
+    let specs: Vec<RunSpec> = (0..SEEDS).map(|seed| RunSpec { condition: c.clone(), seed, record: false }).collect();
+    let fast: Vec<RunRecord> = occ_server::experiment::run_all(&fixture, &specs, 2, false, None).expect("fast runs");
+    for r in &fast {
+        println!(
+            "fast seed {}: success {} time {:?} s error {:.2} mm / {:.3} deg",
+            r.seed,
+            r.success,
+            r.completion_time_s,
+            r.final_position_error_m * 1e3,
+            r.final_orientation_error_deg
+        );
+        assert!(r.success, "fast seed {}: {:?}", r.seed, r.failure);
+    }
+    let (t_lo, t_hi) = range(fast.iter().filter_map(|r| r.completion_time_s));
+    let (e_lo, e_hi) = range(fast.iter().map(|r| r.final_position_error_m));
+    println!("fast runs took {:.1} s of wall clock", started.elapsed().as_secs_f64());
+
+    // ---- live: the real agent, emulator and ground over zenoh on 127.0.0.1, at real time.
+    let emu = LinkEmulator::start(EmulatorConfig {
+        vehicle_listen: "tcp/127.0.0.1:0".into(),
+        ground_listen: "tcp/127.0.0.1:0".into(),
+        link: harness::link_config(&c),
+        seed: LIVE_SEED,
+        record_deliveries: false,
+    })
+    .await
+    .expect("emulator starts");
+    let skill = fixture.skills.get(&Mode::Skill).expect("UDMP skill").clone();
+    let keys = KeyStore { site_secret: Some(DEFAULT_SITE_SECRET.as_bytes().to_vec()), ..KeyStore::default() };
+    let ground_session = open_peer(&["tcp/127.0.0.1:0"], &[emu.ground_endpoint()]).await.expect("ground session");
+    let ground = Ground::start(
+        ground_session,
+        GroundConfig {
+            keys,
+            retransmit: harness::retransmit_policy(c.delay_s, skill.document.to_string().len()),
+            ..GroundConfig::default()
+        },
+    )
+    .await
+    .expect("ground starts");
+
+    let mut config = AgentConfig::new(harness::VEHICLE);
+    config.sim = harness::sim_config(&fixture, &c).expect("sim config");
+    config.scene = harness::run_scene(&fixture, LIVE_SEED);
+    config.seed = LIVE_SEED;
+    config.status_hz = 20.0; // what harness::telemetry_rates gives at 1 Mbit/s
+    let agent_session = open_peer(&["tcp/127.0.0.1:0"], &[emu.vehicle_endpoint()]).await.expect("agent session");
+    let (stop, stop_rx) = watch::channel(false);
+    let agent = tokio::spawn(run_agent(config, agent_session, stop_rx));
+
+    // The same warm-up as the harness: the ground acts once the vehicle's clock passes WARMUP_S.
+    // The status it sees is one way old, so it waits for a status stamped WARMUP_S - delay.
+    let vehicle_time = || ground.vehicle(harness::VEHICLE).and_then(|v| v.status).map_or(0.0, |s| s.t);
+    let warm = wait_for(Duration::from_secs_f64(WARMUP_S + 15.0), || vehicle_time() >= WARMUP_S - c.delay_s).await;
+    assert!(warm, "the vehicle's status never reached {WARMUP_S} s (last {:.2} s)", vehicle_time());
+
+    // Setup (not timed, as in the harness): the upload; then the task: one execute command.
+    let upload = ground.upload_skill(harness::VEHICLE, &skill.id, skill.document.clone()).expect("upload sent");
+    let uploaded = wait_for(Duration::from_secs(15), || ground.command(&upload).is_some_and(|u| u.state.is_terminal())).await;
+    assert!(uploaded && ground.command(&upload).unwrap().state == CommandState::Succeeded, "{:?}", ground.command(&upload));
+    let tolerance = Tolerance { position_m: TOLERANCE_M, orientation_rad: TOLERANCE_DEG.to_radians() };
+    let target = config_valve(&fixture);
+    let id = ground
+        .execute(
+            harness::VEHICLE,
+            ExecuteRequest { skill_id: skill.id.clone(), target, tolerance, deadline_s: harness::max_task_s(c.delay_s) },
+        )
+        .expect("execute sent");
+    let done = wait_for(Duration::from_secs(60), || ground.command(&id).is_some_and(|x| x.state.is_terminal())).await;
+    let cmd = ground.command(&id).unwrap();
+    stop.send(true).unwrap();
+    let summary = tokio::time::timeout(Duration::from_secs(10), agent).await.expect("agent stops").unwrap().unwrap();
+    emu.stop().await;
+    println!("live: {cmd:?}");
+    println!("agent: {summary:?}");
+    assert!(done, "the live execution did not finish: {cmd:?}");
+    assert_eq!(cmd.state, CommandState::Succeeded, "{cmd:?}");
+    let live_time = cmd.updated_at_s - cmd.sent_at_s;
+    let live_error = cmd.final_error.expect("final error").position_m;
+
+    let time_allowance = 0.02 + 0.02 + summary.max_lateness_s;
+    let error_allowance = 0.0005;
+    println!(
+        "completion: live {live_time:.3} s, fast {t_lo:.3}..{t_hi:.3} s (allowance {time_allowance:.3} s); \
+         error: live {:.2} mm, fast {:.2}..{:.2} mm (allowance {:.1} mm); whole test {:.1} s",
+        live_error * 1e3,
+        e_lo * 1e3,
+        e_hi * 1e3,
+        error_allowance * 1e3,
+        started.elapsed().as_secs_f64()
+    );
+    assert!(
+        live_time >= t_lo - time_allowance && live_time <= t_hi + time_allowance,
+        "live completion {live_time:.3} s outside the fast runs' {t_lo:.3}..{t_hi:.3} s +- {time_allowance:.3} s"
+    );
+    assert!(
+        live_error >= e_lo - error_allowance && live_error <= e_hi + error_allowance,
+        "live final error {:.2} mm outside the fast runs' {:.2}..{:.2} mm +- 0.5 mm",
+        live_error * 1e3,
+        e_lo * 1e3,
+        e_hi * 1e3
+    );
+}
+
+/// The execute target of the live run: the moved valve's world pose, as the harness sends it.
+fn config_valve(fixture: &harness::Fixture) -> shared::pose::Pose {
+    harness::run_scene(fixture, LIVE_SEED).valve
+}
