@@ -10,8 +10,9 @@
 //! 3. replies (progress, results), status at its rate, and the due video frame are returned.
 //!
 //! Skill execution follows issue 4: the world target is re-expressed in the moving arm base frame
-//! every tick and handed to the skill's online executor as its goal; when the motion has settled the
-//! gripper closes; the result carries the final error. A target out of reach is refused before the
+//! every tick and handed to the skill's online executor as its goal; past the skill's duration the
+//! arm tracks that goal directly (terminal servoing) and the gripper closes once the jaws are within
+//! half the tolerance (or at the settle timeout); the result carries the final error. A target out of reach is refused before the
 //! arm moves.
 
 use crate::sim::{ArmCommand, ControlInput, GripperCommand as SimGripper, Simulation, VehicleCommand};
@@ -48,7 +49,8 @@ pub struct CoreConfig {
     pub teleop_timeout_s: f64,
     /// Longest the jaws may take to close on the handle before the grasp counts as failed (s).
     pub grasp_timeout_s: f64,
-    /// A skill that has not settled this long past its nominal duration closes the gripper anyway (s).
+    /// A skill whose jaws are not on the handle (within half the tolerance) this long past its
+    /// nominal duration closes the gripper anyway (s).
     pub settle_timeout_s: f64,
 }
 
