@@ -17,7 +17,6 @@ fn median_time(cell: &[&RunRecord]) -> f64 {
 }
 
 #[test]
-#[ignore = "fails: the simulated teleoperator (seed 2) reports done with the tool 12.6 mm (0 s delay) / 10.3 mm (1 s) from the valve, over the 10 mm task tolerance; the demonstrations themselves now record fine"]
 fn quick_preset_meets_the_issue_checks_and_writes_the_contract_outputs() {
     let out = std::env::temp_dir().join(format!("udmp-latency-quick-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&out);
@@ -27,6 +26,7 @@ fn quick_preset_meets_the_issue_checks_and_writes_the_contract_outputs() {
         threads: 2,
         progress: false,
         mcap: Some(McapRequest { mode: Mode::Teleop, delay_s: 1.0, seed: 0 }),
+        done: None,
     };
     let summary = latency(&opts).expect("the quick preset runs");
     let runs: Vec<RunRecord> =

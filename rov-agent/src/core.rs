@@ -10,8 +10,9 @@
 //! 3. replies (progress, results), status at its rate, and the due video frame are returned.
 //!
 //! Skill execution follows issue 4: the world target is re-expressed in the moving arm base frame
-//! every tick and handed to the skill's online executor as its goal; when the motion has settled the
-//! gripper closes; the result carries the final error. A target out of reach is refused before the
+//! every tick and handed to the skill's online executor as its goal; past the skill's duration the
+//! arm tracks that goal directly (terminal servoing) and the gripper closes once the jaws are within
+//! half the tolerance (or at the settle timeout); the result carries the final error. A target out of reach is refused before the
 //! arm moves.
 
 use crate::sim::{ArmCommand, ControlInput, GripperCommand as SimGripper, Simulation, VehicleCommand};
@@ -48,7 +49,8 @@ pub struct CoreConfig {
     pub teleop_timeout_s: f64,
     /// Longest the jaws may take to close on the handle before the grasp counts as failed (s).
     pub grasp_timeout_s: f64,
-    /// A skill that has not settled this long past its nominal duration closes the gripper anyway (s).
+    /// A skill whose jaws are not on the handle (within half the tolerance) this long past its
+    /// nominal duration closes the gripper anyway (s).
     pub settle_timeout_s: f64,
 }
 
@@ -408,6 +410,12 @@ impl AgentCore {
                 // The target stays put in the world; the base drifts: re-express it every tick.
                 let goal = Pose::from_isometry(&(sim.arm_base_isometry().inverse() * run.target.to_isometry()));
                 let step = run.executor.step(&goal);
+                // Once past its nominal duration the motion is at the handle: from then on the
+                // jaws track the handle itself (terminal servoing). The DMP's own spring-damper
+                // would follow a goal that sways with the base only with its time-constant's lag,
+                // which in a strong current keeps the jaws ~1 cm off.
+                let past_duration = run.executor.time() >= run.executor.duration();
+                let arm_pose = if past_duration || run.phase != SkillPhase::Moving { goal } else { step.pose };
                 let mut progress = None;
                 if now >= run.next_progress {
                     run.next_progress = now + self.config.progress_period_s;
@@ -415,8 +423,15 @@ impl AgentCore {
                     let error = final_error(&sim.ee_isometry_world(), &run.target.to_isometry());
                     progress = Some((run.command_id.clone(), ReplyBody::Progress { progress: fraction, error: Some(error) }));
                 }
+                // Close when the jaws are on the handle by the vehicle's own measure (within half the
+                // tolerance, so the ~1 s the jaws take to close leaves margin for the sway), or when
+                // the settle timeout says waiting longer will not help.
+                let error = final_error(&sim.ee_isometry_world(), &run.target.to_isometry());
+                let on_handle = error.position_m <= 0.5 * run.tolerance.position_m
+                    && error.orientation_rad <= 0.5 * run.tolerance.orientation_rad;
                 if run.phase == SkillPhase::Moving
-                    && (step.done || run.executor.time() > run.executor.duration() + self.config.settle_timeout_s)
+                    && ((past_duration && on_handle)
+                        || run.executor.time() > run.executor.duration() + self.config.settle_timeout_s)
                 {
                     run.phase = SkillPhase::Closing { since: now };
                     self.gripper = SimGripper::Close;
@@ -426,7 +441,7 @@ impl AgentCore {
                 }
                 ControlInput {
                     vehicle: VehicleCommand::HoldHere,
-                    arm: ArmCommand::EndEffector(step.pose),
+                    arm: ArmCommand::EndEffector(arm_pose),
                     gripper: self.gripper,
                     master: None,
                     mode,

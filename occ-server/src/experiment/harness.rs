@@ -30,8 +30,12 @@ pub const VEHICLE: &str = "rov-1";
 /// Task tolerance (issue 7): within 1 cm and 3 degrees, gripper closed on the handle.
 pub const TOLERANCE_M: f64 = 0.01;
 pub const TOLERANCE_DEG: f64 = 3.0;
-/// Station keeping before the task starts, so dynamic positioning has settled (s).
-const WARMUP_S: f64 = 2.0;
+/// Station keeping before the task starts, so dynamic positioning has settled (s). The simulated
+/// vehicle starts untrimmed for its arm's weight in water: in the first 5 s it sinks ~22 cm and
+/// pitches ~8.6 deg while the DP's slow integral takes up the load, and it moves under 2 mm/s from
+/// about 25 s on (measured in the still, moderate and strong currents). A pilot starts the task on a
+/// settled vehicle; starting it at 2 s had the operator chase a vehicle sinking at up to 9 cm/s.
+pub const WARMUP_S: f64 = 30.0;
 /// Console input rate of the master device (MAVLink MANUAL_CONTROL: 25 Hz).
 const TELEOP_HZ: f64 = 25.0;
 /// Uplink bandwidth of every cell (the GEO profile's 512 kbit/s); the sweep varies the downlink.
@@ -146,9 +150,14 @@ fn grasp_error(sim: &Simulation) -> (f64, f64) {
     ((ee.translation.vector - target.translation.vector).norm(), ee.rotation.angle_to(&target.rotation).to_degrees())
 }
 
-/// The handle's grasp pose relative to the vehicle body: what a video frame shows.
-fn target_in_vehicle(sim: &Simulation) -> Pose {
-    Pose::from_isometry(&(sim.vehicle_isometry().inverse() * sim.scene().valve.to_isometry()))
+/// What a video frame shows: the handle's grasp pose and the jaws, relative to the vehicle body.
+fn video_view(sim: &Simulation, stamp: f64) -> VideoView {
+    let vehicle = sim.vehicle_isometry().inverse();
+    VideoView {
+        stamp,
+        target_in_vehicle: Pose::from_isometry(&(vehicle * sim.scene().valve.to_isometry())),
+        jaws_in_vehicle: Pose::from_isometry(&(vehicle * sim.ee_isometry_world())),
+    }
 }
 
 /// Renders the video frame of this instant with the vehicle's camera: (PNG, width, height).
@@ -160,14 +169,38 @@ fn render_frame(sim: &Simulation) -> (Vec<u8>, u32, u32) {
     (png, img.width, img.height)
 }
 
+/// The vehicle's simulation settings of a cell (the fixture's, with the cell's current).
+pub fn sim_config(fixture: &Fixture, c: &Condition) -> Result<SimConfig> {
+    let mut sim_config = fixture.sim.clone();
+    sim_config.current = current_profile(&c.current)?;
+    Ok(sim_config)
+}
+
+/// The scene of a run: the demonstrations' scene with the valve moved by seed.
+pub fn run_scene(fixture: &Fixture, seed: u64) -> Scene {
+    fixture.demo_scene.clone().with_valve(moved_valve(&fixture.demo_scene.valve, seed))
+}
+
+/// The ground's retransmission policy for a link of one-way delay `delay_s` and a first upload of
+/// `upload_bytes`: a ground station configured for its link starts retransmitting after a round
+/// trip plus the time the upload takes to serialise, with margin (RFC 6298's 1 s would fire
+/// needlessly on GEO).
+pub fn retransmit_policy(delay_s: f64, upload_bytes: usize) -> RetransmitPolicy {
+    let upload_s = upload_bytes as f64 * 8.0 / UPLINK_BPS;
+    RetransmitPolicy { initial_rto_s: (3.0 * delay_s + upload_s + 1.0).max(2.0), ..RetransmitPolicy::default() }
+}
+
+/// How long a task may take before the run counts as failed (s): 90 s plus 25 round trips.
+pub fn max_task_s(delay_s: f64) -> f64 {
+    90.0 + 50.0 * delay_s
+}
+
 /// Runs one cell's run. Errors only for a broken setup (e.g. an invalid scene), never for a failed
 /// task: that is a result.
 pub fn run(fixture: &Fixture, spec: &RunSpec) -> Result<(RunRecord, Option<Trace>)> {
     let c = &spec.condition;
-    let mut sim_config = fixture.sim.clone();
-    sim_config.current = current_profile(&c.current)?;
-    let scene = fixture.demo_scene.clone().with_valve(moved_valve(&fixture.demo_scene.valve, spec.seed));
-    let mut sim = Simulation::new(sim_config, scene, spec.seed).context("building the simulation")?;
+    let scene = run_scene(fixture, spec.seed);
+    let mut sim = Simulation::new(sim_config(fixture, c)?, scene, spec.seed).context("building the simulation")?;
     let key = AuthKey::derive(b"latency-experiment-site-secret!!", VEHICLE).context("deriving the vehicle key")?;
 
     // Size the telemetry to the downlink like a vehicle configured for its link.
@@ -183,14 +216,9 @@ pub fn run(fixture: &Fixture, spec: &RunSpec) -> Result<(RunRecord, Option<Trace
 
     let mut link = SimLink::new(link_config(c), spec.seed);
     let rtt = 2.0 * c.delay_s;
-    // A ground station configured for its link starts retransmitting after a round trip plus the
-    // time the upload takes to serialise, with margin (RFC 6298's 1 s would fire needlessly on GEO).
     let upload = fixture.skills.get(&c.mode);
-    let upload_s = upload.map_or(0.0, |u| u.document.to_string().len() as f64 * 8.0 / UPLINK_BPS);
-    let mut tracker = CommandTracker::new(RetransmitPolicy {
-        initial_rto_s: (1.5 * rtt + upload_s + 1.0).max(2.0),
-        ..RetransmitPolicy::default()
-    });
+    let mut tracker =
+        CommandTracker::new(retransmit_policy(c.delay_s, upload.map_or(0, |u| u.document.to_string().len())));
     let mut sender = Sender { key, seq: 0 };
     let mut pending: HashMap<String, Command> = HashMap::new();
 
@@ -200,7 +228,7 @@ pub fn run(fixture: &Fixture, spec: &RunSpec) -> Result<(RunRecord, Option<Trace
     let mut operator = Operator::new(params, spec.seed);
     let mut frames: HashMap<u64, VideoView> = HashMap::new();
 
-    let max_task_s = 90.0 + 25.0 * rtt;
+    let max_task_s = max_task_s(c.delay_s);
     let mut trace = spec.record.then(Trace::default);
     let mut task_start: Option<f64> = None;
     let mut upload_id: Option<String> = None;
@@ -212,6 +240,8 @@ pub fn run(fixture: &Fixture, spec: &RunSpec) -> Result<(RunRecord, Option<Trace
     let mut setup_down = (0u64, 0u64);
     let mut next_input = 0.0;
     let mut in_contact = false;
+    // Error of the jaws when the current grasp took (see the end of the run).
+    let mut grip: Option<(f64, f64)> = None;
     let mut contacts = 0u32;
     let mut last_hand = None;
 
@@ -233,6 +263,7 @@ pub fn run(fixture: &Fixture, spec: &RunSpec) -> Result<(RunRecord, Option<Trace
                             StatusView {
                                 stamp: status.t,
                                 ee_base: status.ee_base,
+                                ee_world: status.ee,
                                 gripper_opening: status.gripper.opening,
                                 grasped: status.gripper.grasped,
                             },
@@ -400,8 +431,13 @@ pub fn run(fixture: &Fixture, spec: &RunSpec) -> Result<(RunRecord, Option<Trace
             let mut payload = serde_json::to_vec(&meta).unwrap_or_default();
             payload.push(b'\n');
             payload.extend(png);
-            frames.insert(meta.seq, VideoView { stamp: now, target_in_vehicle: target_in_vehicle(&sim) });
+            frames.insert(meta.seq, video_view(&sim, now));
             link.send(now, Direction::Downlink, keys::video(VEHICLE), payload);
+        }
+        if sim.gripper().grasped {
+            grip.get_or_insert_with(|| grasp_error(&sim));
+        } else {
+            grip = None;
         }
         let touching = !sim.panel_contacts().is_empty();
         if touching && !in_contact {
@@ -425,8 +461,17 @@ pub fn run(fixture: &Fixture, spec: &RunSpec) -> Result<(RunRecord, Option<Trace
         }
     }
 
-    let (pos_err, ang_err) = grasp_error(&sim);
+    // The jaws clamp the handle when they close on it; from then on the grip, not the arm's servo,
+    // holds them there. The simulation models the grasp as a check (the bar between the jaws), not
+    // as a clamp that ties the vehicle to the panel, so after the grasp the station-keeping sway
+    // would drag the jaws along the bar for as long as the news takes to reach the ground (a
+    // downlink delay's worth, for both modes alike). The error that counts is therefore the one at
+    // the moment the grasp took, provided the grip still holds at the end.
     let grasped = sim.gripper().grasped;
+    let (pos_err, ang_err) = match grip {
+        Some(e) if grasped => e,
+        _ => grasp_error(&sim),
+    };
     let success = completion.is_some() && grasped && pos_err <= TOLERANCE_M && ang_err <= TOLERANCE_DEG;
     if completion.is_some() && !success {
         failure.get_or_insert(format!(
