@@ -50,6 +50,14 @@ pub struct CoreConfig {
     pub grasp_timeout_s: f64,
     /// A skill that has not settled this long past its nominal duration closes the gripper anyway (s).
     pub settle_timeout_s: f64,
+    /// Past its nominal duration, a skill closes the gripper as soon as the measured tool is within
+    /// this fraction of the command's tolerance of the target (position and orientation) and the
+    /// commanded motion relative to the goal is slower than [`CoreConfig::close_speed_m_s`]: the
+    /// executor's own settling (0.1 mm, 1 mm/s) is stricter than a grasp needs and rarely reached
+    /// on a swaying base.
+    pub close_margin: f64,
+    /// See [`CoreConfig::close_margin`] (m/s).
+    pub close_speed_m_s: f64,
 }
 
 impl CoreConfig {
@@ -64,6 +72,8 @@ impl CoreConfig {
             teleop_timeout_s: 3.0,
             grasp_timeout_s: 4.0,
             settle_timeout_s: 5.0,
+            close_margin: 0.25,
+            close_speed_m_s: 2e-3,
         }
     }
 }
@@ -93,6 +103,8 @@ struct RunningSkill {
     phase: SkillPhase,
     next_progress: f64,
     last_opening: f64,
+    /// The goal's position in the base frame at the previous tick: its change is the goal's velocity.
+    last_goal: [f64; 3],
 }
 
 struct TeleopState {
@@ -372,6 +384,7 @@ impl AgentCore {
             phase: SkillPhase::Moving,
             next_progress: now + self.config.progress_period_s,
             last_opening: 1.0,
+            last_goal: goal.position,
         }));
         Ok(())
     }
@@ -407,7 +420,14 @@ impl AgentCore {
             Activity::Skill(run) => {
                 // The target stays put in the world; the base drifts: re-express it every tick.
                 let goal = Pose::from_isometry(&(sim.arm_base_isometry().inverse() * run.target.to_isometry()));
-                let step = run.executor.step(&goal);
+                // The base drifts and sways at millimetres per second long after the motion's nominal
+                // end (the DP integral recovers slowly from the arm's load). Fed forward, the goal's
+                // velocity lets the executor follow it instead of lagging (D/K) tau times its speed
+                // (docs/vehicle.md, "Grip accuracy on a drifting base").
+                let dt = run.executor.dt();
+                let goal_velocity = std::array::from_fn(|a| (goal.position[a] - run.last_goal[a]) / dt);
+                run.last_goal = goal.position;
+                let step = run.executor.step_moving(&goal, &goal_velocity);
                 let mut progress = None;
                 if now >= run.next_progress {
                     run.next_progress = now + self.config.progress_period_s;
@@ -415,8 +435,17 @@ impl AgentCore {
                     let error = final_error(&sim.ee_isometry_world(), &run.target.to_isometry());
                     progress = Some((run.command_id.clone(), ReplyBody::Progress { progress: fraction, error: Some(error) }));
                 }
+                let close_enough = run.executor.time() >= run.executor.duration() && {
+                    let e = final_error(&sim.ee_isometry_world(), &run.target.to_isometry());
+                    let relative_speed = (0..3).map(|a| (step.velocity[a] - goal_velocity[a]).powi(2)).sum::<f64>().sqrt();
+                    e.position_m <= self.config.close_margin * run.tolerance.position_m
+                        && e.orientation_rad <= self.config.close_margin * run.tolerance.orientation_rad
+                        && relative_speed < self.config.close_speed_m_s
+                };
                 if run.phase == SkillPhase::Moving
-                    && (step.done || run.executor.time() > run.executor.duration() + self.config.settle_timeout_s)
+                    && (step.done
+                        || close_enough
+                        || run.executor.time() > run.executor.duration() + self.config.settle_timeout_s)
                 {
                     run.phase = SkillPhase::Closing { since: now };
                     self.gripper = SimGripper::Close;

@@ -354,21 +354,31 @@ impl PositionDmp {
 
 impl PositionRun {
     #[inline]
-    fn deriv(&self, x: &Vec3, v: &Vec3, g: &Vec3, s: f64, f: &Vec3) -> (Vec3, Vec3) {
+    fn deriv(&self, x: &Vec3, v: &Vec3, g: &Vec3, vg: &Vec3, s: f64, f: &Vec3) -> (Vec3, Vec3) {
         let gn = &self.dmp.gains;
         let it = 1.0 / self.tau;
         let mut dx = [0.0; 3];
         let mut dv = [0.0; 3];
         for a in 0..3 {
             dx[a] = v[a] * it;
-            dv[a] = (gn.k * (g[a] - x[a]) - gn.d * v[a] - gn.k * (g[a] - self.x0[a]) * s + gn.k * f[a]) * it;
+            // The damper acts on the velocity relative to the goal's (`vg = tau g'`, zero for a goal
+            // at rest): a goal moving at constant speed is then followed without lag.
+            dv[a] = (gn.k * (g[a] - x[a]) - gn.d * (v[a] - vg[a]) - gn.k * (g[a] - self.x0[a]) * s + gn.k * f[a]) * it;
         }
         (dx, dv)
     }
 
     /// Advances `dt` seconds towards goal `g` (RK4; the goal is held over the step).
     pub fn step(&mut self, g: &Vec3, dt: f64) {
+        self.step_moving(g, &[0.0; 3], dt);
+    }
+
+    /// Advances `dt` seconds towards a goal `g` that moves at `gdot` (m/s), fed forward into the
+    /// damper. Without it, the critically damped system follows a goal ramp with the steady lag
+    /// `(D / K) tau |g'|` (about 1 s times the goal's speed for the default gains and a 10 s skill).
+    pub fn step_moving(&mut self, g: &Vec3, gdot: &Vec3, dt: f64) {
         let gn = self.dmp.gains;
+        let vg = [gdot[0] * self.tau, gdot[1] * self.tau, gdot[2] * self.tau];
         let s0 = gn.phase(self.t, self.tau);
         let sm = gn.phase(self.t + 0.5 * dt, self.tau);
         let s1 = gn.phase(self.t + dt, self.tau);
@@ -377,16 +387,16 @@ impl PositionRun {
         let f1 = self.dmp.forcing.at(s1);
         self.f_next = f1;
         let (x, v) = (self.x, self.v);
-        let (k1x, k1v) = self.deriv(&x, &v, g, s0, &f0);
+        let (k1x, k1v) = self.deriv(&x, &v, g, &vg, s0, &f0);
         let x2 = add_scaled(&x, &k1x, 0.5 * dt);
         let v2 = add_scaled(&v, &k1v, 0.5 * dt);
-        let (k2x, k2v) = self.deriv(&x2, &v2, g, sm, &fm);
+        let (k2x, k2v) = self.deriv(&x2, &v2, g, &vg, sm, &fm);
         let x3 = add_scaled(&x, &k2x, 0.5 * dt);
         let v3 = add_scaled(&v, &k2v, 0.5 * dt);
-        let (k3x, k3v) = self.deriv(&x3, &v3, g, sm, &fm);
+        let (k3x, k3v) = self.deriv(&x3, &v3, g, &vg, sm, &fm);
         let x4 = add_scaled(&x, &k3x, dt);
         let v4 = add_scaled(&v, &k3v, dt);
-        let (k4x, k4v) = self.deriv(&x4, &v4, g, s1, &f1);
+        let (k4x, k4v) = self.deriv(&x4, &v4, g, &vg, s1, &f1);
         for a in 0..3 {
             self.x[a] += dt / 6.0 * (k1x[a] + 2.0 * k2x[a] + 2.0 * k3x[a] + k4x[a]);
             self.v[a] += dt / 6.0 * (k1v[a] + 2.0 * k2v[a] + 2.0 * k3v[a] + k4v[a]);

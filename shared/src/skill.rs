@@ -465,11 +465,22 @@ impl SkillExecutor {
     /// Advances one tick towards `goal` (base frame). An invalid goal (NaN, zero quaternion) is
     /// ignored and the previous goal kept, so one bad sample cannot derail the arm.
     pub fn step(&mut self, goal: &Pose) -> ExecutorStep {
+        self.step_moving(goal, &[0.0; 3])
+    }
+
+    /// [`SkillExecutor::step`] towards a goal whose position moves at `goal_velocity` (m/s, base
+    /// frame): a world target seen from a drifting base. The velocity is fed forward into the
+    /// position DMP, which then follows a steadily moving goal without lag (plain
+    /// [`SkillExecutor::step`] lags it by `(D / K) tau` times its speed: about 8 mm for a 10 s skill
+    /// on a base drifting at 8 mm/s). "Done" then means settled relative to the moving goal. A
+    /// non-finite velocity counts as zero.
+    pub fn step_moving(&mut self, goal: &Pose, goal_velocity: &[f64; 3]) -> ExecutorStep {
         if goal.is_valid() {
             self.goal = *goal;
         }
+        let gv = if goal_velocity.iter().all(|v| v.is_finite()) { *goal_velocity } else { [0.0; 3] };
         let gq = qnormalize(&self.goal.orientation).unwrap_or([1.0, 0.0, 0.0, 0.0]);
-        self.pos.step(&self.goal.position, self.dt);
+        self.pos.step_moving(&self.goal.position, &gv, self.dt);
         self.ori.step(&gq, self.dt);
         self.steps += 1;
         let x = self.pos.position();
@@ -479,7 +490,7 @@ impl SkillExecutor {
         let t = self.steps as f64 * self.dt;
         let done = t >= self.duration - 0.5 * self.dt
             && norm3(&crate::math::sub3(&self.goal.position, &x)) < SETTLE_POSITION_M
-            && norm3(&v) < SETTLE_SPEED_M_S
+            && norm3(&crate::math::sub3(&v, &gv)) < SETTLE_SPEED_M_S
             && norm3(&rotation_error(&gq, &q)) < SETTLE_ANGLE_RAD
             && norm3(&w) < SETTLE_RATE_RAD_S;
         ExecutorStep {
