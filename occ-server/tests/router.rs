@@ -156,12 +156,8 @@ async fn run(d: Deployment, data: &Path, execute: bool) {
             let (code, r) = h.post("/skills", json!({"name": "valve grip", "demonstrations": ids, "method": "udmp"})).await;
             assert_eq!(code, StatusCode::CREATED, "{r}");
             let (_, scene) = h.get("/scene").await;
-            // What is tested here is the network path, not the grip's precision (agent_e2e and
-            // all_in_one cover that): the vehicle ends 8-10.5 mm from the target in repeated runs,
-            // at the edge of the default 10 mm, so this run names a 20 mm tolerance.
-            let tolerance = json!({"position_m": 0.02, "orientation_rad": 0.05});
-            let (code, r) =
-                h.post("/vehicles/rov-1/execute", json!({"skill": r["id"], "target": scene["valve"], "tolerance": tolerance})).await;
+            // The default tolerance (1 cm): the grip ends about 2 mm off (docs/vehicle.md).
+            let (code, r) = h.post("/vehicles/rov-1/execute", json!({"skill": r["id"], "target": scene["valve"]})).await;
             assert_eq!(code, StatusCode::ACCEPTED, "{r}");
             let c = wait_command(&h, r["command_id"].as_str().unwrap(), Duration::from_secs(45)).await;
             println!("execute through the router: {c}");

@@ -10,9 +10,11 @@
 //! 3. replies (progress, results), status at its rate, and the due video frame are returned.
 //!
 //! Skill execution follows issue 4: the world target is re-expressed in the moving arm base frame
-//! every tick and handed to the skill's online executor as its goal; when the motion has settled the
-//! gripper closes; the result carries the final error. A target out of reach is refused before the
-//! arm moves.
+//! every tick and handed to the skill's online executor as its goal, with the goal's velocity fed
+//! forward (the base drifts for many seconds after the arm's reach); past the skill's duration the
+//! gripper closes once the measured tool is within a margin of the target and the motion is slow (or
+//! the executor has settled, or the settle timeout passed); the result carries the final error. A
+//! target out of reach is refused before the arm moves.
 
 use crate::sim::{ArmCommand, ControlInput, GripperCommand as SimGripper, Simulation, VehicleCommand};
 use nalgebra::Isometry3;

@@ -1232,6 +1232,40 @@ mod tests {
     }
 
     #[test]
+    fn a_goal_ramp_is_lagged_by_d_over_k_tau_its_speed_unless_its_velocity_is_fed_forward() {
+        // A world target seen from a base drifting at a steady 8 mm/s: the goal slides along a ramp.
+        // Long after the forcing term has died out, a critically damped spring-damper following a
+        // ramp trails it by (D / K) tau |g'| (the steady state of tau v' = K (g - x) - D v with
+        // x' = g'); the velocity fed forward removes that lag.
+        let (skill, _) = learned(Method::Udmp);
+        let dt = 0.02;
+        let g0 = skill.goal();
+        let rate = [0.008 * 0.6, -0.008 * 0.8, 0.0];
+        let goal_at = |t: f64| Pose::new([g0.position[0] + rate[0] * t, g0.position[1] + rate[1] * t, g0.position[2]], g0.orientation);
+        let (mut plain, mut fed) = (skill.executor(skill.start(), g0, dt), skill.executor(skill.start(), g0, dt));
+        let steps = ((4.0 * skill.duration()) / dt) as usize;
+        let (mut lag_plain, mut lag_fed, mut fed_done) = (0.0, 0.0, false);
+        for i in 1..=steps {
+            let g = goal_at(i as f64 * dt);
+            let a = plain.step(&g);
+            let b = fed.step_moving(&g, &rate);
+            lag_plain = dist(&a.pose.position, &g.position);
+            lag_fed = dist(&b.pose.position, &g.position);
+            fed_done = b.done;
+        }
+        let gains = skill.position.gains;
+        let expected = gains.d / gains.k * skill.duration() * norm3(&rate);
+        assert!((lag_plain - expected).abs() < 0.02 * expected, "plain lag {lag_plain} vs closed form {expected}");
+        assert!(lag_fed < 1e-4, "fed-forward lag {lag_fed}");
+        assert!(fed_done, "settled relative to the moving goal");
+        // A goal at rest: the same as plain stepping, bit for bit.
+        let (mut a, mut b) = (skill.executor(skill.start(), g0, dt), skill.executor(skill.start(), g0, dt));
+        for _ in 0..100 {
+            assert_eq!(a.step(&g0), b.step_moving(&g0, &[0.0; 3]));
+        }
+    }
+
+    #[test]
     fn executor_ignores_a_bad_goal_sample() {
         let (skill, _) = learned(Method::Udmp);
         let mut ex = skill.executor(skill.start(), skill.goal(), 0.02);
