@@ -465,11 +465,22 @@ impl SkillExecutor {
     /// Advances one tick towards `goal` (base frame). An invalid goal (NaN, zero quaternion) is
     /// ignored and the previous goal kept, so one bad sample cannot derail the arm.
     pub fn step(&mut self, goal: &Pose) -> ExecutorStep {
+        self.step_moving(goal, &[0.0; 3])
+    }
+
+    /// [`SkillExecutor::step`] towards a goal whose position moves at `goal_velocity` (m/s, base
+    /// frame): a world target seen from a drifting base. The velocity is fed forward into the
+    /// position DMP, which then follows a steadily moving goal without lag (plain
+    /// [`SkillExecutor::step`] lags it by `(D / K) tau` times its speed: about 8 mm for a 10 s skill
+    /// on a base drifting at 8 mm/s). "Done" then means settled relative to the moving goal. A
+    /// non-finite velocity counts as zero.
+    pub fn step_moving(&mut self, goal: &Pose, goal_velocity: &[f64; 3]) -> ExecutorStep {
         if goal.is_valid() {
             self.goal = *goal;
         }
+        let gv = if goal_velocity.iter().all(|v| v.is_finite()) { *goal_velocity } else { [0.0; 3] };
         let gq = qnormalize(&self.goal.orientation).unwrap_or([1.0, 0.0, 0.0, 0.0]);
-        self.pos.step(&self.goal.position, self.dt);
+        self.pos.step_moving(&self.goal.position, &gv, self.dt);
         self.ori.step(&gq, self.dt);
         self.steps += 1;
         let x = self.pos.position();
@@ -479,7 +490,7 @@ impl SkillExecutor {
         let t = self.steps as f64 * self.dt;
         let done = t >= self.duration - 0.5 * self.dt
             && norm3(&crate::math::sub3(&self.goal.position, &x)) < SETTLE_POSITION_M
-            && norm3(&v) < SETTLE_SPEED_M_S
+            && norm3(&crate::math::sub3(&v, &gv)) < SETTLE_SPEED_M_S
             && norm3(&rotation_error(&gq, &q)) < SETTLE_ANGLE_RAD
             && norm3(&w) < SETTLE_RATE_RAD_S;
         ExecutorStep {
@@ -1218,6 +1229,40 @@ mod tests {
         let st = done_at.expect("settles");
         assert!(dist(&st.pose.position, &g2.position) < 1e-4);
         assert!(ex.time() >= skill.duration());
+    }
+
+    #[test]
+    fn a_goal_ramp_is_lagged_by_d_over_k_tau_its_speed_unless_its_velocity_is_fed_forward() {
+        // A world target seen from a base drifting at a steady 8 mm/s: the goal slides along a ramp.
+        // Long after the forcing term has died out, a critically damped spring-damper following a
+        // ramp trails it by (D / K) tau |g'| (the steady state of tau v' = K (g - x) - D v with
+        // x' = g'); the velocity fed forward removes that lag.
+        let (skill, _) = learned(Method::Udmp);
+        let dt = 0.02;
+        let g0 = skill.goal();
+        let rate = [0.008 * 0.6, -0.008 * 0.8, 0.0];
+        let goal_at = |t: f64| Pose::new([g0.position[0] + rate[0] * t, g0.position[1] + rate[1] * t, g0.position[2]], g0.orientation);
+        let (mut plain, mut fed) = (skill.executor(skill.start(), g0, dt), skill.executor(skill.start(), g0, dt));
+        let steps = ((4.0 * skill.duration()) / dt) as usize;
+        let (mut lag_plain, mut lag_fed, mut fed_done) = (0.0, 0.0, false);
+        for i in 1..=steps {
+            let g = goal_at(i as f64 * dt);
+            let a = plain.step(&g);
+            let b = fed.step_moving(&g, &rate);
+            lag_plain = dist(&a.pose.position, &g.position);
+            lag_fed = dist(&b.pose.position, &g.position);
+            fed_done = b.done;
+        }
+        let gains = skill.position.gains;
+        let expected = gains.d / gains.k * skill.duration() * norm3(&rate);
+        assert!((lag_plain - expected).abs() < 0.02 * expected, "plain lag {lag_plain} vs closed form {expected}");
+        assert!(lag_fed < 1e-4, "fed-forward lag {lag_fed}");
+        assert!(fed_done, "settled relative to the moving goal");
+        // A goal at rest: the same as plain stepping, bit for bit.
+        let (mut a, mut b) = (skill.executor(skill.start(), g0, dt), skill.executor(skill.start(), g0, dt));
+        for _ in 0..100 {
+            assert_eq!(a.step(&g0), b.step_moving(&g0, &[0.0; 3]));
+        }
     }
 
     #[test]
