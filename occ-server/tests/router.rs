@@ -171,7 +171,11 @@ async fn run(d: Deployment, data: &Path, execute: bool) {
     // With the vehicle gone its liveliness token leaves through the router too.
     let gone = wait_for(Duration::from_secs(5), || s.state.gateway.ground.vehicle("rov-1").is_some_and(|v| !v.alive)).await;
     tokio::time::timeout(Duration::from_secs(20), s.shutdown()).await.expect("server stops").unwrap();
-    router.close().await.unwrap();
+    // Teardown only: zenoh's close of a router whose QUIC/TLS peers have just gone can time out
+    // ("close operation timed out"); the session is dropped either way and nothing is asserted on it.
+    if let Err(e) = router.close().await {
+        eprintln!("router close: {e}");
+    }
     outcome.expect("the deployment test ran out of time");
     assert!(gone, "rov-1 still alive after it stopped");
 }

@@ -10,8 +10,7 @@
 //! 3. replies (progress, results), status at its rate, and the due video frame are returned.
 //!
 //! Skill execution follows issue 4: the world target is re-expressed in the moving arm base frame
-//! every tick and handed to the skill's online executor as its goal, with the goal's velocity fed
-//! forward (the base drifts for many seconds after the arm's reach); past the skill's duration the
+//! every tick and handed to the skill's online executor as its goal; past the skill's duration the
 //! arm tracks that goal directly (terminal servoing) and the gripper closes once the jaws are within
 //! half the tolerance (or at the settle timeout); the result carries the final error. A target out of reach is refused before the
 //! arm moves.
@@ -96,8 +95,6 @@ struct RunningSkill {
     phase: SkillPhase,
     next_progress: f64,
     last_opening: f64,
-    /// The goal's position in the base frame at the previous tick: its change is the goal's velocity.
-    last_goal: [f64; 3],
 }
 
 struct TeleopState {
@@ -377,7 +374,6 @@ impl AgentCore {
             phase: SkillPhase::Moving,
             next_progress: now + self.config.progress_period_s,
             last_opening: 1.0,
-            last_goal: goal.position,
         }));
         Ok(())
     }
@@ -413,14 +409,11 @@ impl AgentCore {
             Activity::Skill(run) => {
                 // The target stays put in the world; the base drifts: re-express it every tick.
                 let goal = Pose::from_isometry(&(sim.arm_base_isometry().inverse() * run.target.to_isometry()));
-                // The base drifts and sways at millimetres per second long after the motion's nominal
-                // end (the DP integral recovers slowly from the arm's load). Fed forward, the goal's
-                // velocity lets the executor follow it instead of lagging (D/K) tau times its speed
-                // (docs/vehicle.md, "Grip accuracy on a drifting base").
-                let dt = run.executor.dt();
-                let goal_velocity = std::array::from_fn(|a| (goal.position[a] - run.last_goal[a]) / dt);
-                run.last_goal = goal.position;
-                let step = run.executor.step_moving(&goal, &goal_velocity);
+                // No goal-velocity feed-forward here (`SkillExecutor::step_moving`): the goal's velocity
+                // in the base frame comes from the base's own motion, which the arm's reaction drives,
+                // and feeding it forward made the command run away after teleoperation had left the
+                // arm at its reach limit (docs/vehicle.md). The terminal servo below removes the lag.
+                let step = run.executor.step(&goal);
                 // Once past its nominal duration the motion is at the handle: from then on the
                 // jaws track the handle itself (terminal servoing). The DMP's own spring-damper
                 // would follow a goal that sways with the base only with its time-constant's lag,
