@@ -186,8 +186,8 @@ async fn live_vehicle_websocket_recording_learning_lease_and_teleop() {
             for (i, (t, p)) in tr.t.iter().zip(&tr.position).enumerate() {
                 let want = ee_base(k0 + i as u64);
                 assert!((t - i as f64 * 0.02).abs() < 1e-9, "t[{i}] = {t}");
-                for a in 0..3 {
-                    assert!((p[a] - want.position[a]).abs() < 1e-12, "sample {i} axis {a}: {} vs {}", p[a], want.position[a]);
+                for (a, (got, want)) in p.iter().zip(&want.position).enumerate() {
+                    assert!((got - want).abs() < 1e-12, "sample {i} axis {a}: {got} vs {want}");
                 }
             }
             demo_ids.push(id);

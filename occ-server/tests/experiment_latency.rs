@@ -7,7 +7,7 @@ use occ_server::experiment::harness::{self, RunSpec};
 use occ_server::experiment::report::{Condition, Mode, RunRecord};
 use occ_server::experiment::{fixture, latency, LatencyOptions, McapRequest, Sweep};
 
-fn cell<'a>(runs: &'a [RunRecord], mode: Mode, delay: f64) -> Vec<&'a RunRecord> {
+fn cell(runs: &[RunRecord], mode: Mode, delay: f64) -> Vec<&RunRecord> {
     runs.iter().filter(|r| r.condition.mode == mode && r.condition.delay_s == delay).collect()
 }
 

@@ -45,7 +45,7 @@ async fn main() {
         .expect("video subscriber");
 
     let config = AgentConfig::new("rov-rt");
-    let (camera, status_hz, control_hz) = (config.camera.clone(), config.status_hz, config.sim.control_hz);
+    let (camera, status_hz, control_hz) = (config.camera, config.status_hz, config.sim.control_hz);
     let session = open_session("peer", &endpoint).await.expect("agent session");
     let (stop_tx, stop_rx) = watch::channel(false);
     let agent = tokio::spawn(run_agent(config, session, stop_rx));

@@ -53,15 +53,16 @@ fn main() {
     println!("{:<34} {:>10} {:>10} {:>16} {:>16}", "setting", "x realtime", "us/tick", "moving err mm", "static err mm");
     let mut rows = Vec::new();
     for (hz, sub, it) in [(50.0, 5, 1), (50.0, 5, 2), (50.0, 5, 4), (50.0, 10, 2), (100.0, 5, 2)] {
-        let mut cfg = SimConfig::default();
-        cfg.control_hz = hz;
-        cfg.substeps = sub;
-        cfg.solver = SolverConfig { iterations: it, pgs_iterations: 1 };
+        let cfg = SimConfig {
+            control_hz: hz,
+            substeps: sub,
+            solver: SolverConfig { iterations: it, pgs_iterations: 1 },
+            ..SimConfig::default()
+        };
         let label = format!("{hz:.0} Hz x {sub} = {:.0} Hz, {it} it", hz * f64::from(sub));
         rows.push(measure(&label, cfg, seconds));
     }
-    let mut bare = SimConfig::default();
-    bare.arm_enabled = false;
+    let bare = SimConfig { arm_enabled: false, ..SimConfig::default() };
     rows.push(measure("no arm, 250 Hz, 1 it (no arm: err n/a)", bare, seconds));
     for r in &rows {
         println!(

@@ -102,6 +102,8 @@ fn f(v: f64) -> f32 {
     v as f32
 }
 
+// The world is built from these independent parts in one place; a struct would only rename them.
+#[allow(clippy::too_many_arguments)]
 pub fn build(
     scene: &Scene,
     profile: &VehicleProfile,

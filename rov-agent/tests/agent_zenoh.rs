@@ -1,5 +1,6 @@
 //! The real agent binary on a real zenoh network (127.0.0.1 only): it holds its liveliness token and
 //! publishes status that `shared::protocol::decode` accepts, and video frames marked as PNG.
+#![allow(clippy::unwrap_used)] // a failed setup step should abort the test or bench
 
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};

@@ -62,8 +62,7 @@ fn roll_oscillates_at_the_restoring_moment_natural_frequency() {
     cfg.profile.quadratic_damping = [0.0; 6];
     let phi0 = 5f64.to_radians();
     let q = UnitQuaternion::from_euler_angles(phi0, 0.0, 0.0);
-    let mut scene = Scene::default();
-    scene.vehicle_start = Pose::new([0.0, 0.0, 95.0], [q.w, q.i, q.j, q.k]);
+    let scene = Scene { vehicle_start: Pose::new([0.0, 0.0, 95.0], [q.w, q.i, q.j, q.k]), ..Scene::default() };
     let hydro = Hydrodynamics::from_profile(&cfg.profile, SEAWATER_DENSITY);
     // The hand calculation of the moment itself.
     let moment = hydro.restoring(&q.to_rotation_matrix())[3];
@@ -126,8 +125,7 @@ fn constant_surge_thrust_reaches_the_terminal_speed_of_the_damping_model() {
 
 #[test]
 fn ten_minutes_of_aggressive_commands_do_not_pump_energy() {
-    let mut cfg = SimConfig::default();
-    cfg.current = CurrentConfig { speed: 0.5, ..CurrentConfig::default() };
+    let cfg = SimConfig { current: CurrentConfig { speed: 0.5, ..CurrentConfig::default() }, ..SimConfig::default() };
     let hydro = Hydrodynamics::from_profile(&cfg.profile, SEAWATER_DENSITY);
     let mut sim = Simulation::new(cfg.clone(), Scene::default(), 3).unwrap();
     // Bang-bang wrenches far beyond the thrusters on every axis, switching every 2 s, and the arm
@@ -221,8 +219,7 @@ fn arm_tracks_reachable_targets_within_a_millimetre_and_reports_unreachable_ones
 
 #[test]
 fn arm_motion_pushes_the_base_and_dynamic_positioning_brings_it_back() {
-    let mut cfg = SimConfig::default();
-    cfg.current = CurrentConfig::still();
+    let cfg = SimConfig { current: CurrentConfig::still(), ..SimConfig::default() };
     let scene = Scene::default();
     let start = scene.vehicle_start;
     let mut sim = Simulation::new(cfg, scene, 4).unwrap();

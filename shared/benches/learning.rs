@@ -3,6 +3,7 @@
 //! Goals (issue 2): the whole learn (both BIC sweeps to K = 20, GMR, both DMPs) on six
 //! demonstrations of ~1000 samples under 250 ms on the 2-core machine; a 1000-step 6-D rollout
 //! under 1 ms. Also prints the reproduction figures of both methods on a few seeded sets.
+#![allow(clippy::unwrap_used)] // a failed setup step should abort the test or bench
 
 use shared::align::align;
 use shared::gmm::bic_sweep;

@@ -33,6 +33,8 @@ impl Aligned {
 
     /// The plain sample-by-sample mean of the aligned demonstrations: positions averaged, orientations
     /// averaged in R^4 (they are sign-consistent) and re-normalised.
+    // Index loops over samples and axes read like the formulas they implement.
+    #[allow(clippy::needless_range_loop)]
     pub fn mean(&self) -> Trajectory {
         let n = self.t.len();
         let m = self.demos.len() as f64;

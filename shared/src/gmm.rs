@@ -147,6 +147,7 @@ impl<const D: usize> Components<D> {
     /// `ln p(x) = max + ln(sum)` and the responsibilities are `lp[k] / sum`: the max-shifted
     /// log-sum-exp with one `exp` per component.
     #[inline]
+    #[allow(clippy::needless_range_loop)] // k indexes four parallel per-component arrays
     fn shifted(&self, x: &SVector<f64, D>, lp: &mut [f64]) -> (f64, f64) {
         let mut max = f64::NEG_INFINITY;
         for k in 0..self.means.len() {

@@ -841,8 +841,8 @@ mod tests {
 
     #[test]
     fn a_move_larger_than_the_workspace_is_indexed_with_the_clutch() {
-        let mut params = OperatorParams::default();
-        params.k_arm = 1.0; // 0.5 m reach needs more than the 0.2 m workspace
+        // 0.5 m reach needs more than the 0.2 m workspace.
+        let params = OperatorParams { k_arm: 1.0, ..OperatorParams::default() };
         let mut op = Operator::new(params, 3);
         let mut plant = Plant::new(0.0);
         plant.k_arm = 1.0;

@@ -16,6 +16,8 @@ use crate::math::{qmul, qnormalize, qexp, rotation_error, Quat, Vec3};
 
 /// Scaled angular velocity `omega(t)` and its derivative from a quaternion trajectory sampled every
 /// `dt`: central differences of the short-way rotation between neighbours (one-sided at the ends).
+// Index loops over samples read like the central differences they implement.
+#[allow(clippy::needless_range_loop)]
 pub fn angular_velocity(q: &[Quat], dt: f64) -> (Vec<Vec3>, Vec<Vec3>) {
     let n = q.len();
     let mut w = vec![[0.0; 3]; n];
