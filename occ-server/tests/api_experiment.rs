@@ -3,7 +3,9 @@
 //! preset or seed count, 202 and a progress indication while it runs, 409 for a second start, and
 //! the contract's summary (one row per cell) once done, written into DATA/experiments/latency/.
 
-use occ_server::config::ServeArgs;
+mod common;
+
+use common::{headless_server_args, temp_dir};
 use occ_server::server::start;
 use reqwest::StatusCode;
 use serde_json::{json, Value};
@@ -13,19 +15,8 @@ const TOKEN: &str = "test-operator-token";
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_api_runs_the_latency_experiment_in_the_background_one_at_a_time() {
-    let data = std::env::temp_dir().join(format!("occ-exp-api-{}-{:x}", std::process::id(), rand::random::<u64>()));
-    std::fs::create_dir_all(&data).expect("temp dir");
-    let args = ServeArgs {
-        http: Some("127.0.0.1:0".into()),
-        data: Some(data.clone()),
-        token: Some(TOKEN.into()),
-        no_agent: true,
-        no_record: true,
-        vehicle_listen: Some("tcp/127.0.0.1:0".into()),
-        ground_listen: Some("tcp/127.0.0.1:0".into()),
-        ..Default::default()
-    };
-    let server = start(args.resolve().expect("config")).await.expect("server starts");
+    let data = temp_dir("exp-api");
+    let server = start(headless_server_args(&data, TOKEN).resolve().expect("config")).await.expect("server starts");
     let http = reqwest::Client::builder().timeout(Duration::from_secs(20)).build().expect("client");
     let base = format!("http://{}/api/v1", server.addr);
     let last = || async {

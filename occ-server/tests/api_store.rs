@@ -3,7 +3,9 @@
 //! 401 without the token, restart keeps everything, the OpenAPI document matches the routes.
 #![allow(clippy::unwrap_used)]
 
-use occ_server::config::ServeArgs;
+mod common;
+
+use common::{headless_server_args, temp_dir};
 use occ_server::server::{start, RunningServer};
 use reqwest::StatusCode;
 use serde_json::{json, Value};
@@ -12,24 +14,8 @@ use std::time::Duration;
 
 const TOKEN: &str = "test-operator-token";
 
-fn temp_dir(tag: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("occ-{tag}-{}-{:x}", std::process::id(), rand::random::<u64>()));
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
 async fn server(data: &Path) -> RunningServer {
-    let args = ServeArgs {
-        http: Some("127.0.0.1:0".into()),
-        data: Some(data.to_path_buf()),
-        token: Some(TOKEN.into()),
-        no_agent: true,
-        no_record: true,
-        vehicle_listen: Some("tcp/127.0.0.1:0".into()),
-        ground_listen: Some("tcp/127.0.0.1:0".into()),
-        ..Default::default()
-    };
-    start(args.resolve().unwrap()).await.unwrap()
+    start(headless_server_args(data, TOKEN).resolve().unwrap()).await.unwrap()
 }
 
 struct Client {

@@ -19,6 +19,9 @@
 //! phase of the current).
 #![allow(clippy::unwrap_used)]
 
+mod common;
+
+use common::wait_for;
 use occ_server::experiment::fixture;
 use occ_server::experiment::harness::{self, RunSpec, TOLERANCE_DEG, TOLERANCE_M, WARMUP_S};
 use occ_server::experiment::report::{Condition, Mode, RunRecord};
@@ -35,17 +38,6 @@ const LIVE_SEED: u64 = 0;
 
 fn condition() -> Condition {
     Condition { mode: Mode::Skill, delay_s: 1.0, bandwidth_bps: 1e6, loss: 0.0, current: "moderate".into() }
-}
-
-async fn wait_for(timeout: Duration, mut cond: impl FnMut() -> bool) -> bool {
-    let end = Instant::now() + timeout;
-    while Instant::now() < end {
-        if cond() {
-            return true;
-        }
-        tokio::time::sleep(Duration::from_millis(20)).await;
-    }
-    cond()
 }
 
 fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {

@@ -15,7 +15,7 @@
 
 mod common;
 
-use common::{next_matching, temp_dir, ws, wait_for, Http};
+use common::{headless_server_args, next_matching, temp_dir, ws, wait_for, Http};
 use occ_server::config::ServeArgs;
 use occ_server::server::{start, RunningServer};
 use reqwest::StatusCode;
@@ -82,16 +82,10 @@ struct Deployment {
 
 async fn server(data: &Path, vehicle_listen: &str) -> RunningServer {
     let args = ServeArgs {
-        http: Some("127.0.0.1:0".into()),
-        data: Some(data.to_path_buf()),
-        token: Some(TOKEN.into()),
-        no_agent: true,
-        no_record: true,
         vehicle_listen: Some(vehicle_listen.into()),
-        ground_listen: Some("tcp/127.0.0.1:0".into()),
         link_profile: Some("direct".into()),
         site_secret: Some(SECRET_HEX.into()),
-        ..Default::default()
+        ..headless_server_args(data, TOKEN)
     };
     start(args.resolve().unwrap()).await.unwrap()
 }

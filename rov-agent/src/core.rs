@@ -408,7 +408,11 @@ impl AgentCore {
             }
             Activity::Skill(run) => {
                 // The target stays put in the world; the base drifts: re-express it every tick.
-                let goal = Pose::from_isometry(&(sim.arm_base_isometry().inverse() * run.target.to_isometry()));
+                let target = run.target.to_isometry();
+                let goal = Pose::from_isometry(&(sim.arm_base_isometry().inverse() * target));
+                // The jaws' error from the target as the vehicle measures it this tick: reported as
+                // progress and used for the decision to close.
+                let error = final_error(&sim.ee_isometry_world(), &target);
                 // No goal-velocity feed-forward here (`SkillExecutor::step_moving`): the goal's velocity
                 // in the base frame comes from the base's own motion, which the arm's reaction drives,
                 // and feeding it forward made the command run away after teleoperation had left the
@@ -424,13 +428,11 @@ impl AgentCore {
                 if now >= run.next_progress {
                     run.next_progress = now + self.config.progress_period_s;
                     let fraction = (run.executor.time() / run.executor.duration()).min(1.0);
-                    let error = final_error(&sim.ee_isometry_world(), &run.target.to_isometry());
                     progress = Some((run.command_id.clone(), ReplyBody::Progress { progress: fraction, error: Some(error) }));
                 }
                 // Close when the jaws are on the handle by the vehicle's own measure (within half the
                 // tolerance, so the ~1 s the jaws take to close leaves margin for the sway), or when
                 // the settle timeout says waiting longer will not help.
-                let error = final_error(&sim.ee_isometry_world(), &run.target.to_isometry());
                 let on_handle = error.position_m <= 0.5 * run.tolerance.position_m
                     && error.orientation_rad <= 0.5 * run.tolerance.orientation_rad;
                 if run.phase == SkillPhase::Moving

@@ -15,7 +15,6 @@ use shared::align::{align, Aligned};
 use shared::demo::DemonstrationSet;
 use shared::gmm::{bic_sweep, fit, EmOptions, Gmm, Init};
 use shared::gmr::Gmr;
-use shared::math::local_quadratic;
 use shared::sample::{valve_grip_demos, SampleSpec};
 use shared::skill::{learn, GmmState, LearnParams, LearnReport, Method};
 
@@ -58,25 +57,9 @@ fn gmr_vs_mean<const D: usize>(g: &Gmm<D>, al: &Aligned) -> [f64; 3] {
 /// Rows `[t, p, p', p'']` (as many derivatives as D holds) of every demonstration of `al`, derivatives
 /// by central differences on its grid (the same as `GmmState` with `derivative_smoothing_s` = 0).
 fn rows<const D: usize>(al: &Aligned) -> Vec<SVector<f64, D>> {
-    let mut out = Vec::new();
-    for dm in &al.demos {
-        let (_, d1, d2) = local_quadratic(&dm.position, al.dt(), 1);
-        for (i, t) in al.t.iter().enumerate() {
-            let mut r = SVector::<f64, D>::zeros();
-            r[0] = *t;
-            for a in 0..3 {
-                r[1 + a] = dm.position[i][a];
-                if D >= 7 {
-                    r[4 + a] = d1[i][a];
-                }
-                if D >= 10 {
-                    r[7 + a] = d2[i][a];
-                }
-            }
-            out.push(r);
-        }
-    }
-    out
+    let positions: Vec<Vec<_>> = al.demos.iter().map(|d| d.position.clone()).collect();
+    let every: Vec<usize> = (0..al.t.len()).collect();
+    shared::skill::state_points::<D>(&al.t, &positions, &every, al.dt(), 1)
 }
 
 /// The BIC model over `rows::<D>` and the share of each demonstration in each component.

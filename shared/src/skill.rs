@@ -686,7 +686,7 @@ struct Typical {
 /// `D = 1 + 3 (orders + 1)` holds) at the sample indices `picks` of the time base `t` (step `dt`).
 /// The values are the series' own samples; the derivatives come from a local quadratic over
 /// `2 half + 1` samples (a Savitzky-Golay differentiator; `half` 1 = central differences).
-fn state_points<const D: usize>(t: &[f64], series: &[Vec<Vec3>], picks: &[usize], dt: f64, half: usize) -> Vec<SVector<f64, D>> {
+pub fn state_points<const D: usize>(t: &[f64], series: &[Vec<Vec3>], picks: &[usize], dt: f64, half: usize) -> Vec<SVector<f64, D>> {
     let orders = (D - 1) / 3 - 1;
     let mut out = Vec::with_capacity(picks.len() * series.len());
     for v in series {

@@ -5,13 +5,14 @@
 #![allow(dead_code, clippy::unwrap_used)]
 
 use futures::StreamExt;
+use occ_server::config::ServeArgs;
 use occ_server::link_emulator::{EmulatorConfig, LinkEmulator};
 use occ_server::server::RunningServer;
 use occ_server::zenoh_net::open_peer;
 use reqwest::StatusCode;
 use serde_json::Value;
 use shared::link::{DirectionConfig, LinkConfig};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 use tokio_tungstenite::tungstenite::Message;
 use zenoh::Session;
@@ -45,6 +46,22 @@ pub async fn wait_for(timeout: Duration, mut cond: impl FnMut() -> bool) -> bool
         tokio::time::sleep(Duration::from_millis(10)).await;
     }
     cond()
+}
+
+/// The server's arguments for a test: HTTP and both zenoh networks on free loopback ports, the data
+/// folder `data`, the operator token `token`, no bundled vehicle and no telemetry recording. Tests
+/// that need more override fields with struct-update syntax.
+pub fn headless_server_args(data: &Path, token: &str) -> ServeArgs {
+    ServeArgs {
+        http: Some("127.0.0.1:0".into()),
+        data: Some(data.to_path_buf()),
+        token: Some(token.into()),
+        no_agent: true,
+        no_record: true,
+        vehicle_listen: Some("tcp/127.0.0.1:0".into()),
+        ground_listen: Some("tcp/127.0.0.1:0".into()),
+        ..Default::default()
+    }
 }
 
 /// A fresh, empty folder under the system's temporary directory.
