@@ -287,7 +287,13 @@ impl Simulation {
         let mut arm_cmd = input.arm;
 
         if let Some(sample) = &input.master {
-            match self.teleop.step(sample, &self.arm_target_pose) {
+            // The master moves the target from where the arm can be, not from a target that has
+            // wound up beyond the reach: reversing the master at the reach limit moves the arm at once.
+            let anchor = match self.ik_status {
+                IkStatus::NotConverged { .. } => Pose::from_isometry(&self.arm.forward(&self.joint_targets)),
+                IkStatus::Idle | IkStatus::Converged { .. } => self.arm_target_pose,
+            };
+            match self.teleop.step(sample, &anchor) {
                 TeleopOutput::Idle => {}
                 TeleopOutput::Arm(target) => arm_cmd = ArmCommand::EndEffector(target),
                 TeleopOutput::Vehicle { velocity, heading_change } => {

@@ -1,15 +1,18 @@
 //! A learned skill executed by the vehicle's command handling (`AgentCore`, the code the real agent
 //! runs) on the simulated vehicle, in process: the grip must end well inside the task tolerance.
-//! Before the goal's velocity was fed forward into the executor it ended 7-10.5 mm off (the DMP
-//! trailed the goal of the drifting base by (D/K) tau |g'|), and the jaws closed only at the settle
-//! timeout; see docs/vehicle.md, "Grip accuracy on a drifting base".
+//! Before the terminal servo it ended 7-10.5 mm off (the DMP trailed the goal of the drifting base
+//! by (D/K) tau |g'|), and the jaws closed only at the settle timeout; see docs/vehicle.md, "Grip
+//! accuracy on a drifting base" and "A skill after teleoperation at the reach limit".
 #![allow(clippy::unwrap_used)]
 
 use rov_agent::core::{AgentCore, CoreConfig, Message};
 use rov_agent::{SimConfig, Simulation};
 use shared::demo::DemonstrationSet;
 use shared::keys;
-use shared::protocol::{skill_sha256, AuthKey, Command, FinalError, Outcome, Reply, ReplyBody, SignedCommand, Tolerance, DEFAULT_SITE_SECRET};
+use shared::protocol::{
+    skill_sha256, AuthKey, Command, FinalError, GripperCommand, Mode, Outcome, Reply, ReplyBody, SignedCommand, TeleopTarget, Tolerance,
+    DEFAULT_SITE_SECRET,
+};
 use shared::scene::Scene;
 use shared::skill::{learn, LearnParams};
 
@@ -17,6 +20,12 @@ const VEHICLE: &str = "rov-1";
 
 /// Runs one execution; returns the outcome, the final error and the time from the command to the result.
 fn execute(seed: u64) -> (Outcome, FinalError, f64, f64) {
+    execute_after(seed, |_, _, _| {})
+}
+
+/// Runs one execution after `before` has driven the vehicle (with the core, the simulation and a
+/// signer for commands); returns what [`execute`] does.
+fn execute_after(seed: u64, before: impl FnOnce(&mut AgentCore, &mut Simulation, &dyn Fn(&str, u64, Command) -> Message)) -> (Outcome, FinalError, f64, f64) {
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../examples/valve-grip-demos.json");
     let demos: DemonstrationSet = serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
     let (skill, _) = learn(&demos, &LearnParams::default()).unwrap();
@@ -34,10 +43,11 @@ fn execute(seed: u64) -> (Outcome, FinalError, f64, f64) {
         key: keys::cmd(VEHICLE, c.kind()),
         payload: SignedCommand::sign(&key, VEHICLE, id, seq, c).to_bytes(),
     };
-    core.step(&mut sim, vec![msg("u", 1, Command::UploadSkill { skill_id: "grip".into(), sha256: sha256.clone(), skill: document })]);
+    before(&mut core, &mut sim, &msg);
+    core.step(&mut sim, vec![msg("u", 999_999, Command::UploadSkill { skill_id: "grip".into(), sha256: sha256.clone(), skill: document })]);
     let t0 = sim.time();
     let exec = Command::Execute { skill_id: "grip".into(), sha256, target, tolerance: Tolerance::default(), deadline_s: 60.0 };
-    let mut out = core.step(&mut sim, vec![msg("x", 2, exec)]);
+    let mut out = core.step(&mut sim, vec![msg("x", 1_000_000, exec)]);
     while sim.time() - t0 < 65.0 {
         for m in &out.messages {
             let Ok(r) = serde_json::from_slice::<Reply>(&m.payload) else { continue };
@@ -65,4 +75,60 @@ fn a_learned_skill_grips_the_valve_well_inside_the_tolerance_and_closes_before_t
         // later than duration + timeout + the jaws' travel to the bar (~1.2 s of the 2 s stroke).
         assert!(took < duration + settle_timeout + 0.5, "seed {seed}: result after {took} s");
     }
+}
+
+/// The console's end-to-end run, replayed: the operator flies the arm by keyboard (master +x for
+/// 1.2 s, then +y for 0.8 s at 8 cm/s) and by gamepad (master at 6.0 / 5.0 / 2.6 cm with the gripper
+/// closing), lets go, returns to station keeping, and ~12 s later sends the skill. This left the arm
+/// at its reach limit, and the skill then ran the jaws 849 mm away from the valve.
+#[test]
+fn a_learned_skill_grips_the_valve_after_teleoperation_left_the_arm_at_its_reach_limit() {
+    let (outcome, err, took, _) = execute_after(1, |core, sim, msg| {
+        let mut seq = 10;
+        let mut send = |core: &mut AgentCore, sim: &mut Simulation, c: Command| {
+            seq += 1;
+            core.step(sim, vec![msg(&format!("c{seq}"), seq, c)]);
+        };
+        send(core, sim, Command::SetMode { mode: Mode::Teleoperation });
+        let dt = sim.config().control_dt();
+        let teleop = |master: [f64; 3], gripper: Option<GripperCommand>, deadman: bool| Command::Teleop {
+            master,
+            master_orientation: [1.0, 0.0, 0.0, 0.0],
+            target: TeleopTarget::Arm,
+            gripper,
+            deadman,
+        };
+        let mut t = 0.0;
+        let mut master = [0.0_f64; 3];
+        // Keyboard: 'w' then 'd' with the dead-man held, 20 samples a second like the page.
+        while t < 2.0 {
+            let axis = if t < 1.2 { 0 } else { 1 };
+            master[axis] += 0.08 * 0.05;
+            send(core, sim, teleop(master, None, true));
+            for _ in 1..(0.05 / dt).round() as usize {
+                core.step(sim, Vec::new());
+            }
+            t += 0.05;
+        }
+        send(core, sim, teleop(master, None, false));
+        for _ in 0..(3.0 / dt) as usize {
+            core.step(sim, Vec::new());
+        }
+        // Gamepad: sticks set the master position; A closes the gripper.
+        for _ in 0..40 {
+            send(core, sim, teleop([0.06, 0.05, 0.026], Some(GripperCommand::Close), true));
+            for _ in 1..(0.05 / dt).round() as usize {
+                core.step(sim, Vec::new());
+            }
+        }
+        send(core, sim, teleop([0.06, 0.05, 0.026], Some(GripperCommand::Close), false));
+        send(core, sim, Command::SetMode { mode: Mode::StationKeeping });
+        for _ in 0..(12.0 / dt) as usize {
+            core.step(sim, Vec::new());
+        }
+        println!("after teleoperation: joints {:?}, tool {:?} in the arm base", sim.joints(), sim.ee_pose_base());
+    });
+    println!("after teleoperation: {outcome:?} {:.2} mm {:.3} deg after {took:.2} s", err.position_m * 1e3, err.orientation_rad.to_degrees());
+    assert_eq!(outcome, Outcome::Succeeded);
+    assert!(err.position_m < 0.005, "{err:?}");
 }

@@ -48,6 +48,8 @@ pub struct ArmModel {
 /// Link lengths of the default (1.6 m) arm: shoulder offset, upper arm, forearm, wrist-to-tool.
 const DEFAULT_LINKS: [f64; 4] = [0.15, 0.70, 0.55, 0.20];
 const DEFAULT_REACH: f64 = 1.6;
+/// Upper limit of the elbow (rad): bent at least this far (3 degrees), never straight or mirrored.
+pub const ELBOW_MAX: f64 = -0.05;
 
 impl ArmModel {
     /// The seed's seven-function manipulator, 1.6 m reach.
@@ -63,8 +65,12 @@ impl ArmModel {
         let x = [0.0, l0, l0 + l1, l0 + l1, l0 + l1 + l2, l0 + l1 + l2];
         let axes = [[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]];
         // Limits in the range of hydraulic work-class arms (azimuth +-100 deg, shoulder and elbow
-        // pitch, continuous-ish wrist roll limited to keep hoses untwisted).
-        let limits = [(-1.75, 1.75), (-1.4, 1.6), (-2.6, 0.2), (-2.8, 2.8), (-1.9, 1.9), (-3.0, 3.0)];
+        // pitch, continuous-ish wrist roll limited to keep hoses untwisted). The elbow bends one way
+        // only and stops 3 degrees short of straight (ELBOW_MAX): an arm that may pass through the
+        // stretched singularity lands on the mirrored elbow branch, from which no continuous IK
+        // path leads back to targets in front of it (a skill after teleoperation at the reach limit
+        // ran the jaws 849 mm away). The reach given up is 0.8 mm.
+        let limits = [(-1.75, 1.75), (-1.4, 1.6), (-2.6, ELBOW_MAX), (-2.8, 2.8), (-1.9, 1.9), (-3.0, 3.0)];
         let joints = std::array::from_fn(|i| JointSpec {
             axis: axes[i],
             point: [x[i], 0.0, 0.0],
@@ -196,16 +202,23 @@ fn pose_error(current: &Isometry3<f64>, target: &Isometry3<f64>) -> (Vector3<f64
 }
 
 /// Damped least squares from one start configuration. Joint limits are enforced by clamping after
-/// every step (the projected-gradient form of DLS).
+/// every step (the projected-gradient form of DLS). Returns the best iterate, not the last: against
+/// a joint limit the clamped steps can wander away from the target, and a caller that moves to the
+/// result each tick must never be taken further from the target than its own start.
 fn dls_from(model: &ArmModel, target: &Isometry3<f64>, start: &Joints, opts: &IkOptions) -> IkSolution {
     let mut q = model.clamp(start);
     let w = opts.orientation_weight;
     let mut iterations = 0;
+    let mut best: Option<IkSolution> = None;
     loop {
         let (dp, dr) = pose_error(&model.forward(&q), target);
         let (pe, re) = (dp.norm(), dr.norm());
+        let here = IkSolution { joints: q, position_error: pe, orientation_error: re, iterations };
+        if best.as_ref().is_none_or(|b| pe + w * re < b.position_error + w * b.orientation_error) {
+            best = Some(here);
+        }
         if (pe <= opts.position_tolerance && re <= opts.orientation_tolerance) || iterations >= opts.max_iterations {
-            return IkSolution { joints: q, position_error: pe, orientation_error: re, iterations };
+            return best.unwrap_or(here);
         }
         iterations += 1;
         let mut jac = model.jacobian(&q);
@@ -218,7 +231,7 @@ fn dls_from(model: &ArmModel, target: &Isometry3<f64>, start: &Joints, opts: &Ik
         let lambda = opts.damping * (1.0 + 10.0 * e.norm()).min(20.0);
         let a = jac * jac.transpose() + Matrix6::identity() * (lambda * lambda);
         let Some(chol) = a.cholesky() else {
-            return IkSolution { joints: q, position_error: pe, orientation_error: re, iterations };
+            return best.unwrap_or(here);
         };
         let mut dq = jac.transpose() * chol.solve(&e);
         let largest = dq.amax();

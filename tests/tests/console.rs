@@ -127,12 +127,14 @@ fn console_end_to_end_in_headless_chromium() {
     let console_dir = root.join("web-console");
     let missing = missing_tools(&console_dir);
     if !missing.is_empty() {
+        // A skip that reports "ok" hid a real failure once (the tools were looked up under another
+        // clone's path): missing tools fail the test unless the skip is asked for by name.
         let msg = format!("console end-to-end test cannot run: missing {}", missing.join(", "));
-        if std::env::var("CI").map(|v| v == "true").unwrap_or(false) {
-            panic!("{msg}");
+        if std::env::var("OCC_SKIP_CONSOLE_E2E").is_ok_and(|v| v == "1") {
+            eprintln!("\n!!!!!!!! SKIPPED (OCC_SKIP_CONSOLE_E2E=1): {msg} !!!!!!!!\n");
+            return;
         }
-        eprintln!("\n!!!!!!!! SKIPPED: {msg} !!!!!!!!\n");
-        return;
+        panic!("{msg} (set OCC_SKIP_CONSOLE_E2E=1 to skip it)");
     }
 
     let bin = server_binary();
