@@ -55,6 +55,39 @@ impl Aligned {
         }
         Trajectory { t: self.t.clone(), position, orientation }
     }
+
+    /// The same demonstrations with their start and end scatter taken out of the positions: each one's
+    /// offset from the mean start is blended out along the time base, and its offset from the mean end
+    /// blended in, by the minimum-jerk profile `w(u) = 10u^3 - 15u^4 + 6u^5`:
+    /// `p'(u) = p(u) - (1 - w) (p(0) - mean p(0)) - w (p(1) - mean p(1))`.
+    ///
+    /// Every demonstration then starts at the mean start and ends at the mean end, and the mean is
+    /// unchanged (the offsets sum to zero over the demonstrations). This is what the extended DMP does
+    /// to the baseline's forcing terms anyway (eq. 12 refers every demonstration to its own start and
+    /// goal), and what UDMP's GMM needs: the DMP re-targets start and goal, so the skill's shape is
+    /// what the demonstrations share between their own ends, and a GMM over the raw positions spends
+    /// its components on the scatter of the starts (docs/learning.md, "Why UDMP is not closer to the
+    /// plain mean"). Orientations are left as they are. `w` has zero slope at both ends, so no
+    /// demonstration's start or end velocity changes.
+    // Index loops over samples and axes read like the formula they implement.
+    #[allow(clippy::needless_range_loop)]
+    pub fn endpoint_aligned(&self) -> Aligned {
+        let n = self.t.len();
+        let mean = self.mean();
+        let (m0, m1) = (mean.position[0], mean.position[n - 1]);
+        let mut out = self.clone();
+        for d in &mut out.demos {
+            let (a0, a1) = (d.position[0], d.position[n - 1]);
+            for i in 0..n {
+                let u = i as f64 / (n - 1).max(1) as f64;
+                let w = u * u * u * (10.0 - 15.0 * u + 6.0 * u * u);
+                for a in 0..3 {
+                    d.position[i][a] -= (1.0 - w) * (a0[a] - m0[a]) + w * (a1[a] - m1[a]);
+                }
+            }
+        }
+        out
+    }
 }
 
 /// Validates the set and resamples every demonstration onto `samples` (at least 2) common phases.
@@ -135,6 +168,60 @@ mod tests {
                 assert!((qdot(&d.orientation[j], &want) - 1.0).abs() < 1e-12);
             }
         }
+    }
+
+    #[test]
+    fn endpoint_alignment_keeps_the_mean_and_takes_out_offsets_of_the_ends() {
+        // One shape, three demonstrations: the shape with a constant offset (c_m, sum zero), and one
+        // with an offset that grows linearly from 0 at the start to e at the end.
+        let shape = |u: f64| [u, (std::f64::consts::PI * u).sin() * 0.1, u * u];
+        let make = |off: &dyn Fn(f64) -> [f64; 3]| {
+            let t: Vec<f64> = (0..41).map(|i| 0.25 * i as f64).collect();
+            let position = t
+                .iter()
+                .map(|ti| {
+                    let (s, o) = (shape(ti / 10.0), off(ti / 10.0));
+                    [s[0] + o[0], s[1] + o[1], s[2] + o[2]]
+                })
+                .collect();
+            Trajectory { t, position, orientation: vec![[1.0, 0.0, 0.0, 0.0]; 41] }
+        };
+        let set = DemonstrationSet {
+            demonstrations: vec![
+                make(&|_| [0.03, -0.02, 0.01]),
+                make(&|_| [-0.03, 0.02, -0.01]),
+                make(&|u| [0.0, 0.06 * u, 0.0]),
+            ],
+        };
+        let al = align(&set, 41).unwrap();
+        let ea = al.endpoint_aligned();
+        let (before, after) = (al.mean(), ea.mean());
+        let n = al.t.len();
+        for i in 0..n {
+            for a in 0..3 {
+                assert!((before.position[i][a] - after.position[i][a]).abs() < 1e-12, "mean changed at {i}");
+            }
+        }
+        for d in &ea.demos {
+            for a in 0..3 {
+                assert!((d.position[0][a] - before.position[0][a]).abs() < 1e-12);
+                assert!((d.position[n - 1][a] - before.position[n - 1][a]).abs() < 1e-12);
+            }
+        }
+        // The two constant-offset demonstrations become the same curve: the shape plus the mean's
+        // offset at the ends, blended, w(u) (0.02 at the end in y from the third one).
+        for i in 0..n {
+            let u = i as f64 / (n - 1) as f64;
+            let w = u * u * u * (10.0 - 15.0 * u + 6.0 * u * u);
+            let s = shape(u);
+            for d in &ea.demos[..2] {
+                assert!((d.position[i][0] - s[0]).abs() < 1e-12);
+                assert!((d.position[i][1] - (s[1] + 0.02 * w)).abs() < 1e-12);
+                assert!((d.position[i][2] - s[2]).abs() < 1e-12);
+            }
+        }
+        // Orientations are untouched.
+        assert_eq!(ea.demos[2].orientation, al.demos[2].orientation);
     }
 
     #[test]

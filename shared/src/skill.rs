@@ -122,6 +122,9 @@ pub struct LearnParams {
     pub orientation: Gains,
     /// What each aligned sample contributes to the typical trajectory's GMMs (see [`GmmState`]).
     pub gmm_state: GmmState,
+    /// UDMP: take each demonstration's start and end offset from the mean start and end out of its
+    /// positions before the GMM ([`Aligned::endpoint_aligned`]; the mean is unchanged). Default on.
+    pub align_endpoints: bool,
     /// Half-width (seconds) of the local quadratic that differentiates the aligned demonstrations
     /// for the velocity and acceleration dimensions of [`GmmState`] (unused for `Pose`).
     pub derivative_smoothing_s: f64,
@@ -153,6 +156,7 @@ impl Default for LearnParams {
             position: Gains::critical(4.6, 400.0),
             orientation: Gains::critical(4.6, 400.0),
             gmm_state: GmmState::Pose,
+            align_endpoints: true,
             derivative_smoothing_s: 0.1,
             gmm_points: 100,
             rate_hz: 100.0,
@@ -926,7 +930,11 @@ pub fn learn(demos: &DemonstrationSet, params: &LearnParams) -> Result<(Skill, L
     let fine = align(demos, n_fine)?;
     let coarse = align(demos, params.gmm_points)?;
     let dt = fine.dt();
-    let typ = typical(&coarse, &fine, params)?;
+    let typ = if params.align_endpoints {
+        typical(&coarse.endpoint_aligned(), &fine.endpoint_aligned(), params)?
+    } else {
+        typical(&coarse, &fine, params)?
+    };
     let tau = fine.duration;
     let reference = &typ.traj;
     let n = reference.len();
@@ -1044,14 +1052,15 @@ mod tests {
 
     /// Issue 2's goal "UDMP's reproduction_vs_mean RMSE is below the baseline's on every position
     /// axis". NOT MET: the BIC-chosen GMM's components follow individual demonstrations, so the GMR
-    /// typical trajectory sits 2-4 mm off the plain mean where the demonstrations spread, while the
-    /// baseline (linear in the demonstrations) sits 1.4-3.5 mm off it. GMMs over the pose with its
-    /// velocity (and acceleration), `GmmState::PoseVelocity*`, do not meet it on any of 13 sets
-    /// either (docs/learning.md, "Why UDMP is not closer to the plain mean";
+    /// typical trajectory sits off the plain mean where the demonstrations spread, while the
+    /// baseline (linear in the demonstrations) sits 1.0-4.7 mm off it. Endpoint alignment (the
+    /// default) takes UDMP from 17 to 39 of 63 axes below the baseline over 21 sets, 5 sets on all
+    /// three; GMMs over the pose with its derivatives and DTW retiming do no better
+    /// (docs/learning.md, "Why UDMP is not closer to the plain mean";
     /// `cargo run --release -p shared --example fidelity_probe`).
-    /// Run with `cargo test --release -p shared -- --ignored udmp_is_closer` to check a fix.
+    /// Run with `cargo test --workspace --release -- --ignored udmp_is_closer` to check a fix.
     #[test]
-    #[ignore = "issue 2 goal not met: GMR of the BIC GMM is 2-4 mm off the plain mean (docs/learning.md)"]
+    #[ignore = "issue 2 goal not met: GMR of the BIC GMM is off the plain mean on some axes (docs/learning.md)"]
     fn udmp_is_closer_to_the_mean_than_the_baseline_on_every_position_axis() {
         let mut failures = Vec::new();
         for seed in [2u64, 3, 11] {
