@@ -455,19 +455,24 @@ impl Simulation {
     fn vehicle_wrench(&mut self, cmd: &VehicleCommand, dt: f64) -> Vector6<f64> {
         let pose = self.vehicle_isometry();
         let nu = self.body_velocity();
+        // The arm's net weight and its moment about the vehicle are known from the joint angles and
+        // the arm's mass model: fed forward, so the vehicle does not sink and pitch with every
+        // change of the arm's pose until the integrators catch up (it sank 22 cm and pitched 8.6
+        // degrees in its first 5 s, and swayed up to 0.33 m during a demonstration).
+        let arm_ff = -self.arm_static_wrench_body();
         match cmd {
             VehicleCommand::Hold(target) => {
                 self.latched_hold = None;
-                self.dp.hold(&self.hydro, &pose, &nu, &target.to_isometry(), dt)
+                self.dp.hold(&self.hydro, &pose, &nu, &target.to_isometry(), dt) + arm_ff
             }
             VehicleCommand::HoldHere => {
                 let target = *self.latched_hold.get_or_insert(pose);
-                self.dp.hold(&self.hydro, &pose, &nu, &target, dt)
+                self.dp.hold(&self.hydro, &pose, &nu, &target, dt) + arm_ff
             }
             VehicleCommand::Velocity { linear, yaw_rate } => {
                 // When the vehicle next holds "here", here is where it stops.
                 self.latched_hold = None;
-                self.dp.velocity(&self.hydro, &pose, &nu, &Vector3::from(*linear), *yaw_rate, dt)
+                self.dp.velocity(&self.hydro, &pose, &nu, &Vector3::from(*linear), *yaw_rate, dt) + arm_ff
             }
             VehicleCommand::Wrench(w) => {
                 self.latched_hold = None;
@@ -478,6 +483,29 @@ impl Simulation {
                 Vector6::zeros()
             }
         }
+    }
+
+    /// The static wrench the arm puts on the vehicle (body frame, about the vehicle's centre of mass):
+    /// every link's weight less its buoyancy at the link's centre of mass. Zero without an arm.
+    pub fn arm_static_wrench_body(&self) -> Vector6<f64> {
+        if !self.config.arm_enabled {
+            return Vector6::zeros();
+        }
+        let Some(vehicle) = self.world.bodies.get(self.h.vehicle) else { return Vector6::zeros() };
+        let com = vec_na(vehicle.center_of_mass());
+        let rho = self.config.water_density;
+        let (mut force, mut torque) = (Vector3::zeros(), Vector3::zeros());
+        for (i, handle) in self.h.links.iter().enumerate() {
+            let lp = &self.links[i];
+            if let Some(rb) = self.world.bodies.get(*handle) {
+                let w = Vector3::z() * ((lp.mass - rho * lp.volume) * G);
+                force += w;
+                torque += (vec_na(rb.center_of_mass()) - com).cross(&w);
+            }
+        }
+        let r_inv = self.vehicle_isometry().rotation.inverse();
+        let (f, t) = (r_inv * force, r_inv * torque);
+        Vector6::new(f.x, f.y, f.z, t.x, t.y, t.z)
     }
 
     fn apply_vehicle_forces(&mut self) {

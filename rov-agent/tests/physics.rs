@@ -218,6 +218,31 @@ fn arm_tracks_reachable_targets_within_a_millimetre_and_reports_unreachable_ones
 }
 
 #[test]
+fn the_arms_load_is_fed_forward_so_the_vehicle_holds_its_start_pose_from_the_first_tick() {
+    let cfg = SimConfig { current: CurrentConfig::still(), ..SimConfig::default() };
+    let arm = cfg.profile.arm.clone();
+    let scene = Scene::default();
+    let start = scene.vehicle_start;
+    let mut sim = Simulation::new(cfg, scene, 4).unwrap();
+    // The feed-forward's heave force is the arm's weight less its buoyancy (level vehicle).
+    let w = sim.arm_static_wrench_body();
+    let net = (arm.mass_kg - SEAWATER_DENSITY * arm.displaced_volume_m3) * G;
+    assert!((w[2] - net).abs() < 1e-3 * net.abs().max(1.0), "heave {} N vs {net} N", w[2]);
+    // Without it the vehicle sank ~22 cm and pitched ~8.6 degrees in its first 5 s while the DP's
+    // slow integral took the load up.
+    let mut worst_pos = 0.0f64;
+    let mut worst_ang = 0.0f64;
+    for _ in 0..(10 * 50) {
+        sim.tick(&ControlInput::hold_at(start));
+        worst_pos = worst_pos.max((sim.vehicle_pose().translation() - start.translation()).norm());
+        worst_ang = worst_ang.max(sim.vehicle_pose().rotation().angle_to(&start.rotation()).to_degrees());
+    }
+    println!("first 10 s: worst {:.1} mm, {:.2} deg", worst_pos * 1e3, worst_ang);
+    assert!(worst_pos < 0.02, "position error up to {worst_pos} m");
+    assert!(worst_ang < 1.0, "attitude error up to {worst_ang} deg");
+}
+
+#[test]
 fn arm_motion_pushes_the_base_and_dynamic_positioning_brings_it_back() {
     let cfg = SimConfig { current: CurrentConfig::still(), ..SimConfig::default() };
     let scene = Scene::default();

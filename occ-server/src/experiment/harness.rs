@@ -30,11 +30,11 @@ pub const VEHICLE: &str = "rov-1";
 /// Task tolerance (issue 7): within 1 cm and 3 degrees, gripper closed on the handle.
 pub const TOLERANCE_M: f64 = 0.01;
 pub const TOLERANCE_DEG: f64 = 3.0;
-/// Station keeping before the task starts, so dynamic positioning has settled (s). The simulated
-/// vehicle starts untrimmed for its arm's weight in water: in the first 5 s it sinks ~22 cm and
-/// pitches ~8.6 deg while the DP's slow integral takes up the load, and it moves under 2 mm/s from
-/// about 25 s on (measured in the still, moderate and strong currents). A pilot starts the task on a
-/// settled vehicle; starting it at 2 s had the operator chase a vehicle sinking at up to 9 cm/s.
+/// Station keeping before the task starts, so dynamic positioning has settled in the current (s).
+/// A pilot starts the task on a settled vehicle. It was chosen when the simulated vehicle still
+/// started untrimmed for its arm (it sank ~22 cm and pitched ~8.6 deg in its first 5 s, and a 2 s
+/// warm-up had the operator chase a vehicle sinking at up to 9 cm/s); the arm's load is fed forward
+/// now, and the warm-up leaves the integrators time to take up the current.
 pub const WARMUP_S: f64 = 30.0;
 /// Console input rate of the master device (MAVLink MANUAL_CONTROL: 25 Hz).
 const TELEOP_HZ: f64 = 25.0;
