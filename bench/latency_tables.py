@@ -1,0 +1,134 @@
+#!/usr/bin/env python3
+"""The markdown tables of docs/experiment.md and README from a sweep's runs.csv.
+
+    occ-server experiment latency --preset full --seeds 4 --out DIR
+    python3 bench/latency_tables.py DIR/runs.csv
+
+Times are medians over the successful runs of a group (a failed run never counts as fast); every
+other median is over all runs. Medians of an even count average the two middle values.
+"""
+import csv
+import statistics
+import sys
+from collections import defaultdict
+
+MODES = ["skill", "skill-dmp", "teleop"]
+
+
+def load(path):
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    for r in rows:
+        for k in ("delay_s", "bandwidth_bps", "loss", "completion_time_s", "final_position_error_m",
+                  "operator_inputs", "uplink_bytes", "downlink_bytes"):
+            r[k] = float(r[k]) if r[k] not in ("", "null") else None
+        r["success"] = r["success"].strip().lower() == "true"
+    return rows
+
+
+def med(values):
+    values = [v for v in values if v is not None]
+    return statistics.median(values) if values else None
+
+
+def summary(group):
+    ok = [r for r in group if r["success"]]
+    return {
+        "runs": len(group),
+        "ok": len(ok),
+        "time": med([r["completion_time_s"] for r in ok]),
+        "up": med([r["uplink_bytes"] for r in group]),
+        "down": med([r["downlink_bytes"] for r in group]),
+        "err_mm": (med([r["final_position_error_m"] for r in group]) or 0.0) * 1e3,
+        "inputs": med([r["operator_inputs"] for r in group]),
+    }
+
+
+def fmt_time(t):
+    return "–" if t is None else f"{t:.1f}"
+
+
+def main():
+    rows = load(sys.argv[1] if len(sys.argv) > 1 else "runs.csv")
+    delays = sorted({r["delay_s"] for r in rows})
+    by = defaultdict(list)
+    for r in rows:
+        by[(r["mode"], r["delay_s"])].append(r)
+
+    print("| mode | one-way delay (s) | runs | success | median time (s) | median uplink (B) | median downlink (B) | median error (mm) | median inputs |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+    pooled = {}
+    for m in MODES:
+        for d in delays:
+            g = by.get((m, d))
+            if not g:
+                continue
+            s = summary(g)
+            pooled[(m, d)] = s
+            print(f"| {m} | {d:g} | {s['runs']} | {100 * s['ok'] / s['runs']:.0f} % | {fmt_time(s['time'])} | {s['up']:.0f} | {s['down']:.0f} | {s['err_mm']:.1f} | {s['inputs']:.0f} |")
+
+    top = max(delays)
+    print(f"\nAt {top:g} s one way, per link and current:\n")
+    print("| mode | downlink (bit/s) | loss | current | success | median time (s) | median uplink (B) | median error (mm) |")
+    print("|---|---:|---:|---|---:|---:|---:|---:|")
+    cells = defaultdict(list)
+    for r in rows:
+        if r["delay_s"] == top:
+            cells[(r["mode"], r["bandwidth_bps"], r["loss"], r["current"])].append(r)
+    for key in sorted(cells, key=lambda k: (MODES.index(k[0]), k[1], k[2], k[3])):
+        s = summary(cells[key])
+        m, bw, loss, cur = key
+        print(f"| {m} | {bw:.0e} | {loss:g} | {cur} | {100 * s['ok'] / s['runs']:.0f} % | {fmt_time(s['time'])} | {s['up']:.0f} | {s['err_mm']:.1f} |")
+
+    print("\nTeleoperation's success (successful / runs, median time of the successful ones) by downlink and current, loss pooled:\n")
+    print("| downlink | current | " + " | ".join(f"{d:g} s" for d in delays) + " |")
+    print("|---:|---|" + "---:|" * len(delays))
+    grid = defaultdict(list)
+    for r in rows:
+        if r["mode"] == "teleop":
+            grid[(r["bandwidth_bps"], r["current"], r["delay_s"])].append(r)
+    for bw in sorted({k[0] for k in grid}):
+        for cur in sorted({k[1] for k in grid}):
+            cells_txt = []
+            for d in delays:
+                s = summary(grid[(bw, cur, d)])
+                t = f" ({s['time']:.0f} s)" if s["time"] is not None else ""
+                cells_txt.append(f"{s['ok']}/{s['runs']}{t}")
+            print(f"| {bw:.0e} | {cur} | " + " | ".join(cells_txt) + " |")
+
+    sk0, sk3, tp0, tp3 = pooled[("skill", 0.0)], pooled[("skill", top)], pooled[("teleop", 0.0)], pooled[("teleop", top)]
+    rtt = 2 * top
+    print(f"\nGoals at {top:g} s: skill success {sk3['ok']}/{sk3['runs']} = {100 * sk3['ok'] / sk3['runs']:.0f} %;"
+          f" skill median {sk3['time']:.1f} s vs 1.1 x ({sk0['time']:.1f} + {rtt:g}) = {1.1 * (sk0['time'] + rtt):.1f} s;"
+          f" uplink {sk3['up']:.0f} B vs {tp3['up']:.0f} B = {tp3['up'] / sk3['up']:.0f}x;"
+          f" teleop {tp3['time']:.1f} s vs {tp0['time']:.1f} s = {tp3['time'] / tp0['time']:.1f}x")
+
+    # Per cell: each skill cell at the top delay against its own zero-delay cell, the slowest
+    # successful run, and the runs that failed.
+    for mode in ("skill", "skill-dmp"):
+        ratios = []
+        for (m, bw, loss, cur), g in sorted(cells.items()):
+            if m != mode:
+                continue
+            zero = [r for r in rows if r["mode"] == m and r["delay_s"] == 0.0 and r["bandwidth_bps"] == bw and r["loss"] == loss and r["current"] == cur]
+            s, z = summary(g), summary(zero)
+            if s["time"] is not None and z["time"] is not None:
+                ratios.append((s["time"], 1.1 * (z["time"] + rtt)))
+        ok = [r["completion_time_s"] for r in rows if r["mode"] == mode and r["delay_s"] == top and r["success"]]
+        failed = [r for r in rows if r["mode"] == mode and r["delay_s"] == top and not r["success"]]
+        print(f"{mode} at {top:g} s: per cell median {min(a for a, _ in ratios):.1f}-{max(a for a, _ in ratios):.1f} s vs allowed "
+              f"{min(b for _, b in ratios):.2f}-{max(b for _, b in ratios):.2f} s, every cell within: {all(a <= b for a, b in ratios)}; "
+              f"slowest successful run {max(ok):.1f} s")
+        for r in failed:
+            print(f"  failed: {r['bandwidth_bps']:.0e} bit/s loss {r['loss']:g} {r['current']} seed {r['seed']}: "
+                  f"{(r['final_position_error_m'] or 0) * 1e3:.1f} mm, {r['failure']}")
+    good = [r for r in rows if r["mode"] == "teleop" and r["bandwidth_bps"] == 1e6 and r["current"] == "moderate"]
+    g0 = summary([r for r in good if r["delay_s"] == 0.0])
+    g3 = summary([r for r in good if r["delay_s"] == top])
+    if g0["time"] and g3["time"]:
+        print(f"teleop at 1 Mbit/s, moderate current: {g0['ok']}/{g0['runs']} at 0 s ({g0['time']:.1f} s), "
+              f"{g3['ok']}/{g3['runs']} at {top:g} s ({g3['time']:.1f} s): {g3['time'] / g0['time']:.1f}x")
+
+
+if __name__ == "__main__":
+    main()
