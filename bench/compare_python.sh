@@ -17,7 +17,9 @@ if [ ! -x "$VENV/bin/python" ]; then
 fi
 "$VENV/bin/pip" install --quiet --disable-pip-version-check scikit-learn gmr movement_primitives pytransform3d scipy
 
-cargo build --release --quiet -p occ-server
+# The whole workspace with its examples: the same feature set as `cargo test --workspace --release`,
+# so this reuses that build instead of rebuilding zenoh for a narrower selection.
+cargo build --release --quiet --workspace --bins --examples
 BIN="$CARGO_TARGET_DIR/release/occ-server"
 
 DEMOS="${1:-}"
