@@ -22,8 +22,12 @@ const TOKEN: &str = "console-e2e-token";
 const SCRIPT_BUDGET: Duration = Duration::from_secs(300);
 const SERVER_START_BUDGET: Duration = Duration::from_secs(90);
 
+/// The checkout the test runs in: cargo sets CARGO_MANIFEST_DIR for the test process, which stays
+/// right when a binary built from another clone of the same sources is reused (the compile-time
+/// value then names that clone, whose untracked web-console/node_modules may be gone).
 fn workspace_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).parent().expect("tests/ has a parent").to_path_buf()
+    let manifest = std::env::var_os("CARGO_MANIFEST_DIR").map_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")), PathBuf::from);
+    manifest.parent().expect("tests/ has a parent").to_path_buf()
 }
 
 /// target/<profile>/ of this build: the test binary is target/<profile>/deps/console-<hash>.
