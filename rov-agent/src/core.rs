@@ -413,10 +413,10 @@ impl AgentCore {
                 // The jaws' error from the target as the vehicle measures it this tick: reported as
                 // progress and used for the decision to close.
                 let error = final_error(&sim.ee_isometry_world(), &target);
-                // No goal-velocity feed-forward here (`SkillExecutor::step_moving`): the goal's velocity
-                // in the base frame comes from the base's own motion, which the arm's reaction drives,
-                // and feeding it forward made the command run away after teleoperation had left the
-                // arm at its reach limit (docs/vehicle.md). The terminal servo below removes the lag.
+                // No goal-velocity feed-forward here (`SkillExecutor::step_moving`): the terminal servo
+                // below removes the DMP's lag behind the drifting goal. (The feed-forward was taken out
+                // for a runaway that turned out to be the elbow's mirrored branch, docs/vehicle.md; it
+                // has not been tried on the vehicle since.)
                 let step = run.executor.step(&goal);
                 // Once past its nominal duration the motion is at the handle: from then on the
                 // jaws track the handle itself (terminal servoing). The DMP's own spring-damper

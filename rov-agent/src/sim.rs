@@ -15,7 +15,7 @@ use shared::pose::Pose;
 use shared::protocol::{GripperStatus, Mode, Status, PROTOCOL_VERSION};
 use shared::scene::Scene;
 use shared::teleop::{MasterSample, Teleop, TeleopConfig, TeleopOutput};
-use shared::vehicle::{Hydrodynamics, OceanCurrent, ThrustAllocator, ThrusterBank, G};
+use shared::vehicle::{Hydrodynamics, OceanCurrent, ThrustAllocator, ThrusterBank};
 use thiserror::Error;
 
 use crate::config::{ConfigError, SimConfig};
@@ -455,24 +455,24 @@ impl Simulation {
     fn vehicle_wrench(&mut self, cmd: &VehicleCommand, dt: f64) -> Vector6<f64> {
         let pose = self.vehicle_isometry();
         let nu = self.body_velocity();
-        // The arm's net weight and its moment about the vehicle are known from the joint angles and
-        // the arm's mass model: fed forward, so the vehicle does not sink and pitch with every
-        // change of the arm's pose until the integrators catch up (it sank 22 cm and pitched 8.6
-        // degrees in its first 5 s, and swayed up to 0.33 m during a demonstration).
-        let arm_ff = -self.arm_static_wrench_body();
+        // The DP modes feed the arm's net weight and its moment about the vehicle forward (from the
+        // links' poses and the arm's mass model), so the vehicle does not sink and pitch with every
+        // change of the arm's pose until the integrators catch up (without it the vehicle sank 22 cm
+        // and pitched 8.6 degrees in its first 5 s).
         match cmd {
             VehicleCommand::Hold(target) => {
                 self.latched_hold = None;
-                self.dp.hold(&self.hydro, &pose, &nu, &target.to_isometry(), dt) + arm_ff
+                self.dp.hold(&self.hydro, &pose, &nu, &target.to_isometry(), dt) - self.arm_static_wrench_body()
             }
             VehicleCommand::HoldHere => {
                 let target = *self.latched_hold.get_or_insert(pose);
-                self.dp.hold(&self.hydro, &pose, &nu, &target, dt) + arm_ff
+                self.dp.hold(&self.hydro, &pose, &nu, &target, dt) - self.arm_static_wrench_body()
             }
             VehicleCommand::Velocity { linear, yaw_rate } => {
                 // When the vehicle next holds "here", here is where it stops.
                 self.latched_hold = None;
-                self.dp.velocity(&self.hydro, &pose, &nu, &Vector3::from(*linear), *yaw_rate, dt) + arm_ff
+                self.dp.velocity(&self.hydro, &pose, &nu, &Vector3::from(*linear), *yaw_rate, dt)
+                    - self.arm_static_wrench_body()
             }
             VehicleCommand::Wrench(w) => {
                 self.latched_hold = None;
@@ -498,7 +498,7 @@ impl Simulation {
         for (i, handle) in self.h.links.iter().enumerate() {
             let lp = &self.links[i];
             if let Some(rb) = self.world.bodies.get(*handle) {
-                let w = Vector3::z() * ((lp.mass - rho * lp.volume) * G);
+                let w = Vector3::z() * lp.net_weight(rho);
                 force += w;
                 torque += (vec_na(rb.center_of_mass()) - com).cross(&w);
             }
@@ -541,7 +541,7 @@ impl Simulation {
                 let v_rel = vec_na(rb.linvel()) - current;
                 let area = (lp.end.norm() + lp.radius) * 2.0 * lp.radius;
                 let drag = -v_rel * (0.5 * rho * 1.0 * area * v_rel.norm());
-                let net_weight = Vector3::z() * ((lp.mass - rho * lp.volume) * G);
+                let net_weight = Vector3::z() * lp.net_weight(rho);
                 rb.reset_forces(false);
                 rb.reset_torques(false);
                 rb.add_force(vec_r(&(net_weight + drag)), false);

@@ -6,7 +6,7 @@ use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use rapier3d::prelude::*;
 use shared::kinematics::{ArmModel, Joints, N_JOINTS};
 use shared::scene::Scene;
-use shared::vehicle::{Hydrodynamics, VehicleProfile};
+use shared::vehicle::{Hydrodynamics, VehicleProfile, G};
 
 use crate::convert::{iso_r, vec_r};
 
@@ -37,6 +37,13 @@ pub struct LinkPhysics {
     /// Segment end in the link frame (start is the origin): the next joint or the tool point.
     pub end: Vector3<f64>,
     pub radius: f64,
+}
+
+impl LinkPhysics {
+    /// Weight less buoyancy in water of density `rho` (N, positive down).
+    pub fn net_weight(&self, rho: f64) -> f64 {
+        (self.mass - rho * self.volume) * G
+    }
 }
 
 pub fn link_physics(model: &ArmModel, profile: &VehicleProfile) -> [LinkPhysics; N_JOINTS] {

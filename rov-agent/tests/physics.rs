@@ -30,6 +30,17 @@ fn run(sim: &mut Simulation, cmd: &ControlInput, seconds: f64) {
     }
 }
 
+/// Holds station at `target` for `seconds`; the largest position (m) and attitude (deg) error seen.
+fn worst_hold_error(sim: &mut Simulation, target: Pose, seconds: f64) -> (f64, f64) {
+    let (mut worst_pos, mut worst_ang) = (0.0f64, 0.0f64);
+    for _ in 0..(seconds * sim.config().control_hz).round() as usize {
+        sim.tick(&ControlInput::hold_at(target));
+        worst_pos = worst_pos.max((sim.vehicle_pose().translation() - target.translation()).norm());
+        worst_ang = worst_ang.max(sim.vehicle_pose().rotation().angle_to(&target.rotation()).to_degrees());
+    }
+    (worst_pos, worst_ang)
+}
+
 #[test]
 fn neutral_body_stays_put_and_surplus_buoyancy_rises_at_the_damping_terminal_speed() {
     let cfg = bare_config();
@@ -180,13 +191,7 @@ fn dynamic_positioning_holds_within_5_cm_and_2_degrees_in_the_default_current() 
     let target = scene.vehicle_start;
     let mut sim = Simulation::new(cfg, scene, 5).unwrap();
     run(&mut sim, &ControlInput::hold_at(target), 30.0);
-    let mut worst_pos = 0.0f64;
-    let mut worst_ang = 0.0f64;
-    for _ in 0..(90 * 50) {
-        sim.tick(&ControlInput::hold_at(target));
-        worst_pos = worst_pos.max((sim.vehicle_pose().translation() - target.translation()).norm());
-        worst_ang = worst_ang.max(sim.vehicle_pose().rotation().angle_to(&target.rotation()).to_degrees());
-    }
+    let (worst_pos, worst_ang) = worst_hold_error(&mut sim, target, 90.0);
     assert!(worst_pos < 0.05, "position error up to {worst_pos} m");
     assert!(worst_ang < 2.0, "attitude error up to {worst_ang} deg");
     assert!(sim.current().norm() > 0.1, "current {}", sim.current());
@@ -230,13 +235,7 @@ fn the_arms_load_is_fed_forward_so_the_vehicle_holds_its_start_pose_from_the_fir
     assert!((w[2] - net).abs() < 1e-3 * net.abs().max(1.0), "heave {} N vs {net} N", w[2]);
     // Without it the vehicle sank ~22 cm and pitched ~8.6 degrees in its first 5 s while the DP's
     // slow integral took the load up.
-    let mut worst_pos = 0.0f64;
-    let mut worst_ang = 0.0f64;
-    for _ in 0..(10 * 50) {
-        sim.tick(&ControlInput::hold_at(start));
-        worst_pos = worst_pos.max((sim.vehicle_pose().translation() - start.translation()).norm());
-        worst_ang = worst_ang.max(sim.vehicle_pose().rotation().angle_to(&start.rotation()).to_degrees());
-    }
+    let (worst_pos, worst_ang) = worst_hold_error(&mut sim, start, 10.0);
     println!("first 10 s: worst {:.1} mm, {:.2} deg", worst_pos * 1e3, worst_ang);
     assert!(worst_pos < 0.02, "position error up to {worst_pos} m");
     assert!(worst_ang < 1.0, "attitude error up to {worst_ang} deg");

@@ -91,17 +91,6 @@ pub enum GmmState {
     PoseVelocityAcceleration,
 }
 
-impl GmmState {
-    /// Time derivatives per pose dimension in the GMM.
-    pub fn derivatives(&self) -> usize {
-        match self {
-            GmmState::Pose => 0,
-            GmmState::PoseVelocity => 1,
-            GmmState::PoseVelocityAcceleration => 2,
-        }
-    }
-}
-
 /// Everything `learn` can be told. `Default` is what reproduces best (see docs/learning.md);
 /// [`LearnParams::table2`] is the paper's Table 2.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -761,6 +750,14 @@ fn typical(coarse: &Aligned, fine: &Aligned, params: &LearnParams) -> Result<Typ
         (fine, pick(fine.t.len(), params.gmm_points).collect(), half)
     };
     let g_ref = mean_goal_orientation(coarse);
+    // Only the samples the GMMs see are endpoint-aligned; `fine` otherwise gives just the time base.
+    let aligned;
+    let src = if params.align_endpoints {
+        aligned = src.endpoint_aligned();
+        &aligned
+    } else {
+        src
+    };
     let sampled = Sampled { al: src, picks: &picks, half, g_ref };
     match params.gmm_state {
         GmmState::Pose => typical_over::<4>(&sampled, &fine.t, params),
@@ -930,11 +927,7 @@ pub fn learn(demos: &DemonstrationSet, params: &LearnParams) -> Result<(Skill, L
     let fine = align(demos, n_fine)?;
     let coarse = align(demos, params.gmm_points)?;
     let dt = fine.dt();
-    let typ = if params.align_endpoints {
-        typical(&coarse.endpoint_aligned(), &fine.endpoint_aligned(), params)?
-    } else {
-        typical(&coarse, &fine, params)?
-    };
+    let typ = typical(&coarse, &fine, params)?;
     let tau = fine.duration;
     let reference = &typ.traj;
     let n = reference.len();
