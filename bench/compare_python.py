@@ -1,6 +1,7 @@
 """The UDMP learning pipeline in the Python stack a user would otherwise pick, timed on one
 demonstration file: scikit-learn GaussianMixture BIC sweeps (K = 1..kmax, full covariances) over
-[t, position] and [t, rotation vector], gmr's GMR for the typical trajectory, and
+[t, position] and [t, rotation vector], each pooled with em_runs - 1 more EM runs at the chosen K
+(as the Rust pipeline's `em_runs`, default 8), gmr's GMR for the typical trajectory, and
 movement_primitives' CartesianDMP (50 weights per dimension) fitted to it and rolled out once.
 
 Same data sizes as the Rust pipeline's defaults: the GMMs see 100 resampled points per
@@ -35,18 +36,27 @@ def resample(demo, n):
     return pos, quat, t[-1] - t[0]
 
 
-def bic_sweep(X, kmax):
+def bic_sweep(X, kmax, em_runs):
     best = None
     for k in range(1, kmax + 1):
         g = GaussianMixture(n_components=k, covariance_type="full", reg_covar=1e-6, max_iter=200, random_state=0).fit(X)
         b = g.bic(X)
         if best is None or b < best[0]:
             best = (b, g)
-    g = best[1]
-    return GMM(n_components=g.n_components, priors=g.weights_, means=g.means_, covariances=g.covariances_)
+    # Pool the sweep's model with em_runs - 1 more runs at its K (equal weights).
+    runs = [best[1]] + [
+        GaussianMixture(n_components=best[1].n_components, covariance_type="full", reg_covar=1e-6, max_iter=200, random_state=r).fit(X)
+        for r in range(1, em_runs)
+    ]
+    return GMM(
+        n_components=sum(g.n_components for g in runs),
+        priors=np.concatenate([g.weights_ / em_runs for g in runs]),
+        means=np.vstack([g.means_ for g in runs]),
+        covariances=np.concatenate([g.covariances_ for g in runs]),
+    )
 
 
-def pipeline(demos, kmax, gmm_points, rate_hz):
+def pipeline(demos, kmax, em_runs, gmm_points, rate_hz):
     durations = [d["t"][-1] - d["t"][0] for d in demos]
     T = float(np.mean(durations))
     coarse = [resample(d, gmm_points) for d in demos]
@@ -61,8 +71,8 @@ def pipeline(demos, kmax, gmm_points, rate_hz):
         rv = (Rotation.from_quat(quat[:, [1, 2, 3, 0]]) * g_rot.inv()).as_rotvec()
         xp.append(np.column_stack([t_coarse, pos]))
         xo.append(np.column_stack([t_coarse, rv]))
-    gmr_p = bic_sweep(np.vstack(xp), kmax)
-    gmr_o = bic_sweep(np.vstack(xo), kmax)
+    gmr_p = bic_sweep(np.vstack(xp), kmax, em_runs)
+    gmr_o = bic_sweep(np.vstack(xo), kmax, em_runs)
     n_fine = int(round(T * rate_hz)) + 1
     t_fine = np.linspace(0.0, T, n_fine)
     pos = gmr_p.predict(np.array([0]), t_fine[:, None])
@@ -80,6 +90,7 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("demos")
     ap.add_argument("--kmax", type=int, default=20)
+    ap.add_argument("--em-runs", type=int, default=8)
     ap.add_argument("--repeat", type=int, default=1)
     args = ap.parse_args()
     with open(args.demos) as f:
@@ -87,7 +98,7 @@ def main():
     best = None
     for _ in range(args.repeat):
         t0 = time.perf_counter()
-        rmse = pipeline(demos, args.kmax, 100, 100.0)
+        rmse = pipeline(demos, args.kmax, args.em_runs, 100, 100.0)
         ms = (time.perf_counter() - t0) * 1e3
         best = ms if best is None else min(best, ms)
     print(f"python_ms {best:.1f} (reproduction rmse {rmse * 1e3:.2f} mm)")

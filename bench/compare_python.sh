@@ -44,7 +44,7 @@ import sys, json
 rust, py, line, demos = float(sys.argv[1]), float(sys.argv[2]), sys.argv[3], sys.argv[4]
 n = [len(d["t"]) for d in json.load(open(demos))["demonstrations"]]
 print(f"demonstrations: {len(n)} ({min(n)}-{max(n)} samples each)")
-print(f"rust   (occ-server learn, udmp, kmax 20): {rust:10.1f} ms")
+print(f"rust   (occ-server learn, udmp, kmax 20, 8 EM runs pooled): {rust:10.1f} ms")
 print(f"python (sklearn BIC sweeps + gmr + movement_primitives CartesianDMP): {py:10.1f} ms   [{line}]")
 print(f"ratio python / rust: {py / rust:.1f}x")
 PY

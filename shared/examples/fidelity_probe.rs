@@ -13,6 +13,8 @@
 //! - `endpoints`: UDMP on demonstrations whose start and end offsets from the mean start and end are
 //!   blended out along their time (the mean is unchanged), on the example and 20 generated sets.
 //! - `dtw`: both methods on demonstrations retimed by dynamic time warping onto their iterated mean.
+//! - `runs`: UDMP with 1-16 EM runs pooled into its GMMs (`LearnParams::em_runs`) against the
+//!   baseline with 1 and 8 (`baseline_em_runs`), on the example and 20 generated sets.
 use nalgebra::SVector;
 use shared::align::{align, Aligned};
 use shared::demo::DemonstrationSet;
@@ -226,6 +228,11 @@ fn main() {
         sets.extend(generated(&[50.0], &[6, 7, 8, 9, 10, 12, 13, 14]));
         dtw_probe(&sets, false);
         dtw_probe(&sets, true);
+    }
+    if section == "runs" {
+        let mut sets = with_example(generated(&[50.0, 100.0], &[1, 2, 3, 4, 5, 11]));
+        sets.extend(generated(&[50.0], &[6, 7, 8, 9, 10, 12, 13, 14]));
+        runs(&sets);
     }
     if section == "all" || section == "states" {
         let mut smoothings: Vec<f64> = args.iter().skip(1).filter_map(|a| a.parse().ok()).collect();
@@ -461,4 +468,52 @@ fn dtw_probe(sets: &[(String, DemonstrationSet)], endpoints_too: bool) {
         );
     }
     println!("dtw{}: goal met on {met} of {} sets, {won} of {} axes", if endpoints_too { " + endpoints" } else { "" }, sets.len(), 3 * sets.len());
+}
+
+/// Median of each of three series.
+fn medians(v: [Vec<f64>; 3]) -> [f64; 3] {
+    v.map(|mut v| {
+        v.sort_by(f64::total_cmp);
+        v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
+    })
+}
+
+/// UDMP with `em_runs` pooled EM runs against the baseline with `baseline_em_runs` (the default
+/// alignment otherwise): one line per set for the default, a summary line per combination.
+fn runs(sets: &[(String, DemonstrationSet)]) {
+    for baseline_em_runs in [1usize, 8] {
+        let base: Vec<Option<LearnReport>> = sets
+            .iter()
+            .map(|(_, set)| report(set, &LearnParams { method: Method::Dmp, baseline_em_runs, ..LearnParams::default() }))
+            .collect();
+        for em_runs in [1usize, 2, 4, 8, 16] {
+            let (mut met, mut won) = (0, 0);
+            let (mut med, mut bmed) = ([Vec::new(), Vec::new(), Vec::new()], [Vec::new(), Vec::new(), Vec::new()]);
+            for ((name, set), b) in sets.iter().zip(&base) {
+                let Some(b) = b else { continue };
+                let Some(a) = report(set, &LearnParams { em_runs, ..LearnParams::default() }) else { continue };
+                let (bm, am, at) = (b.reproduction_vs_mean.rmse, a.reproduction_vs_mean.rmse, a.reproduction_vs_typical.rmse);
+                let axes = (am.x < bm.x) as usize + (am.y < bm.y) as usize + (am.z < bm.z) as usize;
+                won += axes;
+                met += (axes == 3 && at.x.max(at.y).max(at.z) < 0.5e-3) as usize;
+                for (v, e) in med.iter_mut().zip([am.x, am.y, am.z]) {
+                    v.push(e * 1e3);
+                }
+                for (v, e) in bmed.iter_mut().zip([bm.x, bm.y, bm.z]) {
+                    v.push(e * 1e3);
+                }
+                if em_runs == LearnParams::default().em_runs {
+                    println!(
+                        "{name:<9} dmp (runs {baseline_em_runs}) {:.2} {:.2} {:.2} | udmp K{:>2} runs {em_runs} {:.2} {:.2} {:.2} ({axes}) vs typical max {:.3} mm",
+                        bm.x * 1e3, bm.y * 1e3, bm.z * 1e3, a.k_position, am.x * 1e3, am.y * 1e3, am.z * 1e3, at.x.max(at.y).max(at.z) * 1e3
+                    );
+                }
+            }
+            let (m, b) = (medians(med), medians(bmed));
+            println!(
+                "em_runs {em_runs:>2} vs baseline_em_runs {baseline_em_runs}: goal met on {met} of {} sets, {won} of {} axes below the baseline, median vs mean {:.2} {:.2} {:.2} mm (baseline {:.2} {:.2} {:.2})",
+                sets.len(), 3 * sets.len(), m[0], m[1], m[2], b[0], b[1], b[2]
+            );
+        }
+    }
 }

@@ -479,6 +479,51 @@ pub fn bic_sweep<const D: usize>(
     Ok(BicSweep { curve, best_k: best_idx + 1, best })
 }
 
+/// Pools `runs` EM fits of `k` components into one mixture of `k * runs` components whose density is
+/// the average of theirs (each run's weights divided by `runs`).
+///
+/// Why: EM reaches a different local optimum from each start, and where the data are several
+/// trajectories each optimum places its component boundaries in time differently, so the GMR mean
+/// of any one of them errs in its own places. Averaging the densities averages those errors out
+/// (docs/learning.md, "Pooled EM runs"). Run 0 is `first` (the BIC sweep's model, already fitted);
+/// run `r >= 1` starts from k-means++ with seed `seed + r * 2^32` (seed 0 under `Init::TimeBins`,
+/// whose own start is the same every time), far from the `seed + K` the sweep itself uses.
+pub fn pooled_runs<const D: usize>(
+    data: &[SVector<f64, D>],
+    k: usize,
+    opts: &EmOptions,
+    first: &Gmm<D>,
+    runs: usize,
+) -> Result<Gmm<D>, GmmError> {
+    if runs <= 1 {
+        return Ok(first.clone());
+    }
+    check(data)?;
+    let base = match opts.init {
+        Init::KMeans { seed } => seed,
+        Init::TimeBins => 0,
+    };
+    let (m, s) = standardiser(data);
+    let z: Vec<SVector<f64, D>> = data.iter().map(|x| (x - m).component_div(&s)).collect();
+    let share = 1.0 / runs as f64;
+    let mut pooled = Gmm {
+        weights: Vec::with_capacity(k * runs),
+        means: Vec::with_capacity(k * runs),
+        covariances: Vec::with_capacity(k * runs),
+    };
+    let mut add = |g: &Gmm<D>| {
+        pooled.weights.extend(g.weights.iter().map(|w| w * share));
+        pooled.means.extend_from_slice(&g.means);
+        pooled.covariances.extend_from_slice(&g.covariances);
+    };
+    add(first);
+    for r in 1..runs {
+        let o = EmOptions { init: Init::KMeans { seed: base.wrapping_add((r as u64) << 32) }, ..*opts };
+        add(&fit_standardised(&z, k, &o, &m, &s)?.gmm);
+    }
+    Ok(pooled)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -565,6 +610,28 @@ mod tests {
         // Closed form: the nearer component dominates.
         let expect = 0.5f64.ln() - LN_2PI - 0.5 * (1e-4f64 * 1e-4).ln() - 0.5 * 99.0 * 99.0 / 1e-4;
         assert!((lp - expect).abs() < 1e-6 * expect.abs());
+    }
+
+    #[test]
+    fn pooled_runs_average_the_densities_of_independent_em_runs() {
+        let data = sample_mixture(600, &three_components(), 4);
+        let opts = EmOptions::default();
+        let first = fit(&data, 6, &opts).unwrap().gmm;
+        assert_eq!(pooled_runs(&data, 6, &opts, &first, 1).unwrap(), first);
+        let pooled = pooled_runs(&data, 6, &opts, &first, 4).unwrap();
+        assert_eq!(pooled.components(), 24);
+        assert!((pooled.weights.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+        // The runs, refitted one by one from the documented seeds: at 6 components on 3 clusters EM
+        // has several optima, so the runs must not all be the same model.
+        let runs: Vec<Gmm<2>> = std::iter::once(first.clone())
+            .chain((1..4u64).map(|r| fit(&data, 6, &EmOptions { init: Init::KMeans { seed: 7 + (r << 32) }, ..opts }).unwrap().gmm))
+            .collect();
+        assert!(runs.iter().skip(1).any(|g| (g.means[0] - first.means[0]).norm() > 1e-3));
+        for x in [Vector2::new(0.0, 0.0), Vector2::new(3.0, 4.0), Vector2::new(6.5, 0.5), Vector2::new(-4.0, 9.0)] {
+            let mean_density = runs.iter().map(|g| g.log_pdf(&x).exp()).sum::<f64>() / 4.0;
+            let lp = pooled.log_pdf(&x);
+            assert!((lp - mean_density.ln()).abs() < 1e-9 * lp.abs().max(1.0), "{lp} vs {}", mean_density.ln());
+        }
     }
 
     #[test]

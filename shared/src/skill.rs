@@ -24,7 +24,7 @@
 use crate::align::{align, Aligned};
 use crate::demo::{DemoError, DemonstrationSet, Trajectory};
 use crate::dmp::{position_targets, Basis, Forcing, Gains, PositionDmp, PositionRun, WeightFit};
-use crate::gmm::{bic_sweep, BicSweep, EmOptions, Gmm, GmmError, Init};
+use crate::gmm::{bic_sweep, pooled_runs, BicSweep, EmOptions, Gmm, GmmError, Init};
 use crate::gmr::Gmr;
 use crate::math::{
     local_quadratic, norm3, qdot, qnormalize, rotate_by, rotation_error, rpy, wrap_angle, Quat, Vec3,
@@ -130,6 +130,15 @@ pub struct LearnParams {
     /// chance.
     pub baseline_smoothing_s: f64,
     pub em: EmOptions,
+    /// EM runs pooled into each of the typical trajectory's GMMs: the BIC sweep picks K, then
+    /// `em_runs - 1` more runs at that K from other k-means++ seeds join its model, each with weight
+    /// `1 / em_runs` ([`pooled_runs`]). GMR of one run follows where that run's components happen to
+    /// split the demonstrations; the pooled model averages that out (docs/learning.md). Default 8;
+    /// 1 = the sweep's model alone.
+    pub em_runs: usize,
+    /// The same for the baseline's forcing-term GMMs. Default 1: the paper's reference [12] as
+    /// published (and its skill carries its GMM, so pooling multiplies the skill's size).
+    pub baseline_em_runs: usize,
     /// Worker threads for the BIC sweeps (results do not depend on it).
     pub threads: usize,
 }
@@ -153,6 +162,8 @@ impl Default for LearnParams {
             baseline_smoothing_s: 0.1,
             // tol 1e-4 relative is about scikit-learn's default (1e-3 per sample) at these sizes.
             em: EmOptions { max_iter: 200, tol: 1e-4, reg_covar: 1e-6, init: Init::KMeans { seed: 7 }, kmeans_iter: 20 },
+            em_runs: 8,
+            baseline_em_runs: 1,
             threads: 2,
         }
     }
@@ -176,6 +187,9 @@ impl LearnParams {
         let bad = |m: &str| Err(LearnError::Params(m.to_string()));
         if self.kmax == 0 || self.kmax > 100 {
             return bad("kmax must be in 1..=100");
+        }
+        if !(1..=64).contains(&self.em_runs) || !(1..=64).contains(&self.baseline_em_runs) {
+            return bad("em_runs and baseline_em_runs must be in 1..=64");
         }
         if self.basis == 0 || self.basis > 1000 {
             return bad("basis must be in 1..=1000");
@@ -715,22 +729,36 @@ fn mean_goal_orientation(al: &Aligned) -> Quat {
     qnormalize(&s).unwrap_or([1.0, 0.0, 0.0, 0.0])
 }
 
-/// Runs two independent BIC sweeps, on two threads when allowed.
-fn two_sweeps<const D: usize>(
+/// A part's BIC sweep and the model its GMR uses: `runs` EM runs at the sweep's K, pooled
+/// ([`pooled_runs`]; with one run, the sweep's own model).
+struct Encoded<const D: usize> {
+    sweep: BicSweep<D>,
+    model: Gmm<D>,
+}
+
+fn encode<const D: usize>(data: &[SVector<f64, D>], params: &LearnParams, runs: usize) -> Result<Encoded<D>, LearnError> {
+    let sweep = bic_sweep(data, params.kmax, &params.em, 1)?;
+    let model = pooled_runs(data, sweep.best_k, &params.em, &sweep.best.gmm, runs)?;
+    Ok(Encoded { sweep, model })
+}
+
+/// Encodes the position and the orientation data, on two threads when `params.threads` allows.
+fn encode_both<const D: usize>(
     a: &[SVector<f64, D>],
     b: &[SVector<f64, D>],
     params: &LearnParams,
-) -> Result<(BicSweep<D>, BicSweep<D>), LearnError> {
+    runs: usize,
+) -> Result<(Encoded<D>, Encoded<D>), LearnError> {
     if params.threads >= 2 {
         let (ra, rb) = std::thread::scope(|scope| {
-            let hb = scope.spawn(|| bic_sweep(b, params.kmax, &params.em, 1));
-            let ra = bic_sweep(a, params.kmax, &params.em, 1);
-            let rb = hb.join().unwrap_or(Err(GmmError::NoData));
+            let hb = scope.spawn(|| encode(b, params, runs));
+            let ra = encode(a, params, runs);
+            let rb = hb.join().unwrap_or(Err(LearnError::Gmm(GmmError::NoData)));
             (ra, rb)
         });
         Ok((ra?, rb?))
     } else {
-        Ok((bic_sweep(a, params.kmax, &params.em, 1)?, bic_sweep(b, params.kmax, &params.em, 1)?))
+        Ok((encode(a, params, runs)?, encode(b, params, runs)?))
     }
 }
 
@@ -783,9 +811,9 @@ fn typical_over<const D: usize>(src: &Sampled, fine_t: &[f64], params: &LearnPar
         al.demos.iter().map(|d| d.orientation.iter().map(|q| rotation_error(q, &g_ref)).collect()).collect();
     let pts_p = state_points::<D>(&al.t, &positions, src.picks, al.dt(), src.half);
     let pts_o = state_points::<D>(&al.t, &rotations, src.picks, al.dt(), src.half);
-    let (sweep_p, sweep_o) = two_sweeps(&pts_p, &pts_o, params)?;
-    let gp = Gmr::new(&sweep_p.best.gmm);
-    let go = Gmr::new(&sweep_o.best.gmm);
+    let (enc_p, enc_o) = encode_both(&pts_p, &pts_o, params, params.em_runs)?;
+    let gp = Gmr::new(&enc_p.model);
+    let go = Gmr::new(&enc_o.model);
     let mut position = Vec::with_capacity(fine_t.len());
     let mut orientation = Vec::with_capacity(fine_t.len());
     for t in fine_t {
@@ -814,10 +842,10 @@ fn typical_over<const D: usize>(src: &Sampled, fine_t: &[f64], params: &LearnPar
         band.orientation_var.push([rc[(1, 1)], rc[(2, 2)], rc[(3, 3)]]);
     }
     Ok(Typical {
-        k_p: sweep_p.best_k,
-        k_o: sweep_o.best_k,
-        curve_p: sweep_p.curve,
-        curve_o: sweep_o.curve,
+        k_p: enc_p.sweep.best_k,
+        k_o: enc_o.sweep.best_k,
+        curve_p: enc_p.sweep.curve,
+        curve_o: enc_o.sweep.curve,
         g_ref,
         traj: Trajectory { t: fine_t.to_vec(), position, orientation },
         band,
@@ -839,7 +867,7 @@ fn smooth_orientation(q: &[Quat], dt: f64, half: usize) -> Vec<Quat> {
 }
 
 /// The baseline's forcing-term GMMs: stacked (s, f_d(s)) of every demonstration.
-fn baseline_sweeps(fine: &Aligned, params: &LearnParams) -> Result<(BicSweep<4>, BicSweep<4>), LearnError> {
+fn baseline_sweeps(fine: &Aligned, params: &LearnParams) -> Result<(Encoded<4>, Encoded<4>), LearnError> {
     let dt = fine.dt();
     let tau = fine.duration;
     let half = ((params.baseline_smoothing_s * params.rate_hz).round() as usize).max(1);
@@ -855,7 +883,7 @@ fn baseline_sweeps(fine: &Aligned, params: &LearnParams) -> Result<(BicSweep<4>,
             pts_o.push(SVector::<f64, 4>::new(to.s[i], to.f[i][0], to.f[i][1], to.f[i][2]));
         }
     }
-    two_sweeps(&pts_p, &pts_o, params)
+    encode_both(&pts_p, &pts_o, params, params.baseline_em_runs)
 }
 
 /// Half-width of the window that estimates the mean reference's start velocity: the mean of a few
@@ -960,12 +988,12 @@ pub fn learn(demos: &DemonstrationSet, params: &LearnParams) -> Result<(Skill, L
         Method::Dmp => {
             let (sp, so) = baseline_sweeps(&fine, params)?;
             (
-                PartSpec { gains: params.position, forcing: ForcingSpec::Gmr { gmm: GmmSpec::from_gmm(&sp.best.gmm) } },
-                PartSpec { gains: params.orientation, forcing: ForcingSpec::Gmr { gmm: GmmSpec::from_gmm(&so.best.gmm) } },
-                sp.best_k,
-                so.best_k,
-                sp.curve,
-                so.curve,
+                PartSpec { gains: params.position, forcing: ForcingSpec::Gmr { gmm: GmmSpec::from_gmm(&sp.model) } },
+                PartSpec { gains: params.orientation, forcing: ForcingSpec::Gmr { gmm: GmmSpec::from_gmm(&so.model) } },
+                sp.sweep.best_k,
+                so.sweep.best_k,
+                sp.sweep.curve,
+                so.sweep.curve,
             )
         }
     };
@@ -1044,19 +1072,14 @@ mod tests {
     }
 
     /// Issue 2's goal "UDMP's reproduction_vs_mean RMSE is below the baseline's on every position
-    /// axis". NOT MET: the BIC-chosen GMM's components follow individual demonstrations, so the GMR
-    /// typical trajectory sits off the plain mean where the demonstrations spread, while the
-    /// baseline (linear in the demonstrations) sits 1.0-4.7 mm off it. Endpoint alignment (the
-    /// default) takes UDMP from 17 to 39 of 63 axes below the baseline over 21 sets, 5 sets on all
-    /// three; GMMs over the pose with its derivatives and DTW retiming do no better
-    /// (docs/learning.md, "Why UDMP is not closer to the plain mean";
-    /// `cargo run --release -p shared --example fidelity_probe`).
-    /// Run with `cargo test --workspace --release -- --ignored udmp_is_closer` to check a fix.
+    /// axis", on the example file's set (seed 1 at 50 Hz) and three more. It failed with the GMR of
+    /// one EM run (its components split the demonstrations differently along the trajectory, 2-3 mm
+    /// off the mean); with 8 pooled runs (the default `em_runs`) it holds on 20 of 21 sets
+    /// (docs/learning.md, "Pooled EM runs"; `fidelity_probe runs`).
     #[test]
-    #[ignore = "issue 2 goal not met: GMR of the BIC GMM is off the plain mean on some axes (docs/learning.md)"]
     fn udmp_is_closer_to_the_mean_than_the_baseline_on_every_position_axis() {
         let mut failures = Vec::new();
-        for seed in [2u64, 3, 11] {
+        for seed in [1u64, 2, 3, 11] {
             let set = valve_grip_demos(&SampleSpec { rate_hz: 50.0, seed, ..SampleSpec::default() });
             let (_, u) = learn(&set, &LearnParams::default()).unwrap();
             let (_, b) = learn(&set, &LearnParams { method: Method::Dmp, ..LearnParams::default() }).unwrap();
@@ -1291,6 +1314,8 @@ mod tests {
         assert!(matches!(learn(demos(), &bad), Err(LearnError::Params(_))));
         let bad = LearnParams { derivative_smoothing_s: -0.1, ..LearnParams::default() };
         assert!(matches!(learn(demos(), &bad), Err(LearnError::Params(_))));
+        let bad = LearnParams { em_runs: 0, ..LearnParams::default() };
+        assert_eq!(learn(demos(), &bad).unwrap_err(), LearnError::Params("em_runs and baseline_em_runs must be in 1..=64".into()));
         assert_eq!(serde_json::to_string(&GmmState::PoseVelocityAcceleration).unwrap(), "\"pose_velocity_acceleration\"");
         let empty = DemonstrationSet { demonstrations: vec![] };
         assert_eq!(learn(&empty, &LearnParams::default()).unwrap_err(), LearnError::Demo(DemoError::Empty));
