@@ -48,6 +48,23 @@ impl Gains {
     }
 }
 
+/// The phase at the start, midpoint and end of one integration step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepPhases {
+    pub s0: f64,
+    pub sm: f64,
+    pub s1: f64,
+}
+
+impl StepPhases {
+    /// From the phase at the start and the phase at the end: the phase is exponential in time, so
+    /// the midpoint's is their geometric mean (one `sqrt` instead of an `exp`).
+    #[inline]
+    pub fn between(s0: f64, s1: f64) -> Self {
+        Self { s0, sm: (s0 * s1).sqrt(), s1 }
+    }
+}
+
 /// How the basis weights are fitted to the target forcing term.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -120,6 +137,21 @@ impl Basis {
     /// s -> 0, narrower). If every function is negligible the nearest one's weight is used.
     #[inline]
     pub fn forcing(&self, s: f64, weights: &[Vec3]) -> Vec3 {
+        let [f] = self.forcing_of([weights], s);
+        f
+    }
+
+    /// [`Basis::forcing`] for two weight sets over this same basis at once (a skill's position and
+    /// orientation DMPs share their basis): the activations, which are most of a rollout step's
+    /// cost, are computed once. Each result equals `forcing(s, w)` exactly.
+    #[inline]
+    pub fn forcing_pair(&self, s: f64, a: &[Vec3], b: &[Vec3]) -> (Vec3, Vec3) {
+        let [fa, fb] = self.forcing_of([a, b], s);
+        (fa, fb)
+    }
+
+    #[inline]
+    fn forcing_of<const M: usize>(&self, weights: [&[Vec3]; M], s: f64) -> [Vec3; M] {
         let n = self.centres.len();
         let start = if self.per_log > 0.0 && s > 0.0 {
             ((-s.ln() * self.per_log).round().max(0.0) as usize).min(n - 1)
@@ -128,7 +160,7 @@ impl Basis {
         } else {
             0
         };
-        let mut num = [0.0; 3];
+        let mut num = [[0.0; 3]; M];
         let mut den = 0.0;
         let mut add = |i: usize| -> bool {
             let c = self.centres[i];
@@ -138,10 +170,12 @@ impl Basis {
             }
             let p = (-e).exp();
             den += p;
-            let w = &weights[i];
-            num[0] += w[0] * p;
-            num[1] += w[1] * p;
-            num[2] += w[2] * p;
+            for (num, w) in num.iter_mut().zip(&weights) {
+                let w = &w[i];
+                num[0] += w[0] * p;
+                num[1] += w[1] * p;
+                num[2] += w[2] * p;
+            }
             true
         };
         let mut i = start;
@@ -159,11 +193,13 @@ impl Basis {
             i += 1;
         }
         if den <= 1e-300 {
-            let w = weights[start];
-            return [w[0] * s, w[1] * s, w[2] * s];
+            return weights.map(|w| {
+                let w = w[start];
+                [w[0] * s, w[1] * s, w[2] * s]
+            });
         }
         let k = s / den;
-        [num[0] * k, num[1] * k, num[2] * k]
+        num.map(|v| [v[0] * k, v[1] * k, v[2] * k])
     }
 
     /// Eq. 11 summed over every function (the reference for the windowed [`Basis::forcing`]).
@@ -332,7 +368,8 @@ pub struct PositionRun {
     /// `v = tau * x'`.
     v: Vec3,
     t: f64,
-    /// The forcing term at the end of the last step, which is the start of the next one.
+    /// The phase and the forcing term at the end of the last step, which is the start of the next.
+    s_next: f64,
     f_next: Vec3,
 }
 
@@ -347,6 +384,7 @@ impl PositionDmp {
             x: x0,
             v: [xdot0[0] * tau, xdot0[1] * tau, xdot0[2] * tau],
             t: 0.0,
+            s_next: 1.0,
             f_next: self.forcing.at(1.0),
         }
     }
@@ -377,15 +415,31 @@ impl PositionRun {
     /// damper. Without it, the critically damped system follows a goal ramp with the steady lag
     /// `(D / K) tau |g'|` (about 1 s times the goal's speed for the default gains and a 10 s skill).
     pub fn step_moving(&mut self, g: &Vec3, gdot: &Vec3, dt: f64) {
-        let gn = self.dmp.gains;
+        let ph = self.phases(dt);
+        let fm = self.dmp.forcing.at(ph.sm);
+        let f1 = self.dmp.forcing.at(ph.s1);
+        self.step_forced(g, gdot, dt, &ph, fm, f1);
+    }
+
+    /// The phases of the next step of `dt`.
+    #[inline]
+    pub fn phases(&self, dt: f64) -> StepPhases {
+        StepPhases::between(self.s_next, self.dmp.gains.phase(self.t + dt, self.tau))
+    }
+
+    pub fn forcing(&self) -> &Forcing {
+        &self.dmp.forcing
+    }
+
+    /// [`PositionRun::step_moving`] with the forcing term at the step's midpoint and end already
+    /// evaluated (`fm`, `f1` at `ph` = [`PositionRun::phases`]`(dt)`): a caller that evaluates
+    /// several forcing terms over one basis does it once for all of them.
+    pub fn step_forced(&mut self, g: &Vec3, gdot: &Vec3, dt: f64, ph: &StepPhases, fm: Vec3, f1: Vec3) {
         let vg = [gdot[0] * self.tau, gdot[1] * self.tau, gdot[2] * self.tau];
-        let s0 = gn.phase(self.t, self.tau);
-        let sm = gn.phase(self.t + 0.5 * dt, self.tau);
-        let s1 = gn.phase(self.t + dt, self.tau);
+        let StepPhases { s0, sm, s1 } = *ph;
         let f0 = self.f_next;
-        let fm = self.dmp.forcing.at(sm);
-        let f1 = self.dmp.forcing.at(s1);
         self.f_next = f1;
+        self.s_next = s1;
         let (x, v) = (self.x, self.v);
         let (k1x, k1v) = self.deriv(&x, &v, g, &vg, s0, &f0);
         let x2 = add_scaled(&x, &k1x, 0.5 * dt);
@@ -413,8 +467,9 @@ impl PositionRun {
         [self.v[0] / self.tau, self.v[1] / self.tau, self.v[2] / self.tau]
     }
 
+    /// The phase now (kept from the last step's end).
     pub fn phase(&self) -> f64 {
-        self.dmp.gains.phase(self.t, self.tau)
+        self.s_next
     }
 
     pub fn time(&self) -> f64 {
@@ -571,13 +626,26 @@ mod tests {
     }
 
     #[test]
+    fn the_midpoint_phase_is_the_geometric_mean_of_the_ends() {
+        let g = Gains::critical(4.6, 400.0);
+        for (t, dt, tau) in [(0.0, 0.02, 10.0), (3.3, 0.01, 12.0), (25.0, 0.1, 9.0)] {
+            let ph = StepPhases::between(g.phase(t, tau), g.phase(t + dt, tau));
+            let exact = g.phase(t + 0.5 * dt, tau);
+            assert!((ph.sm - exact).abs() <= 4.0 * f64::EPSILON * exact, "{} vs {exact}", ph.sm);
+        }
+    }
+
+    #[test]
     fn windowed_forcing_equals_the_full_sum() {
         for (n, alpha, overlap) in [(50, 4.6, 0.5), (50, 0.05, 0.5), (50, 1.0, 0.8), (7, 3.0, 0.3)] {
             let basis = Basis::new(n, alpha, overlap);
             let w: Vec<Vec3> = (0..n).map(|i| [(i as f64).sin(), 1.0 + i as f64, -(i as f64) * 0.5]).collect();
+            let w2: Vec<Vec3> = w.iter().map(|v| [v[2], 3.0 * v[0], v[1] - 7.0]).collect();
             for k in 0..=400 {
                 let s = (-alpha * 1.3 * k as f64 / 400.0).exp();
                 let a = basis.forcing(s, &w);
+                // Two weight sets at once: each exactly as alone.
+                assert_eq!(basis.forcing_pair(s, &w, &w2), (a, basis.forcing(s, &w2)));
                 let b = basis.forcing_all(s, &w);
                 if b.iter().any(|v| !v.is_finite()) {
                     // Far past the last centre every function is below the cutoff: no reference.

@@ -11,7 +11,7 @@
 //! increment `rho` (so that `q(t + h) = exp(rho / 2) * q(t)`) and `eta` are integrated with RK4
 //! (`rho' = eta / tau`), which is second order on the rotation group and fourth order in `eta`.
 
-use crate::dmp::{Forcing, Gains, Targets};
+use crate::dmp::{Forcing, Gains, StepPhases, Targets};
 use crate::math::{qmul, qnormalize, qexp, rotation_error, Quat, Vec3};
 
 /// Scaled angular velocity `omega(t)` and its derivative from a quaternion trajectory sampled every
@@ -80,8 +80,11 @@ pub struct OrientationRun {
     /// `eta = tau * omega`.
     eta: Vec3,
     t: f64,
-    /// The forcing term at the end of the last step, which is the start of the next one.
+    /// The phase and the forcing term at the end of the last step, which is the start of the next.
+    s_next: f64,
     f_next: Vec3,
+    /// `e(g, q0)` for the goal of the last step (recomputed only when the goal changes).
+    e0: (Quat, Vec3),
 }
 
 impl OrientationDmp {
@@ -95,7 +98,9 @@ impl OrientationDmp {
             q: q0,
             eta: [omega0[0] * tau, omega0[1] * tau, omega0[2] * tau],
             t: 0.0,
+            s_next: 1.0,
             f_next: self.forcing.at(1.0),
+            e0: ([f64::NAN; 4], [0.0; 3]),
         }
     }
 }
@@ -118,15 +123,33 @@ impl OrientationRun {
 
     /// Advances `dt` seconds towards goal orientation `g`.
     pub fn step(&mut self, g: &Quat, dt: f64) {
-        let gn = self.dmp.gains;
-        let e0 = rotation_error(g, &self.q0);
-        let s0 = gn.phase(self.t, self.tau);
-        let sm = gn.phase(self.t + 0.5 * dt, self.tau);
-        let s1 = gn.phase(self.t + dt, self.tau);
+        let ph = self.phases(dt);
+        let fm = self.dmp.forcing.at(ph.sm);
+        let f1 = self.dmp.forcing.at(ph.s1);
+        self.step_forced(g, dt, &ph, fm, f1);
+    }
+
+    /// The phases of the next step of `dt`.
+    #[inline]
+    pub fn phases(&self, dt: f64) -> StepPhases {
+        StepPhases::between(self.s_next, self.dmp.gains.phase(self.t + dt, self.tau))
+    }
+
+    pub fn forcing(&self) -> &Forcing {
+        &self.dmp.forcing
+    }
+
+    /// [`OrientationRun::step`] with the forcing term at the step's midpoint and end already
+    /// evaluated (see [`crate::dmp::PositionRun::step_forced`]).
+    pub fn step_forced(&mut self, g: &Quat, dt: f64, ph: &StepPhases, fm: Vec3, f1: Vec3) {
+        if self.e0.0 != *g {
+            self.e0 = (*g, rotation_error(g, &self.q0));
+        }
+        let e0 = self.e0.1;
+        let StepPhases { s0, sm, s1 } = *ph;
         let f0 = self.f_next;
-        let fm = self.dmp.forcing.at(sm);
-        let f1 = self.dmp.forcing.at(s1);
         self.f_next = f1;
+        self.s_next = s1;
         let z = [0.0; 3];
         let eta = self.eta;
         let (k1r, k1e) = self.deriv(&z, &eta, g, &e0, s0, &f0);
@@ -159,8 +182,9 @@ impl OrientationRun {
         [self.eta[0] / self.tau, self.eta[1] / self.tau, self.eta[2] / self.tau]
     }
 
+    /// The phase now (kept from the last step's end).
     pub fn phase(&self) -> f64 {
-        self.dmp.gains.phase(self.t, self.tau)
+        self.s_next
     }
 }
 

@@ -462,6 +462,9 @@ pub struct ExecutorStep {
 pub struct SkillExecutor {
     pos: PositionRun,
     ori: OrientationRun,
+    /// Whether both DMPs have the same basis functions and phase (the default UDMP skill): one
+    /// evaluation of the activations then serves both forcing terms.
+    shared_basis: bool,
     dt: f64,
     duration: f64,
     steps: u64,
@@ -487,8 +490,19 @@ impl SkillExecutor {
         }
         let gv = if goal_velocity.iter().all(|v| v.is_finite()) { *goal_velocity } else { [0.0; 3] };
         let gq = qnormalize(&self.goal.orientation).unwrap_or([1.0, 0.0, 0.0, 0.0]);
-        self.pos.step_moving(&self.goal.position, &gv, self.dt);
-        self.ori.step(&gq, self.dt);
+        match (self.shared_basis, self.pos.forcing(), self.ori.forcing()) {
+            (true, Forcing::Basis { basis, weights: wp }, Forcing::Basis { weights: wo, .. }) => {
+                let ph = self.pos.phases(self.dt);
+                let (fpm, fom) = basis.forcing_pair(ph.sm, wp, wo);
+                let (fp1, fo1) = basis.forcing_pair(ph.s1, wp, wo);
+                self.pos.step_forced(&self.goal.position, &gv, self.dt, &ph, fpm, fp1);
+                self.ori.step_forced(&gq, self.dt, &ph, fom, fo1);
+            }
+            _ => {
+                self.pos.step_moving(&self.goal.position, &gv, self.dt);
+                self.ori.step(&gq, self.dt);
+            }
+        }
         self.steps += 1;
         let x = self.pos.position();
         let v = self.pos.velocity();
@@ -611,9 +625,12 @@ impl Skill {
     fn start_executor(&self, start: Pose, velocity: [f64; 6], goal: Pose, dt: f64, duration: f64) -> SkillExecutor {
         let (p, o) = self.dmps();
         let q0 = qnormalize(&start.orientation).unwrap_or([1.0, 0.0, 0.0, 0.0]);
+        let shared_basis = p.gains.alpha == o.gains.alpha
+            && matches!((&p.forcing, &o.forcing), (Forcing::Basis { basis: a, .. }, Forcing::Basis { basis: b, .. }) if a == b);
         SkillExecutor {
             pos: p.start(start.position, [velocity[0], velocity[1], velocity[2]], duration),
             ori: o.start(q0, [velocity[3], velocity[4], velocity[5]], duration),
+            shared_basis,
             dt,
             duration,
             steps: 0,
@@ -1149,6 +1166,32 @@ mod tests {
         let tr = skill.rollout(&RolloutSpec::default());
         let last = tr.position[tr.len() - 1];
         assert!(dist(&last, &skill.goal().position) < 1e-4);
+    }
+
+    #[test]
+    fn the_executor_shares_the_basis_and_still_steps_exactly_as_the_two_dmps_alone() {
+        // A UDMP skill's position and orientation DMPs have the same basis and phase, so the
+        // executor evaluates the activations once for both; the result must be bit for bit what
+        // the two DMPs give when each is stepped on its own.
+        let (skill, _) = learned(Method::Udmp);
+        let (start, goal, dt) = (skill.start(), skill.goal(), 0.02);
+        let mut ex = skill.executor(start, goal, dt);
+        assert!(ex.shared_basis);
+        let (p, o) = skill.dmps();
+        let mut pos = p.start(start.position, [0.0; 3], skill.duration());
+        let mut ori = o.start(start.orientation, [0.0; 3], skill.duration());
+        // The executor steps towards the normalised goal quaternion.
+        let gq = qnormalize(&goal.orientation).unwrap();
+        for _ in 0..(skill.duration() / dt) as usize + 50 {
+            let st = ex.step(&goal);
+            pos.step(&goal.position, dt);
+            ori.step(&gq, dt);
+            assert_eq!(st.pose.position, pos.position());
+            assert_eq!(st.pose.orientation, ori.orientation());
+            assert_eq!(st.phase, pos.phase());
+        }
+        // The baseline's GMR forcing terms take the separate path.
+        assert!(!learned(Method::Dmp).0.executor(start, goal, dt).shared_basis);
     }
 
     #[test]
