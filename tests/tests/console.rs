@@ -64,7 +64,9 @@ fn server_binary() -> PathBuf {
         eprintln!("building occ-server ({})", if built.is_some() { "older than its sources" } else { "missing" });
         let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
         let status = Command::new(cargo)
-            .args(["build", "--release", "-p", "occ-server", "--bin", "occ-server"])
+            // The workspace selection, as `cargo test --workspace` builds it: `-p occ-server` would
+            // unify other features and rebuild zenoh (minutes).
+            .args(["build", "--release", "--workspace", "--bins"])
             .current_dir(&root)
             .status()
             .expect("run cargo build for occ-server");
