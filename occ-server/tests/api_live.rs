@@ -192,6 +192,17 @@ async fn live_vehicle_websocket_recording_learning_lease_and_teleop() {
             }
             demo_ids.push(id);
         }
+        // Bad learning parameters are refused with the reason, and nothing is stored.
+        for (params, reason) in [
+            (json!({"kmax": 6, "em_run": 4}), "unknown parameter \"em_run\""),
+            (json!({"em_runs": 17}), "em_runs and baseline_em_runs <= 16"),
+            (json!({"em_runs": 0}), "em_runs and baseline_em_runs must be in 1..=64"),
+        ] {
+            let (code, e) = h.post("/skills", json!({"name": "bad", "demonstrations": demo_ids, "method": "udmp", "params": params})).await;
+            assert_eq!(code, StatusCode::UNPROCESSABLE_ENTITY, "{e}");
+            assert!(e["error"].as_str().unwrap().contains(reason), "{e}");
+        }
+        assert_eq!(h.get("/skills").await.1, json!([]));
         let (code, r) = h.post("/skills", json!({"name": "recorded", "demonstrations": demo_ids, "method": "udmp", "params": {"kmax": 6}})).await;
         assert_eq!(code, StatusCode::CREATED, "{r}");
         assert_eq!(r["report"]["method"], "udmp");

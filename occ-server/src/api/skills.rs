@@ -20,6 +20,9 @@ const MAX_BASIS: usize = 300;
 const MAX_GMM_POINTS: usize = 1000;
 const MAX_RATE_HZ: f64 = 500.0;
 const MAX_DEMOS: usize = 50;
+/// Pooled EM runs of the typical trajectory's GMMs (default 8) and of the baseline's, whose skill
+/// carries its pooled GMM.
+const MAX_EM_RUNS: usize = 16;
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -50,9 +53,15 @@ fn learn_params(method: Method, params: Option<Map<String, Value>>) -> ApiResult
     let mut p: LearnParams = serde_json::from_value(Value::Object(base))
         .map_err(|e| ApiError::unprocessable(format!("invalid params: {e}")))?;
     p.method = method;
-    if p.kmax > MAX_KMAX || p.basis > MAX_BASIS || p.gmm_points > MAX_GMM_POINTS || p.rate_hz > MAX_RATE_HZ {
+    if p.kmax > MAX_KMAX
+        || p.basis > MAX_BASIS
+        || p.gmm_points > MAX_GMM_POINTS
+        || p.rate_hz > MAX_RATE_HZ
+        || p.em_runs > MAX_EM_RUNS
+        || p.baseline_em_runs > MAX_EM_RUNS
+    {
         return Err(ApiError::unprocessable(format!(
-            "params over the server's limits: kmax <= {MAX_KMAX}, basis <= {MAX_BASIS}, gmm_points <= {MAX_GMM_POINTS}, rate_hz <= {MAX_RATE_HZ}"
+            "params over the server's limits: kmax <= {MAX_KMAX}, basis <= {MAX_BASIS}, gmm_points <= {MAX_GMM_POINTS}, rate_hz <= {MAX_RATE_HZ}, em_runs and baseline_em_runs <= {MAX_EM_RUNS}"
         )));
     }
     p.threads = p.threads.clamp(1, 2);
