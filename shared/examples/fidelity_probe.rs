@@ -1,4 +1,4 @@
-//! The measurement behind docs/learning.md, "Why UDMP is not closer to the plain mean": UDMP's and the
+//! The measurement behind docs/learning.md, "UDMP against the plain mean": UDMP's and the
 //! baseline's `reproduction_vs_mean` RMSE (x y z, mm) for the settings and GMM states that could move
 //! the GMR typical trajectory towards the plain mean, and the component layout of the BIC-chosen
 //! position GMMs. Run from the workspace root:
@@ -23,11 +23,12 @@ use shared::gmr::Gmr;
 use shared::sample::{valve_grip_demos, SampleSpec};
 use shared::skill::{learn, GmmState, LearnParams, LearnReport, Method};
 
-/// The defaults without learn's own endpoint alignment: the sections before `endpoints` measured the
-/// GMM over the demonstrations as they are (docs/learning.md, items 1-4), and `endpoints` and `dtw`
-/// align (or not) themselves.
+/// The defaults as docs/learning.md's items 1-7 measured them: one EM run (pooled runs came after,
+/// item 8), and without learn's own endpoint alignment: the sections before `endpoints` measured the
+/// GMM over the demonstrations as they are (items 1-4), and `endpoints` and `dtw` align (or not)
+/// themselves.
 fn unaligned() -> LearnParams {
-    LearnParams { align_endpoints: false, ..LearnParams::default() }
+    LearnParams { align_endpoints: false, em_runs: 1, ..LearnParams::default() }
 }
 
 fn report(set: &DemonstrationSet, p: &LearnParams) -> Option<LearnReport> {
@@ -42,6 +43,50 @@ fn row(name: &str, set: &DemonstrationSet, p: &LearnParams) {
         "{name:<24} K={:>2}/{:>2} vs mean {:.2} {:.2} {:.2} mm  vs typical {:.3} {:.3} {:.3} mm",
         r.k_position, r.k_orientation, m.x * 1e3, m.y * 1e3, m.z * 1e3, t.x * 1e3, t.y * 1e3, t.z * 1e3
     );
+}
+
+/// UDMP against the baseline over several sets: on how many position axes and sets it is below the
+/// baseline's `reproduction_vs_mean`, and the medians of both.
+#[derive(Default)]
+struct Tally {
+    sets: usize,
+    met: usize,
+    won: usize,
+    udmp: [Vec<f64>; 3],
+    base: [Vec<f64>; 3],
+}
+
+impl Tally {
+    /// Adds one set (`b` the baseline's report, `a` UDMP's); returns the axes UDMP is below on.
+    /// "Met" = below on all three with vs-typical under 0.5 mm.
+    fn add(&mut self, b: &LearnReport, a: &LearnReport) -> usize {
+        let (bm, am, at) = (b.reproduction_vs_mean.rmse, a.reproduction_vs_mean.rmse, a.reproduction_vs_typical.rmse);
+        let axes = (am.x < bm.x) as usize + (am.y < bm.y) as usize + (am.z < bm.z) as usize;
+        self.sets += 1;
+        self.won += axes;
+        self.met += (axes == 3 && at.x.max(at.y).max(at.z) < 0.5e-3) as usize;
+        for (v, e) in self.udmp.iter_mut().zip([am.x, am.y, am.z]) {
+            v.push(e * 1e3);
+        }
+        for (v, e) in self.base.iter_mut().zip([bm.x, bm.y, bm.z]) {
+            v.push(e * 1e3);
+        }
+        axes
+    }
+
+    fn summary(&self) -> String {
+        let median = |v: &[Vec<f64>; 3]| {
+            v.clone().map(|mut v| {
+                v.sort_by(f64::total_cmp);
+                v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
+            })
+        };
+        let (m, b) = (median(&self.udmp), median(&self.base));
+        format!(
+            "goal met on {} of {} sets, {} of {} axes below the baseline, median vs mean {:.2} {:.2} {:.2} mm (baseline {:.2} {:.2} {:.2})",
+            self.met, self.sets, self.won, 3 * self.sets, m[0], m[1], m[2], b[0], b[1], b[2]
+        )
+    }
 }
 
 /// Weighted density of component `k` at `x` (without the common (2 pi)^(-D/2)).
@@ -296,20 +341,12 @@ fn endpoint_aligned(set: &DemonstrationSet, blend: Blend) -> DemonstrationSet {
 fn endpoints(sets: &[(String, DemonstrationSet)]) {
     for blend in [Blend::None, Blend::Learn, Blend::MinimumJerk, Blend::Linear, Blend::Phase] {
         for kmax in [20usize, 30] {
-            let (mut met, mut won, mut med, mut base) = (0, 0, [Vec::new(), Vec::new(), Vec::new()], [Vec::new(), Vec::new(), Vec::new()]);
+            let mut tally = Tally::default();
             for (name, set) in sets {
                 let Some(b) = report(set, &LearnParams { method: Method::Dmp, ..LearnParams::default() }) else { continue };
                 let Some(a) = report(&endpoint_aligned(set, blend), &LearnParams { kmax, align_endpoints: matches!(blend, Blend::Learn), ..unaligned() }) else { continue };
+                let axes = tally.add(&b, &a);
                 let (bm, am, at) = (b.reproduction_vs_mean.rmse, a.reproduction_vs_mean.rmse, a.reproduction_vs_typical.rmse);
-                let axes = (am.x < bm.x) as usize + (am.y < bm.y) as usize + (am.z < bm.z) as usize;
-                won += axes;
-                met += (axes == 3 && at.x.max(at.y).max(at.z) < 0.5e-3) as usize;
-                for (v, e) in med.iter_mut().zip([am.x, am.y, am.z]) {
-                    v.push(e * 1e3);
-                }
-                for (v, e) in base.iter_mut().zip([bm.x, bm.y, bm.z]) {
-                    v.push(e * 1e3);
-                }
                 if matches!(blend, Blend::MinimumJerk) && kmax == 20 {
                     println!(
                         "{name:<9} dmp {:.2} {:.2} {:.2} | aligned udmp K{:>2} {:.2} {:.2} {:.2} ({axes}) vs typical max {:.3} mm",
@@ -317,17 +354,7 @@ fn endpoints(sets: &[(String, DemonstrationSet)]) {
                     );
                 }
             }
-            let median = |v: [Vec<f64>; 3]| {
-                v.map(|mut v| {
-                    v.sort_by(f64::total_cmp);
-                    v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
-                })
-            };
-            let (m, b) = (median(med), median(base));
-            println!(
-                "endpoints {blend:?} kmax {kmax}: goal met on {met} of {} sets, {won} of {} axes below the baseline, median vs mean {:.2} {:.2} {:.2} mm (baseline {:.2} {:.2} {:.2})",
-                sets.len(), 3 * sets.len(), m[0], m[1], m[2], b[0], b[1], b[2]
-            );
+            println!("endpoints {blend:?} kmax {kmax}: {}", tally.summary());
         }
     }
 }
@@ -470,14 +497,6 @@ fn dtw_probe(sets: &[(String, DemonstrationSet)], endpoints_too: bool) {
     println!("dtw{}: goal met on {met} of {} sets, {won} of {} axes", if endpoints_too { " + endpoints" } else { "" }, sets.len(), 3 * sets.len());
 }
 
-/// Median of each of three series.
-fn medians(v: [Vec<f64>; 3]) -> [f64; 3] {
-    v.map(|mut v| {
-        v.sort_by(f64::total_cmp);
-        v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
-    })
-}
-
 /// UDMP with `em_runs` pooled EM runs against the baseline with `baseline_em_runs` (the default
 /// alignment otherwise): one line per set for the default, a summary line per combination.
 fn runs(sets: &[(String, DemonstrationSet)]) {
@@ -487,21 +506,12 @@ fn runs(sets: &[(String, DemonstrationSet)]) {
             .map(|(_, set)| report(set, &LearnParams { method: Method::Dmp, baseline_em_runs, ..LearnParams::default() }))
             .collect();
         for em_runs in [1usize, 2, 4, 8, 16] {
-            let (mut met, mut won) = (0, 0);
-            let (mut med, mut bmed) = ([Vec::new(), Vec::new(), Vec::new()], [Vec::new(), Vec::new(), Vec::new()]);
+            let mut tally = Tally::default();
             for ((name, set), b) in sets.iter().zip(&base) {
                 let Some(b) = b else { continue };
                 let Some(a) = report(set, &LearnParams { em_runs, ..LearnParams::default() }) else { continue };
+                let axes = tally.add(b, &a);
                 let (bm, am, at) = (b.reproduction_vs_mean.rmse, a.reproduction_vs_mean.rmse, a.reproduction_vs_typical.rmse);
-                let axes = (am.x < bm.x) as usize + (am.y < bm.y) as usize + (am.z < bm.z) as usize;
-                won += axes;
-                met += (axes == 3 && at.x.max(at.y).max(at.z) < 0.5e-3) as usize;
-                for (v, e) in med.iter_mut().zip([am.x, am.y, am.z]) {
-                    v.push(e * 1e3);
-                }
-                for (v, e) in bmed.iter_mut().zip([bm.x, bm.y, bm.z]) {
-                    v.push(e * 1e3);
-                }
                 if em_runs == LearnParams::default().em_runs {
                     println!(
                         "{name:<9} dmp (runs {baseline_em_runs}) {:.2} {:.2} {:.2} | udmp K{:>2} runs {em_runs} {:.2} {:.2} {:.2} ({axes}) vs typical max {:.3} mm",
@@ -509,11 +519,7 @@ fn runs(sets: &[(String, DemonstrationSet)]) {
                     );
                 }
             }
-            let (m, b) = (medians(med), medians(bmed));
-            println!(
-                "em_runs {em_runs:>2} vs baseline_em_runs {baseline_em_runs}: goal met on {met} of {} sets, {won} of {} axes below the baseline, median vs mean {:.2} {:.2} {:.2} mm (baseline {:.2} {:.2} {:.2})",
-                sets.len(), 3 * sets.len(), m[0], m[1], m[2], b[0], b[1], b[2]
-            );
+            println!("em_runs {em_runs:>2} vs baseline_em_runs {baseline_em_runs}: {}", tally.summary());
         }
     }
 }

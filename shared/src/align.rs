@@ -66,8 +66,8 @@ impl Aligned {
     /// to the baseline's forcing terms anyway (eq. 12 refers every demonstration to its own start and
     /// goal), and what UDMP's GMM needs: the DMP re-targets start and goal, so the skill's shape is
     /// what the demonstrations share between their own ends, and a GMM over the raw positions spends
-    /// its components on the scatter of the starts (docs/learning.md, "Why UDMP is not closer to the
-    /// plain mean"). Orientations are left as they are. `w` has zero slope at both ends, so no
+    /// its components on the scatter of the starts (docs/learning.md, "UDMP against the plain
+    /// mean"). Orientations are left as they are. `w` has zero slope at both ends, so no
     /// demonstration's start or end velocity changes.
     // Index loops over samples and axes read like the formula they implement.
     #[allow(clippy::needless_range_loop)]
