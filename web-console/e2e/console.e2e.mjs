@@ -203,6 +203,8 @@ try {
     const lines = await page.locator(`#${id} svg polyline`).count();
     check(lines > 0, `plot ${id} has no curves`);
   }
+  const meta = await page.locator("#learn-summary").innerText();
+  check(/UDMP: K position \d+, K orientation \d+ \(8 EM runs pooled\)/.test(meta), `learn summary lacks UDMP's K and pooled runs: ${meta}`);
   log(`learned UDMP + DMP in ${learnSecs.toFixed(1)} s; error table:\n${table}`);
   await noErrorMessages("learning");
   await page.waitForTimeout(300);

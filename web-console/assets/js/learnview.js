@@ -207,11 +207,16 @@ function errorTable(skills, methods) {
   }
   const meta = document.createElement("p");
   meta.className = "muted";
+  meta.id = "learn-summary";
   meta.textContent = methods
     .map((m) => {
       const r = skills[m].report || {};
       const ms = r.timings_ms && Number.isFinite(r.timings_ms.total) ? `${r.timings_ms.total.toFixed(0)} ms` : "—";
-      return `${m.toUpperCase()}: K position ${r.k_position ?? "—"}, K orientation ${r.k_orientation ?? "—"}, learned in ${ms}`;
+      // UDMP's typical trajectory (and the baseline's forcing term, if asked for) is the GMR of
+      // several EM runs at the chosen K pooled into one mixture.
+      const runs = r.params ? (m === "udmp" ? r.params.em_runs : r.params.baseline_em_runs) : undefined;
+      const pooled = Number.isFinite(runs) && runs > 1 ? ` (${runs} EM runs pooled)` : "";
+      return `${m.toUpperCase()}: K position ${r.k_position ?? "—"}, K orientation ${r.k_orientation ?? "—"}${pooled}, learned in ${ms}`;
     })
     .join(" · ");
   sec.append(meta);
