@@ -83,8 +83,8 @@ pub struct OrientationRun {
     /// The phase and the forcing term at the end of the last step, which is the start of the next.
     s_next: f64,
     f_next: Vec3,
-    /// `e(g, q0)` for the goal of the last step (recomputed only when the goal changes).
-    e0: (Quat, Vec3),
+    /// The goal of the last step and `e(g, q0)` for it (recomputed only when the goal changes).
+    e0: Option<(Quat, Vec3)>,
 }
 
 impl OrientationDmp {
@@ -100,7 +100,7 @@ impl OrientationDmp {
             t: 0.0,
             s_next: 1.0,
             f_next: self.forcing.at(1.0),
-            e0: ([f64::NAN; 4], [0.0; 3]),
+            e0: None,
         }
     }
 }
@@ -142,10 +142,14 @@ impl OrientationRun {
     /// [`OrientationRun::step`] with the forcing term at the step's midpoint and end already
     /// evaluated (see [`crate::dmp::PositionRun::step_forced`]).
     pub fn step_forced(&mut self, g: &Quat, dt: f64, ph: &StepPhases, fm: Vec3, f1: Vec3) {
-        if self.e0.0 != *g {
-            self.e0 = (*g, rotation_error(g, &self.q0));
-        }
-        let e0 = self.e0.1;
+        let e0 = match self.e0 {
+            Some((goal, e0)) if goal == *g => e0,
+            _ => {
+                let e0 = rotation_error(g, &self.q0);
+                self.e0 = Some((*g, e0));
+                e0
+            }
+        };
         let StepPhases { s0, sm, s1 } = *ph;
         let f0 = self.f_next;
         self.f_next = f1;

@@ -1090,8 +1090,9 @@ mod tests {
 
     /// Issue 2's goal "UDMP's reproduction_vs_mean RMSE is below the baseline's on every position
     /// axis", on the example file's set (seed 1 at 50 Hz) and three more. It failed with the GMR of
-    /// one EM run (its components split the demonstrations differently along the trajectory, 2-3 mm
-    /// off the mean); with 8 pooled runs (the default `em_runs`) it holds on 20 of 21 sets
+    /// one EM run (its components split the demonstrations differently along the trajectory:
+    /// medians 2.12 / 1.50 / 1.64 mm off the mean over 21 sets, on all three axes below the
+    /// baseline on 5); with 8 pooled runs (the default `em_runs`) it holds on 20 of 21 sets
     /// (docs/learning.md, "Pooled EM runs"; `fidelity_probe runs`).
     #[test]
     fn udmp_is_closer_to_the_mean_than_the_baseline_on_every_position_axis() {
