@@ -59,3 +59,38 @@ impl From<crate::store::StoreError> for ApiError {
         }
     }
 }
+
+impl From<crate::reach::Unreachable> for ApiError {
+    fn from(e: crate::reach::Unreachable) -> Self {
+        ApiError::unprocessable(e.0)
+    }
+}
+
+impl From<crate::recording::RecordingError> for ApiError {
+    fn from(e: crate::recording::RecordingError) -> Self {
+        ApiError::conflict(e.to_string())
+    }
+}
+
+/// The ground's refusals.
+impl From<crate::ground::GroundError> for ApiError {
+    fn from(e: crate::ground::GroundError) -> Self {
+        use crate::ground::GroundError::*;
+        match e {
+            BadVehicle(_) | BadTarget(_) | BadTeleop(_) | UnknownSkill(_) => ApiError::unprocessable(e.to_string()),
+            NoKey(v) => ApiError::conflict(format!("no command key for vehicle {v}")),
+            Stopped => ApiError::unavailable("the ground side has stopped"),
+            other => ApiError::internal("sending to the vehicle network", other),
+        }
+    }
+}
+
+impl From<crate::gateway::GatewayError> for ApiError {
+    fn from(e: crate::gateway::GatewayError) -> Self {
+        use crate::gateway::GatewayError::*;
+        match e {
+            EmulatorStopped => ApiError::unavailable(e.to_string()),
+            BadLink(_) => ApiError::unprocessable(e.to_string()),
+        }
+    }
+}

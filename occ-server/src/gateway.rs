@@ -2,8 +2,7 @@
 //! the ground side of the protocol on the ground network, and the pump that turns every ground event
 //! into WebSocket messages, telemetry recordings and demonstration samples as it arrives.
 
-use crate::error::{ApiError, ApiResult};
-use crate::ground::{Ground, GroundConfig, GroundError, GroundEvent, KeyStore, TeleopInput};
+use crate::ground::{Ground, GroundConfig, GroundEvent, KeyStore};
 use crate::link_emulator::{EmulatorConfig, LinkEmulator};
 use crate::recording::Recordings;
 use crate::telemetry::TelemetryRecorder;
@@ -19,16 +18,12 @@ pub struct Gateway {
     emulator: Mutex<Option<LinkEmulator>>,
 }
 
-/// Maps the ground's refusals to API errors.
-pub fn ground_error(e: GroundError) -> ApiError {
-    match e {
-        GroundError::BadVehicle(_) | GroundError::BadTarget(_) | GroundError::BadTeleop(_) | GroundError::UnknownSkill(_) => {
-            ApiError::unprocessable(e.to_string())
-        }
-        GroundError::NoKey(v) => ApiError::conflict(format!("no command key for vehicle {v}")),
-        GroundError::Stopped => ApiError::unavailable("the ground side has stopped"),
-        other => ApiError::internal("sending to the vehicle network", other),
-    }
+#[derive(Debug, thiserror::Error)]
+pub enum GatewayError {
+    #[error("the link emulator has stopped")]
+    EmulatorStopped,
+    #[error("{0}")]
+    BadLink(String),
 }
 
 impl Gateway {
@@ -60,58 +55,35 @@ impl Gateway {
         Ok(Self { ground, emulator: Mutex::new(Some(emulator)) })
     }
 
-    fn with_emulator<T>(&self, f: impl FnOnce(&LinkEmulator) -> T) -> ApiResult<T> {
-        let guard = self.emulator.lock().unwrap_or_else(|p| p.into_inner());
-        guard.as_ref().map(f).ok_or_else(|| ApiError::unavailable("the link emulator has stopped"))
+    /// A gateway without the link emulator, around a ground that may be detached
+    /// ([`Ground::detached`]): the HTTP layer's tests. Link endpoints answer 503.
+    pub fn without_link(ground: Ground) -> Self {
+        Self { ground, emulator: Mutex::new(None) }
     }
 
-    pub fn vehicle_endpoint(&self) -> ApiResult<String> {
+    fn with_emulator<T>(&self, f: impl FnOnce(&LinkEmulator) -> T) -> Result<T, GatewayError> {
+        let guard = self.emulator.lock().unwrap_or_else(|p| p.into_inner());
+        guard.as_ref().map(f).ok_or(GatewayError::EmulatorStopped)
+    }
+
+    pub fn vehicle_endpoint(&self) -> Result<String, GatewayError> {
         self.with_emulator(|e| e.vehicle_endpoint().to_string())
     }
 
-    pub fn link_config(&self) -> ApiResult<LinkConfig> {
+    pub fn link_config(&self) -> Result<LinkConfig, GatewayError> {
         self.with_emulator(|e| e.config())
     }
 
-    pub fn set_link(&self, config: LinkConfig) -> ApiResult<()> {
-        self.with_emulator(|e| e.set_config(config))?.map_err(|e| ApiError::unprocessable(e.to_string()))
+    pub fn set_link(&self, config: LinkConfig) -> Result<(), GatewayError> {
+        self.with_emulator(|e| e.set_config(config))?.map_err(|e| GatewayError::BadLink(e.to_string()))
     }
 
-    pub fn link_stats(&self) -> ApiResult<LinkStats> {
+    pub fn link_stats(&self) -> Result<LinkStats, GatewayError> {
         self.with_emulator(|e| e.stats())
     }
 
     pub fn vehicle_ids(&self) -> Vec<String> {
         self.ground.vehicles().into_iter().map(|v| v.id).collect()
-    }
-
-    pub async fn teleop(&self, input: &crate::ws::TeleopInput) -> ApiResult<()> {
-        let t = TeleopInput {
-            master: input.master,
-            master_orientation: input.master_orientation,
-            target: input.target,
-            gripper: input.gripper,
-            deadman: input.deadman,
-        };
-        self.ground.send_teleop(&input.vehicle, t).map_err(ground_error)
-    }
-
-    /// Tells the vehicle to hold (dead-man released or input stopped).
-    pub async fn hold(&self, vehicle: &str, why: &str) {
-        let t = TeleopInput {
-            master: [0.0; 3],
-            master_orientation: [1.0, 0.0, 0.0, 0.0],
-            target: shared::protocol::TeleopTarget::Arm,
-            gripper: None,
-            deadman: false,
-        };
-        tracing::info!(vehicle, why, "teleop dead-man: vehicle told to hold");
-        if let Err(e) = self.ground.send_teleop(vehicle, t) {
-            tracing::warn!(vehicle, "cannot tell the vehicle to hold: {e}");
-        }
-        if let Err(e) = self.ground.set_mode(vehicle, shared::protocol::Mode::Hold) {
-            tracing::warn!(vehicle, "cannot tell the vehicle to hold: {e}");
-        }
     }
 
     pub async fn stop(&self) {
@@ -155,8 +127,7 @@ pub fn spawn_event_pump(
                     }
                     json!({"type": "status", "vehicle": vehicle, "status": raw.as_ref(), "received_s": received_s})
                 }
-                GroundEvent::Video { vehicle, encoding, meta, data, received_s } => {
-                    let format = encoding.rsplit('/').next().unwrap_or(encoding).to_string();
+                GroundEvent::Video { vehicle, format, meta, data, received_s } => {
                     if let Some(t) = &telemetry {
                         t.video(vehicle, &format, data);
                     }
@@ -169,8 +140,10 @@ pub fn spawn_event_pump(
                 GroundEvent::Alert { vehicle, level, message } => {
                     json!({"type": "alert", "vehicle": vehicle, "level": level, "message": message})
                 }
+                // The ground's log says why; the console sees the vehicle's mode change in its status.
+                GroundEvent::Held { .. } => continue,
             };
-            crate::ws::publish(&live, &msg);
+            publish(&live, &msg);
         }
     })
 }
@@ -185,7 +158,7 @@ pub fn spawn_link_ticker(gateway: Arc<Gateway>, live: broadcast::Sender<Arc<str>
             if live.receiver_count() == 0 {
                 continue;
             }
-            crate::ws::publish(&live, &json!({"type": "link", "stats": link_stats_json(&stats), "config": link_config_json(&config)}));
+            publish(&live, &json!({"type": "link", "stats": link_stats_json(&stats), "config": link_config_json(&config)}));
         }
     })
 }
@@ -196,4 +169,10 @@ pub fn link_config_json(c: &LinkConfig) -> Value {
 
 pub fn link_stats_json(s: &LinkStats) -> Value {
     json!({"uplink": s.uplink, "downlink": s.downlink})
+}
+
+/// Publishes a JSON value to every WebSocket client.
+pub fn publish(tx: &broadcast::Sender<Arc<str>>, value: &Value) {
+    // No client connected is fine.
+    let _ = tx.send(Arc::from(value.to_string()));
 }

@@ -1,7 +1,7 @@
 //! The operation control centre as a library, so the binary stays thin and the end-to-end tests can
 //! start every part of it in-process.
 
-pub mod agents;
+pub mod allinone;
 pub mod api;
 pub mod auth;
 pub mod bundled;
@@ -19,5 +19,4 @@ pub mod server;
 pub mod state;
 pub mod store;
 pub mod telemetry;
-pub mod ws;
 pub mod zenoh_net;

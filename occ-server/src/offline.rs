@@ -99,48 +99,40 @@ pub struct SampleArgs {
     pub count: u16,
 }
 
-fn parse_floats<const N: usize>(s: &str, what: &str) -> Result<[f64; N], String> {
+fn parse_floats<const N: usize>(s: &str, what: &str) -> Result<[f64; N]> {
     let parts: Vec<&str> = s.split(',').map(str::trim).collect();
     if parts.len() != N {
-        return Err(format!("expected {what} as {N} comma-separated numbers, got {s:?}"));
+        anyhow::bail!("expected {what} as {N} comma-separated numbers, got {s:?}");
     }
     let mut out = [0.0; N];
     for (o, p) in out.iter_mut().zip(&parts) {
-        let v: f64 = p.parse().map_err(|_| format!("{p:?} is not a number"))?;
-        if !v.is_finite() {
-            return Err(format!("{p:?} is not a finite number"));
-        }
+        let v: f64 = p.parse().map_err(|_| anyhow::anyhow!("{p:?} is not a number"))?;
+        anyhow::ensure!(v.is_finite(), "{p:?} is not a finite number");
         *o = v;
     }
     Ok(out)
 }
 
-fn parse_vec3(s: &str) -> Result<[f64; 3], String> {
+fn parse_vec3(s: &str) -> Result<[f64; 3]> {
     parse_floats::<3>(s, "X,Y,Z")
 }
 
-fn parse_quat(s: &str) -> Result<[f64; 4], String> {
+fn parse_quat(s: &str) -> Result<[f64; 4]> {
     let q = parse_floats::<4>(s, "W,X,Y,Z")?;
     let n = q.iter().map(|v| v * v).sum::<f64>().sqrt();
-    if n < 1e-6 {
-        return Err("the goal orientation is a zero quaternion".into());
-    }
+    anyhow::ensure!(n >= 1e-6, "the goal orientation is a zero quaternion");
     Ok(q.map(|v| v / n))
 }
 
-fn parse_dt(s: &str) -> Result<f64, String> {
-    let v: f64 = s.trim().parse().map_err(|_| format!("{s:?} is not a number"))?;
-    if !(v.is_finite() && v > 0.0 && v <= 1.0) {
-        return Err(format!("dt must be in (0, 1] seconds, got {s}"));
-    }
+fn parse_dt(s: &str) -> Result<f64> {
+    let v: f64 = s.trim().parse().map_err(|_| anyhow::anyhow!("{s:?} is not a number"))?;
+    anyhow::ensure!(v.is_finite() && v > 0.0 && v <= 1.0, "dt must be in (0, 1] seconds, got {s}");
     Ok(v)
 }
 
-fn parse_rate(s: &str) -> Result<f64, String> {
-    let v: f64 = s.trim().parse().map_err(|_| format!("{s:?} is not a number"))?;
-    if !(v.is_finite() && (1.0..=10_000.0).contains(&v)) {
-        return Err(format!("rate must be in 1..=10000 Hz, got {s}"));
-    }
+fn parse_rate(s: &str) -> Result<f64> {
+    let v: f64 = s.trim().parse().map_err(|_| anyhow::anyhow!("{s:?} is not a number"))?;
+    anyhow::ensure!(v.is_finite() && (1.0..=10_000.0).contains(&v), "rate must be in 1..=10000 Hz, got {s}");
     Ok(v)
 }
 

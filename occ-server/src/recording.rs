@@ -2,11 +2,19 @@
 //! vehicle contributes one sample of its end-effector pose in the manipulator base frame (`ee_base`),
 //! timed by the vehicle's own clock `t` (so link jitter does not distort the time axis).
 
-use crate::error::{ApiError, ApiResult};
 use shared::demo::Trajectory;
 use shared::protocol::Status;
 use std::collections::HashMap;
 use std::sync::Mutex;
+use thiserror::Error;
+
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
+pub enum RecordingError {
+    #[error("{vehicle} is already recording ({id})")]
+    AlreadyRecording { vehicle: String, id: String },
+    #[error("{0} is not recording")]
+    NotRecording(String),
+}
 
 /// At most this many samples per recording (10 minutes at 50 Hz), so a forgotten recording cannot
 /// grow without bound.
@@ -25,10 +33,10 @@ pub struct Recordings {
 }
 
 impl Recordings {
-    pub fn start(&self, vehicle: &str, name: String) -> ApiResult<String> {
+    pub fn start(&self, vehicle: &str, name: String) -> Result<String, RecordingError> {
         let mut map = self.active.lock().unwrap_or_else(|p| p.into_inner());
         if let Some(r) = map.get(vehicle) {
-            return Err(ApiError::conflict(format!("{vehicle} is already recording ({})", r.id)));
+            return Err(RecordingError::AlreadyRecording { vehicle: vehicle.to_string(), id: r.id.clone() });
         }
         let id = crate::store::new_id("rec");
         let trajectory = Trajectory { t: Vec::new(), position: Vec::new(), orientation: Vec::new() };
@@ -61,11 +69,11 @@ impl Recordings {
     }
 
     /// Ends the recording; its time axis is shifted to start at zero.
-    pub fn stop(&self, vehicle: &str) -> ApiResult<Recording> {
+    pub fn stop(&self, vehicle: &str) -> Result<Recording, RecordingError> {
         let mut map = self.active.lock().unwrap_or_else(|p| p.into_inner());
         let mut r = map
             .remove(vehicle)
-            .ok_or_else(|| ApiError::conflict(format!("{vehicle} is not recording")))?;
+            .ok_or_else(|| RecordingError::NotRecording(vehicle.to_string()))?;
         if let Some(t0) = r.trajectory.t.first().copied() {
             r.trajectory.t.iter_mut().for_each(|t| *t -= t0);
         }

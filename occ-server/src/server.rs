@@ -27,7 +27,7 @@ pub struct RunningServer {
     stop: watch::Sender<bool>,
     http: JoinHandle<std::io::Result<()>>,
     tasks: Vec<JoinHandle<()>>,
-    agents: crate::agents::Agents,
+    agents: crate::allinone::Agents,
 }
 
 impl RunningServer {
@@ -113,7 +113,7 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
         .map_err(|e| anyhow::anyhow!("{e}"))?
         .config();
     let gateway = Arc::new(Gateway::start(&config.vehicle_listen, &config.ground_listen, link, secret.clone()).await?);
-    let vehicle_endpoint = gateway.vehicle_endpoint().map_err(|e| anyhow::anyhow!(e.message))?;
+    let vehicle_endpoint = gateway.vehicle_endpoint()?;
     let listener = tokio::net::TcpListener::bind(config.http)
         .await
         .with_context(|| format!("cannot listen on {}", config.http))?;
@@ -126,16 +126,16 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
         spawn_link_ticker(gateway.clone(), live.clone()),
     ];
     let agents = if config.agent {
-        match crate::agents::Agents::start(config.vehicles, &vehicle_endpoint, &secret).await {
+        match crate::allinone::Agents::start(config.vehicles, &vehicle_endpoint, &secret).await {
             Ok(a) => a,
             // The server is still useful without its own vehicle (split deployment); say so loudly.
             Err(e) => {
                 tracing::error!("no simulated vehicle: {e:#}");
-                crate::agents::Agents::none()
+                crate::allinone::Agents::none()
             }
         }
     } else {
-        crate::agents::Agents::none()
+        crate::allinone::Agents::none()
     };
     let (stop, mut stopped) = watch::channel(false);
     // Two worker threads: the machine the server shares with its vehicles is small.

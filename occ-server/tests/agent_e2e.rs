@@ -6,14 +6,14 @@
 
 mod common;
 
-use occ_server::ground::{ExecuteRequest, Ground, GroundConfig, KeyStore, TeleopInput};
+use occ_server::ground::{ExecuteRequest, Ground, GroundConfig, KeyStore};
 use common::{peer, wait_for};
 use occ_server::link_emulator::LinkEmulator;
 use rov_agent::agent::{run_agent, AgentConfig, AgentSummary};
 use shared::demo::DemonstrationSet;
 use shared::keys;
 use shared::link::{Direction, DirectionConfig};
-use shared::protocol::{CommandState, Mode, Reply, ReplyBody, TeleopTarget, Tolerance, DEFAULT_SITE_SECRET};
+use shared::protocol::{CommandState, Mode, Reply, ReplyBody, TeleopSample, Tolerance, DEFAULT_SITE_SECRET};
 use shared::scene::Scene;
 use shared::skill::{learn, LearnParams};
 use std::sync::{Arc, Mutex};
@@ -136,18 +136,13 @@ async fn a_link_outage_during_teleoperation_brings_the_vehicle_to_hold_and_it_ke
     assert!(wait_for(Duration::from_secs(10), || ground.vehicle("rov-1").is_some_and(|v| v.status.is_some())).await, "no status");
     let mode = || ground.vehicle("rov-1").and_then(|v| v.status).map(|s| s.mode);
     // The operator holds the master still with the deadman engaged, at 10 Hz.
-    let input = TeleopInput {
-        master: [0.0; 3],
-        master_orientation: [1.0, 0.0, 0.0, 0.0],
-        target: TeleopTarget::Arm,
-        gripper: None,
-        deadman: true,
-    };
+    let input = TeleopSample { deadman: true, ..TeleopSample::released() };
     let g = ground.clone();
+    let console = ground.new_client();
     let (stop_tx, mut stop_rx) = watch::channel(false);
     let operator = tokio::spawn(async move {
         while !*stop_rx.borrow() {
-            let _ = g.send_teleop("rov-1", input);
+            let _ = g.teleop(console, "rov-1", input);
             tokio::select! {
                 _ = tokio::time::sleep(Duration::from_millis(100)) => {}
                 _ = stop_rx.changed() => {}

@@ -15,7 +15,7 @@ use occ_server::server::{start, RunningServer};
 use reqwest::StatusCode;
 use serde_json::json;
 use shared::pose::Pose;
-use shared::protocol::{Command, Mode, SignedCommand, Status};
+use shared::protocol::{Command, Mode, SignedCommand, Status, TeleopSample};
 use std::path::Path;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -234,7 +234,7 @@ async fn live_vehicle_websocket_recording_learning_lease_and_teleop() {
         let mut pilot = ws(&s, Some(TOKEN)).await;
         assert_eq!(next_of_type(&mut pilot, "hello", Duration::from_secs(5)).await["watch_only"], false);
         let teleops = |v: &FakeVehicle| {
-            v.commands().into_iter().filter(|(_, c)| matches!(c.command, Command::Teleop { .. })).count()
+            v.commands().into_iter().filter(|(_, c)| matches!(c.command, Command::Teleop(_))).count()
         };
         let before = teleops(&vehicle);
         let t0 = Instant::now();
@@ -256,7 +256,7 @@ async fn live_vehicle_websocket_recording_learning_lease_and_teleop() {
         let released = vehicle
             .commands()
             .iter()
-            .find(|(at, c)| *at > stopped_at && matches!(c.command, Command::Teleop { deadman: false, .. }))
+            .find(|(at, c)| *at > stopped_at && matches!(c.command, Command::Teleop(TeleopSample { deadman: false, .. })))
             .map(|(at, _)| at.duration_since(stopped_at))
             .expect("a teleop sample with the dead-man released");
         assert!(released >= Duration::from_millis(400) && released < Duration::from_millis(1500), "hold after {released:?}");

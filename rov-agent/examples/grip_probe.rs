@@ -67,7 +67,7 @@ fn main() -> Result<()> {
         let exec = Command::Execute { skill_id: "grip".into(), sha256: sha256.clone(), target, tolerance: Tolerance::default(), deadline_s: 60.0 };
         let inbox = |id: &str, seq: u64, c: Command| {
             let kind = c.kind();
-            Message { key: keys::cmd(VEHICLE, kind), payload: SignedCommand::sign(&key, VEHICLE, id, seq, c).to_bytes() }
+            Message::new(keys::cmd(VEHICLE, kind), SignedCommand::sign(&key, VEHICLE, id, seq, c).to_bytes())
         };
         core.step(&mut sim, vec![inbox("u", 1, upload)]);
         let t0 = sim.time();

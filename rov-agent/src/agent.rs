@@ -108,8 +108,8 @@ impl AgentConfig {
 #[derive(Debug)]
 enum Telemetry {
     Status(Vec<u8>),
-    /// PNG bytes and the frame's metadata (JSON, sent as the sample's attachment).
-    Video(Vec<u8>, Vec<u8>),
+    /// PNG payload with the frame's metadata as attachment ([`camera::video_frame`]).
+    Video(Message),
 }
 
 /// How a run ended.
@@ -175,7 +175,7 @@ pub async fn run_agent(config: AgentConfig, session: zenoh::Session, shutdown: w
     let commands = session
         .declare_subscriber(keys::cmd_all(&id))
         .callback(move |sample: Sample| {
-            let msg = Message { key: sample.key_expr().as_str().to_string(), payload: sample.payload().to_bytes().into_owned() };
+            let msg = Message::new(sample.key_expr().as_str().to_string(), sample.payload().to_bytes().into_owned());
             if cmd_tx.try_send(msg).is_err() {
                 drops.fetch_add(1, Ordering::Relaxed);
             }
@@ -203,8 +203,13 @@ pub async fn run_agent(config: AgentConfig, session: zenoh::Session, shutdown: w
                     status_pub.put(bytes).await.map_err(|e| anyhow!("status put: {e}"))?;
                     sent.0 += 1;
                 }
-                Telemetry::Video(png, meta) => {
-                    video_pub.put(png).attachment(meta).await.map_err(|e| anyhow!("video put: {e}"))?;
+                Telemetry::Video(frame) => {
+                    let put = video_pub.put(frame.payload);
+                    let put = match frame.attachment {
+                        Some(meta) => put.attachment(meta),
+                        None => put,
+                    };
+                    put.await.map_err(|e| anyhow!("video put: {e}"))?;
                     sent.1 += 1;
                 }
             }
@@ -257,12 +262,9 @@ fn control_loop(
                 summary.dropped += 1;
             }
         }
-        if let (Some(mut meta), Some(cam)) = (out.video, &config.camera) {
-            let image = camera::render(&sim, cam);
-            meta.width = image.width;
-            meta.height = image.height;
-            let png = camera::encode_png(&image)?;
-            if telemetry.try_send(Telemetry::Video(png, serde_json::to_vec(&meta)?)).is_err() {
+        if let (Some(meta), Some(cam)) = (out.video, &config.camera) {
+            let frame = camera::video_frame(&sim, cam, meta)?;
+            if telemetry.try_send(Telemetry::Video(frame)).is_err() {
                 summary.dropped += 1;
             }
         }

@@ -122,3 +122,14 @@ pub fn encode_png(img: &Image) -> Result<Vec<u8>, png::EncodingError> {
     }
     Ok(out)
 }
+
+/// The video frame that `meta` announces (the core sets its number and time), rendered now from the
+/// vehicle's camera: PNG payload, metadata with the image size as attachment. The agent process and
+/// the latency experiment both publish exactly this message.
+pub fn video_frame(sim: &Simulation, cfg: &CameraConfig, mut meta: shared::protocol::VideoFrameMeta) -> Result<shared::protocol::Message, png::EncodingError> {
+    let image = render(sim, cfg);
+    meta.width = image.width;
+    meta.height = image.height;
+    let png = encode_png(&image)?;
+    Ok(shared::protocol::Message::video(&meta.vehicle.clone(), &meta, png))
+}

@@ -24,16 +24,10 @@ use shared::protocol::{
     skill_sha256, AuthKey, Command, CommandGate, Verdict, FinalError, GripperCommand, Mode, Outcome, Reply, ReplyBody, Status, Tolerance, VideoFrameMeta,
     PROTOCOL_VERSION,
 };
+pub use shared::protocol::Message;
 use shared::skill::{Skill, SkillExecutor};
 use shared::teleop::{MasterSample, TeleopTarget};
 use std::collections::HashMap;
-
-/// A message on the vehicle network: the key it is published on and its payload.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct Message {
-    pub key: String,
-    pub payload: Vec<u8>,
-}
 
 #[derive(Debug, Clone)]
 pub struct CoreConfig {
@@ -68,6 +62,23 @@ impl CoreConfig {
             settle_timeout_s: 5.0,
         }
     }
+}
+
+/// Why an execute command is refused before the arm moves (the words go back in the result).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SkillRefusal {
+    #[error("another skill is running")]
+    Busy,
+    #[error("skill {0} is not cached on this vehicle; upload it first")]
+    NotCached(String),
+    #[error("cached skill {skill} has another version (sha256 {cached})")]
+    OtherVersion { skill: String, cached: String },
+    #[error("target pose is not finite or has a zero quaternion")]
+    BadTarget,
+    #[error("target out of reach: {0}")]
+    OutOfReach(String),
+    #[error("skill cannot run: {0}")]
+    CannotRun(String),
 }
 
 /// What one tick produced.
@@ -188,10 +199,8 @@ impl AgentCore {
         if self.config.status_hz > 0.0 && t + 1e-9 >= self.next_status {
             self.next_status = next_due(self.next_status, t, 1.0 / self.config.status_hz);
             let status = self.status(sim);
-            out.messages.push(Message {
-                key: keys::status(&self.config.vehicle_id),
-                payload: serde_json::to_vec(&status).unwrap_or_default(),
-            });
+            out.messages
+                .push(Message::new(keys::status(&self.config.vehicle_id), serde_json::to_vec(&status).unwrap_or_default()));
         }
         if self.config.video_hz > 0.0 && t + 1e-9 >= self.next_video {
             self.next_video = next_due(self.next_video, t, 1.0 / self.config.video_hz);
@@ -226,7 +235,7 @@ impl AgentCore {
     fn reply(&mut self, out: &mut StepOutput, command_id: &str, t: f64, body: ReplyBody) {
         let reply = Reply::new(&self.config.vehicle_id, command_id, t, body);
         self.gate.record_reply(&reply);
-        out.messages.push(Message { key: keys::reply(&self.config.vehicle_id), payload: reply.to_bytes() });
+        out.messages.push(Message::new(keys::reply(&self.config.vehicle_id), reply.to_bytes()));
     }
 
     fn result(&mut self, out: &mut StepOutput, command_id: &str, t: f64, outcome: Outcome, error: Option<FinalError>, reason: Option<String>) {
@@ -242,7 +251,7 @@ impl AgentCore {
                     Some(r) => r.to_bytes(),
                     None => Reply::new(&self.config.vehicle_id, &command_id, now, ReplyBody::Ack { duplicate: true }).to_bytes(),
                 };
-                out.messages.push(Message { key: keys::reply(&self.config.vehicle_id), payload });
+                out.messages.push(Message::new(keys::reply(&self.config.vehicle_id), payload));
                 return;
             }
             // Counted by the gate and shown in status; no reply, so a forger learns nothing.
@@ -269,8 +278,8 @@ impl AgentCore {
                 self.result(out, &id, now, outcome, None, reason);
             }
             Command::Execute { skill_id, sha256, target, tolerance, deadline_s } => {
-                if let Err(reason) = self.start_skill(sim, now, &id, &skill_id, &sha256, target, tolerance, deadline_s) {
-                    self.result(out, &id, now, Outcome::Failed, None, Some(reason));
+                if let Err(refusal) = self.start_skill(sim, now, &id, &skill_id, &sha256, target, tolerance, deadline_s) {
+                    self.result(out, &id, now, Outcome::Failed, None, Some(refusal.to_string()));
                 } else {
                     self.reply(out, &id, now, ReplyBody::Progress { progress: 0.0, error: None });
                 }
@@ -287,19 +296,20 @@ impl AgentCore {
                 }
                 self.result(out, &id, now, Outcome::Succeeded, None, None);
             }
-            Command::Teleop { master, master_orientation, target, gripper, deadman } => {
+            Command::Teleop(input) => {
                 if matches!(self.activity, Activity::Skill(_)) {
                     // A running skill owns the arm; the operator aborts it first.
                     return;
                 }
-                let target = match target {
-                    shared::protocol::TeleopTarget::Arm => TeleopTarget::Arm,
-                    shared::protocol::TeleopTarget::Vehicle => TeleopTarget::Vehicle,
-                };
                 // The deadman (enabling) switch released = the clutch: the mapping goes idle and
                 // the arm holds; teleoperation resumes from the next engaged sample.
-                let sample = MasterSample { position: master, orientation: master_orientation, target, engaged: deadman };
-                self.activity = Activity::Teleop(TeleopState { sample, gripper, received_at: Some(now) });
+                let sample = MasterSample {
+                    position: input.master,
+                    orientation: input.master_orientation,
+                    target: input.target,
+                    engaged: input.deadman,
+                };
+                self.activity = Activity::Teleop(TeleopState { sample, gripper: input.gripper, received_at: Some(now) });
             }
             Command::SetMode { mode } => {
                 match mode {
@@ -339,18 +349,18 @@ impl AgentCore {
         target: Pose,
         tolerance: Tolerance,
         deadline_s: f64,
-    ) -> Result<(), String> {
+    ) -> Result<(), SkillRefusal> {
         if matches!(self.activity, Activity::Skill(_)) {
-            return Err("another skill is running".into());
+            return Err(SkillRefusal::Busy);
         }
         let Some((hash, skill)) = self.skills.get(skill_id) else {
-            return Err(format!("skill {skill_id} is not cached on this vehicle; upload it first"));
+            return Err(SkillRefusal::NotCached(skill_id.to_string()));
         };
         if hash != sha256 {
-            return Err(format!("cached skill {skill_id} has another version (sha256 {hash})"));
+            return Err(SkillRefusal::OtherVersion { skill: skill_id.to_string(), cached: hash.clone() });
         }
         if !target.is_valid() {
-            return Err("target pose is not finite or has a zero quaternion".into());
+            return Err(SkillRefusal::BadTarget);
         }
         let goal = Pose::from_isometry(&(sim.arm_base_isometry().inverse() * target.to_isometry()));
         // Refuse a target out of reach before the arm moves.
@@ -358,11 +368,11 @@ impl AgentCore {
         opts.restarts = true;
         opts.max_iterations = opts.max_iterations.max(100);
         if let Err(e) = solve_ik(sim.arm_model(), &goal, &sim.joints(), &opts) {
-            return Err(format!("target out of reach: {e}"));
+            return Err(SkillRefusal::OutOfReach(e.to_string()));
         }
         let executor = skill
             .try_executor(sim.ee_pose_base(), goal, sim.config().control_dt())
-            .map_err(|e| format!("skill cannot run: {e}"))?;
+            .map_err(|e| SkillRefusal::CannotRun(e.to_string()))?;
         self.gripper = SimGripper::Open;
         self.activity = Activity::Skill(Box::new(RunningSkill {
             command_id: command_id.to_string(),

@@ -10,7 +10,7 @@ use rov_agent::{SimConfig, Simulation};
 use shared::demo::DemonstrationSet;
 use shared::keys;
 use shared::protocol::{
-    skill_sha256, AuthKey, Command, FinalError, GripperCommand, Mode, Outcome, Reply, ReplyBody, SignedCommand, TeleopTarget, Tolerance,
+    skill_sha256, AuthKey, Command, FinalError, GripperCommand, Mode, Outcome, Reply, ReplyBody, SignedCommand, TeleopSample, Tolerance,
     DEFAULT_SITE_SECRET,
 };
 use shared::scene::Scene;
@@ -39,9 +39,8 @@ fn execute_after(seed: u64, before: impl FnOnce(&mut AgentCore, &mut Simulation,
     for _ in 0..100 {
         core.step(&mut sim, Vec::new());
     }
-    let msg = |id: &str, seq: u64, c: Command| Message {
-        key: keys::cmd(VEHICLE, c.kind()),
-        payload: SignedCommand::sign(&key, VEHICLE, id, seq, c).to_bytes(),
+    let msg = |id: &str, seq: u64, c: Command| {
+        Message::new(keys::cmd(VEHICLE, c.kind()), SignedCommand::sign(&key, VEHICLE, id, seq, c).to_bytes())
     };
     before(&mut core, &mut sim, &msg);
     core.step(&mut sim, vec![msg("u", 999_999, Command::UploadSkill { skill_id: "grip".into(), sha256: sha256.clone(), skill: document })]);
@@ -91,12 +90,8 @@ fn a_learned_skill_grips_the_valve_after_teleoperation_left_the_arm_at_its_reach
         };
         send(core, sim, Command::SetMode { mode: Mode::Teleoperation });
         let dt = sim.config().control_dt();
-        let teleop = |master: [f64; 3], gripper: Option<GripperCommand>, deadman: bool| Command::Teleop {
-            master,
-            master_orientation: [1.0, 0.0, 0.0, 0.0],
-            target: TeleopTarget::Arm,
-            gripper,
-            deadman,
+        let teleop = |master: [f64; 3], gripper: Option<GripperCommand>, deadman: bool| {
+            Command::Teleop(TeleopSample { master, gripper, deadman, ..TeleopSample::released() })
         };
         let mut t = 0.0;
         let mut master = [0.0_f64; 3];

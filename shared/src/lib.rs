@@ -12,7 +12,6 @@ pub mod kinematics;
 pub mod link;
 pub mod math;
 pub mod netcfg;
-pub mod operator;
 pub mod pose;
 pub mod protocol;
 pub mod qdmp;

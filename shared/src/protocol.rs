@@ -127,19 +127,106 @@ impl Default for Tolerance {
     }
 }
 
-/// What teleoperation input moves (eq. 1-2 map the master device onto the arm or the vehicle).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum TeleopTarget {
-    Arm,
-    Vehicle,
-}
+/// What teleoperation input moves (eq. 1-2 map the master device onto the arm or the vehicle): the
+/// same type the vehicle's mapping uses, so the wire and the mapping cannot disagree.
+pub use crate::teleop::TeleopTarget;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum GripperCommand {
     Open,
     Close,
+}
+
+/// One sample of the operator's master device as it travels from the console to the vehicle: the
+/// WebSocket message's body, the ground's input and the command's fields are this one type.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct TeleopSample {
+    /// Master-device position relative to its centre, metres.
+    pub master: [f64; 3],
+    /// Master-device orientation, unit quaternion `[w, x, y, z]` (identity when left out).
+    #[serde(default = "identity_quaternion")]
+    pub master_orientation: [f64; 4],
+    /// What the master drives (the arm when left out).
+    #[serde(default = "arm_target")]
+    pub target: TeleopTarget,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gripper: Option<GripperCommand>,
+    /// Operator's enabling switch; false makes the vehicle hold.
+    pub deadman: bool,
+}
+
+fn identity_quaternion() -> [f64; 4] {
+    [1.0, 0.0, 0.0, 0.0]
+}
+
+fn arm_target() -> TeleopTarget {
+    TeleopTarget::Arm
+}
+
+/// Master-device workspace half-extents (0.2 x 0.2 x 0.13 m, centred).
+pub const MASTER_HALF_EXTENT_M: [f64; 3] = [0.1, 0.1, 0.065];
+
+/// Why a teleoperation sample is refused before it is sent.
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
+pub enum TeleopSampleError {
+    #[error("master and master_orientation must be finite")]
+    NotFinite,
+    #[error("master position outside the 0.2 x 0.2 x 0.13 m master workspace")]
+    OutsideWorkspace,
+    #[error("master_orientation is a zero quaternion")]
+    ZeroOrientation,
+}
+
+impl TeleopSample {
+    /// The sample the vehicle is sent to make it hold: master centred, switch released.
+    pub fn released() -> Self {
+        Self { master: [0.0; 3], master_orientation: identity_quaternion(), target: TeleopTarget::Arm, gripper: None, deadman: false }
+    }
+
+    /// Finite, inside the master's workspace, with a usable orientation.
+    pub fn check(&self) -> Result<(), TeleopSampleError> {
+        if self.master.iter().chain(&self.master_orientation).any(|v| !v.is_finite()) {
+            return Err(TeleopSampleError::NotFinite);
+        }
+        if self.master.iter().zip(MASTER_HALF_EXTENT_M).any(|(v, h)| v.abs() > h + 1e-9) {
+            return Err(TeleopSampleError::OutsideWorkspace);
+        }
+        if self.master_orientation.iter().map(|v| v * v).sum::<f64>() < 1e-12 {
+            return Err(TeleopSampleError::ZeroOrientation);
+        }
+        Ok(())
+    }
+}
+
+/// One message on the vehicle network as both cores see it: the key it is published on, its
+/// payload and, for video frames, the [`VideoFrameMeta`] attachment (JSON). The zenoh adapters and
+/// the experiment's simulated link carry exactly this, so a frame has one format everywhere.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Message {
+    pub key: String,
+    pub payload: Vec<u8>,
+    pub attachment: Option<Vec<u8>>,
+}
+
+impl Message {
+    pub fn new(key: String, payload: Vec<u8>) -> Self {
+        Self { key, payload, attachment: None }
+    }
+
+    /// A video frame: the encoded image as payload, its metadata as attachment.
+    pub fn video(vehicle: &str, meta: &VideoFrameMeta, image: Vec<u8>) -> Self {
+        Self { key: crate::keys::video(vehicle), payload: image, attachment: serde_json::to_vec(meta).ok() }
+    }
+
+    /// Bytes the message carries (payload and attachment), what a link is charged for it.
+    pub fn len(&self) -> usize {
+        self.payload.len() + self.attachment.as_ref().map_or(0, Vec::len)
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
 }
 
 /// One command from the OCC. The `kind` tag names it on the wire and in the key
@@ -173,17 +260,7 @@ pub enum Command {
     },
     /// Master-device input for the heteromorphic mapping (eq. 1-2). A stream: never acknowledged
     /// or retransmitted; the next sample replaces it.
-    Teleop {
-        /// Master-device position relative to its centre, metres.
-        master: [f64; 3],
-        /// Master-device orientation, unit quaternion `[w, x, y, z]`.
-        master_orientation: [f64; 4],
-        target: TeleopTarget,
-        #[serde(default, skip_serializing_if = "Option::is_none")]
-        gripper: Option<GripperCommand>,
-        /// Operator's enabling switch; false makes the vehicle hold.
-        deadman: bool,
-    },
+    Teleop(TeleopSample),
     SetMode { mode: Mode },
 }
 

@@ -8,6 +8,7 @@ pub mod openapi;
 pub mod skills;
 pub mod system;
 pub mod vehicles;
+pub mod ws;
 
 use crate::error::ApiError;
 use axum::extract::DefaultBodyLimit;
@@ -146,7 +147,7 @@ pub fn routes() -> Vec<Route> {
                 "preset": {"type": "string", "enum": ["quick", "full"]},
                 "seeds": {"type": "integer", "minimum": 1, "maximum": 20}}}))
             .responds(&[(202, "started: {running}"), (401, "no token"), (409, "one is already running"), (422, "bad preset or seeds")]),
-        route(Method::GET, "/ws", "WebSocket of live events and teleoperation input (?token=...)", get(crate::ws::upgrade))
+        route(Method::GET, "/ws", "WebSocket of live events and teleoperation input (?token=...)", get(ws::upgrade))
             .responds(&[(101, "switching protocols")]),
     ]
 }
@@ -168,3 +169,6 @@ pub fn router(state: Shared) -> Router {
         .layer(DefaultBodyLimit::max(BODY_LIMIT))
         .with_state(state)
 }
+
+#[cfg(test)]
+mod tests;

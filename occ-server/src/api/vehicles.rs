@@ -4,7 +4,7 @@ use super::demos::{check_name, new_demos};
 use super::extract::{Body, Id, Operator, OptionalBody, Shared};
 use super::skills::{check_pose, load};
 use crate::error::{ApiError, ApiResult};
-use crate::gateway::{command_json, ground_error};
+use crate::gateway::command_json;
 use crate::ground::{ExecuteRequest, VehicleInfo};
 use axum::extract::State;
 use axum::http::StatusCode;
@@ -78,7 +78,7 @@ pub async fn execute(_: Operator, State(st): State<Shared>, Id(id): Id, Body(req
         tolerance: req.tolerance.unwrap_or_default(),
         deadline_s,
     };
-    let command_id = st.gateway.ground.execute(&id, request).map_err(ground_error)?;
+    let command_id = st.gateway.ground.execute(&id, request)?;
     Ok((StatusCode::ACCEPTED, Json(json!({"command_id": command_id}))))
 }
 
@@ -91,7 +91,7 @@ pub struct Abort {
 pub async fn abort(_: Operator, State(st): State<Shared>, Id(id): Id, OptionalBody(req): OptionalBody<Abort>) -> ApiResult<(StatusCode, Json<Value>)> {
     vehicle(&st, &id, false)?;
     let req = req.unwrap_or_default();
-    let command_id = st.gateway.ground.abort(&id, req.command_id.as_deref()).map_err(ground_error)?;
+    let command_id = st.gateway.ground.abort(&id, req.command_id.as_deref())?;
     Ok((StatusCode::ACCEPTED, Json(json!({"command_id": command_id}))))
 }
 
@@ -147,7 +147,7 @@ pub async fn set_mode(_: Operator, State(st): State<Shared>, Id(id): Id, Body(re
     };
     vehicle(&st, &id, true)?;
     st.leases.check(&id, req.lease.as_deref())?;
-    let command_id = st.gateway.ground.set_mode(&id, mode).map_err(ground_error)?;
+    let command_id = st.gateway.ground.set_mode(&id, mode)?;
     Ok((StatusCode::ACCEPTED, Json(json!({"command_id": command_id}))))
 }
 

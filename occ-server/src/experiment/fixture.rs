@@ -6,7 +6,7 @@ use super::report::Mode;
 use anyhow::{Context, Result};
 use rov_agent::SimConfig;
 use shared::demo::DemonstrationSet;
-use shared::operator::OperatorParams;
+use super::operator::OperatorParams;
 use shared::scene::Scene;
 use shared::skill::{learn, LearnParams, Method};
 use std::collections::HashMap;

@@ -1,7 +1,8 @@
 //! One run of the latency experiment on one simulated clock: the vehicle (`rov_agent::Simulation`
 //! driven by `rov_agent::core::AgentCore`, the same code the real agent runs), the link model
-//! (`shared::link`, both directions), and the ground side (the protocol's command tracker with its
-//! retransmissions, or the simulated operator at its master device). Nothing waits for the wall
+//! (`shared::link`, both directions), and the ground side (`GroundCore`, the same code the server
+//! runs: signing, tracking and retransmission, the skill upload, teleoperation forwarding), with the
+//! simulated operator at its master device in the teleoperation modes. Nothing waits for the wall
 //! clock; a run is a pure function of its spec and seed.
 
 use super::recording::{Trace, TraceEvent, TraceFrame};
@@ -11,15 +12,13 @@ use anyhow::{Context, Result};
 use nalgebra::{Isometry3, UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use rov_agent::core::{AgentCore, CoreConfig, Message};
+use crate::ground::{ClientId, ExecuteRequest, GroundConfig, GroundCore, GroundEvent, GroundOutput, Incoming, KeyStore};
+use rov_agent::core::{AgentCore, CoreConfig};
 use rov_agent::{SimConfig, Simulation};
-use shared::keys;
 use shared::link::{Direction, DirectionConfig, LinkConfig};
-use shared::operator::{GripperButton, Operator, OperatorParams, StatusView, VideoView};
+use super::operator::{GripperButton, Operator, OperatorParams, StatusView, VideoView};
 use shared::pose::Pose;
-use shared::protocol::{
-    skill_sha256, AuthKey, Command, CommandState, CommandTracker, RetransmitPolicy, GripperCommand, Reply, SignedCommand, Status, TeleopTarget, Tolerance, VideoFrameMeta,
-};
+use shared::protocol::{skill_sha256, AuthKey, CommandState, GripperCommand, RetransmitPolicy, TeleopSample, TeleopTarget, Tolerance};
 use shared::scene::Scene;
 use shared::skill::Skill;
 use shared::vehicle::current::CurrentConfig;
@@ -131,19 +130,6 @@ pub fn telemetry_rates(bandwidth_bps: f64, status_bytes: usize, frame_bytes: usi
     (status, video)
 }
 
-/// Ground-side signing and sequence numbers.
-struct Sender {
-    key: AuthKey,
-    seq: u64,
-}
-
-impl Sender {
-    fn sign(&mut self, command_id: &str, command: Command) -> SignedCommand {
-        self.seq += 1;
-        SignedCommand::sign(&self.key, VEHICLE, command_id, self.seq, command)
-    }
-}
-
 fn grasp_error(sim: &Simulation) -> (f64, f64) {
     let ee = sim.ee_isometry_world();
     let target = sim.scene().valve.to_isometry();
@@ -158,15 +144,6 @@ fn video_view(sim: &Simulation, stamp: f64) -> VideoView {
         target_in_vehicle: Pose::from_isometry(&(vehicle * sim.scene().valve.to_isometry())),
         jaws_in_vehicle: Pose::from_isometry(&(vehicle * sim.ee_isometry_world())),
     }
-}
-
-/// Renders the video frame of this instant with the vehicle's camera: (PNG, width, height).
-fn render_frame(sim: &Simulation) -> (Vec<u8>, u32, u32) {
-    let img = rov_agent::camera::render(sim, &rov_agent::camera::CameraConfig::default());
-    // Encoding an in-memory RGB image cannot fail for a valid size; an empty frame would only
-    // make the link cheaper, never the operator better informed.
-    let png = rov_agent::camera::encode_png(&img).unwrap_or_default();
-    (png, img.width, img.height)
 }
 
 /// The vehicle's simulation settings of a cell (the fixture's, with the cell's current).
@@ -195,19 +172,83 @@ pub fn max_task_s(delay_s: f64) -> f64 {
     90.0 + 50.0 * delay_s
 }
 
+/// The site secret of every run (the vehicle's key is derived from it as in a deployment).
+const SITE_SECRET: &[u8] = b"latency-experiment-site-secret!!";
+/// The simulated operator's console, as the ground core sees it.
+const CONSOLE: ClientId = ClientId(0);
+
+/// The ground station's side of a run beyond the core: the operator watching status and video,
+/// the trace, and what the run counts.
+struct Station {
+    operator: Operator,
+    /// What each video frame in flight shows, by frame number (the image itself is not parsed).
+    frames: HashMap<u64, VideoView>,
+    trace: Option<Trace>,
+    failure: Option<String>,
+    operator_inputs: u64,
+}
+
+impl Station {
+    fn note(&mut self, t: f64, text: String) {
+        if let Some(tr) = self.trace.as_mut() {
+            tr.events.push(TraceEvent { t, text });
+        }
+    }
+
+    /// Puts the ground's messages on the uplink and hands its events to the operator and the trace.
+    fn deliver(&mut self, t: f64, out: GroundOutput, link: &mut SimLink, during_task: bool) {
+        for m in out.messages {
+            // Every command or sample the ground sends during the task is an operator input.
+            self.operator_inputs += u64::from(during_task);
+            link.send(t, Direction::Uplink, m);
+        }
+        for e in out.events {
+            match e {
+                GroundEvent::Status { status, .. } => self.operator.see_status(
+                    t,
+                    StatusView {
+                        stamp: status.t,
+                        ee_base: status.ee_base,
+                        ee_world: status.ee,
+                        gripper_opening: status.gripper.opening,
+                        grasped: status.gripper.grasped,
+                    },
+                ),
+                GroundEvent::Video { meta: Some(meta), .. } => {
+                    if let Some(view) = self.frames.remove(&meta.seq) {
+                        self.operator.see_video(t, view);
+                    }
+                }
+                GroundEvent::Command(update) => {
+                    self.note(t, format!("{} {}: {:?} (attempt {})", update.kind, update.command_id, update.state, update.attempts));
+                    // A command the vehicle never acknowledged: the ground gave up retransmitting.
+                    if update.state == CommandState::Failed && update.acknowledged_at_s.is_none() {
+                        let reason = update.reason.unwrap_or_default();
+                        self.failure.get_or_insert(format!("{} {} failed: {reason}", update.kind, update.command_id));
+                    }
+                }
+                _ => {}
+            }
+        }
+    }
+}
+
 /// Runs one cell's run. Errors only for a broken setup (e.g. an invalid scene), never for a failed
 /// task: that is a result.
 pub fn run(fixture: &Fixture, spec: &RunSpec) -> Result<(RunRecord, Option<Trace>)> {
     let c = &spec.condition;
     let scene = run_scene(fixture, spec.seed);
     let mut sim = Simulation::new(sim_config(fixture, c)?, scene, spec.seed).context("building the simulation")?;
-    let key = AuthKey::derive(b"latency-experiment-site-secret!!", VEHICLE).context("deriving the vehicle key")?;
+    let key = AuthKey::derive(SITE_SECRET, VEHICLE).context("deriving the vehicle key")?;
+    let camera = rov_agent::camera::CameraConfig::default();
 
     // Size the telemetry to the downlink like a vehicle configured for its link.
     let status_bytes = serde_json::to_vec(&sim.status(VEHICLE)).map(|v| v.len()).unwrap_or(1000);
-    let frame_bytes = render_frame(&sim).0.len() + 120;
+    let frame_bytes = rov_agent::camera::encode_png(&rov_agent::camera::render(&sim, &camera))
+        .map_or(0, |png| png.len())
+        + 120;
     let (status_hz, video_hz) = telemetry_rates(c.bandwidth_bps, status_bytes, frame_bytes);
-    let mut core_config = CoreConfig::new(VEHICLE, key.clone());
+    let mut core_config = CoreConfig::new(VEHICLE, key);
     core_config.status_hz = status_hz;
     core_config.video_hz = video_hz;
     // Teleoperation input crosses the same link; a slow status stream is no reason to hold.
@@ -217,25 +258,29 @@ pub fn run(fixture: &Fixture, spec: &RunSpec) -> Result<(RunRecord, Option<Trace
     let mut link = SimLink::new(link_config(c), spec.seed);
     let rtt = 2.0 * c.delay_s;
     let upload = fixture.skills.get(&c.mode);
-    let mut tracker =
-        CommandTracker::new(retransmit_policy(c.delay_s, upload.map_or(0, |u| u.document.to_string().len())));
-    let mut sender = Sender { key, seq: 0 };
-    let mut pending: HashMap<String, Command> = HashMap::new();
+    let ground_config = GroundConfig {
+        keys: KeyStore { site_secret: Some(SITE_SECRET.to_vec()), ..KeyStore::default() },
+        retransmit: retransmit_policy(c.delay_s, upload.map_or(0, |u| u.document.to_string().len())),
+        ..GroundConfig::default()
+    };
+    let mut ground = GroundCore::new(ground_config, 1);
 
     let mut params = fixture.operator.clone();
     params.arm_base_in_vehicle =
         Pose::from_isometry(&(sim.vehicle_isometry().inverse() * sim.arm_base_isometry()));
-    let mut operator = Operator::new(params, spec.seed);
-    let mut frames: HashMap<u64, VideoView> = HashMap::new();
+    let mut station = Station {
+        operator: Operator::new(params, spec.seed),
+        frames: HashMap::new(),
+        trace: spec.record.then(Trace::default),
+        failure: None,
+        operator_inputs: 0,
+    };
 
     let max_task_s = max_task_s(c.delay_s);
-    let mut trace = spec.record.then(Trace::default);
     let mut task_start: Option<f64> = None;
     let mut upload_id: Option<String> = None;
     let mut execute_id: Option<String> = None;
     let mut completion: Option<f64> = None;
-    let mut failure: Option<String> = None;
-    let mut operator_inputs = 0u64;
     let mut setup_up = (0u64, 0u64);
     let mut setup_down = (0u64, 0u64);
     let mut next_input = 0.0;
@@ -245,125 +290,37 @@ pub fn run(fixture: &Fixture, spec: &RunSpec) -> Result<(RunRecord, Option<Trace
     let mut contacts = 0u32;
     let mut last_hand = None;
 
-    let event = |trace: &mut Option<Trace>, t: f64, text: String| {
-        if let Some(tr) = trace.as_mut() {
-            tr.events.push(TraceEvent { t, text });
-        }
-    };
-
     loop {
         let t = sim.time();
-        // ---- ground side: what arrived, then what to send.
-        for wire in link.receive(t, Direction::Downlink) {
-            match keys::parse(&wire.key).map(|(_, k)| k) {
-                Some(keys::KeyKind::Status) => {
-                    if let Ok(status) = serde_json::from_slice::<Status>(&wire.payload) {
-                        operator.see_status(
-                            t,
-                            StatusView {
-                                stamp: status.t,
-                                ee_base: status.ee_base,
-                                ee_world: status.ee,
-                                gripper_opening: status.gripper.opening,
-                                grasped: status.gripper.grasped,
-                            },
-                        );
-                        for report in &status.commands {
-                            tracker.on_report(t, VEHICLE, report);
-                        }
-                    }
-                }
-                Some(keys::KeyKind::Video) => {
-                    // The frame's metadata (a zenoh attachment on the real network) travels ahead
-                    // of the image; the scene the image shows is in the side table by frame number.
-                    let meta_len = wire.payload.iter().position(|b| *b == b'\n').unwrap_or(wire.payload.len());
-                    if let Ok(meta) = serde_json::from_slice::<VideoFrameMeta>(&wire.payload[..meta_len]) {
-                        if let Some(view) = frames.remove(&meta.seq) {
-                            operator.see_video(t, view);
-                        }
-                    }
-                }
-                Some(keys::KeyKind::Reply) => {
-                    if let Ok(reply) = serde_json::from_slice::<Reply>(&wire.payload) {
-                        if let Some(update) = tracker.on_reply(t, &reply) {
-                            event(&mut trace, t, format!("{} {}: {:?}", update.kind, update.command_id, update.state));
-                        }
-                    }
-                }
-                _ => {}
-            }
-        }
-
-        // Retransmit what is due (a retransmission is signed again with a new sequence number).
-        let (resend, gave_up) = tracker.due(t);
-        for id in resend {
-            if let Some(command) = pending.get(&id).cloned() {
-                let kind = command.kind();
-                let msg = sender.sign(&id, command);
-                link.send(t, Direction::Uplink, keys::cmd(VEHICLE, kind), msg.to_bytes());
-                operator_inputs += u64::from(task_start.is_some());
-                event(&mut trace, t, format!("retransmit {id}"));
-            }
-        }
-        for g in gave_up {
-            failure.get_or_insert(format!("{} {} failed: {}", g.kind, g.command_id, g.reason.unwrap_or_default()));
-        }
-
+        // ---- ground side: what arrived (the operator sees it), then the operator's or the
+        // script's requests, sent in the same instant.
+        let inbox = link.receive(t, Direction::Downlink).into_iter().map(Incoming::Sample).collect();
+        let out = ground.step(t, inbox);
+        station.deliver(t, out, &mut link, task_start.is_some());
         if t >= WARMUP_S {
             match c.mode {
                 Mode::Skill | Mode::SkillDmp => {
                     let Some(skill) = upload else { anyhow::bail!("no {} skill in the fixture", c.mode.as_str()) };
                     // Setup (not timed): upload the skill once; the task is the one execute command.
                     if upload_id.is_none() {
-                        let id = format!("upload-{}", spec.seed);
-                        let command = Command::UploadSkill {
-                            skill_id: skill.id.clone(),
-                            sha256: skill.sha256.clone(),
-                            skill: skill.document.clone(),
-                        };
-                        let msg = sender.sign(&id, command.clone());
-                        link.send(t, Direction::Uplink, keys::cmd(VEHICLE, command.kind()), msg.to_bytes());
-                        tracker.track(t, &id, VEHICLE, command.kind(), Some(&skill.id), true);
-                        pending.insert(id.clone(), command);
-                        upload_id = Some(id);
+                        upload_id = Some(ground.upload_skill(t, VEHICLE, &skill.id, skill.document.clone())?);
                     }
-                    let uploaded = upload_id.as_ref().and_then(|id| tracker.get(id)).map(|c| c.state);
+                    let uploaded = upload_id.as_deref().and_then(|id| ground.command(id)).map(|c| c.state);
                     if uploaded == Some(CommandState::Failed) {
-                        failure.get_or_insert("skill upload failed".into());
+                        station.failure.get_or_insert("skill upload failed".into());
                     }
                     if execute_id.is_none() && uploaded == Some(CommandState::Succeeded) {
                         setup_up = (link.uplink.bytes, link.uplink.messages);
                         setup_down = (link.downlink.bytes, link.downlink.messages);
                         task_start = Some(t);
-                        let id = format!("execute-{}", spec.seed);
-                        let command = Command::Execute {
+                        let request = ExecuteRequest {
                             skill_id: skill.id.clone(),
-                            sha256: skill.sha256.clone(),
                             target: sim.scene().valve,
                             tolerance: Tolerance { position_m: TOLERANCE_M, orientation_rad: TOLERANCE_DEG.to_radians() },
                             deadline_s: max_task_s,
                         };
-                        let msg = sender.sign(&id, command.clone());
-                        link.send(t, Direction::Uplink, keys::cmd(VEHICLE, command.kind()), msg.to_bytes());
-                        tracker.track(t, &id, VEHICLE, command.kind(), Some(&skill.id), true);
-                        pending.insert(id.clone(), command);
-                        operator_inputs += 1;
-                        execute_id = Some(id);
-                        event(&mut trace, t, "execute sent".into());
-                    }
-                    if let Some(state) = execute_id.as_ref().and_then(|id| tracker.get(id)) {
-                        if state.state.is_terminal() {
-                            if state.state == CommandState::Succeeded {
-                                completion = task_start.map(|s| t - s);
-                            } else {
-                                failure.get_or_insert(format!(
-                                    "skill {:?}: {}",
-                                    state.state,
-                                    state.reason.clone().unwrap_or_default()
-                                ));
-                            }
-                            break;
-                        }
+                        execute_id = Some(ground.execute(t, VEHICLE, request)?);
+                        station.note(t, "execute sent".into());
                     }
                 }
                 Mode::Teleop => {
@@ -372,11 +329,10 @@ pub fn run(fixture: &Fixture, spec: &RunSpec) -> Result<(RunRecord, Option<Trace
                         setup_up = (link.uplink.bytes, link.uplink.messages);
                         setup_down = (link.downlink.bytes, link.downlink.messages);
                     }
-                    let start = task_start.unwrap_or(t);
                     if t + 1e-9 >= next_input {
                         next_input = t + 1.0 / TELEOP_HZ;
-                        let hand = operator.step(t);
-                        let command = Command::Teleop {
+                        let hand = station.operator.step(t);
+                        let sample = TeleopSample {
                             master: hand.position,
                             master_orientation: hand.orientation,
                             target: TeleopTarget::Arm,
@@ -386,53 +342,71 @@ pub fn run(fixture: &Fixture, spec: &RunSpec) -> Result<(RunRecord, Option<Trace
                             }),
                             deadman: hand.engaged,
                         };
-                        let id = format!("teleop-{}", sender.seq + 1);
-                        let msg = sender.sign(&id, command);
-                        link.send(t, Direction::Uplink, keys::cmd(VEHICLE, "teleop"), msg.to_bytes());
-                        operator_inputs += 1;
+                        ground.teleop(t, CONSOLE, VEHICLE, sample)?;
                         last_hand = Some(hand);
                     }
-                    if operator.is_finished() {
-                        match operator.stats().done_at {
-                            Some(_) => completion = Some(t - start),
-                            None => {
-                                failure.get_or_insert("the operator gave up after repeated failed grasps".into());
-                            }
+                }
+            }
+        }
+        let out = ground.step(t, Vec::new());
+        station.deliver(t, out, &mut link, task_start.is_some());
+
+        match c.mode {
+            Mode::Skill | Mode::SkillDmp => {
+                if let Some(state) = execute_id.as_deref().and_then(|id| ground.command(id)) {
+                    if state.state.is_terminal() {
+                        if state.state == CommandState::Succeeded {
+                            completion = task_start.map(|s| t - s);
+                        } else {
+                            station.failure.get_or_insert(format!(
+                                "skill {:?}: {}",
+                                state.state,
+                                state.reason.clone().unwrap_or_default()
+                            ));
                         }
                         break;
                     }
                 }
             }
+            Mode::Teleop => {
+                if task_start.is_some() && station.operator.is_finished() {
+                    match station.operator.stats().done_at {
+                        Some(_) => completion = task_start.map(|s| t - s),
+                        None => {
+                            station.failure.get_or_insert("the operator gave up after repeated failed grasps".into());
+                        }
+                    }
+                    break;
+                }
+            }
         }
         if let Some(start) = task_start {
             if t - start > max_task_s {
-                failure.get_or_insert(format!("not done within {max_task_s:.0} s"));
+                station.failure.get_or_insert(format!("not done within {max_task_s:.0} s"));
                 break;
             }
         } else if t > WARMUP_S + 60.0 + 10.0 * rtt {
-            failure.get_or_insert("the skill upload never completed".into());
+            station.failure.get_or_insert("the skill upload never completed".into());
             break;
         }
 
         // ---- vehicle side: one control tick.
-        let inbox: Vec<Message> =
-            link.receive(t, Direction::Uplink).into_iter().map(|w| Message { key: w.key, payload: w.payload }).collect();
+        let inbox = link.receive(t, Direction::Uplink);
         let out = core.step(&mut sim, inbox);
         // A diverged simulation ends the run with an error naming the body, never with NaN results.
         sim.check().context("the vehicle simulation")?;
         let now = sim.time();
         for m in out.messages {
-            link.send(now, Direction::Downlink, m.key, m.payload);
+            link.send(now, Direction::Downlink, m);
         }
-        if let Some(mut meta) = out.video {
-            let (png, width, height) = render_frame(&sim);
-            meta.width = width;
-            meta.height = height;
-            let mut payload = serde_json::to_vec(&meta).unwrap_or_default();
-            payload.push(b'\n');
-            payload.extend(png);
-            frames.insert(meta.seq, video_view(&sim, now));
-            link.send(now, Direction::Downlink, keys::video(VEHICLE), payload);
+        if let Some(meta) = out.video {
+            let seq = meta.seq;
+            // Encoding an in-memory RGB image cannot fail for a valid size; a run without the
+            // frame would only make the link cheaper, never the operator better informed.
+            if let Ok(frame) = rov_agent::camera::video_frame(&sim, &camera, meta) {
+                station.frames.insert(seq, video_view(&sim, now));
+                link.send(now, Direction::Downlink, frame);
+            }
         }
         if sim.gripper().grasped {
             grip.get_or_insert_with(|| grasp_error(&sim));
@@ -442,10 +416,10 @@ pub fn run(fixture: &Fixture, spec: &RunSpec) -> Result<(RunRecord, Option<Trace
         let touching = !sim.panel_contacts().is_empty();
         if touching && !in_contact {
             contacts += 1;
-            event(&mut trace, now, "contact with the panel".into());
+            station.note(now, "contact with the panel".into());
         }
         in_contact = touching;
-        if let Some(tr) = trace.as_mut() {
+        if let Some(tr) = station.trace.as_mut() {
             tr.frames.push(TraceFrame {
                 t: now,
                 vehicle: sim.vehicle_pose(),
@@ -474,7 +448,7 @@ pub fn run(fixture: &Fixture, spec: &RunSpec) -> Result<(RunRecord, Option<Trace
     };
     let success = completion.is_some() && grasped && pos_err <= TOLERANCE_M && ang_err <= TOLERANCE_DEG;
     if completion.is_some() && !success {
-        failure.get_or_insert(format!(
+        station.failure.get_or_insert(format!(
             "reported done, but the ground truth is {:.1} mm / {:.2} deg, grasped {grasped}",
             pos_err * 1e3,
             ang_err
@@ -487,15 +461,15 @@ pub fn run(fixture: &Fixture, spec: &RunSpec) -> Result<(RunRecord, Option<Trace
         completion_time_s: if success { completion } else { None },
         final_position_error_m: pos_err,
         final_orientation_error_deg: ang_err,
-        operator_inputs,
-        operator_moves: operator.stats().moves,
+        operator_inputs: station.operator_inputs,
+        operator_moves: station.operator.stats().moves,
         uplink_bytes: link.uplink.bytes - setup_up.0,
         downlink_bytes: link.downlink.bytes - setup_down.0,
         uplink_messages: link.uplink.messages - setup_up.1,
         downlink_messages: link.downlink.messages - setup_down.1,
         panel_contacts: contacts,
         sim_time_s: sim.time(),
-        failure: if success { None } else { failure.or(Some("unknown".into())) },
+        failure: if success { None } else { station.failure.or(Some("unknown".into())) },
     };
-    Ok((record, trace))
+    Ok((record, station.trace))
 }

@@ -8,6 +8,7 @@ pub mod cli;
 pub mod fixture;
 pub mod harness;
 pub mod job;
+pub mod operator;
 pub mod plot;
 pub mod progress;
 pub mod recording;
@@ -224,23 +225,21 @@ pub struct McapRequest {
 }
 
 impl std::str::FromStr for McapRequest {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
+    type Err = anyhow::Error;
+    fn from_str(s: &str) -> Result<Self> {
         let parts: Vec<&str> = s.split(',').collect();
         let [mode, delay, seed] = parts.as_slice() else {
-            return Err(format!("expected MODE,DELAY,SEED (e.g. teleop,1,0), got {s:?}"));
+            anyhow::bail!("expected MODE,DELAY,SEED (e.g. teleop,1,0), got {s:?}");
         };
         let mode = match *mode {
             "skill" => Mode::Skill,
             "skill-dmp" => Mode::SkillDmp,
             "teleop" => Mode::Teleop,
-            other => return Err(format!("unknown mode {other:?} (skill, skill-dmp, teleop)")),
+            other => anyhow::bail!("unknown mode {other:?} (skill, skill-dmp, teleop)"),
         };
-        let delay_s: f64 = delay.parse().map_err(|_| format!("delay {delay:?} is not a number"))?;
-        let seed: u64 = seed.parse().map_err(|_| format!("seed {seed:?} is not a whole number"))?;
-        if !(delay_s.is_finite() && delay_s >= 0.0) {
-            return Err(format!("delay must be a non-negative number of seconds, got {delay_s}"));
-        }
+        let delay_s: f64 = delay.parse().map_err(|_| anyhow::anyhow!("delay {delay:?} is not a number"))?;
+        let seed: u64 = seed.parse().map_err(|_| anyhow::anyhow!("seed {seed:?} is not a whole number"))?;
+        anyhow::ensure!(delay_s.is_finite() && delay_s >= 0.0, "delay must be a non-negative number of seconds, got {delay_s}");
         Ok(Self { mode, delay_s, seed })
     }
 }

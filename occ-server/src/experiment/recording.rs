@@ -6,7 +6,7 @@ use super::report::RunRecord;
 use anyhow::{Context, Result};
 use serde::{Deserialize, Serialize};
 use serde_json::json;
-use shared::operator::HandSample;
+use super::operator::HandSample;
 use shared::pose::Pose;
 use std::collections::BTreeMap;
 use std::io::{Seek, Write};

@@ -307,13 +307,7 @@ mod tests {
     fn teleop_samples_are_not_remembered_as_commands() {
         let mut gate = CommandGate::new("rov-1", key());
         for seq in 1..=3000u64 {
-            let t = Command::Teleop {
-                master: [0.0; 3],
-                master_orientation: [1.0, 0.0, 0.0, 0.0],
-                target: super::super::TeleopTarget::Arm,
-                gripper: None,
-                deadman: true,
-            };
+            let t = Command::Teleop(super::super::TeleopSample { deadman: true, ..super::super::TeleopSample::released() });
             let m = SignedCommand::sign(&key(), "rov-1", &format!("t{seq}"), seq, t);
             assert!(matches!(gate.check(&m.to_bytes()), Verdict::Execute(_)));
         }

@@ -31,7 +31,7 @@
 //!
 //! Pure and deterministic: time is an argument, randomness comes from a seeded ChaCha RNG.
 
-use crate::pose::Pose;
+use shared::pose::Pose;
 use nalgebra::{Isometry3, UnitQuaternion, Vector3};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;

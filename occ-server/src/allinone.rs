@@ -1,6 +1,8 @@
-//! The simulated vehicles of the all-in-one system, run in-process through the same function the
-//! `rov-agent` binary runs (`rov_agent::agent::run_agent`), each on its own zenoh session that joins
-//! the vehicle network like any separately started vehicle would.
+//! The all-in-one deployment, kept apart from the server proper: the simulated vehicles that
+//! `occ-server` starts in its own process (`--vehicles N`), through the same function the
+//! `rov-agent` binary runs (`rov_agent::agent::run_agent`), each on its own zenoh session that
+//! joins the vehicle network like any separately started vehicle would. The server knows them only
+//! as vehicles on that network.
 
 use anyhow::Context;
 use rov_agent::agent::{open_session, run_agent, AgentConfig};

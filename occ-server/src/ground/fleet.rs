@@ -1,0 +1,136 @@
+//! The vehicles the ground has seen: liveliness, the latest status, and the alerts a status or its
+//! absence raises. Part of [`super::GroundCore`]; no I/O, time an argument.
+
+use shared::protocol::Status;
+use std::collections::BTreeMap;
+
+/// A vehicle as the ground sees it (`GET /api/v1/vehicles`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct VehicleInfo {
+    pub id: String,
+    /// Holds its liveliness token (as mirrored across the link).
+    pub alive: bool,
+    /// Ground time of the last status or liveliness change, seconds.
+    pub last_seen_s: Option<f64>,
+    pub status: Option<Status>,
+    /// The latest status exactly as received (other vehicles may send more fields than we know).
+    pub raw_status: Option<serde_json::Value>,
+    /// Ground time the latest status arrived.
+    pub status_received_s: Option<f64>,
+}
+
+impl VehicleInfo {
+    fn new(id: &str, alive: bool) -> Self {
+        Self { id: id.to_string(), alive, last_seen_s: None, status: None, raw_status: None, status_received_s: None }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AlertLevel {
+    Warning,
+    Error,
+}
+
+/// An alert about one vehicle, in words for the operator.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Alert {
+    pub vehicle: String,
+    pub level: AlertLevel,
+    pub message: String,
+}
+
+#[derive(Debug, Default)]
+struct Tracked {
+    info: Option<VehicleInfo>,
+    stale_alerted: bool,
+    rejected_seen: u64,
+    alerts_seen: Vec<String>,
+}
+
+/// Every vehicle seen (liveliness or status), by id.
+#[derive(Debug, Default)]
+pub struct Fleet {
+    vehicles: BTreeMap<String, Tracked>,
+}
+
+impl Fleet {
+    /// A status arrived: remember it and return the alerts it raises (refused commands counted by
+    /// the vehicle's gate, and alerts the vehicle reports that are new since its last status).
+    pub fn on_status(&mut self, now: f64, vehicle: &str, status: &Status, raw: &serde_json::Value) -> Vec<Alert> {
+        let v = self.vehicles.entry(vehicle.to_string()).or_default();
+        let info = v.info.get_or_insert_with(|| VehicleInfo::new(vehicle, false));
+        info.last_seen_s = Some(now);
+        info.status = Some(status.clone());
+        info.raw_status = Some(raw.clone());
+        info.status_received_s = Some(now);
+        v.stale_alerted = false;
+        let mut alerts = Vec::new();
+        let rejected = status.command_gate.rejected();
+        if rejected > v.rejected_seen {
+            alerts.push(Alert {
+                vehicle: vehicle.to_string(),
+                level: AlertLevel::Warning,
+                message: format!(
+                    "{vehicle} refused {} command(s) that failed authentication or replay checks",
+                    rejected - v.rejected_seen
+                ),
+            });
+        }
+        v.rejected_seen = rejected;
+        for a in &status.alerts {
+            if !v.alerts_seen.contains(a) {
+                alerts.push(Alert { vehicle: vehicle.to_string(), level: AlertLevel::Warning, message: a.clone() });
+            }
+        }
+        v.alerts_seen.clone_from(&status.alerts);
+        alerts
+    }
+
+    /// A liveliness token appeared or went away.
+    pub fn on_alive(&mut self, now: f64, vehicle: &str, alive: bool) {
+        let v = self.vehicles.entry(vehicle.to_string()).or_default();
+        let info = v.info.get_or_insert_with(|| VehicleInfo::new(vehicle, alive));
+        info.alive = alive;
+        info.last_seen_s = Some(now);
+    }
+
+    /// Live vehicles whose status stopped `timeout_s` ago, alerted once per silence.
+    pub fn stale(&mut self, now: f64, timeout_s: f64) -> Vec<Alert> {
+        let mut alerts = Vec::new();
+        for (id, v) in self.vehicles.iter_mut() {
+            let Some(info) = &v.info else { continue };
+            let Some(t) = info.status_received_s else { continue };
+            if info.alive && !v.stale_alerted && now - t > timeout_s {
+                v.stale_alerted = true;
+                alerts.push(Alert {
+                    vehicle: id.clone(),
+                    level: AlertLevel::Warning,
+                    message: format!("no status from {id} for {:.1} s", now - t),
+                });
+            }
+        }
+        alerts
+    }
+
+    /// When the next silence would be alerted, if any vehicle is being watched.
+    pub fn next_stale_check(&self, timeout_s: f64) -> Option<f64> {
+        self.vehicles
+            .values()
+            .filter(|v| !v.stale_alerted)
+            .filter_map(|v| v.info.as_ref())
+            .filter(|info| info.alive)
+            .filter_map(|info| info.status_received_s)
+            // A millisecond past the limit: the check is strictly "longer than".
+            .map(|t| t + timeout_s + 1e-3)
+            .min_by(f64::total_cmp)
+    }
+
+    pub fn list(&self) -> Vec<VehicleInfo> {
+        self.vehicles.values().filter_map(|v| v.info.clone()).collect()
+    }
+
+    pub fn get(&self, id: &str) -> Option<&VehicleInfo> {
+        self.vehicles.get(id).and_then(|v| v.info.as_ref())
+    }
+}

@@ -1,0 +1,304 @@
+//! [`Ground`]: the zenoh adapter around [`GroundCore`] on the ground-side network.
+//!
+//! Subscriber callbacks hand each sample to the core under a short mutex; requests from the HTTP
+//! layer do the same; a timer task steps the core at its next wake-up. Whatever a step returns is
+//! queued, still under the mutex, to one sender task (so the order on the wire is the order of the
+//! core's decisions) and to the event channel the HTTP/WebSocket layer reads. Nothing here decides
+//! anything about a command.
+
+use super::core::{ExecuteRequest, GroundConfig, GroundCore, GroundError, GroundOutput, Incoming};
+use super::fleet::VehicleInfo;
+use super::teleop::{Admit, ClientId};
+use super::GroundEvent;
+use shared::keys::{self, KeyKind};
+use shared::protocol::{Message, Mode, TeleopSample, TrackedCommand};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::{Duration, Instant};
+use tokio::sync::{broadcast, mpsc, Notify};
+use zenoh::pubsub::Subscriber;
+use zenoh::qos::{CongestionControl, Priority};
+use zenoh::sample::{Sample, SampleKind};
+use zenoh::Session;
+
+/// The ground's time base: the wall clock since start, or a clock the caller sets (tests that
+/// drive the real core through the HTTP layer without sockets).
+#[derive(Clone)]
+pub enum GroundClock {
+    Wall(Instant),
+    Manual(Arc<Mutex<f64>>),
+}
+
+impl GroundClock {
+    pub fn manual() -> Self {
+        GroundClock::Manual(Arc::new(Mutex::new(0.0)))
+    }
+
+    pub fn now(&self) -> f64 {
+        match self {
+            GroundClock::Wall(epoch) => epoch.elapsed().as_secs_f64(),
+            GroundClock::Manual(t) => *t.lock().unwrap_or_else(|p| p.into_inner()),
+        }
+    }
+
+    /// Moves a manual clock on (a wall clock moves by itself).
+    pub fn advance(&self, by_s: f64) {
+        if let GroundClock::Manual(t) = self {
+            *t.lock().unwrap_or_else(|p| p.into_inner()) += by_s;
+        }
+    }
+}
+
+struct Inner {
+    core: Mutex<GroundCore>,
+    events: broadcast::Sender<GroundEvent>,
+    outbox: mpsc::UnboundedSender<Message>,
+    timer: Notify,
+    clock: GroundClock,
+    next_client: AtomicU64,
+}
+
+impl Inner {
+    fn lock(&self) -> MutexGuard<'_, GroundCore> {
+        self.core.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    fn now(&self) -> f64 {
+        self.clock.now()
+    }
+
+    /// Runs `f` on the core at the current time, then one step with `inbox`, and dispatches what
+    /// the step produced before the lock is released.
+    fn with_core<T>(&self, inbox: Vec<Incoming>, f: impl FnOnce(&mut GroundCore, f64) -> T) -> T {
+        let now = self.now();
+        let mut core = self.lock();
+        let result = f(&mut core, now);
+        let out = core.step(now, inbox);
+        self.dispatch(out);
+        result
+    }
+
+    fn dispatch(&self, out: GroundOutput) {
+        let sent = !out.messages.is_empty();
+        for m in out.messages {
+            // The sender task lives as long as the ground; a closed channel means shutdown.
+            let _ = self.outbox.send(m);
+        }
+        for e in out.events {
+            match &e {
+                GroundEvent::Alert { vehicle, message, .. } => tracing::warn!(vehicle, %message, "ground alert"),
+                GroundEvent::Held { vehicle, reason } => tracing::info!(vehicle, reason, "vehicle told to hold"),
+                _ => {}
+            }
+            // No receiver is fine: nobody watches.
+            let _ = self.events.send(e);
+        }
+        if sent {
+            // A new command may have moved the next retransmission earlier.
+            self.timer.notify_one();
+        }
+    }
+}
+
+/// The ground side. Cheap to clone; every clone is the same ground.
+#[derive(Clone)]
+pub struct Ground {
+    inner: Arc<Inner>,
+    _subscribers: Arc<Vec<Subscriber<()>>>,
+}
+
+impl Ground {
+    /// Starts the ground side on `session` (a session of the ground-side network).
+    pub async fn start(session: Session, config: GroundConfig) -> Result<Ground, GroundError> {
+        let (ground, outbox_rx) = Self::new(config, GroundClock::Wall(Instant::now()));
+        let inner = &ground.inner;
+        let zerr = |e: zenoh::Error| GroundError::Zenoh(e.to_string());
+        let mut subscribers = Vec::new();
+        for key in [keys::ALL_STATUS, keys::ALL_REPLY, keys::ALL_VIDEO] {
+            let weak = Arc::downgrade(inner);
+            let sub = session
+                .declare_subscriber(key)
+                .callback(move |sample: Sample| {
+                    if sample.kind() != SampleKind::Put {
+                        return;
+                    }
+                    if let Some(inner) = weak.upgrade() {
+                        let message = Message {
+                            key: sample.key_expr().as_str().to_string(),
+                            payload: sample.payload().to_bytes().into_owned(),
+                            attachment: sample.attachment().map(|a| a.to_bytes().into_owned()),
+                        };
+                        inner.with_core(vec![Incoming::Sample(message)], |_, _| ());
+                    }
+                })
+                .await
+                .map_err(zerr)?;
+            subscribers.push(sub);
+        }
+        let weak = Arc::downgrade(inner);
+        let alive = session
+            .liveliness()
+            .declare_subscriber(keys::ALL_ALIVE)
+            .history(true)
+            .callback(move |sample: Sample| {
+                let Some((vehicle, KeyKind::Alive)) = keys::parse(sample.key_expr().as_str()) else { return };
+                let incoming = Incoming::Liveliness { vehicle: vehicle.to_string(), alive: sample.kind() == SampleKind::Put };
+                if let Some(inner) = weak.upgrade() {
+                    inner.with_core(vec![incoming], |_, _| ());
+                }
+            })
+            .await
+            .map_err(zerr)?;
+        subscribers.push(alive);
+        tokio::spawn(sender_task(Arc::downgrade(inner), session, outbox_rx));
+        Ok(Ground { _subscribers: Arc::new(subscribers), ..ground })
+    }
+
+    /// The ground without a network: what it publishes comes out of the returned receiver, what
+    /// arrives goes in through [`deliver`](Self::deliver), on `clock`. The HTTP layer's tests run
+    /// the real core this way.
+    pub fn detached(config: GroundConfig, clock: GroundClock) -> (Ground, mpsc::UnboundedReceiver<Message>) {
+        Self::new(config, clock)
+    }
+
+    fn new(config: GroundConfig, clock: GroundClock) -> (Ground, mpsc::UnboundedReceiver<Message>) {
+        let first_seq = config.first_seq.unwrap_or_else(|| {
+            std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map(|d| d.as_micros() as u64)
+                .unwrap_or(1)
+        });
+        let (events, _) = broadcast::channel(config.event_capacity.max(16));
+        let (outbox, outbox_rx) = mpsc::unbounded_channel();
+        let inner = Arc::new(Inner {
+            core: Mutex::new(GroundCore::new(config, first_seq)),
+            events,
+            outbox,
+            timer: Notify::new(),
+            clock,
+            next_client: AtomicU64::new(1),
+        });
+        tokio::spawn(timer_task(Arc::downgrade(&inner)));
+        (Ground { inner, _subscribers: Arc::new(Vec::new()) }, outbox_rx)
+    }
+
+    /// Hands what arrived from the vehicle network to the core (what the subscriptions do).
+    pub fn deliver(&self, incoming: Vec<Incoming>) {
+        self.inner.with_core(incoming, |_, _| ());
+    }
+
+    /// Receives every event from now on.
+    pub fn subscribe(&self) -> broadcast::Receiver<GroundEvent> {
+        self.inner.events.subscribe()
+    }
+
+    /// Ground time, seconds since start (the time base of every `*_s` field).
+    pub fn now_s(&self) -> f64 {
+        self.inner.now()
+    }
+
+    /// See [`GroundCore::register_skill`].
+    pub fn register_skill(&self, skill_id: &str, skill: serde_json::Value) -> String {
+        self.inner.lock().register_skill(skill_id, skill)
+    }
+
+    /// See [`GroundCore::upload_skill`].
+    pub fn upload_skill(&self, vehicle: &str, skill_id: &str, skill: serde_json::Value) -> Result<String, GroundError> {
+        self.inner.with_core(Vec::new(), |c, now| c.upload_skill(now, vehicle, skill_id, skill))
+    }
+
+    /// See [`GroundCore::execute`].
+    pub fn execute(&self, vehicle: &str, request: ExecuteRequest) -> Result<String, GroundError> {
+        self.inner.with_core(Vec::new(), |c, now| c.execute(now, vehicle, request))
+    }
+
+    /// See [`GroundCore::abort`].
+    pub fn abort(&self, vehicle: &str, command_id: Option<&str>) -> Result<String, GroundError> {
+        self.inner.with_core(Vec::new(), |c, now| c.abort(now, vehicle, command_id))
+    }
+
+    pub fn set_mode(&self, vehicle: &str, mode: Mode) -> Result<String, GroundError> {
+        self.inner.with_core(Vec::new(), |c, now| c.set_mode(now, vehicle, mode))
+    }
+
+    /// A new teleoperation source (one per console connection).
+    pub fn new_client(&self) -> ClientId {
+        ClientId(self.inner.next_client.fetch_add(1, Ordering::Relaxed))
+    }
+
+    /// See [`GroundCore::teleop`].
+    pub fn teleop(&self, client: ClientId, vehicle: &str, sample: TeleopSample) -> Result<Admit, GroundError> {
+        self.inner.with_core(Vec::new(), |c, now| c.teleop(now, client, vehicle, sample))
+    }
+
+    /// See [`GroundCore::client_gone`].
+    pub fn client_gone(&self, client: ClientId) {
+        self.inner.with_core(Vec::new(), |c, now| c.client_gone(now, client));
+    }
+
+    pub fn command(&self, command_id: &str) -> Option<TrackedCommand> {
+        self.inner.lock().command(command_id).cloned()
+    }
+
+    /// Every command, newest first.
+    pub fn commands(&self) -> Vec<TrackedCommand> {
+        self.inner.lock().commands()
+    }
+
+    /// Every vehicle seen (liveliness or status), by id.
+    pub fn vehicles(&self) -> Vec<VehicleInfo> {
+        self.inner.lock().vehicles()
+    }
+
+    pub fn vehicle(&self, id: &str) -> Option<VehicleInfo> {
+        self.inner.lock().vehicle(id).cloned()
+    }
+
+    /// The smoothed command round trip measured so far, seconds.
+    pub fn round_trip_s(&self) -> Option<f64> {
+        self.inner.lock().round_trip_s()
+    }
+}
+
+/// Publishes the core's messages in the order it made them.
+async fn sender_task(weak: std::sync::Weak<Inner>, session: Session, mut rx: mpsc::UnboundedReceiver<Message>) {
+    while let Some(m) = rx.recv().await {
+        let Some(inner) = weak.upgrade() else { return };
+        let teleop = matches!(keys::parse(&m.key), Some((_, KeyKind::Command("teleop"))));
+        // Commands block rather than vanish in a local queue; teleop samples may drop (the next
+        // one replaces them). Both go ahead of bulk traffic.
+        let put = session
+            .put(m.key.as_str(), m.payload)
+            .encoding(zenoh::bytes::Encoding::APPLICATION_JSON)
+            .priority(if teleop { Priority::RealTime } else { Priority::InteractiveHigh })
+            .congestion_control(if teleop { CongestionControl::Drop } else { CongestionControl::Block })
+            .express(true);
+        if let Err(e) = put.await {
+            let vehicle = keys::vehicle_of(&m.key).map(str::to_string);
+            tracing::warn!(key = m.key, "could not send: {e}");
+            let _ = inner.events.send(GroundEvent::Alert {
+                vehicle,
+                level: super::AlertLevel::Error,
+                message: format!("could not send on {}: {e}", m.key),
+            });
+        }
+    }
+}
+
+/// Steps the core at its next wake-up (retransmissions, status freshness, the dead-man), or when a
+/// request may have moved that time earlier.
+async fn timer_task(weak: std::sync::Weak<Inner>) {
+    loop {
+        let Some(inner) = weak.upgrade() else { return };
+        inner.with_core(Vec::new(), |_, _| ());
+        let now = inner.now();
+        // At least a millisecond (never spin), at most half a second (a safety net: every request
+        // that moves the wake-up earlier notifies).
+        let wait = inner.lock().next_wakeup().map_or(0.5, |t| (t - now).clamp(0.001, 0.5));
+        let notified = inner.timer.notified();
+        tokio::select! {
+            _ = tokio::time::sleep(Duration::from_secs_f64(wait)) => {}
+            _ = notified => {}
+        }
+    }
+}
