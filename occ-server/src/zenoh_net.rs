@@ -17,7 +17,7 @@ pub enum ZenohError {
 /// Opens a peer session listening on `listen` and connecting to `connect`.
 pub async fn open_peer(listen: &[&str], connect: &[&str]) -> Result<Session, ZenohError> {
     for ep in listen.iter().chain(connect) {
-        shared::netcfg::validate_endpoint(ep).map_err(ZenohError::Config)?;
+        shared::netcfg::validate_endpoint(ep).map_err(|e| ZenohError::Config(e.to_string()))?;
     }
     let text = shared::netcfg::peer_config_json5(listen, connect);
     let config = zenoh::Config::from_json5(&text).map_err(|e| ZenohError::Config(e.to_string()))?;

@@ -138,8 +138,8 @@ pub struct AgentSummary {
 /// Opens a zenoh session for the vehicle network: the given mode (`peer` or `client`), multicast
 /// scouting off, one explicit endpoint to connect to, no listener.
 pub async fn open_session(mode: &str, connect: &str) -> anyhow::Result<zenoh::Session> {
-    let mode = shared::netcfg::SessionMode::parse(mode).map_err(|e| anyhow!(e))?;
-    shared::netcfg::validate_endpoint(connect).map_err(|e| anyhow!(e))?;
+    let mode = shared::netcfg::SessionMode::parse(mode)?;
+    shared::netcfg::validate_endpoint(connect)?;
     let text = shared::netcfg::session_config_json5(mode, &[], &[connect]);
     let cfg = zenoh::Config::from_json5(&text).map_err(|e| anyhow!("zenoh config: {e}"))?;
     zenoh::open(cfg).await.map_err(|e| anyhow!("cannot open zenoh session to {connect}: {e}"))
