@@ -316,15 +316,22 @@ async fn live_vehicle_websocket_recording_learning_lease_and_teleop() {
 }
 
 /// An independent reader: the Python `mcap` package opens a file the server wrote, with schemas.
+/// The interpreter is `UDMP_PYTHON` (./test.sh, the README's test command, points it at its virtual
+/// environment), else `python3`. Without the package the check fails: it never passes by skipping.
 fn mcap_python_check(telemetry: &Path, data: &Path) {
-    let have = std::process::Command::new("python3").args(["-c", "import mcap"]).status().map(|s| s.success()).unwrap_or(false);
-    if !have {
-        eprintln!("\n*** SKIPPED the independent MCAP reader check: python3 with the `mcap` package is not installed \
-                   (pip install mcap; .ci/run installs it) ***\n");
-        return;
-    }
+    use std::io::Write as _;
+    let python = std::env::var_os("UDMP_PYTHON").unwrap_or_else(|| "python3".into());
+    let shown = python.to_string_lossy().into_owned();
+    let have = std::process::Command::new(&python).args(["-c", "import mcap"]).status().map(|s| s.success()).unwrap_or(false);
+    assert!(
+        have,
+        "the independent MCAP reader check cannot run: {shown} has no `mcap` package. Run ./test.sh (the README's test \
+         command): it installs tests/requirements.txt into a virtual environment and sets UDMP_PYTHON"
+    );
     let demo = std::fs::read_dir(data.join("demonstrations")).unwrap().map(|e| e.unwrap().path()).next().unwrap();
     let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/read_mcap.py");
-    let out = std::process::Command::new("python3").arg(script).arg(telemetry).arg(&demo).output().unwrap();
+    let out = std::process::Command::new(&python).arg(script).arg(telemetry).arg(&demo).output().unwrap();
     assert!(out.status.success(), "python mcap reader failed:\n{}\n{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    // Written past the test harness's capture, so that the run's output names the check it executed.
+    let _ = writeln!(std::io::stderr(), "independent MCAP reader check passed ({shown} {script})");
 }
