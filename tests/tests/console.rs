@@ -7,8 +7,10 @@
 //! the clicked valve ends with "succeeded" on screen; an API error is shown in words. Screenshots of
 //! the main views go to `<target>/console-screenshots/`.
 //!
-//! Needs `node`, `/usr/bin/chromium` and `npm ci` in `web-console/` (all done by `.ci/run`). When one
-//! is missing outside CI, the test says so loudly and passes without running; under `CI=true` it fails.
+//! Needs `node`, `/usr/bin/chromium` and `npm ci` in `web-console/`, all installed by `./test.sh` (the
+//! README's test command, which CI runs). When one is missing the tests fail and name that command.
+//! `OCC_SKIP_CONSOLE_E2E=1` is a developer's opt-out on a machine without them, which CI never sets
+//! (it is ignored under `CI=true`): the tests then skip with a SKIPPED line in the run's output.
 
 use std::io::{BufRead, BufReader, Read, Write};
 use std::net::{TcpListener, TcpStream};
@@ -112,6 +114,19 @@ fn forward(reader: impl Read + Send + 'static, prefix: &'static str) -> mpsc::Re
     rx
 }
 
+/// A missing tool: fails with the one command that installs everything, unless the developer's
+/// opt-out `OCC_SKIP_CONSOLE_E2E=1` is set outside CI; then the SKIPPED line is written past the test
+/// harness's capture, so that it shows in the run's output even though the test reports "ok".
+fn fail_or_opt_out(msg: &str) {
+    let opt_out = std::env::var("OCC_SKIP_CONSOLE_E2E").is_ok_and(|v| v == "1");
+    let ci = std::env::var("CI").is_ok_and(|v| v == "true");
+    if opt_out && !ci {
+        let _ = writeln!(std::io::stderr(), "\n!!!!!!!! SKIPPED (developer opt-out OCC_SKIP_CONSOLE_E2E=1): {msg} !!!!!!!!\n");
+        return;
+    }
+    panic!("{msg}. Run ./test.sh (the README's test command): it installs them, then runs the tests");
+}
+
 fn missing_tools(console_dir: &Path) -> Vec<String> {
     let mut missing = Vec::new();
     if Command::new("node").arg("--version").output().map(|o| !o.status.success()).unwrap_or(true) {
@@ -135,12 +150,8 @@ fn console_end_to_end_in_headless_chromium() {
     if !missing.is_empty() {
         // A skip that reports "ok" hid a real failure once (the tools were looked up under another
         // clone's path): missing tools fail the test unless the skip is asked for by name.
-        let msg = format!("console end-to-end test cannot run: missing {}", missing.join(", "));
-        if std::env::var("OCC_SKIP_CONSOLE_E2E").is_ok_and(|v| v == "1") {
-            eprintln!("\n!!!!!!!! SKIPPED (OCC_SKIP_CONSOLE_E2E=1): {msg} !!!!!!!!\n");
-            return;
-        }
-        panic!("{msg} (set OCC_SKIP_CONSOLE_E2E=1 to skip it)");
+        fail_or_opt_out(&format!("console end-to-end test cannot run: missing {}", missing.join(", ")));
+        return;
     }
 
     let bin = server_binary();
@@ -226,10 +237,7 @@ fn console_end_to_end_in_headless_chromium() {
 fn console_frame_maths_match_closed_forms() {
     let console_dir = workspace_root().join("web-console");
     if Command::new("node").arg("--version").output().map(|o| !o.status.success()).unwrap_or(true) {
-        if std::env::var("CI").map(|v| v == "true").unwrap_or(false) {
-            panic!("node is missing");
-        }
-        eprintln!("\n!!!!!!!! SKIPPED: node is missing !!!!!!!!\n");
+        fail_or_opt_out("console frame maths test cannot run: missing node");
         return;
     }
     let out = Command::new("node")
