@@ -306,8 +306,8 @@ mod tests {
     fn mcap_request_parses_and_rejects_bad_input() {
         let r: McapRequest = "teleop,1,4".parse().unwrap();
         assert_eq!(r, McapRequest { mode: Mode::Teleop, delay_s: 1.0, seed: 4 });
-        assert!("teleop,1".parse::<McapRequest>().unwrap_err().contains("MODE,DELAY,SEED"));
-        assert!("walk,1,0".parse::<McapRequest>().unwrap_err().contains("unknown mode"));
+        assert!("teleop,1".parse::<McapRequest>().unwrap_err().to_string().contains("MODE,DELAY,SEED"));
+        assert!("walk,1,0".parse::<McapRequest>().unwrap_err().to_string().contains("unknown mode"));
         assert!("skill,-1,0".parse::<McapRequest>().is_err());
     }
 }
