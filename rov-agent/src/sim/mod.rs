@@ -1,0 +1,278 @@
+//! The simulated vehicle: one rapier world with the vehicle, its arm and the scene, driven by a
+//! fixed-step control tick.
+//!
+//! One call of [`Simulation::tick`] is one control period (default 1/50 s): it runs the teleop
+//! mapping, inverse kinematics, the gripper and dynamic positioning once, then `substeps` physics
+//! steps (default 5, i.e. 250 Hz), each with fresh hydrodynamic, thruster, buoyancy and joint-servo
+//! forces. Simulation time is `ticks * control_dt`, never a clock. Every random source is seeded,
+//! so one scene, one config and one seed give one trajectory, bit for bit.
+//!
+//! The code is split along the jobs of one tick:
+//! - `command`: what a skill executor or an operator asks for in one tick;
+//! - `arm`: inverse kinematics to joint targets, and the joint servo;
+//! - `gripper`: the jaws and the grasp check;
+//! - `positioning`: dynamic positioning, the vehicle command to a body wrench;
+//! - `plant`: the rapier world, the hydrodynamic, thruster and link forces applied to it, and the
+//!   state read back from it;
+//! - `divergence`: the check every tick that the physics is still physical;
+//! - `status`: the status message.
+
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3, Vector6};
+use rapier3d::prelude::*;
+use shared::kinematics::{ArmModel, Joints, N_JOINTS};
+use shared::pose::Pose;
+use shared::protocol::{GripperStatus, Mode};
+use shared::scene::Scene;
+use shared::teleop::{Teleop, TeleopConfig, TeleopOutput};
+use shared::vehicle::{Hydrodynamics, OceanCurrent, ThrustAllocator, ThrusterBank};
+use thiserror::Error;
+
+use crate::config::{ConfigError, SimConfig};
+use crate::control::{DpController, JointPid};
+use crate::world::{self, Handles, LinkPhysics};
+
+mod arm;
+mod command;
+mod divergence;
+mod gripper;
+mod plant;
+mod positioning;
+mod status;
+
+pub use arm::IkStatus;
+pub use command::{ArmCommand, ControlInput, GripperCommand, VehicleCommand};
+pub use divergence::{Divergence, DIVERGENCE_MAX_RATE_RAD_S, DIVERGENCE_MAX_REACH_FACTOR, DIVERGENCE_MAX_SPEED_M_S};
+pub use gripper::{GRASP_CAPTURE_M, JAW_MAX_OPENING_M};
+pub use plant::BodyPart;
+
+use gripper::Gripper;
+
+#[derive(Debug, Error)]
+pub enum SimError {
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    #[error(transparent)]
+    Scene(#[from] shared::scene::SceneError),
+    #[error("cannot build the physics world: {0}")]
+    Build(String),
+    #[error(transparent)]
+    Diverged(#[from] Divergence),
+}
+
+pub struct Simulation {
+    config: SimConfig,
+    scene: Scene,
+    hydro: Hydrodynamics,
+    arm: ArmModel,
+    world: PhysicsWorld,
+    h: Handles,
+    links: [LinkPhysics; N_JOINTS],
+    mount: Isometry3<f64>,
+    allocator: ThrustAllocator,
+    thrusters: ThrusterBank,
+    thrust_cmd: Vec<f64>,
+    current: OceanCurrent,
+    dp: DpController,
+    joint_pid: [JointPid; N_JOINTS],
+    joint_targets: Joints,
+    joint_rate_ff: Joints,
+    ik_status: IkStatus,
+    teleop: Teleop,
+    arm_target_pose: Pose,
+    gripper: Gripper,
+    latched_hold: Option<Isometry3<f64>>,
+    heading_ref: Option<f64>,
+    mode: Mode,
+    tick: u64,
+    last_wrench: Vector6<f64>,
+    /// The first failed divergence check; latched, the simulation is not trusted after it.
+    diverged: Option<Divergence>,
+}
+
+impl Simulation {
+    /// A vehicle at the scene's start pose, station keeping, arm in its ready configuration,
+    /// gripper open. `seed` drives every random source (the current).
+    pub fn new(config: SimConfig, scene: Scene, seed: u64) -> Result<Self, SimError> {
+        config.validate()?;
+        scene.validate()?;
+        let hydro = Hydrodynamics::from_profile(&config.profile, config.water_density);
+        let arm = ArmModel::with_reach(config.profile.arm.reach_m);
+        let ready = arm.ready;
+        let built = world::build(
+            &scene,
+            &config.profile,
+            &hydro,
+            &arm,
+            config.arm_enabled,
+            &ready,
+            config.physics_dt(),
+            &config.solver,
+        )?;
+        let allocator = ThrustAllocator::new(&config.profile.thrusters);
+        // What the thrusters can give on each axis alone: the axis wrench through the allocator.
+        let wrench_limit = Vector6::from_fn(|i, _| {
+            let mut unit = Vector6::zeros();
+            unit[i] = 1e7;
+            allocator.allocate(&unit).achieved[i].abs()
+        });
+        let arm_mass = if config.arm_enabled { config.profile.arm.mass_kg } else { 0.0 };
+        let dp = DpController::new(&hydro, arm_mass, wrench_limit);
+        let n = config.profile.thrusters.len();
+        let thrusters = ThrusterBank::new(&config.profile.thrusters);
+        let current = OceanCurrent::new(&config.current, seed);
+        let mount = Isometry3::from_parts(Translation3::from(Vector3::from(config.profile.arm.mount_m)), UnitQuaternion::identity());
+        let max_speed = config.profile.arm.max_joint_speed;
+        let arm_target_pose = Pose::from_isometry(&arm.forward(&ready));
+        let start = scene.vehicle_start.to_isometry();
+        let mut sim = Self {
+            hydro,
+            world: built.physics,
+            h: built.handles,
+            links: built.links,
+            mount,
+            allocator,
+            thrusters,
+            thrust_cmd: vec![0.0; n],
+            current,
+            dp,
+            joint_pid: [JointPid::new(max_speed); N_JOINTS],
+            joint_targets: ready,
+            joint_rate_ff: [0.0; N_JOINTS],
+            ik_status: IkStatus::Idle,
+            teleop: Teleop::new(TeleopConfig::default()),
+            arm_target_pose,
+            gripper: Gripper { opening: 1.0, closing: false, grasped: false },
+            latched_hold: Some(start),
+            heading_ref: None,
+            mode: Mode::StationKeeping,
+            tick: 0,
+            last_wrench: Vector6::zeros(),
+            diverged: None,
+            arm,
+            scene,
+            config,
+        };
+        // Contact and broad-phase data for queries before the first tick.
+        sim.world.detect_collisions(&(), &());
+        Ok(sim)
+    }
+
+    // ----- the tick -------------------------------------------------------------------------
+
+    /// Advances one control period.
+    pub fn tick(&mut self, input: &ControlInput) {
+        let dt_c = self.config.control_dt();
+        self.mode = input.mode;
+        let mut vehicle_cmd = input.vehicle;
+        let mut arm_cmd = input.arm;
+
+        if let Some(sample) = &input.master {
+            // The master moves the target from where the arm can be, not from a target that has
+            // wound up beyond the reach: reversing the master at the reach limit moves the arm at once.
+            let anchor = match self.ik_status {
+                IkStatus::NotConverged { .. } => Pose::from_isometry(&self.arm.forward(&self.joint_targets)),
+                IkStatus::Idle | IkStatus::Converged { .. } => self.arm_target_pose,
+            };
+            match self.teleop.step(sample, &anchor) {
+                TeleopOutput::Idle => {}
+                TeleopOutput::Arm(target) => arm_cmd = ArmCommand::EndEffector(target),
+                TeleopOutput::Vehicle { velocity, heading_change } => {
+                    let yaw = self.rpy()[2];
+                    let reference = *self.heading_ref.get_or_insert(yaw);
+                    let yaw_rate = 0.5 * shared::teleop::wrap_angle(reference + heading_change - yaw);
+                    vehicle_cmd = VehicleCommand::Velocity { linear: velocity, yaw_rate };
+                }
+            }
+            if !matches!(sample.target, shared::teleop::TeleopTarget::Vehicle) || !sample.engaged {
+                self.heading_ref = None;
+            }
+        } else {
+            self.teleop.reset();
+            self.heading_ref = None;
+        }
+
+        self.update_arm_targets(&arm_cmd, dt_c);
+        self.update_gripper(input.gripper, dt_c);
+        let tau = self.vehicle_wrench(&vehicle_cmd, dt_c);
+        self.last_wrench = tau;
+        self.thrust_cmd = self.allocator.allocate(&tau).thrusts;
+
+        let dt = self.config.physics_dt();
+        for _ in 0..self.config.substeps {
+            self.current.step(dt);
+            self.thrusters.step(&self.thrust_cmd, dt);
+            self.apply_vehicle_forces();
+            self.apply_arm_forces();
+            self.servo_joints(dt);
+            self.world.step();
+        }
+        self.tick += 1;
+        self.check_grasp();
+        if self.diverged.is_none() {
+            if let Err(reason) = self.check_state() {
+                self.diverged = Some(Divergence { t: self.time(), reason });
+            }
+        }
+    }
+
+    // ----- accessors ------------------------------------------------------------------------
+
+    pub fn config(&self) -> &SimConfig {
+        &self.config
+    }
+
+    pub fn scene(&self) -> &Scene {
+        &self.scene
+    }
+
+    pub fn arm_model(&self) -> &ArmModel {
+        &self.arm
+    }
+
+    pub fn hydrodynamics(&self) -> &Hydrodynamics {
+        &self.hydro
+    }
+
+    /// Number of control ticks run.
+    pub fn ticks(&self) -> u64 {
+        self.tick
+    }
+
+    /// Simulation time (s): ticks times the control period.
+    #[allow(clippy::cast_precision_loss)]
+    pub fn time(&self) -> f64 {
+        self.tick as f64 * self.config.control_dt()
+    }
+
+    pub fn joint_targets(&self) -> Joints {
+        self.joint_targets
+    }
+
+    /// The arm's current tool target in the base frame.
+    pub fn arm_target(&self) -> Pose {
+        self.arm_target_pose
+    }
+
+    pub fn ik_status(&self) -> IkStatus {
+        self.ik_status
+    }
+
+    pub fn gripper(&self) -> GripperStatus {
+        GripperStatus { opening: self.gripper.opening, grasped: self.gripper.grasped }
+    }
+
+    /// Actual thrust of every thruster (N).
+    pub fn thrusts(&self) -> &[f64] {
+        self.thrusters.thrusts()
+    }
+
+    /// The body wrench dynamic positioning asked for in the last tick.
+    pub fn commanded_wrench(&self) -> Vector6<f64> {
+        self.last_wrench
+    }
+
+    /// Ocean current at the vehicle, world frame (m/s).
+    pub fn current(&self) -> Vector3<f64> {
+        self.current.velocity()
+    }
+}

@@ -1,0 +1,204 @@
+//! The plant: the rapier world with the vehicle, its arm and the scene. Every physics step gets
+//! fresh hydrodynamic and thruster forces on the vehicle and weight, buoyancy and drag on the arm
+//! links; the vehicle's and the arm's state, contacts and rays are read back from it.
+
+use nalgebra::{Isometry3, Point3, Translation3, Vector3, Vector6};
+use rapier3d::prelude::*;
+use serde::{Deserialize, Serialize};
+use shared::kinematics::{Joints, N_JOINTS};
+use shared::pose::Pose;
+
+use super::{SimError, Simulation};
+use crate::convert::{iso_na, iso_r, vec_na, vec_r};
+use crate::world::{self, TAG_ARM, TAG_VEHICLE};
+
+/// Which part of the vehicle touches the panel.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BodyPart {
+    Vehicle,
+    /// Arm link, 0-based (5 = tool and gripper).
+    ArmLink(usize),
+}
+
+impl Simulation {
+    pub(super) fn apply_vehicle_forces(&mut self) {
+        let pose = self.vehicle_isometry();
+        let r = pose.rotation.to_rotation_matrix();
+        let nu = self.body_velocity();
+        let nu_c = r.inverse() * self.current.velocity();
+        let tau = self.thrusters.wrench();
+        let w = self.hydro.integrator_wrench(&nu, &nu_c, &r, &tau);
+        let (force, torque) = (r * w.force, r * w.torque);
+        if let Some(rb) = self.world.bodies.get_mut(self.h.vehicle) {
+            // rapier keeps user forces and torques across steps: both are reset every substep.
+            // (Resetting only the forces summed the torques of every substep until the vehicle
+            // spun up and the arm multibody exploded: the "tool 6.7e14 m from the valve" failure.)
+            rb.reset_forces(false);
+            rb.reset_torques(false);
+            rb.add_force(vec_r(&force), false);
+            rb.add_torque(vec_r(&torque), false);
+        }
+    }
+
+    /// Weight, buoyancy and drag of the arm links for one physics step.
+    pub(super) fn apply_arm_forces(&mut self) {
+        if !self.config.arm_enabled {
+            return;
+        }
+        let current = self.current.velocity();
+        let rho = self.config.water_density;
+        for (i, handle) in self.h.links.iter().enumerate() {
+            let lp = &self.links[i];
+            if let Some(rb) = self.world.bodies.get_mut(*handle) {
+                // Weight and buoyancy at the link's centre (the two coincide for a uniform link),
+                // and cross-flow drag of a cylinder (C_d = 1.0) on the velocity relative to the water.
+                let v_rel = vec_na(rb.linvel()) - current;
+                let area = (lp.end.norm() + lp.radius) * 2.0 * lp.radius;
+                let drag = -v_rel * (0.5 * rho * 1.0 * area * v_rel.norm());
+                let net_weight = Vector3::z() * lp.net_weight(rho);
+                rb.reset_forces(false);
+                rb.reset_torques(false);
+                rb.add_force(vec_r(&(net_weight + drag)), false);
+            }
+        }
+    }
+
+    // ----- state -----------------------------------------------------------------------------
+
+    /// Mass and principal inertia of the vehicle body as rapier holds them (diagnostics).
+    pub fn vehicle_mass_properties(&self) -> (f64, [f64; 3]) {
+        let Some(rb) = self.world.bodies.get(self.h.vehicle) else { return (0.0, [0.0; 3]) };
+        let mp = rb.mass_properties().local_mprops;
+        let i = mp.principal_inertia();
+        (f64::from(rb.mass()), [f64::from(i.x), f64::from(i.y), f64::from(i.z)])
+    }
+
+    pub fn vehicle_isometry(&self) -> Isometry3<f64> {
+        self.world.bodies.get(self.h.vehicle).map_or_else(Isometry3::identity, |rb| iso_na(rb.position()))
+    }
+
+    /// Vehicle body pose in the world frame (NED).
+    pub fn vehicle_pose(&self) -> Pose {
+        Pose::from_isometry(&self.vehicle_isometry())
+    }
+
+    /// Body-frame velocity [u, v, w, p, q, r].
+    pub fn body_velocity(&self) -> Vector6<f64> {
+        let Some(rb) = self.world.bodies.get(self.h.vehicle) else { return Vector6::zeros() };
+        let r = crate::convert::rot_na(*rb.rotation());
+        let v = r.inverse() * vec_na(rb.linvel());
+        let w = r.inverse() * vec_na(rb.angvel());
+        Vector6::new(v.x, v.y, v.z, w.x, w.y, w.z)
+    }
+
+    /// Roll, pitch, yaw (rad), ZYX convention.
+    pub fn rpy(&self) -> [f64; 3] {
+        let (r, p, y) = self.vehicle_isometry().rotation.euler_angles();
+        [r, p, y]
+    }
+
+    pub fn arm_base_isometry(&self) -> Isometry3<f64> {
+        self.vehicle_isometry() * self.mount
+    }
+
+    /// Manipulator base pose in the world frame.
+    pub fn arm_base_pose(&self) -> Pose {
+        Pose::from_isometry(&self.arm_base_isometry())
+    }
+
+    /// Tool pose in the world frame, from the physics (the tool link's body pose).
+    pub fn ee_isometry_world(&self) -> Isometry3<f64> {
+        let Some(tool) = self.h.links.last().and_then(|h| self.world.bodies.get(*h)) else {
+            return self.arm_base_isometry() * self.arm.forward(&self.arm.ready);
+        };
+        let offset = Vector3::from(self.arm.tool_home) - Vector3::from(self.arm.joints[N_JOINTS - 1].point);
+        iso_na(tool.position()) * Translation3::from(offset)
+    }
+
+    pub fn ee_pose_world(&self) -> Pose {
+        Pose::from_isometry(&self.ee_isometry_world())
+    }
+
+    /// Tool pose in the manipulator base frame (the frame demonstrations are recorded in).
+    pub fn ee_pose_base(&self) -> Pose {
+        Pose::from_isometry(&(self.arm_base_isometry().inverse() * self.ee_isometry_world()))
+    }
+
+    /// Measured joint angles (rad).
+    pub fn joints(&self) -> Joints {
+        let mut q = [0.0; N_JOINTS];
+        for (i, h) in self.h.joints.iter().enumerate() {
+            if let Some((mb, link_id)) = self.world.multibody_joints.get(*h) {
+                if let Some(link) = mb.link(link_id) {
+                    q[i] = f64::from(link.joint.coords()[3]);
+                }
+            }
+        }
+        if self.h.joints.is_empty() {
+            return self.arm.ready;
+        }
+        q
+    }
+
+    /// Parts of the vehicle in contact with the panel now.
+    pub fn panel_contacts(&self) -> Vec<BodyPart> {
+        let mut parts = Vec::new();
+        for pair in self.world.narrow_phase.contact_pairs_with(self.h.panel) {
+            if !pair.has_any_active_contact() {
+                continue;
+            }
+            let other = if pair.collider1 == self.h.panel { pair.collider2 } else { pair.collider1 };
+            if let Some(c) = self.world.colliders.get(other) {
+                match c.user_data {
+                    TAG_VEHICLE => parts.push(BodyPart::Vehicle),
+                    t if (TAG_ARM..TAG_ARM + N_JOINTS as u128).contains(&t) => {
+                        #[allow(clippy::cast_possible_truncation)]
+                        parts.push(BodyPart::ArmLink((t - TAG_ARM) as usize));
+                    }
+                    _ => {}
+                }
+            }
+        }
+        parts
+    }
+
+    /// Moves the valve (a new target in the same scene).
+    pub fn set_valve(&mut self, valve: Pose) -> Result<(), SimError> {
+        let scene = self.scene.clone().with_valve(valve);
+        scene.validate()?;
+        self.scene = scene;
+        let iso = self.scene.valve.to_isometry();
+        let stem_len = world::stem_length(&self.scene);
+        if let Some(c) = self.world.colliders.get_mut(self.h.valve_handle) {
+            c.set_position(iso_r(&world::handle_pose(&iso)));
+        }
+        if let Some(c) = self.world.colliders.get_mut(self.h.valve_stem) {
+            c.set_position(iso_r(&world::stem_pose(&iso, stem_len)));
+        }
+        self.world.detect_collisions(&(), &());
+        Ok(())
+    }
+
+    /// Kinetic energy of vehicle (with its added mass, relative to still water) and arm links (J).
+    pub fn kinetic_energy(&self) -> f64 {
+        let mut e = self.hydro.kinetic_energy(&self.body_velocity());
+        for h in &self.h.links {
+            if let Some(rb) = self.world.bodies.get(*h) {
+                e += f64::from(rb.kinetic_energy());
+            }
+        }
+        e
+    }
+
+    /// Casts one ray into the scene, ignoring the vehicle's own hull (the camera sits on it): the
+    /// tag of the collider hit, the distance and the surface normal (world frame).
+    pub fn cast_ray(&self, origin: &Point3<f64>, dir: &Vector3<f64>, max: f64) -> Option<(u128, f64, Vector3<f64>)> {
+        let qp = self.world.query_pipeline_with_filter(QueryFilter::default().exclude_rigid_body(self.h.vehicle));
+        let ray = Ray::new(vec_r(&origin.coords), vec_r(dir));
+        #[allow(clippy::cast_possible_truncation)]
+        let hit = qp.cast_ray_and_get_normal(&ray, max as f32, true)?;
+        let tag = self.world.colliders.get(hit.0).map_or(0, |c| c.user_data);
+        Some((tag, f64::from(hit.1.time_of_impact), vec_na(hit.1.normal)))
+    }
+}
