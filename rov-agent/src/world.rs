@@ -7,6 +7,7 @@ use rapier3d::prelude::*;
 use shared::kinematics::{ArmModel, Joints, N_JOINTS};
 use shared::scene::Scene;
 use shared::vehicle::{Hydrodynamics, VehicleProfile, G};
+use thiserror::Error;
 
 use crate::convert::{iso_r, vec_r};
 
@@ -76,6 +77,14 @@ fn link_inertia(l: &LinkPhysics) -> Vector3<f64> {
     Vector3::new(axial, transverse, transverse)
 }
 
+/// Why the world could not be built.
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
+pub enum BuildError {
+    /// rapier refused to insert the joint of this arm link (1-based).
+    #[error("rapier refused arm joint {0}")]
+    ArmJoint(usize),
+}
+
 pub struct Handles {
     pub vehicle: RigidBodyHandle,
     pub panel: ColliderHandle,
@@ -120,7 +129,7 @@ pub fn build(
     initial_joints: &Joints,
     physics_dt: f64,
     solver: &crate::config::SolverConfig,
-) -> Result<BuiltWorld, crate::sim::SimError> {
+) -> Result<BuiltWorld, BuildError> {
     let mut w = PhysicsWorld { gravity: Vector::ZERO, ..PhysicsWorld::default() };
     w.integration_parameters.dt = f(physics_dt);
     w.integration_parameters.num_solver_iterations = solver.iterations;
@@ -145,7 +154,7 @@ pub fn build(
         ColliderBuilder::cuboid(f(0.5 * px), f(0.5 * py), f(0.5 * pz)).user_data(TAG_PANEL).collision_groups(env_groups),
     );
 
-    // The valve handle is a sensor: the grasp is checked geometrically (see sim.rs), and the jaws
+    // The valve handle is a sensor: the grasp is checked geometrically (see sim/gripper.rs), and the jaws
     // must be able to close around the bar without the contact solver fighting them.
     let valve_iso = scene.valve.to_isometry();
     let valve_handle = w.insert_collider(
@@ -225,7 +234,7 @@ pub fn build(
             let handle = w
                 .multibody_joints
                 .insert(parent, body, joint, true)
-                .ok_or(crate::sim::SimError::Build(format!("rapier refused arm joint {}", i + 1)))?;
+                .ok_or(BuildError::ArmJoint(i + 1))?;
             link_handles.push(body);
             joint_handles.push(handle);
             parent = body;

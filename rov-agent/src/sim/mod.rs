@@ -107,7 +107,8 @@ impl Simulation {
             &ready,
             config.physics_dt(),
             &config.solver,
-        )?;
+        )
+        .map_err(|e| SimError::Build(e.to_string()))?;
         let allocator = ThrustAllocator::new(&config.profile.thrusters);
         // What the thrusters can give on each axis alone: the axis wrench through the allocator.
         let wrench_limit = Vector6::from_fn(|i, _| {
