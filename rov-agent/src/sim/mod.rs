@@ -41,7 +41,7 @@ mod status;
 
 pub use arm::IkStatus;
 pub use command::{ArmCommand, ControlInput, GripperCommand, VehicleCommand};
-pub use divergence::{Divergence, DIVERGENCE_MAX_RATE_RAD_S, DIVERGENCE_MAX_REACH_FACTOR, DIVERGENCE_MAX_SPEED_M_S};
+pub use divergence::{Divergence, DivergenceReason, DIVERGENCE_MAX_RATE_RAD_S, DIVERGENCE_MAX_REACH_FACTOR, DIVERGENCE_MAX_SPEED_M_S};
 pub use gripper::{GRASP_CAPTURE_M, JAW_MAX_OPENING_M};
 pub use plant::BodyPart;
 

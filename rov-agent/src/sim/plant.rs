@@ -12,13 +12,23 @@ use super::{SimError, Simulation};
 use crate::convert::{iso_na, iso_r, vec_na, vec_r};
 use crate::world::{self, TAG_ARM, TAG_VEHICLE};
 
-/// Which part of the vehicle touches the panel.
+/// A part of the vehicle: what touches the panel, or what failed the divergence check.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum BodyPart {
     Vehicle,
     /// Arm link, 0-based (5 = tool and gripper).
     ArmLink(usize),
+}
+
+/// "vehicle", or "arm link N" numbered from 1 as the joints are.
+impl std::fmt::Display for BodyPart {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            BodyPart::Vehicle => write!(f, "vehicle"),
+            BodyPart::ArmLink(i) => write!(f, "arm link {}", i + 1),
+        }
+    }
 }
 
 impl Simulation {
