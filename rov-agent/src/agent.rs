@@ -88,7 +88,7 @@ impl AgentConfig {
             return Err(anyhow!("status_hz must be within 1..={} (the control rate), got {}", self.sim.control_hz, self.status_hz));
         }
         if let Some(c) = &self.camera {
-            c.validate().map_err(|e| anyhow!(e))?;
+            c.validate()?;
         }
         if !(self.rate.is_finite() && self.rate >= 0.0) {
             return Err(anyhow!("rate must be >= 0 (0 = as fast as possible), got {}", self.rate));

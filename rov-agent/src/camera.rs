@@ -4,6 +4,7 @@
 
 use nalgebra::{Point3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
+use thiserror::Error;
 
 use crate::sim::Simulation;
 use crate::world::{TAG_ARM, TAG_PANEL, TAG_SEABED, TAG_VALVE, TAG_VEHICLE};
@@ -30,19 +31,32 @@ impl Default for CameraConfig {
     }
 }
 
+/// A camera setting out of its range.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum CameraConfigError {
+    #[error("camera size must be within 1x1..=1920x1080, got {width}x{height}")]
+    Size { width: u32, height: u32 },
+    #[error("camera fov_deg must be within 1..170, got {0}")]
+    FieldOfView(f64),
+    #[error("camera rate_hz must be within (0, 60], got {0}")]
+    Rate(f64),
+    #[error("camera range_m and visibility_m must be positive")]
+    Range { range_m: f64, visibility_m: f64 },
+}
+
 impl CameraConfig {
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), CameraConfigError> {
         if self.width == 0 || self.height == 0 || self.width > 1920 || self.height > 1080 {
-            return Err(format!("camera size must be within 1x1..=1920x1080, got {}x{}", self.width, self.height));
+            return Err(CameraConfigError::Size { width: self.width, height: self.height });
         }
         if !(self.fov_deg > 1.0 && self.fov_deg < 170.0) {
-            return Err(format!("camera fov_deg must be within 1..170, got {}", self.fov_deg));
+            return Err(CameraConfigError::FieldOfView(self.fov_deg));
         }
         if !(self.rate_hz > 0.0 && self.rate_hz <= 60.0) {
-            return Err(format!("camera rate_hz must be within (0, 60], got {}", self.rate_hz));
+            return Err(CameraConfigError::Rate(self.rate_hz));
         }
         if !(self.range_m > 0.0 && self.visibility_m > 0.0) {
-            return Err("camera range_m and visibility_m must be positive".into());
+            return Err(CameraConfigError::Range { range_m: self.range_m, visibility_m: self.visibility_m });
         }
         Ok(())
     }
@@ -121,4 +135,23 @@ pub fn encode_png(img: &Image) -> Result<Vec<u8>, png::EncodingError> {
         writer.write_image_data(&img.rgb)?;
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn camera_settings_out_of_range_are_named_with_the_value() {
+        assert_eq!(CameraConfig::default().validate(), Ok(()));
+        let wide = CameraConfig { width: 4000, ..CameraConfig::default() }.validate().unwrap_err();
+        assert_eq!(wide, CameraConfigError::Size { width: 4000, height: 120 });
+        assert_eq!(wide.to_string(), "camera size must be within 1x1..=1920x1080, got 4000x120");
+        let fov = CameraConfig { fov_deg: 180.0, ..CameraConfig::default() }.validate().unwrap_err();
+        assert_eq!(fov.to_string(), "camera fov_deg must be within 1..170, got 180");
+        let rate = CameraConfig { rate_hz: f64::NAN, ..CameraConfig::default() }.validate().unwrap_err();
+        assert_eq!(rate.to_string(), "camera rate_hz must be within (0, 60], got NaN");
+        let murky = CameraConfig { visibility_m: 0.0, ..CameraConfig::default() }.validate().unwrap_err();
+        assert_eq!(murky.to_string(), "camera range_m and visibility_m must be positive");
+    }
 }
