@@ -3,6 +3,15 @@
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3};
 use rapier3d::math::{Pose as RPose, Rotation, Vector};
 
+pub fn scalar_na(x: f32) -> f64 {
+    f64::from(x)
+}
+
+#[allow(clippy::cast_possible_truncation)] // rapier runs in f32 by design
+pub fn scalar_r(x: f64) -> f32 {
+    x as f32
+}
+
 pub fn vec_na(v: Vector) -> Vector3<f64> {
     Vector3::new(f64::from(v.x), f64::from(v.y), f64::from(v.z))
 }

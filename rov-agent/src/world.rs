@@ -9,7 +9,7 @@ use shared::scene::Scene;
 use shared::vehicle::{Hydrodynamics, VehicleProfile, G};
 use thiserror::Error;
 
-use crate::convert::{iso_r, vec_r};
+use crate::convert::{iso_r, scalar_r as f, vec_r};
 
 /// Collider tags in `user_data`: what a camera ray or a contact hit.
 pub const TAG_VEHICLE: u128 = 1;
@@ -111,11 +111,6 @@ pub fn stem_pose(valve: &Isometry3<f64>, length: f64) -> Isometry3<f64> {
     valve
         * Translation3::new(0.5 * length, 0.0, 0.0)
         * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::FRAC_PI_2)
-}
-
-#[allow(clippy::cast_possible_truncation)]
-fn f(v: f64) -> f32 {
-    v as f32
 }
 
 // The world is built from these independent parts in one place; a struct would only rename them.

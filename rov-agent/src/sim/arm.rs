@@ -7,6 +7,7 @@ use shared::kinematics::{solve_ik, IkError};
 use shared::pose::Pose;
 
 use super::{ArmCommand, Simulation};
+use crate::convert::scalar_r;
 
 /// State of the inverse kinematics for the last end-effector target.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -78,8 +79,7 @@ impl Simulation {
             let limit = self.config.profile.arm.torque_limit_nm[i];
             if let Some((mb, link_id)) = self.world.multibody_joints.get_mut(*h) {
                 if let Some(link) = mb.link_mut(link_id) {
-                    #[allow(clippy::cast_possible_truncation)]
-                    link.joint.data.set_motor_velocity(JointAxis::AngX, rate as f32, (limit / 0.02) as f32);
+                    link.joint.data.set_motor_velocity(JointAxis::AngX, scalar_r(rate), scalar_r(limit / 0.02));
                 }
             }
         }

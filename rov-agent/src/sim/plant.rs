@@ -9,7 +9,7 @@ use shared::kinematics::{Joints, N_JOINTS};
 use shared::pose::Pose;
 
 use super::{SimError, Simulation};
-use crate::convert::{iso_na, iso_r, vec_na, vec_r};
+use crate::convert::{iso_na, iso_r, rot_na, scalar_na, scalar_r, vec_na, vec_r};
 use crate::world::{self, TAG_ARM, TAG_VEHICLE};
 
 /// A part of the vehicle: what touches the panel, or what failed the divergence check.
@@ -80,8 +80,8 @@ impl Simulation {
     pub fn vehicle_mass_properties(&self) -> (f64, [f64; 3]) {
         let Some(rb) = self.world.bodies.get(self.h.vehicle) else { return (0.0, [0.0; 3]) };
         let mp = rb.mass_properties().local_mprops;
-        let i = mp.principal_inertia();
-        (f64::from(rb.mass()), [f64::from(i.x), f64::from(i.y), f64::from(i.z)])
+        let i = vec_na(mp.principal_inertia());
+        (scalar_na(rb.mass()), [i.x, i.y, i.z])
     }
 
     pub fn vehicle_isometry(&self) -> Isometry3<f64> {
@@ -96,7 +96,7 @@ impl Simulation {
     /// Body-frame velocity [u, v, w, p, q, r].
     pub fn body_velocity(&self) -> Vector6<f64> {
         let Some(rb) = self.world.bodies.get(self.h.vehicle) else { return Vector6::zeros() };
-        let r = crate::convert::rot_na(*rb.rotation());
+        let r = rot_na(*rb.rotation());
         let v = r.inverse() * vec_na(rb.linvel());
         let w = r.inverse() * vec_na(rb.angvel());
         Vector6::new(v.x, v.y, v.z, w.x, w.y, w.z)
@@ -141,7 +141,7 @@ impl Simulation {
         for (i, h) in self.h.joints.iter().enumerate() {
             if let Some((mb, link_id)) = self.world.multibody_joints.get(*h) {
                 if let Some(link) = mb.link(link_id) {
-                    q[i] = f64::from(link.joint.coords()[3]);
+                    q[i] = scalar_na(link.joint.coords()[3]);
                 }
             }
         }
@@ -195,7 +195,7 @@ impl Simulation {
         let mut e = self.hydro.kinetic_energy(&self.body_velocity());
         for h in &self.h.links {
             if let Some(rb) = self.world.bodies.get(*h) {
-                e += f64::from(rb.kinetic_energy());
+                e += scalar_na(rb.kinetic_energy());
             }
         }
         e
@@ -206,9 +206,8 @@ impl Simulation {
     pub fn cast_ray(&self, origin: &Point3<f64>, dir: &Vector3<f64>, max: f64) -> Option<(u128, f64, Vector3<f64>)> {
         let qp = self.world.query_pipeline_with_filter(QueryFilter::default().exclude_rigid_body(self.h.vehicle));
         let ray = Ray::new(vec_r(&origin.coords), vec_r(dir));
-        #[allow(clippy::cast_possible_truncation)]
-        let hit = qp.cast_ray_and_get_normal(&ray, max as f32, true)?;
+        let hit = qp.cast_ray_and_get_normal(&ray, scalar_r(max), true)?;
         let tag = self.world.colliders.get(hit.0).map_or(0, |c| c.user_data);
-        Some((tag, f64::from(hit.1.time_of_impact), vec_na(hit.1.normal)))
+        Some((tag, scalar_na(hit.1.time_of_impact), vec_na(hit.1.normal)))
     }
 }
