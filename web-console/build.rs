@@ -31,8 +31,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             println!("cargo:rerun-if-changed={}", parent.display());
         }
         println!("cargo:rerun-if-changed={}", file.display());
-        let rel = file.strip_prefix(&assets)?.to_string_lossy().replace('\\', "/");
-        writeln!(table, "    ({rel:?}, include_bytes!({:?})),", file.display().to_string())?;
+        let rel = file
+            .strip_prefix(&assets)?
+            .to_string_lossy()
+            .replace('\\', "/");
+        writeln!(
+            table,
+            "    ({rel:?}, include_bytes!({:?})),",
+            file.display().to_string()
+        )?;
     }
     table.push_str("];\n");
     let out = PathBuf::from(std::env::var("OUT_DIR")?).join("assets.rs");

@@ -7,8 +7,8 @@
 
 use occ_server::link_emulator::{EmulatorConfig, LinkEmulator};
 use occ_server::zenoh_net::open_peer;
-use shared::keys;
-use shared::link::{DirectionConfig, LinkConfig};
+use shared::wire::keys;
+use shared::wire::link::{DirectionConfig, LinkConfig};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use zenoh::qos::CongestionControl;
@@ -34,24 +34,40 @@ fn q(sorted: &[f64], p: f64) -> f64 {
 }
 
 async fn run(target_rate: Option<f64>, n: usize) -> Row {
-    let link = DirectionConfig { delay_ms: 5.0, queue_bytes: 0, ..DirectionConfig::direct() };
+    let link = DirectionConfig {
+        delay_ms: 5.0,
+        queue_bytes: 0,
+        ..DirectionConfig::direct()
+    };
     let emu = LinkEmulator::start(EmulatorConfig {
         vehicle_listen: "tcp/127.0.0.1:0".into(),
         ground_listen: "tcp/127.0.0.1:0".into(),
-        link: LinkConfig { uplink: link.clone(), downlink: link, profile: None },
+        link: LinkConfig {
+            uplink: link.clone(),
+            downlink: link,
+            profile: None,
+        },
         seed: 1,
         record_deliveries: true,
     })
     .await
     .expect("emulator");
-    let ground = open_peer(&["tcp/127.0.0.1:0"], &[emu.ground_endpoint()]).await.expect("ground");
-    let vehicle = open_peer(&["tcp/127.0.0.1:0"], &[emu.vehicle_endpoint()]).await.expect("vehicle");
+    let ground = open_peer(&["tcp/127.0.0.1:0"], &[emu.ground_endpoint()])
+        .await
+        .expect("ground");
+    let vehicle = open_peer(&["tcp/127.0.0.1:0"], &[emu.vehicle_endpoint()])
+        .await
+        .expect("vehicle");
     let arrivals: Arc<Mutex<Vec<Instant>>> = Arc::new(Mutex::new(Vec::with_capacity(n)));
     let a = arrivals.clone();
     let key = keys::cmd("bench", "probe");
     let _sub = vehicle
         .declare_subscriber(&key)
-        .callback(move |_s: Sample| a.lock().unwrap_or_else(|p| p.into_inner()).push(Instant::now()))
+        .callback(move |_s: Sample| {
+            a.lock()
+                .unwrap_or_else(|p| p.into_inner())
+                .push(Instant::now())
+        })
         .await
         .expect("subscriber");
     tokio::time::sleep(Duration::from_millis(700)).await;
@@ -72,21 +88,31 @@ async fn run(target_rate: Option<f64>, n: usize) -> Row {
                         std::thread::sleep((due - now).max(Duration::from_micros(200)));
                     }
                 }
-                ground.put(&key, payload.clone()).congestion_control(CongestionControl::Block).wait().expect("put");
+                ground
+                    .put(&key, payload.clone())
+                    .congestion_control(CongestionControl::Block)
+                    .wait()
+                    .expect("put");
             }
         })
     };
-    tokio::task::spawn_blocking(move || sender.join().expect("sender thread")).await.expect("join");
+    tokio::task::spawn_blocking(move || sender.join().expect("sender thread"))
+        .await
+        .expect("join");
     let deadline = Instant::now() + Duration::from_secs(20);
-    while arrivals.lock().unwrap_or_else(|p| p.into_inner()).len() < n && Instant::now() < deadline {
+    while arrivals.lock().unwrap_or_else(|p| p.into_inner()).len() < n && Instant::now() < deadline
+    {
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
     tokio::time::sleep(Duration::from_millis(100)).await;
     let got = arrivals.lock().unwrap_or_else(|p| p.into_inner()).clone();
     let log = emu.deliveries();
     let epoch = emu.epoch();
-    let mut errors: Vec<f64> =
-        log.iter().zip(&got).map(|(d, at)| at.duration_since(epoch).as_secs_f64() - d.deliver_at).collect();
+    let mut errors: Vec<f64> = log
+        .iter()
+        .zip(&got)
+        .map(|(d, at)| at.duration_since(epoch).as_secs_f64() - d.deliver_at)
+        .collect();
     let mut fwd: Vec<f64> = log.iter().map(|d| d.published_at - d.deliver_at).collect();
     errors.sort_by(f64::total_cmp);
     fwd.sort_by(f64::total_cmp);
@@ -120,13 +146,27 @@ async fn main() {
     for rate in [Some(10_000.0), Some(50_000.0), Some(60_000.0), None] {
         rows.push(run(rate, if rate == Some(10_000.0) { n / 4 } else { n }).await);
     }
-    println!("\nlink emulator, 64-byte messages ground -> vehicle, 5 ms link delay, loopback zenoh");
-    println!("{:>12} {:>9} {:>9} {:>14} {:>10} {:>10} {:>10} {:>12}", "offered/s", "sent", "received", "forwarded/s", "err p50", "err p99", "err max", "fwd p99");
+    println!(
+        "\nlink emulator, 64-byte messages ground -> vehicle, 5 ms link delay, loopback zenoh"
+    );
+    println!(
+        "{:>12} {:>9} {:>9} {:>14} {:>10} {:>10} {:>10} {:>12}",
+        "offered/s", "sent", "received", "forwarded/s", "err p50", "err p99", "err max", "fwd p99"
+    );
     for r in &rows {
-        let offered = r.target_rate.map_or("flat out".to_string(), |x| format!("{x:.0}"));
+        let offered = r
+            .target_rate
+            .map_or("flat out".to_string(), |x| format!("{x:.0}"));
         println!(
             "{:>12} {:>9} {:>9} {:>14.0} {:>8.3}ms {:>8.3}ms {:>8.3}ms {:>10.3}ms",
-            offered, r.sent, r.received, r.forwarded_rate, r.err_p50_ms, r.err_p99_ms, r.err_max_ms, r.fwd_p99_ms
+            offered,
+            r.sent,
+            r.received,
+            r.forwarded_rate,
+            r.err_p50_ms,
+            r.err_p99_ms,
+            r.err_max_ms,
+            r.fwd_p99_ms
         );
     }
     println!("err = arrival at the vehicle-side subscriber minus the model's delivery time; fwd = emulator publish minus model time");

@@ -8,7 +8,7 @@
 //! as a child process, so its CPU time (`/proc/<pid>/stat` utime + stime over the window) is its own
 //! and nobody else's. The vehicles are lightweight zenoh publishers in this process (one session
 //! each, holding `rov/<id>/alive`), sending the real wire messages at the agent's rates: a real
-//! `shared::protocol::Status` (taken from a rov-agent simulation) at 20 Hz and a real 160x120 PNG
+//! `shared::wire::protocol::Status` (taken from a rov-agent simulation) at 20 Hz and a real 160x120 PNG
 //! camera frame with its `VideoFrameMeta` attachment at 2 Hz. The console clients are real
 //! WebSocket clients of `/api/v1/ws` in this process.
 //!
@@ -24,9 +24,9 @@ use rov_agent::camera::{encode_png, render, CameraConfig};
 use rov_agent::config::SimConfig;
 use rov_agent::sim::{ControlInput, Simulation};
 use serde::Deserialize;
-use shared::keys;
-use shared::protocol::{Status, VideoFrameMeta};
-use shared::scene::Scene;
+use shared::models::scene::Scene;
+use shared::wire::keys;
+use shared::wire::protocol::{Status, VideoFrameMeta};
 use std::io::Read;
 use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
@@ -71,7 +71,9 @@ struct Server {
 impl Drop for Server {
     fn drop(&mut self) {
         // SIGINT: the server's Ctrl-C path (closes recordings); then make sure it is gone.
-        let _ = Command::new("kill").args(["-INT", &self.child.id().to_string()]).status();
+        let _ = Command::new("kill")
+            .args(["-INT", &self.child.id().to_string()])
+            .status();
         let end = Instant::now() + Duration::from_secs(10);
         while Instant::now() < end {
             if matches!(self.child.try_wait(), Ok(Some(_))) {
@@ -86,7 +88,11 @@ impl Drop for Server {
 }
 
 fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0").expect("a free port").local_addr().expect("addr").port()
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .expect("a free port")
+        .local_addr()
+        .expect("addr")
+        .port()
 }
 
 fn clock_ticks_per_second() -> f64 {
@@ -102,7 +108,9 @@ fn clock_ticks_per_second() -> f64 {
 /// utime + stime of a process, in clock ticks (`/proc/<pid>/stat` fields 14 and 15).
 fn cpu_ticks(pid: &str) -> u64 {
     let mut text = String::new();
-    std::fs::File::open(format!("/proc/{pid}/stat")).and_then(|mut f| f.read_to_string(&mut text)).expect("read /proc stat");
+    std::fs::File::open(format!("/proc/{pid}/stat"))
+        .and_then(|mut f| f.read_to_string(&mut text))
+        .expect("read /proc stat");
     // The command name (field 2) is in parentheses and may contain spaces: count after the last ')'.
     let rest = &text[text.rfind(')').expect("stat format") + 1..];
     let f: Vec<&str> = rest.split_whitespace().collect();
@@ -110,7 +118,9 @@ fn cpu_ticks(pid: &str) -> u64 {
 }
 
 fn loadavg() -> String {
-    std::fs::read_to_string("/proc/loadavg").map(|s| s.split_whitespace().take(3).collect::<Vec<_>>().join(" ")).unwrap_or_default()
+    std::fs::read_to_string("/proc/loadavg")
+        .map(|s| s.split_whitespace().take(3).collect::<Vec<_>>().join(" "))
+        .unwrap_or_default()
 }
 
 fn q(sorted: &[f64], p: f64) -> f64 {
@@ -121,7 +131,11 @@ fn q(sorted: &[f64], p: f64) -> f64 {
 }
 
 fn start_server(load: &Load, vehicle_port: u16, http_port: u16) -> Server {
-    let data = std::env::temp_dir().join(format!("occ-bench-{}-{:x}", std::process::id(), rand::random::<u64>()));
+    let data = std::env::temp_dir().join(format!(
+        "occ-bench-{}-{:x}",
+        std::process::id(),
+        rand::random::<u64>()
+    ));
     std::fs::create_dir_all(&data).expect("data folder");
     let log = std::fs::File::create(data.join("server.log")).expect("log file");
     let mut cmd = Command::new(env!("CARGO_BIN_EXE_occ-server"));
@@ -134,7 +148,11 @@ fn start_server(load: &Load, vehicle_port: u16, http_port: u16) -> Server {
     if !load.record {
         cmd.arg("--no-record");
     }
-    let child = cmd.stdout(Stdio::null()).stderr(log).spawn().expect("start occ-server");
+    let child = cmd
+        .stdout(Stdio::null())
+        .stderr(log)
+        .spawn()
+        .expect("start occ-server");
     Server { child, data }
 }
 
@@ -152,16 +170,37 @@ fn real_messages() -> (Status, Vec<u8>, CameraConfig) {
 /// Send times per vehicle, indexed by status seq.
 type SendLog = Arc<Vec<Mutex<Vec<Instant>>>>;
 
-async fn vehicle(i: usize, endpoint: String, template: Status, png: Vec<u8>, camera: CameraConfig, log: SendLog, stop: Arc<AtomicBool>) {
+async fn vehicle(
+    i: usize,
+    endpoint: String,
+    template: Status,
+    png: Vec<u8>,
+    camera: CameraConfig,
+    log: SendLog,
+    stop: Arc<AtomicBool>,
+) {
     let id = format!("bench-{i}");
     let session = zenoh::open(
-        zenoh::Config::from_json5(&shared::netcfg::peer_config_json5(&[], &[&endpoint])).expect("config"),
+        zenoh::Config::from_json5(&shared::wire::netcfg::peer_config_json5(&[], &[&endpoint]))
+            .expect("config"),
     )
     .await
     .expect("vehicle session");
-    let _alive = session.liveliness().declare_token(keys::alive(&id)).await.expect("token");
-    let status_pub = session.declare_publisher(keys::status(&id)).encoding(Encoding::APPLICATION_JSON).await.expect("pub");
-    let video_pub = session.declare_publisher(keys::video(&id)).encoding(Encoding::IMAGE_PNG).await.expect("pub");
+    let _alive = session
+        .liveliness()
+        .declare_token(keys::alive(&id))
+        .await
+        .expect("token");
+    let status_pub = session
+        .declare_publisher(keys::status(&id))
+        .encoding(Encoding::APPLICATION_JSON)
+        .await
+        .expect("pub");
+    let video_pub = session
+        .declare_publisher(keys::video(&id))
+        .encoding(Encoding::IMAGE_PNG)
+        .await
+        .expect("pub");
     let mut status = template;
     status.vehicle = id.clone();
     let per_video = (STATUS_HZ / VIDEO_HZ).round() as u64;
@@ -190,7 +229,10 @@ async fn vehicle(i: usize, endpoint: String, template: Status, png: Vec<u8>, cam
                 width: camera.width,
                 height: camera.height,
             };
-            let _ = video_pub.put(png.clone()).attachment(serde_json::to_vec(&meta).expect("meta")).await;
+            let _ = video_pub
+                .put(png.clone())
+                .attachment(serde_json::to_vec(&meta).expect("meta"))
+                .await;
         }
         seq += 1;
     }
@@ -212,11 +254,24 @@ struct Seq {
 }
 
 /// A console client: collects (vehicle index, seq, receive time) of every status in the window.
-async fn client(addr: String, log: SendLog, window: Arc<Mutex<Option<(Instant, Instant)>>>, delay: f64, out: Arc<Mutex<Vec<f64>>>, count: Arc<AtomicU64>, stop: Arc<AtomicBool>) {
-    let (mut ws, _) = tokio_tungstenite::connect_async(format!("ws://{addr}/api/v1/ws")).await.expect("websocket");
+async fn client(
+    addr: String,
+    log: SendLog,
+    window: Arc<Mutex<Option<(Instant, Instant)>>>,
+    delay: f64,
+    out: Arc<Mutex<Vec<f64>>>,
+    count: Arc<AtomicU64>,
+    stop: Arc<AtomicBool>,
+) {
+    let (mut ws, _) = tokio_tungstenite::connect_async(format!("ws://{addr}/api/v1/ws"))
+        .await
+        .expect("websocket");
     let mut mine = Vec::new();
     while !stop.load(Ordering::Relaxed) {
-        let Ok(Some(Ok(msg))) = tokio::time::timeout(Duration::from_millis(200), ws.next()).await else { continue };
+        let Ok(Some(Ok(msg))) = tokio::time::timeout(Duration::from_millis(200), ws.next()).await
+        else {
+            continue;
+        };
         let at = Instant::now();
         let Message::Text(text) = msg else { continue };
         // Video frames are large and not what is timed here: skip them without parsing. The server
@@ -226,13 +281,26 @@ async fn client(addr: String, log: SendLog, window: Arc<Mutex<Option<(Instant, I
         if !tail.windows(15).any(|w| w == br#""type":"status""#) {
             continue;
         }
-        let Ok(m) = serde_json::from_str::<WsStatus>(text.as_str()) else { continue };
-        let (Some(s), Some(i)) = (m.status, m.vehicle.strip_prefix("bench-").and_then(|i| i.parse::<usize>().ok())) else { continue };
+        let Ok(m) = serde_json::from_str::<WsStatus>(text.as_str()) else {
+            continue;
+        };
+        let (Some(s), Some(i)) = (
+            m.status,
+            m.vehicle
+                .strip_prefix("bench-")
+                .and_then(|i| i.parse::<usize>().ok()),
+        ) else {
+            continue;
+        };
         if m.ty != "status" {
             continue;
         }
-        let Some(sent) = log[i].lock().expect("log").get(s.seq as usize).copied() else { continue };
-        let Some((from, to)) = *window.lock().expect("window") else { continue };
+        let Some(sent) = log[i].lock().expect("log").get(s.seq as usize).copied() else {
+            continue;
+        };
+        let Some((from, to)) = *window.lock().expect("window") else {
+            continue;
+        };
         if sent >= from && sent < to {
             mine.push(at.duration_since(sent).as_secs_f64() - delay);
             count.fetch_add(1, Ordering::Relaxed);
@@ -250,12 +318,28 @@ async fn run(load: Load, secs: f64) -> Row {
     let http = reqwest::Client::new();
     let base = format!("http://{addr}/api/v1");
     let up = Instant::now();
-    while !http.get(format!("{base}/health")).send().await.is_ok_and(|r| r.status().is_success()) {
-        assert!(up.elapsed() < Duration::from_secs(30), "the server did not come up; see {}", server.data.join("server.log").display());
+    while !http
+        .get(format!("{base}/health"))
+        .send()
+        .await
+        .is_ok_and(|r| r.status().is_success())
+    {
+        assert!(
+            up.elapsed() < Duration::from_secs(30),
+            "the server did not come up; see {}",
+            server.data.join("server.log").display()
+        );
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
     // A fixed one-way delay, no jitter, no bandwidth limit, no loss, both ways.
-    let mut link: serde_json::Value = http.get(format!("{base}/link")).send().await.expect("link").json().await.expect("json");
+    let mut link: serde_json::Value = http
+        .get(format!("{base}/link"))
+        .send()
+        .await
+        .expect("link")
+        .json()
+        .await
+        .expect("json");
     for d in ["uplink", "downlink"] {
         link[d]["delay_ms"] = load.delay_ms.into();
         link[d]["jitter_ms"] = 0.0.into();
@@ -263,22 +347,53 @@ async fn run(load: Load, secs: f64) -> Row {
         link[d]["loss"] = 0.0.into();
     }
     link.as_object_mut().expect("object").remove("profile");
-    let r = http.put(format!("{base}/link")).bearer_auth(TOKEN).json(&link).send().await.expect("put link");
-    assert!(r.status().is_success(), "PUT /link: {} {}", r.status(), r.text().await.unwrap_or_default());
+    let r = http
+        .put(format!("{base}/link"))
+        .bearer_auth(TOKEN)
+        .json(&link)
+        .send()
+        .await
+        .expect("put link");
+    assert!(
+        r.status().is_success(),
+        "PUT /link: {} {}",
+        r.status(),
+        r.text().await.unwrap_or_default()
+    );
 
     let (status, png, camera) = real_messages();
-    let log: SendLog = Arc::new((0..load.vehicles).map(|_| Mutex::new(Vec::with_capacity(4096))).collect());
+    let log: SendLog = Arc::new(
+        (0..load.vehicles)
+            .map(|_| Mutex::new(Vec::with_capacity(4096)))
+            .collect(),
+    );
     let stop = Arc::new(AtomicBool::new(false));
     let window = Arc::new(Mutex::new(None));
     let latencies = Arc::new(Mutex::new(Vec::new()));
     let count = Arc::new(AtomicU64::new(0));
     let mut tasks = Vec::new();
     for _ in 0..load.clients {
-        tasks.push(tokio::spawn(client(addr.clone(), log.clone(), window.clone(), load.delay_ms / 1e3, latencies.clone(), count.clone(), stop.clone())));
+        tasks.push(tokio::spawn(client(
+            addr.clone(),
+            log.clone(),
+            window.clone(),
+            load.delay_ms / 1e3,
+            latencies.clone(),
+            count.clone(),
+            stop.clone(),
+        )));
     }
     for i in 0..load.vehicles {
         let endpoint = format!("tcp/127.0.0.1:{vehicle_port}");
-        tasks.push(tokio::spawn(vehicle(i, endpoint, status.clone(), png.clone(), camera, log.clone(), stop.clone())));
+        tasks.push(tokio::spawn(vehicle(
+            i,
+            endpoint,
+            status.clone(),
+            png.clone(),
+            camera,
+            log.clone(),
+            stop.clone(),
+        )));
     }
     tokio::time::sleep(WARMUP).await;
 
@@ -287,7 +402,14 @@ async fn run(load: Load, secs: f64) -> Row {
     *window.lock().expect("window") = Some((t0, t0 + Duration::from_secs_f64(secs)));
     tokio::time::sleep(Duration::from_secs_f64(secs)).await;
     let (c1, b1) = (cpu_ticks(&pid), cpu_ticks("self"));
-    let stats: serde_json::Value = http.get(format!("{base}/link/stats")).send().await.expect("stats").json().await.expect("json");
+    let stats: serde_json::Value = http
+        .get(format!("{base}/link/stats"))
+        .send()
+        .await
+        .expect("stats")
+        .json()
+        .await
+        .expect("json");
     let wall = t0.elapsed().as_secs_f64();
     let loadavg = loadavg();
     // Let the last statuses of the window arrive (delay + margin), then stop everyone.
@@ -298,7 +420,13 @@ async fn run(load: Load, secs: f64) -> Row {
     }
     let sent_in_window: usize = log
         .iter()
-        .map(|l| l.lock().expect("log").iter().filter(|s| **s >= t0 && s.duration_since(t0).as_secs_f64() < secs).count())
+        .map(|l| {
+            l.lock()
+                .expect("log")
+                .iter()
+                .filter(|s| **s >= t0 && s.duration_since(t0).as_secs_f64() < secs)
+                .count()
+        })
         .sum();
     let mut lat = latencies.lock().expect("latencies").clone();
     lat.sort_by(f64::total_cmp);
@@ -319,23 +447,59 @@ async fn run(load: Load, secs: f64) -> Row {
 }
 
 fn main() {
-    let secs: f64 = std::env::var("BENCH_SECS").ok().and_then(|s| s.parse().ok()).unwrap_or(10.0);
-    let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().expect("runtime");
+    let secs: f64 = std::env::var("BENCH_SECS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(10.0);
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .expect("runtime");
     // BENCH_LOADS="VxCxD[xnorec],..." (vehicles x clients x delay ms) replaces the default rows.
     let loads: Vec<Load> = match std::env::var("BENCH_LOADS") {
         Ok(spec) => spec
             .split(',')
             .map(|row| {
                 let f: Vec<&str> = row.split('x').collect();
-                let n = |i: usize| f.get(i).and_then(|v| v.parse::<f64>().ok()).expect("BENCH_LOADS: VxCxD[xnorec],...");
-                Load { vehicles: n(0) as usize, clients: n(1) as usize, delay_ms: n(2), record: f.get(3) != Some(&"norec") }
+                let n = |i: usize| {
+                    f.get(i)
+                        .and_then(|v| v.parse::<f64>().ok())
+                        .expect("BENCH_LOADS: VxCxD[xnorec],...")
+                };
+                Load {
+                    vehicles: n(0) as usize,
+                    clients: n(1) as usize,
+                    delay_ms: n(2),
+                    record: f.get(3) != Some(&"norec"),
+                }
             })
             .collect(),
         Err(_) => vec![
-            Load { vehicles: 1, clients: 1, delay_ms: 260.0, record: true },
-            Load { vehicles: 10, clients: 10, delay_ms: 0.0, record: true },
-            Load { vehicles: 10, clients: 10, delay_ms: 260.0, record: true },
-            Load { vehicles: 10, clients: 10, delay_ms: 260.0, record: false },
+            Load {
+                vehicles: 1,
+                clients: 1,
+                delay_ms: 260.0,
+                record: true,
+            },
+            Load {
+                vehicles: 10,
+                clients: 10,
+                delay_ms: 0.0,
+                record: true,
+            },
+            Load {
+                vehicles: 10,
+                clients: 10,
+                delay_ms: 260.0,
+                record: true,
+            },
+            Load {
+                vehicles: 10,
+                clients: 10,
+                delay_ms: 260.0,
+                record: false,
+            },
         ],
     };
     println!("server load: status {STATUS_HZ} Hz + PNG video {VIDEO_HZ} Hz per vehicle, {secs} s window after {} s warm-up", WARMUP.as_secs());
@@ -369,5 +533,7 @@ fn main() {
             i + 1, d["messages"], d["dropped"], d["drops"], d["delay_ms"]["p50"], d["delay_ms"]["p99"], d["delay_ms"]["max"]
         );
     }
-    println!("goal: server CPU < 50 % of one core, added latency < 5 ms, at 10 vehicles and 10 clients");
+    println!(
+        "goal: server CPU < 50 % of one core, added latency < 5 ms, at 10 vehicles and 10 clients"
+    );
 }

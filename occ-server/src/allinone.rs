@@ -16,7 +16,10 @@ pub struct Agents {
 
 impl Agents {
     pub fn none() -> Self {
-        Self { stop: None, handles: Vec::new() }
+        Self {
+            stop: None,
+            handles: Vec::new(),
+        }
     }
 
     /// Starts `n` vehicles `rov-1` ... `rov-n` joining the vehicle network at `endpoint`, with the
@@ -30,9 +33,9 @@ impl Agents {
             config.seed = u64::from(i);
             config.site_secret = site_secret.to_vec();
             config.validate().with_context(|| format!("vehicle {id}"))?;
-            let session = open_session("peer", endpoint)
-                .await
-                .with_context(|| format!("vehicle {id} cannot join the vehicle network at {endpoint}"))?;
+            let session = open_session("peer", endpoint).await.with_context(|| {
+                format!("vehicle {id} cannot join the vehicle network at {endpoint}")
+            })?;
             let shutdown = stop_rx.clone();
             handles.push(tokio::spawn(async move {
                 match run_agent(config, session, shutdown).await {
@@ -41,7 +44,10 @@ impl Agents {
                 }
             }));
         }
-        Ok(Self { stop: Some(stop), handles })
+        Ok(Self {
+            stop: Some(stop),
+            handles,
+        })
     }
 
     pub async fn stop(self) {

@@ -16,7 +16,9 @@ pub struct OperatorToken {
 
 impl OperatorToken {
     pub fn new(token: &str) -> Self {
-        Self { digest: Sha256::digest(token.as_bytes()).into() }
+        Self {
+            digest: Sha256::digest(token.as_bytes()).into(),
+        }
     }
 
     pub fn matches(&self, candidate: &str) -> bool {
@@ -35,13 +37,18 @@ impl OperatorToken {
 
 /// A fresh random token: 32 hex characters (128 bits) from the OS-seeded thread RNG.
 pub fn generate_token() -> String {
-    format!("{:016x}{:016x}", rand::random::<u64>(), rand::random::<u64>())
+    format!(
+        "{:016x}{:016x}",
+        rand::random::<u64>(),
+        rand::random::<u64>()
+    )
 }
 
 /// Writes the generated token to `DATA/operator-token`, readable by the owner only.
 pub fn write_token_file(data: &Path, token: &str) -> std::io::Result<std::path::PathBuf> {
     let path = data.join("operator-token");
-    crate::store::atomic_write(&path, format!("{token}\n").as_bytes()).map_err(std::io::Error::other)?;
+    crate::store::atomic_write(&path, format!("{token}\n").as_bytes())
+        .map_err(std::io::Error::other)?;
     #[cfg(unix)]
     {
         use std::os::unix::fs::PermissionsExt;
@@ -65,7 +72,12 @@ pub struct Leases {
 impl Leases {
     /// Takes control of `vehicle` for `operator`. Held by someone else: 409 unless `takeover`.
     /// The same operator asking again gets its lease renewed (a new id).
-    pub fn acquire(&self, vehicle: &str, operator: &str, takeover: bool) -> Result<Lease, ApiError> {
+    pub fn acquire(
+        &self,
+        vehicle: &str,
+        operator: &str,
+        takeover: bool,
+    ) -> Result<Lease, ApiError> {
         let mut map = self.by_vehicle.lock().unwrap_or_else(|p| p.into_inner());
         if let Some(current) = map.get(vehicle) {
             if current.operator != operator && !takeover {
@@ -75,18 +87,29 @@ impl Leases {
                 )));
             }
         }
-        let lease = Lease { lease: crate::store::new_id("lease"), operator: operator.to_string() };
+        let lease = Lease {
+            lease: crate::store::new_id("lease"),
+            operator: operator.to_string(),
+        };
         map.insert(vehicle.to_string(), lease.clone());
         Ok(lease)
     }
 
     /// Releases control; true when there was a lease.
     pub fn release(&self, vehicle: &str) -> bool {
-        self.by_vehicle.lock().unwrap_or_else(|p| p.into_inner()).remove(vehicle).is_some()
+        self.by_vehicle
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .remove(vehicle)
+            .is_some()
     }
 
     pub fn controller(&self, vehicle: &str) -> Option<String> {
-        self.by_vehicle.lock().unwrap_or_else(|p| p.into_inner()).get(vehicle).map(|l| l.operator.clone())
+        self.by_vehicle
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .get(vehicle)
+            .map(|l| l.operator.clone())
     }
 
     /// A request that needs control of `vehicle`: someone must hold the lease, and a request that
@@ -97,10 +120,12 @@ impl Leases {
             (None, _) => Err(ApiError::conflict(format!(
                 "take control of {vehicle} first (POST /api/v1/vehicles/{vehicle}/control)"
             ))),
-            (Some(current), Some(given)) if current.lease != given => Err(ApiError::conflict(format!(
-                "lease {given} is no longer valid: vehicle {vehicle} is controlled by {}",
-                current.operator
-            ))),
+            (Some(current), Some(given)) if current.lease != given => {
+                Err(ApiError::conflict(format!(
+                    "lease {given} is no longer valid: vehicle {vehicle} is controlled by {}",
+                    current.operator
+                )))
+            }
             _ => Ok(()),
         }
     }
@@ -125,7 +150,11 @@ mod tests {
     fn lease_needs_takeover_to_change_hands() {
         let l = Leases::default();
         let a = l.acquire("rov-1", "alice", false).unwrap();
-        assert!(l.acquire("rov-1", "bob", false).unwrap_err().message.contains("controlled by alice"));
+        assert!(l
+            .acquire("rov-1", "bob", false)
+            .unwrap_err()
+            .message
+            .contains("controlled by alice"));
         let b = l.acquire("rov-1", "bob", true).unwrap();
         assert_eq!(l.controller("rov-1").as_deref(), Some("bob"));
         assert!(l.check("rov-1", Some(&a.lease)).is_err());

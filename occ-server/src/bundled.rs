@@ -4,7 +4,7 @@
 
 use crate::api::demos::new_demos;
 use crate::store::Store;
-use shared::demo::DemonstrationSet;
+use shared::learning::demo::DemonstrationSet;
 
 const EXAMPLE: &str = include_str!("../../examples/valve-grip-demos.json");
 
@@ -22,11 +22,17 @@ pub fn ensure_bundled_demos(store: &Store) {
             return;
         }
     };
-    let demos = new_demos(set.demonstrations, "valve grip (bundled example)", "bundled");
+    let demos = new_demos(
+        set.demonstrations,
+        "valve grip (bundled example)",
+        "bundled",
+    );
     match store.add_demos(demos) {
         Ok(ids) => {
             tracing::info!("installed {} bundled example demonstrations", ids.len());
-            if let Err(e) = crate::store::atomic_write(&marker, b"bundled example demonstrations installed\n") {
+            if let Err(e) =
+                crate::store::atomic_write(&marker, b"bundled example demonstrations installed\n")
+            {
                 tracing::warn!("{e}");
             }
         }

@@ -86,7 +86,10 @@ pub struct ServerConfig {
 #[derive(Debug, Error)]
 pub enum ConfigError {
     #[error("cannot read config file {path}: {source}")]
-    Read { path: PathBuf, source: std::io::Error },
+    Read {
+        path: PathBuf,
+        source: std::io::Error,
+    },
     #[error("config file {path}: {message}")]
     Parse { path: PathBuf, message: String },
     #[error("--http {0:?} is not ADDR:PORT (e.g. 127.0.0.1:8080)")]
@@ -110,36 +113,61 @@ impl ServeArgs {
             Some(path) => read_file(path)?,
             None => FileConfig::default(),
         };
-        let http_text = self.http.clone().or(file.http).unwrap_or_else(|| DEFAULT_HTTP.to_string());
-        let http: SocketAddr = http_text.parse().map_err(|_| ConfigError::Http(http_text.clone()))?;
+        let http_text = self
+            .http
+            .clone()
+            .or(file.http)
+            .unwrap_or_else(|| DEFAULT_HTTP.to_string());
+        let http: SocketAddr = http_text
+            .parse()
+            .map_err(|_| ConfigError::Http(http_text.clone()))?;
         let token = self.token.clone().or(file.token);
         if let Some(t) = &token {
             if t.len() < 8 || !t.bytes().all(|b| b.is_ascii_graphic()) {
                 return Err(ConfigError::Token);
             }
         }
-        let vehicle_listen =
-            self.vehicle_listen.clone().or(file.vehicle_listen).unwrap_or_else(|| DEFAULT_VEHICLE_LISTEN.to_string());
+        let vehicle_listen = self
+            .vehicle_listen
+            .clone()
+            .or(file.vehicle_listen)
+            .unwrap_or_else(|| DEFAULT_VEHICLE_LISTEN.to_string());
         check_endpoint("--vehicle-listen", &vehicle_listen)?;
-        let ground_listen =
-            self.ground_listen.clone().or(file.ground_listen).unwrap_or_else(|| DEFAULT_GROUND_LISTEN.to_string());
+        let ground_listen = self
+            .ground_listen
+            .clone()
+            .or(file.ground_listen)
+            .unwrap_or_else(|| DEFAULT_GROUND_LISTEN.to_string());
         check_endpoint("--ground-listen", &ground_listen)?;
         let vehicles = self.vehicles.or(file.vehicles).unwrap_or(1);
         if !(1..=64).contains(&vehicles) {
             return Err(ConfigError::Vehicles(vehicles));
         }
-        let link_profile = self.link_profile.clone().or(file.link_profile).unwrap_or_else(|| "geo".to_string());
+        let link_profile = self
+            .link_profile
+            .clone()
+            .or(file.link_profile)
+            .unwrap_or_else(|| "geo".to_string());
         if !LINK_PROFILES.contains(&link_profile.as_str()) {
             return Err(ConfigError::Profile(link_profile));
         }
         let site_secret = match self.site_secret.clone().or(file.site_secret) {
-            Some(h) => Some(hex::decode(h.trim()).ok().filter(|b| b.len() >= 16).ok_or(ConfigError::SiteSecret)?),
+            Some(h) => Some(
+                hex::decode(h.trim())
+                    .ok()
+                    .filter(|b| b.len() >= 16)
+                    .ok_or(ConfigError::SiteSecret)?,
+            ),
             None => None,
         };
         Ok(ServerConfig {
             site_secret,
             http,
-            data: self.data.clone().or(file.data).unwrap_or_else(|| PathBuf::from(DEFAULT_DATA)),
+            data: self
+                .data
+                .clone()
+                .or(file.data)
+                .unwrap_or_else(|| PathBuf::from(DEFAULT_DATA)),
             token,
             vehicle_listen,
             ground_listen,
@@ -152,19 +180,32 @@ impl ServeArgs {
 }
 
 fn read_file(path: &Path) -> Result<FileConfig, ConfigError> {
-    let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read { path: path.to_path_buf(), source })?;
-    toml::from_str(&text).map_err(|e| ConfigError::Parse { path: path.to_path_buf(), message: e.message().to_string() })
+    let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    toml::from_str(&text).map_err(|e| ConfigError::Parse {
+        path: path.to_path_buf(),
+        message: e.message().to_string(),
+    })
 }
 
 /// A zenoh locator is `<protocol>/<address>`; zenoh itself checks the rest when it listens.
 fn check_endpoint(flag: &'static str, value: &str) -> Result<(), ConfigError> {
-    let ok = value
-        .split_once('/')
-        .is_some_and(|(proto, addr)| !proto.is_empty() && proto.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'-') && !addr.is_empty());
+    let ok = value.split_once('/').is_some_and(|(proto, addr)| {
+        !proto.is_empty()
+            && proto
+                .bytes()
+                .all(|b| b.is_ascii_alphanumeric() || b == b'-')
+            && !addr.is_empty()
+    });
     if ok {
         Ok(())
     } else {
-        Err(ConfigError::Endpoint { flag, value: value.to_string() })
+        Err(ConfigError::Endpoint {
+            flag,
+            value: value.to_string(),
+        })
     }
 }
 
@@ -188,14 +229,27 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("occ-config-{}", rand::random::<u64>()));
         std::fs::create_dir_all(&dir).unwrap();
         let file = dir.join("c.toml");
-        std::fs::write(&file, "http = \"127.0.0.1:9000\"\nagent = false\nvehicles = 3\n").unwrap();
-        let args = ServeArgs { config: Some(file.clone()), http: Some("127.0.0.1:0".into()), ..Default::default() };
+        std::fs::write(
+            &file,
+            "http = \"127.0.0.1:9000\"\nagent = false\nvehicles = 3\n",
+        )
+        .unwrap();
+        let args = ServeArgs {
+            config: Some(file.clone()),
+            http: Some("127.0.0.1:0".into()),
+            ..Default::default()
+        };
         let c = args.resolve().unwrap();
         assert_eq!(c.http.port(), 0);
         assert!(!c.agent);
         assert_eq!(c.vehicles, 3);
         std::fs::write(&file, "htp = \"127.0.0.1:9000\"\n").unwrap();
-        let err = ServeArgs { config: Some(file), ..Default::default() }.resolve().unwrap_err();
+        let err = ServeArgs {
+            config: Some(file),
+            ..Default::default()
+        }
+        .resolve()
+        .unwrap_err();
         assert!(err.to_string().contains("htp"), "{err}");
         std::fs::remove_dir_all(&dir).unwrap();
     }
@@ -203,13 +257,34 @@ mod tests {
     #[test]
     fn bad_values_name_the_flag() {
         let bad = [
-            ServeArgs { http: Some("localhost".into()), ..Default::default() },
-            ServeArgs { token: Some("short".into()), ..Default::default() },
-            ServeArgs { vehicle_listen: Some("127.0.0.1:7448".into()), ..Default::default() },
-            ServeArgs { vehicles: Some(0), ..Default::default() },
-            ServeArgs { link_profile: Some("mars".into()), ..Default::default() },
+            ServeArgs {
+                http: Some("localhost".into()),
+                ..Default::default()
+            },
+            ServeArgs {
+                token: Some("short".into()),
+                ..Default::default()
+            },
+            ServeArgs {
+                vehicle_listen: Some("127.0.0.1:7448".into()),
+                ..Default::default()
+            },
+            ServeArgs {
+                vehicles: Some(0),
+                ..Default::default()
+            },
+            ServeArgs {
+                link_profile: Some("mars".into()),
+                ..Default::default()
+            },
         ];
-        for (args, word) in bad.iter().zip(["--http", "--token", "--vehicle-listen", "--vehicles", "--link-profile"]) {
+        for (args, word) in bad.iter().zip([
+            "--http",
+            "--token",
+            "--vehicle-listen",
+            "--vehicles",
+            "--link-profile",
+        ]) {
             let err = args.resolve().unwrap_err().to_string();
             assert!(err.contains(word), "{err}");
         }

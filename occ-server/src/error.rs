@@ -16,7 +16,10 @@ pub type ApiResult<T> = Result<T, ApiError>;
 
 impl ApiError {
     pub fn new(status: StatusCode, message: impl Into<String>) -> Self {
-        Self { status, message: message.into() }
+        Self {
+            status,
+            message: message.into(),
+        }
     }
     pub fn bad_request(message: impl Into<String>) -> Self {
         Self::new(StatusCode::BAD_REQUEST, message)
@@ -31,7 +34,10 @@ impl ApiError {
         Self::new(StatusCode::CONFLICT, message)
     }
     pub fn unauthorized() -> Self {
-        Self::new(StatusCode::UNAUTHORIZED, "missing or invalid operator token")
+        Self::new(
+            StatusCode::UNAUTHORIZED,
+            "missing or invalid operator token",
+        )
     }
     pub fn unavailable(message: impl Into<String>) -> Self {
         Self::new(StatusCode::SERVICE_UNAVAILABLE, message)
@@ -39,13 +45,20 @@ impl ApiError {
     /// An internal failure: `detail` is logged, the client sees a generic sentence about `what`.
     pub fn internal(what: &str, detail: impl std::fmt::Display) -> Self {
         tracing::error!("{what}: {detail}");
-        Self::new(StatusCode::INTERNAL_SERVER_ERROR, format!("internal error while {what}"))
+        Self::new(
+            StatusCode::INTERNAL_SERVER_ERROR,
+            format!("internal error while {what}"),
+        )
     }
 }
 
 impl IntoResponse for ApiError {
     fn into_response(self) -> Response {
-        (self.status, Json(serde_json::json!({"error": self.message}))).into_response()
+        (
+            self.status,
+            Json(serde_json::json!({"error": self.message})),
+        )
+            .into_response()
     }
 }
 
@@ -77,7 +90,9 @@ impl From<crate::ground::GroundError> for ApiError {
     fn from(e: crate::ground::GroundError) -> Self {
         use crate::ground::GroundError::*;
         match e {
-            BadVehicle(_) | BadTarget(_) | BadTeleop(_) | UnknownSkill(_) => ApiError::unprocessable(e.to_string()),
+            BadVehicle(_) | BadTarget(_) | BadTeleop(_) | UnknownSkill(_) => {
+                ApiError::unprocessable(e.to_string())
+            }
             NoKey(v) => ApiError::conflict(format!("no command key for vehicle {v}")),
             Stopped => ApiError::unavailable("the ground side has stopped"),
             other => ApiError::internal("sending to the vehicle network", other),

@@ -8,7 +8,7 @@ use crate::recording::Recordings;
 use crate::telemetry::TelemetryRecorder;
 use base64::Engine;
 use serde_json::{json, Value};
-use shared::link::{LinkConfig, LinkStats};
+use shared::wire::link::{LinkConfig, LinkStats};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 use tokio::sync::broadcast;
@@ -48,17 +48,28 @@ impl Gateway {
             .await
             .context("cannot join the ground network")?;
         let config = GroundConfig {
-            keys: KeyStore { site_secret: Some(site_secret), ..Default::default() },
+            keys: KeyStore {
+                site_secret: Some(site_secret),
+                ..Default::default()
+            },
             ..Default::default()
         };
-        let ground = Ground::start(session, config).await.map_err(|e| anyhow::anyhow!("cannot start the ground side: {e}"))?;
-        Ok(Self { ground, emulator: Mutex::new(Some(emulator)) })
+        let ground = Ground::start(session, config)
+            .await
+            .map_err(|e| anyhow::anyhow!("cannot start the ground side: {e}"))?;
+        Ok(Self {
+            ground,
+            emulator: Mutex::new(Some(emulator)),
+        })
     }
 
     /// A gateway without the link emulator, around a ground that may be detached
     /// ([`Ground::detached`]): the HTTP layer's tests. Link endpoints answer 503.
     pub fn without_link(ground: Ground) -> Self {
-        Self { ground, emulator: Mutex::new(None) }
+        Self {
+            ground,
+            emulator: Mutex::new(None),
+        }
     }
 
     fn with_emulator<T>(&self, f: impl FnOnce(&LinkEmulator) -> T) -> Result<T, GatewayError> {
@@ -75,7 +86,8 @@ impl Gateway {
     }
 
     pub fn set_link(&self, config: LinkConfig) -> Result<(), GatewayError> {
-        self.with_emulator(|e| e.set_config(config))?.map_err(|e| GatewayError::BadLink(e.to_string()))
+        self.with_emulator(|e| e.set_config(config))?
+            .map_err(|e| GatewayError::BadLink(e.to_string()))
     }
 
     pub fn link_stats(&self) -> Result<LinkStats, GatewayError> {
@@ -87,7 +99,11 @@ impl Gateway {
     }
 
     pub async fn stop(&self) {
-        let em = self.emulator.lock().unwrap_or_else(|p| p.into_inner()).take();
+        let em = self
+            .emulator
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .take();
         if let Some(em) = em {
             em.stop().await;
         }
@@ -95,7 +111,7 @@ impl Gateway {
 }
 
 /// The JSON of a command as the API shows it.
-pub fn command_json(c: &shared::protocol::TrackedCommand) -> Value {
+pub fn command_json(c: &shared::wire::protocol::TrackedCommand) -> Value {
     serde_json::to_value(c).unwrap_or(Value::Null)
 }
 
@@ -119,7 +135,12 @@ pub fn spawn_event_pump(
                 Err(broadcast::error::RecvError::Closed) => break,
             };
             let msg = match &ev {
-                GroundEvent::Status { vehicle, status, raw, received_s } => {
+                GroundEvent::Status {
+                    vehicle,
+                    status,
+                    raw,
+                    received_s,
+                } => {
                     recordings.on_status(status);
                     if let Some(t) = &telemetry {
                         let bytes = serde_json::to_vec(raw.as_ref()).unwrap_or_default();
@@ -127,17 +148,30 @@ pub fn spawn_event_pump(
                     }
                     json!({"type": "status", "vehicle": vehicle, "status": raw.as_ref(), "received_s": received_s})
                 }
-                GroundEvent::Video { vehicle, format, meta, data, received_s } => {
+                GroundEvent::Video {
+                    vehicle,
+                    format,
+                    meta,
+                    data,
+                    received_s,
+                } => {
                     if let Some(t) = &telemetry {
                         t.video(vehicle, &format, data);
                     }
-                    let (width, height) = meta.as_ref().map(|m| (m.width, m.height)).unwrap_or((0, 0));
+                    let (width, height) =
+                        meta.as_ref().map(|m| (m.width, m.height)).unwrap_or((0, 0));
                     json!({"type": "video", "vehicle": vehicle, "format": format, "width": width, "height": height,
                            "data": base64::engine::general_purpose::STANDARD.encode(data.as_slice()), "received_s": received_s})
                 }
                 GroundEvent::Command(c) => json!({"type": "command", "command": command_json(c)}),
-                GroundEvent::Vehicle { vehicle, alive } => json!({"type": "vehicle", "vehicle": vehicle, "alive": alive}),
-                GroundEvent::Alert { vehicle, level, message } => {
+                GroundEvent::Vehicle { vehicle, alive } => {
+                    json!({"type": "vehicle", "vehicle": vehicle, "alive": alive})
+                }
+                GroundEvent::Alert {
+                    vehicle,
+                    level,
+                    message,
+                } => {
                     json!({"type": "alert", "vehicle": vehicle, "level": level, "message": message})
                 }
                 // The ground's log says why; the console sees the vehicle's mode change in its status.
@@ -149,16 +183,24 @@ pub fn spawn_event_pump(
 }
 
 /// Pushes link statistics and configuration to the WebSocket clients once a second.
-pub fn spawn_link_ticker(gateway: Arc<Gateway>, live: broadcast::Sender<Arc<str>>) -> tokio::task::JoinHandle<()> {
+pub fn spawn_link_ticker(
+    gateway: Arc<Gateway>,
+    live: broadcast::Sender<Arc<str>>,
+) -> tokio::task::JoinHandle<()> {
     tokio::spawn(async move {
         let mut tick = tokio::time::interval(Duration::from_secs(1));
         loop {
             tick.tick().await;
-            let (Ok(stats), Ok(config)) = (gateway.link_stats(), gateway.link_config()) else { break };
+            let (Ok(stats), Ok(config)) = (gateway.link_stats(), gateway.link_config()) else {
+                break;
+            };
             if live.receiver_count() == 0 {
                 continue;
             }
-            publish(&live, &json!({"type": "link", "stats": link_stats_json(&stats), "config": link_config_json(&config)}));
+            publish(
+                &live,
+                &json!({"type": "link", "stats": link_stats_json(&stats), "config": link_config_json(&config)}),
+            );
         }
     })
 }

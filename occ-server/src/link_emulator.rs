@@ -2,7 +2,7 @@
 //!
 //! The emulator holds one zenoh session in each network (each listens on its own endpoint; nothing
 //! else connects the two networks). It subscribes `rov/**` on both sides and re-publishes every
-//! sample on the other side once the link model ([`shared::link`]) says it has arrived: uplink =
+//! sample on the other side once the link model ([`shared::wire::link`]) says it has arrived: uplink =
 //! ground to vehicle (commands), downlink = vehicle to ground (status, video, replies). Vehicle
 //! liveliness tokens (`rov/<id>/alive`) are mirrored onto the ground network after the downlink delay.
 //! Key, payload, encoding, attachment, priority and congestion control are kept.
@@ -14,8 +14,10 @@
 //! model and store their payloads; they never block on the network.
 
 use crate::zenoh_net::{open_peer, resolve_port_zero, ZenohError};
-use shared::keys;
-use shared::link::{Direction, Link, LinkConfig, LinkConfigError, LinkStats, MsgMeta, Outage, Profile, TrafficClass};
+use shared::wire::keys;
+use shared::wire::link::{
+    Direction, Link, LinkConfig, LinkConfigError, LinkStats, MsgMeta, Outage, Profile, TrafficClass,
+};
 use std::collections::HashMap;
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
@@ -63,8 +65,8 @@ pub struct EmulatorConfig {
 impl Default for EmulatorConfig {
     fn default() -> Self {
         Self {
-            vehicle_listen: shared::netcfg::DEFAULT_VEHICLE_ENDPOINT.to_string(),
-            ground_listen: shared::netcfg::DEFAULT_GROUND_ENDPOINT.to_string(),
+            vehicle_listen: shared::wire::netcfg::DEFAULT_VEHICLE_ENDPOINT.to_string(),
+            ground_listen: shared::wire::netcfg::DEFAULT_GROUND_ENDPOINT.to_string(),
             link: LinkConfig::default(),
             seed: 1,
             record_deliveries: false,
@@ -88,7 +90,13 @@ pub struct DeliveryRecord {
 }
 
 enum Payload {
-    Put { payload: ZBytes, encoding: Encoding, attachment: Option<ZBytes>, priority: Priority, congestion: CongestionControl },
+    Put {
+        payload: ZBytes,
+        encoding: Encoding,
+        attachment: Option<ZBytes>,
+        priority: Priority,
+        congestion: CongestionControl,
+    },
     Delete,
     AliveUp,
     AliveDown,
@@ -129,7 +137,15 @@ impl Shared {
         self.epoch.elapsed().as_secs_f64()
     }
 
-    fn offer(&self, direction: Direction, key: String, bytes: usize, class: TrafficClass, reliable: bool, payload: Payload) {
+    fn offer(
+        &self,
+        direction: Direction,
+        key: String,
+        bytes: usize,
+        class: TrafficClass,
+        reliable: bool,
+        payload: Payload,
+    ) {
         let mut st = self.lock();
         if st.stop {
             return;
@@ -140,12 +156,22 @@ impl Shared {
         let mut meta = MsgMeta::new(id, bytes, class);
         meta.reliable = reliable;
         let offer = st.link.direction(direction).offer(now, meta);
-        if let shared::link::Offer::Accepted { evicted } = offer {
+        if let shared::wire::link::Offer::Accepted { evicted } = offer {
             for e in evicted {
                 st.pending.remove(&e);
             }
-            st.pending.insert(id, Pending { direction, key, payload });
-            let wake = st.link.next_event_time().is_some_and(|t| t < st.sleeping_until);
+            st.pending.insert(
+                id,
+                Pending {
+                    direction,
+                    key,
+                    payload,
+                },
+            );
+            let wake = st
+                .link
+                .next_event_time()
+                .is_some_and(|t| t < st.sleeping_until);
             drop(st);
             if wake {
                 self.wake.notify_one();
@@ -188,7 +214,10 @@ impl LinkEmulator {
         });
         let zerr = |e: zenoh::Error| EmulatorError::Zenoh(ZenohError::Other(e.to_string()));
         let mut subscribers = Vec::new();
-        for (session, direction) in [(&ground, Direction::Uplink), (&vehicle, Direction::Downlink)] {
+        for (session, direction) in [
+            (&ground, Direction::Uplink),
+            (&vehicle, Direction::Downlink),
+        ] {
             let sh = shared.clone();
             let sub = session
                 .declare_subscriber(keys::ALL)
@@ -212,7 +241,14 @@ impl LinkEmulator {
                     SampleKind::Delete => Payload::AliveDown,
                 };
                 // Liveliness rides zenoh's reliable transport: delayed, never lost at random.
-                sh.offer(Direction::Downlink, key, bytes, TrafficClass::Control, true, payload);
+                sh.offer(
+                    Direction::Downlink,
+                    key,
+                    bytes,
+                    TrafficClass::Control,
+                    true,
+                    payload,
+                );
             })
             .await
             .map_err(zerr)?;
@@ -276,15 +312,24 @@ impl LinkEmulator {
     }
 
     /// Takes one direction down for `duration_s` starting `start_in_s` from now.
-    pub fn schedule_outage(&self, direction: Direction, start_in_s: f64, duration_s: f64) -> Result<(), LinkConfigError> {
+    pub fn schedule_outage(
+        &self,
+        direction: Direction,
+        start_in_s: f64,
+        duration_s: f64,
+    ) -> Result<(), LinkConfigError> {
         let mut config = self.config();
         let start_s = self.now_s() + start_in_s.max(0.0);
         let d = match direction {
             Direction::Uplink => &mut config.uplink,
             Direction::Downlink => &mut config.downlink,
         };
-        d.outages.retain(|o| o.start_s + o.duration_s > start_s - 3600.0);
-        d.outages.push(Outage { start_s, duration_s });
+        d.outages
+            .retain(|o| o.start_s + o.duration_s > start_s - 3600.0);
+        d.outages.push(Outage {
+            start_s,
+            duration_s,
+        });
         self.set_config(config)
     }
 
@@ -330,7 +375,11 @@ fn forward_sample(shared: &Shared, direction: Direction, sample: Sample) {
     let (bytes, payload) = match sample.kind() {
         SampleKind::Put => {
             let att = sample.attachment().cloned();
-            let bytes = wire_bytes(&key, sample.payload().len(), att.as_ref().map_or(0, ZBytes::len));
+            let bytes = wire_bytes(
+                &key,
+                sample.payload().len(),
+                att.as_ref().map_or(0, ZBytes::len),
+            );
             let payload = Payload::Put {
                 payload: sample.payload().clone(),
                 encoding: sample.encoding().clone(),
@@ -350,7 +399,7 @@ fn forward_loop(shared: &Shared, ground: &Session, vehicle: &Session) {
     let mut tokens: HashMap<String, LivelinessToken> = HashMap::new();
     let mut publishers: Publishers = HashMap::new();
     let recording = shared.lock().log.is_some();
-    let mut due: Vec<(Pending, shared::link::Delivered)> = Vec::new();
+    let mut due: Vec<(Pending, shared::wire::link::Delivered)> = Vec::new();
     loop {
         {
             let mut st = shared.lock();
@@ -379,7 +428,11 @@ fn forward_loop(shared: &Shared, ground: &Session, vehicle: &Session) {
                 st = match next {
                     Some(t) => {
                         let wait = Duration::from_secs_f64((t - now).clamp(0.0, 3600.0));
-                        shared.wake.wait_timeout(st, wait).unwrap_or_else(|p| p.into_inner()).0
+                        shared
+                            .wake
+                            .wait_timeout(st, wait)
+                            .unwrap_or_else(|p| p.into_inner())
+                            .0
                     }
                     None => shared.wake.wait(st).unwrap_or_else(|p| p.into_inner()),
                 };
@@ -400,7 +453,15 @@ fn forward_loop(shared: &Shared, ground: &Session, vehicle: &Session) {
                 Direction::Downlink => ground,
             };
             let express = last_of_group.get(&(p.direction, p.priority_code())) == Some(&i);
-            publish(session, p.direction, &p.key, p.payload, express, &mut publishers, &mut tokens);
+            publish(
+                session,
+                p.direction,
+                &p.key,
+                p.payload,
+                express,
+                &mut publishers,
+                &mut tokens,
+            );
             if recording {
                 records.push(DeliveryRecord {
                     direction: p.direction,
@@ -448,7 +509,13 @@ fn publish(
     tokens: &mut HashMap<String, LivelinessToken>,
 ) {
     let result = match payload {
-        Payload::Put { payload, encoding, attachment, priority, congestion } => {
+        Payload::Put {
+            payload,
+            encoding,
+            attachment,
+            priority,
+            congestion,
+        } => {
             let block = congestion == CongestionControl::Block;
             let cache_key = (direction, key.to_string(), priority as u8, block, express);
             if !publishers.contains_key(&cache_key) {
@@ -483,7 +550,10 @@ fn publish(
                 None => Ok(()),
             }
         }
-        Payload::Delete => session.delete(key).allowed_destination(Locality::Remote).wait(),
+        Payload::Delete => session
+            .delete(key)
+            .allowed_destination(Locality::Remote)
+            .wait(),
         Payload::AliveUp => match session.liveliness().declare_token(key).wait() {
             Ok(token) => {
                 tokens.insert(key.to_string(), token);

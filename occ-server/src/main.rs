@@ -9,7 +9,11 @@ use occ_server::offline;
 use std::process::ExitCode;
 
 #[derive(Debug, Parser)]
-#[command(name = "occ-server", version, about = "Operation control centre for learned ROV intervention skills")]
+#[command(
+    name = "occ-server",
+    version,
+    about = "Operation control centre for learned ROV intervention skills"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Option<Command>,
@@ -70,7 +74,8 @@ fn serve(args: ServeArgs) -> anyhow::Result<()> {
     let config = args.resolve()?;
     tracing_subscriber::fmt()
         .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info,zenoh=warn".into()),
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| "info,zenoh=warn".into()),
         )
         .init();
     let runtime = tokio::runtime::Runtime::new().context("cannot start the async runtime")?;
@@ -80,10 +85,15 @@ fn serve(args: ServeArgs) -> anyhow::Result<()> {
         // The token is printed for the person starting the server, never written to the log.
         println!("operator token: {}", server.token);
         if server.token_generated {
-            println!("(generated; also written to {})", server.state.config.data.join("operator-token").display());
+            println!(
+                "(generated; also written to {})",
+                server.state.config.data.join("operator-token").display()
+            );
         }
         println!("vehicle network: {}", server.vehicle_endpoint);
-        tokio::signal::ctrl_c().await.context("cannot wait for Ctrl-C")?;
+        tokio::signal::ctrl_c()
+            .await
+            .context("cannot wait for Ctrl-C")?;
         println!("shutting down");
         server.shutdown().await
     })

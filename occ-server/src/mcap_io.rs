@@ -8,9 +8,9 @@
 use mcap::records::{MessageHeader, Metadata};
 use mcap::{McapError, MessageStream, WriteOptions, Writer};
 use serde::{Deserialize, Serialize};
-use shared::demo::Trajectory;
+use shared::learning::demo::Trajectory;
 use shared::pose::Pose;
-use shared::protocol::Status;
+use shared::wire::protocol::Status;
 use std::collections::{BTreeMap, HashMap};
 use std::io::{Cursor, Seek, Write};
 use thiserror::Error;
@@ -81,29 +81,63 @@ fn pose_in_frame(ns: u64, frame: &str, p: &Pose) -> serde_json::Value {
 
 /// Writes one demonstration as a complete MCAP file in memory (the caller writes it atomically).
 pub fn demonstration_to_mcap(meta: &DemoMeta, traj: &Trajectory) -> Result<Vec<u8>, McapIoError> {
-    let mut w = WriteOptions::new().profile("").create(Cursor::new(Vec::new()))?;
-    let sample_schema = w.add_schema("udmp.DemonstrationSample", "jsonschema", SCHEMA_DEMO_SAMPLE.as_bytes())?;
-    let pose_schema = w.add_schema("foxglove.PoseInFrame", "jsonschema", SCHEMA_POSE_IN_FRAME.as_bytes())?;
+    let mut w = WriteOptions::new()
+        .profile("")
+        .create(Cursor::new(Vec::new()))?;
+    let sample_schema = w.add_schema(
+        "udmp.DemonstrationSample",
+        "jsonschema",
+        SCHEMA_DEMO_SAMPLE.as_bytes(),
+    )?;
+    let pose_schema = w.add_schema(
+        "foxglove.PoseInFrame",
+        "jsonschema",
+        SCHEMA_POSE_IN_FRAME.as_bytes(),
+    )?;
     let none = BTreeMap::new();
     let samples = w.add_channel(sample_schema, TOPIC_DEMO_SAMPLES, "json", &none)?;
     let poses = w.add_channel(pose_schema, TOPIC_DEMO_POSE, "json", &none)?;
     let t0 = traj.t.first().copied().unwrap_or(0.0);
-    for (i, ((t, position), orientation)) in traj.t.iter().zip(&traj.position).zip(&traj.orientation).enumerate() {
+    for (i, ((t, position), orientation)) in traj
+        .t
+        .iter()
+        .zip(&traj.position)
+        .zip(&traj.orientation)
+        .enumerate()
+    {
         let offset_ns = ((t - t0) * 1e9).round().max(0.0) as u64;
         let ns = meta.created_unix_ns.saturating_add(offset_ns);
-        let header = |channel_id| MessageHeader { channel_id, sequence: i as u32, log_time: ns, publish_time: ns };
-        let sample = DemoSample { t: *t, position: *position, orientation: *orientation };
+        let header = |channel_id| MessageHeader {
+            channel_id,
+            sequence: i as u32,
+            log_time: ns,
+            publish_time: ns,
+        };
+        let sample = DemoSample {
+            t: *t,
+            position: *position,
+            orientation: *orientation,
+        };
         w.write_to_known_channel(&header(samples), &serde_json::to_vec(&sample)?)?;
         let pose = Pose::new(*position, *orientation);
-        w.write_to_known_channel(&header(poses), &serde_json::to_vec(&pose_in_frame(ns, FRAME_MANIPULATOR_BASE, &pose))?)?;
+        w.write_to_known_channel(
+            &header(poses),
+            &serde_json::to_vec(&pose_in_frame(ns, FRAME_MANIPULATOR_BASE, &pose))?,
+        )?;
     }
     let mut metadata = BTreeMap::new();
     metadata.insert("id".to_string(), meta.id.clone());
     metadata.insert("name".to_string(), meta.name.clone());
     metadata.insert("source".to_string(), meta.source.clone());
     metadata.insert("created".to_string(), meta.created.clone());
-    metadata.insert("created_unix_ns".to_string(), meta.created_unix_ns.to_string());
-    w.write_metadata(&Metadata { name: METADATA_DEMO.to_string(), metadata })?;
+    metadata.insert(
+        "created_unix_ns".to_string(),
+        meta.created_unix_ns.to_string(),
+    );
+    w.write_metadata(&Metadata {
+        name: METADATA_DEMO.to_string(),
+        metadata,
+    })?;
     w.finish()?;
     Ok(w.into_inner().into_inner())
 }
@@ -135,27 +169,44 @@ pub fn demonstrations_from_mcap(bytes: &[u8]) -> Result<Vec<ReadDemo>, McapIoErr
     for message in MessageStream::new(bytes)? {
         let message = message?;
         let topic = message.channel.topic.clone();
-        let schema = message.channel.schema.as_ref().map(|s| s.name.as_str()).unwrap_or("");
-        let bad = |reason: String| McapIoError::BadSample { topic: topic.clone(), reason };
+        let schema = message
+            .channel
+            .schema
+            .as_ref()
+            .map(|s| s.name.as_str())
+            .unwrap_or("");
+        let bad = |reason: String| McapIoError::BadSample {
+            topic: topic.clone(),
+            reason,
+        };
         match schema {
             "udmp.DemonstrationSample" => {
-                let s: DemoSample = serde_json::from_slice(&message.data).map_err(|e| bad(e.to_string()))?;
+                let s: DemoSample =
+                    serde_json::from_slice(&message.data).map_err(|e| bad(e.to_string()))?;
                 let tr = exact.entry(topic.clone()).or_insert_with(empty_trajectory);
                 tr.t.push(s.t);
                 tr.position.push(s.position);
                 tr.orientation.push(s.orientation);
             }
             "foxglove.PoseInFrame" => {
-                let v: serde_json::Value = serde_json::from_slice(&message.data).map_err(|e| bad(e.to_string()))?;
+                let v: serde_json::Value =
+                    serde_json::from_slice(&message.data).map_err(|e| bad(e.to_string()))?;
                 let num = |path: &[&str]| -> Result<f64, McapIoError> {
                     let mut cur = &v;
                     for key in path {
-                        cur = cur.get(key).ok_or_else(|| bad(format!("missing {}", path.join("."))))?;
+                        cur = cur
+                            .get(key)
+                            .ok_or_else(|| bad(format!("missing {}", path.join("."))))?;
                     }
-                    cur.as_f64().ok_or_else(|| bad(format!("{} is not a number", path.join("."))))
+                    cur.as_f64()
+                        .ok_or_else(|| bad(format!("{} is not a number", path.join("."))))
                 };
                 let t = num(&["timestamp", "sec"])? + num(&["timestamp", "nsec"])? * 1e-9;
-                let p = [num(&["pose", "position", "x"])?, num(&["pose", "position", "y"])?, num(&["pose", "position", "z"])?];
+                let p = [
+                    num(&["pose", "position", "x"])?,
+                    num(&["pose", "position", "y"])?,
+                    num(&["pose", "position", "z"])?,
+                ];
                 let q = [
                     num(&["pose", "orientation", "w"])?,
                     num(&["pose", "orientation", "x"])?,
@@ -190,12 +241,19 @@ pub fn demonstrations_from_mcap(bytes: &[u8]) -> Result<Vec<ReadDemo>, McapIoErr
     let single = chosen.len() == 1;
     Ok(chosen
         .into_iter()
-        .map(|trajectory| ReadDemo { meta: if single { meta.clone() } else { None }, trajectory })
+        .map(|trajectory| ReadDemo {
+            meta: if single { meta.clone() } else { None },
+            trajectory,
+        })
         .collect())
 }
 
 fn empty_trajectory() -> Trajectory {
-    Trajectory { t: Vec::new(), position: Vec::new(), orientation: Vec::new() }
+    Trajectory {
+        t: Vec::new(),
+        position: Vec::new(),
+        orientation: Vec::new(),
+    }
 }
 
 /// The demonstration metadata record of a file written by the system, if any.
@@ -224,10 +282,26 @@ impl<W: Write + Seek> TelemetryWriter<W> {
         let mut writer = WriteOptions::new().profile("").create(out)?;
         let none = BTreeMap::new();
         let mut channels = HashMap::new();
-        let status = writer.add_schema("udmp.VehicleStatus", "jsonschema", SCHEMA_VEHICLE_STATUS.as_bytes())?;
-        let pose = writer.add_schema("foxglove.PoseInFrame", "jsonschema", SCHEMA_POSE_IN_FRAME.as_bytes())?;
-        let tf = writer.add_schema("foxglove.FrameTransform", "jsonschema", SCHEMA_FRAME_TRANSFORM.as_bytes())?;
-        let image = writer.add_schema("foxglove.CompressedImage", "jsonschema", SCHEMA_COMPRESSED_IMAGE.as_bytes())?;
+        let status = writer.add_schema(
+            "udmp.VehicleStatus",
+            "jsonschema",
+            SCHEMA_VEHICLE_STATUS.as_bytes(),
+        )?;
+        let pose = writer.add_schema(
+            "foxglove.PoseInFrame",
+            "jsonschema",
+            SCHEMA_POSE_IN_FRAME.as_bytes(),
+        )?;
+        let tf = writer.add_schema(
+            "foxglove.FrameTransform",
+            "jsonschema",
+            SCHEMA_FRAME_TRANSFORM.as_bytes(),
+        )?;
+        let image = writer.add_schema(
+            "foxglove.CompressedImage",
+            "jsonschema",
+            SCHEMA_COMPRESSED_IMAGE.as_bytes(),
+        )?;
         for (key, schema, suffix) in [
             ("status", status, "status"),
             ("pose", pose, "pose"),
@@ -238,13 +312,23 @@ impl<W: Write + Seek> TelemetryWriter<W> {
             let id = writer.add_channel(schema, &format!("/{vehicle}/{suffix}"), "json", &none)?;
             channels.insert(key, id);
         }
-        Ok(Self { writer, channels, sequence: 0, vehicle: vehicle.to_string() })
+        Ok(Self {
+            writer,
+            channels,
+            sequence: 0,
+            vehicle: vehicle.to_string(),
+        })
     }
 
     fn put(&mut self, key: &str, ns: u64, data: &[u8]) -> Result<(), McapIoError> {
         let channel_id = self.channels[key];
         self.sequence = self.sequence.wrapping_add(1);
-        let header = MessageHeader { channel_id, sequence: self.sequence, log_time: ns, publish_time: ns };
+        let header = MessageHeader {
+            channel_id,
+            sequence: self.sequence,
+            log_time: ns,
+            publish_time: ns,
+        };
         self.writer.write_to_known_channel(&header, data)?;
         Ok(())
     }
@@ -252,8 +336,16 @@ impl<W: Write + Seek> TelemetryWriter<W> {
     /// Records one status; `raw` is the JSON exactly as received, `ns` the receive time (Unix ns).
     pub fn status(&mut self, ns: u64, raw: &[u8], status: &Status) -> Result<(), McapIoError> {
         self.put("status", ns, raw)?;
-        self.put("pose", ns, &serde_json::to_vec(&pose_in_frame(ns, "world", &status.pose))?)?;
-        self.put("ee", ns, &serde_json::to_vec(&pose_in_frame(ns, "world", &status.ee))?)?;
+        self.put(
+            "pose",
+            ns,
+            &serde_json::to_vec(&pose_in_frame(ns, "world", &status.pose))?,
+        )?;
+        self.put(
+            "ee",
+            ns,
+            &serde_json::to_vec(&pose_in_frame(ns, "world", &status.ee))?,
+        )?;
         let [w, x, y, z] = status.pose.orientation;
         let tf = serde_json::json!({
             "timestamp": timestamp(ns), "parent_frame_id": "world", "child_frame_id": format!("{}/base_link", self.vehicle),
@@ -287,7 +379,12 @@ mod tests {
     fn traj() -> Trajectory {
         Trajectory {
             t: vec![0.0, 0.01, 0.02, 0.1 + 0.2],
-            position: vec![[0.5, 0.0, 0.1], [0.51, 0.001, 0.1], [0.52, 0.002, 0.099], [1.0 / 3.0, 2.0, -1e-9]],
+            position: vec![
+                [0.5, 0.0, 0.1],
+                [0.51, 0.001, 0.1],
+                [0.52, 0.002, 0.099],
+                [1.0 / 3.0, 2.0, -1e-9],
+            ],
             orientation: vec![[1.0, 0.0, 0.0, 0.0]; 4],
         }
     }
@@ -313,7 +410,10 @@ mod tests {
         for i in 0..4 {
             assert!((tr.t[i] - traj().t[i]).abs() < 1e-15);
             for k in 0..3 {
-                assert!((tr.position[i][k] - traj().position[i][k]).abs() <= 1e-15 * traj().position[i][k].abs().max(1.0));
+                assert!(
+                    (tr.position[i][k] - traj().position[i][k]).abs()
+                        <= 1e-15 * traj().position[i][k].abs().max(1.0)
+                );
             }
         }
     }
@@ -321,13 +421,29 @@ mod tests {
     #[test]
     fn pose_in_frame_only_files_are_read_with_relative_time() {
         let mut w = WriteOptions::new().create(Cursor::new(Vec::new())).unwrap();
-        let s = w.add_schema("foxglove.PoseInFrame", "jsonschema", SCHEMA_POSE_IN_FRAME.as_bytes()).unwrap();
+        let s = w
+            .add_schema(
+                "foxglove.PoseInFrame",
+                "jsonschema",
+                SCHEMA_POSE_IN_FRAME.as_bytes(),
+            )
+            .unwrap();
         let c = w.add_channel(s, "/ee", "json", &BTreeMap::new()).unwrap();
         for i in 0..3u64 {
             let ns = 5_000_000_000 + i * 20_000_000;
-            let msg = pose_in_frame(ns, "base", &Pose::new([i as f64, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0]));
-            let h = MessageHeader { channel_id: c, sequence: i as u32, log_time: ns, publish_time: ns };
-            w.write_to_known_channel(&h, &serde_json::to_vec(&msg).unwrap()).unwrap();
+            let msg = pose_in_frame(
+                ns,
+                "base",
+                &Pose::new([i as f64, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0]),
+            );
+            let h = MessageHeader {
+                channel_id: c,
+                sequence: i as u32,
+                log_time: ns,
+                publish_time: ns,
+            };
+            w.write_to_known_channel(&h, &serde_json::to_vec(&msg).unwrap())
+                .unwrap();
         }
         w.finish().unwrap();
         let bytes = w.into_inner().into_inner();

@@ -6,10 +6,10 @@
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use shared::demo::{DemonstrationSet, Trajectory};
+use shared::learning::demo::{DemonstrationSet, Trajectory};
+use shared::learning::sample::{valve_grip_demos, SampleSpec};
+use shared::learning::skill::{learn, LearnParams, Method, RolloutSpec, Skill};
 use shared::pose::Pose;
-use shared::sample::{valve_grip_demos, SampleSpec};
-use shared::skill::{learn, LearnParams, Method, RolloutSpec, Skill};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -106,7 +106,9 @@ fn parse_floats<const N: usize>(s: &str, what: &str) -> Result<[f64; N]> {
     }
     let mut out = [0.0; N];
     for (o, p) in out.iter_mut().zip(&parts) {
-        let v: f64 = p.parse().map_err(|_| anyhow::anyhow!("{p:?} is not a number"))?;
+        let v: f64 = p
+            .parse()
+            .map_err(|_| anyhow::anyhow!("{p:?} is not a number"))?;
         anyhow::ensure!(v.is_finite(), "{p:?} is not a finite number");
         *o = v;
     }
@@ -125,14 +127,26 @@ fn parse_quat(s: &str) -> Result<[f64; 4]> {
 }
 
 fn parse_dt(s: &str) -> Result<f64> {
-    let v: f64 = s.trim().parse().map_err(|_| anyhow::anyhow!("{s:?} is not a number"))?;
-    anyhow::ensure!(v.is_finite() && v > 0.0 && v <= 1.0, "dt must be in (0, 1] seconds, got {s}");
+    let v: f64 = s
+        .trim()
+        .parse()
+        .map_err(|_| anyhow::anyhow!("{s:?} is not a number"))?;
+    anyhow::ensure!(
+        v.is_finite() && v > 0.0 && v <= 1.0,
+        "dt must be in (0, 1] seconds, got {s}"
+    );
     Ok(v)
 }
 
 fn parse_rate(s: &str) -> Result<f64> {
-    let v: f64 = s.trim().parse().map_err(|_| anyhow::anyhow!("{s:?} is not a number"))?;
-    anyhow::ensure!(v.is_finite() && (1.0..=10_000.0).contains(&v), "rate must be in 1..=10000 Hz, got {s}");
+    let v: f64 = s
+        .trim()
+        .parse()
+        .map_err(|_| anyhow::anyhow!("{s:?} is not a number"))?;
+    anyhow::ensure!(
+        v.is_finite() && (1.0..=10_000.0).contains(&v),
+        "rate must be in 1..=10000 Hz, got {s}"
+    );
     Ok(v)
 }
 
@@ -140,16 +154,24 @@ fn parse_rate(s: &str) -> Result<f64> {
 /// writes it (`udmp.DemonstrationSample` channels, or else `foxglove.PoseInFrame` channels; one
 /// demonstration per channel).
 pub fn read_demonstrations(path: &Path) -> Result<DemonstrationSet> {
-    let bytes = std::fs::read(path).with_context(|| format!("cannot read demonstrations {}", path.display()))?;
+    let bytes = std::fs::read(path)
+        .with_context(|| format!("cannot read demonstrations {}", path.display()))?;
     if bytes.starts_with(b"\x89MCAP") {
-        let read = crate::mcap_io::demonstrations_from_mcap(&bytes).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-        let set = DemonstrationSet { demonstrations: read.into_iter().map(|d| d.trajectory).collect() };
-        set.validate().map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        let read = crate::mcap_io::demonstrations_from_mcap(&bytes)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        let set = DemonstrationSet {
+            demonstrations: read.into_iter().map(|d| d.trajectory).collect(),
+        };
+        set.validate()
+            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
         return Ok(set);
     }
-    let text = std::str::from_utf8(&bytes).with_context(|| format!("{}: not UTF-8 text", path.display()))?;
+    let text = std::str::from_utf8(&bytes)
+        .with_context(|| format!("{}: not UTF-8 text", path.display()))?;
     DemonstrationSet::from_json(text).map_err(|e| {
-        let hint = if matches!(e, shared::demo::DemoError::Json(_)) && (text.contains("NaN") || text.contains("Infinity")) {
+        let hint = if matches!(e, shared::learning::demo::DemoError::Json(_))
+            && (text.contains("NaN") || text.contains("Infinity"))
+        {
             " (NaN and Infinity are not finite numbers)"
         } else {
             ""
@@ -160,9 +182,12 @@ pub fn read_demonstrations(path: &Path) -> Result<DemonstrationSet> {
 
 /// Reads every file and puts their demonstrations into one set, in the order given.
 pub fn read_all_demonstrations(paths: &[PathBuf]) -> Result<DemonstrationSet> {
-    let mut all = DemonstrationSet { demonstrations: Vec::new() };
+    let mut all = DemonstrationSet {
+        demonstrations: Vec::new(),
+    };
     for path in paths {
-        all.demonstrations.extend(read_demonstrations(path)?.demonstrations);
+        all.demonstrations
+            .extend(read_demonstrations(path)?.demonstrations);
     }
     Ok(all)
 }
@@ -178,7 +203,10 @@ fn write_atomic(path: &Path, contents: &str) -> Result<()> {
 }
 
 fn temp_path(path: &Path) -> PathBuf {
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "out".into());
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "out".into());
     path.with_file_name(format!(".{name}.tmp-{}", std::process::id()))
 }
 
@@ -206,7 +234,10 @@ pub fn learn_command(args: &LearnArgs) -> Result<()> {
     let demos = read_all_demonstrations(&args.demos)?;
     let method: Method = args.method.into();
     let mut params = match args.preset {
-        Preset::Default => LearnParams { method, ..LearnParams::default() },
+        Preset::Default => LearnParams {
+            method,
+            ..LearnParams::default()
+        },
         Preset::Table2 => LearnParams::table2(method),
     };
     if let Some(k) = args.kmax {
@@ -224,7 +255,10 @@ pub fn learn_command(args: &LearnArgs) -> Result<()> {
     let skill_json = skill.to_json();
     let mut files = vec![(args.out.as_path(), skill_json)];
     if let Some(r) = &args.report {
-        files.push((r.as_path(), serde_json::to_string_pretty(&report).context("cannot encode the report")?));
+        files.push((
+            r.as_path(),
+            serde_json::to_string_pretty(&report).context("cannot encode the report")?,
+        ));
     }
     write_all_atomic(&files)?;
     let e = &report.reproduction_vs_typical.rmse;
@@ -249,7 +283,8 @@ pub fn learn_command(args: &LearnArgs) -> Result<()> {
 
 /// Reads and validates a skill file.
 pub fn read_skill(path: &Path) -> Result<Skill> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read skill {}", path.display()))?;
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("cannot read skill {}", path.display()))?;
     Skill::from_json(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
 }
 
@@ -257,10 +292,18 @@ pub fn read_skill(path: &Path) -> Result<Skill> {
 pub fn rollout_spec(skill: &Skill, args: &RolloutArgs) -> RolloutSpec {
     let goal = match (args.goal, args.goal_orientation) {
         (None, None) => None,
-        (p, q) => Some(Pose::new(p.unwrap_or(skill.goal().position), q.unwrap_or(skill.goal().orientation))),
+        (p, q) => Some(Pose::new(
+            p.unwrap_or(skill.goal().position),
+            q.unwrap_or(skill.goal().orientation),
+        )),
     };
     let start = args.start.map(|p| Pose::new(p, skill.start().orientation));
-    RolloutSpec { start, goal, dt: args.dt.unwrap_or(0.01), ..RolloutSpec::default() }
+    RolloutSpec {
+        start,
+        goal,
+        dt: args.dt.unwrap_or(0.01),
+        ..RolloutSpec::default()
+    }
 }
 
 pub fn rollout_command(args: &RolloutArgs) -> Result<()> {
@@ -282,7 +325,12 @@ pub fn rollout_command(args: &RolloutArgs) -> Result<()> {
 }
 
 pub fn sample_command(args: &SampleArgs) -> Result<()> {
-    let spec = SampleSpec { demonstrations: args.count as usize, rate_hz: args.rate, seed: args.seed, ..SampleSpec::default() };
+    let spec = SampleSpec {
+        demonstrations: args.count as usize,
+        rate_hz: args.rate,
+        seed: args.seed,
+        ..SampleSpec::default()
+    };
     let set = valve_grip_demos(&spec);
     let json = serde_json::to_string(&set).context("cannot encode the demonstrations")?;
     write_atomic(&args.out, &json)?;

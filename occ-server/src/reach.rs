@@ -2,9 +2,9 @@
 //! sent, so an unreachable target is a 422 naming the problem instead of a failed command minutes
 //! later over the satellite link.
 
-use shared::kinematics::{is_reachable, ArmModel};
+use shared::models::kinematics::{is_reachable, ArmModel};
 use shared::pose::Pose;
-use shared::protocol::Status;
+use shared::wire::protocol::Status;
 use thiserror::Error;
 
 /// A goal or target the arm cannot reach, in words for the operator.

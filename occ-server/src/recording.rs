@@ -2,8 +2,8 @@
 //! vehicle contributes one sample of its end-effector pose in the manipulator base frame (`ee_base`),
 //! timed by the vehicle's own clock `t` (so link jitter does not distort the time axis).
 
-use shared::demo::Trajectory;
-use shared::protocol::Status;
+use shared::learning::demo::Trajectory;
+use shared::wire::protocol::Status;
 use std::collections::HashMap;
 use std::sync::Mutex;
 use thiserror::Error;
@@ -36,11 +36,26 @@ impl Recordings {
     pub fn start(&self, vehicle: &str, name: String) -> Result<String, RecordingError> {
         let mut map = self.active.lock().unwrap_or_else(|p| p.into_inner());
         if let Some(r) = map.get(vehicle) {
-            return Err(RecordingError::AlreadyRecording { vehicle: vehicle.to_string(), id: r.id.clone() });
+            return Err(RecordingError::AlreadyRecording {
+                vehicle: vehicle.to_string(),
+                id: r.id.clone(),
+            });
         }
         let id = crate::store::new_id("rec");
-        let trajectory = Trajectory { t: Vec::new(), position: Vec::new(), orientation: Vec::new() };
-        map.insert(vehicle.to_string(), Recording { id: id.clone(), name, trajectory, truncated: false });
+        let trajectory = Trajectory {
+            t: Vec::new(),
+            position: Vec::new(),
+            orientation: Vec::new(),
+        };
+        map.insert(
+            vehicle.to_string(),
+            Recording {
+                id: id.clone(),
+                name,
+                trajectory,
+                truncated: false,
+            },
+        );
         Ok(id)
     }
 
@@ -48,7 +63,9 @@ impl Recordings {
     /// advance (a duplicate or reordered status) are skipped, so the result is strictly increasing.
     pub fn on_status(&self, status: &Status) {
         let mut map = self.active.lock().unwrap_or_else(|p| p.into_inner());
-        let Some(r) = map.get_mut(&status.vehicle) else { return };
+        let Some(r) = map.get_mut(&status.vehicle) else {
+            return;
+        };
         if !status.t.is_finite() || !status.ee_base.is_valid() {
             return;
         }
@@ -65,7 +82,10 @@ impl Recordings {
     }
 
     pub fn is_recording(&self, vehicle: &str) -> bool {
-        self.active.lock().unwrap_or_else(|p| p.into_inner()).contains_key(vehicle)
+        self.active
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .contains_key(vehicle)
     }
 
     /// Ends the recording; its time axis is shifted to start at zero.

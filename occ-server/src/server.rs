@@ -57,7 +57,8 @@ impl RunningServer {
         if let Some(t) = self.state.telemetry.clone() {
             tokio::task::spawn_blocking(move || t.finish()).await.ok();
         }
-        http.context("HTTP task panicked")?.context("HTTP server failed")?;
+        http.context("HTTP task panicked")?
+            .context("HTTP server failed")?;
         Ok(())
     }
 }
@@ -74,7 +75,10 @@ fn site_secret(config: &ServerConfig) -> anyhow::Result<Vec<u8>> {
                 return Ok(bytes);
             }
         }
-        anyhow::bail!("{} is not a hex secret of at least 16 bytes", path.display());
+        anyhow::bail!(
+            "{} is not a hex secret of at least 16 bytes",
+            path.display()
+        );
     }
     let bytes: [u8; 32] = rand::random();
     write_secret_file(&path, &hex::encode(bytes))?;
@@ -104,15 +108,24 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
         Some(t) => (t.clone(), false),
         None => {
             let t = generate_token();
-            write_token_file(&config.data, &t).context("cannot write the operator token to the data folder")?;
+            write_token_file(&config.data, &t)
+                .context("cannot write the operator token to the data folder")?;
             (t, true)
         }
     };
     let secret = site_secret(&config)?;
-    let link = shared::link::Profile::parse(&config.link_profile)
+    let link = shared::wire::link::Profile::parse(&config.link_profile)
         .map_err(|e| anyhow::anyhow!("{e}"))?
         .config();
-    let gateway = Arc::new(Gateway::start(&config.vehicle_listen, &config.ground_listen, link, secret.clone()).await?);
+    let gateway = Arc::new(
+        Gateway::start(
+            &config.vehicle_listen,
+            &config.ground_listen,
+            link,
+            secret.clone(),
+        )
+        .await?,
+    );
     let vehicle_endpoint = gateway.vehicle_endpoint()?;
     let listener = tokio::net::TcpListener::bind(config.http)
         .await
@@ -120,9 +133,16 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
     let addr = listener.local_addr()?;
     let (live, _) = broadcast::channel(1024);
     let recordings = Arc::new(Recordings::default());
-    let telemetry = config.record_telemetry.then(|| Arc::new(TelemetryRecorder::new(&store.recordings_dir())));
+    let telemetry = config
+        .record_telemetry
+        .then(|| Arc::new(TelemetryRecorder::new(&store.recordings_dir())));
     let tasks = vec![
-        spawn_event_pump(&gateway.ground, live.clone(), telemetry.clone(), recordings.clone()),
+        spawn_event_pump(
+            &gateway.ground,
+            live.clone(),
+            telemetry.clone(),
+            recordings.clone(),
+        ),
         spawn_link_ticker(gateway.clone(), live.clone()),
     ];
     let agents = if config.agent {
@@ -139,8 +159,10 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
     };
     let (stop, mut stopped) = watch::channel(false);
     // Two worker threads: the machine the server shares with its vehicles is small.
-    let experiments =
-        Arc::new(crate::experiment::job::LatencyJobs::new(config.data.join("experiments").join("latency"), 2));
+    let experiments = Arc::new(crate::experiment::job::LatencyJobs::new(
+        config.data.join("experiments").join("latency"),
+        2,
+    ));
     let state = Arc::new(AppState {
         stopping: stop.subscribe(),
         config,
@@ -171,5 +193,15 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
             })
             .await
     });
-    Ok(RunningServer { addr, token, token_generated, vehicle_endpoint, state, stop, http, tasks, agents })
+    Ok(RunningServer {
+        addr,
+        token,
+        token_generated,
+        vehicle_endpoint,
+        state,
+        stop,
+        http,
+        tasks,
+        agents,
+    })
 }

@@ -14,7 +14,7 @@
 
 use crate::mcap_io::{self, DemoMeta};
 use serde::{Deserialize, Serialize};
-use shared::demo::Trajectory;
+use shared::learning::demo::Trajectory;
 use std::collections::BTreeMap;
 use std::fs;
 use std::io::Write;
@@ -25,7 +25,10 @@ use thiserror::Error;
 #[derive(Debug, Error)]
 pub enum StoreError {
     #[error("data folder {path}: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
     #[error("{0}")]
     Encode(String),
     #[error("unknown demonstration {0}")]
@@ -35,7 +38,10 @@ pub enum StoreError {
 }
 
 fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> StoreError + '_ {
-    move |source| StoreError::Io { path: path.to_path_buf(), source }
+    move |source| StoreError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
 }
 
 /// Writes `bytes` to `path` so that `path` holds either its old content or all of `bytes`.
@@ -50,7 +56,9 @@ pub fn atomic_write(path: &Path, bytes: &[u8]) -> Result<(), StoreError> {
         drop(f);
         fs::rename(&tmp, path).map_err(io_err(path))?;
         // The rename is durable only once the folder's entry is on disk.
-        fs::File::open(dir).and_then(|d| d.sync_all()).map_err(io_err(dir))
+        fs::File::open(dir)
+            .and_then(|d| d.sync_all())
+            .map_err(io_err(dir))
     })();
     if result.is_err() {
         let _ = fs::remove_file(&tmp);
@@ -123,19 +131,32 @@ impl Store {
         let mut demos = BTreeMap::new();
         let demo_dir = root.join("demonstrations");
         for path in list_files(&demo_dir, "mcap")? {
-            match fs::read(&path).map_err(|e| e.to_string()).and_then(|b| {
-                mcap_io::demonstrations_from_mcap(&b).map_err(|e| e.to_string())
-            }) {
+            match fs::read(&path)
+                .map_err(|e| e.to_string())
+                .and_then(|b| mcap_io::demonstrations_from_mcap(&b).map_err(|e| e.to_string()))
+            {
                 Ok(mut read) if read.len() == 1 => {
                     let d = read.remove(0);
                     match d.meta {
                         Some(meta) if d.trajectory.validate(0).is_ok() => {
-                            demos.insert(meta.id.clone(), StoredDemo { meta, trajectory: d.trajectory });
+                            demos.insert(
+                                meta.id.clone(),
+                                StoredDemo {
+                                    meta,
+                                    trajectory: d.trajectory,
+                                },
+                            );
                         }
-                        _ => warnings.push(format!("{}: not a demonstration written by this server; skipped", path.display())),
+                        _ => warnings.push(format!(
+                            "{}: not a demonstration written by this server; skipped",
+                            path.display()
+                        )),
                     }
                 }
-                Ok(_) => warnings.push(format!("{}: more than one demonstration; skipped", path.display())),
+                Ok(_) => warnings.push(format!(
+                    "{}: more than one demonstration; skipped",
+                    path.display()
+                )),
                 Err(e) => warnings.push(format!("{}: {e}; skipped", path.display())),
             }
         }
@@ -151,7 +172,11 @@ impl Store {
                 Err(e) => warnings.push(format!("{}: {e}; skipped", path.display())),
             }
         }
-        let store = Self { root: root.to_path_buf(), demos: RwLock::new(demos), skills: RwLock::new(skills) };
+        let store = Self {
+            root: root.to_path_buf(),
+            demos: RwLock::new(demos),
+            skills: RwLock::new(skills),
+        };
         Ok((store, warnings))
     }
 
@@ -176,7 +201,10 @@ impl Store {
     pub fn add_demos(&self, demos: Vec<StoredDemo>) -> Result<Vec<String>, StoreError> {
         let encoded = demos
             .iter()
-            .map(|d| mcap_io::demonstration_to_mcap(&d.meta, &d.trajectory).map_err(|e| StoreError::Encode(e.to_string())))
+            .map(|d| {
+                mcap_io::demonstration_to_mcap(&d.meta, &d.trajectory)
+                    .map_err(|e| StoreError::Encode(e.to_string()))
+            })
             .collect::<Result<Vec<_>, _>>()?;
         let mut written = Vec::new();
         for (d, bytes) in demos.iter().zip(&encoded) {
@@ -198,7 +226,11 @@ impl Store {
     }
 
     pub fn demo(&self, id: &str) -> Option<StoredDemo> {
-        self.demos.read().unwrap_or_else(|p| p.into_inner()).get(id).cloned()
+        self.demos
+            .read()
+            .unwrap_or_else(|p| p.into_inner())
+            .get(id)
+            .cloned()
     }
 
     pub fn demo_count(&self) -> usize {
@@ -208,7 +240,10 @@ impl Store {
     /// Summaries, oldest first.
     pub fn demo_summaries(&self) -> Vec<DemoSummary> {
         let index = self.demos.read().unwrap_or_else(|p| p.into_inner());
-        let mut rows: Vec<_> = index.values().map(|d| (d.meta.created_unix_ns, d.summary())).collect();
+        let mut rows: Vec<_> = index
+            .values()
+            .map(|d| (d.meta.created_unix_ns, d.summary()))
+            .collect();
         rows.sort_by(|a, b| a.0.cmp(&b.0).then_with(|| a.1.id.cmp(&b.1.id)));
         rows.into_iter().map(|(_, s)| s).collect()
     }
@@ -234,19 +269,33 @@ impl Store {
     }
 
     pub fn add_skill(&self, skill: StoredSkill) -> Result<(), StoreError> {
-        let bytes = serde_json::to_vec_pretty(&skill).map_err(|e| StoreError::Encode(e.to_string()))?;
+        let bytes =
+            serde_json::to_vec_pretty(&skill).map_err(|e| StoreError::Encode(e.to_string()))?;
         atomic_write(&self.skill_path(&skill.id), &bytes)?;
-        self.skills.write().unwrap_or_else(|p| p.into_inner()).insert(skill.id.clone(), skill);
+        self.skills
+            .write()
+            .unwrap_or_else(|p| p.into_inner())
+            .insert(skill.id.clone(), skill);
         Ok(())
     }
 
     pub fn skill(&self, id: &str) -> Option<StoredSkill> {
-        self.skills.read().unwrap_or_else(|p| p.into_inner()).get(id).cloned()
+        self.skills
+            .read()
+            .unwrap_or_else(|p| p.into_inner())
+            .get(id)
+            .cloned()
     }
 
     /// Skills, oldest first.
     pub fn skills(&self) -> Vec<StoredSkill> {
-        let mut all: Vec<_> = self.skills.read().unwrap_or_else(|p| p.into_inner()).values().cloned().collect();
+        let mut all: Vec<_> = self
+            .skills
+            .read()
+            .unwrap_or_else(|p| p.into_inner())
+            .values()
+            .cloned()
+            .collect();
         all.sort_by(|a, b| a.created.cmp(&b.created).then_with(|| a.id.cmp(&b.id)));
         all
     }
@@ -267,7 +316,10 @@ fn list_files(dir: &Path, ext: &str) -> Result<Vec<PathBuf>, StoreError> {
     let mut out = Vec::new();
     for entry in fs::read_dir(dir).map_err(io_err(dir))? {
         let path = entry.map_err(io_err(dir))?.path();
-        let hidden = path.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.starts_with('.'));
+        let hidden = path
+            .file_name()
+            .and_then(|n| n.to_str())
+            .is_some_and(|n| n.starts_with('.'));
         if !hidden && path.extension().and_then(|e| e.to_str()) == Some(ext) {
             out.push(path);
         }
@@ -321,7 +373,10 @@ mod tests {
     fn rfc3339_matches_known_dates() {
         assert_eq!(rfc3339(0), "1970-01-01T00:00:00.000Z");
         assert_eq!(rfc3339(951_782_400_000_000_000), "2000-02-29T00:00:00.000Z");
-        assert_eq!(rfc3339(1_767_225_600_123_000_000), "2026-01-01T00:00:00.123Z");
+        assert_eq!(
+            rfc3339(1_767_225_600_123_000_000),
+            "2026-01-01T00:00:00.123Z"
+        );
     }
 
     #[test]

@@ -5,7 +5,7 @@
 
 use crate::mcap_io::TelemetryWriter;
 use crate::store::{now_unix_ns, rfc3339};
-use shared::protocol::Status;
+use shared::wire::protocol::Status;
 use std::collections::HashMap;
 use std::fs::File;
 use std::io::BufWriter;
@@ -20,8 +20,16 @@ const ROTATE_AFTER: Duration = Duration::from_secs(600);
 const QUEUE: usize = 2048;
 
 enum Item {
-    Status { ns: u64, raw: Vec<u8>, status: Box<Status> },
-    Video { ns: u64, format: String, data: Vec<u8> },
+    Status {
+        ns: u64,
+        raw: Vec<u8>,
+        status: Box<Status>,
+    },
+    Video {
+        ns: u64,
+        format: String,
+        data: Vec<u8>,
+    },
 }
 
 struct VehicleRecorder {
@@ -48,20 +56,33 @@ impl TelemetryRecorder {
     }
 
     pub fn status(&self, raw: &[u8], status: &Status) {
-        let item = Item::Status { ns: now_unix_ns(), raw: raw.to_vec(), status: Box::new(status.clone()) };
+        let item = Item::Status {
+            ns: now_unix_ns(),
+            raw: raw.to_vec(),
+            status: Box::new(status.clone()),
+        };
         self.push(&status.vehicle, item);
     }
 
     pub fn video(&self, vehicle: &str, format: &str, data: &[u8]) {
-        self.push(vehicle, Item::Video { ns: now_unix_ns(), format: format.to_string(), data: data.to_vec() });
+        self.push(
+            vehicle,
+            Item::Video {
+                ns: now_unix_ns(),
+                format: format.to_string(),
+                data: data.to_vec(),
+            },
+        );
     }
 
     fn push(&self, vehicle: &str, item: Item) {
-        if !shared::keys::is_valid_vehicle_id(vehicle) {
+        if !shared::wire::keys::is_valid_vehicle_id(vehicle) {
             return;
         }
         let mut map = self.vehicles.lock().unwrap_or_else(|p| p.into_inner());
-        let rec = map.entry(vehicle.to_string()).or_insert_with(|| self.spawn(vehicle));
+        let rec = map
+            .entry(vehicle.to_string())
+            .or_insert_with(|| self.spawn(vehicle));
         match rec.tx.try_send(item) {
             Ok(()) => {}
             Err(TrySendError::Full(_)) | Err(TrySendError::Disconnected(_)) => {
@@ -78,7 +99,10 @@ impl TelemetryRecorder {
         let thread = std::thread::spawn(move || {
             let mut current: Option<(TelemetryWriter<BufWriter<File>>, PathBuf, Instant)> = None;
             for item in rx {
-                if current.as_ref().is_some_and(|(_, _, since)| since.elapsed() > ROTATE_AFTER) {
+                if current
+                    .as_ref()
+                    .is_some_and(|(_, _, since)| since.elapsed() > ROTATE_AFTER)
+                {
                     if let Some((w, part, _)) = current.take() {
                         close(w, &part);
                     }
@@ -92,7 +116,9 @@ impl TelemetryRecorder {
                         }
                     }
                 }
-                let Some((w, _, _)) = current.as_mut() else { continue };
+                let Some((w, _, _)) = current.as_mut() else {
+                    continue;
+                };
                 let r = match &item {
                     Item::Status { ns, raw, status } => w.status(*ns, raw, status),
                     Item::Video { ns, format, data } => w.video(*ns, format, data),
@@ -113,8 +139,13 @@ impl TelemetryRecorder {
 
     /// Completes every open file (waits for the writer threads).
     pub fn finish(&self) {
-        let all: Vec<VehicleRecorder> =
-            self.vehicles.lock().unwrap_or_else(|p| p.into_inner()).drain().map(|(_, r)| r).collect();
+        let all: Vec<VehicleRecorder> = self
+            .vehicles
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .drain()
+            .map(|(_, r)| r)
+            .collect();
         for r in all {
             drop(r.tx);
             let _ = r.thread.join();
@@ -122,7 +153,10 @@ impl TelemetryRecorder {
     }
 }
 
-fn open(dir: &Path, vehicle: &str) -> anyhow::Result<(TelemetryWriter<BufWriter<File>>, PathBuf, Instant)> {
+fn open(
+    dir: &Path,
+    vehicle: &str,
+) -> anyhow::Result<(TelemetryWriter<BufWriter<File>>, PathBuf, Instant)> {
     std::fs::create_dir_all(dir)?;
     // File names sort by time and contain no ':' (which some file systems refuse).
     let stamp = rfc3339(now_unix_ns()).replace([':', '.'], "-");

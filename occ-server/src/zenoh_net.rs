@@ -1,5 +1,5 @@
 //! Opening zenoh sessions the way this system needs them: peers on explicit endpoints, multicast
-//! scouting off (the configuration text comes from `shared::netcfg`, shared with the agent).
+//! scouting off (the configuration text comes from `shared::wire::netcfg`, shared with the agent).
 
 use thiserror::Error;
 use zenoh::Session;
@@ -9,7 +9,11 @@ pub enum ZenohError {
     #[error("zenoh configuration: {0}")]
     Config(String),
     #[error("cannot open zenoh session (listen {listen:?}, connect {connect:?}): {reason}")]
-    Open { listen: Vec<String>, connect: Vec<String>, reason: String },
+    Open {
+        listen: Vec<String>,
+        connect: Vec<String>,
+        reason: String,
+    },
     #[error("zenoh: {0}")]
     Other(String),
 }
@@ -17,9 +21,10 @@ pub enum ZenohError {
 /// Opens a peer session listening on `listen` and connecting to `connect`.
 pub async fn open_peer(listen: &[&str], connect: &[&str]) -> Result<Session, ZenohError> {
     for ep in listen.iter().chain(connect) {
-        shared::netcfg::validate_endpoint(ep).map_err(|e| ZenohError::Config(e.to_string()))?;
+        shared::wire::netcfg::validate_endpoint(ep)
+            .map_err(|e| ZenohError::Config(e.to_string()))?;
     }
-    let text = shared::netcfg::peer_config_json5(listen, connect);
+    let text = shared::wire::netcfg::peer_config_json5(listen, connect);
     let config = zenoh::Config::from_json5(&text).map_err(|e| ZenohError::Config(e.to_string()))?;
     zenoh::open(config).await.map_err(|e| ZenohError::Open {
         listen: listen.iter().map(|s| s.to_string()).collect(),
@@ -32,8 +37,12 @@ pub async fn open_peer(listen: &[&str], connect: &[&str]) -> Result<Session, Zen
 /// but reading the chosen port back needs its unstable API; asking the OS first is the stable way.
 /// (Another process could take the port in between; on a test machine that is vanishingly rare.)
 pub fn free_loopback_endpoint() -> Result<String, ZenohError> {
-    let listener = std::net::TcpListener::bind("127.0.0.1:0").map_err(|e| ZenohError::Other(e.to_string()))?;
-    let port = listener.local_addr().map_err(|e| ZenohError::Other(e.to_string()))?.port();
+    let listener =
+        std::net::TcpListener::bind("127.0.0.1:0").map_err(|e| ZenohError::Other(e.to_string()))?;
+    let port = listener
+        .local_addr()
+        .map_err(|e| ZenohError::Other(e.to_string()))?
+        .port();
     Ok(format!("tcp/127.0.0.1:{port}"))
 }
 

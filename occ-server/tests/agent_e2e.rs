@@ -6,16 +6,18 @@
 
 mod common;
 
-use occ_server::ground::{ExecuteRequest, Ground, GroundConfig, KeyStore};
 use common::{peer, wait_for};
+use occ_server::ground::{ExecuteRequest, Ground, GroundConfig, KeyStore};
 use occ_server::link_emulator::LinkEmulator;
 use rov_agent::agent::{run_agent, AgentConfig, AgentSummary};
-use shared::demo::DemonstrationSet;
-use shared::keys;
-use shared::link::{Direction, DirectionConfig};
-use shared::protocol::{CommandState, Mode, Reply, ReplyBody, TeleopSample, Tolerance, DEFAULT_SITE_SECRET};
-use shared::scene::Scene;
-use shared::skill::{learn, LearnParams};
+use shared::learning::demo::DemonstrationSet;
+use shared::learning::skill::{learn, LearnParams};
+use shared::models::scene::Scene;
+use shared::wire::keys;
+use shared::wire::link::{Direction, DirectionConfig};
+use shared::wire::protocol::{
+    CommandState, Mode, Reply, ReplyBody, TeleopSample, Tolerance, DEFAULT_SITE_SECRET,
+};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 use tokio::sync::watch;
@@ -27,7 +29,13 @@ static SERIAL: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
 
 /// 300 ms each way = 600 ms RTT, 1% random loss, 2 Mbit/s.
 fn satellite() -> DirectionConfig {
-    DirectionConfig { delay_ms: 300.0, jitter_ms: 0.0, bandwidth_bps: 2e6, loss: 0.01, ..DirectionConfig::direct() }
+    DirectionConfig {
+        delay_ms: 300.0,
+        jitter_ms: 0.0,
+        bandwidth_bps: 2e6,
+        loss: 0.01,
+        ..DirectionConfig::direct()
+    }
 }
 
 async fn emulator(seed: u64) -> LinkEmulator {
@@ -35,8 +43,19 @@ async fn emulator(seed: u64) -> LinkEmulator {
 }
 
 async fn ground(emu: &LinkEmulator) -> Ground {
-    let keys = KeyStore { site_secret: Some(DEFAULT_SITE_SECRET.as_bytes().to_vec()), ..KeyStore::default() };
-    Ground::start(peer(emu.ground_endpoint()).await, GroundConfig { keys, ..GroundConfig::default() }).await.unwrap()
+    let keys = KeyStore {
+        site_secret: Some(DEFAULT_SITE_SECRET.as_bytes().to_vec()),
+        ..KeyStore::default()
+    };
+    Ground::start(
+        peer(emu.ground_endpoint()).await,
+        GroundConfig {
+            keys,
+            ..GroundConfig::default()
+        },
+    )
+    .await
+    .unwrap()
 }
 
 /// A real-time agent on its own session of the vehicle network.
@@ -55,15 +74,23 @@ impl Agent {
 
     async fn stop(self) -> AgentSummary {
         self.stop.send(true).unwrap();
-        let summary = tokio::time::timeout(Duration::from_secs(10), self.task).await.expect("agent stops").unwrap().unwrap();
+        let summary = tokio::time::timeout(Duration::from_secs(10), self.task)
+            .await
+            .expect("agent stops")
+            .unwrap()
+            .unwrap();
         println!("agent summary: {summary:?}");
         summary
     }
 }
 
 fn learned_skill() -> serde_json::Value {
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../examples/valve-grip-demos.json");
-    let demos: DemonstrationSet = serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../examples/valve-grip-demos.json"
+    );
+    let demos: DemonstrationSet =
+        serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
     let (skill, _) = learn(&demos, &LearnParams::default()).unwrap();
     serde_json::from_str(&skill.to_json()).unwrap()
 }
@@ -87,40 +114,79 @@ async fn a_skill_crosses_a_600_ms_lossy_link_and_the_vehicle_grips_the_valve() {
         .await
         .unwrap();
     let agent = Agent::start(&emu, AgentConfig::new("rov-1")).await;
-    assert!(wait_for(Duration::from_secs(10), || ground.vehicle("rov-1").is_some_and(|v| v.status.is_some())).await, "no status");
+    assert!(
+        wait_for(Duration::from_secs(10), || ground
+            .vehicle("rov-1")
+            .is_some_and(|v| v.status.is_some()))
+        .await,
+        "no status"
+    );
 
     let skill = learned_skill();
     ground.register_skill("valve-grip", skill);
     let valve = Scene::default().valve;
     let tolerance = Tolerance::default();
     let id = ground
-        .execute("rov-1", ExecuteRequest { skill_id: "valve-grip".into(), target: valve, tolerance, deadline_s: 60.0 })
+        .execute(
+            "rov-1",
+            ExecuteRequest {
+                skill_id: "valve-grip".into(),
+                target: valve,
+                tolerance,
+                deadline_s: 60.0,
+            },
+        )
         .unwrap();
-    let done = wait_for(Duration::from_secs(60), || ground.command(&id).is_some_and(|c| c.state.is_terminal())).await;
+    let done = wait_for(Duration::from_secs(60), || {
+        ground.command(&id).is_some_and(|c| c.state.is_terminal())
+    })
+    .await;
     let cmd = ground.command(&id).unwrap();
     println!("execute: {cmd:?}");
     // Status and replies travel in different priority classes: the status showing the grasp may
     // arrive a little after the result.
     let holding = wait_for(Duration::from_secs(3), || {
-        ground.vehicle("rov-1").and_then(|v| v.status).is_some_and(|s| s.gripper.grasped && s.mode == Mode::StationKeeping)
+        ground
+            .vehicle("rov-1")
+            .and_then(|v| v.status)
+            .is_some_and(|s| s.gripper.grasped && s.mode == Mode::StationKeeping)
     })
     .await;
     let summary = agent.stop().await;
     assert!(done, "the command did not finish: {cmd:?}");
     assert_eq!(cmd.state, CommandState::Succeeded, "{cmd:?}");
     let err = cmd.final_error.unwrap();
-    assert!(err.position_m <= tolerance.position_m && err.orientation_rad <= tolerance.orientation_rad, "{err:?}");
+    assert!(
+        err.position_m <= tolerance.position_m && err.orientation_rad <= tolerance.orientation_rad,
+        "{err:?}"
+    );
     let first_acks = replies
         .lock()
         .unwrap()
         .iter()
         .filter(|r| r.command_id == id && matches!(r.body, ReplyBody::Ack { duplicate: false }))
         .count();
-    assert_eq!(first_acks, 1, "the vehicle must acknowledge the execute command exactly once");
+    assert_eq!(
+        first_acks, 1,
+        "the vehicle must acknowledge the execute command exactly once"
+    );
     let status = ground.vehicle("rov-1").unwrap().status.unwrap();
-    assert!(holding, "the vehicle should keep holding the valve, station keeping: {:?} {:?}", status.mode, status.gripper);
-    assert!(status.command_gate.accepted >= 2, "upload and execute accepted: {:?}", status.command_gate);
-    assert!(summary.commands_received >= 2 && summary.replies_sent >= 3 && summary.status_sent > 0 && summary.video_sent > 0);
+    assert!(
+        holding,
+        "the vehicle should keep holding the valve, station keeping: {:?} {:?}",
+        status.mode, status.gripper
+    );
+    assert!(
+        status.command_gate.accepted >= 2,
+        "upload and execute accepted: {:?}",
+        status.command_gate
+    );
+    assert!(
+        summary.commands_received >= 2
+            && summary.replies_sent >= 3
+            && summary.status_sent > 0
+            && summary.video_sent > 0
+    );
     emu.stop().await;
 }
 
@@ -133,10 +199,24 @@ async fn a_link_outage_during_teleoperation_brings_the_vehicle_to_hold_and_it_ke
     config.camera = None;
     config.teleop_timeout_s = 1.0;
     let agent = Agent::start(&emu, config).await;
-    assert!(wait_for(Duration::from_secs(10), || ground.vehicle("rov-1").is_some_and(|v| v.status.is_some())).await, "no status");
-    let mode = || ground.vehicle("rov-1").and_then(|v| v.status).map(|s| s.mode);
+    assert!(
+        wait_for(Duration::from_secs(10), || ground
+            .vehicle("rov-1")
+            .is_some_and(|v| v.status.is_some()))
+        .await,
+        "no status"
+    );
+    let mode = || {
+        ground
+            .vehicle("rov-1")
+            .and_then(|v| v.status)
+            .map(|s| s.mode)
+    };
     // The operator holds the master still with the deadman engaged, at 10 Hz.
-    let input = TeleopSample { deadman: true, ..TeleopSample::released() };
+    let input = TeleopSample {
+        deadman: true,
+        ..TeleopSample::released()
+    };
     let g = ground.clone();
     let console = ground.new_client();
     let (stop_tx, mut stop_rx) = watch::channel(false);
@@ -149,12 +229,28 @@ async fn a_link_outage_during_teleoperation_brings_the_vehicle_to_hold_and_it_ke
             }
         }
     });
-    assert!(wait_for(Duration::from_secs(8), || mode() == Some(Mode::Teleoperation)).await, "never in teleoperation: {:?}", mode());
+    assert!(
+        wait_for(Duration::from_secs(8), || mode()
+            == Some(Mode::Teleoperation))
+        .await,
+        "never in teleoperation: {:?}",
+        mode()
+    );
     emu.schedule_outage(Direction::Uplink, 0.0, 8.0).unwrap();
     // Timeout 1 s + the downlink's 0.3 s + status period.
-    assert!(wait_for(Duration::from_secs(4), || mode() == Some(Mode::Hold)).await, "no hold after the outage: {:?}", mode());
+    assert!(
+        wait_for(Duration::from_secs(4), || mode() == Some(Mode::Hold)).await,
+        "no hold after the outage: {:?}",
+        mode()
+    );
     let held = ground.vehicle("rov-1").unwrap().status.unwrap();
-    assert!(held.alerts.iter().any(|a| a.contains("teleoperation input lost")), "{:?}", held.alerts);
+    assert!(
+        held.alerts
+            .iter()
+            .any(|a| a.contains("teleoperation input lost")),
+        "{:?}",
+        held.alerts
+    );
     // Keeping station: every status over the next 3 s stays in hold near where the hold began.
     let p0 = held.pose.position;
     let mut drift: f64 = 0.0;
@@ -162,15 +258,31 @@ async fn a_link_outage_during_teleoperation_brings_the_vehicle_to_hold_and_it_ke
     for _ in 0..30 {
         tokio::time::sleep(Duration::from_millis(100)).await;
         later = ground.vehicle("rov-1").unwrap().status.unwrap();
-        assert_eq!(later.mode, Mode::Hold, "still in hold while the link is down");
+        assert_eq!(
+            later.mode,
+            Mode::Hold,
+            "still in hold while the link is down"
+        );
         let p1 = later.pose.position;
-        drift = drift.max(((p1[0] - p0[0]).powi(2) + (p1[1] - p0[1]).powi(2) + (p1[2] - p0[2]).powi(2)).sqrt());
+        drift = drift.max(
+            ((p1[0] - p0[0]).powi(2) + (p1[1] - p0[1]).powi(2) + (p1[2] - p0[2]).powi(2)).sqrt(),
+        );
     }
-    println!("largest distance from the hold point over {:.1} s of hold: {:.4} m", later.t - held.t, drift);
-    assert!(later.t - held.t > 2.0, "status kept flowing on the downlink");
+    println!(
+        "largest distance from the hold point over {:.1} s of hold: {:.4} m",
+        later.t - held.t,
+        drift
+    );
+    assert!(
+        later.t - held.t > 2.0,
+        "status kept flowing on the downlink"
+    );
     // docs/vehicle.md: DP keeps within 5 cm under the default current once settled; the vehicle has
     // only just started here, so twice that.
-    assert!(drift < 0.10, "the vehicle should keep station in hold, moved {drift} m");
+    assert!(
+        drift < 0.10,
+        "the vehicle should keep station in hold, moved {drift} m"
+    );
     stop_tx.send(true).unwrap();
     operator.await.unwrap();
     agent.stop().await;
@@ -185,19 +297,40 @@ async fn a_second_vehicle_joining_the_vehicle_network_appears_on_the_ground_side
     let mut config = AgentConfig::new("rov-1");
     config.camera = None;
     let first = Agent::start(&emu, config.clone()).await;
-    assert!(wait_for(Duration::from_secs(10), || ground.vehicle("rov-1").is_some_and(|v| v.alive && v.status.is_some())).await);
+    assert!(
+        wait_for(Duration::from_secs(10), || ground
+            .vehicle("rov-1")
+            .is_some_and(|v| v.alive && v.status.is_some()))
+        .await
+    );
     assert!(ground.vehicle("rov-2").is_none());
     config.id = "rov-2".into();
     config.seed = 2;
     let second = Agent::start(&emu, config).await;
     assert!(
-        wait_for(Duration::from_secs(10), || ground.vehicle("rov-2").is_some_and(|v| v.alive && v.status.is_some())).await,
+        wait_for(Duration::from_secs(10), || ground
+            .vehicle("rov-2")
+            .is_some_and(|v| v.alive && v.status.is_some()))
+        .await,
         "rov-2 never appeared: {:?}",
-        ground.vehicles().iter().map(|v| (&v.id, v.alive)).collect::<Vec<_>>()
+        ground
+            .vehicles()
+            .iter()
+            .map(|v| (&v.id, v.alive))
+            .collect::<Vec<_>>()
     );
-    assert_eq!(ground.vehicle("rov-2").unwrap().status.unwrap().vehicle, "rov-2");
+    assert_eq!(
+        ground.vehicle("rov-2").unwrap().status.unwrap().vehicle,
+        "rov-2"
+    );
     second.stop().await;
-    assert!(wait_for(Duration::from_secs(5), || ground.vehicle("rov-2").is_some_and(|v| !v.alive)).await, "rov-2 left");
+    assert!(
+        wait_for(Duration::from_secs(5), || ground
+            .vehicle("rov-2")
+            .is_some_and(|v| !v.alive))
+        .await,
+        "rov-2 left"
+    );
     assert!(ground.vehicle("rov-1").unwrap().alive);
     first.stop().await;
     emu.stop().await;

@@ -37,32 +37,63 @@ async fn all_in_one_learns_from_the_bundled_demonstrations_and_a_skill_execution
     let t0 = Instant::now();
     let run = tokio::time::timeout(Duration::from_secs(75), async {
         let mut watcher = ws(&s, None).await;
-        assert_eq!(next_of_type(&mut watcher, "hello", Duration::from_secs(5)).await["type"], "hello");
+        assert_eq!(
+            next_of_type(&mut watcher, "hello", Duration::from_secs(5)).await["type"],
+            "hello"
+        );
 
         // The bundled vehicle comes up on the vehicle network and its status reaches the socket.
-        let st = next_matching(&mut watcher, Duration::from_secs(15), |v| v["type"] == "status" && v["vehicle"] == "rov-1")
-            .await
-            .expect("no status of rov-1 on the WebSocket");
+        let st = next_matching(&mut watcher, Duration::from_secs(15), |v| {
+            v["type"] == "status" && v["vehicle"] == "rov-1"
+        })
+        .await
+        .expect("no status of rov-1 on the WebSocket");
         assert_eq!(st["status"]["v"], 1);
         let (code, list) = h.get("/vehicles").await;
         assert_eq!(code, StatusCode::OK);
-        assert!(list.as_array().unwrap().iter().any(|v| v["id"] == "rov-1" && v["alive"] == true), "{list}");
+        assert!(
+            list.as_array()
+                .unwrap()
+                .iter()
+                .any(|v| v["id"] == "rov-1" && v["alive"] == true),
+            "{list}"
+        );
 
         // Learn from the bundled example set (present on first start).
         let (_, demos) = h.get("/demonstrations").await;
-        let bundled: Vec<Value> =
-            demos.as_array().unwrap().iter().filter(|d| d["source"] == "bundled").map(|d| d["id"].clone()).collect();
+        let bundled: Vec<Value> = demos
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|d| d["source"] == "bundled")
+            .map(|d| d["id"].clone())
+            .collect();
         assert!(bundled.len() >= 2, "bundled demonstrations: {demos}");
-        let (code, r) = h.post("/skills", json!({"name": "valve grip", "demonstrations": bundled, "method": "udmp"})).await;
+        let (code, r) = h
+            .post(
+                "/skills",
+                json!({"name": "valve grip", "demonstrations": bundled, "method": "udmp"}),
+            )
+            .await;
         assert_eq!(code, StatusCode::CREATED, "{r}");
         let skill = r["id"].as_str().unwrap().to_string();
-        println!("learned {skill} at {:.1} s: k = {}/{}", t0.elapsed().as_secs_f64(), r["report"]["k_position"], r["report"]["k_orientation"]);
+        println!(
+            "learned {skill} at {:.1} s: k = {}/{}",
+            t0.elapsed().as_secs_f64(),
+            r["report"]["k_position"],
+            r["report"]["k_orientation"]
+        );
 
         // Execute at the valve of the scene, in the world frame, as the console does.
         let (code, scene) = h.get("/scene").await;
         assert_eq!(code, StatusCode::OK);
         let target = scene["valve"].clone();
-        let (code, r) = h.post("/vehicles/rov-1/execute", json!({"skill": skill, "target": target})).await;
+        let (code, r) = h
+            .post(
+                "/vehicles/rov-1/execute",
+                json!({"skill": skill, "target": target}),
+            )
+            .await;
         assert_eq!(code, StatusCode::ACCEPTED, "{r}");
         let cmd = r["command_id"].as_str().unwrap().to_string();
 
@@ -85,28 +116,58 @@ async fn all_in_one_learns_from_the_bundled_demonstrations_and_a_skill_execution
         .await;
         let (code, c) = h.get(&format!("/commands/{cmd}")).await;
         assert_eq!(code, StatusCode::OK);
-        println!("command after {:.1} s: {c}\nstates pushed: {states:?}", t0.elapsed().as_secs_f64());
-        let last = last.unwrap_or_else(|| panic!("no final command event within the deadline; states {states:?}, now {c}"));
+        println!(
+            "command after {:.1} s: {c}\nstates pushed: {states:?}",
+            t0.elapsed().as_secs_f64()
+        );
+        let last = last.unwrap_or_else(|| {
+            panic!("no final command event within the deadline; states {states:?}, now {c}")
+        });
         assert_eq!(last["command"]["state"], "succeeded", "{last}");
         assert_eq!(c["state"], "succeeded", "{c}");
-        assert!(saw_skill_mode, "rov-1 never reported mode skill while executing");
-        assert!(states.iter().any(|s| s == "running" || s == "acknowledged"), "progress was pushed: {states:?}");
+        assert!(
+            saw_skill_mode,
+            "rov-1 never reported mode skill while executing"
+        );
+        assert!(
+            states.iter().any(|s| s == "running" || s == "acknowledged"),
+            "progress was pushed: {states:?}"
+        );
         // Within the default tolerance (docs/api.md: 1 cm, 0.05 rad).
         let e = &c["final_error"];
-        assert!(e["position_m"].as_f64().unwrap() <= 0.01 && e["orientation_rad"].as_f64().unwrap() <= 0.05, "{e}");
+        assert!(
+            e["position_m"].as_f64().unwrap() <= 0.01
+                && e["orientation_rad"].as_f64().unwrap() <= 0.05,
+            "{e}"
+        );
         // The vehicle holds the valve afterwards (status travels in another class than replies).
         let holding = next_matching(&mut watcher, Duration::from_secs(5), |v| {
-            v["type"] == "status" && v["vehicle"] == "rov-1" && v["status"]["gripper"]["grasped"] == true
+            v["type"] == "status"
+                && v["vehicle"] == "rov-1"
+                && v["status"]["gripper"]["grasped"] == true
         })
         .await;
-        assert!(holding.is_some(), "rov-1 does not report the valve grasped after success");
+        assert!(
+            holding.is_some(),
+            "rov-1 does not report the valve grasped after success"
+        );
     })
     .await;
-    tokio::time::timeout(Duration::from_secs(20), s.shutdown()).await.expect("server stops").unwrap();
+    tokio::time::timeout(Duration::from_secs(20), s.shutdown())
+        .await
+        .expect("server stops")
+        .unwrap();
     run.expect("the all-in-one test ran out of time");
     // The default telemetry recording of rov-1 is complete on disk.
-    let recs: Vec<_> = std::fs::read_dir(data.join("recordings/rov-1")).unwrap().map(|e| e.unwrap().path()).collect();
-    assert!(recs.iter().any(|p| p.extension().is_some_and(|e| e == "mcap")), "{recs:?}");
+    let recs: Vec<_> = std::fs::read_dir(data.join("recordings/rov-1"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    assert!(
+        recs.iter()
+            .any(|p| p.extension().is_some_and(|e| e == "mcap")),
+        "{recs:?}"
+    );
     println!("whole run {:.1} s", t0.elapsed().as_secs_f64());
     std::fs::remove_dir_all(&data).unwrap();
 }

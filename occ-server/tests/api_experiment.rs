@@ -16,11 +16,24 @@ const TOKEN: &str = "test-operator-token";
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_api_runs_the_latency_experiment_in_the_background_one_at_a_time() {
     let data = temp_dir("exp-api");
-    let server = start(headless_server_args(&data, TOKEN).resolve().expect("config")).await.expect("server starts");
-    let http = reqwest::Client::builder().timeout(Duration::from_secs(20)).build().expect("client");
+    let server = start(
+        headless_server_args(&data, TOKEN)
+            .resolve()
+            .expect("config"),
+    )
+    .await
+    .expect("server starts");
+    let http = reqwest::Client::builder()
+        .timeout(Duration::from_secs(20))
+        .build()
+        .expect("client");
     let base = format!("http://{}/api/v1", server.addr);
     let last = || async {
-        let r = http.get(format!("{base}/experiments/latency/last")).send().await.expect("GET last");
+        let r = http
+            .get(format!("{base}/experiments/latency/last"))
+            .send()
+            .await
+            .expect("GET last");
         let status = r.status();
         (status, r.json::<Value>().await.unwrap_or(Value::Null))
     };
@@ -43,10 +56,18 @@ async fn the_api_runs_the_latency_experiment_in_the_background_one_at_a_time() {
     assert_eq!(post(None, false).await.0, StatusCode::UNAUTHORIZED);
     let (s, v) = post(Some(json!({"preset": "medium"})), true).await;
     assert_eq!(s, StatusCode::UNPROCESSABLE_ENTITY, "{v}");
-    assert!(v["error"].as_str().is_some_and(|e| e.contains("medium")), "{v}");
+    assert!(
+        v["error"].as_str().is_some_and(|e| e.contains("medium")),
+        "{v}"
+    );
     let (s, v) = post(Some(json!({"preset": "quick", "seeds": 0})), true).await;
     assert_eq!(s, StatusCode::UNPROCESSABLE_ENTITY, "{v}");
-    assert_eq!(post(Some(json!({"preset": "quick", "sedes": 1})), true).await.0, StatusCode::UNPROCESSABLE_ENTITY);
+    assert_eq!(
+        post(Some(json!({"preset": "quick", "sedes": 1})), true)
+            .await
+            .0,
+        StatusCode::UNPROCESSABLE_ENTITY
+    );
 
     // The quick preset with one seed per cell: 4 runs.
     let (s, v) = post(Some(json!({"preset": "quick", "seeds": 1})), true).await;
@@ -55,10 +76,18 @@ async fn the_api_runs_the_latency_experiment_in_the_background_one_at_a_time() {
     assert_eq!(v["running"]["preset"], "quick");
     let (s, v) = post(None, true).await;
     assert_eq!(s, StatusCode::CONFLICT, "{v}");
-    assert!(v["error"].as_str().is_some_and(|e| e.contains("already running")), "{v}");
+    assert!(
+        v["error"]
+            .as_str()
+            .is_some_and(|e| e.contains("already running")),
+        "{v}"
+    );
     let (s, v) = last().await;
     assert_eq!(s, StatusCode::OK, "{v}");
-    assert_eq!(v["running"]["runs"], 4, "running is shown while it runs: {v}");
+    assert_eq!(
+        v["running"]["runs"], 4,
+        "running is shown while it runs: {v}"
+    );
     assert_eq!(v["rows"], json!([]));
 
     let end = Instant::now() + Duration::from_secs(150);
@@ -76,17 +105,42 @@ async fn the_api_runs_the_latency_experiment_in_the_background_one_at_a_time() {
     assert_eq!(rows.len(), 4, "{v}");
     for row in rows {
         assert_eq!(row["runs"], 1);
-        assert!(["skill", "teleop"].contains(&row["mode"].as_str().unwrap_or("")), "{row}");
-        assert!(row["success_rate"].as_f64().is_some_and(|p| (0.0..=1.0).contains(&p)), "{row}");
+        assert!(
+            ["skill", "teleop"].contains(&row["mode"].as_str().unwrap_or("")),
+            "{row}"
+        );
+        assert!(
+            row["success_rate"]
+                .as_f64()
+                .is_some_and(|p| (0.0..=1.0).contains(&p)),
+            "{row}"
+        );
     }
     // Written where the endpoint reads it, with the rest of the outputs.
     let dir = data.join("experiments").join("latency");
-    for name in ["summary.json", "runs.csv", "runs.json", "time_vs_delay.svg", "success_vs_delay.svg"] {
+    for name in [
+        "summary.json",
+        "runs.csv",
+        "runs.json",
+        "time_vs_delay.svg",
+        "success_vs_delay.svg",
+    ] {
         assert!(dir.join(name).is_file(), "{name} missing");
     }
     // The route is in the OpenAPI document.
-    let doc: Value = http.get(format!("{base}/openapi.json")).send().await.expect("openapi").json().await.expect("json");
-    assert!(doc["paths"]["/api/v1/experiments/latency"]["post"].is_object(), "{}", doc["paths"]);
+    let doc: Value = http
+        .get(format!("{base}/openapi.json"))
+        .send()
+        .await
+        .expect("openapi")
+        .json()
+        .await
+        .expect("json");
+    assert!(
+        doc["paths"]["/api/v1/experiments/latency"]["post"].is_object(),
+        "{}",
+        doc["paths"]
+    );
     server.shutdown().await.expect("shutdown");
     let _ = std::fs::remove_dir_all(&data);
 }

@@ -15,7 +15,7 @@ use occ_server::server::{start, RunningServer};
 use reqwest::StatusCode;
 use serde_json::json;
 use shared::pose::Pose;
-use shared::protocol::{Command, Mode, SignedCommand, Status, TeleopSample};
+use shared::wire::protocol::{Command, Mode, SignedCommand, Status, TeleopSample};
 use std::path::Path;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -42,11 +42,18 @@ async fn server(data: &Path, record: bool) -> RunningServer {
 /// The end-effector pose (base frame) of sample k of the fake vehicle: small motions around the
 /// arm's ready pose (so it stays reachable), z rising 1 cm per second so a sample names its k.
 fn ee_base(k: u64) -> Pose {
-    let arm = shared::kinematics::ArmModel::work_class();
+    let arm = shared::models::kinematics::ArmModel::work_class();
     let p0 = Pose::from_isometry(&arm.forward(&arm.ready));
     let s = k as f64 * 0.02;
     let z0 = p0.position[2];
-    Pose::new([p0.position[0] + 0.02 * (s / 4.0).min(1.0), p0.position[1] + 0.01 * s.sin(), z0 + 0.01 * s], p0.orientation)
+    Pose::new(
+        [
+            p0.position[0] + 0.02 * (s / 4.0).min(1.0),
+            p0.position[1] + 0.01 * s.sin(),
+            z0 + 0.01 * s,
+        ],
+        p0.orientation,
+    )
 }
 
 fn z0() -> f64 {
@@ -75,7 +82,8 @@ fn status(k: u64) -> Status {
         alerts: vec![],
         seq: k,
         ..serde_json::from_value(json!({"v": 1, "vehicle": VEHICLE, "t": 0.0, "mode": "hold",
-            "pose": Pose::IDENTITY, "ee": Pose::IDENTITY})).unwrap()
+            "pose": Pose::IDENTITY, "ee": Pose::IDENTITY}))
+        .unwrap()
     }
 }
 
@@ -92,20 +100,30 @@ struct FakeVehicle {
 
 impl FakeVehicle {
     async fn start(endpoint: &str) -> Self {
-        let session = occ_server::zenoh_net::open_peer(&[], &[endpoint]).await.unwrap();
-        let token = session.liveliness().declare_token(shared::keys::alive(VEHICLE)).await.unwrap();
+        let session = occ_server::zenoh_net::open_peer(&[], &[endpoint])
+            .await
+            .unwrap();
+        let token = session
+            .liveliness()
+            .declare_token(shared::wire::keys::alive(VEHICLE))
+            .await
+            .unwrap();
         let received = Arc::new(Mutex::new(Vec::new()));
         let r2 = received.clone();
         let sub = session
-            .declare_subscriber(shared::keys::cmd_all(VEHICLE))
+            .declare_subscriber(shared::wire::keys::cmd_all(VEHICLE))
             .callback(move |sample| {
-                if let Ok(c) = serde_json::from_slice::<SignedCommand>(&sample.payload().to_bytes()) {
+                if let Ok(c) = serde_json::from_slice::<SignedCommand>(&sample.payload().to_bytes())
+                {
                     r2.lock().unwrap().push((Instant::now(), c));
                 }
             })
             .await
             .unwrap();
-        let publisher = session.declare_publisher(shared::keys::status(VEHICLE)).await.unwrap();
+        let publisher = session
+            .declare_publisher(shared::wire::keys::status(VEHICLE))
+            .await
+            .unwrap();
         let next = Arc::new(Mutex::new(0u64));
         let n2 = next.clone();
         let task = tokio::spawn(async move {
@@ -120,7 +138,14 @@ impl FakeVehicle {
                 let _ = publisher.put(serde_json::to_vec(&status(k)).unwrap()).await;
             }
         });
-        Self { _session: session, next, received, task, _token: token, _sub: sub }
+        Self {
+            _session: session,
+            next,
+            received,
+            task,
+            _token: token,
+            _sub: sub,
+        }
     }
 
     fn sent_so_far(&self) -> u64 {
@@ -160,25 +185,44 @@ async fn live_vehicle_websocket_recording_learning_lease_and_teleop() {
 
         let (code, list) = h.get("/vehicles").await;
         assert_eq!(code, StatusCode::OK);
-        let v = list.as_array().unwrap().iter().find(|v| v["id"] == VEHICLE).expect("vehicle listed").clone();
+        let v = list
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|v| v["id"] == VEHICLE)
+            .expect("vehicle listed")
+            .clone();
         assert_eq!(v["alive"], true);
         assert_eq!(v["status"]["vehicle"], VEHICLE);
 
         // Recording from live status: the demonstration is exactly the samples the vehicle sent.
         let mut demo_ids = Vec::new();
         for name in ["first", "second"] {
-            let (code, r) = h.post(&format!("/vehicles/{VEHICLE}/recording/start"), json!({"name": name})).await;
+            let (code, r) = h
+                .post(
+                    &format!("/vehicles/{VEHICLE}/recording/start"),
+                    json!({"name": name}),
+                )
+                .await;
             assert_eq!(code, StatusCode::CREATED, "{r}");
-            let (code, r) = h.post(&format!("/vehicles/{VEHICLE}/recording/start"), json!({})).await;
+            let (code, r) = h
+                .post(&format!("/vehicles/{VEHICLE}/recording/start"), json!({}))
+                .await;
             assert_eq!(code, StatusCode::CONFLICT, "{r}");
             let from = vehicle.sent_so_far();
-            wait_until("120 more samples", Duration::from_secs(20), || vehicle.sent_so_far() > from + 120).await;
-            let (code, r) = h.post(&format!("/vehicles/{VEHICLE}/recording/stop"), json!({})).await;
+            wait_until("120 more samples", Duration::from_secs(20), || {
+                vehicle.sent_so_far() > from + 120
+            })
+            .await;
+            let (code, r) = h
+                .post(&format!("/vehicles/{VEHICLE}/recording/stop"), json!({}))
+                .await;
             assert_eq!(code, StatusCode::CREATED, "{r}");
             let id = r["ids"][0].as_str().unwrap().to_string();
             let (_, d) = h.get(&format!("/demonstrations/{id}")).await;
             assert_eq!(d["source"], "recording");
-            let tr: shared::demo::Trajectory = serde_json::from_value(d["trajectory"].clone()).unwrap();
+            let tr: shared::learning::demo::Trajectory =
+                serde_json::from_value(d["trajectory"].clone()).unwrap();
             assert!(tr.len() >= 100, "{} samples", tr.len());
             // Sample i is status k0 + i: consecutive (nothing lost on a direct link), same poses.
             let k0 = (tr.position[0][2] - z0()) / 0.01 / 0.02;
@@ -187,16 +231,25 @@ async fn live_vehicle_websocket_recording_learning_lease_and_teleop() {
                 let want = ee_base(k0 + i as u64);
                 assert!((t - i as f64 * 0.02).abs() < 1e-9, "t[{i}] = {t}");
                 for (a, (got, want)) in p.iter().zip(&want.position).enumerate() {
-                    assert!((got - want).abs() < 1e-12, "sample {i} axis {a}: {got} vs {want}");
+                    assert!(
+                        (got - want).abs() < 1e-12,
+                        "sample {i} axis {a}: {got} vs {want}"
+                    );
                 }
             }
             demo_ids.push(id);
         }
         // Bad learning parameters are refused with the reason, and nothing is stored.
         for (params, reason) in [
-            (json!({"kmax": 6, "em_run": 4}), "unknown parameter \"em_run\""),
+            (
+                json!({"kmax": 6, "em_run": 4}),
+                "unknown parameter \"em_run\"",
+            ),
             (json!({"em_runs": 17}), "em_runs and baseline_em_runs <= 16"),
-            (json!({"em_runs": 0}), "em_runs and baseline_em_runs must be in 1..=64"),
+            (
+                json!({"em_runs": 0}),
+                "em_runs and baseline_em_runs must be in 1..=64",
+            ),
         ] {
             let (code, e) = h.post("/skills", json!({"name": "bad", "demonstrations": demo_ids, "method": "udmp", "params": params})).await;
             assert_eq!(code, StatusCode::UNPROCESSABLE_ENTITY, "{e}");
@@ -209,19 +262,55 @@ async fn live_vehicle_websocket_recording_learning_lease_and_teleop() {
         let skill = r["id"].as_str().unwrap().to_string();
 
         // Control lease.
-        let (code, a) = h.post(&format!("/vehicles/{VEHICLE}/control"), json!({"operator": "alice"})).await;
+        let (code, a) = h
+            .post(
+                &format!("/vehicles/{VEHICLE}/control"),
+                json!({"operator": "alice"}),
+            )
+            .await;
         assert_eq!(code, StatusCode::OK, "{a}");
-        let (code, e) = h.post(&format!("/vehicles/{VEHICLE}/control"), json!({"operator": "bob"})).await;
+        let (code, e) = h
+            .post(
+                &format!("/vehicles/{VEHICLE}/control"),
+                json!({"operator": "bob"}),
+            )
+            .await;
         assert_eq!(code, StatusCode::CONFLICT);
-        assert!(e["error"].as_str().unwrap().contains("controlled by alice"), "{e}");
-        let (code, b) = h.post(&format!("/vehicles/{VEHICLE}/control"), json!({"operator": "bob", "takeover": true})).await;
+        assert!(
+            e["error"].as_str().unwrap().contains("controlled by alice"),
+            "{e}"
+        );
+        let (code, b) = h
+            .post(
+                &format!("/vehicles/{VEHICLE}/control"),
+                json!({"operator": "bob", "takeover": true}),
+            )
+            .await;
         assert_eq!(code, StatusCode::OK);
         assert_eq!(h.get("/vehicles").await.1[0]["controller"], "bob");
-        let (code, e) = h.send(reqwest::Method::PUT, &format!("/vehicles/{VEHICLE}/mode"), Some(json!({"mode": "hold", "lease": a["lease"]}))).await;
+        let (code, e) = h
+            .send(
+                reqwest::Method::PUT,
+                &format!("/vehicles/{VEHICLE}/mode"),
+                Some(json!({"mode": "hold", "lease": a["lease"]})),
+            )
+            .await;
         assert_eq!(code, StatusCode::CONFLICT, "{e}");
-        let (code, _) = h.send(reqwest::Method::PUT, &format!("/vehicles/{VEHICLE}/mode"), Some(json!({"mode": "hold", "lease": b["lease"]}))).await;
+        let (code, _) = h
+            .send(
+                reqwest::Method::PUT,
+                &format!("/vehicles/{VEHICLE}/mode"),
+                Some(json!({"mode": "hold", "lease": b["lease"]})),
+            )
+            .await;
         assert_eq!(code, StatusCode::ACCEPTED);
-        let (code, _) = h.send(reqwest::Method::PUT, &format!("/vehicles/{VEHICLE}/mode"), Some(json!({"mode": "skill"}))).await;
+        let (code, _) = h
+            .send(
+                reqwest::Method::PUT,
+                &format!("/vehicles/{VEHICLE}/mode"),
+                Some(json!({"mode": "skill"})),
+            )
+            .await;
         assert_eq!(code, StatusCode::UNPROCESSABLE_ENTITY);
 
         // Teleop: refused on a watch-only socket; rate-limited to 25 Hz; dead-man -> hold.
@@ -230,11 +319,20 @@ async fn live_vehicle_websocket_recording_learning_lease_and_teleop() {
             .await
             .unwrap();
         let err = next_of_type(&mut watcher, "error", Duration::from_secs(5)).await;
-        assert!(err["message"].as_str().unwrap().contains("watch-only"), "{err}");
+        assert!(
+            err["message"].as_str().unwrap().contains("watch-only"),
+            "{err}"
+        );
         let mut pilot = ws(&s, Some(TOKEN)).await;
-        assert_eq!(next_of_type(&mut pilot, "hello", Duration::from_secs(5)).await["watch_only"], false);
+        assert_eq!(
+            next_of_type(&mut pilot, "hello", Duration::from_secs(5)).await["watch_only"],
+            false
+        );
         let teleops = |v: &FakeVehicle| {
-            v.commands().into_iter().filter(|(_, c)| matches!(c.command, Command::Teleop(_))).count()
+            v.commands()
+                .into_iter()
+                .filter(|(_, c)| matches!(c.command, Command::Teleop(_)))
+                .count()
         };
         let before = teleops(&vehicle);
         let t0 = Instant::now();
@@ -242,7 +340,10 @@ async fn live_vehicle_websocket_recording_learning_lease_and_teleop() {
         while t0.elapsed() < Duration::from_secs(1) {
             let m = json!({"type": "teleop", "vehicle": VEHICLE, "master": [0.01, 0.0, 0.0], "master_orientation": [1, 0, 0, 0],
                            "target": "arm", "deadman": true, "gripper": null, "lease": b["lease"]});
-            pilot.send(Message::Text(m.to_string().into())).await.unwrap();
+            pilot
+                .send(Message::Text(m.to_string().into()))
+                .await
+                .unwrap();
             sent += 1;
             tokio::time::sleep(Duration::from_millis(5)).await;
         }
@@ -250,18 +351,32 @@ async fn live_vehicle_websocket_recording_learning_lease_and_teleop() {
         assert!(sent > 100, "sent {sent}");
         // Stop sending: within the dead-man timeout (+ margin) the vehicle is told to hold.
         wait_until("dead-man hold", Duration::from_secs(3), || {
-            vehicle.commands().iter().any(|(at, c)| *at > stopped_at && matches!(c.command, Command::SetMode { mode: Mode::Hold }))
+            vehicle.commands().iter().any(|(at, c)| {
+                *at > stopped_at && matches!(c.command, Command::SetMode { mode: Mode::Hold })
+            })
         })
         .await;
         let released = vehicle
             .commands()
             .iter()
-            .find(|(at, c)| *at > stopped_at && matches!(c.command, Command::Teleop(TeleopSample { deadman: false, .. })))
+            .find(|(at, c)| {
+                *at > stopped_at
+                    && matches!(
+                        c.command,
+                        Command::Teleop(TeleopSample { deadman: false, .. })
+                    )
+            })
             .map(|(at, _)| at.duration_since(stopped_at))
             .expect("a teleop sample with the dead-man released");
-        assert!(released >= Duration::from_millis(400) && released < Duration::from_millis(1500), "hold after {released:?}");
+        assert!(
+            released >= Duration::from_millis(400) && released < Duration::from_millis(1500),
+            "hold after {released:?}"
+        );
         let forwarded = teleops(&vehicle) - before;
-        assert!((20..=28).contains(&forwarded), "{sent} teleop messages in 1 s, {forwarded} forwarded (25 Hz limit)");
+        assert!(
+            (20..=28).contains(&forwarded),
+            "{sent} teleop messages in 1 s, {forwarded} forwarded (25 Hz limit)"
+        );
 
         // Execute: bad input is refused before anything is sent; a good one is 202 and tracked.
         let far = json!({"skill": skill, "target": {"position": [30.0, 2.0, 95.0], "orientation": [1, 0, 0, 0]}});
@@ -272,7 +387,12 @@ async fn live_vehicle_websocket_recording_learning_lease_and_teleop() {
         let ok = json!({"skill": skill, "target": target});
         let (code, e) = h.post("/vehicles/rov-nope/execute", ok.clone()).await;
         assert_eq!(code, StatusCode::NOT_FOUND, "{e}");
-        let (code, e) = h.post(&format!("/vehicles/{VEHICLE}/execute"), json!({"skill": "skill-nope", "target": target})).await;
+        let (code, e) = h
+            .post(
+                &format!("/vehicles/{VEHICLE}/execute"),
+                json!({"skill": "skill-nope", "target": target}),
+            )
+            .await;
         assert_eq!(code, StatusCode::UNPROCESSABLE_ENTITY, "{e}");
         let (code, r) = h.post(&format!("/vehicles/{VEHICLE}/execute"), ok).await;
         assert_eq!(code, StatusCode::ACCEPTED, "{r}");
@@ -295,13 +415,22 @@ async fn live_vehicle_websocket_recording_learning_lease_and_teleop() {
         s.shutdown().await.unwrap();
         // Telemetry was recorded: a complete MCAP file per vehicle, readable, with the schemas.
         let dir = data.join("recordings").join(VEHICLE);
-        let files: Vec<_> = std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().path()).collect();
+        let files: Vec<_> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .collect();
         assert_eq!(files.len(), 1, "{files:?}");
         assert_eq!(files[0].extension().unwrap(), "mcap");
         let bytes = std::fs::read(&files[0]).unwrap();
         let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
-        let schemas: std::collections::BTreeSet<String> = summary.schemas.values().map(|s| s.name.clone()).collect();
-        for want in ["foxglove.PoseInFrame", "foxglove.FrameTransform", "foxglove.CompressedImage", "udmp.VehicleStatus"] {
+        let schemas: std::collections::BTreeSet<String> =
+            summary.schemas.values().map(|s| s.name.clone()).collect();
+        for want in [
+            "foxglove.PoseInFrame",
+            "foxglove.FrameTransform",
+            "foxglove.CompressedImage",
+            "udmp.VehicleStatus",
+        ] {
             assert!(schemas.contains(want), "{schemas:?}");
         }
         let statuses = mcap::MessageStream::new(&bytes)
@@ -322,16 +451,37 @@ fn mcap_python_check(telemetry: &Path, data: &Path) {
     use std::io::Write as _;
     let python = std::env::var_os("UDMP_PYTHON").unwrap_or_else(|| "python3".into());
     let shown = python.to_string_lossy().into_owned();
-    let have = std::process::Command::new(&python).args(["-c", "import mcap"]).status().map(|s| s.success()).unwrap_or(false);
+    let have = std::process::Command::new(&python)
+        .args(["-c", "import mcap"])
+        .status()
+        .map(|s| s.success())
+        .unwrap_or(false);
     assert!(
         have,
         "the independent MCAP reader check cannot run: {shown} has no `mcap` package. Run ./test.sh (the README's test \
          command): it installs tests/requirements.txt into a virtual environment and sets UDMP_PYTHON"
     );
-    let demo = std::fs::read_dir(data.join("demonstrations")).unwrap().map(|e| e.unwrap().path()).next().unwrap();
+    let demo = std::fs::read_dir(data.join("demonstrations"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .next()
+        .unwrap();
     let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/read_mcap.py");
-    let out = std::process::Command::new(&python).arg(script).arg(telemetry).arg(&demo).output().unwrap();
-    assert!(out.status.success(), "python mcap reader failed:\n{}\n{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    let out = std::process::Command::new(&python)
+        .arg(script)
+        .arg(telemetry)
+        .arg(&demo)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "python mcap reader failed:\n{}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
     // Written past the test harness's capture, so that the run's output names the check it executed.
-    let _ = writeln!(std::io::stderr(), "independent MCAP reader check passed ({shown} {script})");
+    let _ = writeln!(
+        std::io::stderr(),
+        "independent MCAP reader check passed ({shown} {script})"
+    );
 }

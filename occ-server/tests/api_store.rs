@@ -15,7 +15,9 @@ use std::time::Duration;
 const TOKEN: &str = "test-operator-token";
 
 async fn server(data: &Path) -> RunningServer {
-    start(headless_server_args(data, TOKEN).resolve().unwrap()).await.unwrap()
+    start(headless_server_args(data, TOKEN).resolve().unwrap())
+        .await
+        .unwrap()
 }
 
 struct Client {
@@ -25,8 +27,14 @@ struct Client {
 
 impl Client {
     fn new(s: &RunningServer) -> Self {
-        let http = reqwest::Client::builder().timeout(Duration::from_secs(20)).build().unwrap();
-        Self { http, base: format!("http://{}/api/v1", s.addr) }
+        let http = reqwest::Client::builder()
+            .timeout(Duration::from_secs(20))
+            .build()
+            .unwrap();
+        Self {
+            http,
+            base: format!("http://{}/api/v1", s.addr),
+        }
     }
     fn url(&self, path: &str) -> String {
         format!("{}{path}", self.base)
@@ -36,7 +44,13 @@ impl Client {
         let status = r.status();
         (status, r.json().await.unwrap_or(Value::Null))
     }
-    async fn send(&self, method: reqwest::Method, path: &str, body: Option<Value>, auth: bool) -> (StatusCode, Value) {
+    async fn send(
+        &self,
+        method: reqwest::Method,
+        path: &str,
+        body: Option<Value>,
+        auth: bool,
+    ) -> (StatusCode, Value) {
         let mut req = self.http.request(method, self.url(path));
         if auth {
             req = req.bearer_auth(TOKEN);
@@ -49,7 +63,8 @@ impl Client {
         (status, r.json().await.unwrap_or(Value::Null))
     }
     async fn post(&self, path: &str, body: Value) -> (StatusCode, Value) {
-        self.send(reqwest::Method::POST, path, Some(body), true).await
+        self.send(reqwest::Method::POST, path, Some(body), true)
+            .await
     }
     async fn raw(&self, path: &str, content_type: &str, body: Vec<u8>) -> (StatusCode, Value) {
         let r = self
@@ -68,7 +83,9 @@ impl Client {
 
 fn demo(n: usize, shift: f64) -> Value {
     let t: Vec<f64> = (0..n).map(|i| i as f64 * 0.02).collect();
-    let p: Vec<[f64; 3]> = (0..n).map(|i| [0.5 + shift + i as f64 * 0.001, 0.01 * i as f64, 0.2]).collect();
+    let p: Vec<[f64; 3]> = (0..n)
+        .map(|i| [0.5 + shift + i as f64 * 0.001, 0.01 * i as f64, 0.2])
+        .collect();
     let q: Vec<[f64; 4]> = (0..n).map(|_| [1.0, 0.0, 0.0, 0.0]).collect();
     json!({"t": t, "position": p, "orientation": q})
 }
@@ -77,7 +94,10 @@ fn demo(n: usize, shift: f64) -> Value {
 async fn snapshot(c: &Client, data: &Path) -> (Value, Value, Vec<String>) {
     let demos = c.get("/demonstrations").await.1;
     let skills = c.get("/skills").await.1;
-    let mut files: Vec<String> = walk(data).into_iter().map(|p| p.display().to_string()).collect();
+    let mut files: Vec<String> = walk(data)
+        .into_iter()
+        .map(|p| p.display().to_string())
+        .collect();
     files.sort();
     (demos, skills, files)
 }
@@ -108,7 +128,12 @@ async fn health_and_openapi_describe_exactly_the_served_routes() {
     assert!(doc["openapi"].as_str().unwrap().starts_with("3."));
     let table: std::collections::BTreeSet<(String, String)> = occ_server::api::routes()
         .iter()
-        .map(|r| (r.method.as_str().to_ascii_lowercase(), format!("/api/v1{}", r.path)))
+        .map(|r| {
+            (
+                r.method.as_str().to_ascii_lowercase(),
+                format!("/api/v1{}", r.path),
+            )
+        })
         .collect();
     let mut documented = std::collections::BTreeSet::new();
     for (path, methods) in doc["paths"].as_object().unwrap() {
@@ -116,17 +141,28 @@ async fn health_and_openapi_describe_exactly_the_served_routes() {
             documented.insert((m.clone(), path.clone()));
             // Every documented operation is served: a request reaches a handler (never the
             // router's 404 "no such endpoint" or 405).
-            let concrete = path.replace("{id}", "no-such-id").replace("{command_id}", "no-such-id");
+            let concrete = path
+                .replace("{id}", "no-such-id")
+                .replace("{command_id}", "no-such-id");
             let method = reqwest::Method::from_bytes(m.to_ascii_uppercase().as_bytes()).unwrap();
             if path.ends_with("/ws") {
                 continue;
             }
-            let r = c.http.request(method, format!("http://{}{concrete}", s.addr)).send().await.unwrap();
+            let r = c
+                .http
+                .request(method, format!("http://{}{concrete}", s.addr))
+                .send()
+                .await
+                .unwrap();
             let status = r.status();
             let body: Value = r.json().await.unwrap_or(Value::Null);
             assert_ne!(status, StatusCode::METHOD_NOT_ALLOWED, "{m} {path}");
             assert!(
-                !(status == StatusCode::NOT_FOUND && body["error"].as_str().unwrap_or("").starts_with("no such endpoint")),
+                !(status == StatusCode::NOT_FOUND
+                    && body["error"]
+                        .as_str()
+                        .unwrap_or("")
+                        .starts_with("no such endpoint")),
                 "{m} {path} is documented but not served"
             );
             if op.get("security").is_some() {
@@ -148,7 +184,12 @@ async fn demonstrations_upload_list_get_export_delete_and_survive_restart() {
     let data = temp_dir("demos");
     let s = server(&data).await;
     let c = Client::new(&s);
-    let (st, v) = c.post("/demonstrations", json!({"name": "grip", "demonstrations": [demo(50, 0.0), demo(70, 0.01)]})).await;
+    let (st, v) = c
+        .post(
+            "/demonstrations",
+            json!({"name": "grip", "demonstrations": [demo(50, 0.0), demo(70, 0.01)]}),
+        )
+        .await;
     assert_eq!(st, StatusCode::CREATED, "{v}");
     let ids: Vec<String> = serde_json::from_value(v["ids"].clone()).unwrap();
     assert_eq!(ids.len(), 2);
@@ -167,18 +208,36 @@ async fn demonstrations_upload_list_get_export_delete_and_survive_restart() {
     assert_eq!(one["trajectory"], demo(70, 0.01));
 
     // Export as MCAP and upload it again: the same samples come back under a new id.
-    let mcap = c.http.get(c.url(&format!("/demonstrations/{}/export?format=mcap", ids[0]))).send().await.unwrap();
+    let mcap = c
+        .http
+        .get(c.url(&format!("/demonstrations/{}/export?format=mcap", ids[0])))
+        .send()
+        .await
+        .unwrap();
     assert_eq!(mcap.status(), StatusCode::OK);
     let bytes = mcap.bytes().await.unwrap().to_vec();
     assert!(bytes.starts_with(b"\x89MCAP0\r\n"));
     let (st, v) = c.raw("/demonstrations", "application/x-mcap", bytes).await;
     assert_eq!(st, StatusCode::CREATED, "{v}");
     let again = v["ids"][0].as_str().unwrap().to_string();
-    assert_eq!(c.get(&format!("/demonstrations/{again}")).await.1["trajectory"], demo(50, 0.0));
+    assert_eq!(
+        c.get(&format!("/demonstrations/{again}")).await.1["trajectory"],
+        demo(50, 0.0)
+    );
 
-    let (st, _) = c.send(reqwest::Method::DELETE, &format!("/demonstrations/{again}"), None, true).await;
+    let (st, _) = c
+        .send(
+            reqwest::Method::DELETE,
+            &format!("/demonstrations/{again}"),
+            None,
+            true,
+        )
+        .await;
     assert_eq!(st, StatusCode::NO_CONTENT);
-    assert_eq!(c.get(&format!("/demonstrations/{again}")).await.0, StatusCode::NOT_FOUND);
+    assert_eq!(
+        c.get(&format!("/demonstrations/{again}")).await.0,
+        StatusCode::NOT_FOUND
+    );
 
     // Restart on the same folder: the same demonstrations, bit for bit.
     let before = c.get("/demonstrations").await.1;
@@ -186,7 +245,10 @@ async fn demonstrations_upload_list_get_export_delete_and_survive_restart() {
     let s = server(&data).await;
     let c = Client::new(&s);
     assert_eq!(c.get("/demonstrations").await.1, before);
-    assert_eq!(c.get(&format!("/demonstrations/{}", ids[1])).await.1["trajectory"], demo(70, 0.01));
+    assert_eq!(
+        c.get(&format!("/demonstrations/{}", ids[1])).await.1["trajectory"],
+        demo(70, 0.01)
+    );
     s.shutdown().await.unwrap();
     std::fs::remove_dir_all(&data).unwrap();
 }
@@ -196,7 +258,12 @@ async fn bad_input_gets_a_named_4xx_and_changes_nothing() {
     let data = temp_dir("bad");
     let s = server(&data).await;
     let c = Client::new(&s);
-    let (st, _) = c.post("/demonstrations", json!({"demonstrations": [demo(20, 0.0)]})).await;
+    let (st, _) = c
+        .post(
+            "/demonstrations",
+            json!({"demonstrations": [demo(20, 0.0)]}),
+        )
+        .await;
     assert_eq!(st, StatusCode::CREATED);
     let before = snapshot(&c, &data).await;
 
@@ -209,46 +276,143 @@ async fn bad_input_gets_a_named_4xx_and_changes_nothing() {
     let mut wrong_type = demo(20, 0.0);
     wrong_type["position"][2] = json!(["a", 0, 0]);
     let json_cases: Vec<(Value, StatusCode, &str)> = vec![
-        (json!({"demonstrations": []}), StatusCode::UNPROCESSABLE_ENTITY, "no demonstrations"),
-        (json!({"demonstrations": [mismatched]}), StatusCode::UNPROCESSABLE_ENTITY, "lengths disagree"),
-        (json!({"demonstrations": [backwards]}), StatusCode::UNPROCESSABLE_ENTITY, "not strictly increasing"),
-        (json!({"demonstrations": [zero_q]}), StatusCode::UNPROCESSABLE_ENTITY, "zero quaternion"),
-        (json!({"demonstrations": [wrong_type]}), StatusCode::UNPROCESSABLE_ENTITY, "invalid request body"),
-        (json!({"demonstrations": [demo(1, 0.0)]}), StatusCode::UNPROCESSABLE_ENTITY, "fewer than two samples"),
-        (json!({"demos": []}), StatusCode::UNPROCESSABLE_ENTITY, "missing field `demonstrations`"),
-        (json!({"demonstrations": [demo(20, 0.0)], "name": ""}), StatusCode::UNPROCESSABLE_ENTITY, "name"),
+        (
+            json!({"demonstrations": []}),
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "no demonstrations",
+        ),
+        (
+            json!({"demonstrations": [mismatched]}),
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "lengths disagree",
+        ),
+        (
+            json!({"demonstrations": [backwards]}),
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "not strictly increasing",
+        ),
+        (
+            json!({"demonstrations": [zero_q]}),
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "zero quaternion",
+        ),
+        (
+            json!({"demonstrations": [wrong_type]}),
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "invalid request body",
+        ),
+        (
+            json!({"demonstrations": [demo(1, 0.0)]}),
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "fewer than two samples",
+        ),
+        (
+            json!({"demos": []}),
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "missing field `demonstrations`",
+        ),
+        (
+            json!({"demonstrations": [demo(20, 0.0)], "name": ""}),
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "name",
+        ),
     ];
     for (body, want, words) in json_cases {
         let (st, v) = c.post("/demonstrations", body).await;
         assert_eq!(st, want, "{v}");
-        assert!(v["error"].as_str().unwrap().contains(words), "{v} should contain {words}");
+        assert!(
+            v["error"].as_str().unwrap().contains(words),
+            "{v} should contain {words}"
+        );
     }
     let text = serde_json::to_string(&json!({"demonstrations": [demo(20, 0.0)]})).unwrap();
     let raw_cases: Vec<(String, &str, StatusCode, &str)> = vec![
-        (text.replacen("0.5", "NaN", 1), "application/json", StatusCode::BAD_REQUEST, "malformed JSON"),
-        (text.replacen("0.5", "1e999", 1), "application/json", StatusCode::BAD_REQUEST, "malformed JSON"),
-        (text[..text.len() / 2].to_string(), "application/json", StatusCode::BAD_REQUEST, "malformed JSON"),
-        (text.clone(), "text/plain", StatusCode::UNSUPPORTED_MEDIA_TYPE, "application/json"),
-        ("not an mcap".into(), "application/x-mcap", StatusCode::BAD_REQUEST, "MCAP"),
+        (
+            text.replacen("0.5", "NaN", 1),
+            "application/json",
+            StatusCode::BAD_REQUEST,
+            "malformed JSON",
+        ),
+        (
+            text.replacen("0.5", "1e999", 1),
+            "application/json",
+            StatusCode::BAD_REQUEST,
+            "malformed JSON",
+        ),
+        (
+            text[..text.len() / 2].to_string(),
+            "application/json",
+            StatusCode::BAD_REQUEST,
+            "malformed JSON",
+        ),
+        (
+            text.clone(),
+            "text/plain",
+            StatusCode::UNSUPPORTED_MEDIA_TYPE,
+            "application/json",
+        ),
+        (
+            "not an mcap".into(),
+            "application/x-mcap",
+            StatusCode::BAD_REQUEST,
+            "MCAP",
+        ),
     ];
     for (body, ct, want, words) in raw_cases {
         let (st, v) = c.raw("/demonstrations", ct, body.into_bytes()).await;
         assert_eq!(st, want, "{v}");
-        assert!(v["error"].as_str().unwrap().contains(words), "{v} should contain {words}");
+        assert!(
+            v["error"].as_str().unwrap().contains(words),
+            "{v} should contain {words}"
+        );
     }
     // Oversized: over the 32 MiB limit of this endpoint, and over 1 MiB elsewhere.
-    let (st, v) = c.raw("/demonstrations", "application/json", vec![b' '; 33 << 20]).await;
+    let (st, v) = c
+        .raw("/demonstrations", "application/json", vec![b' '; 33 << 20])
+        .await;
     assert_eq!(st, StatusCode::PAYLOAD_TOO_LARGE, "{v}");
     // Without the token, even a valid upload is refused.
-    let (st, v) = c.send(reqwest::Method::POST, "/demonstrations", Some(json!({"demonstrations": [demo(20, 0.0)]})), false).await;
+    let (st, v) = c
+        .send(
+            reqwest::Method::POST,
+            "/demonstrations",
+            Some(json!({"demonstrations": [demo(20, 0.0)]})),
+            false,
+        )
+        .await;
     assert_eq!(st, StatusCode::UNAUTHORIZED);
     assert_eq!(v["error"], "missing or invalid operator token");
-    let r = c.http.post(c.url("/demonstrations")).bearer_auth("wrong-token-here").json(&json!({})).send().await.unwrap();
+    let r = c
+        .http
+        .post(c.url("/demonstrations"))
+        .bearer_auth("wrong-token-here")
+        .json(&json!({}))
+        .send()
+        .await
+        .unwrap();
     assert_eq!(r.status(), StatusCode::UNAUTHORIZED);
     // Unknown ids.
-    assert_eq!(c.get("/demonstrations/demo-nope").await.0, StatusCode::NOT_FOUND);
-    assert_eq!(c.send(reqwest::Method::DELETE, "/demonstrations/demo-nope", None, true).await.0, StatusCode::NOT_FOUND);
-    assert_eq!(c.get("/demonstrations/demo-nope/export?format=mcap").await.0, StatusCode::NOT_FOUND);
+    assert_eq!(
+        c.get("/demonstrations/demo-nope").await.0,
+        StatusCode::NOT_FOUND
+    );
+    assert_eq!(
+        c.send(
+            reqwest::Method::DELETE,
+            "/demonstrations/demo-nope",
+            None,
+            true
+        )
+        .await
+        .0,
+        StatusCode::NOT_FOUND
+    );
+    assert_eq!(
+        c.get("/demonstrations/demo-nope/export?format=mcap")
+            .await
+            .0,
+        StatusCode::NOT_FOUND
+    );
 
     assert_eq!(snapshot(&c, &data).await, before);
     s.shutdown().await.unwrap();

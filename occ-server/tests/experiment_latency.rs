@@ -8,7 +8,9 @@ use occ_server::experiment::report::{Condition, Mode, RunRecord};
 use occ_server::experiment::{fixture, latency, LatencyOptions, McapRequest, Sweep};
 
 fn cell(runs: &[RunRecord], mode: Mode, delay: f64) -> Vec<&RunRecord> {
-    runs.iter().filter(|r| r.condition.mode == mode && r.condition.delay_s == delay).collect()
+    runs.iter()
+        .filter(|r| r.condition.mode == mode && r.condition.delay_s == delay)
+        .collect()
 }
 
 fn median_time(cell: &[&RunRecord]) -> f64 {
@@ -25,12 +27,17 @@ fn quick_preset_meets_the_issue_checks_and_writes_the_contract_outputs() {
         out: out.clone(),
         threads: 2,
         progress: false,
-        mcap: Some(McapRequest { mode: Mode::Teleop, delay_s: 1.0, seed: 0 }),
+        mcap: Some(McapRequest {
+            mode: Mode::Teleop,
+            delay_s: 1.0,
+            seed: 0,
+        }),
         done: None,
     };
     let summary = latency(&opts).expect("the quick preset runs");
     let runs: Vec<RunRecord> =
-        serde_json::from_slice(&std::fs::read(out.join("runs.json")).expect("runs.json")).expect("runs parse");
+        serde_json::from_slice(&std::fs::read(out.join("runs.json")).expect("runs.json"))
+            .expect("runs parse");
     assert_eq!(runs.len(), 12);
     for r in &runs {
         eprintln!(
@@ -51,7 +58,13 @@ fn quick_preset_meets_the_issue_checks_and_writes_the_contract_outputs() {
     // At zero delay both modes succeed.
     for mode in [Mode::Skill, Mode::Teleop] {
         for r in cell(&runs, mode, 0.0) {
-            assert!(r.success, "{} at zero delay, seed {}: {:?}", mode.as_str(), r.seed, r.failure);
+            assert!(
+                r.success,
+                "{} at zero delay, seed {}: {:?}",
+                mode.as_str(),
+                r.seed,
+                r.failure
+            );
         }
     }
     // At 1 s one way the skill still succeeds, within its zero-delay time + one round trip + 10 %.
@@ -59,12 +72,18 @@ fn quick_preset_meets_the_issue_checks_and_writes_the_contract_outputs() {
     for r in cell(&runs, Mode::Skill, 1.0) {
         assert!(r.success, "skill at 1 s, seed {}: {:?}", r.seed, r.failure);
         let t = r.completion_time_s.unwrap_or(f64::INFINITY);
-        assert!(t <= 1.1 * (skill0 + 2.0), "skill at 1 s took {t:.2} s, zero-delay median {skill0:.2} s");
+        assert!(
+            t <= 1.1 * (skill0 + 2.0),
+            "skill at 1 s took {t:.2} s, zero-delay median {skill0:.2} s"
+        );
     }
     // Teleoperation's time grows with delay (by more than the one extra round trip a skill pays).
     let tele0 = median_time(&cell(&runs, Mode::Teleop, 0.0));
     let tele1 = median_time(&cell(&runs, Mode::Teleop, 1.0));
-    assert!(tele1 > tele0 + 2.0, "teleop {tele0:.2} s at 0 s, {tele1:.2} s at 1 s");
+    assert!(
+        tele1 > tele0 + 2.0,
+        "teleop {tele0:.2} s at 0 s, {tele1:.2} s at 1 s"
+    );
 
     // summary.json: exactly the contract's fields, one row per cell.
     let text = std::fs::read_to_string(out.join("summary.json")).expect("summary.json");
@@ -73,23 +92,43 @@ fn quick_preset_meets_the_issue_checks_and_writes_the_contract_outputs() {
     assert_eq!(rows.len(), 4);
     assert_eq!(summary.rows.len(), 4);
     for row in rows {
-        let mut keys: Vec<&str> = row.as_object().expect("row object").keys().map(String::as_str).collect();
+        let mut keys: Vec<&str> = row
+            .as_object()
+            .expect("row object")
+            .keys()
+            .map(String::as_str)
+            .collect();
         keys.sort_unstable();
         assert_eq!(
             keys,
             [
-                "bandwidth_bps", "current", "delay_s", "loss", "median_final_error_m", "median_time_s",
-                "median_uplink_bytes", "mode", "runs", "success_rate"
+                "bandwidth_bps",
+                "current",
+                "delay_s",
+                "loss",
+                "median_final_error_m",
+                "median_time_s",
+                "median_uplink_bytes",
+                "mode",
+                "runs",
+                "success_rate"
             ]
         );
         assert_eq!(row["runs"], 3);
     }
-    for name in ["runs.csv", "time_vs_delay.svg", "success_vs_delay.svg", "run-teleop-1-0.mcap"] {
+    for name in [
+        "runs.csv",
+        "time_vs_delay.svg",
+        "success_vs_delay.svg",
+        "run-teleop-1-0.mcap",
+    ] {
         let bytes = std::fs::read(out.join(name)).unwrap_or_else(|e| panic!("{name}: {e}"));
         assert!(!bytes.is_empty(), "{name} is empty");
     }
     let svg = std::fs::read_to_string(out.join("time_vs_delay.svg")).expect("svg");
-    assert!(svg.contains(">skill<") && svg.contains(">teleop<") && svg.contains("one-way delay (s)"));
+    assert!(
+        svg.contains(">skill<") && svg.contains(">teleop<") && svg.contains("one-way delay (s)")
+    );
     let _ = std::fs::remove_dir_all(&out);
 }
 
@@ -98,7 +137,13 @@ fn one_seed_repeats_exactly() {
     let fixture = fixture::build(&[Mode::Skill]).expect("fixture");
     for mode in [Mode::Skill, Mode::Teleop] {
         let spec = RunSpec {
-            condition: Condition { mode, delay_s: 0.3, bandwidth_bps: 1e6, loss: 0.02, current: "strong".into() },
+            condition: Condition {
+                mode,
+                delay_s: 0.3,
+                bandwidth_bps: 1e6,
+                loss: 0.02,
+                current: "strong".into(),
+            },
             seed: 5,
             record: false,
         };

@@ -29,7 +29,7 @@ use occ_server::ground::{ExecuteRequest, Ground, GroundConfig, KeyStore};
 use occ_server::link_emulator::{EmulatorConfig, LinkEmulator};
 use occ_server::zenoh_net::open_peer;
 use rov_agent::agent::{run_agent, AgentConfig};
-use shared::protocol::{CommandState, Tolerance, DEFAULT_SITE_SECRET};
+use shared::wire::protocol::{CommandState, Tolerance, DEFAULT_SITE_SECRET};
 use std::time::{Duration, Instant};
 use tokio::sync::watch;
 
@@ -37,11 +37,19 @@ const SEEDS: u64 = 5;
 const LIVE_SEED: u64 = 0;
 
 fn condition() -> Condition {
-    Condition { mode: Mode::Skill, delay_s: 1.0, bandwidth_bps: 1e6, loss: 0.0, current: "moderate".into() }
+    Condition {
+        mode: Mode::Skill,
+        delay_s: 1.0,
+        bandwidth_bps: 1e6,
+        loss: 0.0,
+        current: "moderate".into(),
+    }
 }
 
 fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
-    values.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| (lo.min(v), hi.max(v)))
+    values.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+        (lo.min(v), hi.max(v))
+    })
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -51,8 +59,15 @@ async fn the_live_skill_cell_agrees_with_the_fast_harness_within_the_spread_of_t
     let fixture = fixture::build(&[Mode::Skill]).expect("fixture");
 
     // ---- fast: seeds 0..SEEDS on the simulated clock.
-    let specs: Vec<RunSpec> = (0..SEEDS).map(|seed| RunSpec { condition: c.clone(), seed, record: false }).collect();
-    let fast: Vec<RunRecord> = occ_server::experiment::run_all(&fixture, &specs, 2, false, None).expect("fast runs");
+    let specs: Vec<RunSpec> = (0..SEEDS)
+        .map(|seed| RunSpec {
+            condition: c.clone(),
+            seed,
+            record: false,
+        })
+        .collect();
+    let fast: Vec<RunRecord> =
+        occ_server::experiment::run_all(&fixture, &specs, 2, false, None).expect("fast runs");
     for r in &fast {
         println!(
             "fast seed {}: success {} time {:?} s error {:.2} mm / {:.3} deg",
@@ -66,7 +81,10 @@ async fn the_live_skill_cell_agrees_with_the_fast_harness_within_the_spread_of_t
     }
     let (t_lo, t_hi) = range(fast.iter().filter_map(|r| r.completion_time_s));
     let (e_lo, e_hi) = range(fast.iter().map(|r| r.final_position_error_m));
-    println!("fast runs took {:.1} s of wall clock", started.elapsed().as_secs_f64());
+    println!(
+        "fast runs took {:.1} s of wall clock",
+        started.elapsed().as_secs_f64()
+    );
 
     // ---- live: the real agent, emulator and ground over zenoh on 127.0.0.1, at real time.
     let emu = LinkEmulator::start(EmulatorConfig {
@@ -78,9 +96,18 @@ async fn the_live_skill_cell_agrees_with_the_fast_harness_within_the_spread_of_t
     })
     .await
     .expect("emulator starts");
-    let skill = fixture.skills.get(&Mode::Skill).expect("UDMP skill").clone();
-    let keys = KeyStore { site_secret: Some(DEFAULT_SITE_SECRET.as_bytes().to_vec()), ..KeyStore::default() };
-    let ground_session = open_peer(&["tcp/127.0.0.1:0"], &[emu.ground_endpoint()]).await.expect("ground session");
+    let skill = fixture
+        .skills
+        .get(&Mode::Skill)
+        .expect("UDMP skill")
+        .clone();
+    let keys = KeyStore {
+        site_secret: Some(DEFAULT_SITE_SECRET.as_bytes().to_vec()),
+        ..KeyStore::default()
+    };
+    let ground_session = open_peer(&["tcp/127.0.0.1:0"], &[emu.ground_endpoint()])
+        .await
+        .expect("ground session");
     let ground = Ground::start(
         ground_session,
         GroundConfig {
@@ -97,32 +124,72 @@ async fn the_live_skill_cell_agrees_with_the_fast_harness_within_the_spread_of_t
     config.scene = harness::run_scene(&fixture, LIVE_SEED);
     config.seed = LIVE_SEED;
     config.status_hz = 20.0; // what harness::telemetry_rates gives at 1 Mbit/s
-    let agent_session = open_peer(&["tcp/127.0.0.1:0"], &[emu.vehicle_endpoint()]).await.expect("agent session");
+    let agent_session = open_peer(&["tcp/127.0.0.1:0"], &[emu.vehicle_endpoint()])
+        .await
+        .expect("agent session");
     let (stop, stop_rx) = watch::channel(false);
     let agent = tokio::spawn(run_agent(config, agent_session, stop_rx));
 
     // The same warm-up as the harness: the ground acts once the vehicle's clock passes WARMUP_S.
     // The status it sees is one way old, so it waits for a status stamped WARMUP_S - delay.
-    let vehicle_time = || ground.vehicle(harness::VEHICLE).and_then(|v| v.status).map_or(0.0, |s| s.t);
-    let warm = wait_for(Duration::from_secs_f64(WARMUP_S + 15.0), || vehicle_time() >= WARMUP_S - c.delay_s).await;
-    assert!(warm, "the vehicle's status never reached {WARMUP_S} s (last {:.2} s)", vehicle_time());
+    let vehicle_time = || {
+        ground
+            .vehicle(harness::VEHICLE)
+            .and_then(|v| v.status)
+            .map_or(0.0, |s| s.t)
+    };
+    let warm = wait_for(Duration::from_secs_f64(WARMUP_S + 15.0), || {
+        vehicle_time() >= WARMUP_S - c.delay_s
+    })
+    .await;
+    assert!(
+        warm,
+        "the vehicle's status never reached {WARMUP_S} s (last {:.2} s)",
+        vehicle_time()
+    );
 
     // Setup (not timed, as in the harness): the upload; then the task: one execute command.
-    let upload = ground.upload_skill(harness::VEHICLE, &skill.id, skill.document.clone()).expect("upload sent");
-    let uploaded = wait_for(Duration::from_secs(15), || ground.command(&upload).is_some_and(|u| u.state.is_terminal())).await;
-    assert!(uploaded && ground.command(&upload).unwrap().state == CommandState::Succeeded, "{:?}", ground.command(&upload));
-    let tolerance = Tolerance { position_m: TOLERANCE_M, orientation_rad: TOLERANCE_DEG.to_radians() };
+    let upload = ground
+        .upload_skill(harness::VEHICLE, &skill.id, skill.document.clone())
+        .expect("upload sent");
+    let uploaded = wait_for(Duration::from_secs(15), || {
+        ground
+            .command(&upload)
+            .is_some_and(|u| u.state.is_terminal())
+    })
+    .await;
+    assert!(
+        uploaded && ground.command(&upload).unwrap().state == CommandState::Succeeded,
+        "{:?}",
+        ground.command(&upload)
+    );
+    let tolerance = Tolerance {
+        position_m: TOLERANCE_M,
+        orientation_rad: TOLERANCE_DEG.to_radians(),
+    };
     let target = config_valve(&fixture);
     let id = ground
         .execute(
             harness::VEHICLE,
-            ExecuteRequest { skill_id: skill.id.clone(), target, tolerance, deadline_s: harness::max_task_s(c.delay_s) },
+            ExecuteRequest {
+                skill_id: skill.id.clone(),
+                target,
+                tolerance,
+                deadline_s: harness::max_task_s(c.delay_s),
+            },
         )
         .expect("execute sent");
-    let done = wait_for(Duration::from_secs(60), || ground.command(&id).is_some_and(|x| x.state.is_terminal())).await;
+    let done = wait_for(Duration::from_secs(60), || {
+        ground.command(&id).is_some_and(|x| x.state.is_terminal())
+    })
+    .await;
     let cmd = ground.command(&id).unwrap();
     stop.send(true).unwrap();
-    let summary = tokio::time::timeout(Duration::from_secs(10), agent).await.expect("agent stops").unwrap().unwrap();
+    let summary = tokio::time::timeout(Duration::from_secs(10), agent)
+        .await
+        .expect("agent stops")
+        .unwrap()
+        .unwrap();
     emu.stop().await;
     println!("live: {cmd:?}");
     println!("agent: {summary:?}");

@@ -4,15 +4,15 @@
 
 mod common;
 
-use occ_server::ground::{ExecuteRequest, Ground, GroundConfig, KeyStore};
 use common::{emulator, peer, wait_for};
+use occ_server::ground::{ExecuteRequest, Ground, GroundConfig, KeyStore};
 use occ_server::link_emulator::{wire_bytes, LinkEmulator};
-use shared::keys;
-use shared::link::{Direction, DirectionConfig, TrafficClass};
 use shared::pose::Pose;
-use shared::protocol::{
-    skill_sha256, AuthKey, Command, CommandGate, CommandState, Outcome, Reply, ReplyBody, RetransmitPolicy,
-    SignedCommand, Verdict,
+use shared::wire::keys;
+use shared::wire::link::{Direction, DirectionConfig, TrafficClass};
+use shared::wire::protocol::{
+    skill_sha256, AuthKey, Command, CommandGate, CommandState, Outcome, Reply, ReplyBody,
+    RetransmitPolicy, SignedCommand, Verdict,
 };
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
@@ -27,7 +27,13 @@ static SERIAL: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
 const SITE_SECRET: &[u8] = b"test site secret, 32 bytes long!";
 
 fn dir(delay_ms: f64, jitter_ms: f64, bandwidth_bps: f64, loss: f64) -> DirectionConfig {
-    DirectionConfig { delay_ms, jitter_ms, bandwidth_bps, loss, ..DirectionConfig::direct() }
+    DirectionConfig {
+        delay_ms,
+        jitter_ms,
+        bandwidth_bps,
+        loss,
+        ..DirectionConfig::direct()
+    }
 }
 
 /// Lets zenoh exchange declarations after sessions connect.
@@ -73,21 +79,43 @@ async fn each_message_arrives_within_2_ms_of_the_model_delivery_time() {
     for i in 0..n {
         // Sizes 100..2000 bytes and gaps 0..4 ms, deterministic: a mix of idle link and backlog.
         let size = 100 + (i * 7919) % 1900;
-        ground.put(&key, vec![b'x'; size]).congestion_control(CongestionControl::Block).await.unwrap();
+        ground
+            .put(&key, vec![b'x'; size])
+            .congestion_control(CongestionControl::Block)
+            .await
+            .unwrap();
         tokio::time::sleep(Duration::from_micros(((i * 104_729) % 4000) as u64)).await;
     }
-    assert!(wait_for(Duration::from_secs(10), || received.lock().unwrap().len() == n).await, "not all arrived");
+    assert!(
+        wait_for(Duration::from_secs(10), || received.lock().unwrap().len()
+            == n)
+        .await,
+        "not all arrived"
+    );
     calibrating.store(false, std::sync::atomic::Ordering::Relaxed);
     let os = calibration.join().unwrap();
     let (os_p99, os_max) = (quantile(&os, 0.99), os[os.len() - 1]);
-    println!("OS wake-up lateness meanwhile: p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms", quantile(&os, 0.5) * 1e3, os_p99 * 1e3, os_max * 1e3);
-    let log: Vec<_> = emu.deliveries().into_iter().filter(|d| d.key == key).collect();
+    println!(
+        "OS wake-up lateness meanwhile: p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms",
+        quantile(&os, 0.5) * 1e3,
+        os_p99 * 1e3,
+        os_max * 1e3
+    );
+    let log: Vec<_> = emu
+        .deliveries()
+        .into_iter()
+        .filter(|d| d.key == key)
+        .collect();
     assert_eq!(log.len(), n);
     let epoch = emu.epoch();
     let got = received.lock().unwrap().clone();
     let mut errors = Vec::new();
     for (d, (at, len)) in log.iter().zip(&got) {
-        assert_eq!(d.bytes, wire_bytes(&key, *len, 0), "deliveries out of order");
+        assert_eq!(
+            d.bytes,
+            wire_bytes(&key, *len, 0),
+            "deliveries out of order"
+        );
         // The model itself: at least serialisation plus the smallest propagation delay.
         assert!(d.deliver_at - d.offered_at >= d.bytes as f64 * 8.0 / 2e6 + 0.035 - 1e-9);
         errors.push(at.duration_since(epoch).as_secs_f64() - d.deliver_at);
@@ -95,16 +123,39 @@ async fn each_message_arrives_within_2_ms_of_the_model_delivery_time() {
     errors.sort_by(f64::total_cmp);
     let mut fwd: Vec<f64> = log.iter().map(|d| d.published_at - d.deliver_at).collect();
     fwd.sort_by(f64::total_cmp);
-    println!("emulator publish vs model: p50 {:.3} ms, p99 {:.3} ms", quantile(&fwd, 0.5) * 1e3, quantile(&fwd, 0.99) * 1e3);
-    let (p50, p99, max) = (quantile(&errors, 0.5), quantile(&errors, 0.99), errors[errors.len() - 1]);
-    println!("delivery error vs model: p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms", p50 * 1e3, p99 * 1e3, max * 1e3);
-    assert!(errors[0] >= 0.0, "a message arrived before the model let it: {}", errors[0]);
+    println!(
+        "emulator publish vs model: p50 {:.3} ms, p99 {:.3} ms",
+        quantile(&fwd, 0.5) * 1e3,
+        quantile(&fwd, 0.99) * 1e3
+    );
+    let (p50, p99, max) = (
+        quantile(&errors, 0.5),
+        quantile(&errors, 0.99),
+        errors[errors.len() - 1],
+    );
+    println!(
+        "delivery error vs model: p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms",
+        p50 * 1e3,
+        p99 * 1e3,
+        max * 1e3
+    );
+    assert!(
+        errors[0] >= 0.0,
+        "a message arrived before the model let it: {}",
+        errors[0]
+    );
     // Within 2 ms of the model, beyond what the OS scheduler itself cost at the same moment. Two
     // threads must wake per message (the emulator's forwarder, the receiving session's reader), and
     // one descheduling delays every message due meanwhile, so each may cost up to the scheduler's
     // worst wake-up. On a quiet machine that is ~0.1-0.5 ms and this is the plain 2 ms bound.
-    assert!(p99 <= 0.002 + 2.0 * os_max, "p99 delivery error {p99} s (OS worst wake-up {os_max} s)");
-    assert!(max <= 0.010 + 3.0 * os_max, "max delivery error {max} s (OS worst wake-up {os_max} s)");
+    assert!(
+        p99 <= 0.002 + 2.0 * os_max,
+        "p99 delivery error {p99} s (OS worst wake-up {os_max} s)"
+    );
+    assert!(
+        max <= 0.010 + 3.0 * os_max,
+        "max delivery error {max} s (OS worst wake-up {os_max} s)"
+    );
     emu.stop().await;
 }
 
@@ -124,7 +175,11 @@ async fn throughput_matches_bandwidth_and_overflow_drops_video_first() {
         .callback(move |s: Sample| {
             let key = s.key_expr().as_str();
             let att = s.attachment().map_or(0, |a| a.len());
-            a.lock().unwrap().push((Instant::now(), wire_bytes(key, s.payload().len(), att), TrafficClass::for_key(key)));
+            a.lock().unwrap().push((
+                Instant::now(),
+                wire_bytes(key, s.payload().len(), att),
+                TrafficClass::for_key(key),
+            ));
         })
         .await
         .unwrap();
@@ -136,11 +191,19 @@ async fn throughput_matches_bandwidth_and_overflow_drops_video_first() {
     let mut status_sent = 0;
     let mut tick = 0u64;
     while start.elapsed() < Duration::from_secs(3) {
-        vehicle.put(&status_key, vec![b's'; 300]).congestion_control(CongestionControl::Block).await.unwrap();
+        vehicle
+            .put(&status_key, vec![b's'; 300])
+            .congestion_control(CongestionControl::Block)
+            .await
+            .unwrap();
         status_sent += 1;
         if tick % 5 < 3 {
             for _ in 0..2 {
-                vehicle.put(&video_key, vec![b'v'; 1500]).congestion_control(CongestionControl::Block).await.unwrap();
+                vehicle
+                    .put(&video_key, vec![b'v'; 1500])
+                    .congestion_control(CongestionControl::Block)
+                    .await
+                    .unwrap();
             }
         }
         tick += 1;
@@ -152,20 +215,45 @@ async fn throughput_matches_bandwidth_and_overflow_drops_video_first() {
     // them (every arrival ends a back-to-back transmission).
     let in_window: Vec<_> = got
         .iter()
-        .filter(|(t, _, _)| *t >= start + Duration::from_millis(500) && *t <= start + Duration::from_millis(2900))
+        .filter(|(t, _, _)| {
+            *t >= start + Duration::from_millis(500) && *t <= start + Duration::from_millis(2900)
+        })
         .collect();
     let bytes: usize = in_window[1..].iter().map(|(_, b, _)| b).sum();
-    let secs = in_window[in_window.len() - 1].0.duration_since(in_window[0].0).as_secs_f64();
+    let secs = in_window[in_window.len() - 1]
+        .0
+        .duration_since(in_window[0].0)
+        .as_secs_f64();
     let rate = bytes as f64 * 8.0 / secs;
-    println!("sustained throughput {rate:.0} bit/s on a {bw} bit/s link ({:+.2} %)", (rate / bw - 1.0) * 100.0);
+    println!(
+        "sustained throughput {rate:.0} bit/s on a {bw} bit/s link ({:+.2} %)",
+        (rate / bw - 1.0) * 100.0
+    );
     assert!((rate - bw).abs() / bw < 0.03, "throughput {rate} bit/s");
     let stats = emu.stats().downlink;
-    let class = |c: TrafficClass| stats.by_class.iter().find(|(k, _)| *k == c).map(|(_, v)| *v).unwrap();
+    let class = |c: TrafficClass| {
+        stats
+            .by_class
+            .iter()
+            .find(|(k, _)| *k == c)
+            .map(|(_, v)| *v)
+            .unwrap()
+    };
     let (telemetry, video) = (class(TrafficClass::Telemetry), class(TrafficClass::Video));
     println!("telemetry {telemetry:?}\nvideo {video:?}");
-    assert_eq!(telemetry.dropped.queue_full + telemetry.dropped.preempted, 0, "status was dropped");
-    assert!(video.dropped.queue_full + video.dropped.preempted > 0, "video was never dropped");
-    let status_got = got.iter().filter(|(_, _, c)| *c == TrafficClass::Telemetry).count();
+    assert_eq!(
+        telemetry.dropped.queue_full + telemetry.dropped.preempted,
+        0,
+        "status was dropped"
+    );
+    assert!(
+        video.dropped.queue_full + video.dropped.preempted > 0,
+        "video was never dropped"
+    );
+    let status_got = got
+        .iter()
+        .filter(|(_, _, c)| *c == TrafficClass::Telemetry)
+        .count();
     assert_eq!(status_got, status_sent, "every status crossed");
     emu.stop().await;
 }
@@ -180,11 +268,19 @@ async fn measured_loss_matches_the_configured_rate() {
     let count = Arc::new(Mutex::new(0usize));
     let c = count.clone();
     let key = keys::cmd("t3", "probe");
-    let _sub = vehicle.declare_subscriber(&key).callback(move |_s: Sample| *c.lock().unwrap() += 1).await.unwrap();
+    let _sub = vehicle
+        .declare_subscriber(&key)
+        .callback(move |_s: Sample| *c.lock().unwrap() += 1)
+        .await
+        .unwrap();
     settle().await;
     let n = 4000usize;
     for i in 0..n {
-        ground.put(&key, i.to_le_bytes().to_vec()).congestion_control(CongestionControl::Block).await.unwrap();
+        ground
+            .put(&key, i.to_le_bytes().to_vec())
+            .congestion_control(CongestionControl::Block)
+            .await
+            .unwrap();
         if i % 20 == 0 {
             tokio::time::sleep(Duration::from_millis(2)).await;
         }
@@ -199,9 +295,19 @@ async fn measured_loss_matches_the_configured_rate() {
     let delivered = *count.lock().unwrap();
     let lost = n - delivered;
     let sd = (n as f64 * p * (1.0 - p)).sqrt();
-    println!("lost {lost} of {n} (expected {:.0} +- {sd:.1})", n as f64 * p);
-    assert!((lost as f64 - n as f64 * p).abs() < 4.0 * sd, "lost {lost} of {n}");
-    assert_eq!(emu.stats().uplink.drops.loss as usize, lost, "what the model lost is exactly what did not arrive");
+    println!(
+        "lost {lost} of {n} (expected {:.0} +- {sd:.1})",
+        n as f64 * p
+    );
+    assert!(
+        (lost as f64 - n as f64 * p).abs() < 4.0 * sd,
+        "lost {lost} of {n}"
+    );
+    assert_eq!(
+        emu.stats().uplink.drops.loss as usize,
+        lost,
+        "what the model lost is exactly what did not arrive"
+    );
     emu.stop().await;
 }
 
@@ -218,7 +324,12 @@ async fn test_vehicle(session: &Session, id: &str) -> TestVehicle {
     let key = AuthKey::derive(SITE_SECRET, id).unwrap();
     let gate = Arc::new(Mutex::new(CommandGate::new(id, key)));
     let executions: Arc<Mutex<HashMap<String, usize>>> = Arc::default();
-    let (g, ex, s, vid) = (gate.clone(), executions.clone(), session.clone(), id.to_string());
+    let (g, ex, s, vid) = (
+        gate.clone(),
+        executions.clone(),
+        session.clone(),
+        id.to_string(),
+    );
     let skills: Arc<Mutex<HashMap<String, String>>> = Arc::default();
     let sub = session
         .declare_subscriber(keys::cmd_all(id))
@@ -226,15 +337,34 @@ async fn test_vehicle(session: &Session, id: &str) -> TestVehicle {
             let mut gate = g.lock().unwrap();
             let replies = match gate.check(&sample.payload().to_bytes()) {
                 Verdict::Execute(msg) => {
-                    *ex.lock().unwrap().entry(msg.command_id.clone()).or_default() += 1;
-                    let ack = Reply::new(&vid, &msg.command_id, 0.0, ReplyBody::Ack { duplicate: false });
+                    *ex.lock()
+                        .unwrap()
+                        .entry(msg.command_id.clone())
+                        .or_default() += 1;
+                    let ack = Reply::new(
+                        &vid,
+                        &msg.command_id,
+                        0.0,
+                        ReplyBody::Ack { duplicate: false },
+                    );
                     let outcome = match &msg.command {
-                        Command::UploadSkill { skill_id, sha256, skill } if skill_sha256(skill) == *sha256 => {
-                            skills.lock().unwrap().insert(skill_id.clone(), sha256.clone());
+                        Command::UploadSkill {
+                            skill_id,
+                            sha256,
+                            skill,
+                        } if skill_sha256(skill) == *sha256 => {
+                            skills
+                                .lock()
+                                .unwrap()
+                                .insert(skill_id.clone(), sha256.clone());
                             (Outcome::Succeeded, None)
                         }
-                        Command::UploadSkill { .. } => (Outcome::Failed, Some("hash mismatch".to_string())),
-                        Command::Execute { skill_id, sha256, .. } => {
+                        Command::UploadSkill { .. } => {
+                            (Outcome::Failed, Some("hash mismatch".to_string()))
+                        }
+                        Command::Execute {
+                            skill_id, sha256, ..
+                        } => {
                             if skills.lock().unwrap().get(skill_id) == Some(sha256) {
                                 (Outcome::Succeeded, None)
                             } else {
@@ -247,13 +377,22 @@ async fn test_vehicle(session: &Session, id: &str) -> TestVehicle {
                         &vid,
                         &msg.command_id,
                         0.1,
-                        ReplyBody::Result { outcome: outcome.0, final_error: None, reason: outcome.1 },
+                        ReplyBody::Result {
+                            outcome: outcome.0,
+                            final_error: None,
+                            reason: outcome.1,
+                        },
                     );
                     gate.record_reply(&result);
                     vec![ack, result]
                 }
-                Verdict::Duplicate { command_id, last_reply } => {
-                    vec![last_reply.unwrap_or_else(|| Reply::new(&vid, &command_id, 0.0, ReplyBody::Ack { duplicate: true }))]
+                Verdict::Duplicate {
+                    command_id,
+                    last_reply,
+                } => {
+                    vec![last_reply.unwrap_or_else(|| {
+                        Reply::new(&vid, &command_id, 0.0, ReplyBody::Ack { duplicate: true })
+                    })]
                 }
                 Verdict::Rejected(_) => vec![],
             };
@@ -265,7 +404,11 @@ async fn test_vehicle(session: &Session, id: &str) -> TestVehicle {
         })
         .await
         .unwrap();
-    TestVehicle { executions, gate, _sub: sub }
+    TestVehicle {
+        executions,
+        gate,
+        _sub: sub,
+    }
 }
 
 fn set_up(emu: &LinkEmulator, direction: Direction, up: bool) {
@@ -279,9 +422,17 @@ fn set_up(emu: &LinkEmulator, direction: Direction, up: bool) {
 
 fn ground_config(initial_rto_s: f64) -> GroundConfig {
     GroundConfig {
-        keys: KeyStore { site_secret: Some(SITE_SECRET.to_vec()), ..Default::default() },
+        keys: KeyStore {
+            site_secret: Some(SITE_SECRET.to_vec()),
+            ..Default::default()
+        },
         // A short maximum timeout keeps the test short; the backoff itself is unit-tested.
-        retransmit: RetransmitPolicy { initial_rto_s, min_rto_s: 0.1, max_rto_s: 1.0, ..Default::default() },
+        retransmit: RetransmitPolicy {
+            initial_rto_s,
+            min_rto_s: 0.1,
+            max_rto_s: 1.0,
+            ..Default::default()
+        },
         ..Default::default()
     }
 }
@@ -293,14 +444,20 @@ async fn a_command_lost_several_times_is_delivered_and_executed_exactly_once() {
     let ground_session = peer(emu.ground_endpoint()).await;
     let vehicle_session = peer(emu.vehicle_endpoint()).await;
     let vehicle = test_vehicle(&vehicle_session, "rov-1").await;
-    let ground = Ground::start(ground_session, ground_config(0.2)).await.unwrap();
+    let ground = Ground::start(ground_session, ground_config(0.2))
+        .await
+        .unwrap();
     settle().await;
 
     // The skill goes up first, on a clean link.
     let skill = serde_json::json!({"method": "udmp", "weights": [1.0, 2.0, 3.0]});
     let upload = ground.upload_skill("rov-1", "valve", skill).unwrap();
     assert!(
-        wait_for(Duration::from_secs(5), || ground.command(&upload).map(|c| c.state) == Some(CommandState::Succeeded)).await,
+        wait_for(Duration::from_secs(5), || ground
+            .command(&upload)
+            .map(|c| c.state)
+            == Some(CommandState::Succeeded))
+        .await,
         "upload: {:?}",
         ground.command(&upload)
     );
@@ -310,20 +467,52 @@ async fn a_command_lost_several_times_is_delivered_and_executed_exactly_once() {
     // a command the vehicle has already executed; then everything comes back.
     set_up(&emu, Direction::Uplink, false);
     let target = Pose::new([2.0, 0.5, 96.0], [1.0, 0.0, 0.0, 0.0]);
-    let request = ExecuteRequest { skill_id: "valve".into(), target, tolerance: Default::default(), deadline_s: 60.0 };
+    let request = ExecuteRequest {
+        skill_id: "valve".into(),
+        target,
+        tolerance: Default::default(),
+        deadline_s: 60.0,
+    };
     let id = ground.execute("rov-1", request).unwrap();
     let attempts = || ground.command(&id).map_or(0, |c| c.attempts);
     assert!(wait_for(Duration::from_secs(10), || attempts() >= 4).await);
     set_up(&emu, Direction::Downlink, false);
     set_up(&emu, Direction::Uplink, true);
-    let executed = || vehicle.executions.lock().unwrap().get(&id).copied().unwrap_or(0);
-    assert!(wait_for(Duration::from_secs(5), || executed() == 1).await, "never executed");
+    let executed = || {
+        vehicle
+            .executions
+            .lock()
+            .unwrap()
+            .get(&id)
+            .copied()
+            .unwrap_or(0)
+    };
+    assert!(
+        wait_for(Duration::from_secs(5), || executed() == 1).await,
+        "never executed"
+    );
     let after = attempts();
-    assert!(wait_for(Duration::from_secs(5), || attempts() > after).await, "no retransmission after the lost ack");
-    assert!(wait_for(Duration::from_secs(5), || vehicle.gate.lock().unwrap().counters().duplicates >= 1).await);
+    assert!(
+        wait_for(Duration::from_secs(5), || attempts() > after).await,
+        "no retransmission after the lost ack"
+    );
+    assert!(
+        wait_for(Duration::from_secs(5), || vehicle
+            .gate
+            .lock()
+            .unwrap()
+            .counters()
+            .duplicates
+            >= 1)
+        .await
+    );
     set_up(&emu, Direction::Downlink, true);
     assert!(
-        wait_for(Duration::from_secs(10), || ground.command(&id).map(|c| c.state) == Some(CommandState::Succeeded)).await,
+        wait_for(Duration::from_secs(10), || ground
+            .command(&id)
+            .map(|c| c.state)
+            == Some(CommandState::Succeeded))
+        .await,
         "execute: {:?}",
         ground.command(&id)
     );
@@ -338,17 +527,42 @@ async fn a_command_lost_several_times_is_delivered_and_executed_exactly_once() {
     assert_eq!(executions, Some(1), "executed exactly once");
     assert!(tracked.attempts >= 5, "attempts {}", tracked.attempts);
     assert!(stats.uplink.drops.outage >= 4, "{:?}", stats.uplink.drops);
-    assert!(stats.downlink.drops.outage >= 1, "{:?}", stats.downlink.drops);
-    assert!(counters.duplicates >= 1, "the retransmission was acknowledged again");
+    assert!(
+        stats.downlink.drops.outage >= 1,
+        "{:?}",
+        stats.downlink.drops
+    );
+    assert!(
+        counters.duplicates >= 1,
+        "the retransmission was acknowledged again"
+    );
 
     // Another node on the vehicle network forges and replays commands: refused, counted, not run.
     let rogue = peer(emu.vehicle_endpoint()).await;
     settle().await;
     let wrong_key = AuthKey::derive(b"some other secret, also 32 bytes", "rov-1").unwrap();
-    let forged = SignedCommand::sign(&wrong_key, "rov-1", "evil-1", u64::MAX / 2, Command::Abort { command_id: None });
-    rogue.put(keys::cmd("rov-1", "abort"), forged.to_bytes()).await.unwrap();
-    let old = SignedCommand::sign(&AuthKey::derive(SITE_SECRET, "rov-1").unwrap(), "rov-1", "evil-2", 1, Command::Abort { command_id: None });
-    rogue.put(keys::cmd("rov-1", "abort"), old.to_bytes()).await.unwrap();
+    let forged = SignedCommand::sign(
+        &wrong_key,
+        "rov-1",
+        "evil-1",
+        u64::MAX / 2,
+        Command::Abort { command_id: None },
+    );
+    rogue
+        .put(keys::cmd("rov-1", "abort"), forged.to_bytes())
+        .await
+        .unwrap();
+    let old = SignedCommand::sign(
+        &AuthKey::derive(SITE_SECRET, "rov-1").unwrap(),
+        "rov-1",
+        "evil-2",
+        1,
+        Command::Abort { command_id: None },
+    );
+    rogue
+        .put(keys::cmd("rov-1", "abort"), old.to_bytes())
+        .await
+        .unwrap();
     assert!(
         wait_for(Duration::from_secs(3), || {
             let c = vehicle.gate.lock().unwrap().counters();
@@ -370,11 +584,17 @@ async fn a_second_vehicle_joining_the_vehicle_network_appears_on_the_ground() {
     let _serial = SERIAL.lock().await;
     // GEO-like delay so the vehicle has to cross a real link delay to appear.
     let emu = emulator(dir(260.0, 10.0, 512e3, 0.0), dir(260.0, 10.0, 2e6, 0.0), 9).await;
-    let ground = Ground::start(peer(emu.ground_endpoint()).await, ground_config(2.0)).await.unwrap();
+    let ground = Ground::start(peer(emu.ground_endpoint()).await, ground_config(2.0))
+        .await
+        .unwrap();
     let mut events = ground.subscribe();
     let other = peer(emu.vehicle_endpoint()).await;
     settle().await;
-    let token = other.liveliness().declare_token(keys::alive("rov-2")).await.unwrap();
+    let token = other
+        .liveliness()
+        .declare_token(keys::alive("rov-2"))
+        .await
+        .unwrap();
     let publisher = other.clone();
     let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
     let stop2 = stop.clone();
@@ -388,21 +608,37 @@ async fn a_second_vehicle_joining_the_vehicle_network_appears_on_the_ground() {
                 "ee": {"position": [11.0, 0.0, 95.5], "orientation": [1.0, 0.0, 0.0, 0.0]},
                 "battery": 0.9
             });
-            publisher.put(keys::status("rov-2"), serde_json::to_vec(&status).unwrap()).await.unwrap();
+            publisher
+                .put(keys::status("rov-2"), serde_json::to_vec(&status).unwrap())
+                .await
+                .unwrap();
             t += 0.1;
             tokio::time::sleep(Duration::from_millis(100)).await;
         }
     });
     let seen = wait_for(Duration::from_secs(5), || {
-        ground.vehicle("rov-2").is_some_and(|v| v.alive && v.status.as_ref().is_some_and(|s| s.pose.position[0] == 10.0))
+        ground.vehicle("rov-2").is_some_and(|v| {
+            v.alive
+                && v.status
+                    .as_ref()
+                    .is_some_and(|s| s.pose.position[0] == 10.0)
+        })
     })
     .await;
     assert!(seen, "{:?}", ground.vehicles());
     let v = ground.vehicle("rov-2").unwrap();
-    assert_eq!(v.raw_status.unwrap()["battery"], 0.9, "unknown status fields are kept");
+    assert_eq!(
+        v.raw_status.unwrap()["battery"],
+        0.9,
+        "unknown status fields are kept"
+    );
     let mut saw_alive_event = false;
     while let Ok(e) = events.try_recv() {
-        if let occ_server::ground::GroundEvent::Vehicle { vehicle, alive: true } = e {
+        if let occ_server::ground::GroundEvent::Vehicle {
+            vehicle,
+            alive: true,
+        } = e
+        {
             saw_alive_event |= vehicle == "rov-2";
         }
     }
@@ -412,7 +648,10 @@ async fn a_second_vehicle_joining_the_vehicle_network_appears_on_the_ground() {
     status_task.await.unwrap();
     drop(token);
     assert!(
-        wait_for(Duration::from_secs(5), || ground.vehicle("rov-2").is_some_and(|v| !v.alive)).await,
+        wait_for(Duration::from_secs(5), || ground
+            .vehicle("rov-2")
+            .is_some_and(|v| !v.alive))
+        .await,
         "{:?}",
         ground.vehicle("rov-2")
     );

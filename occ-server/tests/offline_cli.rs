@@ -40,14 +40,19 @@ fn stderr(o: &Output) -> String {
 
 fn sample(dir: &Scratch) -> PathBuf {
     let demos = dir.path("demos.json");
-    let o = run(bin().args(["sample-demos", "--seed", "3", "--rate", "50", "--out"]).arg(&demos));
+    let o = run(bin()
+        .args(["sample-demos", "--seed", "3", "--rate", "50", "--out"])
+        .arg(&demos));
     assert!(o.status.success(), "{}", stderr(&o));
     demos
 }
 
 fn learn(demos: &Path, method: &str, out: &Path, report: Option<&Path>) -> Output {
     let mut c = bin();
-    c.args(["learn", "--demos"]).arg(demos).args(["--method", method, "--out"]).arg(out);
+    c.args(["learn", "--demos"])
+        .arg(demos)
+        .args(["--method", method, "--out"])
+        .arg(out);
     if let Some(r) = report {
         c.arg("--report").arg(r);
     }
@@ -63,7 +68,8 @@ fn learn_then_rollout_to_a_new_goal() {
         let report = dir.path(&format!("{method}-report.json"));
         let o = learn(&demos, method, &skill, Some(&report));
         assert!(o.status.success(), "{}", stderr(&o));
-        let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+        let r: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
         assert_eq!(r["method"], method);
         assert!(r["k_position"].as_u64().unwrap() >= 1);
         assert_eq!(r["bic_position"].as_array().unwrap().len(), 20);
@@ -78,15 +84,33 @@ fn learn_then_rollout_to_a_new_goal() {
             .arg(&skill)
             .arg("--out")
             .arg(&traj)
-            .args(["--goal", "1.15,-0.05,0.32", "--start", "0.5,0.02,0.45", "--dt", "0.02"]));
+            .args([
+                "--goal",
+                "1.15,-0.05,0.32",
+                "--start",
+                "0.5,0.02,0.45",
+                "--dt",
+                "0.02",
+            ]));
         assert!(o.status.success(), "{}", stderr(&o));
-        let t: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&traj).unwrap()).unwrap();
+        let t: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&traj).unwrap()).unwrap();
         let pos = t["position"].as_array().unwrap();
         let n = pos.len();
         assert_eq!(t["t"].as_array().unwrap().len(), n);
         assert_eq!(t["orientation"].as_array().unwrap().len(), n);
-        let first: Vec<f64> = pos[0].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
-        let last: Vec<f64> = pos[n - 1].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+        let first: Vec<f64> = pos[0]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap())
+            .collect();
+        let last: Vec<f64> = pos[n - 1]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap())
+            .collect();
         assert_eq!(first, vec![0.5, 0.02, 0.45]);
         for (a, b) in last.iter().zip([1.15, -0.05, 0.32]) {
             assert!((a - b).abs() < 1e-4, "{last:?}");
@@ -100,7 +124,10 @@ fn assert_rejected(o: &Output, needle: &str, out: &Path) {
     let e = stderr(o);
     assert!(!o.status.success(), "expected failure for {needle}");
     assert_eq!(e.trim_end().lines().count(), 1, "one line: {e:?}");
-    assert!(e.to_lowercase().contains(&needle.to_lowercase()), "{needle:?} not in {e:?}");
+    assert!(
+        e.to_lowercase().contains(&needle.to_lowercase()),
+        "{needle:?} not in {e:?}"
+    );
     assert!(!out.exists(), "no output file may be written");
     let leftovers: Vec<_> = std::fs::read_dir(out.parent().unwrap())
         .unwrap()
@@ -114,16 +141,70 @@ fn assert_rejected(o: &Output, needle: &str, out: &Path) {
 fn every_bad_demonstration_file_is_rejected() {
     let dir = Scratch::new("bad");
     let good_q = "[1,0,0,0]";
-    let demo = |t: &str, p: &str, q: &str| format!(r#"{{"demonstrations": [{{"t": {t}, "position": {p}, "orientation": {q}}}]}}"#);
+    let demo = |t: &str, p: &str, q: &str| {
+        format!(r#"{{"demonstrations": [{{"t": {t}, "position": {p}, "orientation": {q}}}]}}"#)
+    };
     let cases: Vec<(&str, String, &str)> = vec![
-        ("malformed", "{\"demonstrations\": [".to_string(), "malformed JSON"),
-        ("nan", demo("[0, 0.1]", "[[0,0,0],[NaN,0,0]]", &format!("[{good_q},{good_q}]")), "not finite"),
-        ("huge", demo("[0, 0.1]", "[[0,0,0],[1e999,0,0]]", &format!("[{good_q},{good_q}]")), "malformed JSON"),
-        ("short", demo("[0]", "[[0,0,0]]", &format!("[{good_q}]")), "fewer than two samples"),
-        ("lengths", demo("[0, 0.1, 0.2]", "[[0,0,0],[1,0,0]]", &format!("[{good_q},{good_q},{good_q}]")), "lengths disagree"),
-        ("zeroq", demo("[0, 0.1]", "[[0,0,0],[1,0,0]]", &format!("[{good_q},[0,0,0,0]]")), "zero quaternion"),
-        ("time", demo("[0, 0.1, 0.1]", "[[0,0,0],[1,0,0],[2,0,0]]", &format!("[{good_q},{good_q},{good_q}]")), "not strictly increasing"),
-        ("empty", r#"{"demonstrations": []}"#.to_string(), "no demonstrations"),
+        (
+            "malformed",
+            "{\"demonstrations\": [".to_string(),
+            "malformed JSON",
+        ),
+        (
+            "nan",
+            demo(
+                "[0, 0.1]",
+                "[[0,0,0],[NaN,0,0]]",
+                &format!("[{good_q},{good_q}]"),
+            ),
+            "not finite",
+        ),
+        (
+            "huge",
+            demo(
+                "[0, 0.1]",
+                "[[0,0,0],[1e999,0,0]]",
+                &format!("[{good_q},{good_q}]"),
+            ),
+            "malformed JSON",
+        ),
+        (
+            "short",
+            demo("[0]", "[[0,0,0]]", &format!("[{good_q}]")),
+            "fewer than two samples",
+        ),
+        (
+            "lengths",
+            demo(
+                "[0, 0.1, 0.2]",
+                "[[0,0,0],[1,0,0]]",
+                &format!("[{good_q},{good_q},{good_q}]"),
+            ),
+            "lengths disagree",
+        ),
+        (
+            "zeroq",
+            demo(
+                "[0, 0.1]",
+                "[[0,0,0],[1,0,0]]",
+                &format!("[{good_q},[0,0,0,0]]"),
+            ),
+            "zero quaternion",
+        ),
+        (
+            "time",
+            demo(
+                "[0, 0.1, 0.1]",
+                "[[0,0,0],[1,0,0],[2,0,0]]",
+                &format!("[{good_q},{good_q},{good_q}]"),
+            ),
+            "not strictly increasing",
+        ),
+        (
+            "empty",
+            r#"{"demonstrations": []}"#.to_string(),
+            "no demonstrations",
+        ),
     ];
     for (name, text, needle) in cases {
         let input = dir.path(&format!("{name}.json"));
@@ -154,16 +235,33 @@ fn bad_rollout_arguments_are_rejected() {
         (vec!["--start", "nan,0,0"], "not a finite number"),
     ];
     for (args, needle) in cases {
-        let o = run(bin().args(["rollout", "--skill"]).arg(&skill).arg("--out").arg(&out).args(&args));
-        assert!(!o.status.success() && stderr(&o).contains(needle), "{args:?}: {}", stderr(&o));
+        let o = run(bin()
+            .args(["rollout", "--skill"])
+            .arg(&skill)
+            .arg("--out")
+            .arg(&out)
+            .args(&args));
+        assert!(
+            !o.status.success() && stderr(&o).contains(needle),
+            "{args:?}: {}",
+            stderr(&o)
+        );
         assert!(!out.exists());
     }
     // A skill file that is not one.
     let not_skill = dir.path("not-skill.json");
     std::fs::write(&not_skill, r#"{"format": "something", "version": 1}"#).unwrap();
-    let o = run(bin().args(["rollout", "--skill"]).arg(&not_skill).arg("--out").arg(&out));
+    let o = run(bin()
+        .args(["rollout", "--skill"])
+        .arg(&not_skill)
+        .arg("--out")
+        .arg(&out));
     assert_rejected(&o, "not a skill file", &out);
-    let o = run(bin().args(["rollout", "--skill"]).arg(dir.path("nope.json")).arg("--out").arg(&out));
+    let o = run(bin()
+        .args(["rollout", "--skill"])
+        .arg(dir.path("nope.json"))
+        .arg("--out")
+        .arg(&out));
     assert_rejected(&o, "cannot read skill", &out);
 }
 
@@ -174,7 +272,10 @@ fn learn_reads_mcap_demonstrations() {
     use occ_server::mcap_io::{demonstration_to_mcap, DemoMeta};
     let dir = Scratch::new("mcap");
     let demos = sample(&dir);
-    let set = shared::demo::DemonstrationSet::from_json(&std::fs::read_to_string(&demos).unwrap()).unwrap();
+    let set = shared::learning::demo::DemonstrationSet::from_json(
+        &std::fs::read_to_string(&demos).unwrap(),
+    )
+    .unwrap();
     let mut files = Vec::new();
     for (i, d) in set.demonstrations.iter().enumerate() {
         let meta = DemoMeta {
@@ -192,16 +293,31 @@ fn learn_reads_mcap_demonstrations() {
     let o = learn(&demos, "udmp", &json_skill, Some(&json_report));
     assert!(o.status.success(), "{}", stderr(&o));
     let (mcap_skill, mcap_report) = (dir.path("mcap-skill.json"), dir.path("mcap-report.json"));
-    let o = run(bin().arg("learn").arg("--demos").args(&files).args(["--method", "udmp", "--out"]).arg(&mcap_skill).arg("--report").arg(&mcap_report));
+    let o = run(bin()
+        .arg("learn")
+        .arg("--demos")
+        .args(&files)
+        .args(["--method", "udmp", "--out"])
+        .arg(&mcap_skill)
+        .arg("--report")
+        .arg(&mcap_report));
     assert!(o.status.success(), "{}", stderr(&o));
-    let read = |p: &Path| -> serde_json::Value { serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap() };
+    let read = |p: &Path| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
+    };
     let (a, b) = (read(&json_report), read(&mcap_report));
     assert_eq!(b["demonstrations"], a["demonstrations"]);
     assert_eq!(b["k_position"], a["k_position"]);
     assert_eq!(b["k_orientation"], a["k_orientation"]);
     for axis in ["x", "y", "z", "roll", "pitch", "yaw"] {
-        let (x, y) = (a["reproduction_vs_mean"]["rmse"][axis].as_f64().unwrap(), b["reproduction_vs_mean"]["rmse"][axis].as_f64().unwrap());
-        assert!((x - y).abs() <= 1e-9 + 1e-6 * x.abs(), "{axis}: json {x}, mcap {y}");
+        let (x, y) = (
+            a["reproduction_vs_mean"]["rmse"][axis].as_f64().unwrap(),
+            b["reproduction_vs_mean"]["rmse"][axis].as_f64().unwrap(),
+        );
+        assert!(
+            (x - y).abs() <= 1e-9 + 1e-6 * x.abs(),
+            "{axis}: json {x}, mcap {y}"
+        );
     }
 
     // A truncated MCAP and an MCAP without demonstration channels are refused, naming the file.
@@ -209,10 +325,19 @@ fn learn_reads_mcap_demonstrations() {
     let truncated = dir.path("truncated.mcap");
     std::fs::write(&truncated, &bytes[..bytes.len() / 3]).unwrap();
     let out = dir.path("truncated-skill.json");
-    assert_rejected(&learn(&truncated, "udmp", &out, None), "truncated.mcap", &out);
+    assert_rejected(
+        &learn(&truncated, "udmp", &out, None),
+        "truncated.mcap",
+        &out,
+    );
     let telemetry = dir.path("telemetry.mcap");
-    let w = occ_server::mcap_io::TelemetryWriter::new(std::io::Cursor::new(Vec::new()), "rov-1").unwrap();
+    let w = occ_server::mcap_io::TelemetryWriter::new(std::io::Cursor::new(Vec::new()), "rov-1")
+        .unwrap();
     std::fs::write(&telemetry, w.finish().unwrap().into_inner()).unwrap();
     let out = dir.path("telemetry-skill.json");
-    assert_rejected(&learn(&telemetry, "udmp", &out, None), "telemetry.mcap", &out);
+    assert_rejected(
+        &learn(&telemetry, "udmp", &out, None),
+        "telemetry.mcap",
+        &out,
+    );
 }

@@ -15,7 +15,7 @@
 
 mod common;
 
-use common::{headless_server_args, next_matching, temp_dir, ws, wait_for, Http};
+use common::{headless_server_args, next_matching, temp_dir, wait_for, ws, Http};
 use occ_server::config::ServeArgs;
 use occ_server::server::{start, RunningServer};
 use reqwest::StatusCode;
@@ -33,11 +33,19 @@ const SECRET_HEX: &str = "7365637265742073686172656420627920746865206f636320616e
 static SERIAL: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
 
 fn free_tcp_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
 }
 
 fn free_udp_port() -> u16 {
-    std::net::UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+    std::net::UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
 }
 
 /// What `zenohd --listen L --connect C` runs, without multicast scouting.
@@ -49,7 +57,9 @@ async fn router(listen: &str, connect: &str) -> zenoh::Session {
         list(listen),
         list(connect)
     );
-    zenoh::open(zenoh::Config::from_json5(&text).unwrap()).await.expect("router opens")
+    zenoh::open(zenoh::Config::from_json5(&text).unwrap())
+        .await
+        .expect("router opens")
 }
 
 /// A test CA and a certificate for 127.0.0.1 signed by it, as PEM files: (ca, cert, key).
@@ -57,16 +67,25 @@ fn certificates(dir: &Path) -> (String, String, String) {
     use rcgen::{BasicConstraints, CertificateParams, CertifiedIssuer, DnType, IsCa, KeyPair};
     let mut ca_params = CertificateParams::new(Vec::<String>::new()).unwrap();
     ca_params.is_ca = IsCa::Ca(BasicConstraints::Unconstrained);
-    ca_params.distinguished_name.push(DnType::CommonName, "udmp-rov test CA");
+    ca_params
+        .distinguished_name
+        .push(DnType::CommonName, "udmp-rov test CA");
     let ca = CertifiedIssuer::self_signed(ca_params, KeyPair::generate().unwrap()).unwrap();
     let key = KeyPair::generate().unwrap();
-    let cert = CertificateParams::new(vec!["127.0.0.1".to_string(), "localhost".to_string()]).unwrap().signed_by(&key, &*ca).unwrap();
+    let cert = CertificateParams::new(vec!["127.0.0.1".to_string(), "localhost".to_string()])
+        .unwrap()
+        .signed_by(&key, &*ca)
+        .unwrap();
     let write = |name: &str, text: String| {
         let p = dir.join(name);
         std::fs::write(&p, text).unwrap();
         p.to_str().unwrap().to_string()
     };
-    (write("ca.pem", ca.pem()), write("cert.pem", cert.pem()), write("key.pem", key.serialize_pem()))
+    (
+        write("ca.pem", ca.pem()),
+        write("cert.pem", cert.pem()),
+        write("key.pem", key.serialize_pem()),
+    )
 }
 
 struct Deployment {
@@ -94,7 +113,9 @@ async fn wait_command(h: &Http, id: &str, limit: Duration) -> Value {
     let end = Instant::now() + limit;
     loop {
         let (_, c) = h.get(&format!("/commands/{id}")).await;
-        if ["succeeded", "failed", "aborted"].contains(&c["state"].as_str().unwrap_or("")) || Instant::now() > end {
+        if ["succeeded", "failed", "aborted"].contains(&c["state"].as_str().unwrap_or(""))
+            || Instant::now() > end
+        {
             return c;
         }
         tokio::time::sleep(Duration::from_millis(50)).await;
@@ -121,18 +142,46 @@ async fn run(d: Deployment, data: &Path, execute: bool) {
     let body = async {
         // Status crosses the router and is pushed to a console client.
         let mut watcher = ws(&s, None).await;
-        let st = next_matching(&mut watcher, Duration::from_secs(15), |v| v["type"] == "status" && v["vehicle"] == "rov-1").await;
+        let st = next_matching(&mut watcher, Duration::from_secs(15), |v| {
+            v["type"] == "status" && v["vehicle"] == "rov-1"
+        })
+        .await;
         assert!(st.is_some(), "no status of rov-1 through the router");
         let (_, list) = h.get("/vehicles").await;
-        assert!(list.as_array().unwrap().iter().any(|v| v["id"] == "rov-1" && v["alive"] == true), "{list}");
-        println!("rov-1 listed through the router after {:.1} s", t0.elapsed().as_secs_f64());
+        assert!(
+            list.as_array()
+                .unwrap()
+                .iter()
+                .any(|v| v["id"] == "rov-1" && v["alive"] == true),
+            "{list}"
+        );
+        println!(
+            "rov-1 listed through the router after {:.1} s",
+            t0.elapsed().as_secs_f64()
+        );
 
         // A command and its acknowledgement and result cross it too.
-        let (code, lease) = h.post("/vehicles/rov-1/control", json!({"operator": "router-test"})).await;
+        let (code, lease) = h
+            .post(
+                "/vehicles/rov-1/control",
+                json!({"operator": "router-test"}),
+            )
+            .await;
         assert_eq!(code, StatusCode::OK, "{lease}");
-        let (code, r) = h.send(reqwest::Method::PUT, "/vehicles/rov-1/mode", Some(json!({"mode": "hold"}))).await;
+        let (code, r) = h
+            .send(
+                reqwest::Method::PUT,
+                "/vehicles/rov-1/mode",
+                Some(json!({"mode": "hold"})),
+            )
+            .await;
         assert_eq!(code, StatusCode::ACCEPTED, "{r}");
-        let c = wait_command(&h, r["command_id"].as_str().unwrap(), Duration::from_secs(10)).await;
+        let c = wait_command(
+            &h,
+            r["command_id"].as_str().unwrap(),
+            Duration::from_secs(10),
+        )
+        .await;
         assert_eq!(c["state"], "succeeded", "{c}");
         assert!(c["acknowledged_at_s"].is_number(), "{c}");
         let held = next_matching(&mut watcher, Duration::from_secs(5), |v| {
@@ -143,28 +192,71 @@ async fn run(d: Deployment, data: &Path, execute: bool) {
 
         if execute {
             // The whole point of the system: learn, upload, execute at the valve, succeed.
-            let (code, _) = h.send(reqwest::Method::PUT, "/vehicles/rov-1/mode", Some(json!({"mode": "station_keeping"}))).await;
+            let (code, _) = h
+                .send(
+                    reqwest::Method::PUT,
+                    "/vehicles/rov-1/mode",
+                    Some(json!({"mode": "station_keeping"})),
+                )
+                .await;
             assert_eq!(code, StatusCode::ACCEPTED);
             let (_, demos) = h.get("/demonstrations").await;
-            let ids: Vec<Value> = demos.as_array().unwrap().iter().map(|d| d["id"].clone()).collect();
-            let (code, r) = h.post("/skills", json!({"name": "valve grip", "demonstrations": ids, "method": "udmp"})).await;
+            let ids: Vec<Value> = demos
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|d| d["id"].clone())
+                .collect();
+            let (code, r) = h
+                .post(
+                    "/skills",
+                    json!({"name": "valve grip", "demonstrations": ids, "method": "udmp"}),
+                )
+                .await;
             assert_eq!(code, StatusCode::CREATED, "{r}");
             let (_, scene) = h.get("/scene").await;
             // The default tolerance (1 cm): the grip ends about 2 mm off (docs/vehicle.md).
-            let (code, r) = h.post("/vehicles/rov-1/execute", json!({"skill": r["id"], "target": scene["valve"]})).await;
+            let (code, r) = h
+                .post(
+                    "/vehicles/rov-1/execute",
+                    json!({"skill": r["id"], "target": scene["valve"]}),
+                )
+                .await;
             assert_eq!(code, StatusCode::ACCEPTED, "{r}");
-            let c = wait_command(&h, r["command_id"].as_str().unwrap(), Duration::from_secs(45)).await;
+            let c = wait_command(
+                &h,
+                r["command_id"].as_str().unwrap(),
+                Duration::from_secs(45),
+            )
+            .await;
             println!("execute through the router: {c}");
             assert_eq!(c["state"], "succeeded", "{c}");
         }
     };
     let outcome = tokio::time::timeout(Duration::from_secs(75), body).await;
     stop.send(true).unwrap();
-    let summary = tokio::time::timeout(Duration::from_secs(10), agent).await.expect("vehicle stops").unwrap().unwrap();
-    println!("vehicle: {} status sent, {} commands received", summary.status_sent, summary.commands_received);
+    let summary = tokio::time::timeout(Duration::from_secs(10), agent)
+        .await
+        .expect("vehicle stops")
+        .unwrap()
+        .unwrap();
+    println!(
+        "vehicle: {} status sent, {} commands received",
+        summary.status_sent, summary.commands_received
+    );
     // With the vehicle gone its liveliness token leaves through the router too.
-    let gone = wait_for(Duration::from_secs(5), || s.state.gateway.ground.vehicle("rov-1").is_some_and(|v| !v.alive)).await;
-    tokio::time::timeout(Duration::from_secs(20), s.shutdown()).await.expect("server stops").unwrap();
+    let gone = wait_for(Duration::from_secs(5), || {
+        s.state
+            .gateway
+            .ground
+            .vehicle("rov-1")
+            .is_some_and(|v| !v.alive)
+    })
+    .await;
+    tokio::time::timeout(Duration::from_secs(20), s.shutdown())
+        .await
+        .expect("server stops")
+        .unwrap();
     // Teardown only: zenoh's close of a router whose QUIC/TLS peers have just gone can time out
     // ("close operation timed out"); the session is dropped either way and nothing is asserted on it.
     if let Err(e) = router.close().await {
@@ -180,7 +272,12 @@ async fn split_deployment_through_a_router_over_tcp() {
     let data = temp_dir("router-tcp");
     let occ = format!("tcp/127.0.0.1:{}", free_tcp_port());
     let r = format!("tcp/127.0.0.1:{}", free_tcp_port());
-    let d = Deployment { occ_listen: occ.clone(), router_connect: occ, router_listen: r.clone(), vehicle_connect: r };
+    let d = Deployment {
+        occ_listen: occ.clone(),
+        router_connect: occ,
+        router_listen: r.clone(),
+        vehicle_connect: r,
+    };
     run(d, &data, false).await;
     std::fs::remove_dir_all(&data).unwrap();
 }

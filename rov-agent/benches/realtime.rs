@@ -10,11 +10,15 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use rov_agent::agent::{open_session, run_agent, AgentConfig};
-use shared::keys;
+use shared::wire::keys;
 use tokio::sync::watch;
 
 fn free_endpoint() -> String {
-    let port = std::net::TcpListener::bind("127.0.0.1:0").expect("free port").local_addr().expect("addr").port();
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .expect("free port")
+        .local_addr()
+        .expect("addr")
+        .port();
     format!("tcp/127.0.0.1:{port}")
 }
 
@@ -23,9 +27,15 @@ async fn main() {
     let full = std::env::args().any(|a| a == "--bench");
     let seconds = if full { 60.0 } else { 3.0 };
     let endpoint = free_endpoint();
-    let text = shared::netcfg::peer_config_json5(&[&endpoint], &[]);
-    let ground = zenoh::open(zenoh::Config::from_json5(&text).expect("config")).await.expect("observer session");
-    let (status, video, video_bytes) = (Arc::new(AtomicU64::new(0)), Arc::new(AtomicU64::new(0)), Arc::new(AtomicU64::new(0)));
+    let text = shared::wire::netcfg::peer_config_json5(&[&endpoint], &[]);
+    let ground = zenoh::open(zenoh::Config::from_json5(&text).expect("config"))
+        .await
+        .expect("observer session");
+    let (status, video, video_bytes) = (
+        Arc::new(AtomicU64::new(0)),
+        Arc::new(AtomicU64::new(0)),
+        Arc::new(AtomicU64::new(0)),
+    );
     let s = status.clone();
     let _status_sub = ground
         .declare_subscriber(keys::status("rov-rt"))
@@ -46,7 +56,9 @@ async fn main() {
 
     let config = AgentConfig::new("rov-rt");
     let (camera, status_hz, control_hz) = (config.camera, config.status_hz, config.sim.control_hz);
-    let session = open_session("peer", &endpoint).await.expect("agent session");
+    let session = open_session("peer", &endpoint)
+        .await
+        .expect("agent session");
     let (stop_tx, stop_rx) = watch::channel(false);
     let agent = tokio::spawn(run_agent(config, session, stop_rx));
     let started = Instant::now();
@@ -55,9 +67,14 @@ async fn main() {
     let summary = agent.await.expect("agent task").expect("agent run");
     let wall = started.elapsed().as_secs_f64();
 
-    let cam = camera.map_or("off".to_string(), |c| format!("{}x{} at {} Hz", c.width, c.height, c.rate_hz));
+    let cam = camera.map_or("off".to_string(), |c| {
+        format!("{}x{} at {} Hz", c.width, c.height, c.rate_hz)
+    });
     println!("\nagent at real time, {wall:.1} s: control {control_hz} Hz, status {status_hz} Hz, video {cam}, loopback zenoh");
-    println!("{:>8} {:>10} {:>12} {:>14} {:>14} {:>12} {:>12} {:>10}", "ticks", "late", "max late", "tick mean", "tick max", "status rx", "video rx", "video kB/s");
+    println!(
+        "{:>8} {:>10} {:>12} {:>14} {:>14} {:>12} {:>12} {:>10}",
+        "ticks", "late", "max late", "tick mean", "tick max", "status rx", "video rx", "video kB/s"
+    );
     println!(
         "{:>8} {:>10} {:>9.3} ms {:>11.3} ms {:>11.3} ms {:>12} {:>12} {:>10.1}",
         summary.ticks,
@@ -69,6 +86,9 @@ async fn main() {
         video.load(Ordering::Relaxed),
         video_bytes.load(Ordering::Relaxed) as f64 / 1e3 / wall
     );
-    println!("late = ticks that finished after the next tick was due (period {:.0} ms)", 1e3 / control_hz);
+    println!(
+        "late = ticks that finished after the next tick was due (period {:.0} ms)",
+        1e3 / control_hz
+    );
     let _ = ground.close().await;
 }

@@ -6,13 +6,16 @@ use std::time::Instant;
 
 use rov_agent::config::{SimConfig, SolverConfig};
 use rov_agent::sim::{ArmCommand, ControlInput, Simulation};
+use shared::models::scene::Scene;
 use shared::pose::Pose;
-use shared::scene::Scene;
 
 /// A target that moves like a skill: a slow circle in front of the base, then a hold.
 fn target(t: f64) -> Pose {
     let s = (t * 0.4).min(std::f64::consts::TAU);
-    Pose::new([1.05 + 0.1 * s.cos(), 0.15 * s.sin(), 0.25], [1.0, 0.0, 0.0, 0.0])
+    Pose::new(
+        [1.05 + 0.1 * s.cos(), 0.15 * s.sin(), 0.25],
+        [1.0, 0.0, 0.0, 0.0],
+    )
 }
 
 struct Row {
@@ -30,10 +33,14 @@ fn measure(label: &str, cfg: SimConfig, seconds: f64) -> Row {
     let start = Instant::now();
     for k in 0..ticks {
         let t = sim.time();
-        let cmd = ControlInput { arm: ArmCommand::EndEffector(target(t)), ..ControlInput::station_keeping() };
+        let cmd = ControlInput {
+            arm: ArmCommand::EndEffector(target(t)),
+            ..ControlInput::station_keeping()
+        };
         sim.tick(&cmd);
         if k > ticks / 10 && t < std::f64::consts::TAU / 0.4 {
-            moving = moving.max((sim.ee_pose_base().translation() - target(sim.time()).translation()).norm());
+            moving = moving
+                .max((sim.ee_pose_base().translation() - target(sim.time()).translation()).norm());
         }
     }
     let wall = start.elapsed().as_secs_f64();
@@ -50,20 +57,42 @@ fn measure(label: &str, cfg: SimConfig, seconds: f64) -> Row {
 fn main() {
     let seconds = 20.0;
     println!("one work-class vehicle + 6-joint arm multibody, {seconds} s of vehicle time, single thread");
-    println!("{:<34} {:>10} {:>10} {:>16} {:>16}", "setting", "x realtime", "us/tick", "moving err mm", "static err mm");
+    println!(
+        "{:<34} {:>10} {:>10} {:>16} {:>16}",
+        "setting", "x realtime", "us/tick", "moving err mm", "static err mm"
+    );
     let mut rows = Vec::new();
-    for (hz, sub, it) in [(50.0, 5, 1), (50.0, 5, 2), (50.0, 5, 4), (50.0, 10, 2), (100.0, 5, 2)] {
+    for (hz, sub, it) in [
+        (50.0, 5, 1),
+        (50.0, 5, 2),
+        (50.0, 5, 4),
+        (50.0, 10, 2),
+        (100.0, 5, 2),
+    ] {
         let cfg = SimConfig {
             control_hz: hz,
             substeps: sub,
-            solver: SolverConfig { iterations: it, pgs_iterations: 1 },
+            solver: SolverConfig {
+                iterations: it,
+                pgs_iterations: 1,
+            },
             ..SimConfig::default()
         };
-        let label = format!("{hz:.0} Hz x {sub} = {:.0} Hz, {it} it", hz * f64::from(sub));
+        let label = format!(
+            "{hz:.0} Hz x {sub} = {:.0} Hz, {it} it",
+            hz * f64::from(sub)
+        );
         rows.push(measure(&label, cfg, seconds));
     }
-    let bare = SimConfig { arm_enabled: false, ..SimConfig::default() };
-    rows.push(measure("no arm, 250 Hz, 1 it (no arm: err n/a)", bare, seconds));
+    let bare = SimConfig {
+        arm_enabled: false,
+        ..SimConfig::default()
+    };
+    rows.push(measure(
+        "no arm, 250 Hz, 1 it (no arm: err n/a)",
+        bare,
+        seconds,
+    ));
     for r in &rows {
         println!(
             "{:<34} {:>10.0} {:>10.1} {:>16.2} {:>16.3}",
@@ -74,17 +103,28 @@ fn main() {
     println!("\ncost of N vehicles (each its own world, stepped in turn on one thread, default settings)");
     println!("{:>4} {:>14} {:>18}", "N", "x realtime", "us/tick/vehicle");
     for n in [1usize, 2, 4, 8] {
-        let mut sims: Vec<Simulation> =
-            (0..n).map(|i| Simulation::new(SimConfig::default(), Scene::default(), i as u64).expect("sim")).collect();
+        let mut sims: Vec<Simulation> = (0..n)
+            .map(|i| {
+                Simulation::new(SimConfig::default(), Scene::default(), i as u64).expect("sim")
+            })
+            .collect();
         let ticks = (10.0 * 50.0) as usize;
         let start = Instant::now();
         for _ in 0..ticks {
             for s in &mut sims {
-                let cmd = ControlInput { arm: ArmCommand::EndEffector(target(s.time())), ..ControlInput::station_keeping() };
+                let cmd = ControlInput {
+                    arm: ArmCommand::EndEffector(target(s.time())),
+                    ..ControlInput::station_keeping()
+                };
                 s.tick(&cmd);
             }
         }
         let wall = start.elapsed().as_secs_f64();
-        println!("{:>4} {:>14.0} {:>18.1}", n, 10.0 / wall, wall / (ticks * n) as f64 * 1e6);
+        println!(
+            "{:>4} {:>14.0} {:>18.1}",
+            n,
+            10.0 / wall,
+            wall / (ticks * n) as f64 * 1e6
+        );
     }
 }

@@ -16,12 +16,14 @@
 use anyhow::{bail, Context, Result};
 use rov_agent::core::{AgentCore, CoreConfig, Message};
 use rov_agent::{SimConfig, Simulation};
-use shared::demo::DemonstrationSet;
-use shared::keys;
+use shared::learning::demo::DemonstrationSet;
+use shared::learning::skill::{learn, LearnParams};
+use shared::models::scene::Scene;
 use shared::pose::Pose;
-use shared::protocol::{skill_sha256, AuthKey, Command, Reply, ReplyBody, SignedCommand, Tolerance, DEFAULT_SITE_SECRET};
-use shared::scene::Scene;
-use shared::skill::{learn, LearnParams};
+use shared::wire::keys;
+use shared::wire::protocol::{
+    skill_sha256, AuthKey, Command, Reply, ReplyBody, SignedCommand, Tolerance, DEFAULT_SITE_SECRET,
+};
 
 const VEHICLE: &str = "rov-1";
 
@@ -42,16 +44,34 @@ fn dist_mm(a: &[f64; 3], b: &[f64; 3]) -> f64 {
 
 fn main() -> Result<()> {
     let args: Vec<String> = std::env::args().collect();
-    let seeds: u64 = args.get(1).map(|s| s.parse()).transpose().context("SEEDS")?.unwrap_or(5);
-    let rows_shown: usize = args.get(2).map(|s| s.parse()).transpose().context("ROWS")?.unwrap_or(40);
+    let seeds: u64 = args
+        .get(1)
+        .map(|s| s.parse())
+        .transpose()
+        .context("SEEDS")?
+        .unwrap_or(5);
+    let rows_shown: usize = args
+        .get(2)
+        .map(|s| s.parse())
+        .transpose()
+        .context("ROWS")?
+        .unwrap_or(40);
 
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../examples/valve-grip-demos.json");
-    let demos: DemonstrationSet = serde_json::from_str(&std::fs::read_to_string(path).context("demos")?)?;
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../examples/valve-grip-demos.json"
+    );
+    let demos: DemonstrationSet =
+        serde_json::from_str(&std::fs::read_to_string(path).context("demos")?)?;
     let (skill, _) = learn(&demos, &LearnParams::default())?;
     let document: serde_json::Value = serde_json::from_str(&skill.without_band().to_json())?;
     let sha256 = skill_sha256(&document);
     let key = AuthKey::derive(DEFAULT_SITE_SECRET.as_bytes(), VEHICLE)?;
-    println!("skill duration {:.2} s, learned goal (base) {:?}", skill.duration(), skill.goal().position);
+    println!(
+        "skill duration {:.2} s, learned goal (base) {:?}",
+        skill.duration(),
+        skill.goal().position
+    );
 
     let mut summary = Vec::new();
     for seed in 1..=seeds {
@@ -63,11 +83,24 @@ fn main() -> Result<()> {
         for _ in 0..100 {
             core.step(&mut sim, Vec::new());
         }
-        let upload = Command::UploadSkill { skill_id: "grip".into(), sha256: sha256.clone(), skill: document.clone() };
-        let exec = Command::Execute { skill_id: "grip".into(), sha256: sha256.clone(), target, tolerance: Tolerance::default(), deadline_s: 60.0 };
+        let upload = Command::UploadSkill {
+            skill_id: "grip".into(),
+            sha256: sha256.clone(),
+            skill: document.clone(),
+        };
+        let exec = Command::Execute {
+            skill_id: "grip".into(),
+            sha256: sha256.clone(),
+            target,
+            tolerance: Tolerance::default(),
+            deadline_s: 60.0,
+        };
         let inbox = |id: &str, seq: u64, c: Command| {
             let kind = c.kind();
-            Message::new(keys::cmd(VEHICLE, kind), SignedCommand::sign(&key, VEHICLE, id, seq, c).to_bytes())
+            Message::new(
+                keys::cmd(VEHICLE, kind),
+                SignedCommand::sign(&key, VEHICLE, id, seq, c).to_bytes(),
+            )
         };
         core.step(&mut sim, vec![inbox("u", 1, upload)]);
         let t0 = sim.time();
@@ -77,7 +110,8 @@ fn main() -> Result<()> {
         let result = loop {
             let ee = sim.ee_pose_base();
             let cmd = sim.arm_target();
-            let goal = Pose::from_isometry(&(sim.arm_base_isometry().inverse() * target.to_isometry()));
+            let goal =
+                Pose::from_isometry(&(sim.arm_base_isometry().inverse() * target.to_isometry()));
             let ee_w = sim.ee_pose_world();
             let nu = sim.body_velocity();
             let g = sim.gripper();
@@ -96,13 +130,21 @@ fn main() -> Result<()> {
                 opening: g.opening,
                 grasped: g.grasped,
             });
-            let reply = out.messages.iter().filter(|m| m.key == keys::reply(VEHICLE)).find_map(|m| {
-                let r: Reply = serde_json::from_slice(&m.payload).ok()?;
-                match r.body {
-                    ReplyBody::Result { outcome, final_error, reason } if r.command_id == "x" => Some((outcome, final_error, reason)),
-                    _ => None,
-                }
-            });
+            let reply = out
+                .messages
+                .iter()
+                .filter(|m| m.key == keys::reply(VEHICLE))
+                .find_map(|m| {
+                    let r: Reply = serde_json::from_slice(&m.payload).ok()?;
+                    match r.body {
+                        ReplyBody::Result {
+                            outcome,
+                            final_error,
+                            reason,
+                        } if r.command_id == "x" => Some((outcome, final_error, reason)),
+                        _ => None,
+                    }
+                });
             if let Some(r) = reply {
                 break r;
             }
@@ -112,20 +154,40 @@ fn main() -> Result<()> {
             out = core.step(&mut sim, Vec::new());
         };
         println!("\nseed {seed}: last {rows_shown} ticks (every tick, 20 ms)");
-        println!("{:>7} {:>9} {:>8} {:>8} {:>9} {:>10} {:>7} {:>4}", "t s", "cmd-goal", "ee-cmd", "ee-tgt", "base v", "base w", "jaws", "grsp");
+        println!(
+            "{:>7} {:>9} {:>8} {:>8} {:>9} {:>10} {:>7} {:>4}",
+            "t s", "cmd-goal", "ee-cmd", "ee-tgt", "base v", "base w", "jaws", "grsp"
+        );
         for r in rows.iter().skip(rows.len().saturating_sub(rows_shown)) {
             println!(
                 "{:7.2} {:7.2}mm {:6.2}mm {:6.2}mm {:5.1}mm/s {:5.2}mrad/s {:7.3} {:>4}",
-                r.t, r.cmd_goal_mm, r.ee_cmd_mm, r.ee_tgt_mm, r.base_v_mm_s, r.base_w_mrad_s, r.opening, r.grasped
+                r.t,
+                r.cmd_goal_mm,
+                r.ee_cmd_mm,
+                r.ee_tgt_mm,
+                r.base_v_mm_s,
+                r.base_w_mrad_s,
+                r.opening,
+                r.grasped
             );
         }
         let (outcome, err, reason) = result;
         let final_mm = err.map_or(f64::NAN, |e| e.position_m * 1e3);
         let final_deg = err.map_or(f64::NAN, |e| e.orientation_rad.to_degrees());
         println!("result {outcome:?} {final_mm:.2} mm {final_deg:.2} deg {reason:?}");
-        summary.push((seed, close_at.unwrap_or(f64::NAN), close_err, sim.time() - t0, final_mm, final_deg));
+        summary.push((
+            seed,
+            close_at.unwrap_or(f64::NAN),
+            close_err,
+            sim.time() - t0,
+            final_mm,
+            final_deg,
+        ));
     }
-    println!("\n{:>4} {:>10} {:>12} {:>10} {:>10} {:>9}", "seed", "close at s", "err@close mm", "result s", "final mm", "final deg");
+    println!(
+        "\n{:>4} {:>10} {:>12} {:>10} {:>10} {:>9}",
+        "seed", "close at s", "err@close mm", "result s", "final mm", "final deg"
+    );
     for (seed, ca, ce, rt, fm, fd) in summary {
         println!("{seed:>4} {ca:>10.2} {ce:>12.2} {rt:>10.2} {fm:>10.2} {fd:>9.2}");
     }

@@ -20,9 +20,9 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use anyhow::{anyhow, Context};
-use shared::keys;
-use shared::protocol::{AuthKey, DEFAULT_SITE_SECRET};
-use shared::scene::Scene;
+use shared::models::scene::Scene;
+use shared::wire::keys;
+use shared::wire::protocol::{AuthKey, DEFAULT_SITE_SECRET};
 use tokio::sync::{mpsc, watch};
 use zenoh::bytes::Encoding;
 use zenoh::sample::Sample;
@@ -80,25 +80,38 @@ impl AgentConfig {
 
     pub fn validate(&self) -> anyhow::Result<()> {
         if !keys::is_valid_vehicle_id(&self.id) {
-            return Err(anyhow!("vehicle id `{}` is not valid (letters, digits, - _ . only, up to 64)", self.id));
+            return Err(anyhow!(
+                "vehicle id `{}` is not valid (letters, digits, - _ . only, up to 64)",
+                self.id
+            ));
         }
         self.sim.validate()?;
         self.scene.validate()?;
         if !(self.status_hz >= 1.0 && self.status_hz <= self.sim.control_hz) {
-            return Err(anyhow!("status_hz must be within 1..={} (the control rate), got {}", self.sim.control_hz, self.status_hz));
+            return Err(anyhow!(
+                "status_hz must be within 1..={} (the control rate), got {}",
+                self.sim.control_hz,
+                self.status_hz
+            ));
         }
         if let Some(c) = &self.camera {
             c.validate()?;
         }
         if !(self.rate.is_finite() && self.rate >= 0.0) {
-            return Err(anyhow!("rate must be >= 0 (0 = as fast as possible), got {}", self.rate));
+            return Err(anyhow!(
+                "rate must be >= 0 (0 = as fast as possible), got {}",
+                self.rate
+            ));
         }
         if self.channel_capacity == 0 {
             return Err(anyhow!("channel_capacity must be at least 1"));
         }
         self.key()?;
         if !(self.teleop_timeout_s.is_finite() && self.teleop_timeout_s > 0.0) {
-            return Err(anyhow!("teleop_timeout_s must be > 0, got {}", self.teleop_timeout_s));
+            return Err(anyhow!(
+                "teleop_timeout_s must be > 0, got {}",
+                self.teleop_timeout_s
+            ));
         }
         Ok(())
     }
@@ -138,21 +151,31 @@ pub struct AgentSummary {
 /// Opens a zenoh session for the vehicle network: the given mode (`peer` or `client`), multicast
 /// scouting off, one explicit endpoint to connect to, no listener.
 pub async fn open_session(mode: &str, connect: &str) -> anyhow::Result<zenoh::Session> {
-    let mode = shared::netcfg::SessionMode::parse(mode)?;
-    shared::netcfg::validate_endpoint(connect)?;
-    let text = shared::netcfg::session_config_json5(mode, &[], &[connect]);
+    let mode = shared::wire::netcfg::SessionMode::parse(mode)?;
+    shared::wire::netcfg::validate_endpoint(connect)?;
+    let text = shared::wire::netcfg::session_config_json5(mode, &[], &[connect]);
     let cfg = zenoh::Config::from_json5(&text).map_err(|e| anyhow!("zenoh config: {e}"))?;
-    zenoh::open(cfg).await.map_err(|e| anyhow!("cannot open zenoh session to {connect}: {e}"))
+    zenoh::open(cfg)
+        .await
+        .map_err(|e| anyhow!("cannot open zenoh session to {connect}: {e}"))
 }
 
 /// Runs one vehicle until `shutdown` becomes true: holds `rov/<id>/alive`, takes commands on
 /// `rov/<id>/cmd/**`, replies on `rov/<id>/reply`, publishes status on `rov/<id>/status` (JSON) and
-/// video on `rov/<id>/video` (PNG, the [`shared::protocol::VideoFrameMeta`] as attachment).
-pub async fn run_agent(config: AgentConfig, session: zenoh::Session, shutdown: watch::Receiver<bool>) -> anyhow::Result<AgentSummary> {
+/// video on `rov/<id>/video` (PNG, the [`shared::wire::protocol::VideoFrameMeta`] as attachment).
+pub async fn run_agent(
+    config: AgentConfig,
+    session: zenoh::Session,
+    shutdown: watch::Receiver<bool>,
+) -> anyhow::Result<AgentSummary> {
     config.validate()?;
     let id = config.id.clone();
     let zerr = |what: &'static str| move |e: zenoh::Error| anyhow!("cannot declare {what}: {e}");
-    let token = session.liveliness().declare_token(keys::alive(&id)).await.map_err(zerr("liveliness token"))?;
+    let token = session
+        .liveliness()
+        .declare_token(keys::alive(&id))
+        .await
+        .map_err(zerr("liveliness token"))?;
     let status_pub = session
         .declare_publisher(keys::status(&id))
         .encoding(Encoding::APPLICATION_JSON)
@@ -175,7 +198,10 @@ pub async fn run_agent(config: AgentConfig, session: zenoh::Session, shutdown: w
     let commands = session
         .declare_subscriber(keys::cmd_all(&id))
         .callback(move |sample: Sample| {
-            let msg = Message::new(sample.key_expr().as_str().to_string(), sample.payload().to_bytes().into_owned());
+            let msg = Message::new(
+                sample.key_expr().as_str().to_string(),
+                sample.payload().to_bytes().into_owned(),
+            );
             if cmd_tx.try_send(msg).is_err() {
                 drops.fetch_add(1, Ordering::Relaxed);
             }
@@ -185,12 +211,17 @@ pub async fn run_agent(config: AgentConfig, session: zenoh::Session, shutdown: w
 
     let (reply_tx, mut reply_rx) = mpsc::channel::<Vec<u8>>(config.channel_capacity);
     let (tele_tx, mut tele_rx) = mpsc::channel::<Telemetry>(config.channel_capacity);
-    let control = tokio::task::spawn_blocking(move || control_loop(&config, &cmd_rx, &reply_tx, &tele_tx, &shutdown));
+    let control = tokio::task::spawn_blocking(move || {
+        control_loop(&config, &cmd_rx, &reply_tx, &tele_tx, &shutdown)
+    });
 
     let replies = async {
         let mut n = 0u64;
         while let Some(bytes) = reply_rx.recv().await {
-            reply_pub.put(bytes).await.map_err(|e| anyhow!("reply put: {e}"))?;
+            reply_pub
+                .put(bytes)
+                .await
+                .map_err(|e| anyhow!("reply put: {e}"))?;
             n += 1;
         }
         anyhow::Ok(n)
@@ -200,7 +231,10 @@ pub async fn run_agent(config: AgentConfig, session: zenoh::Session, shutdown: w
         while let Some(msg) = tele_rx.recv().await {
             match msg {
                 Telemetry::Status(bytes) => {
-                    status_pub.put(bytes).await.map_err(|e| anyhow!("status put: {e}"))?;
+                    status_pub
+                        .put(bytes)
+                        .await
+                        .map_err(|e| anyhow!("status put: {e}"))?;
                     sent.0 += 1;
                 }
                 Telemetry::Video(frame) => {
@@ -221,8 +255,14 @@ pub async fn run_agent(config: AgentConfig, session: zenoh::Session, shutdown: w
     summary.replies_sent = replies?;
     (summary.status_sent, summary.video_sent) = telemetry?;
     summary.commands_dropped = inbox_drops.load(Ordering::Relaxed);
-    commands.undeclare().await.map_err(|e| anyhow!("undeclare command subscriber: {e}"))?;
-    token.undeclare().await.map_err(|e| anyhow!("undeclare liveliness token: {e}"))?;
+    commands
+        .undeclare()
+        .await
+        .map_err(|e| anyhow!("undeclare command subscriber: {e}"))?;
+    token
+        .undeclare()
+        .await
+        .map_err(|e| anyhow!("undeclare liveliness token: {e}"))?;
     Ok(summary)
 }
 
@@ -294,6 +334,10 @@ fn control_loop(
     }
     summary.ticks = sim.ticks();
     summary.vehicle_time_s = sim.time();
-    summary.mean_tick_s = if summary.ticks > 0 { busy_s / summary.ticks as f64 } else { 0.0 };
+    summary.mean_tick_s = if summary.ticks > 0 {
+        busy_s / summary.ticks as f64
+    } else {
+        0.0
+    };
     Ok(summary)
 }

@@ -27,7 +27,14 @@ impl Default for CameraConfig {
     fn default() -> Self {
         // 160 x 120 at 2 Hz: a few kB per PNG frame, the order of a low-rate ROV video feed over a
         // narrow satellite link.
-        Self { width: 160, height: 120, fov_deg: 70.0, rate_hz: 2.0, range_m: 15.0, visibility_m: 6.0 }
+        Self {
+            width: 160,
+            height: 120,
+            fov_deg: 70.0,
+            rate_hz: 2.0,
+            range_m: 15.0,
+            visibility_m: 6.0,
+        }
     }
 }
 
@@ -47,7 +54,10 @@ pub enum CameraConfigError {
 impl CameraConfig {
     pub fn validate(&self) -> Result<(), CameraConfigError> {
         if self.width == 0 || self.height == 0 || self.width > 1920 || self.height > 1080 {
-            return Err(CameraConfigError::Size { width: self.width, height: self.height });
+            return Err(CameraConfigError::Size {
+                width: self.width,
+                height: self.height,
+            });
         }
         if !(self.fov_deg > 1.0 && self.fov_deg < 170.0) {
             return Err(CameraConfigError::FieldOfView(self.fov_deg));
@@ -56,7 +66,10 @@ impl CameraConfig {
             return Err(CameraConfigError::Rate(self.rate_hz));
         }
         if !(self.range_m > 0.0 && self.visibility_m > 0.0) {
-            return Err(CameraConfigError::Range { range_m: self.range_m, visibility_m: self.visibility_m });
+            return Err(CameraConfigError::Range {
+                range_m: self.range_m,
+                visibility_m: self.visibility_m,
+            });
         }
         Ok(())
     }
@@ -102,7 +115,8 @@ pub fn render(sim: &Simulation, cfg: &CameraConfig) -> Image {
             let dir = (cam_rot * Vector3::new(1.0, sx, sy)).normalize();
             // Background: lighter towards the surface (world -z).
             let up = (-dir.z * 0.5 + 0.5).clamp(0.0, 1.0);
-            let water: [f64; 3] = std::array::from_fn(|k| water_bottom[k] + (water_top[k] - water_bottom[k]) * up);
+            let water: [f64; 3] =
+                std::array::from_fn(|k| water_bottom[k] + (water_top[k] - water_bottom[k]) * up);
             let colour = match sim.cast_ray(&origin, &dir, cfg.range_m) {
                 None => water,
                 Some((tag, dist, normal)) => {
@@ -121,7 +135,11 @@ pub fn render(sim: &Simulation, cfg: &CameraConfig) -> Image {
             }
         }
     }
-    Image { width: cfg.width, height: cfg.height, rgb }
+    Image {
+        width: cfg.width,
+        height: cfg.height,
+        rgb,
+    }
 }
 
 /// PNG encoding (8-bit RGB).
@@ -140,12 +158,20 @@ pub fn encode_png(img: &Image) -> Result<Vec<u8>, png::EncodingError> {
 /// The video frame that `meta` announces (the core sets its number and time), rendered now from the
 /// vehicle's camera: PNG payload, metadata with the image size as attachment. The agent process and
 /// the latency experiment both publish exactly this message.
-pub fn video_frame(sim: &Simulation, cfg: &CameraConfig, mut meta: shared::protocol::VideoFrameMeta) -> Result<shared::protocol::Message, png::EncodingError> {
+pub fn video_frame(
+    sim: &Simulation,
+    cfg: &CameraConfig,
+    mut meta: shared::wire::protocol::VideoFrameMeta,
+) -> Result<shared::wire::protocol::Message, png::EncodingError> {
     let image = render(sim, cfg);
     meta.width = image.width;
     meta.height = image.height;
     let png = encode_png(&image)?;
-    Ok(shared::protocol::Message::video(&meta.vehicle, &meta, png))
+    Ok(shared::wire::protocol::Message::video(
+        &meta.vehicle,
+        &meta,
+        png,
+    ))
 }
 
 #[cfg(test)]
@@ -155,14 +181,52 @@ mod tests {
     #[test]
     fn camera_settings_out_of_range_are_named_with_the_value() {
         assert_eq!(CameraConfig::default().validate(), Ok(()));
-        let wide = CameraConfig { width: 4000, ..CameraConfig::default() }.validate().unwrap_err();
-        assert_eq!(wide, CameraConfigError::Size { width: 4000, height: 120 });
-        assert_eq!(wide.to_string(), "camera size must be within 1x1..=1920x1080, got 4000x120");
-        let fov = CameraConfig { fov_deg: 180.0, ..CameraConfig::default() }.validate().unwrap_err();
-        assert_eq!(fov.to_string(), "camera fov_deg must be within 1..170, got 180");
-        let rate = CameraConfig { rate_hz: f64::NAN, ..CameraConfig::default() }.validate().unwrap_err();
-        assert_eq!(rate.to_string(), "camera rate_hz must be within (0, 60], got NaN");
-        let murky = CameraConfig { visibility_m: 0.0, ..CameraConfig::default() }.validate().unwrap_err();
-        assert_eq!(murky.to_string(), "camera range_m and visibility_m must be positive");
+        let wide = CameraConfig {
+            width: 4000,
+            ..CameraConfig::default()
+        }
+        .validate()
+        .unwrap_err();
+        assert_eq!(
+            wide,
+            CameraConfigError::Size {
+                width: 4000,
+                height: 120
+            }
+        );
+        assert_eq!(
+            wide.to_string(),
+            "camera size must be within 1x1..=1920x1080, got 4000x120"
+        );
+        let fov = CameraConfig {
+            fov_deg: 180.0,
+            ..CameraConfig::default()
+        }
+        .validate()
+        .unwrap_err();
+        assert_eq!(
+            fov.to_string(),
+            "camera fov_deg must be within 1..170, got 180"
+        );
+        let rate = CameraConfig {
+            rate_hz: f64::NAN,
+            ..CameraConfig::default()
+        }
+        .validate()
+        .unwrap_err();
+        assert_eq!(
+            rate.to_string(),
+            "camera rate_hz must be within (0, 60], got NaN"
+        );
+        let murky = CameraConfig {
+            visibility_m: 0.0,
+            ..CameraConfig::default()
+        }
+        .validate()
+        .unwrap_err();
+        assert_eq!(
+            murky.to_string(),
+            "camera range_m and visibility_m must be positive"
+        );
     }
 }

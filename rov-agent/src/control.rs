@@ -1,7 +1,7 @@
 //! Local control laws: dynamic positioning on six degrees of freedom and the joint servo.
 
 use nalgebra::{Isometry3, Vector3, Vector6};
-use shared::vehicle::Hydrodynamics;
+use shared::models::vehicle::Hydrodynamics;
 
 /// Six-DOF PID station keeping in the body frame, with the model's restoring forces fed forward.
 ///
@@ -37,9 +37,18 @@ impl DpController {
         }
         let omega = Vector6::from_fn(|i, _| if i < 3 { OMEGA_LIN } else { OMEGA_ROT });
         let kp = Vector6::from_fn(|i, _| mass[i] * omega[i] * omega[i]);
-        let kd = Vector6::from_fn(|i, _| (2.0 * mass[i] * omega[i] - hydro.linear_damping[i]).max(0.0));
+        let kd =
+            Vector6::from_fn(|i, _| (2.0 * mass[i] * omega[i] - hydro.linear_damping[i]).max(0.0));
         let ki = Vector6::from_fn(|i, _| kp[i] * omega[i] / 6.0);
-        Self { kp, ki, kd, kv: 1.5, mass, integral: Vector6::zeros(), integral_limit: wrench_limit * 0.5 }
+        Self {
+            kp,
+            ki,
+            kd,
+            kv: 1.5,
+            mass,
+            integral: Vector6::zeros(),
+            integral_limit: wrench_limit * 0.5,
+        }
     }
 
     pub fn reset_integral(&mut self) {
@@ -68,7 +77,9 @@ impl DpController {
             self.integral[i] = (self.integral[i] + e[i] * dt).clamp(-lim, lim);
         }
         let feedforward = -hydro.restoring(&pose.rotation.to_rotation_matrix());
-        Vector6::from_fn(|i, _| self.kp[i] * e[i] + self.ki[i] * self.integral[i] - self.kd[i] * nu[i]) + feedforward
+        Vector6::from_fn(|i, _| {
+            self.kp[i] * e[i] + self.ki[i] * self.integral[i] - self.kd[i] * nu[i]
+        }) + feedforward
     }
 
     /// Velocity control: surge, sway, heave and yaw rate follow the command (damping fed forward);
@@ -124,7 +135,12 @@ impl JointPid {
     /// kp = 8 /s and ki = 16 /s^2 put both closed-loop poles at -4 rad/s (critically damped,
     /// 0.25 s) for an ideal velocity servo.
     pub fn new(max_speed: f64) -> Self {
-        Self { kp: 8.0, ki: 16.0, max_speed, integral: 0.0 }
+        Self {
+            kp: 8.0,
+            ki: 16.0,
+            max_speed,
+            integral: 0.0,
+        }
     }
 
     pub fn reset(&mut self) {

@@ -22,7 +22,12 @@ pub fn vec_r(v: &Vector3<f64>) -> Vector {
 }
 
 pub fn rot_na(q: Rotation) -> UnitQuaternion<f64> {
-    UnitQuaternion::from_quaternion(Quaternion::new(f64::from(q.w), f64::from(q.x), f64::from(q.y), f64::from(q.z)))
+    UnitQuaternion::from_quaternion(Quaternion::new(
+        f64::from(q.w),
+        f64::from(q.x),
+        f64::from(q.y),
+        f64::from(q.z),
+    ))
 }
 
 #[allow(clippy::cast_possible_truncation)]
@@ -31,7 +36,10 @@ pub fn rot_r(q: &UnitQuaternion<f64>) -> Rotation {
 }
 
 pub fn iso_na(p: &RPose) -> Isometry3<f64> {
-    Isometry3::from_parts(Translation3::from(vec_na(p.translation)), rot_na(p.rotation))
+    Isometry3::from_parts(
+        Translation3::from(vec_na(p.translation)),
+        rot_na(p.rotation),
+    )
 }
 
 pub fn iso_r(p: &Isometry3<f64>) -> RPose {

@@ -15,18 +15,20 @@
 //! half the tolerance (or at the settle timeout); the result carries the final error. A target out of reach is refused before the
 //! arm moves.
 
-use crate::sim::{ArmCommand, ControlInput, GripperCommand as SimGripper, Simulation, VehicleCommand};
-use nalgebra::Isometry3;
-use shared::keys;
-use shared::kinematics::solve_ik;
-use shared::pose::Pose;
-use shared::protocol::{
-    skill_sha256, AuthKey, Command, CommandGate, Verdict, FinalError, GripperCommand, Mode, Outcome, Reply, ReplyBody, Status, Tolerance, VideoFrameMeta,
-    PROTOCOL_VERSION,
+use crate::sim::{
+    ArmCommand, ControlInput, GripperCommand as SimGripper, Simulation, VehicleCommand,
 };
-pub use shared::protocol::Message;
-use shared::skill::{Skill, SkillExecutor};
-use shared::teleop::{MasterSample, TeleopTarget};
+use nalgebra::Isometry3;
+use shared::learning::skill::{Skill, SkillExecutor};
+use shared::models::kinematics::solve_ik;
+use shared::models::teleop::{MasterSample, TeleopTarget};
+use shared::pose::Pose;
+use shared::wire::keys;
+pub use shared::wire::protocol::Message;
+use shared::wire::protocol::{
+    skill_sha256, AuthKey, Command, CommandGate, FinalError, GripperCommand, Mode, Outcome, Reply,
+    ReplyBody, Status, Tolerance, Verdict, VideoFrameMeta, PROTOCOL_VERSION,
+};
 use std::collections::HashMap;
 
 #[derive(Debug, Clone)]
@@ -199,8 +201,10 @@ impl AgentCore {
         if self.config.status_hz > 0.0 && t + 1e-9 >= self.next_status {
             self.next_status = next_due(self.next_status, t, 1.0 / self.config.status_hz);
             let status = self.status(sim);
-            out.messages
-                .push(Message::new(keys::status(&self.config.vehicle_id), serde_json::to_vec(&status).unwrap_or_default()));
+            out.messages.push(Message::new(
+                keys::status(&self.config.vehicle_id),
+                serde_json::to_vec(&status).unwrap_or_default(),
+            ));
         }
         if self.config.video_hz > 0.0 && t + 1e-9 >= self.next_video {
             self.next_video = next_due(self.next_video, t, 1.0 / self.config.video_hz);
@@ -235,23 +239,53 @@ impl AgentCore {
     fn reply(&mut self, out: &mut StepOutput, command_id: &str, t: f64, body: ReplyBody) {
         let reply = Reply::new(&self.config.vehicle_id, command_id, t, body);
         self.gate.record_reply(&reply);
-        out.messages.push(Message::new(keys::reply(&self.config.vehicle_id), reply.to_bytes()));
+        out.messages.push(Message::new(
+            keys::reply(&self.config.vehicle_id),
+            reply.to_bytes(),
+        ));
     }
 
-    fn result(&mut self, out: &mut StepOutput, command_id: &str, t: f64, outcome: Outcome, error: Option<FinalError>, reason: Option<String>) {
-        self.reply(out, command_id, t, ReplyBody::Result { outcome, final_error: error, reason });
+    fn result(
+        &mut self,
+        out: &mut StepOutput,
+        command_id: &str,
+        t: f64,
+        outcome: Outcome,
+        error: Option<FinalError>,
+        reason: Option<String>,
+    ) {
+        self.reply(
+            out,
+            command_id,
+            t,
+            ReplyBody::Result {
+                outcome,
+                final_error: error,
+                reason,
+            },
+        );
     }
 
     fn handle(&mut self, sim: &Simulation, now: f64, payload: &[u8], out: &mut StepOutput) {
         let msg = match self.gate.check(payload) {
             Verdict::Execute(msg) => msg,
-            Verdict::Duplicate { command_id, last_reply } => {
+            Verdict::Duplicate {
+                command_id,
+                last_reply,
+            } => {
                 // A retransmission: say again what we said last, execute nothing.
                 let payload = match last_reply {
                     Some(r) => r.to_bytes(),
-                    None => Reply::new(&self.config.vehicle_id, &command_id, now, ReplyBody::Ack { duplicate: true }).to_bytes(),
+                    None => Reply::new(
+                        &self.config.vehicle_id,
+                        &command_id,
+                        now,
+                        ReplyBody::Ack { duplicate: true },
+                    )
+                    .to_bytes(),
                 };
-                out.messages.push(Message::new(keys::reply(&self.config.vehicle_id), payload));
+                out.messages
+                    .push(Message::new(keys::reply(&self.config.vehicle_id), payload));
                 return;
             }
             // Counted by the gate and shown in status; no reply, so a forger learns nothing.
@@ -263,9 +297,16 @@ impl AgentCore {
             self.reply(out, &id, now, ReplyBody::Ack { duplicate: false });
         }
         match msg.command {
-            Command::UploadSkill { skill_id, sha256, skill } => {
+            Command::UploadSkill {
+                skill_id,
+                sha256,
+                skill,
+            } => {
                 let (outcome, reason) = if skill_sha256(&skill) != sha256 {
-                    (Outcome::Failed, Some("skill content does not match its sha256".to_string()))
+                    (
+                        Outcome::Failed,
+                        Some("skill content does not match its sha256".to_string()),
+                    )
                 } else {
                     match Skill::from_json(&skill.to_string()) {
                         Ok(parsed) => {
@@ -277,22 +318,56 @@ impl AgentCore {
                 };
                 self.result(out, &id, now, outcome, None, reason);
             }
-            Command::Execute { skill_id, sha256, target, tolerance, deadline_s } => {
-                if let Err(refusal) = self.start_skill(sim, now, &id, &skill_id, &sha256, target, tolerance, deadline_s) {
-                    self.result(out, &id, now, Outcome::Failed, None, Some(refusal.to_string()));
+            Command::Execute {
+                skill_id,
+                sha256,
+                target,
+                tolerance,
+                deadline_s,
+            } => {
+                if let Err(refusal) = self.start_skill(
+                    sim, now, &id, &skill_id, &sha256, target, tolerance, deadline_s,
+                ) {
+                    self.result(
+                        out,
+                        &id,
+                        now,
+                        Outcome::Failed,
+                        None,
+                        Some(refusal.to_string()),
+                    );
                 } else {
-                    self.reply(out, &id, now, ReplyBody::Progress { progress: 0.0, error: None });
+                    self.reply(
+                        out,
+                        &id,
+                        now,
+                        ReplyBody::Progress {
+                            progress: 0.0,
+                            error: None,
+                        },
+                    );
                 }
             }
             Command::Abort { command_id } => {
                 let running = match &self.activity {
-                    Activity::Skill(s) if command_id.as_ref().is_none_or(|c| *c == s.command_id) => Some(s.command_id.clone()),
+                    Activity::Skill(s)
+                        if command_id.as_ref().is_none_or(|c| *c == s.command_id) =>
+                    {
+                        Some(s.command_id.clone())
+                    }
                     _ => None,
                 };
                 if let Some(running) = running {
                     let error = self.skill_error(sim);
                     self.activity = Activity::StationKeeping;
-                    self.result(out, &running, now, Outcome::Aborted, error, Some("aborted by the operator".into()));
+                    self.result(
+                        out,
+                        &running,
+                        now,
+                        Outcome::Aborted,
+                        error,
+                        Some("aborted by the operator".into()),
+                    );
                 }
                 self.result(out, &id, now, Outcome::Succeeded, None, None);
             }
@@ -309,12 +384,20 @@ impl AgentCore {
                     target: input.target,
                     engaged: input.deadman,
                 };
-                self.activity = Activity::Teleop(TeleopState { sample, gripper: input.gripper, received_at: Some(now) });
+                self.activity = Activity::Teleop(TeleopState {
+                    sample,
+                    gripper: input.gripper,
+                    received_at: Some(now),
+                });
             }
             Command::SetMode { mode } => {
                 match mode {
                     Mode::StationKeeping => self.activity = Activity::StationKeeping,
-                    Mode::Hold => self.activity = Activity::Hold { reason: "hold commanded by the operator".into() },
+                    Mode::Hold => {
+                        self.activity = Activity::Hold {
+                            reason: "hold commanded by the operator".into(),
+                        }
+                    }
                     // Teleoperation is entered at once with the clutch released (the arm holds); the
                     // input-loss failsafe counts only from the first input that arrives, so an
                     // operator who switches mode and then reaches for the master is not put on hold.
@@ -326,8 +409,11 @@ impl AgentCore {
                                 target: TeleopTarget::Arm,
                                 engaged: false,
                             };
-                            self.activity =
-                                Activity::Teleop(TeleopState { sample, gripper: None, received_at: None });
+                            self.activity = Activity::Teleop(TeleopState {
+                                sample,
+                                gripper: None,
+                                received_at: None,
+                            });
                         }
                     }
                     // A skill starts with its execute command.
@@ -357,7 +443,10 @@ impl AgentCore {
             return Err(SkillRefusal::NotCached(skill_id.to_string()));
         };
         if hash != sha256 {
-            return Err(SkillRefusal::OtherVersion { skill: skill_id.to_string(), cached: hash.clone() });
+            return Err(SkillRefusal::OtherVersion {
+                skill: skill_id.to_string(),
+                cached: hash.clone(),
+            });
         }
         if !target.is_valid() {
             return Err(SkillRefusal::BadTarget);
@@ -380,7 +469,11 @@ impl AgentCore {
             target,
             tolerance,
             accepted_at: now,
-            deadline_s: if deadline_s.is_finite() && deadline_s > 0.0 { deadline_s } else { f64::INFINITY },
+            deadline_s: if deadline_s.is_finite() && deadline_s > 0.0 {
+                deadline_s
+            } else {
+                f64::INFINITY
+            },
             phase: SkillPhase::Moving,
             next_progress: now + self.config.progress_period_s,
             last_opening: 1.0,
@@ -390,7 +483,10 @@ impl AgentCore {
 
     fn skill_error(&self, sim: &Simulation) -> Option<FinalError> {
         match &self.activity {
-            Activity::Skill(s) => Some(final_error(&sim.ee_isometry_world(), &s.target.to_isometry())),
+            Activity::Skill(s) => Some(final_error(
+                &sim.ee_isometry_world(),
+                &s.target.to_isometry(),
+            )),
             _ => None,
         }
     }
@@ -399,14 +495,30 @@ impl AgentCore {
     fn control(&mut self, sim: &Simulation, now: f64, out: &mut StepOutput) -> ControlInput {
         let mode = self.mode();
         match &mut self.activity {
-            Activity::StationKeeping => ControlInput { gripper: self.gripper, mode, ..ControlInput::station_keeping() },
-            Activity::Hold { .. } => ControlInput { mode, ..ControlInput::station_keeping() },
+            Activity::StationKeeping => ControlInput {
+                gripper: self.gripper,
+                mode,
+                ..ControlInput::station_keeping()
+            },
+            Activity::Hold { .. } => ControlInput {
+                mode,
+                ..ControlInput::station_keeping()
+            },
             Activity::Teleop(state) => {
-                if state.received_at.is_some_and(|t| now - t > self.config.teleop_timeout_s) {
+                if state
+                    .received_at
+                    .is_some_and(|t| now - t > self.config.teleop_timeout_s)
+                {
                     self.activity = Activity::Hold {
-                        reason: format!("teleoperation input lost for {:.1} s: holding station", self.config.teleop_timeout_s),
+                        reason: format!(
+                            "teleoperation input lost for {:.1} s: holding station",
+                            self.config.teleop_timeout_s
+                        ),
                     };
-                    return ControlInput { mode: Mode::Hold, ..ControlInput::station_keeping() };
+                    return ControlInput {
+                        mode: Mode::Hold,
+                        ..ControlInput::station_keeping()
+                    };
                 }
                 if let Some(g) = state.gripper {
                     self.gripper = match g {
@@ -414,7 +526,12 @@ impl AgentCore {
                         GripperCommand::Close => SimGripper::Close,
                     };
                 }
-                ControlInput { master: Some(state.sample), gripper: self.gripper, mode, ..ControlInput::station_keeping() }
+                ControlInput {
+                    master: Some(state.sample),
+                    gripper: self.gripper,
+                    mode,
+                    ..ControlInput::station_keeping()
+                }
             }
             Activity::Skill(run) => {
                 // The target stays put in the world; the base drifts: re-express it every tick.
@@ -433,12 +550,22 @@ impl AgentCore {
                 // would follow a goal that sways with the base only with its time-constant's lag,
                 // which in a strong current keeps the jaws ~1 cm off.
                 let past_duration = run.executor.time() >= run.executor.duration();
-                let arm_pose = if past_duration || run.phase != SkillPhase::Moving { goal } else { step.pose };
+                let arm_pose = if past_duration || run.phase != SkillPhase::Moving {
+                    goal
+                } else {
+                    step.pose
+                };
                 let mut progress = None;
                 if now >= run.next_progress {
                     run.next_progress = now + self.config.progress_period_s;
                     let fraction = (run.executor.time() / run.executor.duration()).min(1.0);
-                    progress = Some((run.command_id.clone(), ReplyBody::Progress { progress: fraction, error: Some(error) }));
+                    progress = Some((
+                        run.command_id.clone(),
+                        ReplyBody::Progress {
+                            progress: fraction,
+                            error: Some(error),
+                        },
+                    ));
                 }
                 // Close when the jaws are on the handle by the vehicle's own measure (within half the
                 // tolerance, so the ~1 s the jaws take to close leaves margin for the sway), or when
@@ -447,7 +574,8 @@ impl AgentCore {
                     && error.orientation_rad <= 0.5 * run.tolerance.orientation_rad;
                 if run.phase == SkillPhase::Moving
                     && ((past_duration && on_handle)
-                        || run.executor.time() > run.executor.duration() + self.config.settle_timeout_s)
+                        || run.executor.time()
+                            > run.executor.duration() + self.config.settle_timeout_s)
                 {
                     run.phase = SkillPhase::Closing { since: now };
                     self.gripper = SimGripper::Close;
@@ -469,18 +597,24 @@ impl AgentCore {
     /// Ends a skill whose grasp is decided, or whose deadline passed.
     fn after_tick(&mut self, sim: &Simulation, out: &mut StepOutput) {
         let now = sim.time();
-        let Activity::Skill(run) = &mut self.activity else { return };
+        let Activity::Skill(run) = &mut self.activity else {
+            return;
+        };
         let gripper = sim.gripper();
         let error = final_error(&sim.ee_isometry_world(), &run.target.to_isometry());
         let mut verdict: Option<(Outcome, Option<String>)> = None;
         if now - run.accepted_at > run.deadline_s {
-            verdict = Some((Outcome::Failed, Some(format!("deadline of {:.0} s passed", run.deadline_s))));
+            verdict = Some((
+                Outcome::Failed,
+                Some(format!("deadline of {:.0} s passed", run.deadline_s)),
+            ));
         } else if let SkillPhase::Closing { since } = run.phase {
             // The jaws have stopped: on the handle (grasped) or on nothing (closed).
             let stopped = (gripper.opening - run.last_opening).abs() < 1e-12;
             run.last_opening = gripper.opening;
             if gripper.grasped || stopped || now - since > self.config.grasp_timeout_s {
-                let within = error.position_m <= run.tolerance.position_m && error.orientation_rad <= run.tolerance.orientation_rad;
+                let within = error.position_m <= run.tolerance.position_m
+                    && error.orientation_rad <= run.tolerance.orientation_rad;
                 verdict = Some(if gripper.grasped && within {
                     (Outcome::Succeeded, None)
                 } else if gripper.grasped {
@@ -493,7 +627,13 @@ impl AgentCore {
                         )),
                     )
                 } else {
-                    (Outcome::Failed, Some(format!("the jaws closed on nothing ({:.1} mm from the target)", error.position_m * 1e3)))
+                    (
+                        Outcome::Failed,
+                        Some(format!(
+                            "the jaws closed on nothing ({:.1} mm from the target)",
+                            error.position_m * 1e3
+                        )),
+                    )
                 });
             }
         }

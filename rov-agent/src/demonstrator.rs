@@ -16,11 +16,11 @@ use nalgebra::{UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
-use shared::demo::{DemonstrationSet, Trajectory};
+use shared::learning::demo::{DemonstrationSet, Trajectory};
+use shared::models::scene::Scene;
+use shared::models::teleop::{MasterSample, TeleopConfig, TeleopTarget};
 use shared::pose::Pose;
-use shared::protocol::Mode;
-use shared::scene::Scene;
-use shared::teleop::{MasterSample, TeleopConfig, TeleopTarget};
+use shared::wire::protocol::Mode;
 use thiserror::Error;
 
 use crate::config::SimConfig;
@@ -68,7 +68,11 @@ pub enum DemoError {
     #[error(transparent)]
     Sim(#[from] SimError),
     #[error("demonstration {seed}: the operator did not grasp the valve within {timeout_s} s (tool {distance_m:.3} m from it)")]
-    Timeout { seed: u64, timeout_s: f64, distance_m: f64 },
+    Timeout {
+        seed: u64,
+        timeout_s: f64,
+        distance_m: f64,
+    },
 }
 
 /// One recorded demonstration and how it ended.
@@ -94,7 +98,12 @@ enum Phase {
 }
 
 /// Records one demonstration in a fresh simulation with seed `seed` (current and operator).
-pub fn record(config: &SimConfig, scene: &Scene, seed: u64, op: &OperatorConfig) -> Result<Recording, DemoError> {
+pub fn record(
+    config: &SimConfig,
+    scene: &Scene,
+    seed: u64,
+    op: &OperatorConfig,
+) -> Result<Recording, DemoError> {
     let mut sim = Simulation::new(config.clone(), scene.clone(), seed)?;
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x0DE0_0DE0);
     let dt = config.control_dt();
@@ -106,11 +115,17 @@ pub fn record(config: &SimConfig, scene: &Scene, seed: u64, op: &OperatorConfig)
     #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
     let delay_ticks = ((reaction / dt).round() as usize).max(1);
     let tc = TeleopConfig::default();
-    let hold = ControlInput { mode: Mode::Teleoperation, ..ControlInput::hold_at(scene.vehicle_start) };
+    let hold = ControlInput {
+        mode: Mode::Teleoperation,
+        ..ControlInput::hold_at(scene.vehicle_start)
+    };
 
     #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
     for _ in 0..((op.settle_s / dt) as usize) {
-        sim.tick(&ControlInput { mode: Mode::StationKeeping, ..hold });
+        sim.tick(&ControlInput {
+            mode: Mode::StationKeeping,
+            ..hold
+        });
         sim.check()?;
     }
 
@@ -122,7 +137,11 @@ pub fn record(config: &SimConfig, scene: &Scene, seed: u64, op: &OperatorConfig)
     let mut clutches = 0u32;
     let mut phase = Phase::Approach;
     let mut done_ticks = 0u32;
-    let mut traj = Trajectory { t: Vec::new(), position: Vec::new(), orientation: Vec::new() };
+    let mut traj = Trajectory {
+        t: Vec::new(),
+        position: Vec::new(),
+        orientation: Vec::new(),
+    };
     let mut last_q: Option<[f64; 4]> = None;
     let base0 = sim.arm_base_pose().translation();
     let mut max_sway: f64 = 0.0;
@@ -152,7 +171,9 @@ pub fn record(config: &SimConfig, scene: &Scene, seed: u64, op: &OperatorConfig)
             }
         }
         if t > op.timeout_s {
-            let valve = Pose::from_isometry(&(sim.arm_base_isometry().inverse() * scene.valve.to_isometry()));
+            let valve = Pose::from_isometry(
+                &(sim.arm_base_isometry().inverse() * scene.valve.to_isometry()),
+            );
             return Err(DemoError::Timeout {
                 seed,
                 timeout_s: op.timeout_s,
@@ -161,7 +182,9 @@ pub fn record(config: &SimConfig, scene: &Scene, seed: u64, op: &OperatorConfig)
         }
 
         // What the video shows now, and what the operator acts on (the view `reaction` s ago).
-        let valve_now = Pose::from_isometry(&(sim.arm_base_isometry().inverse() * sim.scene().valve.to_isometry()));
+        let valve_now = Pose::from_isometry(
+            &(sim.arm_base_isometry().inverse() * sim.scene().valve.to_isometry()),
+        );
         seen.push_back((ee, valve_now));
         while seen.len() > delay_ticks {
             seen.pop_front();
@@ -176,7 +199,9 @@ pub fn record(config: &SimConfig, scene: &Scene, seed: u64, op: &OperatorConfig)
         let rot_err = (valve_seen.rotation() * ee_seen.rotation().inverse()).scaled_axis();
         match phase {
             Phase::Approach if err.norm() < 0.02 && rot_err.norm() < 0.08 => phase = Phase::Insert,
-            Phase::Insert if sim.handle_between_jaws() && err.norm() < 0.012 => phase = Phase::Close,
+            Phase::Insert if sim.handle_between_jaws() && err.norm() < 0.012 => {
+                phase = Phase::Close
+            }
             Phase::Close if sim.gripper().grasped => phase = Phase::Done,
             _ => {}
         }
@@ -229,7 +254,11 @@ pub fn record(config: &SimConfig, scene: &Scene, seed: u64, op: &OperatorConfig)
             target: TeleopTarget::Arm,
             engaged,
         };
-        let gripper = if matches!(phase, Phase::Close | Phase::Done) { GripperCommand::Close } else { GripperCommand::Open };
+        let gripper = if matches!(phase, Phase::Close | Phase::Done) {
+            GripperCommand::Close
+        } else {
+            GripperCommand::Open
+        };
         sim.tick(&ControlInput {
             vehicle: VehicleCommand::Hold(scene.vehicle_start),
             arm: ArmCommand::Hold,
@@ -241,9 +270,16 @@ pub fn record(config: &SimConfig, scene: &Scene, seed: u64, op: &OperatorConfig)
         sim.check()?;
     }
 
-    let valve = Pose::from_isometry(&(sim.arm_base_isometry().inverse() * scene.valve.to_isometry()));
+    let valve =
+        Pose::from_isometry(&(sim.arm_base_isometry().inverse() * scene.valve.to_isometry()));
     let final_distance_m = (sim.ee_pose_base().translation() - valve.translation()).norm();
-    Ok(Recording { trajectory: traj, grasped: sim.gripper().grasped, final_distance_m, max_base_sway_m: max_sway, clutches })
+    Ok(Recording {
+        trajectory: traj,
+        grasped: sim.gripper().grasped,
+        final_distance_m,
+        max_base_sway_m: max_sway,
+        clutches,
+    })
 }
 
 /// Records `count` demonstrations with seeds `seed, seed + 1, ...` (the paper collects six).
@@ -258,6 +294,8 @@ pub fn record_set(
     for k in 0..count as u64 {
         recordings.push(record(config, scene, seed.wrapping_add(k), op)?);
     }
-    let set = DemonstrationSet { demonstrations: recordings.iter().map(|r| r.trajectory.clone()).collect() };
+    let set = DemonstrationSet {
+        demonstrations: recordings.iter().map(|r| r.trajectory.clone()).collect(),
+    };
     Ok((set, recordings))
 }

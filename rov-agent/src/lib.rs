@@ -11,11 +11,13 @@ pub mod agent;
 pub mod camera;
 pub mod config;
 pub mod control;
-pub mod core;
 pub mod convert;
+pub mod core;
 pub mod demonstrator;
 pub mod sim;
 pub mod world;
 
 pub use config::SimConfig;
-pub use sim::{ArmCommand, ControlInput, GripperCommand, IkStatus, SimError, Simulation, VehicleCommand};
+pub use sim::{
+    ArmCommand, ControlInput, GripperCommand, IkStatus, SimError, Simulation, VehicleCommand,
+};

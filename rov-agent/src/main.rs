@@ -17,11 +17,15 @@ use rov_agent::camera::CameraConfig;
 use rov_agent::config::{load_profile, SimConfig};
 use rov_agent::demonstrator::{record_set, OperatorConfig};
 use serde::Deserialize;
-use shared::scene::Scene;
-use shared::vehicle::CurrentConfig;
+use shared::models::scene::Scene;
+use shared::models::vehicle::CurrentConfig;
 
 #[derive(Parser, Debug)]
-#[command(name = "rov-agent", about = "A simulated intervention ROV on the vehicle zenoh network", version)]
+#[command(
+    name = "rov-agent",
+    about = "A simulated intervention ROV on the vehicle zenoh network",
+    version
+)]
 struct Cli {
     /// Vehicle id: every key of the vehicle starts with rov/<id>/.
     #[arg(long)]
@@ -106,17 +110,36 @@ struct FileConfig {
 }
 
 fn parse_size(s: &str) -> anyhow::Result<(u32, u32)> {
-    let (w, h) = s.split_once('x').ok_or_else(|| anyhow!("--video must be WIDTHxHEIGHT, got `{s}`"))?;
-    Ok((w.parse().context("--video width")?, h.parse().context("--video height")?))
+    let (w, h) = s
+        .split_once('x')
+        .ok_or_else(|| anyhow!("--video must be WIDTHxHEIGHT, got `{s}`"))?;
+    Ok((
+        w.parse().context("--video width")?,
+        h.parse().context("--video height")?,
+    ))
 }
 
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
-    tracing_subscriber::fmt().with_env_filter(tracing_subscriber::EnvFilter::from_default_env()).init();
+    tracing_subscriber::fmt()
+        .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
+        .init();
     let cli = Cli::parse();
-    if let Some(Command::Demonstrate { count, out, seed, profile }) = &cli.command {
+    if let Some(Command::Demonstrate {
+        count,
+        out,
+        seed,
+        profile,
+    }) = &cli.command
+    {
         let sim = SimConfig::with_profile(load_profile(profile)?);
-        let (set, recs) = record_set(&sim, &Scene::default(), *count, *seed, &OperatorConfig::default())?;
+        let (set, recs) = record_set(
+            &sim,
+            &Scene::default(),
+            *count,
+            *seed,
+            &OperatorConfig::default(),
+        )?;
         for (i, r) in recs.iter().enumerate() {
             eprintln!(
                 "demonstration {i}: {:.1} s, {} samples, grasped {}, final distance {:.4} m, base sway up to {:.3} m, {} re-clutches",
@@ -129,21 +152,35 @@ async fn main() -> anyhow::Result<()> {
             );
         }
         let tmp = out.with_extension("json.tmp");
-        std::fs::write(&tmp, serde_json::to_vec(&set)?).with_context(|| format!("writing {}", tmp.display()))?;
+        std::fs::write(&tmp, serde_json::to_vec(&set)?)
+            .with_context(|| format!("writing {}", tmp.display()))?;
         std::fs::rename(&tmp, out).with_context(|| format!("writing {}", out.display()))?;
         return Ok(());
     }
 
     let file: FileConfig = match &cli.config {
         Some(path) => {
-            let text = std::fs::read_to_string(path).with_context(|| format!("reading config {}", path.display()))?;
-            toml::from_str(&text).with_context(|| format!("config {} is not valid", path.display()))?
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("reading config {}", path.display()))?;
+            toml::from_str(&text)
+                .with_context(|| format!("config {} is not valid", path.display()))?
         }
         None => FileConfig::default(),
     };
-    let id = cli.id.or(file.id).ok_or_else(|| anyhow!("--id is required"))?;
-    let connect = cli.connect.or(file.connect).ok_or_else(|| anyhow!("--connect is required"))?;
-    let profile = load_profile(cli.profile.or(file.profile).as_deref().unwrap_or("work-class"))?;
+    let id = cli
+        .id
+        .or(file.id)
+        .ok_or_else(|| anyhow!("--id is required"))?;
+    let connect = cli
+        .connect
+        .or(file.connect)
+        .ok_or_else(|| anyhow!("--connect is required"))?;
+    let profile = load_profile(
+        cli.profile
+            .or(file.profile)
+            .as_deref()
+            .unwrap_or("work-class"),
+    )?;
     let mut sim = SimConfig::with_profile(profile);
     if let Some(c) = file.current {
         sim.current = c;
@@ -159,7 +196,11 @@ async fn main() -> anyhow::Result<()> {
     }
     let mut config = AgentConfig::new(&id);
     config.sim = sim;
-    config.scene = Scene::at_depth(cli.depth.or(file.depth_m).unwrap_or(shared::scene::DEFAULT_DEPTH_M));
+    config.scene = Scene::at_depth(
+        cli.depth
+            .or(file.depth_m)
+            .unwrap_or(shared::models::scene::DEFAULT_DEPTH_M),
+    );
     config.seed = cli.seed.or(file.seed).unwrap_or(1);
     config.rate = cli.rate.or(file.rate).unwrap_or(1.0);
     config.status_hz = cli.status_hz.or(file.status_hz).unwrap_or(20.0);
@@ -176,7 +217,11 @@ async fn main() -> anyhow::Result<()> {
     if let Some(t) = cli.teleop_timeout.or(file.teleop_timeout_s) {
         config.teleop_timeout_s = t;
     }
-    config.camera = if cli.no_video || file.video == Some(false) { None } else { Some(camera) };
+    config.camera = if cli.no_video || file.video == Some(false) {
+        None
+    } else {
+        Some(camera)
+    };
     config.validate()?;
 
     let mode = cli.mode.or(file.mode).unwrap_or_else(|| "peer".to_string());
@@ -186,7 +231,10 @@ async fn main() -> anyhow::Result<()> {
         let _ = tokio::signal::ctrl_c().await;
         let _ = stop_tx.send(true);
     });
-    eprintln!("rov-agent {id}: joined {connect} ({mode}), profile {}", config.sim.profile.name);
+    eprintln!(
+        "rov-agent {id}: joined {connect} ({mode}), profile {}",
+        config.sim.profile.name
+    );
     let summary = run_agent(config, session.clone(), stop_rx).await?;
     eprintln!(
         "rov-agent {id}: stopped after {:.1} s vehicle time, {} ticks: {} status, {} video, {} replies sent, {} commands received ({} dropped at the inbox), {} outgoing dropped; tick compute mean {:.2} ms, max {:.2} ms; {} late ticks (max lateness {:.2} ms)",
@@ -203,6 +251,9 @@ async fn main() -> anyhow::Result<()> {
         summary.late_ticks,
         summary.max_lateness_s * 1e3
     );
-    session.close().await.map_err(|e| anyhow!("closing zenoh session: {e}"))?;
+    session
+        .close()
+        .await
+        .map_err(|e| anyhow!("closing zenoh session: {e}"))?;
     Ok(())
 }

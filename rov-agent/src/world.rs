@@ -4,9 +4,9 @@
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use rapier3d::prelude::*;
-use shared::kinematics::{ArmModel, Joints, N_JOINTS};
-use shared::scene::Scene;
-use shared::vehicle::{Hydrodynamics, VehicleProfile, G};
+use shared::models::kinematics::{ArmModel, Joints, N_JOINTS};
+use shared::models::scene::Scene;
+use shared::models::vehicle::{Hydrodynamics, VehicleProfile, G};
 use thiserror::Error;
 
 use crate::convert::{iso_r, scalar_r as f, vec_r};
@@ -51,9 +51,17 @@ pub fn link_physics(model: &ArmModel, profile: &VehicleProfile) -> [LinkPhysics;
     let scale = model.reach() / 1.6;
     std::array::from_fn(|i| {
         let start = Vector3::from(model.joints[i].point);
-        let end = if i + 1 < N_JOINTS { Vector3::from(model.joints[i + 1].point) } else { Vector3::from(model.tool_home) };
+        let end = if i + 1 < N_JOINTS {
+            Vector3::from(model.joints[i + 1].point)
+        } else {
+            Vector3::from(model.tool_home)
+        };
         let seg = end - start;
-        let radius = if seg.norm() < 1e-9 { 0.09 * scale } else { 0.065 * scale };
+        let radius = if seg.norm() < 1e-9 {
+            0.09 * scale
+        } else {
+            0.065 * scale
+        };
         LinkPhysics {
             mass: profile.arm.mass_kg * LINK_MASS_FRACTION[i],
             volume: profile.arm.displaced_volume_m3 * LINK_MASS_FRACTION[i],
@@ -125,12 +133,19 @@ pub fn build(
     physics_dt: f64,
     solver: &crate::config::SolverConfig,
 ) -> Result<BuiltWorld, BuildError> {
-    let mut w = PhysicsWorld { gravity: Vector::ZERO, ..PhysicsWorld::default() };
+    let mut w = PhysicsWorld {
+        gravity: Vector::ZERO,
+        ..PhysicsWorld::default()
+    };
     w.integration_parameters.dt = f(physics_dt);
     w.integration_parameters.num_solver_iterations = solver.iterations;
     w.integration_parameters.num_internal_pgs_iterations = solver.pgs_iterations;
 
-    let env_groups = InteractionGroups::new(GROUP_ENV, GROUP_VEHICLE | GROUP_ARM, InteractionTestMode::And);
+    let env_groups = InteractionGroups::new(
+        GROUP_ENV,
+        GROUP_VEHICLE | GROUP_ARM,
+        InteractionTestMode::And,
+    );
     let vehicle_groups = InteractionGroups::new(GROUP_VEHICLE, GROUP_ENV, InteractionTestMode::And);
     let arm_groups = InteractionGroups::new(GROUP_ARM, GROUP_ENV, InteractionTestMode::And);
     let nothing = InteractionGroups::new(Group::NONE, Group::NONE, InteractionTestMode::And);
@@ -138,15 +153,23 @@ pub fn build(
     // Seabed: a thick slab whose top is the seabed depth (z down).
     let seabed_half = 2.0;
     let (_, _) = w.insert(
-        RigidBodyBuilder::fixed().translation(Vector::new(0.0, 0.0, f(scene.seabed_depth_m + seabed_half))),
-        ColliderBuilder::cuboid(200.0, 200.0, f(seabed_half)).user_data(TAG_SEABED).collision_groups(env_groups),
+        RigidBodyBuilder::fixed().translation(Vector::new(
+            0.0,
+            0.0,
+            f(scene.seabed_depth_m + seabed_half),
+        )),
+        ColliderBuilder::cuboid(200.0, 200.0, f(seabed_half))
+            .user_data(TAG_SEABED)
+            .collision_groups(env_groups),
     );
 
     let panel_iso = scene.panel.to_isometry();
     let [px, py, pz] = scene.panel_size_m;
     let (_, panel) = w.insert(
         RigidBodyBuilder::fixed().pose(iso_r(&panel_iso)),
-        ColliderBuilder::cuboid(f(0.5 * px), f(0.5 * py), f(0.5 * pz)).user_data(TAG_PANEL).collision_groups(env_groups),
+        ColliderBuilder::cuboid(f(0.5 * px), f(0.5 * py), f(0.5 * pz))
+            .user_data(TAG_PANEL)
+            .collision_groups(env_groups),
     );
 
     // The valve handle is a sensor: the grasp is checked geometrically (see sim/gripper.rs), and the jaws
@@ -202,7 +225,11 @@ pub fn build(
             let body = w.insert_body(
                 RigidBodyBuilder::dynamic()
                     .pose(iso_r(&pose))
-                    .additional_mass_properties(MassProperties::new(vec_r(&lp.com), f(lp.mass), vec_r(&inertia)))
+                    .additional_mass_properties(MassProperties::new(
+                        vec_r(&lp.com),
+                        f(lp.mass),
+                        vec_r(&inertia),
+                    ))
                     .can_sleep(false)
                     .user_data(TAG_ARM + i as u128),
             );
@@ -212,7 +239,10 @@ pub fn build(
                 ColliderBuilder::capsule_from_endpoints(Vector::ZERO, vec_r(&lp.end), f(lp.radius))
             };
             w.insert_collider(
-                shape.density(0.0).user_data(TAG_ARM + i as u128).collision_groups(arm_groups),
+                shape
+                    .density(0.0)
+                    .user_data(TAG_ARM + i as u128)
+                    .collision_groups(arm_groups),
                 Some(body),
             );
             let (min, max) = (spec.min, spec.max);
@@ -255,7 +285,14 @@ pub fn build(
 
     Ok(BuiltWorld {
         physics: w,
-        handles: Handles { vehicle, panel, valve_handle, valve_stem, links: link_handles, joints: joint_handles },
+        handles: Handles {
+            vehicle,
+            panel,
+            valve_handle,
+            valve_stem,
+            links: link_handles,
+            joints: joint_handles,
+        },
         links,
     })
 }

@@ -1,12 +1,12 @@
 //! The real agent binary on a real zenoh network (127.0.0.1 only): it holds its liveliness token and
-//! publishes status that `shared::protocol::decode` accepts, and video frames marked as PNG.
+//! publishes status that `shared::wire::protocol::decode` accepts, and video frames marked as PNG.
 #![allow(clippy::unwrap_used)] // a failed setup step should abort the test or bench
 
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use shared::keys;
-use shared::protocol::{decode, Status};
+use shared::wire::keys;
+use shared::wire::protocol::{decode, Status};
 
 /// Kills the agent whatever happens in the test.
 struct Guard(Child);
@@ -18,7 +18,11 @@ impl Drop for Guard {
 }
 
 fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -28,15 +32,34 @@ async fn agent_binary_publishes_decodable_status_and_holds_its_token() {
     // The test's own peer listens; the agent connects to it, as to the server's vehicle network.
     let mut cfg = zenoh::Config::default();
     cfg.insert_json5("mode", "\"peer\"").unwrap();
-    cfg.insert_json5("scouting/multicast/enabled", "false").unwrap();
-    cfg.insert_json5("listen/endpoints", &format!("[\"{endpoint}\"]")).unwrap();
+    cfg.insert_json5("scouting/multicast/enabled", "false")
+        .unwrap();
+    cfg.insert_json5("listen/endpoints", &format!("[\"{endpoint}\"]"))
+        .unwrap();
     cfg.insert_json5("connect/endpoints", "[]").unwrap();
     let session = zenoh::open(cfg).await.unwrap();
-    let status_sub = session.declare_subscriber(keys::status("rov-t")).await.unwrap();
-    let video_sub = session.declare_subscriber(keys::video("rov-t")).await.unwrap();
+    let status_sub = session
+        .declare_subscriber(keys::status("rov-t"))
+        .await
+        .unwrap();
+    let video_sub = session
+        .declare_subscriber(keys::video("rov-t"))
+        .await
+        .unwrap();
 
     let child = Command::new(env!("CARGO_BIN_EXE_rov-agent"))
-        .args(["--id", "rov-t", "--connect", &endpoint, "--rate", "1", "--video", "64x48", "--video-hz", "2"])
+        .args([
+            "--id",
+            "rov-t",
+            "--connect",
+            &endpoint,
+            "--rate",
+            "1",
+            "--video",
+            "64x48",
+            "--video-hz",
+            "2",
+        ])
         .stdout(Stdio::null())
         .stderr(Stdio::inherit())
         .spawn()
@@ -47,7 +70,11 @@ async fn agent_binary_publishes_decodable_status_and_holds_its_token() {
     let mut statuses: Vec<Status> = Vec::new();
     while statuses.len() < 10 {
         let left = deadline.saturating_duration_since(Instant::now());
-        assert!(!left.is_zero(), "no status within 30 s (got {})", statuses.len());
+        assert!(
+            !left.is_zero(),
+            "no status within 30 s (got {})",
+            statuses.len()
+        );
         if let Ok(Ok(sample)) = tokio::time::timeout(left, status_sub.recv_async()).await {
             let status: Status = decode(&sample.payload().to_bytes()).expect("status decodes");
             statuses.push(status);
@@ -55,22 +82,36 @@ async fn agent_binary_publishes_decodable_status_and_holds_its_token() {
     }
     let first = &statuses[0];
     assert_eq!(first.vehicle, "rov-t");
-    assert!((first.pose.position[2] - 95.0).abs() < 0.1, "depth {}", first.pose.position[2]);
-    assert!(statuses.windows(2).all(|w| w[1].t > w[0].t && w[1].seq == w[0].seq + 1));
+    assert!(
+        (first.pose.position[2] - 95.0).abs() < 0.1,
+        "depth {}",
+        first.pose.position[2]
+    );
+    assert!(statuses
+        .windows(2)
+        .all(|w| w[1].t > w[0].t && w[1].seq == w[0].seq + 1));
     // 20 Hz of vehicle time at real time: ten messages span about half a second.
     let span = statuses[9].t - statuses[0].t;
-    assert!((span - 0.45).abs() < 0.05, "status period {span} s for 9 intervals");
+    assert!(
+        (span - 0.45).abs() < 0.05,
+        "status period {span} s for 9 intervals"
+    );
 
     let replies = session.liveliness().get(keys::ALL_ALIVE).await.unwrap();
     let mut alive = Vec::new();
-    while let Ok(Ok(reply)) = tokio::time::timeout(Duration::from_secs(5), replies.recv_async()).await {
+    while let Ok(Ok(reply)) =
+        tokio::time::timeout(Duration::from_secs(5), replies.recv_async()).await
+    {
         if let Ok(sample) = reply.result() {
             alive.push(sample.key_expr().to_string());
         }
     }
     assert!(alive.contains(&keys::alive("rov-t")), "tokens: {alive:?}");
 
-    let video = tokio::time::timeout(Duration::from_secs(10), video_sub.recv_async()).await.unwrap().unwrap();
+    let video = tokio::time::timeout(Duration::from_secs(10), video_sub.recv_async())
+        .await
+        .unwrap()
+        .unwrap();
     assert_eq!(video.encoding(), &zenoh::bytes::Encoding::IMAGE_PNG);
     assert_eq!(&video.payload().to_bytes()[..8], b"\x89PNG\r\n\x1a\n");
     session.close().await.unwrap();

@@ -6,17 +6,25 @@ use rov_agent::config::SimConfig;
 use rov_agent::demonstrator::{record, record_set, OperatorConfig};
 use rov_agent::sim::Simulation;
 use rov_agent::world::{TAG_ARM, TAG_PANEL, TAG_VALVE};
+use shared::models::scene::Scene;
 use shared::pose::Pose;
-use shared::scene::Scene;
 
 #[test]
 fn a_scripted_demonstration_ends_with_the_gripper_closed_on_the_valve() {
     let cfg = SimConfig::default();
     let scene = Scene::default();
     let rec = record(&cfg, &scene, 21, &OperatorConfig::default()).unwrap();
-    assert!(rec.grasped, "not grasped; tool {} m from the valve", rec.final_distance_m);
+    assert!(
+        rec.grasped,
+        "not grasped; tool {} m from the valve",
+        rec.final_distance_m
+    );
     // On the 0.2 m bar, within the jaws' capture distance of its axis.
-    assert!(rec.final_distance_m < 0.06, "tool {} m from the valve", rec.final_distance_m);
+    assert!(
+        rec.final_distance_m < 0.06,
+        "tool {} m from the valve",
+        rec.final_distance_m
+    );
     rec.trajectory.validate(0).unwrap();
     let d = rec.trajectory.duration();
     assert!(d > 3.0 && d < 60.0, "duration {d} s");
@@ -31,9 +39,16 @@ fn a_scripted_demonstration_ends_with_the_gripper_closed_on_the_valve() {
         + (last[1] - valve_in_base.position[1]).powi(2)
         + (last[2] - valve_in_base.position[2]).powi(2))
     .sqrt();
-    assert!(end_err < 0.1, "last sample {end_err} m from the valve in the base frame");
+    assert!(
+        end_err < 0.1,
+        "last sample {end_err} m from the valve in the base frame"
+    );
     // ...and the current made the base sway while the operator worked.
-    assert!(rec.max_base_sway_m > 1e-3, "no floating-base motion: {} m", rec.max_base_sway_m);
+    assert!(
+        rec.max_base_sway_m > 1e-3,
+        "no floating-base motion: {} m",
+        rec.max_base_sway_m
+    );
 
     // Another operator on another day: a different, equally successful demonstration.
     let other = record(&cfg, &scene, 22, &OperatorConfig::default()).unwrap();
@@ -51,7 +66,8 @@ fn the_camera_sees_panel_valve_and_arm_and_encodes_png() {
     let body = sim.vehicle_isometry();
     let p = &sim.config().profile;
     let origin = body * nalgebra::Point3::from(nalgebra::Vector3::from(p.camera_position_m));
-    let tilt = nalgebra::UnitQuaternion::from_axis_angle(&nalgebra::Vector3::y_axis(), -p.camera_tilt_rad);
+    let tilt =
+        nalgebra::UnitQuaternion::from_axis_angle(&nalgebra::Vector3::y_axis(), -p.camera_tilt_rad);
     let (mut panel, mut valve, mut arm) = (0, 0, 0);
     let half = (cam.fov_deg.to_radians() * 0.5).tan();
     for row in 0..cam.height {
@@ -67,10 +83,17 @@ fn the_camera_sees_panel_valve_and_arm_and_encodes_png() {
             }
         }
     }
-    assert!(panel > 100 && valve > 5 && arm > 20, "panel {panel}, valve {valve}, arm {arm} pixels");
+    assert!(
+        panel > 100 && valve > 5 && arm > 20,
+        "panel {panel}, valve {valve}, arm {arm} pixels"
+    );
     let png = encode_png(&img).unwrap();
     assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
-    assert!(png.len() > 500 && png.len() < 100_000, "{} bytes", png.len());
+    assert!(
+        png.len() > 500 && png.len() < 100_000,
+        "{} bytes",
+        png.len()
+    );
 }
 
 /// The demonstrator on thirty seeds (thirty operators and current realisations) in one run: every
@@ -81,18 +104,39 @@ fn the_camera_sees_panel_valve_and_arm_and_encodes_png() {
 fn thirty_seeds_all_grasp_and_stay_physical() {
     let cfg = SimConfig::default();
     let scene = Scene::default();
-    let reach = rov_agent::sim::Simulation::new(cfg.clone(), scene.clone(), 0).unwrap().arm_model().reach();
+    let reach = rov_agent::sim::Simulation::new(cfg.clone(), scene.clone(), 0)
+        .unwrap()
+        .arm_model()
+        .reach();
     let (set, recs) = record_set(&cfg, &scene, 30, 1, &OperatorConfig::default()).unwrap();
     assert_eq!(set.demonstrations.len(), 30);
     for (k, r) in recs.iter().enumerate() {
         let seed = k + 1;
         assert!(r.grasped, "seed {seed}: not grasped");
-        assert!(r.final_distance_m < rov_agent::sim::GRASP_CAPTURE_M, "seed {seed}: {} m", r.final_distance_m);
-        assert!(r.max_base_sway_m < 1.0, "seed {seed}: base sway {} m", r.max_base_sway_m);
+        assert!(
+            r.final_distance_m < rov_agent::sim::GRASP_CAPTURE_M,
+            "seed {seed}: {} m",
+            r.final_distance_m
+        );
+        assert!(
+            r.max_base_sway_m < 1.0,
+            "seed {seed}: base sway {} m",
+            r.max_base_sway_m
+        );
         for p in &r.trajectory.position {
             let n = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt();
-            assert!(n.is_finite() && n <= reach * 1.01, "seed {seed}: tool at {p:?} ({n} m from the base, reach {reach} m)");
+            assert!(
+                n.is_finite() && n <= reach * 1.01,
+                "seed {seed}: tool at {p:?} ({n} m from the base, reach {reach} m)"
+            );
         }
-        assert!(r.trajectory.orientation.iter().flatten().all(|v| v.is_finite()), "seed {seed}");
+        assert!(
+            r.trajectory
+                .orientation
+                .iter()
+                .flatten()
+                .all(|v| v.is_finite()),
+            "seed {seed}"
+        );
     }
 }

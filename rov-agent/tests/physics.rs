@@ -2,14 +2,19 @@
 
 use nalgebra::{UnitQuaternion, Vector3};
 use rov_agent::config::{work_class, SimConfig};
-use rov_agent::sim::{ArmCommand, ControlInput, GripperCommand, IkStatus, Simulation, VehicleCommand};
+use rov_agent::sim::{
+    ArmCommand, ControlInput, GripperCommand, IkStatus, Simulation, VehicleCommand,
+};
+use shared::models::scene::Scene;
+use shared::models::vehicle::{CurrentConfig, Hydrodynamics, G, SEAWATER_DENSITY};
 use shared::pose::Pose;
-use shared::protocol::Mode;
-use shared::scene::Scene;
-use shared::vehicle::{CurrentConfig, Hydrodynamics, G, SEAWATER_DENSITY};
+use shared::wire::protocol::Mode;
 
 fn input(vehicle: VehicleCommand) -> ControlInput {
-    ControlInput { vehicle, ..ControlInput::station_keeping() }
+    ControlInput {
+        vehicle,
+        ..ControlInput::station_keeping()
+    }
 }
 
 /// The work-class body alone (no arm), trimmed neutral, in still water.
@@ -36,7 +41,12 @@ fn worst_hold_error(sim: &mut Simulation, target: Pose, seconds: f64) -> (f64, f
     for _ in 0..(seconds * sim.config().control_hz).round() as usize {
         sim.tick(&ControlInput::hold_at(target));
         worst_pos = worst_pos.max((sim.vehicle_pose().translation() - target.translation()).norm());
-        worst_ang = worst_ang.max(sim.vehicle_pose().rotation().angle_to(&target.rotation()).to_degrees());
+        worst_ang = worst_ang.max(
+            sim.vehicle_pose()
+                .rotation()
+                .angle_to(&target.rotation())
+                .to_degrees(),
+        );
     }
     (worst_pos, worst_ang)
 }
@@ -61,7 +71,10 @@ fn neutral_body_stays_put_and_surplus_buoyancy_rises_at_the_damping_terminal_spe
     run(&mut sim, &input(VehicleCommand::ThrustersOff), 40.0);
     let w = sim.body_velocity()[2];
     assert!(w < 0.0, "rises (z down)");
-    assert!((w - expected).abs() / expected.abs() < 0.01, "heave {w} vs hand {expected}");
+    assert!(
+        (w - expected).abs() / expected.abs() < 0.01,
+        "heave {w} vs hand {expected}"
+    );
 }
 
 #[test]
@@ -73,12 +86,18 @@ fn roll_oscillates_at_the_restoring_moment_natural_frequency() {
     cfg.profile.quadratic_damping = [0.0; 6];
     let phi0 = 5f64.to_radians();
     let q = UnitQuaternion::from_euler_angles(phi0, 0.0, 0.0);
-    let scene = Scene { vehicle_start: Pose::new([0.0, 0.0, 95.0], [q.w, q.i, q.j, q.k]), ..Scene::default() };
+    let scene = Scene {
+        vehicle_start: Pose::new([0.0, 0.0, 95.0], [q.w, q.i, q.j, q.k]),
+        ..Scene::default()
+    };
     let hydro = Hydrodynamics::from_profile(&cfg.profile, SEAWATER_DENSITY);
     // The hand calculation of the moment itself.
     let moment = hydro.restoring(&q.to_rotation_matrix())[3];
     let hand = -(SEAWATER_DENSITY * cfg.profile.displaced_volume_m3 * G) * 0.15 * phi0.sin();
-    assert!((moment - hand).abs() < 1e-6 * hand.abs(), "{moment} vs {hand}");
+    assert!(
+        (moment - hand).abs() < 1e-6 * hand.abs(),
+        "{moment} vs {hand}"
+    );
     let period = std::f64::consts::TAU / hydro.roll_natural_frequency();
     let mut sim = Simulation::new(cfg, scene, 1).unwrap();
     let mut crossings = Vec::new();
@@ -94,7 +113,10 @@ fn roll_oscillates_at_the_restoring_moment_natural_frequency() {
     }
     assert!(crossings.len() >= 4, "{crossings:?}");
     let measured = (crossings[crossings.len() - 1] - crossings[0]) / (crossings.len() - 1) as f64;
-    assert!((measured - period).abs() / period < 0.01, "period {measured} vs hand {period}");
+    assert!(
+        (measured - period).abs() / period < 0.01,
+        "period {measured} vs hand {period}"
+    );
     // No energy gain without damping: the amplitude stays at 5 deg (within 5 % after 5 periods;
     // rapier's f32 semi-implicit integration drifts by about 2 %).
     let mut peak: f64 = 0.0;
@@ -102,7 +124,10 @@ fn roll_oscillates_at_the_restoring_moment_natural_frequency() {
         sim.tick(&input(VehicleCommand::ThrustersOff));
         peak = peak.max(sim.rpy()[0].abs());
     }
-    assert!((peak - phi0).abs() / phi0 < 0.05, "amplitude {peak} vs {phi0}");
+    assert!(
+        (peak - phi0).abs() / phi0 < 0.05,
+        "amplitude {peak} vs {phi0}"
+    );
 }
 
 #[test]
@@ -119,7 +144,9 @@ fn constant_surge_thrust_reaches_the_terminal_speed_of_the_damping_model() {
         let yaw = sim.rpy()[2];
         let r = sim.body_velocity()[5];
         let n = -4000.0 * yaw - 6000.0 * r;
-        sim.tick(&input(VehicleCommand::Wrench([force, 0.0, 0.0, 0.0, 0.0, n])));
+        sim.tick(&input(VehicleCommand::Wrench([
+            force, 0.0, 0.0, 0.0, 0.0, n,
+        ])));
     }
     let u = sim.body_velocity()[0];
     assert!(
@@ -130,13 +157,27 @@ fn constant_surge_thrust_reaches_the_terminal_speed_of_the_damping_model() {
         sim.thrusts(),
         sim.vehicle_pose()
     );
-    let thrust: f64 = sim.thrusts().iter().take(4).map(|t| t * std::f64::consts::FRAC_1_SQRT_2).sum();
-    assert!((thrust - force).abs() < 1.0, "allocated surge thrust {thrust}");
+    let thrust: f64 = sim
+        .thrusts()
+        .iter()
+        .take(4)
+        .map(|t| t * std::f64::consts::FRAC_1_SQRT_2)
+        .sum();
+    assert!(
+        (thrust - force).abs() < 1.0,
+        "allocated surge thrust {thrust}"
+    );
 }
 
 #[test]
 fn ten_minutes_of_aggressive_commands_do_not_pump_energy() {
-    let cfg = SimConfig { current: CurrentConfig { speed: 0.5, ..CurrentConfig::default() }, ..SimConfig::default() };
+    let cfg = SimConfig {
+        current: CurrentConfig {
+            speed: 0.5,
+            ..CurrentConfig::default()
+        },
+        ..SimConfig::default()
+    };
     let hydro = Hydrodynamics::from_profile(&cfg.profile, SEAWATER_DENSITY);
     let mut sim = Simulation::new(cfg.clone(), Scene::default(), 3).unwrap();
     // Bang-bang wrenches far beyond the thrusters on every axis, switching every 2 s, and the arm
@@ -151,7 +192,11 @@ fn ten_minutes_of_aggressive_commands_do_not_pump_energy() {
     for k in 0..ticks {
         let phase = (k / 100) % 6;
         let mut w = [0.0; 6];
-        w[phase] = if (k / 600) % 2 == 0 { big[phase] } else { -big[phase] };
+        w[phase] = if (k / 600) % 2 == 0 {
+            big[phase]
+        } else {
+            -big[phase]
+        };
         let arm = if (k / 150) % 2 == 0 { far_a } else { far_b };
         sim.tick(&ControlInput {
             vehicle: VehicleCommand::Wrench(w),
@@ -170,23 +215,35 @@ fn ten_minutes_of_aggressive_commands_do_not_pump_energy() {
         let nu = sim.body_velocity();
         max_speed = max_speed.max(Vector3::new(nu[0], nu[1], nu[2]).norm());
     }
-    assert!(max_second <= 1.25 * max_first, "energy grew: first half {max_first} J, second half {max_second} J");
+    assert!(
+        max_second <= 1.25 * max_first,
+        "energy grew: first half {max_first} J, second half {max_second} J"
+    );
     // Bound from the damping model: full thrust on one axis cannot drive the vehicle faster than
     // the terminal speed at the whole fleet's thrust, plus the current.
     let total_thrust: f64 = cfg.profile.thrusters.iter().map(|t| t.max_forward_n).sum();
     let bound = hydro.terminal_speed(0, total_thrust) + 0.5 + 0.2;
-    assert!(max_speed < bound, "speed {max_speed} above the damping bound {bound}");
+    assert!(
+        max_speed < bound,
+        "speed {max_speed} above the damping bound {bound}"
+    );
     // Let go: with thrusters off and the arm held, the damping takes the energy out.
     let at_release = sim.kinetic_energy();
     run(&mut sim, &input(VehicleCommand::ThrustersOff), 60.0);
     let later = sim.kinetic_energy();
-    assert!(later < 0.05 * at_release.max(1.0) + 50.0, "energy {at_release} J -> {later} J after 60 s");
+    assert!(
+        later < 0.05 * at_release.max(1.0) + 50.0,
+        "energy {at_release} J -> {later} J after 60 s"
+    );
 }
 
 #[test]
 fn dynamic_positioning_holds_within_5_cm_and_2_degrees_in_the_default_current() {
     let cfg = SimConfig::default();
-    assert!(cfg.current.speed > 0.2, "the default current is a real current");
+    assert!(
+        cfg.current.speed > 0.2,
+        "the default current is a real current"
+    );
     let scene = Scene::default();
     let target = scene.vehicle_start;
     let mut sim = Simulation::new(cfg, scene, 5).unwrap();
@@ -201,9 +258,16 @@ fn dynamic_positioning_holds_within_5_cm_and_2_degrees_in_the_default_current() 
 fn arm_tracks_reachable_targets_within_a_millimetre_and_reports_unreachable_ones() {
     let mut sim = Simulation::new(SimConfig::default(), Scene::default(), 2).unwrap();
     let target = Pose::new([1.1, 0.1, 0.3], [1.0, 0.0, 0.0, 0.0]);
-    let cmd = ControlInput { arm: ArmCommand::EndEffector(target), ..ControlInput::station_keeping() };
+    let cmd = ControlInput {
+        arm: ArmCommand::EndEffector(target),
+        ..ControlInput::station_keeping()
+    };
     run(&mut sim, &cmd, 15.0);
-    assert!(matches!(sim.ik_status(), IkStatus::Converged { .. }), "{:?}", sim.ik_status());
+    assert!(
+        matches!(sim.ik_status(), IkStatus::Converged { .. }),
+        "{:?}",
+        sim.ik_status()
+    );
     let reached = sim.ee_pose_base();
     let err = (reached.translation() - target.translation()).norm();
     assert!(err < 1e-3, "tool {err} m from its target");
@@ -213,18 +277,28 @@ fn arm_tracks_reachable_targets_within_a_millimetre_and_reports_unreachable_ones
     assert!((fk.translation.vector - reached.translation()).norm() < 2e-4);
 
     let far = Pose::new([2.6, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0]);
-    let cmd = ControlInput { arm: ArmCommand::EndEffector(far), ..ControlInput::station_keeping() };
+    let cmd = ControlInput {
+        arm: ArmCommand::EndEffector(far),
+        ..ControlInput::station_keeping()
+    };
     run(&mut sim, &cmd, 2.0);
     match sim.ik_status() {
         IkStatus::NotConverged { position_error, .. } => assert!(position_error > 0.5),
         other => panic!("expected not converged, got {other:?}"),
     }
-    assert!(sim.status("rov-1").alerts.iter().any(|a| a.contains("out of reach")));
+    assert!(sim
+        .status("rov-1")
+        .alerts
+        .iter()
+        .any(|a| a.contains("out of reach")));
 }
 
 #[test]
 fn the_arms_load_is_fed_forward_so_the_vehicle_holds_its_start_pose_from_the_first_tick() {
-    let cfg = SimConfig { current: CurrentConfig::still(), ..SimConfig::default() };
+    let cfg = SimConfig {
+        current: CurrentConfig::still(),
+        ..SimConfig::default()
+    };
     let arm = cfg.profile.arm.clone();
     let scene = Scene::default();
     let start = scene.vehicle_start;
@@ -232,18 +306,29 @@ fn the_arms_load_is_fed_forward_so_the_vehicle_holds_its_start_pose_from_the_fir
     // The feed-forward's heave force is the arm's weight less its buoyancy (level vehicle).
     let w = sim.arm_static_wrench_body();
     let net = (arm.mass_kg - SEAWATER_DENSITY * arm.displaced_volume_m3) * G;
-    assert!((w[2] - net).abs() < 1e-3 * net.abs().max(1.0), "heave {} N vs {net} N", w[2]);
+    assert!(
+        (w[2] - net).abs() < 1e-3 * net.abs().max(1.0),
+        "heave {} N vs {net} N",
+        w[2]
+    );
     // Without it the vehicle sank ~22 cm and pitched ~8.6 degrees in its first 5 s while the DP's
     // slow integral took the load up.
     let (worst_pos, worst_ang) = worst_hold_error(&mut sim, start, 10.0);
-    println!("first 10 s: worst {:.1} mm, {:.2} deg", worst_pos * 1e3, worst_ang);
+    println!(
+        "first 10 s: worst {:.1} mm, {:.2} deg",
+        worst_pos * 1e3,
+        worst_ang
+    );
     assert!(worst_pos < 0.02, "position error up to {worst_pos} m");
     assert!(worst_ang < 1.0, "attitude error up to {worst_ang} deg");
 }
 
 #[test]
 fn arm_motion_pushes_the_base_and_dynamic_positioning_brings_it_back() {
-    let cfg = SimConfig { current: CurrentConfig::still(), ..SimConfig::default() };
+    let cfg = SimConfig {
+        current: CurrentConfig::still(),
+        ..SimConfig::default()
+    };
     let scene = Scene::default();
     let start = scene.vehicle_start;
     let mut sim = Simulation::new(cfg, scene, 4).unwrap();
@@ -261,11 +346,20 @@ fn arm_motion_pushes_the_base_and_dynamic_positioning_brings_it_back() {
         max_disp = max_disp.max((sim.vehicle_pose().translation() - before).norm());
         max_tilt = max_tilt.max(sim.vehicle_pose().rotation().angle_to(&start.rotation()));
     }
-    assert!(max_disp > 0.005 || max_tilt > 0.005, "the base did not move: {max_disp} m, {max_tilt} rad");
+    assert!(
+        max_disp > 0.005 || max_tilt > 0.005,
+        "the base did not move: {max_disp} m, {max_tilt} rad"
+    );
     run(&mut sim, &swing, 40.0);
     let after = (sim.vehicle_pose().translation() - start.translation()).norm();
     assert!(after < 0.01, "DP left the base {after} m off station");
-    assert!(sim.vehicle_pose().rotation().angle_to(&start.rotation()).to_degrees() < 1.0);
+    assert!(
+        sim.vehicle_pose()
+            .rotation()
+            .angle_to(&start.rotation())
+            .to_degrees()
+            < 1.0
+    );
 }
 
 #[test]
@@ -273,13 +367,22 @@ fn one_seed_one_trajectory_bit_for_bit() {
     let run_once = |seed: u64| {
         let mut sim = Simulation::new(SimConfig::default(), Scene::default(), seed).unwrap();
         let target = Pose::new([1.0, -0.1, 0.2], [1.0, 0.0, 0.0, 0.0]);
-        let cmd = ControlInput { arm: ArmCommand::EndEffector(target), ..ControlInput::station_keeping() };
+        let cmd = ControlInput {
+            arm: ArmCommand::EndEffector(target),
+            ..ControlInput::station_keeping()
+        };
         let mut log = Vec::new();
         for _ in 0..(20 * 50) {
             sim.tick(&cmd);
             let p = sim.vehicle_pose();
             let e = sim.ee_pose_world();
-            log.extend(p.position.iter().chain(p.orientation.iter()).chain(e.position.iter()).map(|v| v.to_bits()));
+            log.extend(
+                p.position
+                    .iter()
+                    .chain(p.orientation.iter())
+                    .chain(e.position.iter())
+                    .map(|v| v.to_bits()),
+            );
         }
         log
     };

@@ -7,14 +7,14 @@
 
 use rov_agent::core::{AgentCore, CoreConfig, Message};
 use rov_agent::{SimConfig, Simulation};
-use shared::demo::DemonstrationSet;
-use shared::keys;
-use shared::protocol::{
-    skill_sha256, AuthKey, Command, FinalError, GripperCommand, Mode, Outcome, Reply, ReplyBody, SignedCommand, TeleopSample, Tolerance,
-    DEFAULT_SITE_SECRET,
+use shared::learning::demo::DemonstrationSet;
+use shared::learning::skill::{learn, LearnParams};
+use shared::models::scene::Scene;
+use shared::wire::keys;
+use shared::wire::protocol::{
+    skill_sha256, AuthKey, Command, FinalError, GripperCommand, Mode, Outcome, Reply, ReplyBody,
+    SignedCommand, TeleopSample, Tolerance, DEFAULT_SITE_SECRET,
 };
-use shared::scene::Scene;
-use shared::skill::{learn, LearnParams};
 
 const VEHICLE: &str = "rov-1";
 
@@ -25,11 +25,19 @@ fn execute(seed: u64) -> (Outcome, FinalError, f64, f64) {
 
 /// Runs one execution after `before` has driven the vehicle (with the core, the simulation and a
 /// signer for commands); returns what [`execute`] does.
-fn execute_after(seed: u64, before: impl FnOnce(&mut AgentCore, &mut Simulation, &dyn Fn(&str, u64, Command) -> Message)) -> (Outcome, FinalError, f64, f64) {
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../examples/valve-grip-demos.json");
-    let demos: DemonstrationSet = serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+fn execute_after(
+    seed: u64,
+    before: impl FnOnce(&mut AgentCore, &mut Simulation, &dyn Fn(&str, u64, Command) -> Message),
+) -> (Outcome, FinalError, f64, f64) {
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../examples/valve-grip-demos.json"
+    );
+    let demos: DemonstrationSet =
+        serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
     let (skill, _) = learn(&demos, &LearnParams::default()).unwrap();
-    let document: serde_json::Value = serde_json::from_str(&skill.without_band().to_json()).unwrap();
+    let document: serde_json::Value =
+        serde_json::from_str(&skill.without_band().to_json()).unwrap();
     let sha256 = skill_sha256(&document);
     let key = AuthKey::derive(DEFAULT_SITE_SECRET.as_bytes(), VEHICLE).unwrap();
     let scene = Scene::default();
@@ -40,19 +48,51 @@ fn execute_after(seed: u64, before: impl FnOnce(&mut AgentCore, &mut Simulation,
         core.step(&mut sim, Vec::new());
     }
     let msg = |id: &str, seq: u64, c: Command| {
-        Message::new(keys::cmd(VEHICLE, c.kind()), SignedCommand::sign(&key, VEHICLE, id, seq, c).to_bytes())
+        Message::new(
+            keys::cmd(VEHICLE, c.kind()),
+            SignedCommand::sign(&key, VEHICLE, id, seq, c).to_bytes(),
+        )
     };
     before(&mut core, &mut sim, &msg);
-    core.step(&mut sim, vec![msg("u", 999_999, Command::UploadSkill { skill_id: "grip".into(), sha256: sha256.clone(), skill: document })]);
+    core.step(
+        &mut sim,
+        vec![msg(
+            "u",
+            999_999,
+            Command::UploadSkill {
+                skill_id: "grip".into(),
+                sha256: sha256.clone(),
+                skill: document,
+            },
+        )],
+    );
     let t0 = sim.time();
-    let exec = Command::Execute { skill_id: "grip".into(), sha256, target, tolerance: Tolerance::default(), deadline_s: 60.0 };
+    let exec = Command::Execute {
+        skill_id: "grip".into(),
+        sha256,
+        target,
+        tolerance: Tolerance::default(),
+        deadline_s: 60.0,
+    };
     let mut out = core.step(&mut sim, vec![msg("x", 1_000_000, exec)]);
     while sim.time() - t0 < 65.0 {
         for m in &out.messages {
-            let Ok(r) = serde_json::from_slice::<Reply>(&m.payload) else { continue };
-            if let ReplyBody::Result { outcome, final_error, .. } = r.body {
+            let Ok(r) = serde_json::from_slice::<Reply>(&m.payload) else {
+                continue;
+            };
+            if let ReplyBody::Result {
+                outcome,
+                final_error,
+                ..
+            } = r.body
+            {
                 if r.command_id == "x" {
-                    return (outcome, final_error.unwrap(), sim.time() - t0, skill.duration());
+                    return (
+                        outcome,
+                        final_error.unwrap(),
+                        sim.time() - t0,
+                        skill.duration(),
+                    );
                 }
             }
         }
@@ -62,17 +102,29 @@ fn execute_after(seed: u64, before: impl FnOnce(&mut AgentCore, &mut Simulation,
 }
 
 #[test]
-fn a_learned_skill_grips_the_valve_well_inside_the_tolerance_and_closes_before_the_settle_timeout() {
-    let settle_timeout = CoreConfig::new(VEHICLE, AuthKey::derive(DEFAULT_SITE_SECRET.as_bytes(), VEHICLE).unwrap()).settle_timeout_s;
+fn a_learned_skill_grips_the_valve_well_inside_the_tolerance_and_closes_before_the_settle_timeout()
+{
+    let settle_timeout = CoreConfig::new(
+        VEHICLE,
+        AuthKey::derive(DEFAULT_SITE_SECRET.as_bytes(), VEHICLE).unwrap(),
+    )
+    .settle_timeout_s;
     for seed in 1..=3 {
         let (outcome, err, took, duration) = execute(seed);
-        println!("seed {seed}: {outcome:?} {:.2} mm {:.3} deg after {took:.2} s (skill {duration:.2} s)", err.position_m * 1e3, err.orientation_rad.to_degrees());
+        println!(
+            "seed {seed}: {outcome:?} {:.2} mm {:.3} deg after {took:.2} s (skill {duration:.2} s)",
+            err.position_m * 1e3,
+            err.orientation_rad.to_degrees()
+        );
         assert_eq!(outcome, Outcome::Succeeded, "seed {seed}");
         assert!(err.position_m < 0.004, "seed {seed}: {err:?}");
         assert!(err.orientation_rad < 0.01, "seed {seed}: {err:?}");
         // The jaws start closing before the settle timeout would force them: a forced close ends
         // later than duration + timeout + the jaws' travel to the bar (~1.2 s of the 2 s stroke).
-        assert!(took < duration + settle_timeout + 0.5, "seed {seed}: result after {took} s");
+        assert!(
+            took < duration + settle_timeout + 0.5,
+            "seed {seed}: result after {took} s"
+        );
     }
 }
 
@@ -88,10 +140,21 @@ fn a_learned_skill_grips_the_valve_after_teleoperation_left_the_arm_at_its_reach
             seq += 1;
             core.step(sim, vec![msg(&format!("c{seq}"), seq, c)]);
         };
-        send(core, sim, Command::SetMode { mode: Mode::Teleoperation });
+        send(
+            core,
+            sim,
+            Command::SetMode {
+                mode: Mode::Teleoperation,
+            },
+        );
         let dt = sim.config().control_dt();
         let teleop = |master: [f64; 3], gripper: Option<GripperCommand>, deadman: bool| {
-            Command::Teleop(TeleopSample { master, gripper, deadman, ..TeleopSample::released() })
+            Command::Teleop(TeleopSample {
+                master,
+                gripper,
+                deadman,
+                ..TeleopSample::released()
+            })
         };
         let mut t = 0.0;
         let mut master = [0.0_f64; 3];
@@ -111,19 +174,41 @@ fn a_learned_skill_grips_the_valve_after_teleoperation_left_the_arm_at_its_reach
         }
         // Gamepad: sticks set the master position; A closes the gripper.
         for _ in 0..40 {
-            send(core, sim, teleop([0.06, 0.05, 0.026], Some(GripperCommand::Close), true));
+            send(
+                core,
+                sim,
+                teleop([0.06, 0.05, 0.026], Some(GripperCommand::Close), true),
+            );
             for _ in 1..(0.05 / dt).round() as usize {
                 core.step(sim, Vec::new());
             }
         }
-        send(core, sim, teleop([0.06, 0.05, 0.026], Some(GripperCommand::Close), false));
-        send(core, sim, Command::SetMode { mode: Mode::StationKeeping });
+        send(
+            core,
+            sim,
+            teleop([0.06, 0.05, 0.026], Some(GripperCommand::Close), false),
+        );
+        send(
+            core,
+            sim,
+            Command::SetMode {
+                mode: Mode::StationKeeping,
+            },
+        );
         for _ in 0..(12.0 / dt) as usize {
             core.step(sim, Vec::new());
         }
-        println!("after teleoperation: joints {:?}, tool {:?} in the arm base", sim.joints(), sim.ee_pose_base());
+        println!(
+            "after teleoperation: joints {:?}, tool {:?} in the arm base",
+            sim.joints(),
+            sim.ee_pose_base()
+        );
     });
-    println!("after teleoperation: {outcome:?} {:.2} mm {:.3} deg after {took:.2} s", err.position_m * 1e3, err.orientation_rad.to_degrees());
+    println!(
+        "after teleoperation: {outcome:?} {:.2} mm {:.3} deg after {took:.2} s",
+        err.position_m * 1e3,
+        err.orientation_rad.to_degrees()
+    );
     assert_eq!(outcome, Outcome::Succeeded);
     assert!(err.position_m < 0.005, "{err:?}");
 }

@@ -5,10 +5,10 @@
 //! under 1 ms. Also prints the reproduction figures of both methods on a few seeded sets.
 #![allow(clippy::unwrap_used)] // a failed setup step should abort the test or bench
 
-use shared::align::align;
-use shared::gmm::bic_sweep;
-use shared::sample::{valve_grip_demos, SampleSpec};
-use shared::skill::{learn, GmmState, LearnParams, Method, RolloutSpec};
+use shared::learning::align::align;
+use shared::learning::gmm::bic_sweep;
+use shared::learning::sample::{valve_grip_demos, SampleSpec};
+use shared::learning::skill::{learn, GmmState, LearnParams, Method, RolloutSpec};
 use std::time::Instant;
 
 fn median_ms<F: FnMut()>(runs: usize, mut f: F) -> (f64, f64) {
@@ -24,7 +24,11 @@ fn median_ms<F: FnMut()>(runs: usize, mut f: F) -> (f64, f64) {
 }
 
 fn main() {
-    let set = valve_grip_demos(&SampleSpec { seed: 1, rate_hz: 100.0, ..SampleSpec::default() });
+    let set = valve_grip_demos(&SampleSpec {
+        seed: 1,
+        rate_hz: 100.0,
+        ..SampleSpec::default()
+    });
     let samples: Vec<usize> = set.demonstrations.iter().map(|d| d.len()).collect();
     println!("6 demonstrations at 100 Hz, samples {samples:?}");
     println!("{:<58} {:>12} {:>12}", "benchmark", "median", "best");
@@ -33,46 +37,89 @@ fn main() {
     let (m, b) = median_ms(9, || {
         learn(&set, &udmp).unwrap();
     });
-    println!("{:<58} {:>9.1} ms {:>9.1} ms", "learn udmp (2 BIC sweeps K=1..20, GMR, 2 DMPs, report)", m, b);
+    println!(
+        "{:<58} {:>9.1} ms {:>9.1} ms",
+        "learn udmp (2 BIC sweeps K=1..20, GMR, 2 DMPs, report)", m, b
+    );
 
-    let one_thread = LearnParams { threads: 1, ..LearnParams::default() };
+    let one_thread = LearnParams {
+        threads: 1,
+        ..LearnParams::default()
+    };
     let (m, b) = median_ms(5, || {
         learn(&set, &one_thread).unwrap();
     });
-    println!("{:<58} {:>9.1} ms {:>9.1} ms", "learn udmp, one thread", m, b);
+    println!(
+        "{:<58} {:>9.1} ms {:>9.1} ms",
+        "learn udmp, one thread", m, b
+    );
 
-    for (state, name) in [(GmmState::PoseVelocity, "[t, p, v]"), (GmmState::PoseVelocityAcceleration, "[t, p, v, a]")] {
-        let p = LearnParams { gmm_state: state, ..LearnParams::default() };
+    for (state, name) in [
+        (GmmState::PoseVelocity, "[t, p, v]"),
+        (GmmState::PoseVelocityAcceleration, "[t, p, v, a]"),
+    ] {
+        let p = LearnParams {
+            gmm_state: state,
+            ..LearnParams::default()
+        };
         let (m, b) = median_ms(5, || {
             learn(&set, &p).unwrap();
         });
-        println!("{:<58} {:>9.1} ms {:>9.1} ms", format!("learn udmp, GMMs over {name} (not the default)"), m, b);
+        println!(
+            "{:<58} {:>9.1} ms {:>9.1} ms",
+            format!("learn udmp, GMMs over {name} (not the default)"),
+            m,
+            b
+        );
     }
 
-    let dmp = LearnParams { method: Method::Dmp, ..LearnParams::default() };
+    let dmp = LearnParams {
+        method: Method::Dmp,
+        ..LearnParams::default()
+    };
     let (m, b) = median_ms(5, || {
         learn(&set, &dmp).unwrap();
     });
-    println!("{:<58} {:>9.1} ms {:>9.1} ms", "learn dmp baseline (4 BIC sweeps)", m, b);
+    println!(
+        "{:<58} {:>9.1} ms {:>9.1} ms",
+        "learn dmp baseline (4 BIC sweeps)", m, b
+    );
 
     let al = align(&set, udmp.gmm_points).unwrap();
     let pts: Vec<nalgebra::SVector<f64, 4>> = al
         .demos
         .iter()
-        .flat_map(|d| al.t.iter().zip(&d.position).map(|(t, p)| nalgebra::SVector::<f64, 4>::new(*t, p[0], p[1], p[2])))
+        .flat_map(|d| {
+            al.t.iter()
+                .zip(&d.position)
+                .map(|(t, p)| nalgebra::SVector::<f64, 4>::new(*t, p[0], p[1], p[2]))
+        })
         .collect();
     let (m, b) = median_ms(5, || {
         bic_sweep(&pts, 20, &udmp.em, 1).unwrap();
     });
-    println!("{:<58} {:>9.1} ms {:>9.1} ms", format!("one BIC sweep K=1..20 on {} points, one thread", pts.len()), m, b);
+    println!(
+        "{:<58} {:>9.1} ms {:>9.1} ms",
+        format!("one BIC sweep K=1..20 on {} points, one thread", pts.len()),
+        m,
+        b
+    );
 
     let (skill, _) = learn(&set, &udmp).unwrap();
-    let spec = RolloutSpec { dt: skill.duration() / 1000.0, ..RolloutSpec::default() };
+    let spec = RolloutSpec {
+        dt: skill.duration() / 1000.0,
+        ..RolloutSpec::default()
+    };
     let n = skill.rollout(&spec).len();
     let (m, b) = median_ms(51, || {
         std::hint::black_box(skill.rollout(&spec));
     });
-    println!("{:<58} {:>9.3} ms {:>9.3} ms", format!("rollout 6-D, {} steps (1000 + settling)", n - 1), m, b);
+    println!(
+        "{:<58} {:>9.3} ms {:>9.3} ms",
+        format!("rollout 6-D, {} steps (1000 + settling)", n - 1),
+        m,
+        b
+    );
 
     // Exactly 1000 steps over the skill's duration, every pose kept: the issue's "1000-step 6-D
     // rollout" without the settling tail that `Skill::rollout` adds.
@@ -82,7 +129,10 @@ fn main() {
         let poses: Vec<_> = (0..1000).map(|_| ex.step(&goal)).collect();
         std::hint::black_box(poses);
     });
-    println!("{:<58} {:>9.3} ms {:>9.3} ms", "rollout 6-D, exactly 1000 steps (executor, poses kept)", m, b);
+    println!(
+        "{:<58} {:>9.3} ms {:>9.3} ms",
+        "rollout 6-D, exactly 1000 steps (executor, poses kept)", m, b
+    );
 
     let mut ex = skill.executor(skill.start(), skill.goal(), 0.02);
     let goal = skill.goal();
@@ -91,16 +141,38 @@ fn main() {
     for _ in 0..steps {
         std::hint::black_box(ex.step(&goal));
     }
-    println!("{:<58} {:>9.3} us", "executor step (6-D, RK4)", t.elapsed().as_secs_f64() * 1e6 / steps as f64);
-    println!("skill size: {} bytes with GMR band, {} bytes without", skill.size_bytes(), skill.without_band().size_bytes());
+    println!(
+        "{:<58} {:>9.3} us",
+        "executor step (6-D, RK4)",
+        t.elapsed().as_secs_f64() * 1e6 / steps as f64
+    );
+    println!(
+        "skill size: {} bytes with GMR band, {} bytes without",
+        skill.size_bytes(),
+        skill.without_band().size_bytes()
+    );
 
     println!();
     println!("reproduction RMSE (mm, mrad) on 6 demos at 100 Hz:");
-    println!("{:<5} {:<5} {:>4} {:>4} | {:>31} | {:>31}", "seed", "meth", "Kp", "Ko", "vs typical x y z / r p y", "vs mean x y z / r p y");
+    println!(
+        "{:<5} {:<5} {:>4} {:>4} | {:>31} | {:>31}",
+        "seed", "meth", "Kp", "Ko", "vs typical x y z / r p y", "vs mean x y z / r p y"
+    );
     for seed in 1..=5 {
-        let set = valve_grip_demos(&SampleSpec { seed, rate_hz: 100.0, ..SampleSpec::default() });
+        let set = valve_grip_demos(&SampleSpec {
+            seed,
+            rate_hz: 100.0,
+            ..SampleSpec::default()
+        });
         for method in [Method::Udmp, Method::Dmp] {
-            let (_, r) = learn(&set, &LearnParams { method, ..LearnParams::default() }).unwrap();
+            let (_, r) = learn(
+                &set,
+                &LearnParams {
+                    method,
+                    ..LearnParams::default()
+                },
+            )
+            .unwrap();
             let a = r.reproduction_vs_typical.rmse;
             let c = r.reproduction_vs_mean.rmse;
             println!(

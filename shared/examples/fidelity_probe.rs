@@ -16,23 +16,30 @@
 //! - `runs`: UDMP with 1-16 EM runs pooled into its GMMs (`LearnParams::em_runs`) against the
 //!   baseline with 1 and 8 (`baseline_em_runs`), on the example and 20 generated sets.
 use nalgebra::SVector;
-use shared::align::{align, Aligned};
-use shared::demo::DemonstrationSet;
-use shared::gmm::{bic_sweep, fit, EmOptions, Gmm, Init};
-use shared::gmr::Gmr;
-use shared::sample::{valve_grip_demos, SampleSpec};
-use shared::skill::{learn, GmmState, LearnParams, LearnReport, Method};
+use shared::learning::align::{align, Aligned};
+use shared::learning::demo::DemonstrationSet;
+use shared::learning::gmm::{bic_sweep, fit, EmOptions, Gmm, Init};
+use shared::learning::gmr::Gmr;
+use shared::learning::sample::{valve_grip_demos, SampleSpec};
+use shared::learning::skill::{learn, GmmState, LearnParams, LearnReport, Method};
 
 /// The defaults as docs/learning.md's items 1-7 measured them: one EM run (pooled runs came after,
 /// item 8), and without learn's own endpoint alignment: the sections before `endpoints` measured the
 /// GMM over the demonstrations as they are (items 1-4), and `endpoints` and `dtw` align (or not)
 /// themselves.
 fn unaligned() -> LearnParams {
-    LearnParams { align_endpoints: false, em_runs: 1, ..LearnParams::default() }
+    LearnParams {
+        align_endpoints: false,
+        em_runs: 1,
+        ..LearnParams::default()
+    }
 }
 
 fn report(set: &DemonstrationSet, p: &LearnParams) -> Option<LearnReport> {
-    learn(set, p).map(|(_, r)| r).map_err(|e| println!("error: {e}")).ok()
+    learn(set, p)
+        .map(|(_, r)| r)
+        .map_err(|e| println!("error: {e}"))
+        .ok()
 }
 
 fn row(name: &str, set: &DemonstrationSet, p: &LearnParams) {
@@ -41,7 +48,14 @@ fn row(name: &str, set: &DemonstrationSet, p: &LearnParams) {
     let t = r.reproduction_vs_typical.rmse;
     println!(
         "{name:<24} K={:>2}/{:>2} vs mean {:.2} {:.2} {:.2} mm  vs typical {:.3} {:.3} {:.3} mm",
-        r.k_position, r.k_orientation, m.x * 1e3, m.y * 1e3, m.z * 1e3, t.x * 1e3, t.y * 1e3, t.z * 1e3
+        r.k_position,
+        r.k_orientation,
+        m.x * 1e3,
+        m.y * 1e3,
+        m.z * 1e3,
+        t.x * 1e3,
+        t.y * 1e3,
+        t.z * 1e3
     );
 }
 
@@ -60,7 +74,11 @@ impl Tally {
     /// Adds one set (`b` the baseline's report, `a` UDMP's); returns the axes UDMP is below on.
     /// "Met" = below on all three with vs-typical under 0.5 mm.
     fn add(&mut self, b: &LearnReport, a: &LearnReport) -> usize {
-        let (bm, am, at) = (b.reproduction_vs_mean.rmse, a.reproduction_vs_mean.rmse, a.reproduction_vs_typical.rmse);
+        let (bm, am, at) = (
+            b.reproduction_vs_mean.rmse,
+            a.reproduction_vs_mean.rmse,
+            a.reproduction_vs_typical.rmse,
+        );
         let axes = (am.x < bm.x) as usize + (am.y < bm.y) as usize + (am.z < bm.z) as usize;
         self.sets += 1;
         self.won += axes;
@@ -91,7 +109,9 @@ impl Tally {
 
 /// Weighted density of component `k` at `x` (without the common (2 pi)^(-D/2)).
 fn density<const D: usize>(g: &Gmm<D>, k: usize, x: &SVector<f64, D>) -> f64 {
-    let Some(ch) = g.covariances[k].cholesky() else { return 0.0 };
+    let Some(ch) = g.covariances[k].cholesky() else {
+        return 0.0;
+    };
     let d = x - g.means[k];
     let sqrt_det: f64 = (0..D).map(|i| ch.l()[(i, i)]).product();
     g.weights[k] * (-0.5 * d.dot(&ch.solve(&d))).exp() / sqrt_det
@@ -116,15 +136,22 @@ fn gmr_vs_mean<const D: usize>(g: &Gmm<D>, al: &Aligned) -> [f64; 3] {
 fn rows<const D: usize>(al: &Aligned) -> Vec<SVector<f64, D>> {
     let positions: Vec<Vec<_>> = al.demos.iter().map(|d| d.position.clone()).collect();
     let every: Vec<usize> = (0..al.t.len()).collect();
-    shared::skill::state_points::<D>(&al.t, &positions, &every, al.dt(), 1)
+    shared::learning::skill::state_points::<D>(&al.t, &positions, &every, al.dt(), 1)
 }
 
 /// The BIC model over `rows::<D>` and the share of each demonstration in each component.
 fn layout<const D: usize>(al: &Aligned, d: &LearnParams, name: &str, verbose: bool) {
     let data = rows::<D>(al);
-    let Ok(sweep) = bic_sweep(&data, d.kmax, &d.em, 2) else { return };
+    let Ok(sweep) = bic_sweep(&data, d.kmax, &d.em, 2) else {
+        return;
+    };
     let g = &sweep.best.gmm;
-    println!("== {name}: BIC picks K = {}, BIC {:.0}; GMR vs plain mean (mm) {:.2?}", sweep.best_k, sweep.best.bic, gmr_vs_mean(g, al));
+    println!(
+        "== {name}: BIC picks K = {}, BIC {:.0}; GMR vs plain mean (mm) {:.2?}",
+        sweep.best_k,
+        sweep.best.bic,
+        gmr_vs_mean(g, al)
+    );
     if verbose {
         println!("component: time mean, time sd, weight, share of each demonstration in its responsibility (%)");
     }
@@ -145,7 +172,13 @@ fn layout<const D: usize>(al: &Aligned, d: &LearnParams, name: &str, verbose: bo
             even += 1;
         }
         if verbose {
-            println!("  t {:5.2} s  sd {:4.2} s  w {:.3}  {:?}", g.means[k][0], g.covariances[k][(0, 0)].sqrt(), g.weights[k], pct);
+            println!(
+                "  t {:5.2} s  sd {:4.2} s  w {:.3}  {:?}",
+                g.means[k][0],
+                g.covariances[k][(0, 0)].sqrt(),
+                g.weights[k],
+                pct
+            );
         }
     }
     println!(
@@ -156,16 +189,65 @@ fn layout<const D: usize>(al: &Aligned, d: &LearnParams, name: &str, verbose: bo
 
 fn settings(sets: &[(String, DemonstrationSet)]) {
     let d = unaligned();
-    let tb = EmOptions { init: Init::TimeBins, ..d.em };
+    let tb = EmOptions {
+        init: Init::TimeBins,
+        ..d.em
+    };
     for (name, set) in sets {
         println!("== {name}");
-        row("dmp (baseline)", set, &LearnParams { method: Method::Dmp, ..d.clone() });
+        row(
+            "dmp (baseline)",
+            set,
+            &LearnParams {
+                method: Method::Dmp,
+                ..d.clone()
+            },
+        );
         row("udmp default", set, &d);
-        row("udmp time bins", set, &LearnParams { em: tb, ..d.clone() });
-        row("udmp kmax 40", set, &LearnParams { kmax: 40, ..d.clone() });
-        row("udmp time bins kmax 40", set, &LearnParams { kmax: 40, em: tb, ..d.clone() });
-        row("udmp gmm_points 200", set, &LearnParams { gmm_points: 200, ..d.clone() });
-        row("udmp reg_covar 1e-4", set, &LearnParams { em: EmOptions { reg_covar: 1e-4, ..d.em }, ..d.clone() });
+        row(
+            "udmp time bins",
+            set,
+            &LearnParams {
+                em: tb,
+                ..d.clone()
+            },
+        );
+        row(
+            "udmp kmax 40",
+            set,
+            &LearnParams {
+                kmax: 40,
+                ..d.clone()
+            },
+        );
+        row(
+            "udmp time bins kmax 40",
+            set,
+            &LearnParams {
+                kmax: 40,
+                em: tb,
+                ..d.clone()
+            },
+        );
+        row(
+            "udmp gmm_points 200",
+            set,
+            &LearnParams {
+                gmm_points: 200,
+                ..d.clone()
+            },
+        );
+        row(
+            "udmp reg_covar 1e-4",
+            set,
+            &LearnParams {
+                em: EmOptions {
+                    reg_covar: 1e-4,
+                    ..d.em
+                },
+                ..d.clone()
+            },
+        );
     }
 }
 
@@ -179,7 +261,10 @@ fn layouts(ex: &DemonstrationSet) {
     layout::<7>(&al, &d, "example, [t, p, p']", false);
     layout::<10>(&al, &d, "example, [t, p, p', p'']", false);
     let data = rows::<4>(&al);
-    let tb = EmOptions { init: Init::TimeBins, ..d.em };
+    let tb = EmOptions {
+        init: Init::TimeBins,
+        ..d.em
+    };
     println!("time-slice GMMs (time-bin start, one EM step) against EM run to convergence from the same start:");
     for k in [10usize, 20, 30, 40] {
         let slices = fit(&data, k, &EmOptions { max_iter: 1, ..tb });
@@ -202,13 +287,37 @@ fn states(sets: &[(String, DemonstrationSet)], smoothings: &[f64]) {
     let mut won = [0usize; 3];
     let mut runs = 0;
     for (name, set) in sets {
-        let Some(b) = report(set, &LearnParams { method: Method::Dmp, ..LearnParams::default() }) else { continue };
+        let Some(b) = report(
+            set,
+            &LearnParams {
+                method: Method::Dmp,
+                ..LearnParams::default()
+            },
+        ) else {
+            continue;
+        };
         let bm = b.reproduction_vs_mean.rmse;
         for &sm in smoothings {
             runs += 1;
-            print!("{name:<9} {sm:>5.2} s | dmp {:.2} {:.2} {:.2} |", bm.x * 1e3, bm.y * 1e3, bm.z * 1e3);
-            for (i, st) in [GmmState::Pose, GmmState::PoseVelocity, GmmState::PoseVelocityAcceleration].into_iter().enumerate() {
-                let p = LearnParams { gmm_state: st, derivative_smoothing_s: sm, ..unaligned() };
+            print!(
+                "{name:<9} {sm:>5.2} s | dmp {:.2} {:.2} {:.2} |",
+                bm.x * 1e3,
+                bm.y * 1e3,
+                bm.z * 1e3
+            );
+            for (i, st) in [
+                GmmState::Pose,
+                GmmState::PoseVelocity,
+                GmmState::PoseVelocityAcceleration,
+            ]
+            .into_iter()
+            .enumerate()
+            {
+                let p = LearnParams {
+                    gmm_state: st,
+                    derivative_smoothing_s: sm,
+                    ..unaligned()
+                };
                 let Some(r) = report(set, &p) else { continue };
                 let m = r.reproduction_vs_mean.rmse;
                 let t = r.reproduction_vs_typical.rmse;
@@ -219,15 +328,31 @@ fn states(sets: &[(String, DemonstrationSet)], smoothings: &[f64]) {
                 }
                 print!(
                     " K{:>2}/{:>2} {:.2} {:.2} {:.2} ({axes}) {:.3}; {:.1} {:.1} {:.1} {:.2} |",
-                    r.k_position, r.k_orientation, m.x * 1e3, m.y * 1e3, m.z * 1e3, t.x.max(t.y).max(t.z) * 1e3,
-                    m.roll * 1e3, m.pitch * 1e3, m.yaw * 1e3, t.roll.max(t.pitch).max(t.yaw) * 1e3
+                    r.k_position,
+                    r.k_orientation,
+                    m.x * 1e3,
+                    m.y * 1e3,
+                    m.z * 1e3,
+                    t.x.max(t.y).max(t.z) * 1e3,
+                    m.roll * 1e3,
+                    m.pitch * 1e3,
+                    m.yaw * 1e3,
+                    t.roll.max(t.pitch).max(t.yaw) * 1e3
                 );
             }
             println!();
         }
     }
-    for (i, name) in ["pose", "pose_velocity", "pose_velocity_acceleration"].iter().enumerate() {
-        println!("{name}: goal met on {} of {runs} runs, {} of {} axes below the baseline", met[i], won[i], 3 * runs);
+    for (i, name) in ["pose", "pose_velocity", "pose_velocity_acceleration"]
+        .iter()
+        .enumerate()
+    {
+        println!(
+            "{name}: goal met on {} of {runs} runs, {} of {} axes below the baseline",
+            met[i],
+            won[i],
+            3 * runs
+        );
     }
 }
 
@@ -238,7 +363,9 @@ fn main() {
         .ok()
         .and_then(|text| serde_json::from_str::<DemonstrationSet>(&text).ok());
     if example.is_none() {
-        println!("examples/valve-grip-demos.json not found or invalid: run from the workspace root");
+        println!(
+            "examples/valve-grip-demos.json not found or invalid: run from the workspace root"
+        );
     }
     let with_example = |mut v: Vec<(String, DemonstrationSet)>| {
         if let Some(ex) = &example {
@@ -250,7 +377,14 @@ fn main() {
         let mut v = Vec::new();
         for &rate_hz in rates {
             for &seed in seeds {
-                v.push((format!("s{seed}@{rate_hz}"), valve_grip_demos(&SampleSpec { rate_hz, seed, ..SampleSpec::default() })));
+                v.push((
+                    format!("s{seed}@{rate_hz}"),
+                    valve_grip_demos(&SampleSpec {
+                        rate_hz,
+                        seed,
+                        ..SampleSpec::default()
+                    }),
+                ));
             }
         }
         v
@@ -284,7 +418,10 @@ fn main() {
         if smoothings.is_empty() {
             smoothings = vec![0.0, 0.1];
         }
-        states(&with_example(generated(&[50.0, 100.0], &[1, 2, 3, 4, 5, 11])), &smoothings);
+        states(
+            &with_example(generated(&[50.0, 100.0], &[1, 2, 3, 4, 5, 11])),
+            &smoothings,
+        );
     }
 }
 
@@ -339,14 +476,41 @@ fn endpoint_aligned(set: &DemonstrationSet, blend: Blend) -> DemonstrationSet {
 /// (the mean is the same): one line per set for the minimum-jerk blend at kmax 20, then a summary
 /// line per blend and kmax.
 fn endpoints(sets: &[(String, DemonstrationSet)]) {
-    for blend in [Blend::None, Blend::Learn, Blend::MinimumJerk, Blend::Linear, Blend::Phase] {
+    for blend in [
+        Blend::None,
+        Blend::Learn,
+        Blend::MinimumJerk,
+        Blend::Linear,
+        Blend::Phase,
+    ] {
         for kmax in [20usize, 30] {
             let mut tally = Tally::default();
             for (name, set) in sets {
-                let Some(b) = report(set, &LearnParams { method: Method::Dmp, ..LearnParams::default() }) else { continue };
-                let Some(a) = report(&endpoint_aligned(set, blend), &LearnParams { kmax, align_endpoints: matches!(blend, Blend::Learn), ..unaligned() }) else { continue };
+                let Some(b) = report(
+                    set,
+                    &LearnParams {
+                        method: Method::Dmp,
+                        ..LearnParams::default()
+                    },
+                ) else {
+                    continue;
+                };
+                let Some(a) = report(
+                    &endpoint_aligned(set, blend),
+                    &LearnParams {
+                        kmax,
+                        align_endpoints: matches!(blend, Blend::Learn),
+                        ..unaligned()
+                    },
+                ) else {
+                    continue;
+                };
                 let axes = tally.add(&b, &a);
-                let (bm, am, at) = (b.reproduction_vs_mean.rmse, a.reproduction_vs_mean.rmse, a.reproduction_vs_typical.rmse);
+                let (bm, am, at) = (
+                    b.reproduction_vs_mean.rmse,
+                    a.reproduction_vs_mean.rmse,
+                    a.reproduction_vs_typical.rmse,
+                );
                 if matches!(blend, Blend::MinimumJerk) && kmax == 20 {
                     println!(
                         "{name:<9} dmp {:.2} {:.2} {:.2} | aligned udmp K{:>2} {:.2} {:.2} {:.2} ({axes}) vs typical max {:.3} mm",
@@ -360,13 +524,17 @@ fn endpoints(sets: &[(String, DemonstrationSet)]) {
 }
 
 /// Samples of `d` at normalised times `v` in [0, 1] (linear interpolation; orientation nlerp).
-fn sample_at(d: &shared::demo::Trajectory, v: f64) -> ([f64; 3], [f64; 4]) {
+fn sample_at(d: &shared::learning::demo::Trajectory, v: f64) -> ([f64; 3], [f64; 4]) {
     let n = d.t.len();
     let t0 = d.t[0];
     let tt = t0 + v.clamp(0.0, 1.0) * (d.t[n - 1] - t0);
     let j = d.t.partition_point(|x| *x <= tt).clamp(1, n - 1);
     let (a, b) = (d.t[j - 1], d.t[j]);
-    let w = if b > a { ((tt - a) / (b - a)).clamp(0.0, 1.0) } else { 0.0 };
+    let w = if b > a {
+        ((tt - a) / (b - a)).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
     let p = std::array::from_fn(|k| d.position[j - 1][k] * (1.0 - w) + d.position[j][k] * w);
     let q0 = d.orientation[j - 1];
     let mut q1 = d.orientation[j];
@@ -394,9 +562,15 @@ fn dtw_warp(r: &[[f64; 3]], x: &[[f64; 3]], band: usize, smooth: usize) -> Vec<f
                 0.0
             } else {
                 let mut m = inf;
-                if i > 0 { m = m.min(c[(i - 1) * l + j]); }
-                if j > 0 { m = m.min(c[i * l + j - 1]); }
-                if i > 0 && j > 0 { m = m.min(c[(i - 1) * l + j - 1]); }
+                if i > 0 {
+                    m = m.min(c[(i - 1) * l + j]);
+                }
+                if j > 0 {
+                    m = m.min(c[i * l + j - 1]);
+                }
+                if i > 0 && j > 0 {
+                    m = m.min(c[(i - 1) * l + j - 1]);
+                }
                 m
             };
             c[i * l + j] = cost + prev;
@@ -409,11 +583,19 @@ fn dtw_warp(r: &[[f64; 3]], x: &[[f64; 3]], band: usize, smooth: usize) -> Vec<f
     loop {
         sum[i] += j as f64;
         cnt[i] += 1.0;
-        if i == 0 && j == 0 { break; }
+        if i == 0 && j == 0 {
+            break;
+        }
         let mut best = (inf, 0usize, 0usize);
-        if i > 0 && j > 0 && c[(i - 1) * l + j - 1] < best.0 { best = (c[(i - 1) * l + j - 1], i - 1, j - 1); }
-        if i > 0 && c[(i - 1) * l + j] < best.0 { best = (c[(i - 1) * l + j], i - 1, j); }
-        if j > 0 && c[i * l + j - 1] < best.0 { best = (c[i * l + j - 1], i, j - 1); }
+        if i > 0 && j > 0 && c[(i - 1) * l + j - 1] < best.0 {
+            best = (c[(i - 1) * l + j - 1], i - 1, j - 1);
+        }
+        if i > 0 && c[(i - 1) * l + j] < best.0 {
+            best = (c[(i - 1) * l + j], i - 1, j);
+        }
+        if j > 0 && c[i * l + j - 1] < best.0 {
+            best = (c[i * l + j - 1], i, j - 1);
+        }
         i = best.1;
         j = best.2;
     }
@@ -428,7 +610,9 @@ fn dtw_warp(r: &[[f64; 3]], x: &[[f64; 3]], band: usize, smooth: usize) -> Vec<f
     w[0] = 0.0;
     w[l - 1] = 1.0;
     for i in 1..l {
-        if w[i] <= w[i - 1] { w[i] = w[i - 1] + 1e-6; }
+        if w[i] <= w[i - 1] {
+            w[i] = w[i - 1] + 1e-6;
+        }
     }
     let top = w[l - 1];
     w.iter().map(|v| v / top).collect()
@@ -436,21 +620,38 @@ fn dtw_warp(r: &[[f64; 3]], x: &[[f64; 3]], band: usize, smooth: usize) -> Vec<f
 
 /// `set` retimed by DTW onto an iterated mean (3 rounds): each demonstration keeps its duration and
 /// sample count; after linear time normalisation its samples line up with the others.
-fn dtw_aligned(set: &DemonstrationSet, l: usize, band_frac: f64, smooth: usize) -> DemonstrationSet {
+fn dtw_aligned(
+    set: &DemonstrationSet,
+    l: usize,
+    band_frac: f64,
+    smooth: usize,
+) -> DemonstrationSet {
     let m = set.demonstrations.len();
     let mut warps: Vec<Vec<f64>> = vec![(0..l).map(|i| i as f64 / (l - 1) as f64).collect(); m];
-    let lin: Vec<Vec<[f64; 3]>> =
-        set.demonstrations.iter().map(|d| (0..l).map(|i| sample_at(d, i as f64 / (l - 1) as f64).0).collect()).collect();
+    let lin: Vec<Vec<[f64; 3]>> = set
+        .demonstrations
+        .iter()
+        .map(|d| {
+            (0..l)
+                .map(|i| sample_at(d, i as f64 / (l - 1) as f64).0)
+                .collect()
+        })
+        .collect();
     for _ in 0..3 {
         let mut mean = vec![[0.0; 3]; l];
         for (d, w) in set.demonstrations.iter().zip(&warps) {
             for i in 0..l {
                 let p = sample_at(d, w[i]).0;
-                for k in 0..3 { mean[i][k] += p[k] / m as f64; }
+                for k in 0..3 {
+                    mean[i][k] += p[k] / m as f64;
+                }
             }
         }
         let band = ((band_frac * l as f64) as usize).max(1);
-        warps = lin.iter().map(|x| dtw_warp(&mean, x, band, smooth)).collect();
+        warps = lin
+            .iter()
+            .map(|x| dtw_warp(&mean, x, band, smooth))
+            .collect();
     }
     let mut out = set.clone();
     for (d, w) in out.demonstrations.iter_mut().zip(&warps) {
@@ -481,20 +682,45 @@ fn dtw_probe(sets: &[(String, DemonstrationSet)], endpoints_too: bool) {
     let (l, bf, sm) = (200, 0.15, 5);
     for (name, set) in sets {
         let warped = dtw_aligned(set, l, bf, sm);
-        let Some(b) = report(&warped, &LearnParams { method: Method::Dmp, ..LearnParams::default() }) else { continue };
-        let input = if endpoints_too { endpoint_aligned(&warped, Blend::MinimumJerk) } else { warped.clone() };
-        let Some(a) = report(&input, &unaligned()) else { continue };
-        let (bm, am, at) = (b.reproduction_vs_mean.rmse, a.reproduction_vs_mean.rmse, a.reproduction_vs_typical.rmse);
+        let Some(b) = report(
+            &warped,
+            &LearnParams {
+                method: Method::Dmp,
+                ..LearnParams::default()
+            },
+        ) else {
+            continue;
+        };
+        let input = if endpoints_too {
+            endpoint_aligned(&warped, Blend::MinimumJerk)
+        } else {
+            warped.clone()
+        };
+        let Some(a) = report(&input, &unaligned()) else {
+            continue;
+        };
+        let (bm, am, at) = (
+            b.reproduction_vs_mean.rmse,
+            a.reproduction_vs_mean.rmse,
+            a.reproduction_vs_typical.rmse,
+        );
         let axes = (am.x < bm.x) as usize + (am.y < bm.y) as usize + (am.z < bm.z) as usize;
         won += axes;
-        if axes == 3 { met += 1; }
+        if axes == 3 {
+            met += 1;
+        }
         println!(
             "{name:<9} dtw dmp {:.2} {:.2} {:.2} | udmp K{:>2} {:.2} {:.2} {:.2} ({axes}) typ {:.3} | ori udmp {:.1} {:.1} {:.1} dmp {:.1} {:.1} {:.1}",
             bm.x * 1e3, bm.y * 1e3, bm.z * 1e3, a.k_position, am.x * 1e3, am.y * 1e3, am.z * 1e3, at.x.max(at.y).max(at.z) * 1e3,
             am.roll * 1e3, am.pitch * 1e3, am.yaw * 1e3, bm.roll * 1e3, bm.pitch * 1e3, bm.yaw * 1e3
         );
     }
-    println!("dtw{}: goal met on {met} of {} sets, {won} of {} axes", if endpoints_too { " + endpoints" } else { "" }, sets.len(), 3 * sets.len());
+    println!(
+        "dtw{}: goal met on {met} of {} sets, {won} of {} axes",
+        if endpoints_too { " + endpoints" } else { "" },
+        sets.len(),
+        3 * sets.len()
+    );
 }
 
 /// UDMP with `em_runs` pooled EM runs against the baseline with `baseline_em_runs` (the default
@@ -503,15 +729,36 @@ fn runs(sets: &[(String, DemonstrationSet)]) {
     for baseline_em_runs in [1usize, 8] {
         let base: Vec<Option<LearnReport>> = sets
             .iter()
-            .map(|(_, set)| report(set, &LearnParams { method: Method::Dmp, baseline_em_runs, ..LearnParams::default() }))
+            .map(|(_, set)| {
+                report(
+                    set,
+                    &LearnParams {
+                        method: Method::Dmp,
+                        baseline_em_runs,
+                        ..LearnParams::default()
+                    },
+                )
+            })
             .collect();
         for em_runs in [1usize, 2, 4, 8, 16] {
             let mut tally = Tally::default();
             for ((name, set), b) in sets.iter().zip(&base) {
                 let Some(b) = b else { continue };
-                let Some(a) = report(set, &LearnParams { em_runs, ..LearnParams::default() }) else { continue };
+                let Some(a) = report(
+                    set,
+                    &LearnParams {
+                        em_runs,
+                        ..LearnParams::default()
+                    },
+                ) else {
+                    continue;
+                };
                 let axes = tally.add(b, &a);
-                let (bm, am, at) = (b.reproduction_vs_mean.rmse, a.reproduction_vs_mean.rmse, a.reproduction_vs_typical.rmse);
+                let (bm, am, at) = (
+                    b.reproduction_vs_mean.rmse,
+                    a.reproduction_vs_mean.rmse,
+                    a.reproduction_vs_typical.rmse,
+                );
                 if em_runs == LearnParams::default().em_runs {
                     println!(
                         "{name:<9} dmp (runs {baseline_em_runs}) {:.2} {:.2} {:.2} | udmp K{:>2} runs {em_runs} {:.2} {:.2} {:.2} ({axes}) vs typical max {:.3} mm",
@@ -519,7 +766,10 @@ fn runs(sets: &[(String, DemonstrationSet)]) {
                     );
                 }
             }
-            println!("em_runs {em_runs:>2} vs baseline_em_runs {baseline_em_runs}: {}", tally.summary());
+            println!(
+                "em_runs {em_runs:>2} vs baseline_em_runs {baseline_em_runs}: {}",
+                tally.summary()
+            );
         }
     }
 }

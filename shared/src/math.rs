@@ -135,7 +135,12 @@ pub fn slerp(a: &Quat, b: &Quat, u: f64) -> Quat {
     let s = theta.sin();
     let ka = ((1.0 - u) * theta).sin() / s;
     let kb = (u * theta).sin() / s;
-    [ka * a[0] + kb * b[0], ka * a[1] + kb * b[1], ka * a[2] + kb * b[2], ka * a[3] + kb * b[3]]
+    [
+        ka * a[0] + kb * b[0],
+        ka * a[1] + kb * b[1],
+        ka * a[2] + kb * b[2],
+        ka * a[3] + kb * b[3],
+    ]
 }
 
 /// Roll, pitch, yaw (radians) of a unit quaternion, Z-Y-X (yaw about z, then pitch about y, then roll
@@ -311,10 +316,12 @@ mod tests {
     #[test]
     fn local_quadratic_differentiates_a_parabola_exactly() {
         let dt = 0.01;
-        let xs: Vec<Vec3> = (0..50).map(|i| {
-            let t = i as f64 * dt;
-            [1.0 + 2.0 * t + 3.0 * t * t, -t * t, 0.5]
-        }).collect();
+        let xs: Vec<Vec3> = (0..50)
+            .map(|i| {
+                let t = i as f64 * dt;
+                [1.0 + 2.0 * t + 3.0 * t * t, -t * t, 0.5]
+            })
+            .collect();
         let (v, d1, d2) = local_quadratic(&xs, dt, 5);
         for i in 0..50 {
             let t = i as f64 * dt;

@@ -12,10 +12,16 @@ pub struct Pose {
 }
 
 impl Pose {
-    pub const IDENTITY: Pose = Pose { position: [0.0; 3], orientation: [1.0, 0.0, 0.0, 0.0] };
+    pub const IDENTITY: Pose = Pose {
+        position: [0.0; 3],
+        orientation: [1.0, 0.0, 0.0, 0.0],
+    };
 
     pub fn new(position: [f64; 3], orientation: [f64; 4]) -> Self {
-        Self { position, orientation }
+        Self {
+            position,
+            orientation,
+        }
     }
 
     pub fn translation(&self) -> Vector3<f64> {
@@ -35,12 +41,19 @@ impl Pose {
     pub fn from_isometry(iso: &Isometry3<f64>) -> Self {
         let t = iso.translation.vector;
         let q = iso.rotation.quaternion();
-        Self { position: [t.x, t.y, t.z], orientation: [q.w, q.i, q.j, q.k] }
+        Self {
+            position: [t.x, t.y, t.z],
+            orientation: [q.w, q.i, q.j, q.k],
+        }
     }
 
     /// True when every component is finite and the quaternion is not (close to) zero.
     pub fn is_valid(&self) -> bool {
-        let finite = self.position.iter().chain(self.orientation.iter()).all(|v| v.is_finite());
+        let finite = self
+            .position
+            .iter()
+            .chain(self.orientation.iter())
+            .all(|v| v.is_finite());
         let norm2: f64 = self.orientation.iter().map(|v| v * v).sum();
         finite && norm2 > 1e-12
     }

@@ -28,14 +28,21 @@ const SERVER_START_BUDGET: Duration = Duration::from_secs(90);
 /// right when a binary built from another clone of the same sources is reused (the compile-time
 /// value then names that clone, whose untracked web-console/node_modules may be gone).
 fn workspace_root() -> PathBuf {
-    let manifest = std::env::var_os("CARGO_MANIFEST_DIR").map_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")), PathBuf::from);
-    manifest.parent().expect("tests/ has a parent").to_path_buf()
+    let manifest = std::env::var_os("CARGO_MANIFEST_DIR")
+        .map_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")), PathBuf::from);
+    manifest
+        .parent()
+        .expect("tests/ has a parent")
+        .to_path_buf()
 }
 
 /// target/<profile>/ of this build: the test binary is target/<profile>/deps/console-<hash>.
 fn profile_dir() -> PathBuf {
     let exe = std::env::current_exe().expect("current exe");
-    exe.parent().and_then(Path::parent).expect("target/<profile>/deps/<exe>").to_path_buf()
+    exe.parent()
+        .and_then(Path::parent)
+        .expect("target/<profile>/deps/<exe>")
+        .to_path_buf()
 }
 
 /// Newest modification time of any file under `dir` (recursively).
@@ -43,7 +50,11 @@ fn newest_mtime(dir: &Path) -> Option<std::time::SystemTime> {
     let mut newest = None;
     for entry in std::fs::read_dir(dir).ok()?.flatten() {
         let path = entry.path();
-        let t = if path.is_dir() { newest_mtime(&path) } else { entry.metadata().ok().and_then(|m| m.modified().ok()) };
+        let t = if path.is_dir() {
+            newest_mtime(&path)
+        } else {
+            entry.metadata().ok().and_then(|m| m.modified().ok())
+        };
         newest = newest.max(t);
     }
     newest
@@ -56,14 +67,27 @@ fn newest_mtime(dir: &Path) -> Option<std::time::SystemTime> {
 fn server_binary() -> PathBuf {
     let bin = profile_dir().join("occ-server");
     let root = workspace_root();
-    let sources = ["occ-server/src", "rov-agent/src", "shared/src", "web-console/assets", "web-console/src"]
-        .iter()
-        .filter_map(|d| newest_mtime(&root.join(d)))
-        .max();
+    let sources = [
+        "occ-server/src",
+        "rov-agent/src",
+        "shared/src",
+        "web-console/assets",
+        "web-console/src",
+    ]
+    .iter()
+    .filter_map(|d| newest_mtime(&root.join(d)))
+    .max();
     let built = std::fs::metadata(&bin).and_then(|m| m.modified()).ok();
     let fresh = matches!((built, sources), (Some(b), Some(s)) if b >= s);
     if !fresh {
-        eprintln!("building occ-server ({})", if built.is_some() { "older than its sources" } else { "missing" });
+        eprintln!(
+            "building occ-server ({})",
+            if built.is_some() {
+                "older than its sources"
+            } else {
+                "missing"
+            }
+        );
         let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
         let status = Command::new(cargo)
             // The workspace selection, as `cargo test --workspace` builds it: `-p occ-server` would
@@ -74,18 +98,32 @@ fn server_binary() -> PathBuf {
             .expect("run cargo build for occ-server");
         assert!(status.success(), "building occ-server failed");
     }
-    assert!(bin.exists(), "occ-server binary not found at {}", bin.display());
+    assert!(
+        bin.exists(),
+        "occ-server binary not found at {}",
+        bin.display()
+    );
     bin
 }
 
 fn free_port() -> u16 {
-    TcpListener::bind("127.0.0.1:0").expect("bind a free port").local_addr().expect("addr").port()
+    TcpListener::bind("127.0.0.1:0")
+        .expect("bind a free port")
+        .local_addr()
+        .expect("addr")
+        .port()
 }
 
 fn http_get_status(port: u16, path: &str) -> Option<u16> {
-    let mut stream = TcpStream::connect_timeout(&([127, 0, 0, 1], port).into(), Duration::from_millis(500)).ok()?;
+    let mut stream =
+        TcpStream::connect_timeout(&([127, 0, 0, 1], port).into(), Duration::from_millis(500))
+            .ok()?;
     stream.set_read_timeout(Some(Duration::from_secs(2))).ok()?;
-    write!(stream, "GET {path} HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n").ok()?;
+    write!(
+        stream,
+        "GET {path} HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n"
+    )
+    .ok()?;
     let mut head = [0u8; 64];
     let n = stream.read(&mut head).ok()?;
     let line = String::from_utf8_lossy(&head[..n]);
@@ -121,15 +159,25 @@ fn fail_or_opt_out(msg: &str) {
     let opt_out = std::env::var("OCC_SKIP_CONSOLE_E2E").is_ok_and(|v| v == "1");
     let ci = std::env::var("CI").is_ok_and(|v| v == "true");
     if opt_out && !ci {
-        let _ = writeln!(std::io::stderr(), "\n!!!!!!!! SKIPPED (developer opt-out OCC_SKIP_CONSOLE_E2E=1): {msg} !!!!!!!!\n");
+        let _ = writeln!(
+            std::io::stderr(),
+            "\n!!!!!!!! SKIPPED (developer opt-out OCC_SKIP_CONSOLE_E2E=1): {msg} !!!!!!!!\n"
+        );
         return;
     }
-    panic!("{msg}. Run ./test.sh (the README's test command): it installs them, then runs the tests");
+    panic!(
+        "{msg}. Run ./test.sh (the README's test command): it installs them, then runs the tests"
+    );
 }
 
 fn missing_tools(console_dir: &Path) -> Vec<String> {
     let mut missing = Vec::new();
-    if Command::new("node").arg("--version").output().map(|o| !o.status.success()).unwrap_or(true) {
+    if Command::new("node")
+        .arg("--version")
+        .output()
+        .map(|o| !o.status.success())
+        .unwrap_or(true)
+    {
         missing.push("node".to_string());
     }
     let chromium = std::env::var("CHROMIUM").unwrap_or_else(|_| "/usr/bin/chromium".into());
@@ -137,7 +185,8 @@ fn missing_tools(console_dir: &Path) -> Vec<String> {
         missing.push(format!("{chromium} (apt-get install -y chromium)"));
     }
     if !console_dir.join("node_modules/playwright-core").exists() {
-        missing.push("web-console/node_modules/playwright-core (npm ci in web-console/)".to_string());
+        missing
+            .push("web-console/node_modules/playwright-core (npm ci in web-console/)".to_string());
     }
     missing
 }
@@ -150,7 +199,10 @@ fn console_end_to_end_in_headless_chromium() {
     if !missing.is_empty() {
         // A skip that reports "ok" hid a real failure once (the tools were looked up under another
         // clone's path): missing tools fail the test unless the skip is asked for by name.
-        fail_or_opt_out(&format!("console end-to-end test cannot run: missing {}", missing.join(", ")));
+        fail_or_opt_out(&format!(
+            "console end-to-end test cannot run: missing {}",
+            missing.join(", ")
+        ));
         return;
     }
 
@@ -189,12 +241,21 @@ fn console_end_to_end_in_headless_chromium() {
         if let Ok(Some(status)) = server.0.try_wait() {
             panic!("occ-server exited before it served /api/v1/health: {status}");
         }
-        assert!(start.elapsed() < SERVER_START_BUDGET, "occ-server did not answer /api/v1/health within {SERVER_START_BUDGET:?}");
+        assert!(
+            start.elapsed() < SERVER_START_BUDGET,
+            "occ-server did not answer /api/v1/health within {SERVER_START_BUDGET:?}"
+        );
         std::thread::sleep(Duration::from_millis(200));
     }
-    eprintln!("occ-server up on 127.0.0.1:{http_port} after {:.1} s", start.elapsed().as_secs_f64());
+    eprintln!(
+        "occ-server up on 127.0.0.1:{http_port} after {:.1} s",
+        start.elapsed().as_secs_f64()
+    );
 
-    let shots = profile_dir().parent().unwrap_or(&root).join("console-screenshots");
+    let shots = profile_dir()
+        .parent()
+        .unwrap_or(&root)
+        .join("console-screenshots");
     let demo_file = root.join("examples/valve-grip-demos.json");
     let mut node = Command::new("node");
     node.arg("e2e/console.e2e.mjs")
@@ -202,7 +263,10 @@ fn console_end_to_end_in_headless_chromium() {
         .env("OCC_URL", format!("http://127.0.0.1:{http_port}"))
         .env("OCC_TOKEN", TOKEN)
         .env("SCREENSHOT_DIR", &shots)
-        .env("OCC_E2E_TIMEOUT_S", (SCRIPT_BUDGET.as_secs() - 10).to_string())
+        .env(
+            "OCC_E2E_TIMEOUT_S",
+            (SCRIPT_BUDGET.as_secs() - 10).to_string(),
+        )
         .stdout(Stdio::piped())
         .stderr(Stdio::piped());
     if demo_file.exists() {
@@ -210,23 +274,37 @@ fn console_end_to_end_in_headless_chromium() {
     }
     let mut node = Killed(node.spawn().expect("start node"));
     let out = forward(node.0.stdout.take().expect("stdout"), "[console-e2e]");
-    let _err = forward(node.0.stderr.take().expect("stderr"), "[console-e2e stderr]");
+    let _err = forward(
+        node.0.stderr.take().expect("stderr"),
+        "[console-e2e stderr]",
+    );
 
     let start = Instant::now();
     let status = loop {
         if let Some(status) = node.0.try_wait().expect("wait for node") {
             break status;
         }
-        assert!(start.elapsed() < SCRIPT_BUDGET, "the browser script did not finish within {SCRIPT_BUDGET:?}");
+        assert!(
+            start.elapsed() < SCRIPT_BUDGET,
+            "the browser script did not finish within {SCRIPT_BUDGET:?}"
+        );
         std::thread::sleep(Duration::from_millis(100));
     };
     // Give the output threads a moment to drain the pipes.
     std::thread::sleep(Duration::from_millis(200));
     let lines: Vec<String> = out.try_iter().collect();
-    let verdict = lines.iter().rev().find(|l| l.starts_with("PASS") || l.starts_with("FAIL")).cloned();
+    let verdict = lines
+        .iter()
+        .rev()
+        .find(|l| l.starts_with("PASS") || l.starts_with("FAIL"))
+        .cloned();
     drop(server);
     let _ = std::fs::remove_dir_all(&data);
-    assert!(status.success(), "console end-to-end failed: {}", verdict.unwrap_or_else(|| format!("node exited {status}")));
+    assert!(
+        status.success(),
+        "console end-to-end failed: {}",
+        verdict.unwrap_or_else(|| format!("node exited {status}"))
+    );
     assert_eq!(verdict.as_deref(), Some("PASS: console end-to-end"));
     eprintln!("screenshots in {}", shots.display());
 }
@@ -236,7 +314,12 @@ fn console_end_to_end_in_headless_chromium() {
 #[test]
 fn console_frame_maths_match_closed_forms() {
     let console_dir = workspace_root().join("web-console");
-    if Command::new("node").arg("--version").output().map(|o| !o.status.success()).unwrap_or(true) {
+    if Command::new("node")
+        .arg("--version")
+        .output()
+        .map(|o| !o.status.success())
+        .unwrap_or(true)
+    {
         fail_or_opt_out("console frame maths test cannot run: missing node");
         return;
     }
@@ -247,6 +330,10 @@ fn console_frame_maths_match_closed_forms() {
         .expect("run node --test");
     let text = String::from_utf8_lossy(&out.stdout);
     eprintln!("{text}");
-    assert!(out.status.success(), "node --test failed:\n{text}\n{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "node --test failed:\n{text}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     assert!(text.contains("# fail 0"), "{text}");
 }

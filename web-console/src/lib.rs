@@ -23,10 +23,13 @@ pub fn asset(path: &str) -> Option<Asset> {
     if path.split('/').any(|part| part == ".." || part == ".") {
         return None;
     }
-    FILES.iter().find(|(name, _)| *name == path).map(|(name, body)| Asset {
-        body,
-        content_type: content_type(name),
-    })
+    FILES
+        .iter()
+        .find(|(name, _)| *name == path)
+        .map(|(name, body)| Asset {
+            body,
+            content_type: content_type(name),
+        })
 }
 
 /// Paths of every embedded file (for the server's route listing and for tests).
@@ -60,7 +63,9 @@ mod tests {
         assert_eq!(root, asset("index.html").expect("index"));
         assert_eq!(root, asset("/").expect("slash"));
         assert_eq!(root.content_type, "text/html; charset=utf-8");
-        assert!(std::str::from_utf8(root.body).expect("utf-8").contains("<html"));
+        assert!(std::str::from_utf8(root.body)
+            .expect("utf-8")
+            .contains("<html"));
     }
 
     #[test]
@@ -68,7 +73,10 @@ mod tests {
         let main = asset("js/main.js").expect("main module");
         assert!(main.content_type.starts_with("text/javascript"));
         assert!(asset("vendor/three/three.module.js").is_some());
-        assert!(asset("vendor/three/LICENSE").is_some(), "vendored libraries ship their licence");
+        assert!(
+            asset("vendor/three/LICENSE").is_some(),
+            "vendored libraries ship their licence"
+        );
         assert_eq!(asset("nope.js"), None);
         assert_eq!(asset("../Cargo.toml"), None);
         assert_eq!(asset("js/../index.html"), None);
@@ -93,9 +101,16 @@ mod tests {
             }
         }
         let page = std::str::from_utf8(asset("").expect("page").body).expect("utf-8");
-        for target in ["./vendor/three/three.module.js", "./vendor/three/OrbitControls.js", "./js/main.js"] {
+        for target in [
+            "./vendor/three/three.module.js",
+            "./vendor/three/OrbitControls.js",
+            "./js/main.js",
+        ] {
             assert!(page.contains(target), "index.html references {target}");
-            assert!(asset(target.trim_start_matches("./")).is_some(), "{target} is embedded");
+            assert!(
+                asset(target.trim_start_matches("./")).is_some(),
+                "{target} is embedded"
+            );
         }
         assert!(missing.is_empty(), "unresolved imports: {missing:?}");
     }
@@ -104,10 +119,22 @@ mod tests {
     /// server.
     #[test]
     fn no_asset_loads_anything_from_another_host() {
-        for name in paths().filter(|n| n.ends_with(".html") || n.ends_with(".css") || n.starts_with("js/")) {
+        for name in
+            paths().filter(|n| n.ends_with(".html") || n.ends_with(".css") || n.starts_with("js/"))
+        {
             let text = std::str::from_utf8(asset(name).expect("listed").body).expect("utf-8");
-            for needle in ["src=\"http", "href=\"http", "from \"http", "from 'http", "url(http", "import(\"http"] {
-                assert!(!text.contains(needle), "{name} loads from another host ({needle})");
+            for needle in [
+                "src=\"http",
+                "href=\"http",
+                "from \"http",
+                "from 'http",
+                "url(http",
+                "import(\"http",
+            ] {
+                assert!(
+                    !text.contains(needle),
+                    "{name} loads from another host ({needle})"
+                );
             }
         }
     }
@@ -116,7 +143,10 @@ mod tests {
         let mut out = Vec::new();
         for line in text.lines() {
             let line = line.trim();
-            if !(line.starts_with("import ") || line.starts_with("} from ") || line.starts_with("export ")) {
+            if !(line.starts_with("import ")
+                || line.starts_with("} from ")
+                || line.starts_with("export "))
+            {
                 continue;
             }
             if let Some(idx) = line.find(" from ") {
@@ -132,7 +162,11 @@ mod tests {
     }
 
     fn resolve(dir: &str, spec: &str) -> String {
-        let mut parts: Vec<&str> = if dir.is_empty() { Vec::new() } else { dir.split('/').collect() };
+        let mut parts: Vec<&str> = if dir.is_empty() {
+            Vec::new()
+        } else {
+            dir.split('/').collect()
+        };
         for part in spec.split('/') {
             match part {
                 "." => {}

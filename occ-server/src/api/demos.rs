@@ -10,7 +10,7 @@ use axum::response::{IntoResponse, Response};
 use axum::Json;
 use serde::Deserialize;
 use serde_json::{json, Value};
-use shared::demo::{DemonstrationSet, Trajectory};
+use shared::learning::demo::{DemonstrationSet, Trajectory};
 
 #[derive(Deserialize)]
 pub struct UploadQuery {
@@ -27,7 +27,9 @@ struct UploadJson {
 pub fn check_name(name: &str) -> Result<String, ApiError> {
     let name = name.trim();
     if name.is_empty() || name.chars().count() > 200 || name.chars().any(char::is_control) {
-        return Err(ApiError::unprocessable("name must be 1 to 200 printable characters"));
+        return Err(ApiError::unprocessable(
+            "name must be 1 to 200 printable characters",
+        ));
     }
     Ok(name.to_string())
 }
@@ -42,7 +44,11 @@ pub fn new_demos(trajectories: Vec<Trajectory>, name: &str, source: &str) -> Vec
         .map(|(i, trajectory)| StoredDemo {
             meta: DemoMeta {
                 id: new_id("demo"),
-                name: if many { format!("{name} #{}", i + 1) } else { name.to_string() },
+                name: if many {
+                    format!("{name} #{}", i + 1)
+                } else {
+                    name.to_string()
+                },
                 source: source.to_string(),
                 created: rfc3339(now),
                 // Distinct creation times keep the listing in upload order.
@@ -62,26 +68,38 @@ pub async fn upload(
     let Query(query) = query.map_err(|_| ApiError::bad_request("malformed query string"))?;
     let ct = content_type(req.headers());
     let bytes = body_bytes(req, &st).await?;
-    let (name, trajectories) = match ct.as_str() {
-        "application/json" => {
-            let up: UploadJson = parse_json(&bytes)?;
-            (up.name, up.demonstrations)
-        }
-        "application/x-mcap" | "application/octet-stream" => {
-            let read = mcap_io::demonstrations_from_mcap(&bytes).map_err(|e| ApiError::bad_request(e.to_string()))?;
-            let name = read.first().and_then(|d| d.meta.as_ref()).map(|m| m.name.clone());
-            (name, read.into_iter().map(|d| d.trajectory).collect())
-        }
-        _ => {
-            return Err(ApiError::new(
+    let (name, trajectories) =
+        match ct.as_str() {
+            "application/json" => {
+                let up: UploadJson = parse_json(&bytes)?;
+                (up.name, up.demonstrations)
+            }
+            "application/x-mcap" | "application/octet-stream" => {
+                let read = mcap_io::demonstrations_from_mcap(&bytes)
+                    .map_err(|e| ApiError::bad_request(e.to_string()))?;
+                let name = read
+                    .first()
+                    .and_then(|d| d.meta.as_ref())
+                    .map(|m| m.name.clone());
+                (name, read.into_iter().map(|d| d.trajectory).collect())
+            }
+            _ => return Err(ApiError::new(
                 StatusCode::UNSUPPORTED_MEDIA_TYPE,
                 "send demonstrations as application/json, or one MCAP file as application/x-mcap",
-            ))
-        }
+            )),
+        };
+    let set = DemonstrationSet {
+        demonstrations: trajectories,
     };
-    let set = DemonstrationSet { demonstrations: trajectories };
-    set.validate().map_err(|e| ApiError::unprocessable(e.to_string()))?;
-    let name = check_name(query.name.or(name).as_deref().unwrap_or("uploaded demonstration"))?;
+    set.validate()
+        .map_err(|e| ApiError::unprocessable(e.to_string()))?;
+    let name = check_name(
+        query
+            .name
+            .or(name)
+            .as_deref()
+            .unwrap_or("uploaded demonstration"),
+    )?;
     let demos = new_demos(set.demonstrations, &name, "upload");
     let ids = st.store.add_demos(demos)?;
     Ok((StatusCode::CREATED, Json(json!({"ids": ids}))))
@@ -92,17 +110,24 @@ pub async fn list(State(st): State<Shared>) -> Json<Value> {
 }
 
 fn find(st: &Shared, id: &str) -> ApiResult<StoredDemo> {
-    st.store.demo(id).ok_or_else(|| ApiError::not_found(format!("unknown demonstration {id}")))
+    st.store
+        .demo(id)
+        .ok_or_else(|| ApiError::not_found(format!("unknown demonstration {id}")))
 }
 
 pub async fn get_one(State(st): State<Shared>, Id(id): Id) -> ApiResult<Json<Value>> {
     let d = find(&st, &id)?;
-    let mut v = serde_json::to_value(d.summary()).map_err(|e| ApiError::internal("encoding a demonstration", e))?;
+    let mut v = serde_json::to_value(d.summary())
+        .map_err(|e| ApiError::internal("encoding a demonstration", e))?;
     v["trajectory"] = json!(d.trajectory);
     Ok(Json(v))
 }
 
-pub async fn delete_one(_: Operator, State(st): State<Shared>, Id(id): Id) -> ApiResult<StatusCode> {
+pub async fn delete_one(
+    _: Operator,
+    State(st): State<Shared>,
+    Id(id): Id,
+) -> ApiResult<StatusCode> {
     st.store.delete_demo(&id)?;
     Ok(StatusCode::NO_CONTENT)
 }
@@ -121,12 +146,25 @@ pub async fn export(
     let d = find(&st, &id)?;
     match q.format.as_deref().unwrap_or("json") {
         "json" => {
-            let set = DemonstrationSet { demonstrations: vec![d.trajectory] };
-            let body = serde_json::to_vec_pretty(&set).map_err(|e| ApiError::internal("encoding a demonstration", e))?;
-            Ok(file_response(body, "application/json", &format!("{id}.json")))
+            let set = DemonstrationSet {
+                demonstrations: vec![d.trajectory],
+            };
+            let body = serde_json::to_vec_pretty(&set)
+                .map_err(|e| ApiError::internal("encoding a demonstration", e))?;
+            Ok(file_response(
+                body,
+                "application/json",
+                &format!("{id}.json"),
+            ))
         }
-        "mcap" => Ok(file_response(st.store.demo_mcap(&id)?, "application/x-mcap", &format!("{id}.mcap"))),
-        other => Err(ApiError::bad_request(format!("unknown export format {other:?}: use json or mcap"))),
+        "mcap" => Ok(file_response(
+            st.store.demo_mcap(&id)?,
+            "application/x-mcap",
+            &format!("{id}.mcap"),
+        )),
+        other => Err(ApiError::bad_request(format!(
+            "unknown export format {other:?}: use json or mcap"
+        ))),
     }
 }
 
@@ -134,7 +172,10 @@ fn file_response(body: Vec<u8>, content_type: &'static str, file: &str) -> Respo
     (
         [
             (header::CONTENT_TYPE, content_type.to_string()),
-            (header::CONTENT_DISPOSITION, format!("attachment; filename=\"{file}\"")),
+            (
+                header::CONTENT_DISPOSITION,
+                format!("attachment; filename=\"{file}\""),
+            ),
         ],
         body,
     )

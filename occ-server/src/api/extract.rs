@@ -17,7 +17,10 @@ pub type Shared = Arc<AppState>;
 pub async fn body_bytes(req: Request, state: &Shared) -> Result<Bytes, ApiError> {
     Bytes::from_request(req, state).await.map_err(|e| {
         if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
-            ApiError::new(StatusCode::PAYLOAD_TOO_LARGE, "request body is larger than this endpoint accepts")
+            ApiError::new(
+                StatusCode::PAYLOAD_TOO_LARGE,
+                "request body is larger than this endpoint accepts",
+            )
         } else {
             ApiError::bad_request("could not read the request body")
         }
@@ -103,7 +106,10 @@ impl FromRequestParts<Shared> for Operator {
     type Rejection = ApiError;
 
     async fn from_request_parts(parts: &mut Parts, state: &Shared) -> Result<Self, ApiError> {
-        let header = parts.headers.get(AUTHORIZATION).and_then(|v| v.to_str().ok());
+        let header = parts
+            .headers
+            .get(AUTHORIZATION)
+            .and_then(|v| v.to_str().ok());
         state.token.check_header(header)?;
         Ok(Operator)
     }

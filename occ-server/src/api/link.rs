@@ -6,28 +6,40 @@ use crate::gateway::{link_config_json, link_stats_json};
 use axum::extract::State;
 use axum::Json;
 use serde_json::Value;
-use shared::link::{LinkConfig, Profile};
+use shared::wire::link::{LinkConfig, Profile};
 
 pub async fn get(State(st): State<Shared>) -> ApiResult<Json<Value>> {
     Ok(Json(link_config_json(&st.gateway.link_config()?)))
 }
 
 /// `{"profile": "geo"}` loads a preset; `{"uplink": L, "downlink": L}` sets both directions.
-pub async fn put(_: Operator, State(st): State<Shared>, Body(body): Body<Value>) -> ApiResult<Json<Value>> {
-    let obj = body.as_object().ok_or_else(|| ApiError::unprocessable("expected a JSON object"))?;
+pub async fn put(
+    _: Operator,
+    State(st): State<Shared>,
+    Body(body): Body<Value>,
+) -> ApiResult<Json<Value>> {
+    let obj = body
+        .as_object()
+        .ok_or_else(|| ApiError::unprocessable("expected a JSON object"))?;
     let config = if obj.len() == 1 && obj.contains_key("profile") {
-        let name = obj["profile"].as_str().ok_or_else(|| ApiError::unprocessable("profile must be a string"))?;
-        Profile::parse(name).map_err(|e| ApiError::unprocessable(e.to_string()))?.config()
+        let name = obj["profile"]
+            .as_str()
+            .ok_or_else(|| ApiError::unprocessable("profile must be a string"))?;
+        Profile::parse(name)
+            .map_err(|e| ApiError::unprocessable(e.to_string()))?
+            .config()
     } else {
-        let mut c: LinkConfig =
-            serde_json::from_value(body.clone()).map_err(|e| ApiError::unprocessable(format!("invalid link configuration: {e}")))?;
+        let mut c: LinkConfig = serde_json::from_value(body.clone())
+            .map_err(|e| ApiError::unprocessable(format!("invalid link configuration: {e}")))?;
         // An edited configuration is no longer the preset it may have started from.
         if obj.get("profile").is_none_or(Value::is_null) {
             c.profile = None;
         }
         c
     };
-    config.validate().map_err(|e| ApiError::unprocessable(e.to_string()))?;
+    config
+        .validate()
+        .map_err(|e| ApiError::unprocessable(e.to_string()))?;
     st.gateway.set_link(config)?;
     Ok(Json(link_config_json(&st.gateway.link_config()?)))
 }

@@ -2,8 +2,8 @@
 //! built, so the document cannot drift from what the server serves.
 
 pub mod demos;
-pub mod link;
 pub mod extract;
+pub mod link;
 pub mod openapi;
 pub mod skills;
 pub mod system;
@@ -40,9 +40,22 @@ pub struct Route {
     pub handler: MethodRouter<Shared>,
 }
 
-fn route(method: Method, path: &'static str, summary: &'static str, handler: MethodRouter<Shared>) -> Route {
+fn route(
+    method: Method,
+    path: &'static str,
+    summary: &'static str,
+    handler: MethodRouter<Shared>,
+) -> Route {
     let operator = method != Method::GET;
-    Route { method, path, summary, operator, request: None, responses: vec![(200, "OK")], handler }
+    Route {
+        method,
+        path,
+        summary,
+        operator,
+        request: None,
+        responses: vec![(200, "OK")],
+        handler,
+    }
 }
 
 impl Route {
@@ -161,7 +174,10 @@ pub fn router(state: Shared) -> Router {
     let api = api
         .fallback(|| async { ApiError::not_found("no such endpoint (see /api/v1/openapi.json)") })
         .method_not_allowed_fallback(|| async {
-            ApiError::new(axum::http::StatusCode::METHOD_NOT_ALLOWED, "method not allowed on this endpoint")
+            ApiError::new(
+                axum::http::StatusCode::METHOD_NOT_ALLOWED,
+                "method not allowed on this endpoint",
+            )
         });
     Router::new()
         .nest(PREFIX, api)

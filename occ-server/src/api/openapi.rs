@@ -10,7 +10,10 @@ pub fn build() -> Value {
         let full = format!("{PREFIX}{}", r.path);
         let mut op = Map::new();
         op.insert("summary".into(), json!(r.summary));
-        op.insert("operationId".into(), json!(operation_id(r.method.as_str(), r.path)));
+        op.insert(
+            "operationId".into(),
+            json!(operation_id(r.method.as_str(), r.path)),
+        );
         let params: Vec<Value> = r
             .path
             .split('/')
@@ -31,13 +34,18 @@ pub fn build() -> Value {
             responses.insert(code.to_string(), json!({"description": what}));
         }
         if r.operator && !r.responses.iter().any(|(c, _)| *c == 401) {
-            responses.insert("401".into(), json!({"description": "missing or invalid operator token"}));
+            responses.insert(
+                "401".into(),
+                json!({"description": "missing or invalid operator token"}),
+            );
         }
         op.insert("responses".into(), Value::Object(responses));
         if r.operator {
             op.insert("security".into(), json!([{"operatorToken": []}]));
         }
-        let entry = paths.entry(full).or_insert_with(|| Value::Object(Map::new()));
+        let entry = paths
+            .entry(full)
+            .or_insert_with(|| Value::Object(Map::new()));
         if let Value::Object(methods) = entry {
             methods.insert(r.method.as_str().to_ascii_lowercase(), Value::Object(op));
         }
@@ -63,7 +71,10 @@ fn operation_id(method: &str, path: &str) -> String {
     for seg in path.split('/').filter(|s| !s.is_empty()) {
         let seg = seg.trim_start_matches('{').trim_end_matches('}');
         id.push('_');
-        id.extend(seg.chars().map(|c| if c.is_ascii_alphanumeric() { c } else { '_' }));
+        id.extend(
+            seg.chars()
+                .map(|c| if c.is_ascii_alphanumeric() { c } else { '_' }),
+        );
     }
     id
 }

@@ -10,9 +10,9 @@ use axum::http::StatusCode;
 use axum::Json;
 use serde::Deserialize;
 use serde_json::{json, Map, Value};
-use shared::demo::DemonstrationSet;
+use shared::learning::demo::DemonstrationSet;
+use shared::learning::skill::{learn, LearnParams, Method, RolloutSpec, Skill};
 use shared::pose::Pose;
-use shared::skill::{learn, LearnParams, Method, RolloutSpec, Skill};
 
 /// Server-side caps on parameters, so one request cannot occupy the machine for minutes.
 const MAX_KMAX: usize = 30;
@@ -38,15 +38,29 @@ pub struct CreateSkill {
 fn learn_params(method: Method, params: Option<Map<String, Value>>) -> ApiResult<LearnParams> {
     let mut base = match serde_json::to_value(LearnParams::default()) {
         Ok(Value::Object(m)) => m,
-        _ => return Err(ApiError::internal("preparing learning parameters", "defaults did not serialise")),
+        _ => {
+            return Err(ApiError::internal(
+                "preparing learning parameters",
+                "defaults did not serialise",
+            ))
+        }
     };
     for (key, value) in params.unwrap_or_default() {
         if key == "method" {
-            return Err(ApiError::unprocessable("give the method at the top level, not in params"));
+            return Err(ApiError::unprocessable(
+                "give the method at the top level, not in params",
+            ));
         }
         if !base.contains_key(&key) {
-            let known: Vec<&str> = base.keys().map(String::as_str).filter(|k| *k != "method").collect();
-            return Err(ApiError::unprocessable(format!("unknown parameter {key:?} (known: {})", known.join(", "))));
+            let known: Vec<&str> = base
+                .keys()
+                .map(String::as_str)
+                .filter(|k| *k != "method")
+                .collect();
+            return Err(ApiError::unprocessable(format!(
+                "unknown parameter {key:?} (known: {})",
+                known.join(", ")
+            )));
         }
         base.insert(key, value);
     }
@@ -68,7 +82,11 @@ fn learn_params(method: Method, params: Option<Map<String, Value>>) -> ApiResult
     Ok(p)
 }
 
-pub async fn create(_: Operator, State(st): State<Shared>, Body(req): Body<CreateSkill>) -> ApiResult<(StatusCode, Json<Value>)> {
+pub async fn create(
+    _: Operator,
+    State(st): State<Shared>,
+    Body(req): Body<CreateSkill>,
+) -> ApiResult<(StatusCode, Json<Value>)> {
     let name = check_name(&req.name)?;
     let method: Method = req
         .method
@@ -77,18 +95,27 @@ pub async fn create(_: Operator, State(st): State<Shared>, Body(req): Body<Creat
         .parse()
         .map_err(|_| ApiError::unprocessable("method must be \"udmp\" or \"dmp\""))?;
     if req.demonstrations.is_empty() {
-        return Err(ApiError::unprocessable("demonstrations must name at least one demonstration id"));
+        return Err(ApiError::unprocessable(
+            "demonstrations must name at least one demonstration id",
+        ));
     }
     if req.demonstrations.len() > MAX_DEMOS {
-        return Err(ApiError::unprocessable(format!("at most {MAX_DEMOS} demonstrations per skill")));
+        return Err(ApiError::unprocessable(format!(
+            "at most {MAX_DEMOS} demonstrations per skill"
+        )));
     }
     let mut trajectories = Vec::new();
     for id in &req.demonstrations {
-        let d = st.store.demo(id).ok_or_else(|| ApiError::unprocessable(format!("unknown demonstration {id}")))?;
+        let d = st
+            .store
+            .demo(id)
+            .ok_or_else(|| ApiError::unprocessable(format!("unknown demonstration {id}")))?;
         trajectories.push(d.trajectory);
     }
     let params = learn_params(method, req.params)?;
-    let set = DemonstrationSet { demonstrations: trajectories };
+    let set = DemonstrationSet {
+        demonstrations: trajectories,
+    };
     // Learning is CPU work of up to a second: off the async workers.
     let (learned, ms) = tokio::task::spawn_blocking(move || {
         let t0 = std::time::Instant::now();
@@ -97,9 +124,11 @@ pub async fn create(_: Operator, State(st): State<Shared>, Body(req): Body<Creat
     })
     .await
     .map_err(|e| ApiError::internal("learning a skill", e))?;
-    let (skill, mut report) = learned.map_err(|e| ApiError::unprocessable(format!("cannot learn: {e}")))?;
+    let (skill, mut report) =
+        learned.map_err(|e| ApiError::unprocessable(format!("cannot learn: {e}")))?;
     report.timings_ms.total = ms;
-    let report = serde_json::to_value(&report).map_err(|e| ApiError::internal("encoding a learn report", e))?;
+    let report = serde_json::to_value(&report)
+        .map_err(|e| ApiError::internal("encoding a learn report", e))?;
     let id = new_id("skill");
     let stored = StoredSkill {
         id: id.clone(),
@@ -111,7 +140,10 @@ pub async fn create(_: Operator, State(st): State<Shared>, Body(req): Body<Creat
         skill: skill.to_json(),
     };
     st.store.add_skill(stored)?;
-    Ok((StatusCode::CREATED, Json(json!({"id": id, "report": report}))))
+    Ok((
+        StatusCode::CREATED,
+        Json(json!({"id": id, "report": report})),
+    ))
 }
 
 fn summary(s: &StoredSkill) -> Value {
@@ -120,13 +152,19 @@ fn summary(s: &StoredSkill) -> Value {
 }
 
 pub async fn list(State(st): State<Shared>) -> Json<Value> {
-    Json(Value::Array(st.store.skills().iter().map(summary).collect()))
+    Json(Value::Array(
+        st.store.skills().iter().map(summary).collect(),
+    ))
 }
 
 /// The stored skill and its parsed form.
 pub fn load(st: &Shared, id: &str) -> ApiResult<(StoredSkill, Skill)> {
-    let stored = st.store.skill(id).ok_or_else(|| ApiError::not_found(format!("unknown skill {id}")))?;
-    let skill = Skill::from_json(&stored.skill).map_err(|e| ApiError::internal("reading a stored skill", e))?;
+    let stored = st
+        .store
+        .skill(id)
+        .ok_or_else(|| ApiError::not_found(format!("unknown skill {id}")))?;
+    let skill = Skill::from_json(&stored.skill)
+        .map_err(|e| ApiError::internal("reading a stored skill", e))?;
     Ok((stored, skill))
 }
 
@@ -143,7 +181,11 @@ pub async fn get_one(State(st): State<Shared>, Id(id): Id) -> ApiResult<Json<Val
     Ok(Json(v))
 }
 
-pub async fn delete_one(_: Operator, State(st): State<Shared>, Id(id): Id) -> ApiResult<StatusCode> {
+pub async fn delete_one(
+    _: Operator,
+    State(st): State<Shared>,
+    Id(id): Id,
+) -> ApiResult<StatusCode> {
     st.store.delete_skill(&id)?;
     Ok(StatusCode::NO_CONTENT)
 }
@@ -159,19 +201,28 @@ pub struct Generalize {
 
 pub fn check_pose(what: &str, p: &Pose) -> ApiResult<()> {
     if !p.is_valid() {
-        return Err(ApiError::unprocessable(format!("{what} must be finite with a non-zero quaternion")));
+        return Err(ApiError::unprocessable(format!(
+            "{what} must be finite with a non-zero quaternion"
+        )));
     }
     Ok(())
 }
 
-pub async fn generalize(_: Operator, State(st): State<Shared>, Id(id): Id, Body(req): Body<Generalize>) -> ApiResult<Json<Value>> {
+pub async fn generalize(
+    _: Operator,
+    State(st): State<Shared>,
+    Id(id): Id,
+    Body(req): Body<Generalize>,
+) -> ApiResult<Json<Value>> {
     check_pose("goal", &req.goal)?;
     if let Some(s) = &req.start {
         check_pose("start", s)?;
     }
     let dt = req.dt.unwrap_or(0.01);
     if !(dt.is_finite() && (1e-3..=0.1).contains(&dt)) {
-        return Err(ApiError::unprocessable("dt must be between 0.001 and 0.1 s"));
+        return Err(ApiError::unprocessable(
+            "dt must be between 0.001 and 0.1 s",
+        ));
     }
     if let Some(d) = req.duration_s {
         if !(d.is_finite() && d > 0.0 && d <= 600.0) {
@@ -180,7 +231,13 @@ pub async fn generalize(_: Operator, State(st): State<Shared>, Id(id): Id, Body(
     }
     let (_, skill) = load(&st, &id)?;
     crate::reach::check_base_goal(&req.goal)?;
-    let spec = RolloutSpec { start: req.start, goal: Some(req.goal), start_velocity: None, duration: req.duration_s, dt };
+    let spec = RolloutSpec {
+        start: req.start,
+        goal: Some(req.goal),
+        start_velocity: None,
+        duration: req.duration_s,
+        dt,
+    };
     let traj = tokio::task::spawn_blocking(move || skill.rollout(&spec))
         .await
         .map_err(|e| ApiError::internal("generalizing a skill", e))?;

@@ -10,15 +10,27 @@ pub async fn health() -> Json<serde_json::Value> {
 }
 
 /// The scenario every bundled vehicle runs: valve and panel poses in the world frame (NED).
-pub async fn scene() -> Json<shared::scene::Scene> {
-    Json(shared::scene::Scene::default())
+pub async fn scene() -> Json<shared::models::scene::Scene> {
+    Json(shared::models::scene::Scene::default())
 }
 
 /// Everything outside `/api/v1` is the console, embedded in the binary by the `web-console` crate.
 pub async fn console_asset(uri: Uri) -> Response {
     match web_console::asset(uri.path()) {
-        Some(a) => ([(header::CONTENT_TYPE, a.content_type), (header::CACHE_CONTROL, "no-cache")], a.body).into_response(),
-        None => (StatusCode::NOT_FOUND, [(header::CONTENT_TYPE, "text/plain; charset=utf-8")], "not found").into_response(),
+        Some(a) => (
+            [
+                (header::CONTENT_TYPE, a.content_type),
+                (header::CACHE_CONTROL, "no-cache"),
+            ],
+            a.body,
+        )
+            .into_response(),
+        None => (
+            StatusCode::NOT_FOUND,
+            [(header::CONTENT_TYPE, "text/plain; charset=utf-8")],
+            "not found",
+        )
+            .into_response(),
     }
 }
 
@@ -32,9 +44,14 @@ pub async fn last_experiment(
     let path = st.experiments.out_dir().join("summary.json");
     let (running, last_failure) = st.experiments.status();
     let mut v = match std::fs::read_to_string(&path) {
-        Ok(text) => serde_json::from_str(&text).map_err(|e| crate::error::ApiError::internal("reading the experiment summary", e))?,
+        Ok(text) => serde_json::from_str(&text)
+            .map_err(|e| crate::error::ApiError::internal("reading the experiment summary", e))?,
         Err(_) if running.is_some() || last_failure.is_some() => json!({"rows": []}),
-        Err(_) => return Err(crate::error::ApiError::not_found("no latency experiment has been run yet")),
+        Err(_) => {
+            return Err(crate::error::ApiError::not_found(
+                "no latency experiment has been run yet",
+            ))
+        }
     };
     if let Some(obj) = v.as_object_mut() {
         obj.insert("running".into(), json!(running));
@@ -62,7 +79,10 @@ pub async fn start_experiment(
     super::extract::OptionalBody(req): super::extract::OptionalBody<StartLatency>,
 ) -> crate::error::ApiResult<(StatusCode, Json<serde_json::Value>)> {
     use crate::experiment::job::StartError;
-    let req = req.unwrap_or(StartLatency { preset: None, seeds: None });
+    let req = req.unwrap_or(StartLatency {
+        preset: None,
+        seeds: None,
+    });
     let preset = req.preset.as_deref().unwrap_or("quick");
     match st.experiments.start(preset, req.seeds) {
         Ok(progress) => Ok((StatusCode::ACCEPTED, Json(json!({"running": progress})))),

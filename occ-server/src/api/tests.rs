@@ -17,7 +17,7 @@ use axum::Router;
 use rov_agent::core::{AgentCore, CoreConfig};
 use rov_agent::{SimConfig, Simulation};
 use serde_json::{json, Value};
-use shared::protocol::{AuthKey, Message};
+use shared::wire::protocol::{AuthKey, Message};
 use std::sync::Arc;
 use tokio::sync::{broadcast, mpsc, watch};
 use tower::ServiceExt;
@@ -37,17 +37,40 @@ struct Bench {
 
 impl Bench {
     fn new(tag: &str) -> Self {
-        let data = std::env::temp_dir().join(format!("occ-oneshot-{tag}-{}-{:x}", std::process::id(), rand::random::<u64>()));
-        let args = ServeArgs { data: Some(data), token: Some(TOKEN.into()), no_agent: true, no_record: true, ..Default::default() };
+        let data = std::env::temp_dir().join(format!(
+            "occ-oneshot-{tag}-{}-{:x}",
+            std::process::id(),
+            rand::random::<u64>()
+        ));
+        let args = ServeArgs {
+            data: Some(data),
+            token: Some(TOKEN.into()),
+            no_agent: true,
+            no_record: true,
+            ..Default::default()
+        };
         let config = args.resolve().expect("valid configuration");
         std::fs::create_dir_all(&config.data).unwrap();
         let (store, _) = Store::open(&config.data).unwrap();
         crate::bundled::ensure_bundled_demos(&store);
         let clock = GroundClock::manual();
-        let keys = KeyStore { site_secret: Some(SECRET.to_vec()), ..KeyStore::default() };
-        let (ground, uplink) = Ground::detached(GroundConfig { keys, first_seq: Some(1), ..GroundConfig::default() }, clock.clone());
+        let keys = KeyStore {
+            site_secret: Some(SECRET.to_vec()),
+            ..KeyStore::default()
+        };
+        let (ground, uplink) = Ground::detached(
+            GroundConfig {
+                keys,
+                first_seq: Some(1),
+                ..GroundConfig::default()
+            },
+            clock.clone(),
+        );
         let (stop, stopping) = watch::channel(false);
-        let experiments = Arc::new(crate::experiment::job::LatencyJobs::new(config.data.join("experiments"), 1));
+        let experiments = Arc::new(crate::experiment::job::LatencyJobs::new(
+            config.data.join("experiments"),
+            1,
+        ));
         let state = Arc::new(AppState {
             config,
             store,
@@ -61,11 +84,24 @@ impl Bench {
             started: std::time::Instant::now(),
             experiments,
         });
-        let sim = Simulation::new(SimConfig::default(), shared::scene::Scene::default(), 1).unwrap();
+        let sim = Simulation::new(
+            SimConfig::default(),
+            shared::models::scene::Scene::default(),
+            1,
+        )
+        .unwrap();
         let mut core_config = CoreConfig::new("rov-1", AuthKey::derive(SECRET, "rov-1").unwrap());
         core_config.video_hz = 0.0;
         let vehicle = AgentCore::new(core_config);
-        Self { app: crate::api::router(state), ground, clock, uplink, sim, vehicle, _stop: stop }
+        Self {
+            app: crate::api::router(state),
+            ground,
+            clock,
+            uplink,
+            sim,
+            vehicle,
+            _stop: stop,
+        }
     }
 
     /// One control tick of the vehicle; the ground's clock follows the vehicle's.
@@ -77,21 +113,34 @@ impl Bench {
         let before = self.sim.time();
         let out = self.vehicle.step(&mut self.sim, inbox);
         self.clock.advance(self.sim.time() - before);
-        self.ground.deliver(out.messages.into_iter().map(Incoming::Sample).collect());
+        self.ground
+            .deliver(out.messages.into_iter().map(Incoming::Sample).collect());
     }
 
-    async fn call(&self, method: &str, path: &str, body: Option<Value>, token: Option<&str>) -> (StatusCode, Value) {
-        let mut req = Request::builder().method(method).uri(format!("/api/v1{path}"));
+    async fn call(
+        &self,
+        method: &str,
+        path: &str,
+        body: Option<Value>,
+        token: Option<&str>,
+    ) -> (StatusCode, Value) {
+        let mut req = Request::builder()
+            .method(method)
+            .uri(format!("/api/v1{path}"));
         if let Some(t) = token {
             req = req.header("authorization", format!("Bearer {t}"));
         }
         let req = match body {
-            Some(b) => req.header("content-type", "application/json").body(Body::from(b.to_string())),
+            Some(b) => req
+                .header("content-type", "application/json")
+                .body(Body::from(b.to_string())),
             None => req.body(Body::empty()),
         };
         let resp = self.app.clone().oneshot(req.unwrap()).await.unwrap();
         let code = resp.status();
-        let bytes = axum::body::to_bytes(resp.into_body(), 1 << 24).await.unwrap();
+        let bytes = axum::body::to_bytes(resp.into_body(), 1 << 24)
+            .await
+            .unwrap();
         (code, serde_json::from_slice(&bytes).unwrap_or(Value::Null))
     }
 }
@@ -101,18 +150,43 @@ async fn an_execute_through_the_router_runs_on_the_vehicle_core_and_succeeds() {
     let mut b = Bench::new("execute");
     let (code, demos) = b.call("GET", "/demonstrations", None, None).await;
     assert_eq!(code, StatusCode::OK);
-    let ids: Vec<Value> = demos.as_array().unwrap().iter().map(|d| d["id"].clone()).collect();
-    let (code, skill) =
-        b.call("POST", "/skills", Some(json!({"name": "grip", "demonstrations": ids, "method": "udmp"})), Some(TOKEN)).await;
+    let ids: Vec<Value> = demos
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|d| d["id"].clone())
+        .collect();
+    let (code, skill) = b
+        .call(
+            "POST",
+            "/skills",
+            Some(json!({"name": "grip", "demonstrations": ids, "method": "udmp"})),
+            Some(TOKEN),
+        )
+        .await;
     assert_eq!(code, StatusCode::CREATED, "{skill}");
     let skill = skill["id"].clone();
     let (_, scene) = b.call("GET", "/scene", None, None).await;
     let execute = json!({"skill": skill, "target": scene["valve"]});
 
     // Before the vehicle has said anything, the ground cannot check the target's reach.
-    let (code, e) = b.call("POST", "/vehicles/rov-1/execute", Some(execute.clone()), Some(TOKEN)).await;
+    let (code, e) = b
+        .call(
+            "POST",
+            "/vehicles/rov-1/execute",
+            Some(execute.clone()),
+            Some(TOKEN),
+        )
+        .await;
     assert!(code.is_client_error(), "{code} {e}");
-    let (code, _) = b.call("POST", "/vehicles/rov-1/execute", Some(execute.clone()), Some("wrong-token")).await;
+    let (code, _) = b
+        .call(
+            "POST",
+            "/vehicles/rov-1/execute",
+            Some(execute.clone()),
+            Some("wrong-token"),
+        )
+        .await;
     assert_eq!(code, StatusCode::UNAUTHORIZED);
     for _ in 0..20 {
         b.tick();
@@ -120,7 +194,14 @@ async fn an_execute_through_the_router_runs_on_the_vehicle_core_and_succeeds() {
     let (code, v) = b.call("GET", "/vehicles/rov-1", None, None).await;
     assert_eq!(code, StatusCode::OK, "{v}");
 
-    let (code, r) = b.call("POST", "/vehicles/rov-1/execute", Some(execute), Some(TOKEN)).await;
+    let (code, r) = b
+        .call(
+            "POST",
+            "/vehicles/rov-1/execute",
+            Some(execute),
+            Some(TOKEN),
+        )
+        .await;
     assert_eq!(code, StatusCode::ACCEPTED, "{r}");
     let id = r["command_id"].as_str().unwrap().to_string();
     let mut last = Value::Null;
@@ -128,18 +209,35 @@ async fn an_execute_through_the_router_runs_on_the_vehicle_core_and_succeeds() {
     for _ in 0..6000 {
         b.tick();
         if b.sim.ticks() % 50 == 0 {
-            last = b.call("GET", &format!("/commands/{id}"), None, None).await.1;
-            if last["state"] != "sent" && last["state"] != "acknowledged" && last["state"] != "running" {
+            last = b
+                .call("GET", &format!("/commands/{id}"), None, None)
+                .await
+                .1;
+            if last["state"] != "sent"
+                && last["state"] != "acknowledged"
+                && last["state"] != "running"
+            {
                 break;
             }
         }
     }
     assert_eq!(last["state"], "succeeded", "{last}");
-    assert!(last["final_error"]["position_m"].as_f64().unwrap() < 0.01, "{last}");
+    assert!(
+        last["final_error"]["position_m"].as_f64().unwrap() < 0.01,
+        "{last}"
+    );
     // The skill crossed once before the execute: both are in the command list.
     let (_, list) = b.call("GET", "/commands", None, None).await;
-    let kinds: Vec<&str> = list.as_array().unwrap().iter().filter_map(|c| c["kind"].as_str()).collect();
-    assert!(kinds.contains(&"upload_skill") && kinds.contains(&"execute"), "{kinds:?}");
+    let kinds: Vec<&str> = list
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(|c| c["kind"].as_str())
+        .collect();
+    assert!(
+        kinds.contains(&"upload_skill") && kinds.contains(&"execute"),
+        "{kinds:?}"
+    );
     // No link emulator here: its endpoints say so instead of failing inside.
     let (code, _) = b.call("GET", "/link", None, None).await;
     assert_eq!(code, StatusCode::SERVICE_UNAVAILABLE);

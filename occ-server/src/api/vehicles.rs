@@ -11,9 +11,9 @@ use axum::http::StatusCode;
 use axum::Json;
 use serde::Deserialize;
 use serde_json::{json, Value};
-use shared::demo::DemonstrationSet;
+use shared::learning::demo::DemonstrationSet;
 use shared::pose::Pose;
-use shared::protocol::{Mode, Tolerance};
+use shared::wire::protocol::{Mode, Tolerance};
 
 fn vehicle_json(st: &Shared, v: &VehicleInfo) -> Value {
     json!({"id": v.id, "alive": v.alive, "last_seen_s": v.last_seen_s,
@@ -22,14 +22,27 @@ fn vehicle_json(st: &Shared, v: &VehicleInfo) -> Value {
 }
 
 pub async fn list(State(st): State<Shared>) -> Json<Value> {
-    Json(Value::Array(st.gateway.ground.vehicles().iter().map(|v| vehicle_json(&st, v)).collect()))
+    Json(Value::Array(
+        st.gateway
+            .ground
+            .vehicles()
+            .iter()
+            .map(|v| vehicle_json(&st, v))
+            .collect(),
+    ))
 }
 
 /// A vehicle that has been seen; `alive` additionally requires it to hold its liveliness token.
 fn vehicle(st: &Shared, id: &str, alive: bool) -> ApiResult<VehicleInfo> {
-    let v = st.gateway.ground.vehicle(id).ok_or_else(|| ApiError::not_found(format!("unknown vehicle {id}")))?;
+    let v = st
+        .gateway
+        .ground
+        .vehicle(id)
+        .ok_or_else(|| ApiError::not_found(format!("unknown vehicle {id}")))?;
     if alive && !v.alive {
-        return Err(ApiError::conflict(format!("vehicle {id} is not reachable (no liveliness)")));
+        return Err(ApiError::conflict(format!(
+            "vehicle {id} is not reachable (no liveliness)"
+        )));
     }
     Ok(v)
 }
@@ -44,12 +57,23 @@ pub struct Execute {
     lease: Option<String>,
 }
 
-pub async fn execute(_: Operator, State(st): State<Shared>, Id(id): Id, Body(req): Body<Execute>) -> ApiResult<(StatusCode, Json<Value>)> {
+pub async fn execute(
+    _: Operator,
+    State(st): State<Shared>,
+    Id(id): Id,
+    Body(req): Body<Execute>,
+) -> ApiResult<(StatusCode, Json<Value>)> {
     check_pose("target", &req.target)?;
     if let Some(t) = &req.tolerance {
         let ok = |v: f64| v.is_finite() && v > 0.0;
-        if !ok(t.position_m) || !ok(t.orientation_rad) || t.position_m > 1.0 || t.orientation_rad > 3.2 {
-            return Err(ApiError::unprocessable("tolerance: position_m in (0, 1], orientation_rad in (0, 3.2]"));
+        if !ok(t.position_m)
+            || !ok(t.orientation_rad)
+            || t.position_m > 1.0
+            || t.orientation_rad > 3.2
+        {
+            return Err(ApiError::unprocessable(
+                "tolerance: position_m in (0, 1], orientation_rad in (0, 3.2]",
+            ));
         }
     }
     if let Some(d) = req.deadline_s {
@@ -62,16 +86,23 @@ pub async fn execute(_: Operator, State(st): State<Shared>, Id(id): Id, Body(req
         st.leases.check(&id, Some(lease))?;
     }
     let (stored, skill) = match load(&st, &req.skill) {
-        Err(e) if e.status == StatusCode::NOT_FOUND => return Err(ApiError::unprocessable(e.message)),
+        Err(e) if e.status == StatusCode::NOT_FOUND => {
+            return Err(ApiError::unprocessable(e.message))
+        }
         other => other?,
     };
-    let status = v.status.as_ref().ok_or_else(|| ApiError::conflict(format!("no status from {id} yet")))?;
+    let status = v
+        .status
+        .as_ref()
+        .ok_or_else(|| ApiError::conflict(format!("no status from {id} yet")))?;
     crate::reach::check_world_target(status, &req.target)?;
     // Only what the vehicle needs crosses the link: the skill without its plot band.
     let document: Value = serde_json::from_str(&skill.without_band().to_json())
         .map_err(|e| ApiError::internal("preparing a skill for upload", e))?;
     st.gateway.ground.register_skill(&stored.id, document);
-    let deadline_s = req.deadline_s.unwrap_or_else(|| (4.0 * skill.duration()).max(60.0));
+    let deadline_s = req
+        .deadline_s
+        .unwrap_or_else(|| (4.0 * skill.duration()).max(60.0));
     let request = ExecuteRequest {
         skill_id: stored.id.clone(),
         target: req.target,
@@ -79,7 +110,10 @@ pub async fn execute(_: Operator, State(st): State<Shared>, Id(id): Id, Body(req
         deadline_s,
     };
     let command_id = st.gateway.ground.execute(&id, request)?;
-    Ok((StatusCode::ACCEPTED, Json(json!({"command_id": command_id}))))
+    Ok((
+        StatusCode::ACCEPTED,
+        Json(json!({"command_id": command_id})),
+    ))
 }
 
 #[derive(Deserialize, Default)]
@@ -88,20 +122,39 @@ pub struct Abort {
     command_id: Option<String>,
 }
 
-pub async fn abort(_: Operator, State(st): State<Shared>, Id(id): Id, OptionalBody(req): OptionalBody<Abort>) -> ApiResult<(StatusCode, Json<Value>)> {
+pub async fn abort(
+    _: Operator,
+    State(st): State<Shared>,
+    Id(id): Id,
+    OptionalBody(req): OptionalBody<Abort>,
+) -> ApiResult<(StatusCode, Json<Value>)> {
     vehicle(&st, &id, false)?;
     let req = req.unwrap_or_default();
     let command_id = st.gateway.ground.abort(&id, req.command_id.as_deref())?;
-    Ok((StatusCode::ACCEPTED, Json(json!({"command_id": command_id}))))
+    Ok((
+        StatusCode::ACCEPTED,
+        Json(json!({"command_id": command_id})),
+    ))
 }
 
 pub async fn command(State(st): State<Shared>, Id(id): Id) -> ApiResult<Json<Value>> {
-    let c = st.gateway.ground.command(&id).ok_or_else(|| ApiError::not_found(format!("unknown command {id}")))?;
+    let c = st
+        .gateway
+        .ground
+        .command(&id)
+        .ok_or_else(|| ApiError::not_found(format!("unknown command {id}")))?;
     Ok(Json(command_json(&c)))
 }
 
 pub async fn commands(State(st): State<Shared>) -> Json<Value> {
-    Json(Value::Array(st.gateway.ground.commands().iter().map(command_json).collect()))
+    Json(Value::Array(
+        st.gateway
+            .ground
+            .commands()
+            .iter()
+            .map(command_json)
+            .collect(),
+    ))
 }
 
 #[derive(Deserialize)]
@@ -112,14 +165,25 @@ pub struct Control {
     takeover: bool,
 }
 
-pub async fn take_control(_: Operator, State(st): State<Shared>, Id(id): Id, Body(req): Body<Control>) -> ApiResult<Json<Value>> {
+pub async fn take_control(
+    _: Operator,
+    State(st): State<Shared>,
+    Id(id): Id,
+    Body(req): Body<Control>,
+) -> ApiResult<Json<Value>> {
     let operator = check_name(&req.operator)?;
     vehicle(&st, &id, false)?;
     let lease = st.leases.acquire(&id, &operator, req.takeover)?;
-    Ok(Json(json!({"lease": lease.lease, "operator": lease.operator, "vehicle": id})))
+    Ok(Json(
+        json!({"lease": lease.lease, "operator": lease.operator, "vehicle": id}),
+    ))
 }
 
-pub async fn release_control(_: Operator, State(st): State<Shared>, Id(id): Id) -> ApiResult<StatusCode> {
+pub async fn release_control(
+    _: Operator,
+    State(st): State<Shared>,
+    Id(id): Id,
+) -> ApiResult<StatusCode> {
     if st.leases.release(&id) {
         Ok(StatusCode::NO_CONTENT)
     } else {
@@ -134,7 +198,12 @@ pub struct SetMode {
     lease: Option<String>,
 }
 
-pub async fn set_mode(_: Operator, State(st): State<Shared>, Id(id): Id, Body(req): Body<SetMode>) -> ApiResult<(StatusCode, Json<Value>)> {
+pub async fn set_mode(
+    _: Operator,
+    State(st): State<Shared>,
+    Id(id): Id,
+    Body(req): Body<SetMode>,
+) -> ApiResult<(StatusCode, Json<Value>)> {
     let mode = match req.mode.as_str() {
         "station_keeping" => Mode::StationKeeping,
         "teleoperation" => Mode::Teleoperation,
@@ -148,7 +217,10 @@ pub async fn set_mode(_: Operator, State(st): State<Shared>, Id(id): Id, Body(re
     vehicle(&st, &id, true)?;
     st.leases.check(&id, req.lease.as_deref())?;
     let command_id = st.gateway.ground.set_mode(&id, mode)?;
-    Ok((StatusCode::ACCEPTED, Json(json!({"command_id": command_id}))))
+    Ok((
+        StatusCode::ACCEPTED,
+        Json(json!({"command_id": command_id})),
+    ))
 }
 
 #[derive(Deserialize, Default)]
@@ -167,14 +239,28 @@ pub async fn start_recording(
     let name = check_name(req.name.as_deref().unwrap_or(&format!("recording of {id}")))?;
     vehicle(&st, &id, true)?;
     let recording_id = st.recordings.start(&id, name)?;
-    Ok((StatusCode::CREATED, Json(json!({"recording_id": recording_id}))))
+    Ok((
+        StatusCode::CREATED,
+        Json(json!({"recording_id": recording_id})),
+    ))
 }
 
-pub async fn stop_recording(_: Operator, State(st): State<Shared>, Id(id): Id) -> ApiResult<(StatusCode, Json<Value>)> {
+pub async fn stop_recording(
+    _: Operator,
+    State(st): State<Shared>,
+    Id(id): Id,
+) -> ApiResult<(StatusCode, Json<Value>)> {
     let r = st.recordings.stop(&id)?;
-    let set = DemonstrationSet { demonstrations: vec![r.trajectory] };
-    set.validate().map_err(|e| ApiError::unprocessable(format!("the recording cannot be a demonstration: {e}")))?;
+    let set = DemonstrationSet {
+        demonstrations: vec![r.trajectory],
+    };
+    set.validate().map_err(|e| {
+        ApiError::unprocessable(format!("the recording cannot be a demonstration: {e}"))
+    })?;
     let demos = new_demos(set.demonstrations, &r.name, "recording");
     let ids = st.store.add_demos(demos)?;
-    Ok((StatusCode::CREATED, Json(json!({"ids": ids, "truncated": r.truncated}))))
+    Ok((
+        StatusCode::CREATED,
+        Json(json!({"ids": ids, "truncated": r.truncated})),
+    ))
 }

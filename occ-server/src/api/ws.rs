@@ -11,7 +11,7 @@ use axum::extract::{Query, State};
 use axum::response::Response;
 use serde::Deserialize;
 use serde_json::json;
-use shared::protocol::TeleopSample;
+use shared::wire::protocol::TeleopSample;
 use tokio::sync::broadcast::error::RecvError;
 
 #[derive(Deserialize)]
@@ -24,8 +24,12 @@ pub async fn upgrade(
     State(st): State<Shared>,
     query: Result<Query<WsQuery>, axum::extract::rejection::QueryRejection>,
 ) -> Response {
-    let operator = query.ok().and_then(|Query(q)| q.token).is_some_and(|t| st.token.matches(&t));
-    ws.max_message_size(64 * 1024).on_upgrade(move |socket| session(socket, st, operator))
+    let operator = query
+        .ok()
+        .and_then(|Query(q)| q.token)
+        .is_some_and(|t| st.token.matches(&t));
+    ws.max_message_size(64 * 1024)
+        .on_upgrade(move |socket| session(socket, st, operator))
 }
 
 #[derive(Deserialize)]
@@ -66,7 +70,11 @@ async fn session(mut socket: WebSocket, st: Shared, operator: bool) {
     });
     let hello = json!({"type": "hello", "server_time_s": st.now_s(),
                        "vehicles": st.gateway.vehicle_ids(), "watch_only": !operator});
-    if socket.send(Message::Text(hello.to_string().into())).await.is_err() {
+    if socket
+        .send(Message::Text(hello.to_string().into()))
+        .await
+        .is_err()
+    {
         return;
     }
     // The ground core rate-limits this connection's teleop input and holds what it flies when the
@@ -109,18 +117,28 @@ async fn session(mut socket: WebSocket, st: Shared, operator: bool) {
     st.gateway.ground.client_gone(client);
 }
 
-fn on_client_text(st: &Shared, operator: bool, client: ClientId, text: &str) -> Result<(), ClientError> {
+fn on_client_text(
+    st: &Shared,
+    operator: bool,
+    client: ClientId,
+    text: &str,
+) -> Result<(), ClientError> {
     let msg: ClientMessage = serde_json::from_str(text).map_err(ClientError::Unreadable)?;
     match msg {
         ClientMessage::Teleop(input) => {
             if !operator {
                 return Err(ClientError::WatchOnly);
             }
-            if !shared::keys::is_valid_vehicle_id(&input.vehicle) {
+            if !shared::wire::keys::is_valid_vehicle_id(&input.vehicle) {
                 return Err(ClientError::Refused(GroundError::BadVehicle(input.vehicle)));
             }
-            st.leases.check(&input.vehicle, input.lease.as_deref()).map_err(|e| ClientError::Lease(e.message))?;
-            st.gateway.ground.teleop(client, &input.vehicle, input.sample).map_err(ClientError::Refused)?;
+            st.leases
+                .check(&input.vehicle, input.lease.as_deref())
+                .map_err(|e| ClientError::Lease(e.message))?;
+            st.gateway
+                .ground
+                .teleop(client, &input.vehicle, input.sample)
+                .map_err(ClientError::Refused)?;
             Ok(())
         }
     }

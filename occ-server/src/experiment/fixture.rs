@@ -2,13 +2,13 @@
 //! skills learned from them (UDMP and the DMP baseline), the simulation settings and the operator.
 
 use super::harness::{Fixture, UploadableSkill};
+use super::operator::OperatorParams;
 use super::report::Mode;
 use anyhow::{Context, Result};
 use rov_agent::SimConfig;
-use shared::demo::DemonstrationSet;
-use super::operator::OperatorParams;
-use shared::scene::Scene;
-use shared::skill::{learn, LearnParams, Method};
+use shared::learning::demo::DemonstrationSet;
+use shared::learning::skill::{learn, LearnParams, Method};
+use shared::models::scene::Scene;
 use std::collections::HashMap;
 
 /// The demonstrations the skills are learned from: six valve-grip demonstrations recorded in the
@@ -16,8 +16,14 @@ use std::collections::HashMap;
 /// the teleoperation mapping, in the manipulator base frame, with the floating-base sway of the
 /// paper's Figures 4-5.
 pub fn demonstrations(sim: &SimConfig, scene: &Scene) -> Result<DemonstrationSet> {
-    let (set, _) = rov_agent::demonstrator::record_set(sim, scene, 6, 21, &rov_agent::demonstrator::OperatorConfig::default())
-        .context("recording the demonstrations")?;
+    let (set, _) = rov_agent::demonstrator::record_set(
+        sim,
+        scene,
+        6,
+        21,
+        &rov_agent::demonstrator::OperatorConfig::default(),
+    )
+    .context("recording the demonstrations")?;
     Ok(set)
 }
 
@@ -26,7 +32,13 @@ pub fn build(modes: &[Mode]) -> Result<Fixture> {
     let sim = SimConfig::default();
     let demo_scene = Scene::default();
     let needs_skill = modes.iter().any(|m| *m != Mode::Teleop);
-    let demos = if needs_skill { demonstrations(&sim, &demo_scene)? } else { DemonstrationSet { demonstrations: Vec::new() } };
+    let demos = if needs_skill {
+        demonstrations(&sim, &demo_scene)?
+    } else {
+        DemonstrationSet {
+            demonstrations: Vec::new(),
+        }
+    };
     let mut skills = HashMap::new();
     for &mode in modes {
         let method = match mode {
@@ -34,9 +46,21 @@ pub fn build(modes: &[Mode]) -> Result<Fixture> {
             Mode::SkillDmp => Method::Dmp,
             Mode::Teleop => continue,
         };
-        let params = LearnParams { method, ..LearnParams::default() };
-        let (skill, _report) = learn(&demos, &params).with_context(|| format!("learning the {} skill", method.as_str()))?;
-        skills.insert(mode, UploadableSkill::new(&format!("valve-grip-{}", method.as_str()), &skill)?);
+        let params = LearnParams {
+            method,
+            ..LearnParams::default()
+        };
+        let (skill, _report) = learn(&demos, &params)
+            .with_context(|| format!("learning the {} skill", method.as_str()))?;
+        skills.insert(
+            mode,
+            UploadableSkill::new(&format!("valve-grip-{}", method.as_str()), &skill)?,
+        );
     }
-    Ok(Fixture { demo_scene, sim, skills, operator: OperatorParams::default() })
+    Ok(Fixture {
+        demo_scene,
+        sim,
+        skills,
+        operator: OperatorParams::default(),
+    })
 }

@@ -1,27 +1,33 @@
 //! One run of the latency experiment on one simulated clock: the vehicle (`rov_agent::Simulation`
 //! driven by `rov_agent::core::AgentCore`, the same code the real agent runs), the link model
-//! (`shared::link`, both directions), and the ground side (`GroundCore`, the same code the server
+//! (`shared::wire::link`, both directions), and the ground side (`GroundCore`, the same code the server
 //! runs: signing, tracking and retransmission, the skill upload, teleoperation forwarding), with the
 //! simulated operator at its master device in the teleoperation modes. Nothing waits for the wall
 //! clock; a run is a pure function of its spec and seed.
 
+use super::operator::{GripperButton, Operator, OperatorParams, StatusView, VideoView};
 use super::recording::{Trace, TraceEvent, TraceFrame};
 use super::report::{Condition, Mode, RunRecord};
 use super::simlink::SimLink;
+use crate::ground::{
+    ClientId, ExecuteRequest, GroundConfig, GroundCore, GroundEvent, GroundOutput, Incoming,
+    KeyStore,
+};
 use anyhow::{Context, Result};
 use nalgebra::{Isometry3, UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use crate::ground::{ClientId, ExecuteRequest, GroundConfig, GroundCore, GroundEvent, GroundOutput, Incoming, KeyStore};
 use rov_agent::core::{AgentCore, CoreConfig};
 use rov_agent::{SimConfig, Simulation};
-use shared::link::{Direction, DirectionConfig, LinkConfig};
-use super::operator::{GripperButton, Operator, OperatorParams, StatusView, VideoView};
+use shared::learning::skill::Skill;
+use shared::models::scene::Scene;
+use shared::models::vehicle::current::CurrentConfig;
 use shared::pose::Pose;
-use shared::protocol::{skill_sha256, AuthKey, CommandState, GripperCommand, RetransmitPolicy, TeleopSample, TeleopTarget, Tolerance};
-use shared::scene::Scene;
-use shared::skill::Skill;
-use shared::vehicle::current::CurrentConfig;
+use shared::wire::link::{Direction, DirectionConfig, LinkConfig};
+use shared::wire::protocol::{
+    skill_sha256, AuthKey, CommandState, GripperCommand, RetransmitPolicy, TeleopSample,
+    TeleopTarget, Tolerance,
+};
 use std::collections::HashMap;
 
 /// The vehicle of every run.
@@ -50,7 +56,12 @@ pub fn current_profile(name: &str) -> Result<CurrentConfig> {
         // The default scenario: 0.25 m/s with slow variation.
         "moderate" => Ok(base),
         // Twice the speed and more variation: about a knot.
-        "strong" => Ok(CurrentConfig { speed: 0.5, speed_std: 0.08, angle_std: 0.15, ..base }),
+        "strong" => Ok(CurrentConfig {
+            speed: 0.5,
+            speed_std: 0.08,
+            angle_std: 0.15,
+            ..base
+        }),
         "still" => Ok(CurrentConfig::still()),
         other => anyhow::bail!("unknown current profile {other:?} (moderate, strong, still)"),
     }
@@ -77,9 +88,15 @@ pub struct UploadableSkill {
 impl UploadableSkill {
     pub fn new(id: &str, skill: &Skill) -> Result<Self> {
         let skill = skill.without_band();
-        let document: serde_json::Value = serde_json::from_str(&skill.to_json()).context("skill JSON")?;
+        let document: serde_json::Value =
+            serde_json::from_str(&skill.to_json()).context("skill JSON")?;
         let sha256 = skill_sha256(&document);
-        Ok(Self { id: id.to_string(), skill, document, sha256 })
+        Ok(Self {
+            id: id.to_string(),
+            skill,
+            document,
+            sha256,
+        })
     }
 }
 
@@ -119,7 +136,11 @@ pub fn link_config(c: &Condition) -> LinkConfig {
     let mut uplink = dir(UPLINK_BPS);
     // A whole skill upload must fit the uplink queue.
     uplink.queue_bytes = uplink.queue_bytes.max(512 * 1024);
-    LinkConfig { uplink, downlink: dir(c.bandwidth_bps), profile: None }
+    LinkConfig {
+        uplink,
+        downlink: dir(c.bandwidth_bps),
+        profile: None,
+    }
 }
 
 /// Status and video rates that fit the downlink budget (a vehicle configured for its link).
@@ -133,7 +154,10 @@ pub fn telemetry_rates(bandwidth_bps: f64, status_bytes: usize, frame_bytes: usi
 fn grasp_error(sim: &Simulation) -> (f64, f64) {
     let ee = sim.ee_isometry_world();
     let target = sim.scene().valve.to_isometry();
-    ((ee.translation.vector - target.translation.vector).norm(), ee.rotation.angle_to(&target.rotation).to_degrees())
+    (
+        (ee.translation.vector - target.translation.vector).norm(),
+        ee.rotation.angle_to(&target.rotation).to_degrees(),
+    )
 }
 
 /// What a video frame shows: the handle's grasp pose and the jaws, relative to the vehicle body.
@@ -155,7 +179,10 @@ pub fn sim_config(fixture: &Fixture, c: &Condition) -> Result<SimConfig> {
 
 /// The scene of a run: the demonstrations' scene with the valve moved by seed.
 pub fn run_scene(fixture: &Fixture, seed: u64) -> Scene {
-    fixture.demo_scene.clone().with_valve(moved_valve(&fixture.demo_scene.valve, seed))
+    fixture
+        .demo_scene
+        .clone()
+        .with_valve(moved_valve(&fixture.demo_scene.valve, seed))
 }
 
 /// The ground's retransmission policy for a link of one-way delay `delay_s` and a first upload of
@@ -164,7 +191,10 @@ pub fn run_scene(fixture: &Fixture, seed: u64) -> Scene {
 /// needlessly on GEO).
 pub fn retransmit_policy(delay_s: f64, upload_bytes: usize) -> RetransmitPolicy {
     let upload_s = upload_bytes as f64 * 8.0 / UPLINK_BPS;
-    RetransmitPolicy { initial_rto_s: (3.0 * delay_s + upload_s + 1.0).max(2.0), ..RetransmitPolicy::default() }
+    RetransmitPolicy {
+        initial_rto_s: (3.0 * delay_s + upload_s + 1.0).max(2.0),
+        ..RetransmitPolicy::default()
+    }
 }
 
 /// How long a task may take before the run counts as failed (s): 90 s plus 25 round trips.
@@ -214,17 +244,28 @@ impl Station {
                         grasped: status.gripper.grasped,
                     },
                 ),
-                GroundEvent::Video { meta: Some(meta), .. } => {
+                GroundEvent::Video {
+                    meta: Some(meta), ..
+                } => {
                     if let Some(view) = self.frames.remove(&meta.seq) {
                         self.operator.see_video(t, view);
                     }
                 }
                 GroundEvent::Command(update) => {
-                    self.note(t, format!("{} {}: {:?} (attempt {})", update.kind, update.command_id, update.state, update.attempts));
+                    self.note(
+                        t,
+                        format!(
+                            "{} {}: {:?} (attempt {})",
+                            update.kind, update.command_id, update.state, update.attempts
+                        ),
+                    );
                     // A command the vehicle never acknowledged: the ground gave up retransmitting.
                     if update.state == CommandState::Failed && update.acknowledged_at_s.is_none() {
                         let reason = update.reason.unwrap_or_default();
-                        self.failure.get_or_insert(format!("{} {} failed: {reason}", update.kind, update.command_id));
+                        self.failure.get_or_insert(format!(
+                            "{} {} failed: {reason}",
+                            update.kind, update.command_id
+                        ));
                     }
                 }
                 _ => {}
@@ -238,12 +279,15 @@ impl Station {
 pub fn run(fixture: &Fixture, spec: &RunSpec) -> Result<(RunRecord, Option<Trace>)> {
     let c = &spec.condition;
     let scene = run_scene(fixture, spec.seed);
-    let mut sim = Simulation::new(sim_config(fixture, c)?, scene, spec.seed).context("building the simulation")?;
+    let mut sim = Simulation::new(sim_config(fixture, c)?, scene, spec.seed)
+        .context("building the simulation")?;
     let key = AuthKey::derive(SITE_SECRET, VEHICLE).context("deriving the vehicle key")?;
     let camera = rov_agent::camera::CameraConfig::default();
 
     // Size the telemetry to the downlink like a vehicle configured for its link.
-    let status_bytes = serde_json::to_vec(&sim.status(VEHICLE)).map(|v| v.len()).unwrap_or(1000);
+    let status_bytes = serde_json::to_vec(&sim.status(VEHICLE))
+        .map(|v| v.len())
+        .unwrap_or(1000);
     let frame_bytes = rov_agent::camera::encode_png(&rov_agent::camera::render(&sim, &camera))
         .map_or(0, |png| png.len())
         + 120;
@@ -259,8 +303,14 @@ pub fn run(fixture: &Fixture, spec: &RunSpec) -> Result<(RunRecord, Option<Trace
     let rtt = 2.0 * c.delay_s;
     let upload = fixture.skills.get(&c.mode);
     let ground_config = GroundConfig {
-        keys: KeyStore { site_secret: Some(SITE_SECRET.to_vec()), ..KeyStore::default() },
-        retransmit: retransmit_policy(c.delay_s, upload.map_or(0, |u| u.document.to_string().len())),
+        keys: KeyStore {
+            site_secret: Some(SITE_SECRET.to_vec()),
+            ..KeyStore::default()
+        },
+        retransmit: retransmit_policy(
+            c.delay_s,
+            upload.map_or(0, |u| u.document.to_string().len()),
+        ),
         ..GroundConfig::default()
     };
     let mut ground = GroundCore::new(ground_config, 1);
@@ -294,18 +344,32 @@ pub fn run(fixture: &Fixture, spec: &RunSpec) -> Result<(RunRecord, Option<Trace
         let t = sim.time();
         // ---- ground side: what arrived (the operator sees it), then the operator's or the
         // script's requests, sent in the same instant.
-        let inbox = link.receive(t, Direction::Downlink).into_iter().map(Incoming::Sample).collect();
+        let inbox = link
+            .receive(t, Direction::Downlink)
+            .into_iter()
+            .map(Incoming::Sample)
+            .collect();
         let out = ground.step(t, inbox);
         station.deliver(t, out, &mut link, task_start.is_some());
         if t >= WARMUP_S {
             match c.mode {
                 Mode::Skill | Mode::SkillDmp => {
-                    let Some(skill) = upload else { anyhow::bail!("no {} skill in the fixture", c.mode.as_str()) };
+                    let Some(skill) = upload else {
+                        anyhow::bail!("no {} skill in the fixture", c.mode.as_str())
+                    };
                     // Setup (not timed): upload the skill once; the task is the one execute command.
                     if upload_id.is_none() {
-                        upload_id = Some(ground.upload_skill(t, VEHICLE, &skill.id, skill.document.clone())?);
+                        upload_id = Some(ground.upload_skill(
+                            t,
+                            VEHICLE,
+                            &skill.id,
+                            skill.document.clone(),
+                        )?);
                     }
-                    let uploaded = upload_id.as_deref().and_then(|id| ground.command(id)).map(|c| c.state);
+                    let uploaded = upload_id
+                        .as_deref()
+                        .and_then(|id| ground.command(id))
+                        .map(|c| c.state);
                     if uploaded == Some(CommandState::Failed) {
                         station.failure.get_or_insert("skill upload failed".into());
                     }
@@ -316,7 +380,10 @@ pub fn run(fixture: &Fixture, spec: &RunSpec) -> Result<(RunRecord, Option<Trace
                         let request = ExecuteRequest {
                             skill_id: skill.id.clone(),
                             target: sim.scene().valve,
-                            tolerance: Tolerance { position_m: TOLERANCE_M, orientation_rad: TOLERANCE_DEG.to_radians() },
+                            tolerance: Tolerance {
+                                position_m: TOLERANCE_M,
+                                orientation_rad: TOLERANCE_DEG.to_radians(),
+                            },
                             deadline_s: max_task_s,
                         };
                         execute_id = Some(ground.execute(t, VEHICLE, request)?);
@@ -373,7 +440,9 @@ pub fn run(fixture: &Fixture, spec: &RunSpec) -> Result<(RunRecord, Option<Trace
                     match station.operator.stats().done_at {
                         Some(_) => completion = task_start.map(|s| t - s),
                         None => {
-                            station.failure.get_or_insert("the operator gave up after repeated failed grasps".into());
+                            station.failure.get_or_insert(
+                                "the operator gave up after repeated failed grasps".into(),
+                            );
                         }
                     }
                     break;
@@ -382,11 +451,15 @@ pub fn run(fixture: &Fixture, spec: &RunSpec) -> Result<(RunRecord, Option<Trace
         }
         if let Some(start) = task_start {
             if t - start > max_task_s {
-                station.failure.get_or_insert(format!("not done within {max_task_s:.0} s"));
+                station
+                    .failure
+                    .get_or_insert(format!("not done within {max_task_s:.0} s"));
                 break;
             }
         } else if t > WARMUP_S + 60.0 + 10.0 * rtt {
-            station.failure.get_or_insert("the skill upload never completed".into());
+            station
+                .failure
+                .get_or_insert("the skill upload never completed".into());
             break;
         }
 
@@ -446,7 +519,8 @@ pub fn run(fixture: &Fixture, spec: &RunSpec) -> Result<(RunRecord, Option<Trace
         Some(e) if grasped => e,
         _ => grasp_error(&sim),
     };
-    let success = completion.is_some() && grasped && pos_err <= TOLERANCE_M && ang_err <= TOLERANCE_DEG;
+    let success =
+        completion.is_some() && grasped && pos_err <= TOLERANCE_M && ang_err <= TOLERANCE_DEG;
     if completion.is_some() && !success {
         station.failure.get_or_insert(format!(
             "reported done, but the ground truth is {:.1} mm / {:.2} deg, grasped {grasped}",
@@ -469,7 +543,11 @@ pub fn run(fixture: &Fixture, spec: &RunSpec) -> Result<(RunRecord, Option<Trace
         downlink_messages: link.downlink.messages - setup_down.1,
         panel_contacts: contacts,
         sim_time_s: sim.time(),
-        failure: if success { None } else { station.failure.or(Some("unknown".into())) },
+        failure: if success {
+            None
+        } else {
+            station.failure.or(Some("unknown".into()))
+        },
     };
     Ok((record, station.trace))
 }

@@ -68,7 +68,11 @@ pub struct LatencyJobs {
 impl LatencyJobs {
     /// Results go to `out` (the server passes `DATA/experiments/latency`); `threads` worker threads.
     pub fn new(out: PathBuf, threads: usize) -> Self {
-        Self { out, threads: threads.max(1), state: Mutex::new(State::default()) }
+        Self {
+            out,
+            threads: threads.max(1),
+            state: Mutex::new(State::default()),
+        }
     }
 
     /// Where the results are written.
@@ -83,17 +87,26 @@ impl LatencyJobs {
 
     /// Starts `preset` (quick | full) with `seeds` per cell (the preset's when `None`) in the
     /// background. Refused while another run is going.
-    pub fn start(self: &Arc<Self>, preset: &str, seeds: Option<u64>) -> Result<Progress, StartError> {
+    pub fn start(
+        self: &Arc<Self>,
+        preset: &str,
+        seeds: Option<u64>,
+    ) -> Result<Progress, StartError> {
         let mut sweep = Sweep::preset(preset).map_err(|e| StartError::Invalid(e.to_string()))?;
         if let Some(n) = seeds {
             if !(1..=MAX_SEEDS).contains(&n) {
-                return Err(StartError::Invalid(format!("seeds must be within 1..={MAX_SEEDS}, got {n}")));
+                return Err(StartError::Invalid(format!(
+                    "seeds must be within 1..={MAX_SEEDS}, got {n}"
+                )));
             }
             sweep.seeds = n;
         }
         let mut st = self.lock();
         if let Some(r) = &st.running {
-            return Err(StartError::Busy { done: r.done.load(Ordering::Relaxed), runs: r.runs });
+            return Err(StartError::Busy {
+                done: r.done.load(Ordering::Relaxed),
+                runs: r.runs,
+            });
         }
         let done = Arc::new(AtomicUsize::new(0));
         let running = Running {
@@ -102,7 +115,9 @@ impl LatencyJobs {
             runs: sweep.runs().len(),
             done: done.clone(),
             started: Instant::now(),
-            started_unix_s: SystemTime::now().duration_since(UNIX_EPOCH).map_or(0.0, |d| d.as_secs_f64()),
+            started_unix_s: SystemTime::now()
+                .duration_since(UNIX_EPOCH)
+                .map_or(0.0, |d| d.as_secs_f64()),
         };
         let progress = progress_of(&running);
         st.running = Some(running);
@@ -118,22 +133,29 @@ impl LatencyJobs {
         };
         let jobs = Arc::clone(self);
         let preset = preset.to_string();
-        let spawned = std::thread::Builder::new().name("latency-experiment".into()).spawn(move || {
-            let outcome = latency(&opts);
-            let mut st = jobs.lock();
-            st.running = None;
-            st.last_failure = match outcome {
-                Ok(_) => None,
-                Err(e) => {
-                    tracing::warn!("latency experiment ({preset}) failed: {e:#}");
-                    Some(Failure { preset, error: format!("{e:#}") })
-                }
-            };
-        });
+        let spawned = std::thread::Builder::new()
+            .name("latency-experiment".into())
+            .spawn(move || {
+                let outcome = latency(&opts);
+                let mut st = jobs.lock();
+                st.running = None;
+                st.last_failure = match outcome {
+                    Ok(_) => None,
+                    Err(e) => {
+                        tracing::warn!("latency experiment ({preset}) failed: {e:#}");
+                        Some(Failure {
+                            preset,
+                            error: format!("{e:#}"),
+                        })
+                    }
+                };
+            });
         if let Err(e) = spawned {
             let mut st = self.lock();
             st.running = None;
-            return Err(StartError::Invalid(format!("cannot start the experiment thread: {e}")));
+            return Err(StartError::Invalid(format!(
+                "cannot start the experiment thread: {e}"
+            )));
         }
         Ok(progress)
     }
@@ -141,7 +163,10 @@ impl LatencyJobs {
     /// The run in progress, if any, and how the last one failed, if it did.
     pub fn status(&self) -> (Option<Progress>, Option<Failure>) {
         let st = self.lock();
-        (st.running.as_ref().map(progress_of), st.last_failure.clone())
+        (
+            st.running.as_ref().map(progress_of),
+            st.last_failure.clone(),
+        )
     }
 }
 

@@ -76,7 +76,13 @@ impl Sweep {
                         for current in &self.currents {
                             for seed in 0..self.seeds {
                                 out.push(harness::RunSpec {
-                                    condition: Condition { mode, delay_s, bandwidth_bps, loss, current: current.clone() },
+                                    condition: Condition {
+                                        mode,
+                                        delay_s,
+                                        bandwidth_bps,
+                                        loss,
+                                        current: current.clone(),
+                                    },
                                     seed,
                                     record: false,
                                 });
@@ -100,7 +106,8 @@ pub fn run_all(
     done: Option<&AtomicUsize>,
 ) -> Result<Vec<RunRecord>> {
     let next = AtomicUsize::new(0);
-    let results: Mutex<Vec<Option<Result<RunRecord>>>> = Mutex::new((0..specs.len()).map(|_| None).collect());
+    let results: Mutex<Vec<Option<Result<RunRecord>>>> =
+        Mutex::new((0..specs.len()).map(|_| None).collect());
     let progress = Mutex::new(progress::Progress::new(specs.len(), show_progress));
     std::thread::scope(|scope| {
         for _ in 0..threads.max(1) {
@@ -129,7 +136,9 @@ pub fn run_all(
             });
         }
     });
-    let results = results.into_inner().map_err(|_| anyhow::anyhow!("a worker thread panicked"))?;
+    let results = results
+        .into_inner()
+        .map_err(|_| anyhow::anyhow!("a worker thread panicked"))?;
     results
         .into_iter()
         .zip(specs)
@@ -142,7 +151,11 @@ pub fn run_all(
 
 /// The x categories (delays) of the plots and the per-mode series of one statistic, pooled over the
 /// other conditions.
-fn series_by_mode(runs: &[RunRecord], delays: &[f64], stat: impl Fn(&[&RunRecord]) -> Option<f64>) -> Vec<plot::Series> {
+fn series_by_mode(
+    runs: &[RunRecord],
+    delays: &[f64],
+    stat: impl Fn(&[&RunRecord]) -> Option<f64>,
+) -> Vec<plot::Series> {
     let mut modes: Vec<Mode> = runs.iter().map(|r| r.condition.mode).collect();
     modes.sort();
     modes.dedup();
@@ -153,9 +166,15 @@ fn series_by_mode(runs: &[RunRecord], delays: &[f64], stat: impl Fn(&[&RunRecord
             values: delays
                 .iter()
                 .map(|&d| {
-                    let cell: Vec<&RunRecord> =
-                        runs.iter().filter(|r| r.condition.mode == mode && r.condition.delay_s == d).collect();
-                    if cell.is_empty() { None } else { stat(&cell) }
+                    let cell: Vec<&RunRecord> = runs
+                        .iter()
+                        .filter(|r| r.condition.mode == mode && r.condition.delay_s == d)
+                        .collect();
+                    if cell.is_empty() {
+                        None
+                    } else {
+                        stat(&cell)
+                    }
                 })
                 .collect(),
         })
@@ -171,9 +190,18 @@ pub fn figures(runs: &[RunRecord]) -> (String, String) {
     let pooled = {
         let cells: std::collections::BTreeSet<String> = runs
             .iter()
-            .map(|r| format!("{}/{}/{}", r.condition.bandwidth_bps, r.condition.loss, r.condition.current))
+            .map(|r| {
+                format!(
+                    "{}/{}/{}",
+                    r.condition.bandwidth_bps, r.condition.loss, r.condition.current
+                )
+            })
             .collect();
-        if cells.len() > 1 { " (all link and current conditions pooled)" } else { "" }
+        if cells.len() > 1 {
+            " (all link and current conditions pooled)"
+        } else {
+            ""
+        }
     };
     let time = plot::LinePlot {
         title: format!("Completion time vs delay{pooled}"),
@@ -181,7 +209,11 @@ pub fn figures(runs: &[RunRecord]) -> (String, String) {
         y_label: "median completion time of successful runs (s)".into(),
         x_categories: categories.clone(),
         series: series_by_mode(runs, &delays, |cell| {
-            let t: Vec<f64> = cell.iter().filter(|r| r.success).filter_map(|r| r.completion_time_s).collect();
+            let t: Vec<f64> = cell
+                .iter()
+                .filter(|r| r.success)
+                .filter_map(|r| r.completion_time_s)
+                .collect();
             report::median(&t)
         }),
         y_range: None,
@@ -237,10 +269,21 @@ impl std::str::FromStr for McapRequest {
             "teleop" => Mode::Teleop,
             other => anyhow::bail!("unknown mode {other:?} (skill, skill-dmp, teleop)"),
         };
-        let delay_s: f64 = delay.parse().map_err(|_| anyhow::anyhow!("delay {delay:?} is not a number"))?;
-        let seed: u64 = seed.parse().map_err(|_| anyhow::anyhow!("seed {seed:?} is not a whole number"))?;
-        anyhow::ensure!(delay_s.is_finite() && delay_s >= 0.0, "delay must be a non-negative number of seconds, got {delay_s}");
-        Ok(Self { mode, delay_s, seed })
+        let delay_s: f64 = delay
+            .parse()
+            .map_err(|_| anyhow::anyhow!("delay {delay:?} is not a number"))?;
+        let seed: u64 = seed
+            .parse()
+            .map_err(|_| anyhow::anyhow!("seed {seed:?} is not a whole number"))?;
+        anyhow::ensure!(
+            delay_s.is_finite() && delay_s >= 0.0,
+            "delay must be a non-negative number of seconds, got {delay_s}"
+        );
+        Ok(Self {
+            mode,
+            delay_s,
+            seed,
+        })
     }
 }
 
@@ -258,9 +301,16 @@ pub struct LatencyOptions {
 
 /// The whole command: build the fixture, run the sweep, write the outputs (and the MCAP asked for).
 pub fn latency(opts: &LatencyOptions) -> Result<Summary> {
-    let fixture = fixture::build(&opts.sweep.modes).context("preparing the experiment (demonstrations and skills)")?;
+    let fixture = fixture::build(&opts.sweep.modes)
+        .context("preparing the experiment (demonstrations and skills)")?;
     let specs = opts.sweep.runs();
-    let runs = run_all(&fixture, &specs, opts.threads, opts.progress, opts.done.as_deref())?;
+    let runs = run_all(
+        &fixture,
+        &specs,
+        opts.threads,
+        opts.progress,
+        opts.done.as_deref(),
+    )?;
     let summary = write_outputs(&opts.out, &runs)?;
     if let Some(req) = &opts.mcap {
         let c = &opts.sweep;
@@ -270,7 +320,11 @@ pub fn latency(opts: &LatencyOptions) -> Result<Summary> {
                 delay_s: req.delay_s,
                 bandwidth_bps: c.bandwidths_bps.first().copied().unwrap_or(1e6),
                 loss: c.losses.first().copied().unwrap_or(0.0),
-                current: c.currents.first().cloned().unwrap_or_else(|| "moderate".into()),
+                current: c
+                    .currents
+                    .first()
+                    .cloned()
+                    .unwrap_or_else(|| "moderate".into()),
             },
             seed: req.seed,
             record: true,
@@ -281,9 +335,19 @@ pub fn latency(opts: &LatencyOptions) -> Result<Summary> {
             fixture::build(&[req.mode])?
         };
         let (record, trace) = harness::run(&fixture, &spec)?;
-        let path = opts.out.join(format!("run-{}-{}-{}.mcap", req.mode.as_str(), req.delay_s, req.seed));
-        let file = std::fs::File::create(&path).with_context(|| format!("creating {}", path.display()))?;
-        recording::write_mcap(std::io::BufWriter::new(file), &record, &trace.unwrap_or_default())?;
+        let path = opts.out.join(format!(
+            "run-{}-{}-{}.mcap",
+            req.mode.as_str(),
+            req.delay_s,
+            req.seed
+        ));
+        let file =
+            std::fs::File::create(&path).with_context(|| format!("creating {}", path.display()))?;
+        recording::write_mcap(
+            std::io::BufWriter::new(file),
+            &record,
+            &trace.unwrap_or_default(),
+        )?;
     }
     Ok(summary)
 }
@@ -305,9 +369,24 @@ mod tests {
     #[test]
     fn mcap_request_parses_and_rejects_bad_input() {
         let r: McapRequest = "teleop,1,4".parse().unwrap();
-        assert_eq!(r, McapRequest { mode: Mode::Teleop, delay_s: 1.0, seed: 4 });
-        assert!("teleop,1".parse::<McapRequest>().unwrap_err().to_string().contains("MODE,DELAY,SEED"));
-        assert!("walk,1,0".parse::<McapRequest>().unwrap_err().to_string().contains("unknown mode"));
+        assert_eq!(
+            r,
+            McapRequest {
+                mode: Mode::Teleop,
+                delay_s: 1.0,
+                seed: 4
+            }
+        );
+        assert!("teleop,1"
+            .parse::<McapRequest>()
+            .unwrap_err()
+            .to_string()
+            .contains("MODE,DELAY,SEED"));
+        assert!("walk,1,0"
+            .parse::<McapRequest>()
+            .unwrap_err()
+            .to_string()
+            .contains("unknown mode"));
         assert!("skill,-1,0".parse::<McapRequest>().is_err());
     }
 }

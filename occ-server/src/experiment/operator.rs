@@ -4,7 +4,7 @@
 //! frame, the gripper state) and delayed video frames (the valve handle's grasp pose relative to the
 //! vehicle at the time the frame was taken). It acts only through the master device: a hand position in
 //! the 0.2 x 0.2 x 0.13 m workspace of the CLAF_mini (seed Table 1), a handle orientation, an engage
-//! (clutch) switch and the gripper button. The heteromorphic mapping (seed eq. 2, in `shared::teleop`)
+//! (clutch) switch and the gripper button. The heteromorphic mapping (seed eq. 2, in `shared::models::teleop`)
 //! turns device displacements into arm targets; this module does not know how, it only knows the gain
 //! `k_arm`, as a person knows how far the arm goes for a given hand motion.
 //!
@@ -31,12 +31,12 @@
 //!
 //! Pure and deterministic: time is an argument, randomness comes from a seeded ChaCha RNG.
 
-use shared::pose::Pose;
 use nalgebra::{Isometry3, UnitQuaternion, Vector3};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
+use shared::pose::Pose;
 use std::collections::VecDeque;
 
 /// Everything that makes this operator who it is. Defaults are the cited values of
@@ -216,7 +216,10 @@ pub struct OperatorStats {
 
 #[derive(Debug, Clone, Copy)]
 enum Action {
-    Move { hand_delta: Vector3<f64>, rot_delta: Vector3<f64> },
+    Move {
+        hand_delta: Vector3<f64>,
+        rot_delta: Vector3<f64>,
+    },
     Grasp,
 }
 
@@ -225,9 +228,22 @@ enum State {
     /// Waiting for a picture that shows the state after `since` (vehicle time at which the last
     /// action's result can show). `need_fresh`: the last look at a stale picture put the jaws on the
     /// handle; wait for a picture taken after `since` before deciding again.
-    Waiting { since: f64, result_seen_at: Option<f64>, need_fresh: bool },
-    Reacting { until: f64, action: Action },
-    Clutching { start: f64, end: f64, from: Vector3<f64>, to: Vector3<f64>, then: Action },
+    Waiting {
+        since: f64,
+        result_seen_at: Option<f64>,
+        need_fresh: bool,
+    },
+    Reacting {
+        until: f64,
+        action: Action,
+    },
+    Clutching {
+        start: f64,
+        end: f64,
+        from: Vector3<f64>,
+        to: Vector3<f64>,
+        then: Action,
+    },
     Moving {
         start: f64,
         end: f64,
@@ -236,9 +252,13 @@ enum State {
         rot_from: UnitQuaternion<f64>,
         rot_to: UnitQuaternion<f64>,
     },
-    Grasping { since: f64 },
+    Grasping {
+        since: f64,
+    },
     /// The status stamped `since` showed the grasp; a picture at least as new decides.
-    Verifying { since: f64 },
+    Verifying {
+        since: f64,
+    },
     Done,
     GaveUp,
 }
@@ -287,7 +307,11 @@ impl Operator {
         Self {
             params,
             rng: ChaCha8Rng::seed_from_u64(seed),
-            state: State::Waiting { since: f64::NEG_INFINITY, result_seen_at: None, need_fresh: false },
+            state: State::Waiting {
+                since: f64::NEG_INFINITY,
+                result_seen_at: None,
+                need_fresh: false,
+            },
             hand: Vector3::zeros(),
             handle: UnitQuaternion::identity(),
             engaged: true,
@@ -333,7 +357,11 @@ impl Operator {
 
     /// A status frame arrived on the screen at time `now`. Frames older than the newest are ignored.
     pub fn see_status(&mut self, now: f64, status: StatusView) {
-        if self.statuses.back().is_some_and(|s| s.stamp >= status.stamp) {
+        if self
+            .statuses
+            .back()
+            .is_some_and(|s| s.stamp >= status.stamp)
+        {
             return;
         }
         self.latency_s = (now - status.stamp).max(0.0);
@@ -356,7 +384,10 @@ impl Operator {
     pub fn step(&mut self, t: f64) -> HandSample {
         let dt = (t - self.last_t).max(0.0);
         self.last_t = t;
-        if matches!(self.state, State::Waiting { .. } | State::Grasping { .. } | State::Verifying { .. }) {
+        if matches!(
+            self.state,
+            State::Waiting { .. } | State::Grasping { .. } | State::Verifying { .. }
+        ) {
             self.stats.waiting_s += dt;
         }
         // Several transitions may fall within one step (e.g. a move ends and its result is already on
@@ -380,27 +411,47 @@ impl Operator {
     /// One state transition if due at `t`; returns whether the state changed.
     fn advance(&mut self, t: f64) -> bool {
         match self.state {
-            State::Waiting { since, result_seen_at, need_fresh } => {
-                let Some(latest) = self.statuses.back().copied() else { return false };
-                let Some(video) = self.video else { return false };
+            State::Waiting {
+                since,
+                result_seen_at,
+                need_fresh,
+            } => {
+                let Some(latest) = self.statuses.back().copied() else {
+                    return false;
+                };
+                let Some(video) = self.video else {
+                    return false;
+                };
                 if latest.stamp < since || (need_fresh && video.stamp < since) {
                     return false;
                 }
                 let seen_at = result_seen_at.unwrap_or(t);
                 if result_seen_at.is_none() {
-                    self.state = State::Waiting { since, result_seen_at: Some(t), need_fresh };
+                    self.state = State::Waiting {
+                        since,
+                        result_seen_at: Some(t),
+                        need_fresh,
+                    };
                 }
-                let settled = self.arm_at_rest(since) || t - seen_at >= self.params.max_settle_wait_s;
+                let settled =
+                    self.arm_at_rest(since) || t - seen_at >= self.params.max_settle_wait_s;
                 if !settled {
                     return result_seen_at.is_none();
                 }
                 match self.decide(since) {
                     Some(action) => {
-                        self.state = State::Reacting { until: t + self.params.reaction_time_s, action };
+                        self.state = State::Reacting {
+                            until: t + self.params.reaction_time_s,
+                            action,
+                        };
                     }
                     None => {
                         // The stale picture says "on the handle": look again at a fresh one.
-                        self.state = State::Waiting { since, result_seen_at: Some(seen_at), need_fresh: true };
+                        self.state = State::Waiting {
+                            since,
+                            result_seen_at: Some(seen_at),
+                            need_fresh: true,
+                        };
                     }
                 }
                 true
@@ -412,7 +463,13 @@ impl Operator {
                 self.start(until, action);
                 true
             }
-            State::Clutching { start, end, from, to, then } => {
+            State::Clutching {
+                start,
+                end,
+                from,
+                to,
+                then,
+            } => {
                 if t < end {
                     let tau = (t - start) / (end - start);
                     self.hand = from + (to - from) * minimum_jerk(tau);
@@ -423,26 +480,45 @@ impl Operator {
                 self.start_move(end, then);
                 true
             }
-            State::Moving { start, end, from, to, rot_from, rot_to } => {
-                let tau = if end > start { (t - start) / (end - start) } else { 1.0 };
+            State::Moving {
+                start,
+                end,
+                from,
+                to,
+                rot_from,
+                rot_to,
+            } => {
+                let tau = if end > start {
+                    (t - start) / (end - start)
+                } else {
+                    1.0
+                };
                 let s = minimum_jerk(tau);
                 self.hand = from + (to - from) * s;
                 self.handle = rot_from.slerp(&rot_to, s);
                 if t < end {
                     return false;
                 }
-                self.state = State::Waiting { since: end + self.latency_s, result_seen_at: None, need_fresh: false };
+                self.state = State::Waiting {
+                    since: end + self.latency_s,
+                    result_seen_at: None,
+                    need_fresh: false,
+                };
                 true
             }
             State::Grasping { since } => {
-                let Some(latest) = self.statuses.back().copied() else { return false };
+                let Some(latest) = self.statuses.back().copied() else {
+                    return false;
+                };
                 // The grasp shows in a frame taken after the button was pressed, once the jaws have
                 // closed (or closed on the handle).
                 if latest.stamp < since || !(latest.grasped || latest.gripper_opening < 0.05) {
                     return false;
                 }
                 if latest.grasped {
-                    self.state = State::Verifying { since: latest.stamp };
+                    self.state = State::Verifying {
+                        since: latest.stamp,
+                    };
                 } else {
                     self.missed(t);
                 }
@@ -456,14 +532,18 @@ impl Operator {
                         return true;
                     }
                 }
-                let Some(video) = self.video else { return false };
+                let Some(video) = self.video else {
+                    return false;
+                };
                 if video.stamp < since {
                     return false;
                 }
                 let (pos_err, rot_err) = self.picture_offset(&video);
                 let pos_err = pos_err + self.gauss3(self.params.perception_sd_m);
                 let rot_err = rot_err + self.gauss3(self.params.perception_sd_rad);
-                if pos_err.norm() <= self.params.verify_position_m && rot_err.norm() <= self.params.verify_angle_rad {
+                if pos_err.norm() <= self.params.verify_position_m
+                    && rot_err.norm() <= self.params.verify_angle_rad
+                {
                     self.stats.done_at = Some(t);
                     self.state = State::Done;
                 } else {
@@ -483,7 +563,11 @@ impl Operator {
         self.state = if self.stats.grasp_attempts >= self.params.max_grasp_attempts {
             State::GaveUp
         } else {
-            State::Waiting { since: t + self.latency_s, result_seen_at: None, need_fresh: false }
+            State::Waiting {
+                since: t + self.latency_s,
+                result_seen_at: None,
+                need_fresh: false,
+            }
         };
     }
 
@@ -498,10 +582,17 @@ impl Operator {
 
     /// Whether the picture shows the jaws at rest relative to the panel after `since`.
     fn arm_at_rest(&self, since: f64) -> bool {
-        let Some(latest) = self.statuses.back() else { return false };
+        let Some(latest) = self.statuses.back() else {
+            return false;
+        };
         let window = self.params.still_window_s;
         // The newest frame taken at least `window` before the latest one, and after the action.
-        let Some(earlier) = self.statuses.iter().rev().find(|s| s.stamp <= latest.stamp - window) else {
+        let Some(earlier) = self
+            .statuses
+            .iter()
+            .rev()
+            .find(|s| s.stamp <= latest.stamp - window)
+        else {
             return false;
         };
         if earlier.stamp < since && since.is_finite() {
@@ -521,7 +612,10 @@ impl Operator {
     /// grasp: `None` means "on the handle, but wait for a fresh picture before closing".
     fn decide(&mut self, since: f64) -> Option<Action> {
         let (Some(status), Some(video)) = (self.statuses.back().copied(), self.video) else {
-            return Some(Action::Move { hand_delta: Vector3::zeros(), rot_delta: Vector3::zeros() });
+            return Some(Action::Move {
+                hand_delta: Vector3::zeros(),
+                rot_delta: Vector3::zeros(),
+            });
         };
         let fresh = video.stamp >= since;
         let (pos_err, rot_err) = if fresh {
@@ -533,10 +627,15 @@ impl Operator {
         };
         let pos_err = pos_err + self.gauss3(self.params.perception_sd_m);
         let rot_err = rot_err + self.gauss3(self.params.perception_sd_rad);
-        if pos_err.norm() < self.params.accept_position_m && rot_err.norm() < self.params.accept_angle_rad {
+        if pos_err.norm() < self.params.accept_position_m
+            && rot_err.norm() < self.params.accept_angle_rad
+        {
             return fresh.then_some(Action::Grasp);
         }
-        Some(Action::Move { hand_delta: pos_err / self.params.k_arm, rot_delta: rot_err })
+        Some(Action::Move {
+            hand_delta: pos_err / self.params.k_arm,
+            rot_delta: rot_err,
+        })
     }
 
     fn start(&mut self, t: f64, action: Action) {
@@ -544,7 +643,9 @@ impl Operator {
             Action::Grasp => {
                 self.gripper = GripperButton::Close;
                 self.stats.grasp_attempts += 1;
-                self.state = State::Grasping { since: t + self.latency_s };
+                self.state = State::Grasping {
+                    since: t + self.latency_s,
+                };
             }
             Action::Move { hand_delta, .. } => {
                 let goal = self.hand + hand_delta;
@@ -563,7 +664,13 @@ impl Operator {
                         + MINIMUM_JERK_PEAK * travel / self.params.max_hand_speed_m_s;
                     self.engaged = false;
                     self.stats.clutches += 1;
-                    self.state = State::Clutching { start: t, end: t + duration, from: self.hand, to, then: action };
+                    self.state = State::Clutching {
+                        start: t,
+                        end: t + duration,
+                        from: self.hand,
+                        to,
+                        then: action,
+                    };
                 }
             }
         }
@@ -575,7 +682,11 @@ impl Operator {
 
     /// Start an aimed movement at `t`: Fitts' duration, speed limits, open-loop endpoint error.
     fn start_move(&mut self, t: f64, action: Action) {
-        let Action::Move { hand_delta, rot_delta } = action else {
+        let Action::Move {
+            hand_delta,
+            rot_delta,
+        } = action
+        else {
             self.start(t, action);
             return;
         };
@@ -718,7 +829,11 @@ mod tests {
                     self.apply(h);
                 }
             }
-            let alpha = if self.tau > 0.0 { (dt / self.tau).min(1.0) } else { 1.0 };
+            let alpha = if self.tau > 0.0 {
+                (dt / self.tau).min(1.0)
+            } else {
+                1.0
+            };
             let mut step = (self.cmd.translation.vector - self.ee.translation.vector) * alpha;
             if step.norm() > self.max_speed * dt {
                 step *= self.max_speed * dt / step.norm();
@@ -738,7 +853,13 @@ mod tests {
 
     /// The same with a given plant, a video stream that sends a frame stamped t only when
     /// `video_on(t)`, for at most `duration` seconds; returns the operator and the plant.
-    fn run_with(mut plant: Plant, delay: f64, seed: u64, video_on: impl Fn(f64) -> bool, duration: f64) -> (Operator, Plant) {
+    fn run_with(
+        mut plant: Plant,
+        delay: f64,
+        seed: u64,
+        video_on: impl Fn(f64) -> bool,
+        duration: f64,
+    ) -> (Operator, Plant) {
         let mut op = Operator::new(OperatorParams::default(), seed);
         let dt = 0.01;
         for k in 0..(duration / dt) as u64 {
@@ -762,12 +883,20 @@ mod tests {
                 };
                 plant.video_down.push_back((t + delay, v));
             }
-            while plant.status_down.front().is_some_and(|(at, _)| *at <= t + 1e-9) {
+            while plant
+                .status_down
+                .front()
+                .is_some_and(|(at, _)| *at <= t + 1e-9)
+            {
                 if let Some((_, s)) = plant.status_down.pop_front() {
                     op.see_status(t, s);
                 }
             }
-            while plant.video_down.front().is_some_and(|(at, _)| *at <= t + 1e-9) {
+            while plant
+                .video_down
+                .front()
+                .is_some_and(|(at, _)| *at <= t + 1e-9)
+            {
                 if let Some((_, v)) = plant.video_down.pop_front() {
                     op.see_video(t, v);
                 }
@@ -800,7 +929,10 @@ mod tests {
         for seed in 0..20 {
             let (done, stats, (pe, ae)) = run(0.0, 0.15, seed);
             let done = done.unwrap_or_else(|| panic!("seed {seed} did not finish: {stats:?}"));
-            assert!(pe < 0.01 && ae < 3f64.to_radians(), "seed {seed}: {pe} m {ae} rad");
+            assert!(
+                pe < 0.01 && ae < 3f64.to_radians(),
+                "seed {seed}: {pe} m {ae} rad"
+            );
             assert!(stats.moves <= 8, "seed {seed}: {stats:?}");
             times.push(done);
         }
@@ -822,11 +954,18 @@ mod tests {
             for delay in [0.3, 1.0, 3.0] {
                 let (td, sd, (pe, _)) = run(delay, 0.0, seed);
                 let td = td.expect("finishes under delay");
-                assert_eq!((sd.moves, sd.grasp_attempts), (s0.moves, s0.grasp_attempts), "same decisions");
+                assert_eq!(
+                    (sd.moves, sd.grasp_attempts),
+                    (s0.moves, s0.grasp_attempts),
+                    "same decisions"
+                );
                 assert!(pe < 0.01);
                 let waits = f64::from(sd.moves + sd.grasp_attempts);
                 let expected = t0 + delay + waits * 2.0 * delay;
-                assert!((td - expected).abs() <= 0.1 * waits + 0.1, "seed {seed} d {delay}: {td} vs {expected}");
+                assert!(
+                    (td - expected).abs() <= 0.1 * waits + 0.1,
+                    "seed {seed} d {delay}: {td} vs {expected}"
+                );
             }
         }
     }
@@ -842,7 +981,10 @@ mod tests {
     #[test]
     fn a_move_larger_than_the_workspace_is_indexed_with_the_clutch() {
         // 0.5 m reach needs more than the 0.2 m workspace.
-        let params = OperatorParams { k_arm: 1.0, ..OperatorParams::default() };
+        let params = OperatorParams {
+            k_arm: 1.0,
+            ..OperatorParams::default()
+        };
         let mut op = Operator::new(params, 3);
         let mut plant = Plant::new(0.0);
         plant.k_arm = 1.0;
@@ -853,13 +995,32 @@ mod tests {
             plant.tick(t, dt);
             if k % 5 == 0 {
                 let ee = Pose::from_isometry(&plant.ee);
-                op.see_status(t, StatusView { stamp: t, ee_base: ee, ee_world: ee, gripper_opening: plant.opening, grasped: plant.grasped });
-                op.see_video(t, VideoView { stamp: t, target_in_vehicle: Pose::from_isometry(&plant.target), jaws_in_vehicle: ee });
+                op.see_status(
+                    t,
+                    StatusView {
+                        stamp: t,
+                        ee_base: ee,
+                        ee_world: ee,
+                        gripper_opening: plant.opening,
+                        grasped: plant.grasped,
+                    },
+                );
+                op.see_video(
+                    t,
+                    VideoView {
+                        stamp: t,
+                        target_in_vehicle: Pose::from_isometry(&plant.target),
+                        jaws_in_vehicle: ee,
+                    },
+                );
             }
             if k % 4 == 0 {
                 let h = op.step(t);
                 for i in 0..3 {
-                    assert!(h.position[i].abs() <= op.params().workspace_half_m[i] + 1e-12, "{h:?}");
+                    assert!(
+                        h.position[i].abs() <= op.params().workspace_half_m[i] + 1e-12,
+                        "{h:?}"
+                    );
                 }
                 disengaged_motion |= !h.engaged;
                 plant.apply(h);
@@ -881,7 +1042,13 @@ mod tests {
         assert_eq!(op.stats().grasp_attempts, 0, "{:?}", op.stats());
         assert_eq!(op.activity(), Activity::Waiting);
         // The same with the video back after 20 s: a fresh picture, then the grasp.
-        let (op, plant) = run_with(Plant::new(0.15), 0.3, 4, |t| !(1.0..20.0).contains(&t), 120.0);
+        let (op, plant) = run_with(
+            Plant::new(0.15),
+            0.3,
+            4,
+            |t| !(1.0..20.0).contains(&t),
+            120.0,
+        );
         let done = op.stats().done_at.expect("grasps once the video is back");
         assert!(done > 20.0, "{done}");
         let (pe, ae) = plant.error();
@@ -902,7 +1069,10 @@ mod tests {
             assert_eq!(stats.rejected_grasps, 1, "delay {delay}: {stats:?}");
             assert!(stats.grasp_attempts >= 2, "delay {delay}: {stats:?}");
             let (pe, ae) = plant.error();
-            assert!(pe < 0.01 && ae < 3f64.to_radians(), "delay {delay}: {pe} m {ae} rad");
+            assert!(
+                pe < 0.01 && ae < 3f64.to_radians(),
+                "delay {delay}: {pe} m {ae} rad"
+            );
         }
     }
 }

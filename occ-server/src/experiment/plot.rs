@@ -30,7 +30,9 @@ const RIGHT: f64 = 160.0;
 const TOP: f64 = 40.0;
 const BOTTOM: f64 = 60.0;
 /// Colour-blind-safe palette (Okabe & Ito 2008).
-const COLOURS: [&str; 6] = ["#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9"];
+const COLOURS: [&str; 6] = [
+    "#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9",
+];
 
 /// Round tick step for a span: 1, 2 or 5 times a power of ten, about five ticks.
 pub fn nice_step(span: f64) -> f64 {
@@ -53,11 +55,18 @@ pub fn nice_step(span: f64) -> f64 {
 }
 
 fn escape(s: &str) -> String {
-    s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;").replace('"', "&quot;")
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+        .replace('"', "&quot;")
 }
 
 fn format_tick(v: f64, step: f64) -> String {
-    let decimals = if step >= 1.0 { 0 } else { (-step.log10().floor()) as usize };
+    let decimals = if step >= 1.0 {
+        0
+    } else {
+        (-step.log10().floor()) as usize
+    };
     format!("{v:.decimals$}")
 }
 
@@ -90,7 +99,10 @@ impl LinePlot {
             s,
             r#"<svg xmlns="http://www.w3.org/2000/svg" width="{WIDTH}" height="{HEIGHT}" viewBox="0 0 {WIDTH} {HEIGHT}" font-family="sans-serif" font-size="12">"#
         );
-        let _ = writeln!(s, r#"<rect width="{WIDTH}" height="{HEIGHT}" fill="white"/>"#);
+        let _ = writeln!(
+            s,
+            r#"<rect width="{WIDTH}" height="{HEIGHT}" fill="white"/>"#
+        );
         let _ = writeln!(
             s,
             r#"<text x="{}" y="22" text-anchor="middle" font-size="15" font-weight="bold">{}</text>"#,
@@ -158,7 +170,9 @@ impl LinePlot {
             };
             for (i, value) in series.values.iter().enumerate() {
                 match value {
-                    Some(v) if v.is_finite() => segment.push(format!("{:.1},{:.1}", x_of(i), y_of(*v))),
+                    Some(v) if v.is_finite() => {
+                        segment.push(format!("{:.1},{:.1}", x_of(i), y_of(*v)))
+                    }
                     _ => flush(&mut segment, &mut s),
                 }
             }
@@ -212,19 +226,29 @@ mod tests {
             y_label: "median time (s)".into(),
             x_categories: vec!["0".into(), "1".into(), "3".into()],
             series: vec![
-                Series { name: "skill".into(), values: vec![Some(12.0), Some(14.0), Some(18.0)] },
-                Series { name: "teleop".into(), values: vec![Some(6.0), None, Some(40.0)] },
+                Series {
+                    name: "skill".into(),
+                    values: vec![Some(12.0), Some(14.0), Some(18.0)],
+                },
+                Series {
+                    name: "teleop".into(),
+                    values: vec![Some(6.0), None, Some(40.0)],
+                },
             ],
             y_range: None,
         };
         let svg = plot.to_svg();
         assert!(svg.starts_with("<svg") && svg.trim_end().ends_with("</svg>"));
         assert!(svg.contains("&lt;vs&gt;"), "title is escaped");
-        assert!(svg.contains("one-way delay (s)") && svg.contains(">skill<") && svg.contains(">teleop<"));
+        assert!(
+            svg.contains("one-way delay (s)")
+                && svg.contains(">skill<")
+                && svg.contains(">teleop<")
+        );
         // skill: one polyline of 3 points; teleop has a gap, so its two points are not joined.
         assert_eq!(svg.matches("<polyline").count(), 1);
         assert_eq!(svg.matches("<circle").count(), 5 + 2); // markers + legend markers
-        // y axis fits the data from zero: 40 * 1.1 = 44 -> step 10 -> top 50.
+                                                           // y axis fits the data from zero: 40 * 1.1 = 44 -> step 10 -> top 50.
         assert_eq!(plot.y_bounds(), (0.0, 50.0));
         assert!(svg.contains(">50<"));
     }

@@ -32,7 +32,12 @@ impl Progress {
         if !self.enabled {
             return;
         }
-        let line = render(self.done, self.total, self.started.elapsed().as_secs_f64(), label);
+        let line = render(
+            self.done,
+            self.total,
+            self.started.elapsed().as_secs_f64(),
+            label,
+        );
         let mut err = std::io::stderr().lock();
         if self.terminal {
             let _ = write!(err, "\r{line}\x1b[K");
@@ -56,14 +61,30 @@ pub fn render(done: usize, total: usize, elapsed_s: f64, label: &str) -> String 
     let total = total.max(1);
     let filled = done * WIDTH / total;
     let bar: String = "#".repeat(filled) + &".".repeat(WIDTH - filled);
-    let left = if done > 0 { elapsed_s * (total - done) as f64 / done as f64 } else { f64::NAN };
-    let left = if left.is_finite() { format!(", ~{} left", human(left)) } else { String::new() };
-    format!("[{bar}] {done}/{total} {:3}%  {} elapsed{left}  {label}", done * 100 / total, human(elapsed_s))
+    let left = if done > 0 {
+        elapsed_s * (total - done) as f64 / done as f64
+    } else {
+        f64::NAN
+    };
+    let left = if left.is_finite() {
+        format!(", ~{} left", human(left))
+    } else {
+        String::new()
+    };
+    format!(
+        "[{bar}] {done}/{total} {:3}%  {} elapsed{left}  {label}",
+        done * 100 / total,
+        human(elapsed_s)
+    )
 }
 
 fn human(s: f64) -> String {
     let s = s.max(0.0).round() as u64;
-    if s >= 60 { format!("{}m{:02}s", s / 60, s % 60) } else { format!("{s}s") }
+    if s >= 60 {
+        format!("{}m{:02}s", s / 60, s % 60)
+    } else {
+        format!("{s}s")
+    }
 }
 
 #[cfg(test)]
@@ -73,8 +94,16 @@ mod tests {
     #[test]
     fn bar_fills_in_proportion_and_estimates_the_rest() {
         let line = render(25, 100, 10.0, "skill d=1");
-        assert!(line.starts_with("[#######......................."), "{line}");
-        assert!(line.contains("25/100  25%") && line.contains("10s elapsed, ~30s left") && line.ends_with("skill d=1"), "{line}");
+        assert!(
+            line.starts_with("[#######......................."),
+            "{line}"
+        );
+        assert!(
+            line.contains("25/100  25%")
+                && line.contains("10s elapsed, ~30s left")
+                && line.ends_with("skill d=1"),
+            "{line}"
+        );
         assert!(render(100, 100, 125.0, "").contains("2m05s elapsed, ~0s left"));
     }
 }

@@ -2,11 +2,11 @@
 //! messages), plus the gripper, the operator's hand, the link's byte counters, events in words, and
 //! the run's record as metadata.
 
+use super::operator::HandSample;
 use super::report::RunRecord;
 use anyhow::{Context, Result};
 use serde::{Deserialize, Serialize};
 use serde_json::json;
-use super::operator::HandSample;
 use shared::pose::Pose;
 use std::collections::BTreeMap;
 use std::io::{Seek, Write};
@@ -84,7 +84,11 @@ pub fn write_mcap<W: Write + Seek>(out: W, record: &RunRecord, trace: &Trace) ->
         .create(out)
         .context("starting the MCAP file")?;
     let none = BTreeMap::new();
-    let pose_schema = w.add_schema("foxglove.PoseInFrame", "jsonschema", POSE_IN_FRAME_SCHEMA.as_bytes())?;
+    let pose_schema = w.add_schema(
+        "foxglove.PoseInFrame",
+        "jsonschema",
+        POSE_IN_FRAME_SCHEMA.as_bytes(),
+    )?;
     let gripper_schema = w.add_schema("udmp.Gripper", "jsonschema", GRIPPER_SCHEMA.as_bytes())?;
     let hand_schema = w.add_schema("udmp.HandSample", "jsonschema", HAND_SCHEMA.as_bytes())?;
     let link_schema = w.add_schema("udmp.LinkBytes", "jsonschema", LINK_SCHEMA.as_bytes())?;
@@ -98,34 +102,63 @@ pub fn write_mcap<W: Write + Seek>(out: W, record: &RunRecord, trace: &Trace) ->
     let link = w.add_channel(link_schema, "/link/bytes", "json", &none)?;
     let events = w.add_channel(event_schema, "/events", "json", &none)?;
     let mut seq = 0u32;
-    let mut put = |w: &mut mcap::Writer<W>, channel: u16, t: f64, value: serde_json::Value| -> Result<()> {
-        seq += 1;
-        let header = mcap::records::MessageHeader { channel_id: channel, sequence: seq, log_time: nanos(t), publish_time: nanos(t) };
-        w.write_to_known_channel(&header, &serde_json::to_vec(&value)?)?;
-        Ok(())
-    };
+    let mut put =
+        |w: &mut mcap::Writer<W>, channel: u16, t: f64, value: serde_json::Value| -> Result<()> {
+            seq += 1;
+            let header = mcap::records::MessageHeader {
+                channel_id: channel,
+                sequence: seq,
+                log_time: nanos(t),
+                publish_time: nanos(t),
+            };
+            w.write_to_known_channel(&header, &serde_json::to_vec(&value)?)?;
+            Ok(())
+        };
     // Events interleave with frames in time order, as MCAP readers prefer.
     let mut ev = trace.events.iter().peekable();
     for f in &trace.frames {
         while let Some(e) = ev.next_if(|e| e.t <= f.t) {
             put(&mut w, events, e.t, json!({"t": e.t, "text": e.text}))?;
         }
-        put(&mut w, vehicle, f.t, pose_in_frame(f.t, "world", &f.vehicle))?;
+        put(
+            &mut w,
+            vehicle,
+            f.t,
+            pose_in_frame(f.t, "world", &f.vehicle),
+        )?;
         put(&mut w, ee, f.t, pose_in_frame(f.t, "world", &f.ee))?;
-        put(&mut w, ee_base, f.t, pose_in_frame(f.t, "arm_base", &f.ee_base))?;
+        put(
+            &mut w,
+            ee_base,
+            f.t,
+            pose_in_frame(f.t, "arm_base", &f.ee_base),
+        )?;
         put(&mut w, target, f.t, pose_in_frame(f.t, "world", &f.target))?;
-        put(&mut w, gripper, f.t, json!({"t": f.t, "opening": f.gripper_opening, "grasped": f.grasped}))?;
+        put(
+            &mut w,
+            gripper,
+            f.t,
+            json!({"t": f.t, "opening": f.gripper_opening, "grasped": f.grasped}),
+        )?;
         if let Some(h) = &f.hand {
             put(&mut w, hand, f.t, serde_json::to_value(h)?)?;
         }
-        put(&mut w, link, f.t, json!({"t": f.t, "uplink_bytes": f.uplink_bytes, "downlink_bytes": f.downlink_bytes}))?;
+        put(
+            &mut w,
+            link,
+            f.t,
+            json!({"t": f.t, "uplink_bytes": f.uplink_bytes, "downlink_bytes": f.downlink_bytes}),
+        )?;
     }
     for e in ev {
         put(&mut w, events, e.t, json!({"t": e.t, "text": e.text}))?;
     }
     let mut metadata = BTreeMap::new();
     metadata.insert("record".to_string(), serde_json::to_string(record)?);
-    w.write_metadata(&mcap::records::Metadata { name: "latency_experiment_run".into(), metadata })?;
+    w.write_metadata(&mcap::records::Metadata {
+        name: "latency_experiment_run".into(),
+        metadata,
+    })?;
     w.finish().context("finishing the MCAP file")?;
     Ok(())
 }
@@ -154,9 +187,21 @@ mod tests {
                 }
             })
             .collect();
-        let trace = Trace { frames, events: vec![TraceEvent { t: 0.25, text: "command acknowledged".into() }] };
+        let trace = Trace {
+            frames,
+            events: vec![TraceEvent {
+                t: 0.25,
+                text: "command acknowledged".into(),
+            }],
+        };
         let record = RunRecord {
-            condition: Condition { mode: Mode::Skill, delay_s: 1.0, bandwidth_bps: 1e4, loss: 0.02, current: "strong".into() },
+            condition: Condition {
+                mode: Mode::Skill,
+                delay_s: 1.0,
+                bandwidth_bps: 1e4,
+                loss: 0.02,
+                current: "strong".into(),
+            },
             seed: 3,
             success: true,
             completion_time_s: Some(0.9),
@@ -188,7 +233,10 @@ mod tests {
                 assert_eq!(v["pose"]["orientation"]["x"], 1.0); // w x y z -> x y z w
                 assert_eq!(v["frame_id"], "world");
                 ee_x.push(v["pose"]["position"]["x"].as_f64().unwrap());
-                assert_eq!(m.channel.schema.as_ref().unwrap().name, "foxglove.PoseInFrame");
+                assert_eq!(
+                    m.channel.schema.as_ref().unwrap().name,
+                    "foxglove.PoseInFrame"
+                );
             }
         }
         assert_eq!(topics["/vehicle/pose"], 10);

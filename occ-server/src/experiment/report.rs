@@ -49,7 +49,13 @@ pub struct Condition {
 impl Condition {
     /// A key that orders and groups cells: (mode, delay, bandwidth, loss, current).
     fn key(&self) -> (Mode, u64, u64, u64, String) {
-        (self.mode, self.delay_s.to_bits(), self.bandwidth_bps.to_bits(), self.loss.to_bits(), self.current.clone())
+        (
+            self.mode,
+            self.delay_s.to_bits(),
+            self.bandwidth_bps.to_bits(),
+            self.loss.to_bits(),
+            self.current.clone(),
+        )
     }
 }
 
@@ -113,7 +119,11 @@ pub fn median(values: &[f64]) -> Option<f64> {
     }
     v.sort_by(f64::total_cmp);
     let n = v.len();
-    Some(if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) })
+    Some(if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    })
 }
 
 /// Groups runs into cells and summarises each, in a stable order (mode, delay, bandwidth, loss,
@@ -165,9 +175,16 @@ pub fn runs_csv(runs: &[RunRecord]) -> String {
     out.push('\n');
     for r in runs {
         let c = &r.condition;
-        let time = r.completion_time_s.map(|t| format!("{t:.3}")).unwrap_or_default();
+        let time = r
+            .completion_time_s
+            .map(|t| format!("{t:.3}"))
+            .unwrap_or_default();
         // Failure texts are ours; quote them and double any quote, as CSV wants.
-        let failure = r.failure.as_deref().map(|f| format!("\"{}\"", f.replace('"', "\"\""))).unwrap_or_default();
+        let failure = r
+            .failure
+            .as_deref()
+            .map(|f| format!("\"{}\"", f.replace('"', "\"\"")))
+            .unwrap_or_default();
         let _ = writeln!(
             out,
             "{},{},{},{},{},{},{},{},{:.6},{:.4},{},{},{},{},{},{},{},{:.3},{}",
@@ -211,7 +228,13 @@ mod tests {
 
     fn run(mode: Mode, delay: f64, seed: u64, success: bool, time: f64, up: u64) -> RunRecord {
         RunRecord {
-            condition: Condition { mode, delay_s: delay, bandwidth_bps: 1e6, loss: 0.0, current: "moderate".into() },
+            condition: Condition {
+                mode,
+                delay_s: delay,
+                bandwidth_bps: 1e6,
+                loss: 0.0,
+                current: "moderate".into(),
+            },
             seed,
             success,
             completion_time_s: success.then_some(time),
@@ -260,8 +283,16 @@ mod tests {
         assert_eq!(
             keys,
             [
-                "bandwidth_bps", "current", "delay_s", "loss", "median_final_error_m", "median_time_s",
-                "median_uplink_bytes", "mode", "runs", "success_rate"
+                "bandwidth_bps",
+                "current",
+                "delay_s",
+                "loss",
+                "median_final_error_m",
+                "median_time_s",
+                "median_uplink_bytes",
+                "mode",
+                "runs",
+                "success_rate"
             ]
         );
         assert_eq!(v["rows"][0]["mode"], "skill");
@@ -278,7 +309,15 @@ mod tests {
         // Outside the quoted failure text the line has exactly the header's 19 fields.
         let unquoted = &lines[1][..lines[1].find('"').unwrap()];
         assert_eq!(unquoted.split(',').count(), 19);
-        assert!(lines[1].starts_with("skill-dmp,3,1000000,0,moderate,4,false,,"), "{}", lines[1]);
-        assert!(lines[1].ends_with("\"timed out, \"\"stuck\"\"\""), "{}", lines[1]);
+        assert!(
+            lines[1].starts_with("skill-dmp,3,1000000,0,moderate,4,false,,"),
+            "{}",
+            lines[1]
+        );
+        assert!(
+            lines[1].ends_with("\"timed out, \"\"stuck\"\"\""),
+            "{}",
+            lines[1]
+        );
     }
 }

@@ -1,10 +1,10 @@
-//! The link of one simulated run: the same `shared::link` model the emulator runs over real zenoh,
+//! The link of one simulated run: the same `shared::wire::link` model the emulator runs over real zenoh,
 //! here driven by the run's simulated clock, carrying the cores' [`Message`]s (key, payload,
 //! attachment) exactly as the zenoh adapters publish them. Every byte a run sends crosses it and is
 //! counted (payload and attachment).
 
-use shared::link::{Direction, Link, LinkConfig, MsgMeta, Offer, TrafficClass};
-use shared::protocol::Message;
+use shared::wire::link::{Direction, Link, LinkConfig, MsgMeta, Offer, TrafficClass};
+use shared::wire::protocol::Message;
 use std::collections::HashMap;
 
 /// Bytes and messages offered to one direction (what the sender paid for, delivered or not).
@@ -24,7 +24,13 @@ pub struct SimLink {
 
 impl SimLink {
     pub fn new(config: LinkConfig, seed: u64) -> Self {
-        Self { link: Link::new(config, seed), payloads: HashMap::new(), next_id: 0, uplink: Sent::default(), downlink: Sent::default() }
+        Self {
+            link: Link::new(config, seed),
+            payloads: HashMap::new(),
+            next_id: 0,
+            uplink: Sent::default(),
+            downlink: Sent::default(),
+        }
     }
 
     /// Offers a message to one direction at `now`; false when the link dropped it at once.
@@ -75,19 +81,40 @@ impl SimLink {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use shared::link::DirectionConfig;
+    use shared::wire::link::DirectionConfig;
 
     #[test]
     fn messages_arrive_after_serialisation_plus_delay_and_are_counted() {
-        let dir = DirectionConfig { delay_ms: 500.0, bandwidth_bps: 8000.0, ..DirectionConfig::direct() };
-        let mut link = SimLink::new(LinkConfig { uplink: dir.clone(), downlink: dir, profile: None }, 1);
+        let dir = DirectionConfig {
+            delay_ms: 500.0,
+            bandwidth_bps: 8000.0,
+            ..DirectionConfig::direct()
+        };
+        let mut link = SimLink::new(
+            LinkConfig {
+                uplink: dir.clone(),
+                downlink: dir,
+                profile: None,
+            },
+            1,
+        );
         // 100 bytes (payload and attachment) at 8 kbit/s = 0.1 s serialisation, then 0.5 s propagation.
-        let m = Message { key: "rov/rov-1/video".into(), payload: vec![1; 90], attachment: Some(vec![2; 10]) };
+        let m = Message {
+            key: "rov/rov-1/video".into(),
+            payload: vec![1; 90],
+            attachment: Some(vec![2; 10]),
+        };
         assert!(link.send(0.0, Direction::Uplink, m.clone()));
         assert!(link.receive(0.59, Direction::Uplink).is_empty());
         let got = link.receive(0.61, Direction::Uplink);
         assert_eq!(got, vec![m]);
-        assert_eq!(link.uplink, Sent { bytes: 100, messages: 1 });
+        assert_eq!(
+            link.uplink,
+            Sent {
+                bytes: 100,
+                messages: 1
+            }
+        );
         assert_eq!(link.downlink, Sent::default());
         assert!(link.receive(10.0, Direction::Downlink).is_empty());
     }

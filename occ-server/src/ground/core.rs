@@ -10,11 +10,12 @@
 use super::fleet::{Alert, AlertLevel, Fleet, VehicleInfo};
 use super::teleop::{Admit, ClientId, Forwarder, TeleopTiming};
 use super::GroundEvent;
-use shared::keys::{self, KeyKind};
 use shared::pose::Pose;
-use shared::protocol::{
-    decode, skill_sha256, AuthKey, Command, CommandState, CommandTracker, Message, Mode, Reply, RetransmitPolicy,
-    SignedCommand, Status, TeleopSample, Tolerance, TrackedCommand, VideoFrameMeta,
+use shared::wire::keys::{self, KeyKind};
+use shared::wire::protocol::{
+    decode, skill_sha256, AuthKey, Command, CommandState, CommandTracker, Message, Mode, Reply,
+    RetransmitPolicy, SignedCommand, Status, TeleopSample, Tolerance, TrackedCommand,
+    VideoFrameMeta,
 };
 use std::collections::HashMap;
 use std::sync::Arc;
@@ -61,7 +62,9 @@ impl KeyStore {
         if let Some(k) = self.vehicles.get(vehicle) {
             return Some(k.clone());
         }
-        self.site_secret.as_ref().and_then(|s| AuthKey::derive(s, vehicle).ok())
+        self.site_secret
+            .as_ref()
+            .and_then(|s| AuthKey::derive(s, vehicle).ok())
     }
 }
 
@@ -196,7 +199,8 @@ impl GroundCore {
     /// content hash.
     pub fn register_skill(&mut self, skill_id: &str, skill: serde_json::Value) -> String {
         let sha = skill_sha256(&skill);
-        self.skills.insert(skill_id.to_string(), (sha.clone(), Arc::new(skill)));
+        self.skills
+            .insert(skill_id.to_string(), (sha.clone(), Arc::new(skill)));
         sha
     }
 
@@ -214,23 +218,43 @@ impl GroundCore {
     }
 
     fn start_upload(&mut self, now: f64, vehicle: &str, skill_id: &str, sha: &str) -> String {
-        let skill = self.skills.get(skill_id).map(|(_, s)| (**s).clone()).unwrap_or(serde_json::Value::Null);
-        let command = Command::UploadSkill { skill_id: skill_id.to_string(), sha256: sha.to_string(), skill };
+        let skill = self
+            .skills
+            .get(skill_id)
+            .map(|(_, s)| (**s).clone())
+            .unwrap_or(serde_json::Value::Null);
+        let command = Command::UploadSkill {
+            skill_id: skill_id.to_string(),
+            sha256: sha.to_string(),
+            skill,
+        };
         let id = self.send(now, vehicle, command, Some(skill_id), true);
-        self.uploads
-            .insert((vehicle.to_string(), skill_id.to_string(), sha.to_string()), UploadState::InFlight(id.clone()));
+        self.uploads.insert(
+            (vehicle.to_string(), skill_id.to_string(), sha.to_string()),
+            UploadState::InFlight(id.clone()),
+        );
         id
     }
 
     /// "Execute learned skill at target". Uploads the skill first when this vehicle does not have
     /// this version yet; the execution is sent once the vehicle confirms the upload.
-    pub fn execute(&mut self, now: f64, vehicle: &str, request: ExecuteRequest) -> Result<String, GroundError> {
+    pub fn execute(
+        &mut self,
+        now: f64,
+        vehicle: &str,
+        request: ExecuteRequest,
+    ) -> Result<String, GroundError> {
         self.check_vehicle(vehicle)?;
         if !request.target.is_valid() {
-            return Err(GroundError::BadTarget("position and orientation must be finite, orientation non-zero".into()));
+            return Err(GroundError::BadTarget(
+                "position and orientation must be finite, orientation non-zero".into(),
+            ));
         }
         if !(request.deadline_s.is_finite() && request.deadline_s > 0.0) {
-            return Err(GroundError::BadTarget(format!("deadline must be > 0 s, got {}", request.deadline_s)));
+            return Err(GroundError::BadTarget(format!(
+                "deadline must be > 0 s, got {}",
+                request.deadline_s
+            )));
         }
         let sha = self
             .skills
@@ -261,9 +285,16 @@ impl GroundCore {
     }
 
     /// Aborts the running skill (or only `command_id`, if that is what runs).
-    pub fn abort(&mut self, now: f64, vehicle: &str, command_id: Option<&str>) -> Result<String, GroundError> {
+    pub fn abort(
+        &mut self,
+        now: f64,
+        vehicle: &str,
+        command_id: Option<&str>,
+    ) -> Result<String, GroundError> {
         self.check_vehicle(vehicle)?;
-        let command = Command::Abort { command_id: command_id.map(str::to_string) };
+        let command = Command::Abort {
+            command_id: command_id.map(str::to_string),
+        };
         Ok(self.send(now, vehicle, command, None, true))
     }
 
@@ -274,9 +305,17 @@ impl GroundCore {
 
     /// One teleoperation sample from `client` (not tracked, not retransmitted: the next one
     /// replaces it). Rate-limited per vehicle and client; the dead-man watches the stream.
-    pub fn teleop(&mut self, now: f64, client: ClientId, vehicle: &str, sample: TeleopSample) -> Result<Admit, GroundError> {
+    pub fn teleop(
+        &mut self,
+        now: f64,
+        client: ClientId,
+        vehicle: &str,
+        sample: TeleopSample,
+    ) -> Result<Admit, GroundError> {
         self.check_vehicle(vehicle)?;
-        sample.check().map_err(|e| GroundError::BadTeleop(e.to_string()))?;
+        sample
+            .check()
+            .map_err(|e| GroundError::BadTeleop(e.to_string()))?;
         let admit = self.teleop.admit(now, client, vehicle, sample.deadman);
         if admit == Admit::Forward {
             self.send(now, vehicle, Command::Teleop(sample), None, true);
@@ -296,9 +335,24 @@ impl GroundCore {
         if self.check_vehicle(vehicle).is_err() {
             return;
         }
-        self.send(now, vehicle, Command::Teleop(TeleopSample::released()), None, true);
-        self.send(now, vehicle, Command::SetMode { mode: Mode::Hold }, None, true);
-        self.out.events.push(GroundEvent::Held { vehicle: vehicle.to_string(), reason: reason.to_string() });
+        self.send(
+            now,
+            vehicle,
+            Command::Teleop(TeleopSample::released()),
+            None,
+            true,
+        );
+        self.send(
+            now,
+            vehicle,
+            Command::SetMode { mode: Mode::Hold },
+            None,
+            true,
+        );
+        self.out.events.push(GroundEvent::Held {
+            vehicle: vehicle.to_string(),
+            reason: reason.to_string(),
+        });
     }
 
     pub fn command(&self, command_id: &str) -> Option<&TrackedCommand> {
@@ -335,13 +389,22 @@ impl GroundCore {
     }
 
     /// Assigns an id, tracks it (tracked kinds), and transmits it unless deferred.
-    fn send(&mut self, now: f64, vehicle: &str, command: Command, skill: Option<&str>, transmit_now: bool) -> String {
+    fn send(
+        &mut self,
+        now: f64,
+        vehicle: &str,
+        command: Command,
+        skill: Option<&str>,
+        transmit_now: bool,
+    ) -> String {
         let id = format!("c{:x}-{}", self.run_id, self.next_command);
         self.next_command += 1;
         let command = Arc::new(command);
         if command.is_tracked() {
-            self.tracker.track(now, &id, vehicle, command.kind(), skill, transmit_now);
-            self.commands.insert(id.clone(), (vehicle.to_string(), command.clone()));
+            self.tracker
+                .track(now, &id, vehicle, command.kind(), skill, transmit_now);
+            self.commands
+                .insert(id.clone(), (vehicle.to_string(), command.clone()));
             if let Some(c) = self.tracker.get(&id) {
                 self.out.events.push(GroundEvent::Command(c.clone()));
             }
@@ -354,14 +417,23 @@ impl GroundCore {
 
     /// Signs with the next sequence number (a retransmission is signed anew) and queues it.
     fn transmit(&mut self, vehicle: &str, command_id: &str, command: &Command) {
-        let Some(key) = self.config.keys.key_for(vehicle) else { return };
+        let Some(key) = self.config.keys.key_for(vehicle) else {
+            return;
+        };
         let msg = SignedCommand::sign(&key, vehicle, command_id, self.next_seq, command.clone());
         self.next_seq += 1;
-        self.out.messages.push(Message::new(keys::cmd(vehicle, command.kind()), msg.to_bytes()));
+        self.out.messages.push(Message::new(
+            keys::cmd(vehicle, command.kind()),
+            msg.to_bytes(),
+        ));
     }
 
     fn alert(&mut self, vehicle: Option<&str>, level: AlertLevel, message: String) {
-        self.out.events.push(GroundEvent::Alert { vehicle: vehicle.map(str::to_string), level, message });
+        self.out.events.push(GroundEvent::Alert {
+            vehicle: vehicle.map(str::to_string),
+            level,
+            message,
+        });
     }
 
     fn raise(&mut self, alerts: Vec<Alert>) {
@@ -379,7 +451,11 @@ impl GroundCore {
         }
         for c in gave_up {
             self.fail_waiting(now, &c);
-            self.alert(Some(&c.vehicle), AlertLevel::Warning, c.reason.clone().unwrap_or_default());
+            self.alert(
+                Some(&c.vehicle),
+                AlertLevel::Warning,
+                c.reason.clone().unwrap_or_default(),
+            );
             self.out.events.push(GroundEvent::Command(c));
         }
         let stale = self.fleet.stale(now, self.config.status_timeout_s);
@@ -391,10 +467,16 @@ impl GroundCore {
 
     /// Executions waiting for an upload that failed fail too.
     fn fail_waiting(&mut self, now: f64, upload: &TrackedCommand) {
-        self.uploads.retain(|_, u| *u != UploadState::InFlight(upload.command_id.clone()));
+        self.uploads
+            .retain(|_, u| *u != UploadState::InFlight(upload.command_id.clone()));
         for id in self.waiting.remove(&upload.command_id).unwrap_or_default() {
-            let reason =
-                format!("skill upload failed: {}", upload.reason.clone().unwrap_or_else(|| "no reason given".into()));
+            let reason = format!(
+                "skill upload failed: {}",
+                upload
+                    .reason
+                    .clone()
+                    .unwrap_or_else(|| "no reason given".into())
+            );
             if let Some(c) = self.tracker.fail(now, &id, &reason) {
                 self.out.events.push(GroundEvent::Command(c));
             }
@@ -432,7 +514,9 @@ impl GroundCore {
     }
 
     fn on_sample(&mut self, now: f64, m: Message) {
-        let Some((vehicle, kind)) = keys::parse(&m.key) else { return };
+        let Some((vehicle, kind)) = keys::parse(&m.key) else {
+            return;
+        };
         let vehicle = vehicle.to_string();
         match kind {
             KeyKind::Status => self.on_status(now, &vehicle, &m.payload),
@@ -445,8 +529,13 @@ impl GroundCore {
                 Err(e) => tracing::debug!(key = m.key, error = %e, "undecodable reply"),
             },
             KeyKind::Video => {
-                let meta = m.attachment.as_deref().and_then(|a| serde_json::from_slice::<VideoFrameMeta>(a).ok());
-                let format = meta.as_ref().map_or_else(|| "png".to_string(), |m| m.format.clone());
+                let meta = m
+                    .attachment
+                    .as_deref()
+                    .and_then(|a| serde_json::from_slice::<VideoFrameMeta>(a).ok());
+                let format = meta
+                    .as_ref()
+                    .map_or_else(|| "png".to_string(), |m| m.format.clone());
                 self.out.events.push(GroundEvent::Video {
                     vehicle,
                     format,
@@ -495,11 +584,19 @@ impl GroundCore {
         self.fleet.on_alive(now, vehicle, alive);
         if !alive {
             // A vehicle that went away may come back without its skill cache.
-            self.uploads.retain(|(v, _, _), u| v != vehicle || matches!(u, UploadState::InFlight(_)));
+            self.uploads
+                .retain(|(v, _, _), u| v != vehicle || matches!(u, UploadState::InFlight(_)));
         }
-        self.out.events.push(GroundEvent::Vehicle { vehicle: vehicle.to_string(), alive });
+        self.out.events.push(GroundEvent::Vehicle {
+            vehicle: vehicle.to_string(),
+            alive,
+        });
         if !alive {
-            self.alert(Some(vehicle), AlertLevel::Error, format!("vehicle {vehicle} lost (liveliness token gone)"));
+            self.alert(
+                Some(vehicle),
+                AlertLevel::Error,
+                format!("vehicle {vehicle} lost (liveliness token gone)"),
+            );
         }
     }
 }

@@ -1,7 +1,7 @@
 //! The vehicles the ground has seen: liveliness, the latest status, and the alerts a status or its
 //! absence raises. Part of [`super::GroundCore`]; no I/O, time an argument.
 
-use shared::protocol::Status;
+use shared::wire::protocol::Status;
 use std::collections::BTreeMap;
 
 /// A vehicle as the ground sees it (`GET /api/v1/vehicles`).
@@ -21,7 +21,14 @@ pub struct VehicleInfo {
 
 impl VehicleInfo {
     fn new(id: &str, alive: bool) -> Self {
-        Self { id: id.to_string(), alive, last_seen_s: None, status: None, raw_status: None, status_received_s: None }
+        Self {
+            id: id.to_string(),
+            alive,
+            last_seen_s: None,
+            status: None,
+            raw_status: None,
+            status_received_s: None,
+        }
     }
 }
 
@@ -57,9 +64,17 @@ pub struct Fleet {
 impl Fleet {
     /// A status arrived: remember it and return the alerts it raises (refused commands counted by
     /// the vehicle's gate, and alerts the vehicle reports that are new since its last status).
-    pub fn on_status(&mut self, now: f64, vehicle: &str, status: &Status, raw: &serde_json::Value) -> Vec<Alert> {
+    pub fn on_status(
+        &mut self,
+        now: f64,
+        vehicle: &str,
+        status: &Status,
+        raw: &serde_json::Value,
+    ) -> Vec<Alert> {
         let v = self.vehicles.entry(vehicle.to_string()).or_default();
-        let info = v.info.get_or_insert_with(|| VehicleInfo::new(vehicle, false));
+        let info = v
+            .info
+            .get_or_insert_with(|| VehicleInfo::new(vehicle, false));
         info.last_seen_s = Some(now);
         info.status = Some(status.clone());
         info.raw_status = Some(raw.clone());
@@ -80,7 +95,11 @@ impl Fleet {
         v.rejected_seen = rejected;
         for a in &status.alerts {
             if !v.alerts_seen.contains(a) {
-                alerts.push(Alert { vehicle: vehicle.to_string(), level: AlertLevel::Warning, message: a.clone() });
+                alerts.push(Alert {
+                    vehicle: vehicle.to_string(),
+                    level: AlertLevel::Warning,
+                    message: a.clone(),
+                });
             }
         }
         v.alerts_seen.clone_from(&status.alerts);
@@ -90,7 +109,9 @@ impl Fleet {
     /// A liveliness token appeared or went away.
     pub fn on_alive(&mut self, now: f64, vehicle: &str, alive: bool) {
         let v = self.vehicles.entry(vehicle.to_string()).or_default();
-        let info = v.info.get_or_insert_with(|| VehicleInfo::new(vehicle, alive));
+        let info = v
+            .info
+            .get_or_insert_with(|| VehicleInfo::new(vehicle, alive));
         info.alive = alive;
         info.last_seen_s = Some(now);
     }
@@ -100,7 +121,9 @@ impl Fleet {
         let mut alerts = Vec::new();
         for (id, v) in self.vehicles.iter_mut() {
             let Some(info) = &v.info else { continue };
-            let Some(t) = info.status_received_s else { continue };
+            let Some(t) = info.status_received_s else {
+                continue;
+            };
             if info.alive && !v.stale_alerted && now - t > timeout_s {
                 v.stale_alerted = true;
                 alerts.push(Alert {
@@ -127,7 +150,10 @@ impl Fleet {
     }
 
     pub fn list(&self) -> Vec<VehicleInfo> {
-        self.vehicles.values().filter_map(|v| v.info.clone()).collect()
+        self.vehicles
+            .values()
+            .filter_map(|v| v.info.clone())
+            .collect()
     }
 
     pub fn get(&self, id: &str) -> Option<&VehicleInfo> {

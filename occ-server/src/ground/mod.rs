@@ -10,32 +10,55 @@
 //!
 //! The core lives in `occ-server` rather than in `shared` because it is the OCC's own decision
 //! logic (as `rov_agent::core::AgentCore` is the vehicle's), and it holds no zenoh type: the
-//! experiment drives it on its simulated clock through `shared::link`.
+//! experiment drives it on its simulated clock through `shared::wire::link`.
 
 pub mod core;
 pub mod fleet;
 pub mod net;
 pub mod teleop;
 
-pub use self::core::{ExecuteRequest, GroundConfig, GroundCore, GroundError, GroundOutput, Incoming, KeyStore};
+pub use self::core::{
+    ExecuteRequest, GroundConfig, GroundCore, GroundError, GroundOutput, Incoming, KeyStore,
+};
 pub use fleet::{AlertLevel, VehicleInfo};
 pub use net::{Ground, GroundClock};
 pub use teleop::ClientId;
 
-use shared::protocol::{Status, TrackedCommand, VideoFrameMeta};
+use shared::wire::protocol::{Status, TrackedCommand, VideoFrameMeta};
 use std::sync::Arc;
 
 /// What the ground learns, as it learns it.
 #[derive(Debug, Clone)]
 pub enum GroundEvent {
-    Status { vehicle: String, status: Box<Status>, raw: Arc<serde_json::Value>, received_s: f64 },
+    Status {
+        vehicle: String,
+        status: Box<Status>,
+        raw: Arc<serde_json::Value>,
+        received_s: f64,
+    },
     /// A video frame: `format` from its metadata ("png" when a vehicle sends none).
-    Video { vehicle: String, format: String, meta: Option<VideoFrameMeta>, data: Arc<Vec<u8>>, received_s: f64 },
+    Video {
+        vehicle: String,
+        format: String,
+        meta: Option<VideoFrameMeta>,
+        data: Arc<Vec<u8>>,
+        received_s: f64,
+    },
     Command(TrackedCommand),
-    Vehicle { vehicle: String, alive: bool },
-    Alert { vehicle: Option<String>, level: AlertLevel, message: String },
+    Vehicle {
+        vehicle: String,
+        alive: bool,
+    },
+    Alert {
+        vehicle: Option<String>,
+        level: AlertLevel,
+        message: String,
+    },
     /// The vehicle was told to hold because its teleoperation input stopped or its console left.
-    Held { vehicle: String, reason: String },
+    Held {
+        vehicle: String,
+        reason: String,
+    },
 }
 
 #[cfg(test)]

@@ -10,8 +10,8 @@ use super::core::{ExecuteRequest, GroundConfig, GroundCore, GroundError, GroundO
 use super::fleet::VehicleInfo;
 use super::teleop::{Admit, ClientId};
 use super::GroundEvent;
-use shared::keys::{self, KeyKind};
-use shared::protocol::{Message, Mode, TeleopSample, TrackedCommand};
+use shared::wire::keys::{self, KeyKind};
+use shared::wire::protocol::{Message, Mode, TeleopSample, TrackedCommand};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
@@ -86,8 +86,12 @@ impl Inner {
         }
         for e in out.events {
             match &e {
-                GroundEvent::Alert { vehicle, message, .. } => tracing::warn!(vehicle, %message, "ground alert"),
-                GroundEvent::Held { vehicle, reason } => tracing::info!(vehicle, reason, "vehicle told to hold"),
+                GroundEvent::Alert {
+                    vehicle, message, ..
+                } => tracing::warn!(vehicle, %message, "ground alert"),
+                GroundEvent::Held { vehicle, reason } => {
+                    tracing::info!(vehicle, reason, "vehicle told to hold")
+                }
                 _ => {}
             }
             // No receiver is fine: nobody watches.
@@ -141,8 +145,14 @@ impl Ground {
             .declare_subscriber(keys::ALL_ALIVE)
             .history(true)
             .callback(move |sample: Sample| {
-                let Some((vehicle, KeyKind::Alive)) = keys::parse(sample.key_expr().as_str()) else { return };
-                let incoming = Incoming::Liveliness { vehicle: vehicle.to_string(), alive: sample.kind() == SampleKind::Put };
+                let Some((vehicle, KeyKind::Alive)) = keys::parse(sample.key_expr().as_str())
+                else {
+                    return;
+                };
+                let incoming = Incoming::Liveliness {
+                    vehicle: vehicle.to_string(),
+                    alive: sample.kind() == SampleKind::Put,
+                };
                 if let Some(inner) = weak.upgrade() {
                     inner.with_core(vec![incoming], |_, _| ());
                 }
@@ -151,13 +161,19 @@ impl Ground {
             .map_err(zerr)?;
         subscribers.push(alive);
         tokio::spawn(sender_task(Arc::downgrade(inner), session, outbox_rx));
-        Ok(Ground { _subscribers: Arc::new(subscribers), ..ground })
+        Ok(Ground {
+            _subscribers: Arc::new(subscribers),
+            ..ground
+        })
     }
 
     /// The ground without a network: what it publishes comes out of the returned receiver, what
     /// arrives goes in through [`deliver`](Self::deliver), on `clock`. The HTTP layer's tests run
     /// the real core this way.
-    pub fn detached(config: GroundConfig, clock: GroundClock) -> (Ground, mpsc::UnboundedReceiver<Message>) {
+    pub fn detached(
+        config: GroundConfig,
+        clock: GroundClock,
+    ) -> (Ground, mpsc::UnboundedReceiver<Message>) {
         Self::new(config, clock)
     }
 
@@ -179,7 +195,13 @@ impl Ground {
             next_client: AtomicU64::new(1),
         });
         tokio::spawn(timer_task(Arc::downgrade(&inner)));
-        (Ground { inner, _subscribers: Arc::new(Vec::new()) }, outbox_rx)
+        (
+            Ground {
+                inner,
+                _subscribers: Arc::new(Vec::new()),
+            },
+            outbox_rx,
+        )
     }
 
     /// Hands what arrived from the vehicle network to the core (what the subscriptions do).
@@ -203,22 +225,32 @@ impl Ground {
     }
 
     /// See [`GroundCore::upload_skill`].
-    pub fn upload_skill(&self, vehicle: &str, skill_id: &str, skill: serde_json::Value) -> Result<String, GroundError> {
-        self.inner.with_core(Vec::new(), |c, now| c.upload_skill(now, vehicle, skill_id, skill))
+    pub fn upload_skill(
+        &self,
+        vehicle: &str,
+        skill_id: &str,
+        skill: serde_json::Value,
+    ) -> Result<String, GroundError> {
+        self.inner.with_core(Vec::new(), |c, now| {
+            c.upload_skill(now, vehicle, skill_id, skill)
+        })
     }
 
     /// See [`GroundCore::execute`].
     pub fn execute(&self, vehicle: &str, request: ExecuteRequest) -> Result<String, GroundError> {
-        self.inner.with_core(Vec::new(), |c, now| c.execute(now, vehicle, request))
+        self.inner
+            .with_core(Vec::new(), |c, now| c.execute(now, vehicle, request))
     }
 
     /// See [`GroundCore::abort`].
     pub fn abort(&self, vehicle: &str, command_id: Option<&str>) -> Result<String, GroundError> {
-        self.inner.with_core(Vec::new(), |c, now| c.abort(now, vehicle, command_id))
+        self.inner
+            .with_core(Vec::new(), |c, now| c.abort(now, vehicle, command_id))
     }
 
     pub fn set_mode(&self, vehicle: &str, mode: Mode) -> Result<String, GroundError> {
-        self.inner.with_core(Vec::new(), |c, now| c.set_mode(now, vehicle, mode))
+        self.inner
+            .with_core(Vec::new(), |c, now| c.set_mode(now, vehicle, mode))
     }
 
     /// A new teleoperation source (one per console connection).
@@ -227,13 +259,20 @@ impl Ground {
     }
 
     /// See [`GroundCore::teleop`].
-    pub fn teleop(&self, client: ClientId, vehicle: &str, sample: TeleopSample) -> Result<Admit, GroundError> {
-        self.inner.with_core(Vec::new(), |c, now| c.teleop(now, client, vehicle, sample))
+    pub fn teleop(
+        &self,
+        client: ClientId,
+        vehicle: &str,
+        sample: TeleopSample,
+    ) -> Result<Admit, GroundError> {
+        self.inner
+            .with_core(Vec::new(), |c, now| c.teleop(now, client, vehicle, sample))
     }
 
     /// See [`GroundCore::client_gone`].
     pub fn client_gone(&self, client: ClientId) {
-        self.inner.with_core(Vec::new(), |c, now| c.client_gone(now, client));
+        self.inner
+            .with_core(Vec::new(), |c, now| c.client_gone(now, client));
     }
 
     pub fn command(&self, command_id: &str) -> Option<TrackedCommand> {
@@ -261,7 +300,11 @@ impl Ground {
 }
 
 /// Publishes the core's messages in the order it made them.
-async fn sender_task(weak: std::sync::Weak<Inner>, session: Session, mut rx: mpsc::UnboundedReceiver<Message>) {
+async fn sender_task(
+    weak: std::sync::Weak<Inner>,
+    session: Session,
+    mut rx: mpsc::UnboundedReceiver<Message>,
+) {
     while let Some(m) = rx.recv().await {
         let Some(inner) = weak.upgrade() else { return };
         let teleop = matches!(keys::parse(&m.key), Some((_, KeyKind::Command("teleop"))));
@@ -270,8 +313,16 @@ async fn sender_task(weak: std::sync::Weak<Inner>, session: Session, mut rx: mps
         let put = session
             .put(m.key.as_str(), m.payload)
             .encoding(zenoh::bytes::Encoding::APPLICATION_JSON)
-            .priority(if teleop { Priority::RealTime } else { Priority::InteractiveHigh })
-            .congestion_control(if teleop { CongestionControl::Drop } else { CongestionControl::Block })
+            .priority(if teleop {
+                Priority::RealTime
+            } else {
+                Priority::InteractiveHigh
+            })
+            .congestion_control(if teleop {
+                CongestionControl::Drop
+            } else {
+                CongestionControl::Block
+            })
             .express(true);
         if let Err(e) = put.await {
             let vehicle = keys::vehicle_of(&m.key).map(str::to_string);
@@ -294,7 +345,10 @@ async fn timer_task(weak: std::sync::Weak<Inner>) {
         let now = inner.now();
         // At least a millisecond (never spin), at most half a second (a safety net: every request
         // that moves the wake-up earlier notifies).
-        let wait = inner.lock().next_wakeup().map_or(0.5, |t| (t - now).clamp(0.001, 0.5));
+        let wait = inner
+            .lock()
+            .next_wakeup()
+            .map_or(0.5, |t| (t - now).clamp(0.001, 0.5));
         let notified = inner.timer.notified();
         tokio::select! {
             _ = tokio::time::sleep(Duration::from_secs_f64(wait)) => {}

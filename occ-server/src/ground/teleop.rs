@@ -20,7 +20,10 @@ pub struct TeleopTiming {
 
 impl Default for TeleopTiming {
     fn default() -> Self {
-        Self { min_interval_s: 0.040, deadman_timeout_s: 0.5 }
+        Self {
+            min_interval_s: 0.040,
+            deadman_timeout_s: 0.5,
+        }
     }
 }
 
@@ -52,7 +55,10 @@ const SAME_INSTANT_S: f64 = 1e-6;
 
 impl Forwarder {
     pub fn new(timing: TeleopTiming) -> Self {
-        Self { timing, flying: HashMap::new() }
+        Self {
+            timing,
+            flying: HashMap::new(),
+        }
     }
 
     /// A valid sample from `client` for `vehicle` with its switch state `deadman`.
@@ -60,10 +66,17 @@ impl Forwarder {
         let f = self
             .flying
             .entry((client, vehicle.to_string()))
-            .or_insert(Flying { last_input: now, last_forward: None, deadman: false });
+            .or_insert(Flying {
+                last_input: now,
+                last_forward: None,
+                deadman: false,
+            });
         f.last_input = now;
         let releasing = f.deadman && !deadman;
-        if !releasing && f.last_forward.is_some_and(|t| now - t + SAME_INSTANT_S < self.timing.min_interval_s) {
+        if !releasing
+            && f.last_forward
+                .is_some_and(|t| now - t + SAME_INSTANT_S < self.timing.min_interval_s)
+        {
             return Admit::RateLimited;
         }
         f.last_forward = Some(now);
@@ -120,7 +133,11 @@ mod tests {
         let mut f = Forwarder::new(TeleopTiming::default());
         assert_eq!(f.admit(0.0, C, "rov-1", true), Admit::Forward);
         assert_eq!(f.admit(0.01, C, "rov-1", true), Admit::RateLimited);
-        assert_eq!(f.admit(0.02, C, "rov-1", false), Admit::Forward, "the release goes through at once");
+        assert_eq!(
+            f.admit(0.02, C, "rov-1", false),
+            Admit::Forward,
+            "the release goes through at once"
+        );
         // A 25 Hz stream on a clock that sums 0.01 s ticks is forwarded whole.
         let mut t = 1.0;
         let mut forwarded = 0;
@@ -141,10 +158,16 @@ mod tests {
         f.admit(0.0, C, "rov-1", true);
         f.admit(0.0, ClientId(2), "rov-2", true);
         assert_eq!(f.next_deadline(), Some(0.501));
-        assert!(f.timed_out(0.5).is_empty(), "exactly the timeout is not longer than it");
+        assert!(
+            f.timed_out(0.5).is_empty(),
+            "exactly the timeout is not longer than it"
+        );
         f.admit(0.4, ClientId(2), "rov-2", true);
         assert_eq!(f.timed_out(0.501), vec!["rov-1".to_string()]);
-        assert!(f.timed_out(0.6).is_empty(), "rov-1 is told once; rov-2 had input at 0.4 s");
+        assert!(
+            f.timed_out(0.6).is_empty(),
+            "rov-1 is told once; rov-2 had input at 0.4 s"
+        );
         assert_eq!(f.client_gone(ClientId(2)), vec!["rov-2".to_string()]);
         assert!(f.client_gone(C).is_empty(), "rov-1 was already released");
         assert_eq!(f.next_deadline(), None);

@@ -1,19 +1,25 @@
 //! The ground core on an explicit clock, against the vehicle's real command gate.
 
 use super::*;
-use shared::keys;
 use shared::pose::Pose;
-use shared::protocol::{
-    AuthKey, Command, CommandGate, CommandState, Message, Mode, Outcome, Reply, ReplyBody, RetransmitPolicy, TeleopSample,
-    Tolerance, Verdict,
+use shared::wire::keys;
+use shared::wire::protocol::{
+    AuthKey, Command, CommandGate, CommandState, Message, Mode, Outcome, Reply, ReplyBody,
+    RetransmitPolicy, TeleopSample, Tolerance, Verdict,
 };
 
 const SECRET: &[u8] = b"ground core test site secret....";
 
 fn core() -> GroundCore {
     let config = GroundConfig {
-        keys: KeyStore { site_secret: Some(SECRET.to_vec()), ..KeyStore::default() },
-        retransmit: RetransmitPolicy { initial_rto_s: 2.0, ..RetransmitPolicy::default() },
+        keys: KeyStore {
+            site_secret: Some(SECRET.to_vec()),
+            ..KeyStore::default()
+        },
+        retransmit: RetransmitPolicy {
+            initial_rto_s: 2.0,
+            ..RetransmitPolicy::default()
+        },
         ..GroundConfig::default()
     };
     GroundCore::new(config, 100)
@@ -29,7 +35,11 @@ fn accepted(gate: &mut CommandGate, messages: &[Message]) -> Vec<(String, Comman
         .iter()
         .map(|m| match gate.check(&m.payload) {
             Verdict::Execute(c) => {
-                assert_eq!(m.key, keys::cmd(&c.vehicle, c.command.kind()), "published on its kind's key");
+                assert_eq!(
+                    m.key,
+                    keys::cmd(&c.vehicle, c.command.kind()),
+                    "published on its kind's key"
+                );
                 (c.command_id, c.command)
             }
             other => panic!("the vehicle's gate refused {}: {other:?}", m.key),
@@ -38,15 +48,32 @@ fn accepted(gate: &mut CommandGate, messages: &[Message]) -> Vec<(String, Comman
 }
 
 fn reply(vehicle: &str, id: &str, t: f64, body: ReplyBody) -> Incoming {
-    Incoming::Sample(Message::new(keys::reply(vehicle), Reply::new(vehicle, id, t, body).to_bytes()))
+    Incoming::Sample(Message::new(
+        keys::reply(vehicle),
+        Reply::new(vehicle, id, t, body).to_bytes(),
+    ))
 }
 
 fn done(vehicle: &str, id: &str, t: f64) -> Incoming {
-    reply(vehicle, id, t, ReplyBody::Result { outcome: Outcome::Succeeded, final_error: None, reason: None })
+    reply(
+        vehicle,
+        id,
+        t,
+        ReplyBody::Result {
+            outcome: Outcome::Succeeded,
+            final_error: None,
+            reason: None,
+        },
+    )
 }
 
 fn request() -> ExecuteRequest {
-    ExecuteRequest { skill_id: "grip".into(), target: Pose::IDENTITY, tolerance: Tolerance::default(), deadline_s: 60.0 }
+    ExecuteRequest {
+        skill_id: "grip".into(),
+        target: Pose::IDENTITY,
+        tolerance: Tolerance::default(),
+        deadline_s: 60.0,
+    }
 }
 
 #[test]
@@ -58,20 +85,37 @@ fn an_execute_uploads_its_skill_first_and_is_sent_once_the_vehicle_has_it() {
     let out = g.step(0.0, Vec::new());
     let sent = accepted(&mut vehicle, &out.messages);
     assert_eq!(sent.len(), 1, "only the upload goes first");
-    let (upload, Command::UploadSkill { sha256, .. }) = &sent[0] else { panic!("{sent:?}") };
+    let (upload, Command::UploadSkill { sha256, .. }) = &sent[0] else {
+        panic!("{sent:?}")
+    };
     assert_eq!(sha256, &sha);
-    assert_eq!(g.command(&exec).map(|c| (c.state, c.attempts)), Some((CommandState::Sent, 0)));
+    assert_eq!(
+        g.command(&exec).map(|c| (c.state, c.attempts)),
+        Some((CommandState::Sent, 0))
+    );
 
-    let out = g.step(0.5, vec![reply("rov-1", upload, 0.4, ReplyBody::Ack { duplicate: false }), done("rov-1", upload, 0.4)]);
+    let out = g.step(
+        0.5,
+        vec![
+            reply("rov-1", upload, 0.4, ReplyBody::Ack { duplicate: false }),
+            done("rov-1", upload, 0.4),
+        ],
+    );
     let sent = accepted(&mut vehicle, &out.messages);
-    assert!(matches!(&sent[..], [(id, Command::Execute { sha256, .. })] if *id == exec && *sha256 == sha), "{sent:?}");
+    assert!(
+        matches!(&sent[..], [(id, Command::Execute { sha256, .. })] if *id == exec && *sha256 == sha),
+        "{sent:?}"
+    );
     // The round trip was measured on the upload (0.5 s): the execute's timer follows RFC 6298.
     assert_eq!(g.round_trip_s(), Some(0.5));
 
     // The same skill again: no second upload.
     let again = g.execute(1.0, "rov-1", request()).expect("accepted");
     let sent = accepted(&mut vehicle, &g.step(1.0, Vec::new()).messages);
-    assert!(matches!(&sent[..], [(id, Command::Execute { .. })] if *id == again), "{sent:?}");
+    assert!(
+        matches!(&sent[..], [(id, Command::Execute { .. })] if *id == again),
+        "{sent:?}"
+    );
 }
 
 #[test]
@@ -79,18 +123,37 @@ fn an_unacknowledged_command_is_retransmitted_with_backoff_and_signed_anew() {
     let mut g = core();
     let mut vehicle = gate("rov-1");
     let id = g.set_mode(0.0, "rov-1", Mode::Hold).expect("accepted");
-    assert_eq!(accepted(&mut vehicle, &g.step(0.0, Vec::new()).messages).len(), 1);
+    assert_eq!(
+        accepted(&mut vehicle, &g.step(0.0, Vec::new()).messages).len(),
+        1
+    );
     assert_eq!(g.next_wakeup(), Some(2.0), "initial RTO");
     assert!(g.step(1.999, Vec::new()).messages.is_empty());
     let resent = g.step(2.0, Vec::new()).messages;
     // The gate sees a retransmission of an accepted id: it answers again and does not execute twice.
-    assert!(matches!(vehicle.check(&resent[0].payload), Verdict::Duplicate { .. }), "new sequence number, same id");
+    assert!(
+        matches!(vehicle.check(&resent[0].payload), Verdict::Duplicate { .. }),
+        "new sequence number, same id"
+    );
     assert_eq!(g.command(&id).map(|c| c.attempts), Some(2));
     assert_eq!(g.next_wakeup(), Some(6.0), "the timeout doubled");
-    g.step(6.5, vec![reply("rov-1", &id, 6.4, ReplyBody::Ack { duplicate: true })]);
-    assert_eq!(g.command(&id).map(|c| c.state), Some(CommandState::Acknowledged));
-    assert_eq!(g.round_trip_s(), None, "Karn: an ack of a retransmitted command is not a sample");
-    assert!(g.step(100.0, Vec::new()).messages.is_empty(), "acknowledged: never sent again");
+    g.step(
+        6.5,
+        vec![reply("rov-1", &id, 6.4, ReplyBody::Ack { duplicate: true })],
+    );
+    assert_eq!(
+        g.command(&id).map(|c| c.state),
+        Some(CommandState::Acknowledged)
+    );
+    assert_eq!(
+        g.round_trip_s(),
+        None,
+        "Karn: an ack of a retransmitted command is not a sample"
+    );
+    assert!(
+        g.step(100.0, Vec::new()).messages.is_empty(),
+        "acknowledged: never sent again"
+    );
 }
 
 #[test]
@@ -100,8 +163,17 @@ fn a_reply_on_another_vehicles_key_changes_nothing() {
     g.step(0.0, Vec::new());
     let forged = Incoming::Sample(Message::new(
         keys::reply("rov-2"),
-        Reply::new("rov-1", &id, 0.1, ReplyBody::Result { outcome: Outcome::Succeeded, final_error: None, reason: None })
-            .to_bytes(),
+        Reply::new(
+            "rov-1",
+            &id,
+            0.1,
+            ReplyBody::Result {
+                outcome: Outcome::Succeeded,
+                final_error: None,
+                reason: None,
+            },
+        )
+        .to_bytes(),
     ));
     g.step(0.2, vec![forged]);
     assert_eq!(g.command(&id).map(|c| c.state), Some(CommandState::Sent));
@@ -112,7 +184,10 @@ fn teleop_is_rate_limited_and_the_deadman_holds_the_vehicle_when_input_stops() {
     let mut g = core();
     let mut vehicle = gate("rov-1");
     let console = ClientId(7);
-    let flying = TeleopSample { deadman: true, ..TeleopSample::released() };
+    let flying = TeleopSample {
+        deadman: true,
+        ..TeleopSample::released()
+    };
     let mut forwarded = 0;
     for i in 0..100 {
         // 200 Hz input for half a second.
@@ -121,20 +196,50 @@ fn teleop_is_rate_limited_and_the_deadman_holds_the_vehicle_when_input_stops() {
         forwarded += accepted(&mut vehicle, &g.step(t, Vec::new()).messages).len();
     }
     assert_eq!(forwarded, 13, "25 Hz over 0.495 s: 0, 0.04, ..., 0.48");
-    let bad = TeleopSample { master: [0.5, 0.0, 0.0], ..flying };
-    assert!(matches!(g.teleop(0.5, console, "rov-1", bad), Err(GroundError::BadTeleop(_))));
-    assert_eq!(g.next_wakeup().map(|t| (t * 1e3).round()), Some(996.0), "last input 0.495 s + 0.5 s + 1 ms");
+    let bad = TeleopSample {
+        master: [0.5, 0.0, 0.0],
+        ..flying
+    };
+    assert!(matches!(
+        g.teleop(0.5, console, "rov-1", bad),
+        Err(GroundError::BadTeleop(_))
+    ));
+    assert_eq!(
+        g.next_wakeup().map(|t| (t * 1e3).round()),
+        Some(996.0),
+        "last input 0.495 s + 0.5 s + 1 ms"
+    );
     assert!(g.step(0.99, Vec::new()).messages.is_empty());
     let out = g.step(1.0, Vec::new());
     let sent = accepted(&mut vehicle, &out.messages);
     assert!(
-        matches!(&sent[..], [(_, Command::Teleop(TeleopSample { deadman: false, .. })), (_, Command::SetMode { mode: Mode::Hold })]),
+        matches!(
+            &sent[..],
+            [
+                (_, Command::Teleop(TeleopSample { deadman: false, .. })),
+                (_, Command::SetMode { mode: Mode::Hold })
+            ]
+        ),
         "{sent:?}"
     );
-    assert!(out.events.iter().any(|e| matches!(e, GroundEvent::Held { reason, .. } if reason == "teleop input stopped")));
-    assert!(g.step(5.0, Vec::new()).messages.iter().all(|m| !m.key.ends_with("/teleop")), "held once");
+    assert!(out.events.iter().any(
+        |e| matches!(e, GroundEvent::Held { reason, .. } if reason == "teleop input stopped")
+    ));
+    assert!(
+        g.step(5.0, Vec::new())
+            .messages
+            .iter()
+            .all(|m| !m.key.ends_with("/teleop")),
+        "held once"
+    );
     g.client_gone(5.0, console);
-    assert!(g.step(5.0, Vec::new()).messages.iter().all(|m| !m.key.ends_with("/teleop")), "already released");
+    assert!(
+        g.step(5.0, Vec::new())
+            .messages
+            .iter()
+            .all(|m| !m.key.ends_with("/teleop")),
+        "already released"
+    );
 }
 
 #[test]
@@ -142,28 +247,61 @@ fn a_lost_vehicle_is_alerted_and_gets_its_skill_uploaded_again() {
     let mut g = core();
     let mut vehicle = gate("rov-1");
     g.register_skill("grip", serde_json::json!({"any": "document"}));
-    g.step(0.0, vec![Incoming::Liveliness { vehicle: "rov-1".into(), alive: true }]);
+    g.step(
+        0.0,
+        vec![Incoming::Liveliness {
+            vehicle: "rov-1".into(),
+            alive: true,
+        }],
+    );
     g.execute(0.0, "rov-1", request()).expect("accepted");
     let sent = accepted(&mut vehicle, &g.step(0.0, Vec::new()).messages);
     let upload = sent[0].0.clone();
     g.step(0.5, vec![done("rov-1", &upload, 0.4)]);
-    let out = g.step(1.0, vec![Incoming::Liveliness { vehicle: "rov-1".into(), alive: false }]);
+    let out = g.step(
+        1.0,
+        vec![Incoming::Liveliness {
+            vehicle: "rov-1".into(),
+            alive: false,
+        }],
+    );
     assert!(out.events.iter().any(|e| matches!(e, GroundEvent::Alert { level: AlertLevel::Error, message, .. } if message.contains("lost"))));
     assert_eq!(g.vehicle("rov-1").map(|v| v.alive), Some(false));
     g.execute(2.0, "rov-1", request()).expect("accepted");
     let sent = accepted(&mut vehicle, &g.step(2.0, Vec::new()).messages);
-    assert!(matches!(&sent[..], [(_, Command::UploadSkill { .. })]), "uploaded again: {sent:?}");
+    assert!(
+        matches!(&sent[..], [(_, Command::UploadSkill { .. })]),
+        "uploaded again: {sent:?}"
+    );
 }
 
 #[test]
 fn requests_the_ground_cannot_sign_or_send_are_refused_with_the_reason() {
     let mut g = GroundCore::new(GroundConfig::default(), 1);
-    assert_eq!(g.set_mode(0.0, "rov-1", Mode::Hold), Err(GroundError::NoKey("rov-1".into())));
+    assert_eq!(
+        g.set_mode(0.0, "rov-1", Mode::Hold),
+        Err(GroundError::NoKey("rov-1".into()))
+    );
     let mut g = core();
-    assert!(matches!(g.set_mode(0.0, "bad/id", Mode::Hold), Err(GroundError::BadVehicle(_))));
-    assert_eq!(g.execute(0.0, "rov-1", request()), Err(GroundError::UnknownSkill("grip".into())));
+    assert!(matches!(
+        g.set_mode(0.0, "bad/id", Mode::Hold),
+        Err(GroundError::BadVehicle(_))
+    ));
+    assert_eq!(
+        g.execute(0.0, "rov-1", request()),
+        Err(GroundError::UnknownSkill("grip".into()))
+    );
     g.register_skill("grip", serde_json::json!({}));
-    let late = ExecuteRequest { deadline_s: 0.0, ..request() };
-    assert!(matches!(g.execute(0.0, "rov-1", late), Err(GroundError::BadTarget(_))));
-    assert!(g.step(0.0, Vec::new()).messages.is_empty(), "nothing refused was sent");
+    let late = ExecuteRequest {
+        deadline_s: 0.0,
+        ..request()
+    };
+    assert!(matches!(
+        g.execute(0.0, "rov-1", late),
+        Err(GroundError::BadTarget(_))
+    ));
+    assert!(
+        g.step(0.0, Vec::new()).messages.is_empty(),
+        "nothing refused was sent"
+    );
 }

@@ -11,7 +11,7 @@ use occ_server::server::RunningServer;
 use occ_server::zenoh_net::open_peer;
 use reqwest::StatusCode;
 use serde_json::Value;
-use shared::link::{DirectionConfig, LinkConfig};
+use shared::wire::link::{DirectionConfig, LinkConfig};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 use tokio_tungstenite::tungstenite::Message;
@@ -19,11 +19,19 @@ use zenoh::Session;
 
 /// A link emulator with both networks on free loopback ports. It keeps its delivery log (the
 /// tests compare arrivals with the model's delivery times; the log is small at test rates).
-pub async fn emulator(uplink: DirectionConfig, downlink: DirectionConfig, seed: u64) -> LinkEmulator {
+pub async fn emulator(
+    uplink: DirectionConfig,
+    downlink: DirectionConfig,
+    seed: u64,
+) -> LinkEmulator {
     LinkEmulator::start(EmulatorConfig {
         vehicle_listen: "tcp/127.0.0.1:0".into(),
         ground_listen: "tcp/127.0.0.1:0".into(),
-        link: LinkConfig { uplink, downlink, profile: None },
+        link: LinkConfig {
+            uplink,
+            downlink,
+            profile: None,
+        },
         seed,
         record_deliveries: true,
     })
@@ -33,7 +41,9 @@ pub async fn emulator(uplink: DirectionConfig, downlink: DirectionConfig, seed: 
 
 /// A zenoh peer on loopback that connects to `connect`.
 pub async fn peer(connect: &str) -> Session {
-    open_peer(&["tcp/127.0.0.1:0"], &[connect]).await.expect("peer opens")
+    open_peer(&["tcp/127.0.0.1:0"], &[connect])
+        .await
+        .expect("peer opens")
 }
 
 /// Polls `cond` every 10 ms until it holds or `timeout` passes; returns its last value.
@@ -66,7 +76,11 @@ pub fn headless_server_args(data: &Path, token: &str) -> ServeArgs {
 
 /// A fresh, empty folder under the system's temporary directory.
 pub fn temp_dir(tag: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("occ-{tag}-{}-{:x}", std::process::id(), rand::random::<u64>()));
+    let d = std::env::temp_dir().join(format!(
+        "occ-{tag}-{}-{:x}",
+        std::process::id(),
+        rand::random::<u64>()
+    ));
     std::fs::create_dir_all(&d).unwrap();
     d
 }
@@ -81,17 +95,33 @@ pub struct Http {
 impl Http {
     pub fn new(s: &RunningServer, token: &str) -> Self {
         Self {
-            c: reqwest::Client::builder().timeout(Duration::from_secs(30)).build().unwrap(),
+            c: reqwest::Client::builder()
+                .timeout(Duration::from_secs(30))
+                .build()
+                .unwrap(),
             base: format!("http://{}/api/v1", s.addr),
             token: token.to_string(),
         }
     }
     pub async fn get(&self, p: &str) -> (StatusCode, Value) {
-        let r = self.c.get(format!("{}{p}", self.base)).send().await.unwrap();
+        let r = self
+            .c
+            .get(format!("{}{p}", self.base))
+            .send()
+            .await
+            .unwrap();
         (r.status(), r.json().await.unwrap_or(Value::Null))
     }
-    pub async fn send(&self, m: reqwest::Method, p: &str, body: Option<Value>) -> (StatusCode, Value) {
-        let mut r = self.c.request(m, format!("{}{p}", self.base)).bearer_auth(&self.token);
+    pub async fn send(
+        &self,
+        m: reqwest::Method,
+        p: &str,
+        body: Option<Value>,
+    ) -> (StatusCode, Value) {
+        let mut r = self
+            .c
+            .request(m, format!("{}{p}", self.base))
+            .bearer_auth(&self.token);
         if let Some(b) = body {
             r = r.json(&b);
         }
@@ -103,22 +133,31 @@ impl Http {
     }
 }
 
-pub type Ws = tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
+pub type Ws =
+    tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
 
 /// The console WebSocket of a server, watch-only without a token.
 pub async fn ws(s: &RunningServer, token: Option<&str>) -> Ws {
     let q = token.map(|t| format!("?token={t}")).unwrap_or_default();
-    let (w, _) = tokio_tungstenite::connect_async(format!("ws://{}/api/v1/ws{q}", s.addr)).await.unwrap();
+    let (w, _) = tokio_tungstenite::connect_async(format!("ws://{}/api/v1/ws{q}", s.addr))
+        .await
+        .unwrap();
     w
 }
 
 /// The next message of type `ty` on the socket (others are skipped); panics after `limit`.
 pub async fn next_of_type(w: &mut Ws, ty: &str, limit: Duration) -> Value {
-    next_matching(w, limit, |v| v["type"] == ty).await.unwrap_or_else(|| panic!("no {ty} message within {limit:?}"))
+    next_matching(w, limit, |v| v["type"] == ty)
+        .await
+        .unwrap_or_else(|| panic!("no {ty} message within {limit:?}"))
 }
 
 /// The next message for which `want` holds, or None when `limit` passes (or the socket closes) first.
-pub async fn next_matching(w: &mut Ws, limit: Duration, mut want: impl FnMut(&Value) -> bool) -> Option<Value> {
+pub async fn next_matching(
+    w: &mut Ws,
+    limit: Duration,
+    mut want: impl FnMut(&Value) -> bool,
+) -> Option<Value> {
     let end = Instant::now() + limit;
     loop {
         let left = end.checked_duration_since(Instant::now())?;

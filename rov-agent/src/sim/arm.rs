@@ -3,7 +3,7 @@
 
 use rapier3d::prelude::*;
 use serde::{Deserialize, Serialize};
-use shared::kinematics::{solve_ik, IkError};
+use shared::models::kinematics::{solve_ik, IkError};
 use shared::pose::Pose;
 
 use super::{ArmCommand, Simulation};
@@ -16,9 +16,15 @@ pub enum IkStatus {
     /// No end-effector target this tick.
     Idle,
     /// Target reached by the joint targets within the IK tolerance.
-    Converged { position_error: f64, orientation_error: f64 },
+    Converged {
+        position_error: f64,
+        orientation_error: f64,
+    },
     /// The joint targets are the closest configuration found; the target may be out of reach.
-    NotConverged { position_error: f64, orientation_error: f64 },
+    NotConverged {
+        position_error: f64,
+        orientation_error: f64,
+    },
 }
 
 impl Simulation {
@@ -51,12 +57,22 @@ impl Simulation {
                         orientation_error: sol.orientation_error,
                     };
                 }
-                Err(IkError::Unreachable { position_error, orientation_error, best }) => {
+                Err(IkError::Unreachable {
+                    position_error,
+                    orientation_error,
+                    best,
+                }) => {
                     self.joint_targets = best;
-                    self.ik_status = IkStatus::NotConverged { position_error, orientation_error };
+                    self.ik_status = IkStatus::NotConverged {
+                        position_error,
+                        orientation_error,
+                    };
                 }
                 Err(IkError::InvalidTarget) => {
-                    self.ik_status = IkStatus::NotConverged { position_error: f64::INFINITY, orientation_error: f64::INFINITY };
+                    self.ik_status = IkStatus::NotConverged {
+                        position_error: f64::INFINITY,
+                        orientation_error: f64::INFINITY,
+                    };
                 }
             }
         } else if matches!(cmd, ArmCommand::Hold) {
@@ -64,7 +80,8 @@ impl Simulation {
         }
         // Feed the target's rate forward so the servo does not lag a moving target.
         let max = self.config.profile.arm.max_joint_speed;
-        self.joint_rate_ff = std::array::from_fn(|i| ((self.joint_targets[i] - previous[i]) / dt).clamp(-max, max));
+        self.joint_rate_ff =
+            std::array::from_fn(|i| ((self.joint_targets[i] - previous[i]) / dt).clamp(-max, max));
     }
 
     /// The joint servo of one physics step: every joint's motor velocity from its PID on the
@@ -75,11 +92,16 @@ impl Simulation {
         }
         let angles = self.joints();
         for (i, h) in self.h.joints.iter().enumerate() {
-            let rate = self.joint_pid[i].rate(self.joint_targets[i], angles[i], self.joint_rate_ff[i], dt);
+            let rate =
+                self.joint_pid[i].rate(self.joint_targets[i], angles[i], self.joint_rate_ff[i], dt);
             let limit = self.config.profile.arm.torque_limit_nm[i];
             if let Some((mb, link_id)) = self.world.multibody_joints.get_mut(*h) {
                 if let Some(link) = mb.link_mut(link_id) {
-                    link.joint.data.set_motor_velocity(JointAxis::AngX, scalar_r(rate), scalar_r(limit / 0.02));
+                    link.joint.data.set_motor_velocity(
+                        JointAxis::AngX,
+                        scalar_r(rate),
+                        scalar_r(limit / 0.02),
+                    );
                 }
             }
         }

@@ -1,10 +1,10 @@
 //! The commands of one control tick: vehicle, arm, gripper, and the master device sample.
 
 use serde::{Deserialize, Serialize};
-use shared::kinematics::Joints;
+use shared::models::kinematics::Joints;
+use shared::models::teleop::MasterSample;
 use shared::pose::Pose;
-use shared::protocol::Mode;
-use shared::teleop::MasterSample;
+use shared::wire::protocol::Mode;
 
 /// What the vehicle does this tick.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -71,7 +71,10 @@ impl ControlInput {
     }
 
     pub fn hold_at(pose: Pose) -> Self {
-        Self { vehicle: VehicleCommand::Hold(pose), ..Self::station_keeping() }
+        Self {
+            vehicle: VehicleCommand::Hold(pose),
+            ..Self::station_keeping()
+        }
     }
 }
 

@@ -28,7 +28,11 @@ impl Simulation {
         let step = dt / JAW_STROKE_TIME_S;
         if self.gripper.closing {
             // The jaws stop on the bar when it is between them.
-            let stop = if self.handle_between_jaws() { 2.0 * self.scene.handle_radius_m / JAW_MAX_OPENING_M } else { 0.0 };
+            let stop = if self.handle_between_jaws() {
+                2.0 * self.scene.handle_radius_m / JAW_MAX_OPENING_M
+            } else {
+                0.0
+            };
             self.gripper.opening = (self.gripper.opening - step).max(stop);
         } else {
             self.gripper.opening = (self.gripper.opening + step).min(1.0);
@@ -38,8 +42,9 @@ impl Simulation {
 
     pub(super) fn check_grasp(&mut self) {
         let on_bar = 2.0 * self.scene.handle_radius_m / JAW_MAX_OPENING_M;
-        self.gripper.grasped =
-            self.gripper.closing && self.handle_between_jaws() && (self.gripper.opening - on_bar).abs() < 1e-9;
+        self.gripper.grasped = self.gripper.closing
+            && self.handle_between_jaws()
+            && (self.gripper.opening - on_bar).abs() < 1e-9;
     }
 
     /// True when the valve bar lies between the jaws: within the capture distance of the tool centre
@@ -58,6 +63,8 @@ impl Simulation {
         let distance = (p - (c + bar_axis * s)).norm();
         let approach = tool.rotation * Vector3::x();
         let closing = tool.rotation * Vector3::y();
-        distance <= GRASP_CAPTURE_M && approach.dot(&bar_axis).abs() < 0.5 && closing.dot(&bar_axis).abs() < 0.5
+        distance <= GRASP_CAPTURE_M
+            && approach.dot(&bar_axis).abs() < 0.5
+            && closing.dot(&bar_axis).abs() < 0.5
     }
 }

@@ -19,12 +19,12 @@
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3, Vector6};
 use rapier3d::prelude::*;
-use shared::kinematics::{ArmModel, Joints, N_JOINTS};
+use shared::models::kinematics::{ArmModel, Joints, N_JOINTS};
+use shared::models::scene::Scene;
+use shared::models::teleop::{Teleop, TeleopConfig, TeleopOutput};
+use shared::models::vehicle::{Hydrodynamics, OceanCurrent, ThrustAllocator, ThrusterBank};
 use shared::pose::Pose;
-use shared::protocol::{GripperStatus, Mode};
-use shared::scene::Scene;
-use shared::teleop::{Teleop, TeleopConfig, TeleopOutput};
-use shared::vehicle::{Hydrodynamics, OceanCurrent, ThrustAllocator, ThrusterBank};
+use shared::wire::protocol::{GripperStatus, Mode};
 use thiserror::Error;
 
 use crate::config::{ConfigError, SimConfig};
@@ -41,7 +41,10 @@ mod status;
 
 pub use arm::IkStatus;
 pub use command::{ArmCommand, ControlInput, GripperCommand, VehicleCommand};
-pub use divergence::{Divergence, DivergenceReason, DIVERGENCE_MAX_RATE_RAD_S, DIVERGENCE_MAX_REACH_FACTOR, DIVERGENCE_MAX_SPEED_M_S};
+pub use divergence::{
+    Divergence, DivergenceReason, DIVERGENCE_MAX_RATE_RAD_S, DIVERGENCE_MAX_REACH_FACTOR,
+    DIVERGENCE_MAX_SPEED_M_S,
+};
 pub use gripper::{GRASP_CAPTURE_M, JAW_MAX_OPENING_M};
 pub use plant::BodyPart;
 
@@ -52,7 +55,7 @@ pub enum SimError {
     #[error(transparent)]
     Config(#[from] ConfigError),
     #[error(transparent)]
-    Scene(#[from] shared::scene::SceneError),
+    Scene(#[from] shared::models::scene::SceneError),
     #[error("cannot build the physics world: {0}")]
     Build(String),
     #[error(transparent)]
@@ -116,12 +119,19 @@ impl Simulation {
             unit[i] = 1e7;
             allocator.allocate(&unit).achieved[i].abs()
         });
-        let arm_mass = if config.arm_enabled { config.profile.arm.mass_kg } else { 0.0 };
+        let arm_mass = if config.arm_enabled {
+            config.profile.arm.mass_kg
+        } else {
+            0.0
+        };
         let dp = DpController::new(&hydro, arm_mass, wrench_limit);
         let n = config.profile.thrusters.len();
         let thrusters = ThrusterBank::new(&config.profile.thrusters);
         let current = OceanCurrent::new(&config.current, seed);
-        let mount = Isometry3::from_parts(Translation3::from(Vector3::from(config.profile.arm.mount_m)), UnitQuaternion::identity());
+        let mount = Isometry3::from_parts(
+            Translation3::from(Vector3::from(config.profile.arm.mount_m)),
+            UnitQuaternion::identity(),
+        );
         let max_speed = config.profile.arm.max_joint_speed;
         let arm_target_pose = Pose::from_isometry(&arm.forward(&ready));
         let start = scene.vehicle_start.to_isometry();
@@ -142,7 +152,11 @@ impl Simulation {
             ik_status: IkStatus::Idle,
             teleop: Teleop::new(TeleopConfig::default()),
             arm_target_pose,
-            gripper: Gripper { opening: 1.0, closing: false, grasped: false },
+            gripper: Gripper {
+                opening: 1.0,
+                closing: false,
+                grasped: false,
+            },
             latched_hold: Some(start),
             heading_ref: None,
             mode: Mode::StationKeeping,
@@ -171,20 +185,31 @@ impl Simulation {
             // The master moves the target from where the arm can be, not from a target that has
             // wound up beyond the reach: reversing the master at the reach limit moves the arm at once.
             let anchor = match self.ik_status {
-                IkStatus::NotConverged { .. } => Pose::from_isometry(&self.arm.forward(&self.joint_targets)),
+                IkStatus::NotConverged { .. } => {
+                    Pose::from_isometry(&self.arm.forward(&self.joint_targets))
+                }
                 IkStatus::Idle | IkStatus::Converged { .. } => self.arm_target_pose,
             };
             match self.teleop.step(sample, &anchor) {
                 TeleopOutput::Idle => {}
                 TeleopOutput::Arm(target) => arm_cmd = ArmCommand::EndEffector(target),
-                TeleopOutput::Vehicle { velocity, heading_change } => {
+                TeleopOutput::Vehicle {
+                    velocity,
+                    heading_change,
+                } => {
                     let yaw = self.rpy()[2];
                     let reference = *self.heading_ref.get_or_insert(yaw);
-                    let yaw_rate = 0.5 * shared::teleop::wrap_angle(reference + heading_change - yaw);
-                    vehicle_cmd = VehicleCommand::Velocity { linear: velocity, yaw_rate };
+                    let yaw_rate =
+                        0.5 * shared::models::teleop::wrap_angle(reference + heading_change - yaw);
+                    vehicle_cmd = VehicleCommand::Velocity {
+                        linear: velocity,
+                        yaw_rate,
+                    };
                 }
             }
-            if !matches!(sample.target, shared::teleop::TeleopTarget::Vehicle) || !sample.engaged {
+            if !matches!(sample.target, shared::models::teleop::TeleopTarget::Vehicle)
+                || !sample.engaged
+            {
                 self.heading_ref = None;
             }
         } else {
@@ -211,7 +236,10 @@ impl Simulation {
         self.check_grasp();
         if self.diverged.is_none() {
             if let Err(reason) = self.check_state() {
-                self.diverged = Some(Divergence { t: self.time(), reason });
+                self.diverged = Some(Divergence {
+                    t: self.time(),
+                    reason,
+                });
             }
         }
     }
@@ -259,7 +287,10 @@ impl Simulation {
     }
 
     pub fn gripper(&self) -> GripperStatus {
-        GripperStatus { opening: self.gripper.opening, grasped: self.gripper.grasped }
+        GripperStatus {
+            opening: self.gripper.opening,
+            grasped: self.gripper.grasped,
+        }
     }
 
     /// Actual thrust of every thruster (N).

@@ -5,7 +5,7 @@
 use nalgebra::{Isometry3, Point3, Translation3, Vector3, Vector6};
 use rapier3d::prelude::*;
 use serde::{Deserialize, Serialize};
-use shared::kinematics::{Joints, N_JOINTS};
+use shared::models::kinematics::{Joints, N_JOINTS};
 use shared::pose::Pose;
 
 use super::{SimError, Simulation};
@@ -78,14 +78,19 @@ impl Simulation {
 
     /// Mass and principal inertia of the vehicle body as rapier holds them (diagnostics).
     pub fn vehicle_mass_properties(&self) -> (f64, [f64; 3]) {
-        let Some(rb) = self.world.bodies.get(self.h.vehicle) else { return (0.0, [0.0; 3]) };
+        let Some(rb) = self.world.bodies.get(self.h.vehicle) else {
+            return (0.0, [0.0; 3]);
+        };
         let mp = rb.mass_properties().local_mprops;
         let i = vec_na(mp.principal_inertia());
         (scalar_na(rb.mass()), [i.x, i.y, i.z])
     }
 
     pub fn vehicle_isometry(&self) -> Isometry3<f64> {
-        self.world.bodies.get(self.h.vehicle).map_or_else(Isometry3::identity, |rb| iso_na(rb.position()))
+        self.world
+            .bodies
+            .get(self.h.vehicle)
+            .map_or_else(Isometry3::identity, |rb| iso_na(rb.position()))
     }
 
     /// Vehicle body pose in the world frame (NED).
@@ -95,7 +100,9 @@ impl Simulation {
 
     /// Body-frame velocity [u, v, w, p, q, r].
     pub fn body_velocity(&self) -> Vector6<f64> {
-        let Some(rb) = self.world.bodies.get(self.h.vehicle) else { return Vector6::zeros() };
+        let Some(rb) = self.world.bodies.get(self.h.vehicle) else {
+            return Vector6::zeros();
+        };
         let r = rot_na(*rb.rotation());
         let v = r.inverse() * vec_na(rb.linvel());
         let w = r.inverse() * vec_na(rb.angvel());
@@ -122,7 +129,8 @@ impl Simulation {
         let Some(tool) = self.h.links.last().and_then(|h| self.world.bodies.get(*h)) else {
             return self.arm_base_isometry() * self.arm.forward(&self.arm.ready);
         };
-        let offset = Vector3::from(self.arm.tool_home) - Vector3::from(self.arm.joints[N_JOINTS - 1].point);
+        let offset =
+            Vector3::from(self.arm.tool_home) - Vector3::from(self.arm.joints[N_JOINTS - 1].point);
         iso_na(tool.position()) * Translation3::from(offset)
     }
 
@@ -158,7 +166,11 @@ impl Simulation {
             if !pair.has_any_active_contact() {
                 continue;
             }
-            let other = if pair.collider1 == self.h.panel { pair.collider2 } else { pair.collider1 };
+            let other = if pair.collider1 == self.h.panel {
+                pair.collider2
+            } else {
+                pair.collider1
+            };
             if let Some(c) = self.world.colliders.get(other) {
                 match c.user_data {
                     TAG_VEHICLE => parts.push(BodyPart::Vehicle),
@@ -203,8 +215,15 @@ impl Simulation {
 
     /// Casts one ray into the scene, ignoring the vehicle's own hull (the camera sits on it): the
     /// tag of the collider hit, the distance and the surface normal (world frame).
-    pub fn cast_ray(&self, origin: &Point3<f64>, dir: &Vector3<f64>, max: f64) -> Option<(u128, f64, Vector3<f64>)> {
-        let qp = self.world.query_pipeline_with_filter(QueryFilter::default().exclude_rigid_body(self.h.vehicle));
+    pub fn cast_ray(
+        &self,
+        origin: &Point3<f64>,
+        dir: &Vector3<f64>,
+        max: f64,
+    ) -> Option<(u128, f64, Vector3<f64>)> {
+        let qp = self
+            .world
+            .query_pipeline_with_filter(QueryFilter::default().exclude_rigid_body(self.h.vehicle));
         let ray = Ray::new(vec_r(&origin.coords), vec_r(dir));
         let hit = qp.cast_ray_and_get_normal(&ray, scalar_r(max), true)?;
         let tag = self.world.colliders.get(hit.0).map_or(0, |c| c.user_data);

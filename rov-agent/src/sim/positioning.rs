@@ -17,7 +17,9 @@ impl Simulation {
         match cmd {
             VehicleCommand::Hold(target) => {
                 self.latched_hold = None;
-                self.dp.hold(&self.hydro, &pose, &nu, &target.to_isometry(), dt) - self.arm_static_wrench_body()
+                self.dp
+                    .hold(&self.hydro, &pose, &nu, &target.to_isometry(), dt)
+                    - self.arm_static_wrench_body()
             }
             VehicleCommand::HoldHere => {
                 let target = *self.latched_hold.get_or_insert(pose);
@@ -26,8 +28,14 @@ impl Simulation {
             VehicleCommand::Velocity { linear, yaw_rate } => {
                 // When the vehicle next holds "here", here is where it stops.
                 self.latched_hold = None;
-                self.dp.velocity(&self.hydro, &pose, &nu, &Vector3::from(*linear), *yaw_rate, dt)
-                    - self.arm_static_wrench_body()
+                self.dp.velocity(
+                    &self.hydro,
+                    &pose,
+                    &nu,
+                    &Vector3::from(*linear),
+                    *yaw_rate,
+                    dt,
+                ) - self.arm_static_wrench_body()
             }
             VehicleCommand::Wrench(w) => {
                 self.latched_hold = None;
@@ -46,7 +54,9 @@ impl Simulation {
         if !self.config.arm_enabled {
             return Vector6::zeros();
         }
-        let Some(vehicle) = self.world.bodies.get(self.h.vehicle) else { return Vector6::zeros() };
+        let Some(vehicle) = self.world.bodies.get(self.h.vehicle) else {
+            return Vector6::zeros();
+        };
         let com = vec_na(vehicle.center_of_mass());
         let rho = self.config.water_density;
         let (mut force, mut torque) = (Vector3::zeros(), Vector3::zeros());

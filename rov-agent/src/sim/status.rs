@@ -1,6 +1,6 @@
 //! The status message of the vehicle.
 
-use shared::protocol::{Status, PROTOCOL_VERSION};
+use shared::wire::protocol::{Status, PROTOCOL_VERSION};
 
 use super::{IkStatus, Simulation};
 
@@ -12,7 +12,9 @@ impl Simulation {
             alerts.push(d.to_string());
         }
         if let IkStatus::NotConverged { position_error, .. } = self.ik_status {
-            alerts.push(format!("arm target out of reach (closest by {position_error:.3} m)"));
+            alerts.push(format!(
+                "arm target out of reach (closest by {position_error:.3} m)"
+            ));
         }
         if !self.panel_contacts().is_empty() {
             alerts.push("in contact with the panel".to_string());

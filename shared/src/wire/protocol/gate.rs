@@ -1,0 +1,395 @@
+//! The vehicle-side gate every command passes before it may act.
+//!
+//! In order: the message must parse and speak our version; its HMAC tag must verify with this
+//! vehicle's key (so no other node on the vehicle network can command it); it must be addressed to
+//! this vehicle; its sequence number must be new (a 64-wide sliding window as in IPsec: newer than
+//! anything seen, or inside the window and not seen yet, so an old message cannot be replayed but a
+//! link that reorders a little is still fine); and its command id must not have been accepted before.
+//! A retransmission of an accepted command (same id, fresh sequence number, valid tag) is answered
+//! with the latest reply of that command again, and never executed twice.
+
+use super::{decode_value, CommandReport, ProtocolError, Reply, SignedCommand};
+use super::{AuthKey, Command};
+use serde::{Deserialize, Serialize};
+use std::collections::{HashMap, VecDeque};
+
+/// Width of the anti-replay window.
+pub const REPLAY_WINDOW: u64 = 64;
+/// Command ids remembered for deduplication (teleop samples are not remembered).
+pub const REMEMBERED_COMMANDS: usize = 1024;
+
+/// Counters reported in the vehicle's status (`command_gate`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct GateCounters {
+    pub accepted: u64,
+    /// Retransmissions acknowledged again without executing.
+    pub duplicates: u64,
+    /// Bad or missing tag.
+    pub rejected_auth: u64,
+    /// Sequence number already seen or too old.
+    pub rejected_replay: u64,
+    /// Not JSON, wrong shape, or unknown version.
+    pub rejected_malformed: u64,
+    /// Signed correctly but for another vehicle.
+    pub rejected_wrong_vehicle: u64,
+}
+
+impl GateCounters {
+    pub fn rejected(&self) -> u64 {
+        self.rejected_auth
+            + self.rejected_replay
+            + self.rejected_malformed
+            + self.rejected_wrong_vehicle
+    }
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub enum RejectReason {
+    Malformed(String),
+    BadTag,
+    WrongVehicle(String),
+    Replay { seq: u64 },
+}
+
+impl std::fmt::Display for RejectReason {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            RejectReason::Malformed(e) => write!(f, "malformed command: {e}"),
+            RejectReason::BadTag => {
+                write!(f, "command tag does not verify with this vehicle's key")
+            }
+            RejectReason::WrongVehicle(v) => write!(f, "command addressed to vehicle {v}"),
+            RejectReason::Replay { seq } => {
+                write!(f, "command sequence number {seq} already seen or too old")
+            }
+        }
+    }
+}
+
+/// What to do with a message.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Verdict {
+    /// New and authentic: acknowledge and execute.
+    Execute(SignedCommand),
+    /// A retransmission of a command already accepted: send `last_reply` again (an ack when the
+    /// vehicle has not replied anything else yet), do not execute.
+    Duplicate {
+        command_id: String,
+        last_reply: Option<Reply>,
+    },
+    /// Drop it, and count it. No reply: a forger learns nothing.
+    Rejected(RejectReason),
+}
+
+/// The vehicle-side gate. Pure: give it bytes, it says what to do.
+#[derive(Debug, Clone)]
+pub struct CommandGate {
+    vehicle: String,
+    key: AuthKey,
+    highest_seq: Option<u64>,
+    /// Bit i set = sequence number `highest_seq - i` was seen.
+    window: u64,
+    /// Latest reply per remembered command id (None until the vehicle replied).
+    replies: HashMap<String, Option<Reply>>,
+    order: VecDeque<String>,
+    counters: GateCounters,
+}
+
+impl CommandGate {
+    pub fn new(vehicle: &str, key: AuthKey) -> Self {
+        Self {
+            vehicle: vehicle.to_string(),
+            key,
+            highest_seq: None,
+            window: 0,
+            replies: HashMap::new(),
+            order: VecDeque::new(),
+            counters: GateCounters::default(),
+        }
+    }
+
+    pub fn counters(&self) -> GateCounters {
+        self.counters
+    }
+
+    /// Checks one received command message.
+    pub fn check(&mut self, bytes: &[u8]) -> Verdict {
+        match self.check_inner(bytes) {
+            Ok(v) => v,
+            Err(reason) => {
+                match &reason {
+                    RejectReason::Malformed(_) => self.counters.rejected_malformed += 1,
+                    RejectReason::BadTag => self.counters.rejected_auth += 1,
+                    RejectReason::WrongVehicle(_) => self.counters.rejected_wrong_vehicle += 1,
+                    RejectReason::Replay { .. } => self.counters.rejected_replay += 1,
+                }
+                Verdict::Rejected(reason)
+            }
+        }
+    }
+
+    fn check_inner(&mut self, bytes: &[u8]) -> Result<Verdict, RejectReason> {
+        let malformed = |e: ProtocolError| RejectReason::Malformed(e.to_string());
+        let mut value: serde_json::Value =
+            serde_json::from_slice(bytes).map_err(|e| RejectReason::Malformed(e.to_string()))?;
+        super::check_version(&value).map_err(malformed)?;
+        let tag = match value.as_object_mut().and_then(|o| o.remove("tag")) {
+            Some(serde_json::Value::String(t)) => t,
+            _ => return Err(RejectReason::BadTag),
+        };
+        if !self.key.verify_message(&value, &tag) {
+            return Err(RejectReason::BadTag);
+        }
+        if let Some(obj) = value.as_object_mut() {
+            obj.insert("tag".into(), serde_json::Value::String(tag));
+        }
+        let msg: SignedCommand = decode_value(value).map_err(malformed)?;
+        if msg.vehicle != self.vehicle {
+            return Err(RejectReason::WrongVehicle(msg.vehicle));
+        }
+        self.accept_seq(msg.seq)?;
+        if !msg.command.is_tracked() {
+            self.counters.accepted += 1;
+            return Ok(Verdict::Execute(msg));
+        }
+        if let Some(last) = self.replies.get(&msg.command_id) {
+            self.counters.duplicates += 1;
+            return Ok(Verdict::Duplicate {
+                command_id: msg.command_id,
+                last_reply: last.clone(),
+            });
+        }
+        self.remember(&msg.command_id);
+        self.counters.accepted += 1;
+        Ok(Verdict::Execute(msg))
+    }
+
+    fn accept_seq(&mut self, seq: u64) -> Result<(), RejectReason> {
+        match self.highest_seq {
+            None => {
+                self.highest_seq = Some(seq);
+                self.window = 1;
+            }
+            Some(h) if seq > h => {
+                let shift = seq - h;
+                self.window = if shift >= REPLAY_WINDOW {
+                    1
+                } else {
+                    (self.window << shift) | 1
+                };
+                self.highest_seq = Some(seq);
+            }
+            Some(h) => {
+                let age = h - seq;
+                if age >= REPLAY_WINDOW || self.window & (1 << age) != 0 {
+                    return Err(RejectReason::Replay { seq });
+                }
+                self.window |= 1 << age;
+            }
+        }
+        Ok(())
+    }
+
+    fn remember(&mut self, command_id: &str) {
+        self.replies.insert(command_id.to_string(), None);
+        self.order.push_back(command_id.to_string());
+        while self.order.len() > REMEMBERED_COMMANDS {
+            if let Some(old) = self.order.pop_front() {
+                self.replies.remove(&old);
+            }
+        }
+    }
+
+    /// Records a reply the vehicle sent, so a retransmission gets it again.
+    pub fn record_reply(&mut self, reply: &Reply) {
+        if let Some(slot) = self.replies.get_mut(&reply.command_id) {
+            *slot = Some(reply.clone());
+        }
+    }
+
+    /// The latest state of the `limit` most recent commands, newest first, for the status.
+    pub fn reports(&self, limit: usize) -> Vec<CommandReport> {
+        self.order
+            .iter()
+            .rev()
+            .filter_map(|id| {
+                self.replies
+                    .get(id)
+                    .and_then(|r| r.as_ref())
+                    .map(Reply::report)
+            })
+            .take(limit)
+            .collect()
+    }
+
+    /// The key this gate verifies with (to sign test traffic in the same process).
+    pub fn vehicle(&self) -> &str {
+        &self.vehicle
+    }
+}
+
+/// Convenience: the command inside an accepted message.
+impl Verdict {
+    pub fn command(&self) -> Option<&Command> {
+        match self {
+            Verdict::Execute(m) => Some(&m.command),
+            _ => None,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::{Mode, ReplyBody, PROTOCOL_VERSION};
+    use super::*;
+    use crate::pose::Pose;
+
+    fn key() -> AuthKey {
+        AuthKey::derive(b"site secret for the tests", "rov-1").unwrap()
+    }
+
+    fn execute() -> Command {
+        Command::Execute {
+            skill_id: "s1".into(),
+            sha256: "00".into(),
+            target: Pose::IDENTITY,
+            tolerance: Default::default(),
+            deadline_s: 60.0,
+        }
+    }
+
+    #[test]
+    fn authentic_new_commands_pass_once() {
+        let mut gate = CommandGate::new("rov-1", key());
+        let m = SignedCommand::sign(&key(), "rov-1", "c1", 10, execute());
+        assert!(
+            matches!(gate.check(&m.to_bytes()), Verdict::Execute(ref x) if x.command_id == "c1")
+        );
+        // Retransmission: same id, new sequence number -> duplicate, acknowledged again.
+        let again = SignedCommand::sign(&key(), "rov-1", "c1", 11, execute());
+        assert_eq!(
+            gate.check(&again.to_bytes()),
+            Verdict::Duplicate {
+                command_id: "c1".into(),
+                last_reply: None
+            }
+        );
+        let ack = Reply::new("rov-1", "c1", 1.0, ReplyBody::Ack { duplicate: false });
+        gate.record_reply(&ack);
+        let third = SignedCommand::sign(&key(), "rov-1", "c1", 12, execute());
+        assert_eq!(
+            gate.check(&third.to_bytes()),
+            Verdict::Duplicate {
+                command_id: "c1".into(),
+                last_reply: Some(ack.clone())
+            }
+        );
+        assert_eq!(gate.counters().accepted, 1);
+        assert_eq!(gate.counters().duplicates, 2);
+        assert_eq!(gate.reports(5).len(), 1);
+    }
+
+    #[test]
+    fn forged_replayed_misaddressed_and_malformed_commands_are_refused_and_counted() {
+        let mut gate = CommandGate::new("rov-1", key());
+        let good = SignedCommand::sign(&key(), "rov-1", "c1", 100, execute());
+        assert!(matches!(gate.check(&good.to_bytes()), Verdict::Execute(_)));
+        // Exact replay of the same bytes.
+        assert_eq!(
+            gate.check(&good.to_bytes()),
+            Verdict::Rejected(RejectReason::Replay { seq: 100 })
+        );
+        // Signed with another key (another node on the vehicle network).
+        let forger = AuthKey::derive(b"not the site secret at all", "rov-1").unwrap();
+        let forged = SignedCommand::sign(&forger, "rov-1", "c2", 101, execute());
+        assert_eq!(
+            gate.check(&forged.to_bytes()),
+            Verdict::Rejected(RejectReason::BadTag)
+        );
+        // Authentic message edited in transit: the tag no longer covers it.
+        let mut edited: serde_json::Value = serde_json::from_slice(&good.to_bytes()).unwrap();
+        edited["seq"] = 102.into();
+        edited["command"]["deadline_s"] = 1.0.into();
+        assert_eq!(
+            gate.check(&serde_json::to_vec(&edited).unwrap()),
+            Verdict::Rejected(RejectReason::BadTag)
+        );
+        // Missing tag.
+        edited.as_object_mut().unwrap().remove("tag");
+        assert_eq!(
+            gate.check(&serde_json::to_vec(&edited).unwrap()),
+            Verdict::Rejected(RejectReason::BadTag)
+        );
+        // Correctly signed for another vehicle with our key.
+        let other = SignedCommand::sign(&key(), "rov-2", "c3", 103, execute());
+        assert!(matches!(
+            gate.check(&other.to_bytes()),
+            Verdict::Rejected(RejectReason::WrongVehicle(_))
+        ));
+        assert!(matches!(
+            gate.check(b"{\"v\": 9}"),
+            Verdict::Rejected(RejectReason::Malformed(_))
+        ));
+        assert!(matches!(
+            gate.check(b"garbage"),
+            Verdict::Rejected(RejectReason::Malformed(_))
+        ));
+        let c = gate.counters();
+        assert_eq!(
+            (
+                c.rejected_replay,
+                c.rejected_auth,
+                c.rejected_wrong_vehicle,
+                c.rejected_malformed
+            ),
+            (1, 3, 1, 2)
+        );
+        assert_eq!(c.rejected(), 7);
+        assert_eq!(c.accepted, 1);
+    }
+
+    #[test]
+    fn the_replay_window_accepts_late_new_numbers_and_refuses_old_ones() {
+        let mut gate = CommandGate::new("rov-1", key());
+        let mode = |seq: u64, id: &str| {
+            SignedCommand::sign(
+                &key(),
+                "rov-1",
+                id,
+                seq,
+                Command::SetMode { mode: Mode::Hold },
+            )
+            .to_bytes()
+        };
+        assert!(matches!(gate.check(&mode(1000, "a")), Verdict::Execute(_)));
+        // Reordered by the link: 990 arrives after 1000 and is still new.
+        assert!(matches!(gate.check(&mode(990, "b")), Verdict::Execute(_)));
+        assert!(matches!(
+            gate.check(&mode(990, "c")),
+            Verdict::Rejected(RejectReason::Replay { seq: 990 })
+        ));
+        // Outside the window: refused even though never seen.
+        assert!(matches!(
+            gate.check(&mode(1000 - REPLAY_WINDOW, "d")),
+            Verdict::Rejected(_)
+        ));
+        // A big jump forward clears the window.
+        assert!(matches!(gate.check(&mode(5000, "e")), Verdict::Execute(_)));
+        assert!(matches!(gate.check(&mode(4999, "f")), Verdict::Execute(_)));
+    }
+
+    #[test]
+    fn teleop_samples_are_not_remembered_as_commands() {
+        let mut gate = CommandGate::new("rov-1", key());
+        for seq in 1..=3000u64 {
+            let t = Command::Teleop(super::super::TeleopSample {
+                deadman: true,
+                ..super::super::TeleopSample::released()
+            });
+            let m = SignedCommand::sign(&key(), "rov-1", &format!("t{seq}"), seq, t);
+            assert!(matches!(gate.check(&m.to_bytes()), Verdict::Execute(_)));
+        }
+        assert!(gate.replies.is_empty());
+        assert_eq!(PROTOCOL_VERSION, 1);
+    }
+}

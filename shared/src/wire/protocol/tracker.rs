@@ -1,0 +1,470 @@
+//! The ground-side command tracker: each command's state from the vehicle's replies, and when to
+//! retransmit a command that has not been acknowledged yet.
+//!
+//! Retransmission follows TCP's timer (RFC 6298): the retransmission timeout (RTO) starts at
+//! `initial_rto_s`, then is `srtt + 4 * rttvar` from round trips measured on commands acknowledged
+//! at their first transmission (Karn's rule: an ack of a retransmitted command is ambiguous), and
+//! doubles at each retransmission of the same command up to `max_rto_s`. A command still
+//! unacknowledged `give_up_after_s` after it was first sent fails with a reason.
+
+use super::{CommandReport, CommandState, FinalError, Reply, ReplyBody};
+use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct RetransmitPolicy {
+    /// Timeout before the first round trip is measured, seconds.
+    pub initial_rto_s: f64,
+    pub min_rto_s: f64,
+    pub max_rto_s: f64,
+    /// Multiplier of the timeout at each retransmission of one command.
+    pub backoff: f64,
+    /// Stop retransmitting and fail the command after this long without an acknowledgement.
+    pub give_up_after_s: f64,
+}
+
+impl Default for RetransmitPolicy {
+    /// RFC 6298's 1 s initial timeout is below a GEO round trip with a queue; 2 s avoids a
+    /// needless duplicate of every first command on the default link.
+    fn default() -> Self {
+        Self {
+            initial_rto_s: 2.0,
+            min_rto_s: 0.2,
+            max_rto_s: 30.0,
+            backoff: 2.0,
+            give_up_after_s: 300.0,
+        }
+    }
+}
+
+/// What the ground knows about one command (the body of `GET /api/v1/commands/{id}`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrackedCommand {
+    pub command_id: String,
+    pub vehicle: String,
+    /// The command kind (`execute`, `upload_skill`, ...).
+    pub kind: String,
+    /// The skill, for skill commands.
+    pub skill: Option<String>,
+    pub state: CommandState,
+    pub progress: f64,
+    pub final_error: Option<FinalError>,
+    pub reason: Option<String>,
+    /// Ground time of the first transmission, seconds.
+    pub sent_at_s: f64,
+    pub updated_at_s: f64,
+    /// Transmissions so far (1 = never retransmitted).
+    pub attempts: u32,
+    pub acknowledged_at_s: Option<f64>,
+}
+
+#[derive(Debug, Clone)]
+struct Entry {
+    info: TrackedCommand,
+    /// When to retransmit; None when acknowledged, over, or waiting for a prerequisite.
+    next_retransmit: Option<f64>,
+    rto: f64,
+    last_sent: f64,
+}
+
+/// Tracks commands and drives their retransmission by explicit time.
+#[derive(Debug, Clone)]
+pub struct CommandTracker {
+    policy: RetransmitPolicy,
+    srtt: Option<f64>,
+    rttvar: f64,
+    commands: HashMap<String, Entry>,
+    order: Vec<String>,
+}
+
+impl CommandTracker {
+    pub fn new(policy: RetransmitPolicy) -> Self {
+        Self {
+            policy,
+            srtt: None,
+            rttvar: 0.0,
+            commands: HashMap::new(),
+            order: Vec::new(),
+        }
+    }
+
+    /// The current retransmission timeout for a first transmission.
+    pub fn rto(&self) -> f64 {
+        match self.srtt {
+            None => self.policy.initial_rto_s,
+            Some(srtt) => (srtt + (4.0 * self.rttvar).max(0.01))
+                .clamp(self.policy.min_rto_s, self.policy.max_rto_s),
+        }
+    }
+
+    /// Smoothed round-trip time measured so far.
+    pub fn srtt(&self) -> Option<f64> {
+        self.srtt
+    }
+
+    /// Starts tracking a command. `sent` = it was transmitted at `now`; false = it waits for a
+    /// prerequisite (e.g. its skill's upload) and [`release`](Self::release) transmits it later.
+    pub fn track(
+        &mut self,
+        now: f64,
+        command_id: &str,
+        vehicle: &str,
+        kind: &str,
+        skill: Option<&str>,
+        sent: bool,
+    ) {
+        let rto = self.rto();
+        let info = TrackedCommand {
+            command_id: command_id.to_string(),
+            vehicle: vehicle.to_string(),
+            kind: kind.to_string(),
+            skill: skill.map(str::to_string),
+            state: CommandState::Sent,
+            progress: 0.0,
+            final_error: None,
+            reason: None,
+            sent_at_s: now,
+            updated_at_s: now,
+            attempts: u32::from(sent),
+            acknowledged_at_s: None,
+        };
+        let next_retransmit = sent.then_some(now + rto);
+        self.commands.insert(
+            command_id.to_string(),
+            Entry {
+                info,
+                next_retransmit,
+                rto,
+                last_sent: now,
+            },
+        );
+        self.order.push(command_id.to_string());
+    }
+
+    /// A deferred command is transmitted now for the first time.
+    pub fn release(&mut self, now: f64, command_id: &str) {
+        let rto = self.rto();
+        if let Some(e) = self.commands.get_mut(command_id) {
+            if e.info.state == CommandState::Sent && e.info.attempts == 0 {
+                e.info.attempts = 1;
+                e.info.sent_at_s = now;
+                e.info.updated_at_s = now;
+                e.rto = rto;
+                e.last_sent = now;
+                e.next_retransmit = Some(now + rto);
+            }
+        }
+    }
+
+    /// Ends a command on the ground's own decision (e.g. its prerequisite failed).
+    pub fn fail(&mut self, now: f64, command_id: &str, reason: &str) -> Option<TrackedCommand> {
+        let e = self.commands.get_mut(command_id)?;
+        if e.info.state.is_terminal() {
+            return None;
+        }
+        e.info.state = CommandState::Failed;
+        e.info.reason = Some(reason.to_string());
+        e.info.updated_at_s = now;
+        e.next_retransmit = None;
+        Some(e.info.clone())
+    }
+
+    /// Commands to transmit again now (their timers expired; each timer backs off), and commands
+    /// that gave up (now failed). Call at or after [`next_deadline`](Self::next_deadline).
+    pub fn due(&mut self, now: f64) -> (Vec<String>, Vec<TrackedCommand>) {
+        let mut resend = Vec::new();
+        let mut gave_up = Vec::new();
+        for id in &self.order {
+            let Some(e) = self.commands.get_mut(id) else {
+                continue;
+            };
+            let Some(at) = e.next_retransmit else {
+                continue;
+            };
+            if at > now {
+                continue;
+            }
+            if now - e.info.sent_at_s >= self.policy.give_up_after_s {
+                e.next_retransmit = None;
+                e.info.state = CommandState::Failed;
+                e.info.reason = Some(format!(
+                    "not acknowledged by {} after {} transmissions in {:.0} s",
+                    e.info.vehicle,
+                    e.info.attempts,
+                    now - e.info.sent_at_s
+                ));
+                e.info.updated_at_s = now;
+                gave_up.push(e.info.clone());
+                continue;
+            }
+            e.rto = (e.rto * self.policy.backoff).min(self.policy.max_rto_s);
+            e.info.attempts += 1;
+            e.last_sent = now;
+            e.next_retransmit = Some(now + e.rto);
+            resend.push(id.clone());
+        }
+        (resend, gave_up)
+    }
+
+    /// The earliest retransmission time, if any command waits for an acknowledgement.
+    pub fn next_deadline(&self) -> Option<f64> {
+        self.commands
+            .values()
+            .filter_map(|e| e.next_retransmit)
+            .min_by(f64::total_cmp)
+    }
+
+    /// Applies a reply; returns the command's new state when it changed.
+    pub fn on_reply(&mut self, now: f64, reply: &Reply) -> Option<TrackedCommand> {
+        let sample_rtt = {
+            let e = self.commands.get(&reply.command_id)?;
+            if e.info.vehicle != reply.vehicle {
+                return None;
+            }
+            let first_ack = e.info.acknowledged_at_s.is_none()
+                && !matches!(reply.body, ReplyBody::Progress { .. });
+            (first_ack && e.info.attempts == 1).then_some(now - e.last_sent)
+        };
+        if let Some(r) = sample_rtt {
+            self.add_rtt_sample(r);
+        }
+        let report = reply.report();
+        self.apply(now, &report)
+    }
+
+    /// Applies a command report repeated in a vehicle's status.
+    pub fn on_report(
+        &mut self,
+        now: f64,
+        vehicle: &str,
+        report: &CommandReport,
+    ) -> Option<TrackedCommand> {
+        if self.commands.get(&report.command_id)?.info.vehicle != vehicle {
+            return None;
+        }
+        self.apply(now, report)
+    }
+
+    fn apply(&mut self, now: f64, report: &CommandReport) -> Option<TrackedCommand> {
+        let e = self.commands.get_mut(&report.command_id)?;
+        // Any reply proves the command arrived: stop retransmitting.
+        e.next_retransmit = None;
+        if e.info.acknowledged_at_s.is_none() {
+            e.info.acknowledged_at_s = Some(now);
+        }
+        let before = (e.info.state, e.info.progress);
+        if e.info.state.can_become(report.state) {
+            e.info.state = report.state;
+            let reported = report.progress.clamp(0.0, 1.0);
+            // Progress never goes back (an older progress message may arrive late).
+            e.info.progress = if report.state == CommandState::Succeeded {
+                1.0
+            } else {
+                e.info.progress.max(reported)
+            };
+            if report.final_error.is_some() {
+                e.info.final_error = report.final_error;
+            }
+            if report.reason.is_some() {
+                e.info.reason = report.reason.clone();
+            }
+        }
+        if (e.info.state, e.info.progress) == before {
+            return None;
+        }
+        e.info.updated_at_s = now;
+        Some(e.info.clone())
+    }
+
+    fn add_rtt_sample(&mut self, r: f64) {
+        match self.srtt {
+            None => {
+                self.srtt = Some(r);
+                self.rttvar = r / 2.0;
+            }
+            Some(s) => {
+                self.rttvar = 0.75 * self.rttvar + 0.25 * (s - r).abs();
+                self.srtt = Some(0.875 * s + 0.125 * r);
+            }
+        }
+    }
+
+    pub fn get(&self, command_id: &str) -> Option<&TrackedCommand> {
+        self.commands.get(command_id).map(|e| &e.info)
+    }
+
+    /// Every command, newest first.
+    pub fn list(&self) -> Vec<TrackedCommand> {
+        self.order
+            .iter()
+            .rev()
+            .filter_map(|id| self.get(id).cloned())
+            .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::{Outcome, PROTOCOL_VERSION};
+    use super::*;
+
+    fn reply(id: &str, body: ReplyBody) -> Reply {
+        Reply {
+            v: PROTOCOL_VERSION,
+            vehicle: "rov-1".into(),
+            command_id: id.into(),
+            t: 0.0,
+            body,
+        }
+    }
+
+    #[test]
+    fn retransmits_with_backoff_until_acknowledged() {
+        let policy = RetransmitPolicy {
+            initial_rto_s: 1.0,
+            ..Default::default()
+        };
+        let mut t = CommandTracker::new(policy);
+        t.track(0.0, "c1", "rov-1", "execute", Some("s"), true);
+        assert_eq!(t.next_deadline(), Some(1.0));
+        assert!(t.due(0.99).0.is_empty());
+        assert_eq!(t.due(1.0).0, vec!["c1".to_string()]); // timeout 1 s, now 2 s
+        assert_eq!(t.next_deadline(), Some(3.0));
+        assert_eq!(t.due(3.0).0.len(), 1); // now 4 s
+        assert_eq!(t.next_deadline(), Some(7.0));
+        assert_eq!(t.get("c1").unwrap().attempts, 3);
+        let up = t
+            .on_reply(7.5, &reply("c1", ReplyBody::Ack { duplicate: true }))
+            .unwrap();
+        assert_eq!(up.state, CommandState::Acknowledged);
+        assert_eq!(t.next_deadline(), None);
+        // Karn's rule: no RTT sample from a retransmitted command.
+        assert_eq!(t.srtt(), None);
+    }
+
+    #[test]
+    fn round_trips_set_the_timeout_like_rfc_6298() {
+        let mut t = CommandTracker::new(RetransmitPolicy::default());
+        t.track(0.0, "a", "rov-1", "set_mode", None, true);
+        t.on_reply(0.6, &reply("a", ReplyBody::Ack { duplicate: false }));
+        // First sample R: srtt = R, rttvar = R/2, rto = R + 4 R/2 = 3R.
+        assert!((t.rto() - 1.8).abs() < 1e-12, "{}", t.rto());
+        t.track(1.0, "b", "rov-1", "set_mode", None, true);
+        t.on_reply(1.6, &reply("b", ReplyBody::Ack { duplicate: false }));
+        // rttvar = 0.75*0.3 + 0.25*0 = 0.225, srtt = 0.6: rto = 0.6 + 0.9 = 1.5.
+        assert!((t.rto() - 1.5).abs() < 1e-12, "{}", t.rto());
+    }
+
+    #[test]
+    fn states_only_move_forward_and_results_are_final() {
+        let mut t = CommandTracker::new(RetransmitPolicy::default());
+        t.track(0.0, "c", "rov-1", "execute", Some("s"), true);
+        // Progress before the ack (the ack was lost): still counts as arrival.
+        let s = t
+            .on_reply(
+                1.0,
+                &reply(
+                    "c",
+                    ReplyBody::Progress {
+                        progress: 0.5,
+                        error: None,
+                    },
+                ),
+            )
+            .unwrap();
+        assert_eq!((s.state, s.progress), (CommandState::Running, 0.5));
+        assert_eq!(t.next_deadline(), None);
+        assert!(t
+            .on_reply(1.1, &reply("c", ReplyBody::Ack { duplicate: true }))
+            .is_none());
+        assert!(t
+            .on_reply(
+                1.2,
+                &reply(
+                    "c",
+                    ReplyBody::Progress {
+                        progress: 0.4,
+                        error: None
+                    }
+                )
+            )
+            .is_none());
+        let fe = FinalError {
+            position_m: 0.004,
+            orientation_rad: 0.01,
+        };
+        let done = t
+            .on_reply(
+                2.0,
+                &reply(
+                    "c",
+                    ReplyBody::Result {
+                        outcome: Outcome::Succeeded,
+                        final_error: Some(fe),
+                        reason: None,
+                    },
+                ),
+            )
+            .unwrap();
+        assert_eq!(done.state, CommandState::Succeeded);
+        assert_eq!(done.final_error, Some(fe));
+        assert_eq!(done.progress, 1.0);
+        let late = reply(
+            "c",
+            ReplyBody::Result {
+                outcome: Outcome::Aborted,
+                final_error: None,
+                reason: None,
+            },
+        );
+        assert!(t.on_reply(3.0, &late).is_none());
+        assert_eq!(t.get("c").unwrap().state, CommandState::Succeeded);
+        // A reply from another vehicle for the same id is ignored.
+        t.track(4.0, "d", "rov-1", "execute", None, true);
+        let mut foreign = reply("d", ReplyBody::Ack { duplicate: false });
+        foreign.vehicle = "rov-2".into();
+        assert!(t.on_reply(4.1, &foreign).is_none());
+        // A status report carries the same information.
+        let r = CommandReport {
+            command_id: "d".into(),
+            state: CommandState::Failed,
+            progress: 0.0,
+            final_error: None,
+            reason: Some("target out of reach".into()),
+        };
+        let s = t.on_report(5.0, "rov-1", &r).unwrap();
+        assert_eq!(s.reason.as_deref(), Some("target out of reach"));
+        assert_eq!(t.list()[0].command_id, "d");
+    }
+
+    #[test]
+    fn gives_up_with_a_reason_and_deferred_commands_wait() {
+        let policy = RetransmitPolicy {
+            initial_rto_s: 1.0,
+            give_up_after_s: 10.0,
+            ..Default::default()
+        };
+        let mut t = CommandTracker::new(policy);
+        t.track(0.0, "x", "rov-1", "execute", None, false);
+        assert_eq!(t.next_deadline(), None, "deferred: not sent yet");
+        t.release(5.0, "x");
+        assert_eq!(t.next_deadline(), Some(6.0));
+        let mut now = 6.0;
+        let mut failed = Vec::new();
+        while let Some(d) = t.next_deadline() {
+            now = d.max(now);
+            failed.extend(t.due(now).1);
+        }
+        assert_eq!(failed.len(), 1);
+        assert!(
+            failed[0]
+                .reason
+                .as_deref()
+                .unwrap()
+                .contains("not acknowledged"),
+            "{:?}",
+            failed[0].reason
+        );
+        assert!(now >= 15.0);
+    }
+}
