@@ -93,6 +93,11 @@ impl Bench {
         let mut core_config = CoreConfig::new("rov-1", AuthKey::derive(SECRET, "rov-1").unwrap());
         core_config.video_hz = 0.0;
         let vehicle = AgentCore::new(core_config);
+        // The vehicle's liveliness token, as its agent declares it on joining.
+        ground.deliver(vec![Incoming::Liveliness {
+            vehicle: "rov-1".into(),
+            alive: true,
+        }]);
         Self {
             app: crate::api::router(state),
             ground,
@@ -191,8 +196,15 @@ async fn an_execute_through_the_router_runs_on_the_vehicle_core_and_succeeds() {
     for _ in 0..20 {
         b.tick();
     }
-    let (code, v) = b.call("GET", "/vehicles/rov-1", None, None).await;
+    let (code, v) = b.call("GET", "/vehicles", None, None).await;
     assert_eq!(code, StatusCode::OK, "{v}");
+    assert!(
+        v.as_array()
+            .unwrap()
+            .iter()
+            .any(|v| v["id"] == "rov-1" && v["status"]["v"] == 1),
+        "{v}"
+    );
 
     let (code, r) = b
         .call(

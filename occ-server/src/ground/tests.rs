@@ -257,7 +257,13 @@ fn a_lost_vehicle_is_alerted_and_gets_its_skill_uploaded_again() {
     g.execute(0.0, "rov-1", request()).expect("accepted");
     let sent = accepted(&mut vehicle, &g.step(0.0, Vec::new()).messages);
     let upload = sent[0].0.clone();
-    g.step(0.5, vec![done("rov-1", &upload, 0.4)]);
+    let sent = accepted(
+        &mut vehicle,
+        &g.step(0.5, vec![done("rov-1", &upload, 0.4)]).messages,
+    );
+    // The execute went out once the skill was there; it runs to its end before the vehicle is lost.
+    let execute = sent[0].0.clone();
+    g.step(0.6, vec![done("rov-1", &execute, 0.55)]);
     let out = g.step(
         1.0,
         vec![Incoming::Liveliness {
