@@ -156,7 +156,7 @@ pub fn spawn_event_pump(
                     received_s,
                 } => {
                     if let Some(t) = &telemetry {
-                        t.video(vehicle, &format, data);
+                        t.video(vehicle, format, data);
                     }
                     let (width, height) =
                         meta.as_ref().map(|m| (m.width, m.height)).unwrap_or((0, 0));

@@ -220,7 +220,7 @@ async fn an_execute_through_the_router_runs_on_the_vehicle_core_and_succeeds() {
     // 60 s of vehicle time at most; the skill takes about 12 s.
     for _ in 0..6000 {
         b.tick();
-        if b.sim.ticks() % 50 == 0 {
+        if b.sim.ticks().is_multiple_of(50) {
             last = b
                 .call("GET", &format!("/commands/{id}"), None, None)
                 .await
