@@ -27,8 +27,12 @@ struct Client {
 
 impl Client {
     fn new(s: &RunningServer) -> Self {
+        // A new connection per request: the server closes a connection whose body it refused
+        // unread (413, 401), and a pooled connection reused after that close fails with
+        // IncompleteMessage instead of the answer (seen once on a loaded machine).
         let http = reqwest::Client::builder()
             .timeout(Duration::from_secs(20))
+            .pool_max_idle_per_host(0)
             .build()
             .unwrap();
         Self {
