@@ -128,6 +128,17 @@ function createView() {
   }
 }
 const view = createView();
+// Without a GPU the view renders less often and at a lower resolution so that teleoperation keeps
+// its rate (framebudget.js); the operator is told, since a 3 fps view is otherwise a mystery.
+setInterval(() => {
+  const rate = view.renderRate ? view.renderRate() : null;
+  const note = $("#view-rate");
+  note.hidden = !(rate && rate.throttled) || $("#view-hint").hidden;
+  if (rate && rate.throttled) {
+    note.textContent = `· 3D ${rate.fps} fps, ${Math.round(rate.scale * 100)}% res.`;
+    note.title = "No fast graphics here: the 3D view draws less often and at a lower resolution so that teleoperation keeps its 25 Hz";
+  }
+}, 1000);
 for (const box of $$("#layers input[data-layer]")) box.onchange = () => view.setLayer(box.dataset.layer, box.checked);
 $("#camera-follow").onclick = () => view.followVehicle();
 const thrust = new ThrustBars($("#thrust-bars"));

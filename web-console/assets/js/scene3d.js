@@ -7,6 +7,7 @@
 import * as THREE from "three";
 import { OrbitControls } from "three/addons/controls/OrbitControls.js";
 import { armChain, baseInWorld, compose, norm } from "./geom.js";
+import { FrameBudget } from "./framebudget.js";
 
 const COLORS = {
   vehicle: 0xf2c230, vehicleOther: 0x9aa7b4, arm: 0xd8dde3, panel: 0x46586b, valve: 0xff7a1a,
@@ -257,7 +258,8 @@ export class SceneView {
     this.follow = true;
 
     this.renderer = new THREE.WebGLRenderer({ antialias: true, preserveDrawingBuffer: true });
-    this.renderer.setPixelRatio(Math.min(window.devicePixelRatio, 2));
+    this.budget = new FrameBudget();
+    this.applyScale();
     this.renderer.setClearColor(0x0a2233);
     host.appendChild(this.renderer.domElement);
 
@@ -317,7 +319,29 @@ export class SceneView {
 
     new ResizeObserver(() => this.resize()).observe(host);
     this.resize();
-    this.renderer.setAnimationLoop(() => this.render());
+    this.renderer.setAnimationLoop(() => this.frame());
+  }
+
+  /** Renders when the frame budget allows (see framebudget.js), at the resolution it allows. */
+  frame() {
+    const now = performance.now();
+    if (!this.budget.frame(now)) return;
+    if (this.budget.scale !== this.scale) {
+      this.applyScale();
+      this.resize();
+    }
+    this.render();
+  }
+
+  applyScale() {
+    this.scale = this.budget.scale;
+    this.renderer.setPixelRatio(Math.min(window.devicePixelRatio, 2) * this.scale);
+  }
+
+  /** What the view renders at, for the operator: frames per second, resolution, throttled or not. */
+  renderRate() {
+    const now = performance.now();
+    return { fps: this.budget.fps(now), scale: this.scale, throttled: this.budget.throttled(now) };
   }
 
   resize() {
