@@ -3,8 +3,10 @@
 //! clients with under 5 ms added to the link's delay."
 //!
 //! `cargo bench -p occ-server --bench server_load` (BENCH_SECS=N sets the measuring window, default
-//! 10 s; BENCH_LOADS="VxCxD[xnorec],..." replaces the default loads: vehicles x clients x one-way
-//! delay in ms, `norec` = --no-record) prints one table row per load. The server is the real binary, `occ-server serve --no-agent`,
+//! 10 s; BENCH_LOADS="VxCxD[xnorec][xauth],..." replaces the default loads: vehicles x clients x
+//! one-way delay in ms, `norec` = --no-record, `auth` = the vehicles sign their status with their own
+//! keys (derived from a site secret the server is given) and the server verifies every one; without
+//! it the vehicles are unprovisioned and the server only shows them) prints one table row per load. The server is the real binary, `occ-server serve --no-agent`,
 //! as a child process, so its CPU time (`/proc/<pid>/stat` utime + stime over the window) is its own
 //! and nobody else's. The vehicles are lightweight zenoh publishers in this process (one session
 //! each, holding `rov/<id>/alive`), sending the real wire messages at the agent's rates: a real
@@ -26,7 +28,9 @@ use rov_agent::sim::{ControlInput, Simulation};
 use serde::Deserialize;
 use shared::models::scene::Scene;
 use shared::wire::keys;
-use shared::wire::protocol::{Status, VideoFrameMeta};
+use shared::wire::protocol::{
+    AuthKey, DownlinkSigner, Message as WireMessage, Status, VideoFrameMeta,
+};
 use std::io::Read;
 use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
@@ -46,7 +50,11 @@ struct Load {
     clients: usize,
     delay_ms: f64,
     record: bool,
+    auth: bool,
 }
+
+/// The site secret of the `auth` loads (hex, for `--site-secret`).
+const SITE_SECRET_HEX: &str = "62656e63682073697465207365637265742c206e6f7420666f72207573652121";
 
 struct Row {
     load: Load,
@@ -148,6 +156,9 @@ fn start_server(load: &Load, vehicle_port: u16, http_port: u16) -> Server {
     if !load.record {
         cmd.arg("--no-record");
     }
+    if load.auth {
+        cmd.args(["--site-secret", SITE_SECRET_HEX]);
+    }
     let child = cmd
         .stdout(Stdio::null())
         .stderr(log)
@@ -170,8 +181,10 @@ fn real_messages() -> (Status, Vec<u8>, CameraConfig) {
 /// Send times per vehicle, indexed by status seq.
 type SendLog = Arc<Vec<Mutex<Vec<Instant>>>>;
 
+#[allow(clippy::too_many_arguments)]
 async fn vehicle(
     i: usize,
+    auth: bool,
     endpoint: String,
     template: Status,
     png: Vec<u8>,
@@ -208,6 +221,10 @@ async fn vehicle(
     tokio::time::sleep(Duration::from_secs_f64(i as f64 * 0.05 / 10.0)).await;
     let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / STATUS_HZ));
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    let mut signer = auth.then(|| {
+        let secret = hex::decode(SITE_SECRET_HEX).expect("hex");
+        DownlinkSigner::new(AuthKey::derive(&secret, &id).expect("key"), 1)
+    });
     let mut seq = 0u64;
     while !stop.load(Ordering::Relaxed) {
         tick.tick().await;
@@ -215,7 +232,19 @@ async fn vehicle(
         status.t = seq as f64 / STATUS_HZ;
         let bytes = serde_json::to_vec(&status).expect("status json");
         log[i].lock().expect("log").push(Instant::now());
-        let _ = status_pub.put(bytes).await;
+        match signer.as_mut() {
+            Some(signer) => {
+                let m = signer.sign(WireMessage::new(keys::status(&id), bytes));
+                let put = status_pub.put(m.payload);
+                let _ = match m.attachment {
+                    Some(a) => put.attachment(a).await,
+                    None => put.await,
+                };
+            }
+            None => {
+                let _ = status_pub.put(bytes).await;
+            }
+        }
         // (Not `is_multiple_of`: the workspace's rust-version is 1.86.)
         #[allow(clippy::manual_is_multiple_of)]
         let video_due = seq % per_video == 0;
@@ -387,6 +416,7 @@ async fn run(load: Load, secs: f64) -> Row {
         let endpoint = format!("tcp/127.0.0.1:{vehicle_port}");
         tasks.push(tokio::spawn(vehicle(
             i,
+            load.auth,
             endpoint,
             status.clone(),
             png.clone(),
@@ -465,13 +495,15 @@ fn main() {
                 let n = |i: usize| {
                     f.get(i)
                         .and_then(|v| v.parse::<f64>().ok())
-                        .expect("BENCH_LOADS: VxCxD[xnorec],...")
+                        .expect("BENCH_LOADS: VxCxD[xnorec][xauth],...")
                 };
+                let flags = f.get(3..).unwrap_or_default();
                 Load {
                     vehicles: n(0) as usize,
                     clients: n(1) as usize,
                     delay_ms: n(2),
-                    record: f.get(3) != Some(&"norec"),
+                    record: !flags.contains(&"norec"),
+                    auth: flags.contains(&"auth"),
                 }
             })
             .collect(),
@@ -481,42 +513,47 @@ fn main() {
                 clients: 1,
                 delay_ms: 260.0,
                 record: true,
+                auth: true,
             },
             Load {
                 vehicles: 10,
                 clients: 10,
                 delay_ms: 0.0,
                 record: true,
+                auth: true,
             },
             Load {
                 vehicles: 10,
                 clients: 10,
                 delay_ms: 260.0,
                 record: true,
+                auth: true,
             },
             Load {
                 vehicles: 10,
                 clients: 10,
                 delay_ms: 260.0,
                 record: false,
+                auth: true,
             },
         ],
     };
     println!("server load: status {STATUS_HZ} Hz + PNG video {VIDEO_HZ} Hz per vehicle, {secs} s window after {} s warm-up", WARMUP.as_secs());
     println!(
-        "| vehicles | clients | link delay | telemetry MCAP | server CPU (% of one core) | WS added latency p50 / p99 / max | statuses timed | delivered | bench process CPU | load avg (1/5/15 min) |"
+        "| vehicles | clients | link delay | telemetry MCAP | downlink auth | server CPU (% of one core) | WS added latency p50 / p99 / max | statuses timed | delivered | bench process CPU | load avg (1/5/15 min) |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|");
     let mut notes = Vec::new();
     for load in loads {
         let r = runtime.block_on(run(load, secs));
         notes.push(r.downlink.clone());
         println!(
-            "| {} | {} | {:.0} ms | {} | {:.1} % | {:.2} / {:.2} / {:.2} ms | {} | {:.1} % | {:.1} % | {} |",
+            "| {} | {} | {:.0} ms | {} | {} | {:.1} % | {:.2} / {:.2} / {:.2} ms | {} | {:.1} % | {:.1} % | {} |",
             r.load.vehicles,
             r.load.clients,
             r.load.delay_ms,
             if r.load.record { "on" } else { "off" },
+            if r.load.auth { "verified" } else { "none" },
             r.cpu_percent,
             r.p50_ms,
             r.p99_ms,

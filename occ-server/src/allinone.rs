@@ -4,6 +4,7 @@
 //! joins the vehicle network like any separately started vehicle would. The server knows them only
 //! as vehicles on that network.
 
+use crate::ground::KeyStore;
 use anyhow::Context;
 use rov_agent::agent::{open_session, run_agent, AgentConfig};
 use tokio::sync::watch;
@@ -22,16 +23,18 @@ impl Agents {
         }
     }
 
-    /// Starts `n` vehicles `rov-1` ... `rov-n` joining the vehicle network at `endpoint`, with the
-    /// command keys derived from `site_secret` (the same derivation the ground side uses).
-    pub async fn start(n: u32, endpoint: &str, site_secret: &[u8]) -> anyhow::Result<Self> {
+    /// Starts `n` vehicles `rov-1` ... `rov-n` joining the vehicle network at `endpoint`, each with
+    /// its key from `keys` (provisioned in the data folder like any other vehicle).
+    pub async fn start(n: u32, endpoint: &str, keys: &KeyStore) -> anyhow::Result<Self> {
         let (stop, stop_rx) = watch::channel(false);
         let mut handles = Vec::new();
         for i in 1..=n {
             let id = format!("rov-{i}");
-            let mut config = AgentConfig::new(&id);
+            let key = keys
+                .key_for(&id)
+                .with_context(|| format!("vehicle {id} has no credentials"))?;
+            let mut config = AgentConfig::new(&id, key);
             config.seed = u64::from(i);
-            config.site_secret = site_secret.to_vec();
             config.validate().with_context(|| format!("vehicle {id}"))?;
             let session = open_session("peer", endpoint).await.with_context(|| {
                 format!("vehicle {id} cannot join the vehicle network at {endpoint}")

@@ -43,8 +43,9 @@ pub struct ServeArgs {
     /// Do not record vehicle telemetry to MCAP.
     #[arg(long)]
     pub no_record: bool,
-    /// Site secret (hex, >= 16 bytes) from which every vehicle's command key is derived; without it
-    /// one is generated and kept in DATA/site-secret. Vehicles must be given the same secret.
+    /// Site secret (hex, >= 16 bytes) from which the key of any vehicle not provisioned with
+    /// `occ-server vehicles add` is derived; vehicles are then started with the same
+    /// `--site-secret HEX`. Without it, only provisioned vehicles are commandable.
     #[arg(long, value_name = "HEX")]
     pub site_secret: Option<String>,
     /// TOML configuration file (flags given on the command line win over it).

@@ -93,7 +93,7 @@ impl From<crate::ground::GroundError> for ApiError {
             BadVehicle(_) | BadTarget(_) | BadTeleop(_) | UnknownSkill(_) => {
                 ApiError::unprocessable(e.to_string())
             }
-            NoKey(v) => ApiError::conflict(format!("no command key for vehicle {v}")),
+            NotProvisioned(_) | Revoked(_) => ApiError::conflict(e.to_string()),
             Stopped => ApiError::unavailable("the ground side has stopped"),
             other => ApiError::internal("sending to the vehicle network", other),
         }

@@ -32,7 +32,7 @@ impl Gateway {
         vehicle_listen: &str,
         ground_listen: &str,
         link: LinkConfig,
-        site_secret: Vec<u8>,
+        keys: KeyStore,
     ) -> anyhow::Result<Self> {
         use anyhow::Context;
         let emulator = LinkEmulator::start(EmulatorConfig {
@@ -48,10 +48,7 @@ impl Gateway {
             .await
             .context("cannot join the ground network")?;
         let config = GroundConfig {
-            keys: KeyStore {
-                site_secret: Some(site_secret),
-                ..Default::default()
-            },
+            keys,
             ..Default::default()
         };
         let ground = Ground::start(session, config)

@@ -34,6 +34,8 @@ enum Command {
     SampleDemos(offline::SampleArgs),
     /// Experiments that measure the system (`experiment latency`).
     Experiment(ExperimentArgs),
+    /// Provision vehicles: `vehicles add ID` prints the command that starts it; `list`, `revoke`.
+    Vehicles(occ_server::vehicles_cli::VehiclesArgs),
 }
 
 fn main() -> ExitCode {
@@ -57,6 +59,7 @@ fn main() -> ExitCode {
         Some(Command::Rollout(args)) => offline::rollout_command(&args),
         Some(Command::SampleDemos(args)) => offline::sample_command(&args),
         Some(Command::Experiment(args)) => experiment_cli::run(&args),
+        Some(Command::Vehicles(args)) => occ_server::vehicles_cli::run(&args),
         Some(Command::Serve(args)) => serve(args),
         None => serve(cli.serve),
     };

@@ -3,6 +3,7 @@
 
 use crate::auth::{generate_token, write_token_file, Leases, OperatorToken};
 use crate::config::ServerConfig;
+use crate::credentials::Credentials;
 use crate::gateway::{spawn_event_pump, spawn_link_ticker, Gateway};
 use crate::recording::Recordings;
 use crate::state::AppState;
@@ -10,7 +11,6 @@ use crate::store::Store;
 use crate::telemetry::TelemetryRecorder;
 use anyhow::Context;
 use std::net::SocketAddr;
-use std::path::Path;
 use std::sync::Arc;
 use tokio::sync::{broadcast, watch};
 use tokio::task::JoinHandle;
@@ -63,36 +63,41 @@ impl RunningServer {
     }
 }
 
-/// The site secret: given, or kept in `DATA/site-secret` (generated on first start).
-fn site_secret(config: &ServerConfig) -> anyhow::Result<Vec<u8>> {
-    if let Some(s) = &config.site_secret {
-        return Ok(s.clone());
-    }
-    let path = config.data.join("site-secret");
-    if let Ok(text) = std::fs::read_to_string(&path) {
-        if let Ok(bytes) = hex::decode(text.trim()) {
-            if bytes.len() >= 16 {
-                return Ok(bytes);
+/// Where `occ-server vehicles add` finds the endpoint the running server's vehicles join.
+pub const VEHICLE_NETWORK_FILE: &str = "vehicle-network";
+
+/// Looks at the credentials folder every second and hands the ground new keys when it changed
+/// (`occ-server vehicles add` / `revoke` while the server runs).
+fn spawn_credentials_watch(
+    credentials: Credentials,
+    site_secret: Option<Vec<u8>>,
+    gateway: Arc<Gateway>,
+) -> JoinHandle<()> {
+    tokio::spawn(async move {
+        let mut seen = credentials.fingerprint();
+        let mut tick = tokio::time::interval(std::time::Duration::from_secs(1));
+        loop {
+            tick.tick().await;
+            let now = credentials.fingerprint();
+            if now == seen {
+                continue;
+            }
+            match credentials.key_store(site_secret.clone()) {
+                Ok(keys) => {
+                    tracing::info!(
+                        provisioned = keys.vehicles.len(),
+                        revoked = keys.revoked.len(),
+                        "vehicle credentials reloaded from {}",
+                        credentials.dir().display()
+                    );
+                    gateway.ground.set_keys(keys);
+                    seen = now;
+                }
+                // Half-written by hand, say: keep the keys in use and look again next second.
+                Err(e) => tracing::warn!("vehicle credentials not reloaded: {e}"),
             }
         }
-        anyhow::bail!(
-            "{} is not a hex secret of at least 16 bytes",
-            path.display()
-        );
-    }
-    let bytes: [u8; 32] = rand::random();
-    write_secret_file(&path, &hex::encode(bytes))?;
-    Ok(bytes.to_vec())
-}
-
-fn write_secret_file(path: &Path, text: &str) -> anyhow::Result<()> {
-    crate::store::atomic_write(path, format!("{text}\n").as_bytes())?;
-    #[cfg(unix)]
-    {
-        use std::os::unix::fs::PermissionsExt;
-        std::fs::set_permissions(path, std::fs::Permissions::from_mode(0o600))?;
-    }
-    Ok(())
+    })
 }
 
 /// Starts everything the configuration asks for and returns once the HTTP listener is bound.
@@ -113,7 +118,18 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
             (t, true)
         }
     };
-    let secret = site_secret(&config)?;
+    let credentials = Credentials::new(&config.data);
+    if config.agent {
+        // The all-in-one server's own vehicles are provisioned like any other.
+        for i in 1..=config.vehicles {
+            credentials
+                .ensure(&format!("rov-{i}"))
+                .context("cannot provision the simulated vehicles")?;
+        }
+    }
+    let keys = credentials
+        .key_store(config.site_secret.clone())
+        .context("cannot read the vehicle credentials")?;
     let link = shared::wire::link::Profile::parse(&config.link_profile)
         .map_err(|e| anyhow::anyhow!("{e}"))?
         .config();
@@ -122,11 +138,16 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
             &config.vehicle_listen,
             &config.ground_listen,
             link,
-            secret.clone(),
+            keys.clone(),
         )
         .await?,
     );
     let vehicle_endpoint = gateway.vehicle_endpoint()?;
+    crate::store::atomic_write(
+        &config.data.join(VEHICLE_NETWORK_FILE),
+        format!("{vehicle_endpoint}\n").as_bytes(),
+    )
+    .context("cannot write the vehicle network's endpoint to the data folder")?;
     let listener = tokio::net::TcpListener::bind(config.http)
         .await
         .with_context(|| format!("cannot listen on {}", config.http))?;
@@ -144,9 +165,14 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
             recordings.clone(),
         ),
         spawn_link_ticker(gateway.clone(), live.clone()),
+        spawn_credentials_watch(
+            credentials.clone(),
+            config.site_secret.clone(),
+            gateway.clone(),
+        ),
     ];
     let agents = if config.agent {
-        match crate::allinone::Agents::start(config.vehicles, &vehicle_endpoint, &secret).await {
+        match crate::allinone::Agents::start(config.vehicles, &vehicle_endpoint, &keys).await {
             Ok(a) => a,
             // The server is still useful without its own vehicle (split deployment); say so loudly.
             Err(e) => {

@@ -16,13 +16,20 @@ use shared::models::scene::Scene;
 use shared::wire::keys;
 use shared::wire::link::{Direction, DirectionConfig};
 use shared::wire::protocol::{
-    CommandState, Mode, Reply, ReplyBody, TeleopSample, Tolerance, DEFAULT_SITE_SECRET,
+    AuthKey, CommandState, Message, Mode, Reply, ReplyBody, TeleopSample, Tolerance,
 };
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 use tokio::sync::watch;
 use tokio::task::JoinHandle;
 use zenoh::sample::Sample;
+
+/// The site secret of this test's ground and vehicles.
+const SECRET: &[u8] = b"agent end-to-end test secret....";
+
+fn agent_config(id: &str) -> AgentConfig {
+    AgentConfig::new(id, AuthKey::derive(SECRET, id).unwrap())
+}
 
 /// Real-time agents on a 2-core machine: one test at a time.
 static SERIAL: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
@@ -44,7 +51,7 @@ async fn emulator(seed: u64) -> LinkEmulator {
 
 async fn ground(emu: &LinkEmulator) -> Ground {
     let keys = KeyStore {
-        site_secret: Some(DEFAULT_SITE_SECRET.as_bytes().to_vec()),
+        site_secret: Some(SECRET.to_vec()),
         ..KeyStore::default()
     };
     Ground::start(
@@ -84,6 +91,17 @@ impl Agent {
     }
 }
 
+/// A sample as a listener kept it: payload and attachment.
+type Captured = (Vec<u8>, Vec<u8>);
+
+/// A contract-shaped status 500 m from the panel.
+fn status_far() -> Vec<u8> {
+    br#"{"v": 1, "vehicle": "rov-1", "t": 1.0, "mode": "skill",
+        "pose": {"position": [500, 0, 95], "orientation": [1, 0, 0, 0]},
+        "ee": {"position": [501, 0, 96], "orientation": [1, 0, 0, 0]}}"#
+        .to_vec()
+}
+
 fn learned_skill() -> serde_json::Value {
     let path = concat!(
         env!("CARGO_MANIFEST_DIR"),
@@ -104,16 +122,26 @@ async fn a_skill_crosses_a_600_ms_lossy_link_and_the_vehicle_grips_the_valve() {
     let watcher = peer(emu.vehicle_endpoint()).await;
     let replies: Arc<Mutex<Vec<Reply>>> = Arc::default();
     let r = replies.clone();
+    // It also keeps the first genuine signed reply, to play it again later.
+    let captured: Arc<Mutex<Vec<Captured>>> = Arc::default();
+    let c = captured.clone();
     let _sub = watcher
         .declare_subscriber(keys::reply("rov-1"))
         .callback(move |s: Sample| {
-            if let Ok(reply) = serde_json::from_slice::<Reply>(&s.payload().to_bytes()) {
+            let payload = s.payload().to_bytes().into_owned();
+            if let Ok(reply) = serde_json::from_slice::<Reply>(&payload) {
+                if let Some(a) = s.attachment() {
+                    let mut c = c.lock().unwrap();
+                    if c.is_empty() && reply.command_id != "forged-abort" {
+                        c.push((payload.clone(), a.to_bytes().into_owned()));
+                    }
+                }
                 r.lock().unwrap().push(reply);
             }
         })
         .await
         .unwrap();
-    let agent = Agent::start(&emu, AgentConfig::new("rov-1")).await;
+    let agent = Agent::start(&emu, agent_config("rov-1")).await;
     assert!(
         wait_for(Duration::from_secs(10), || ground
             .vehicle("rov-1")
@@ -137,12 +165,109 @@ async fn a_skill_crosses_a_600_ms_lossy_link_and_the_vehicle_grips_the_valve() {
             },
         )
         .unwrap();
+    // A foreign node on the vehicle network, from one second after the execute until it is over:
+    // rov-1's `succeeded` with error 0 (unsigned, and signed with another key), rov-1's status 500 m
+    // away, a genuine reply of rov-1 played again, and an abort with a wrong tag.
+    let forging = Arc::new(std::sync::atomic::AtomicBool::new(true));
+    let forger = {
+        let session = watcher.clone();
+        let id = id.clone();
+        let forging = forging.clone();
+        let captured = captured.clone();
+        tokio::spawn(async move {
+            tokio::time::sleep(Duration::from_secs(1)).await;
+            let stranger = AuthKey::derive(b"not this site's secret at all!!!", "rov-1").unwrap();
+            let mut signer = shared::wire::protocol::DownlinkSigner::new(stranger.clone(), 1);
+            let result = Reply::new(
+                "rov-1",
+                &id,
+                1.0,
+                ReplyBody::Result {
+                    outcome: shared::wire::protocol::Outcome::Succeeded,
+                    final_error: Some(shared::wire::protocol::FinalError {
+                        position_m: 0.0,
+                        orientation_rad: 0.0,
+                    }),
+                    reason: None,
+                },
+            )
+            .to_bytes();
+            let mut far: serde_json::Value = serde_json::from_slice(&status_far()).unwrap();
+            far["vehicle"] = "rov-1".into();
+            let far = serde_json::to_vec(&far).unwrap();
+            let abort = shared::wire::protocol::SignedCommand::sign(
+                &stranger,
+                "rov-1",
+                "forged-abort",
+                u64::MAX / 2,
+                shared::wire::protocol::Command::Abort { command_id: None },
+            )
+            .to_bytes();
+            while forging.load(std::sync::atomic::Ordering::Relaxed) {
+                session
+                    .put(keys::reply("rov-1"), result.clone())
+                    .await
+                    .unwrap();
+                let signed = signer.sign(Message::new(keys::reply("rov-1"), result.clone()));
+                session
+                    .put(signed.key, signed.payload)
+                    .attachment(signed.attachment.unwrap())
+                    .await
+                    .unwrap();
+                let signed = signer.sign(Message::new(keys::status("rov-1"), far.clone()));
+                session
+                    .put(signed.key, signed.payload)
+                    .attachment(signed.attachment.unwrap())
+                    .await
+                    .unwrap();
+                session
+                    .put(keys::cmd("rov-1", "abort"), abort.clone())
+                    .await
+                    .unwrap();
+                let replay = captured.lock().unwrap().first().cloned();
+                if let Some((payload, attachment)) = replay {
+                    session
+                        .put(keys::reply("rov-1"), payload)
+                        .attachment(attachment)
+                        .await
+                        .unwrap();
+                }
+                tokio::time::sleep(Duration::from_millis(200)).await;
+            }
+        })
+    };
+    let mut far_shown = false;
+    let mut early = None;
+    let begun = std::time::Instant::now();
     let done = wait_for(Duration::from_secs(60), || {
-        ground.command(&id).is_some_and(|c| c.state.is_terminal())
+        let v = ground.vehicle("rov-1");
+        far_shown |= v
+            .as_ref()
+            .and_then(|v| v.status.as_ref())
+            .is_some_and(|s| s.pose.position[0].abs() > 100.0);
+        let c = ground.command(&id);
+        if begun.elapsed() < Duration::from_secs(4) && early.is_none() {
+            early = c.as_ref().filter(|c| c.state.is_terminal()).cloned();
+        }
+        c.is_some_and(|c| c.state.is_terminal())
     })
     .await;
+    forging.store(false, std::sync::atomic::Ordering::Relaxed);
+    forger.await.unwrap();
     let cmd = ground.command(&id).unwrap();
     println!("execute: {cmd:?}");
+    assert!(early.is_none(), "a forged result was believed: {early:?}");
+    assert!(!far_shown, "the forged status 500 m away was shown");
+    let auth = ground.vehicle("rov-1").unwrap().auth;
+    println!("downlink authentication at rov-1: {auth:?}");
+    assert!(
+        auth.unsigned > 0 && auth.bad_tag > 0 && auth.replayed > 0 && auth.accepted > 100,
+        "{auth:?}"
+    );
+    assert!(
+        cmd.final_error.is_some_and(|e| e.position_m > 0.0),
+        "the recorded result is the vehicle's own: {cmd:?}"
+    );
     // Status and replies travel in different priority classes: the status showing the grasp may
     // arrive a little after the result.
     let holding = wait_for(Duration::from_secs(3), || {
@@ -182,6 +307,11 @@ async fn a_skill_crosses_a_600_ms_lossy_link_and_the_vehicle_grips_the_valve() {
         status.command_gate
     );
     assert!(
+        status.command_gate.rejected_auth > 0,
+        "the forged abort was refused by the vehicle's gate: {:?}",
+        status.command_gate
+    );
+    assert!(
         summary.commands_received >= 2
             && summary.replies_sent >= 3
             && summary.status_sent > 0
@@ -195,7 +325,7 @@ async fn a_link_outage_during_teleoperation_brings_the_vehicle_to_hold_and_it_ke
     let _serial = SERIAL.lock().await;
     let emu = emulator(12).await;
     let ground = ground(&emu).await;
-    let mut config = AgentConfig::new("rov-1");
+    let mut config = agent_config("rov-1");
     config.camera = None;
     config.teleop_timeout_s = 1.0;
     let agent = Agent::start(&emu, config).await;
@@ -294,7 +424,7 @@ async fn a_second_vehicle_joining_the_vehicle_network_appears_on_the_ground_side
     let _serial = SERIAL.lock().await;
     let emu = emulator(13).await;
     let ground = ground(&emu).await;
-    let mut config = AgentConfig::new("rov-1");
+    let mut config = agent_config("rov-1");
     config.camera = None;
     let first = Agent::start(&emu, config.clone()).await;
     assert!(
@@ -305,6 +435,7 @@ async fn a_second_vehicle_joining_the_vehicle_network_appears_on_the_ground_side
     );
     assert!(ground.vehicle("rov-2").is_none());
     config.id = "rov-2".into();
+    config.key = AuthKey::derive(SECRET, "rov-2").unwrap();
     config.seed = 2;
     let second = Agent::start(&emu, config).await;
     assert!(
@@ -319,10 +450,9 @@ async fn a_second_vehicle_joining_the_vehicle_network_appears_on_the_ground_side
             .map(|v| (&v.id, v.alive))
             .collect::<Vec<_>>()
     );
-    assert_eq!(
-        ground.vehicle("rov-2").unwrap().status.unwrap().vehicle,
-        "rov-2"
-    );
+    let joined = ground.vehicle("rov-2").unwrap();
+    assert!(joined.verified, "its status authenticates with its own key");
+    assert_eq!(joined.status.unwrap().vehicle, "rov-2");
     second.stop().await;
     assert!(
         wait_for(Duration::from_secs(5), || ground

@@ -15,7 +15,10 @@ use occ_server::server::{start, RunningServer};
 use reqwest::StatusCode;
 use serde_json::json;
 use shared::pose::Pose;
-use shared::wire::protocol::{Command, Mode, SignedCommand, Status, TeleopSample};
+use shared::wire::protocol::{
+    AuthKey, Command, DownlinkSigner, Message as WireMessage, Mode, SignedCommand, Status,
+    TeleopSample,
+};
 use std::path::Path;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -99,7 +102,8 @@ struct FakeVehicle {
 }
 
 impl FakeVehicle {
-    async fn start(endpoint: &str) -> Self {
+    /// Signs its status with `key`, as a provisioned vehicle does.
+    async fn start(endpoint: &str, key: AuthKey) -> Self {
         let session = occ_server::zenoh_net::open_peer(&[], &[endpoint])
             .await
             .unwrap();
@@ -126,6 +130,7 @@ impl FakeVehicle {
             .unwrap();
         let next = Arc::new(Mutex::new(0u64));
         let n2 = next.clone();
+        let mut signer = DownlinkSigner::new(key, 1);
         let task = tokio::spawn(async move {
             let mut tick = tokio::time::interval(Duration::from_millis(20));
             loop {
@@ -135,7 +140,14 @@ impl FakeVehicle {
                     *n += 1;
                     *n - 1
                 };
-                let _ = publisher.put(serde_json::to_vec(&status(k)).unwrap()).await;
+                let m = signer.sign(WireMessage::new(
+                    shared::wire::keys::status(VEHICLE),
+                    serde_json::to_vec(&status(k)).unwrap(),
+                ));
+                let _ = publisher
+                    .put(m.payload)
+                    .attachment(m.attachment.unwrap_or_default())
+                    .await;
             }
         });
         Self {
@@ -169,9 +181,13 @@ async fn wait_until<F: FnMut() -> bool>(what: &str, limit: Duration, mut f: F) {
 async fn live_vehicle_websocket_recording_learning_lease_and_teleop() {
     let test = tokio::time::timeout(Duration::from_secs(120), async {
         let data = temp_dir("live");
+        // Provisioned the way an operator does (`occ-server vehicles add`), before the server starts.
+        let key = occ_server::credentials::Credentials::new(&data)
+            .ensure(VEHICLE)
+            .unwrap();
         let s = server(&data, true).await;
         let h = Http::new(&s, TOKEN);
-        let vehicle = FakeVehicle::start(&s.vehicle_endpoint).await;
+        let vehicle = FakeVehicle::start(&s.vehicle_endpoint, key.clone()).await;
 
         // The WebSocket pushes the vehicle's status as it arrives; a watcher needs no token.
         let mut watcher = ws(&s, None).await;

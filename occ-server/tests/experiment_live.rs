@@ -29,9 +29,12 @@ use occ_server::ground::{ExecuteRequest, Ground, GroundConfig, KeyStore};
 use occ_server::link_emulator::{EmulatorConfig, LinkEmulator};
 use occ_server::zenoh_net::open_peer;
 use rov_agent::agent::{run_agent, AgentConfig};
-use shared::wire::protocol::{CommandState, Tolerance, DEFAULT_SITE_SECRET};
+use shared::wire::protocol::{AuthKey, CommandState, Tolerance};
 use std::time::{Duration, Instant};
 use tokio::sync::watch;
+
+/// The site secret of this test's ground and vehicle.
+const SECRET: &[u8] = b"live experiment test site secret";
 
 const SEEDS: u64 = 5;
 const LIVE_SEED: u64 = 0;
@@ -102,7 +105,7 @@ async fn the_live_skill_cell_agrees_with_the_fast_harness_within_the_spread_of_t
         .expect("UDMP skill")
         .clone();
     let keys = KeyStore {
-        site_secret: Some(DEFAULT_SITE_SECRET.as_bytes().to_vec()),
+        site_secret: Some(SECRET.to_vec()),
         ..KeyStore::default()
     };
     let ground_session = open_peer(&["tcp/127.0.0.1:0"], &[emu.ground_endpoint()])
@@ -119,7 +122,10 @@ async fn the_live_skill_cell_agrees_with_the_fast_harness_within_the_spread_of_t
     .await
     .expect("ground starts");
 
-    let mut config = AgentConfig::new(harness::VEHICLE);
+    let mut config = AgentConfig::new(
+        harness::VEHICLE,
+        AuthKey::derive(SECRET, harness::VEHICLE).expect("key"),
+    );
     config.sim = harness::sim_config(&fixture, &c).expect("sim config");
     config.scene = harness::run_scene(&fixture, LIVE_SEED);
     config.seed = LIVE_SEED;

@@ -21,6 +21,7 @@ use occ_server::server::{start, RunningServer};
 use reqwest::StatusCode;
 use rov_agent::agent::{open_session, run_agent, AgentConfig};
 use serde_json::{json, Value};
+use shared::wire::protocol::AuthKey;
 use std::path::Path;
 use std::time::{Duration, Instant};
 use tokio::sync::watch;
@@ -129,8 +130,8 @@ async fn run(d: Deployment, data: &Path, execute: bool) {
     assert_eq!(s.vehicle_endpoint, d.occ_listen);
     let router = router(&d.router_listen, &d.router_connect).await;
     let session = open_session("client", &d.vehicle_connect).await.unwrap();
-    let mut config = AgentConfig::new("rov-1");
-    config.site_secret = hex::decode(SECRET_HEX).unwrap();
+    let key = AuthKey::derive(&hex::decode(SECRET_HEX).unwrap(), "rov-1").unwrap();
+    let mut config = AgentConfig::new("rov-1", key);
     if !execute {
         config.camera = None;
     }

@@ -54,7 +54,9 @@ async fn main() {
         .await
         .expect("video subscriber");
 
-    let config = AgentConfig::new("rov-rt");
+    let key = shared::wire::protocol::AuthKey::derive(b"real-time bench site secret....", "rov-rt")
+        .expect("key");
+    let config = AgentConfig::new("rov-rt", key);
     let (camera, status_hz, control_hz) = (config.camera, config.status_hz, config.sim.control_hz);
     let session = open_session("peer", &endpoint)
         .await

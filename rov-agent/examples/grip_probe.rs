@@ -22,7 +22,7 @@ use shared::models::scene::Scene;
 use shared::pose::Pose;
 use shared::wire::keys;
 use shared::wire::protocol::{
-    skill_sha256, AuthKey, Command, Reply, ReplyBody, SignedCommand, Tolerance, DEFAULT_SITE_SECRET,
+    skill_sha256, AuthKey, Command, Reply, ReplyBody, SignedCommand, Tolerance,
 };
 
 const VEHICLE: &str = "rov-1";
@@ -66,7 +66,7 @@ fn main() -> Result<()> {
     let (skill, _) = learn(&demos, &LearnParams::default())?;
     let document: serde_json::Value = serde_json::from_str(&skill.without_band().to_json())?;
     let sha256 = skill_sha256(&document);
-    let key = AuthKey::derive(DEFAULT_SITE_SECRET.as_bytes(), VEHICLE)?;
+    let key = AuthKey::derive(b"grip probe site secret (local)..", VEHICLE)?;
     println!(
         "skill duration {:.2} s, learned goal (base) {:?}",
         skill.duration(),

@@ -22,7 +22,7 @@ use std::time::{Duration, Instant};
 use anyhow::{anyhow, Context};
 use shared::models::scene::Scene;
 use shared::wire::keys;
-use shared::wire::protocol::{AuthKey, DEFAULT_SITE_SECRET};
+use shared::wire::protocol::AuthKey;
 use tokio::sync::{mpsc, watch};
 use zenoh::bytes::Encoding;
 use zenoh::sample::Sample;
@@ -47,17 +47,20 @@ pub struct AgentConfig {
     pub rate: f64,
     /// Capacity of each channel between the control loop and the zenoh tasks (messages).
     pub channel_capacity: usize,
-    /// The site secret the vehicle's command key (HMAC) is derived from, as on the ground side
-    /// (`KeyStore::site_secret`, [`AuthKey::derive`]); at least 16 bytes.
-    pub site_secret: Vec<u8>,
+    /// This vehicle's key: it checks every command and signs every status and reply. There is
+    /// no built-in one; `occ-server vehicles add ID` makes it.
+    pub key: AuthKey,
+    /// Where the highest command sequence number accepted is kept across restarts (written with
+    /// temp, fsync, rename whenever it grows). `None`: kept in memory only, so a command captured
+    /// before a restart could be replayed once after it.
+    pub gate_state: Option<std::path::PathBuf>,
     /// Teleoperation input older than this makes the vehicle hold station (s).
     pub teleop_timeout_s: f64,
 }
 
 impl AgentConfig {
-    /// Defaults; the site secret is [`DEFAULT_SITE_SECRET`] (what the ground side uses when none is
-    /// configured).
-    pub fn new(id: &str) -> Self {
+    /// Defaults for vehicle `id` with its key.
+    pub fn new(id: &str, key: AuthKey) -> Self {
         Self {
             id: id.to_string(),
             sim: SimConfig::default(),
@@ -67,15 +70,11 @@ impl AgentConfig {
             camera: Some(CameraConfig::default()),
             rate: 1.0,
             channel_capacity: 64,
-            site_secret: DEFAULT_SITE_SECRET.as_bytes().to_vec(),
+            key,
+            gate_state: None,
             // ArduSub's pilot-input failsafe fires after 3 s without input.
             teleop_timeout_s: 3.0,
         }
-    }
-
-    /// The vehicle's command key: the same derivation as the ground side's `KeyStore`.
-    pub fn key(&self) -> anyhow::Result<AuthKey> {
-        AuthKey::derive(&self.site_secret, &self.id).map_err(|e| anyhow!("site secret: {e}"))
     }
 
     pub fn validate(&self) -> anyhow::Result<()> {
@@ -106,7 +105,6 @@ impl AgentConfig {
         if self.channel_capacity == 0 {
             return Err(anyhow!("channel_capacity must be at least 1"));
         }
-        self.key()?;
         if !(self.teleop_timeout_s.is_finite() && self.teleop_timeout_s > 0.0) {
             return Err(anyhow!(
                 "teleop_timeout_s must be > 0, got {}",
@@ -120,7 +118,8 @@ impl AgentConfig {
 /// What the control loop hands to the telemetry publisher task.
 #[derive(Debug)]
 enum Telemetry {
-    Status(Vec<u8>),
+    /// With its [`shared::wire::protocol::DownlinkAuth`] attachment.
+    Status(Message),
     /// PNG payload with the frame's metadata as attachment ([`camera::video_frame`]).
     Video(Message),
 }
@@ -209,7 +208,7 @@ pub async fn run_agent(
         .await
         .map_err(zerr("command subscriber"))?;
 
-    let (reply_tx, mut reply_rx) = mpsc::channel::<Vec<u8>>(config.channel_capacity);
+    let (reply_tx, mut reply_rx) = mpsc::channel::<Message>(config.channel_capacity);
     let (tele_tx, mut tele_rx) = mpsc::channel::<Telemetry>(config.channel_capacity);
     let control = tokio::task::spawn_blocking(move || {
         control_loop(&config, &cmd_rx, &reply_tx, &tele_tx, &shutdown)
@@ -217,9 +216,8 @@ pub async fn run_agent(
 
     let replies = async {
         let mut n = 0u64;
-        while let Some(bytes) = reply_rx.recv().await {
-            reply_pub
-                .put(bytes)
+        while let Some(m) = reply_rx.recv().await {
+            with_attachment(reply_pub.put(m.payload), m.attachment)
                 .await
                 .map_err(|e| anyhow!("reply put: {e}"))?;
             n += 1;
@@ -230,20 +228,16 @@ pub async fn run_agent(
         let mut sent = (0u64, 0u64);
         while let Some(msg) = tele_rx.recv().await {
             match msg {
-                Telemetry::Status(bytes) => {
-                    status_pub
-                        .put(bytes)
+                Telemetry::Status(m) => {
+                    with_attachment(status_pub.put(m.payload), m.attachment)
                         .await
                         .map_err(|e| anyhow!("status put: {e}"))?;
                     sent.0 += 1;
                 }
                 Telemetry::Video(frame) => {
-                    let put = video_pub.put(frame.payload);
-                    let put = match frame.attachment {
-                        Some(meta) => put.attachment(meta),
-                        None => put,
-                    };
-                    put.await.map_err(|e| anyhow!("video put: {e}"))?;
+                    with_attachment(video_pub.put(frame.payload), frame.attachment)
+                        .await
+                        .map_err(|e| anyhow!("video put: {e}"))?;
                     sent.1 += 1;
                 }
             }
@@ -266,15 +260,31 @@ pub async fn run_agent(
     Ok(summary)
 }
 
+fn with_attachment<'a>(
+    put: zenoh::pubsub::PublisherPutBuilder<'a>,
+    attachment: Option<Vec<u8>>,
+) -> zenoh::pubsub::PublisherPutBuilder<'a> {
+    match attachment {
+        Some(a) => put.attachment(a),
+        None => put,
+    }
+}
+
 fn control_loop(
     config: &AgentConfig,
     commands: &std::sync::mpsc::Receiver<Message>,
-    replies: &mpsc::Sender<Vec<u8>>,
+    replies: &mpsc::Sender<Message>,
     telemetry: &mpsc::Sender<Telemetry>,
     shutdown: &watch::Receiver<bool>,
 ) -> anyhow::Result<AgentSummary> {
     let mut sim = Simulation::new(config.sim.clone(), config.scene.clone(), config.seed)?;
-    let mut core_config = CoreConfig::new(&config.id, config.key()?);
+    let mut core_config = CoreConfig::new(&config.id, config.key.clone());
+    core_config.downlink_first_seq = crate::gate_state::clock_seq();
+    let gate_state = config.gate_state.as_deref();
+    if let Some(path) = gate_state {
+        core_config.gate_floor = crate::gate_state::load(path)?;
+    }
+    let mut saved_floor = core_config.gate_floor;
     core_config.status_hz = config.status_hz;
     core_config.video_hz = config.camera.map_or(0.0, |c| c.rate_hz);
     core_config.teleop_timeout_s = config.teleop_timeout_s;
@@ -292,11 +302,22 @@ fn control_loop(
         let inbox: Vec<Message> = commands.try_iter().collect();
         summary.commands_received += inbox.len() as u64;
         let out = core.step(&mut sim, inbox);
+        // The highest accepted sequence number is on disk before the tick's replies leave. (A crash
+        // inside the one tick that accepted a command can still let that command be replayed once.)
+        if let Some(path) = gate_state {
+            let highest = core.gate().highest_seq();
+            if highest != saved_floor {
+                if let Some(h) = highest {
+                    crate::gate_state::save(path, h)?;
+                }
+                saved_floor = highest;
+            }
+        }
         for m in out.messages {
             let sent = if m.key == status_key {
-                telemetry.try_send(Telemetry::Status(m.payload)).is_ok()
+                telemetry.try_send(Telemetry::Status(m)).is_ok()
             } else {
-                replies.try_send(m.payload).is_ok()
+                replies.try_send(m).is_ok()
             };
             if !sent {
                 summary.dropped += 1;

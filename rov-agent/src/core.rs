@@ -26,8 +26,8 @@ use shared::pose::Pose;
 use shared::wire::keys;
 pub use shared::wire::protocol::Message;
 use shared::wire::protocol::{
-    skill_sha256, AuthKey, Command, CommandGate, FinalError, GripperCommand, Mode, Outcome, Reply,
-    ReplyBody, Status, Tolerance, Verdict, VideoFrameMeta, PROTOCOL_VERSION,
+    skill_sha256, AuthKey, Command, CommandGate, DownlinkSigner, FinalError, GripperCommand, Mode,
+    Outcome, Reply, ReplyBody, Status, Tolerance, Verdict, VideoFrameMeta, PROTOCOL_VERSION,
 };
 use std::collections::HashMap;
 
@@ -48,6 +48,14 @@ pub struct CoreConfig {
     /// A skill whose jaws are not on the handle (within half the tolerance) this long past its
     /// nominal duration closes the gripper anyway (s).
     pub settle_timeout_s: f64,
+    /// Sequence number of the first status or reply this run signs: the agent passes its clock in
+    /// microseconds since the Unix epoch, so a restarted vehicle numbers above its earlier run
+    /// (`DownlinkSigner`).
+    pub downlink_first_seq: u64,
+    /// The highest command sequence number accepted before this run (kept durably by the agent):
+    /// the gate refuses it and everything older, so a command captured before a restart cannot be
+    /// replayed after it.
+    pub gate_floor: Option<u64>,
 }
 
 impl CoreConfig {
@@ -62,6 +70,8 @@ impl CoreConfig {
             teleop_timeout_s: 3.0,
             grasp_timeout_s: 4.0,
             settle_timeout_s: 5.0,
+            downlink_first_seq: 1,
+            gate_floor: None,
         }
     }
 }
@@ -127,6 +137,7 @@ enum Activity {
 pub struct AgentCore {
     config: CoreConfig,
     gate: CommandGate,
+    signer: DownlinkSigner,
     skills: HashMap<String, (String, Skill)>,
     activity: Activity,
     /// The gripper command that persists across ticks (teleop button, skill close).
@@ -146,10 +157,13 @@ fn final_error(ee: &Isometry3<f64>, target: &Isometry3<f64>) -> FinalError {
 
 impl AgentCore {
     pub fn new(config: CoreConfig) -> Self {
-        let gate = CommandGate::new(&config.vehicle_id, config.key.clone());
+        let gate =
+            CommandGate::new(&config.vehicle_id, config.key.clone()).with_floor(config.gate_floor);
+        let signer = DownlinkSigner::new(config.key.clone(), config.downlink_first_seq);
         Self {
             config,
             gate,
+            signer,
             skills: HashMap::new(),
             activity: Activity::StationKeeping,
             gripper: SimGripper::Keep,
@@ -219,6 +233,12 @@ impl AgentCore {
                 height: 0,
             });
         }
+        // Every status and reply is authenticated with this vehicle's key: the ground believes
+        // nothing else under its keys.
+        out.messages = std::mem::take(&mut out.messages)
+            .into_iter()
+            .map(|m| self.signer.sign(m))
+            .collect();
         out
     }
 

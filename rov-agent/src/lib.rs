@@ -14,6 +14,7 @@ pub mod control;
 pub mod convert;
 pub mod core;
 pub mod demonstrator;
+pub mod gate_state;
 pub mod sim;
 pub mod world;
 

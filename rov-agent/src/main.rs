@@ -4,7 +4,7 @@
 //! rov-agent --id rov-1 --connect tcp/127.0.0.1:7448 [--config FILE] [--profile work-class|bluerov2-heavy|FILE]
 //!           [--seed N] [--rate 1.0] [--mode peer|client] [--depth 95] [--status-hz 20]
 //!           [--video 160x120] [--video-hz 2] [--no-video] [--current-speed M_S]
-//!           [--site-secret SECRET] [--teleop-timeout S]
+//!           (--key-file FILE | --site-secret HEX) [--gate-state FILE] [--teleop-timeout S]
 //! rov-agent demonstrate --count 6 --out demos.json [--seed N] [--profile ...]
 //! ```
 
@@ -19,6 +19,7 @@ use rov_agent::demonstrator::{record_set, OperatorConfig};
 use serde::Deserialize;
 use shared::models::scene::Scene;
 use shared::models::vehicle::CurrentConfig;
+use shared::wire::protocol::AuthKey;
 
 #[derive(Parser, Debug)]
 #[command(
@@ -62,10 +63,18 @@ struct Cli {
     /// Mean current speed (m/s).
     #[arg(long)]
     current_speed: Option<f64>,
-    /// Site secret the command key is derived from (as on the OCC); default: the development
-    /// secret both sides share out of the box.
+    /// This vehicle's key, as `occ-server vehicles add ID` writes it (hex). It checks every
+    /// command and signs every status and reply.
+    #[arg(long)]
+    key_file: Option<PathBuf>,
+    /// Instead of a key file: the OCC's site secret (hex, as given to `occ-server --site-secret`);
+    /// the vehicle's key is derived from it and the id.
     #[arg(long)]
     site_secret: Option<String>,
+    /// Where the highest accepted command sequence number is kept across restarts (default: the
+    /// key file's path with `.gate` appended; with --site-secret, none: memory only).
+    #[arg(long)]
+    gate_state: Option<PathBuf>,
     /// Seconds without teleoperation input before the vehicle holds station.
     #[arg(long)]
     teleop_timeout: Option<f64>,
@@ -105,8 +114,37 @@ struct FileConfig {
     current: Option<CurrentConfig>,
     control_hz: Option<f64>,
     substeps: Option<u32>,
+    key_file: Option<PathBuf>,
     site_secret: Option<String>,
+    gate_state: Option<PathBuf>,
     teleop_timeout_s: Option<f64>,
+}
+
+/// The vehicle's key from a key file or a site secret; there is no built-in one.
+fn credentials(
+    id: &str,
+    key_file: Option<PathBuf>,
+    site_secret: Option<String>,
+) -> anyhow::Result<(AuthKey, Option<PathBuf>)> {
+    match (key_file, site_secret) {
+        (Some(_), Some(_)) => Err(anyhow!("give --key-file or --site-secret, not both")),
+        (Some(path), None) => {
+            let text = std::fs::read_to_string(&path)
+                .with_context(|| format!("cannot read the key file {}", path.display()))?;
+            let key = AuthKey::from_hex(&text)
+                .with_context(|| format!("key file {}", path.display()))?;
+            Ok((key, Some(path)))
+        }
+        (None, Some(secret)) => {
+            let bytes = hex::decode(secret.trim())
+                .map_err(|_| anyhow!("--site-secret must be hex (as given to occ-server)"))?;
+            let key = AuthKey::derive(&bytes, id).context("--site-secret")?;
+            Ok((key, None))
+        }
+        (None, None) => Err(anyhow!(
+            "no credentials for vehicle {id}: run `occ-server vehicles add {id}` on the OCC and              start the vehicle with the command it prints (--key-file), or give the OCC's              --site-secret HEX"
+        )),
+    }
 }
 
 fn parse_size(s: &str) -> anyhow::Result<(u32, u32)> {
@@ -194,7 +232,19 @@ async fn main() -> anyhow::Result<()> {
     if let Some(n) = file.substeps {
         sim.substeps = n;
     }
-    let mut config = AgentConfig::new(&id);
+    let (key, key_path) = credentials(
+        &id,
+        cli.key_file.or(file.key_file),
+        cli.site_secret.or(file.site_secret),
+    )?;
+    let mut config = AgentConfig::new(&id, key);
+    config.gate_state = cli.gate_state.or(file.gate_state).or_else(|| {
+        key_path.map(|p| {
+            let mut name = p.into_os_string();
+            name.push(".gate");
+            PathBuf::from(name)
+        })
+    });
     config.sim = sim;
     config.scene = Scene::at_depth(
         cli.depth
@@ -210,9 +260,6 @@ async fn main() -> anyhow::Result<()> {
     }
     if let Some(hz) = cli.video_hz {
         camera.rate_hz = hz;
-    }
-    if let Some(secret) = cli.site_secret.or(file.site_secret) {
-        config.site_secret = secret.into_bytes();
     }
     if let Some(t) = cli.teleop_timeout.or(file.teleop_timeout_s) {
         config.teleop_timeout_s = t;
@@ -232,8 +279,12 @@ async fn main() -> anyhow::Result<()> {
         let _ = stop_tx.send(true);
     });
     eprintln!(
-        "rov-agent {id}: joined {connect} ({mode}), profile {}",
-        config.sim.profile.name
+        "rov-agent {id}: joined {connect} ({mode}), profile {}; accepted command numbers kept in {}",
+        config.sim.profile.name,
+        config
+            .gate_state
+            .as_ref()
+            .map_or_else(|| "memory only".to_string(), |p| p.display().to_string())
     );
     let summary = run_agent(config, session.clone(), stop_rx).await?;
     eprintln!(

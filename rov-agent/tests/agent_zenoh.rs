@@ -59,6 +59,9 @@ async fn agent_binary_publishes_decodable_status_and_holds_its_token() {
             "64x48",
             "--video-hz",
             "2",
+            // The OCC's site secret (hex); a vehicle without credentials does not start.
+            "--site-secret",
+            "6167656e74207a656e6f682074657374207369746520736563726574",
         ])
         .stdout(Stdio::null())
         .stderr(Stdio::inherit())

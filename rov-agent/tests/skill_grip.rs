@@ -13,9 +13,10 @@ use shared::models::scene::Scene;
 use shared::wire::keys;
 use shared::wire::protocol::{
     skill_sha256, AuthKey, Command, FinalError, GripperCommand, Mode, Outcome, Reply, ReplyBody,
-    SignedCommand, TeleopSample, Tolerance, DEFAULT_SITE_SECRET,
+    SignedCommand, TeleopSample, Tolerance,
 };
 
+const TEST_SECRET: &[u8] = b"skill grip test site secret.....";
 const VEHICLE: &str = "rov-1";
 
 /// Runs one execution; returns the outcome, the final error and the time from the command to the result.
@@ -39,7 +40,7 @@ fn execute_after(
     let document: serde_json::Value =
         serde_json::from_str(&skill.without_band().to_json()).unwrap();
     let sha256 = skill_sha256(&document);
-    let key = AuthKey::derive(DEFAULT_SITE_SECRET.as_bytes(), VEHICLE).unwrap();
+    let key = AuthKey::derive(TEST_SECRET, VEHICLE).unwrap();
     let scene = Scene::default();
     let target = scene.valve;
     let mut sim = Simulation::new(SimConfig::default(), scene, seed).unwrap();
@@ -104,11 +105,8 @@ fn execute_after(
 #[test]
 fn a_learned_skill_grips_the_valve_well_inside_the_tolerance_and_closes_before_the_settle_timeout()
 {
-    let settle_timeout = CoreConfig::new(
-        VEHICLE,
-        AuthKey::derive(DEFAULT_SITE_SECRET.as_bytes(), VEHICLE).unwrap(),
-    )
-    .settle_timeout_s;
+    let settle_timeout =
+        CoreConfig::new(VEHICLE, AuthKey::derive(TEST_SECRET, VEHICLE).unwrap()).settle_timeout_s;
     for seed in 1..=3 {
         let (outcome, err, took, duration) = execute(seed);
         println!(
@@ -211,4 +209,54 @@ fn a_learned_skill_grips_the_valve_after_teleoperation_left_the_arm_at_its_reach
     );
     assert_eq!(outcome, Outcome::Succeeded);
     assert!(err.position_m < 0.005, "{err:?}");
+}
+
+/// The vehicle's side of trust: everything it publishes authenticates with its key, and after a
+/// restart with its kept high-water mark (`gate_state`) a command captured before is refused.
+#[test]
+fn status_and_replies_are_signed_and_a_command_captured_before_a_restart_is_refused_after_it() {
+    use shared::wire::protocol::DownlinkVerifier;
+    let key = AuthKey::derive(TEST_SECRET, VEHICLE).unwrap();
+    let hold = |seq: u64, id: &str| {
+        Message::new(
+            keys::cmd(VEHICLE, "set_mode"),
+            SignedCommand::sign(
+                &key,
+                VEHICLE,
+                id,
+                seq,
+                Command::SetMode { mode: Mode::Hold },
+            )
+            .to_bytes(),
+        )
+    };
+    let captured = hold(1_000, "c-1");
+    let mut sim = Simulation::new(SimConfig::default(), Scene::default(), 1).unwrap();
+    let mut config = CoreConfig::new(VEHICLE, key.clone());
+    config.downlink_first_seq = 5_000;
+    let mut core = AgentCore::new(config.clone());
+    let out = core.step(&mut sim, vec![captured.clone()]);
+    let mut ground = DownlinkVerifier::new(key.clone());
+    let kinds: Vec<&str> = out.messages.iter().map(|m| m.key.as_str()).collect();
+    assert!(kinds.contains(&"rov/rov-1/reply") && kinds.contains(&"rov/rov-1/status"));
+    for m in &out.messages {
+        assert_eq!(ground.check(m), Ok(()), "{} authenticates", m.key);
+    }
+    assert_eq!(core.gate().counters().accepted, 1);
+
+    // The agent keeps the high-water mark on disk; a restarted vehicle starts above it.
+    let dir = std::env::temp_dir().join(format!("skill-grip-gate-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let state = dir.join("rov-1.key.gate");
+    rov_agent::gate_state::save(&state, core.gate().highest_seq().unwrap()).unwrap();
+    config.gate_floor = rov_agent::gate_state::load(&state).unwrap();
+    config.downlink_first_seq = 9_000;
+    let mut restarted = AgentCore::new(config);
+    let out = restarted.step(&mut sim, vec![captured, hold(1_001, "c-2")]);
+    let counters = restarted.gate().counters();
+    assert_eq!((counters.rejected_replay, counters.accepted), (1, 1));
+    for m in &out.messages {
+        assert_eq!(ground.check(m), Ok(()), "numbered above the earlier run");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
 }

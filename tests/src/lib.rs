@@ -1,1 +1,193 @@
-//! Helpers shared by the end-to-end tests.
+//! Helpers shared by the end-to-end tests: the workspace, its release binaries, free loopback ports,
+//! child processes that are killed when dropped, and a minimal HTTP/1.1 client (one request per
+//! connection, `Connection: close`).
+
+use std::io::{BufRead, BufReader, Read, Write};
+use std::net::{TcpListener, TcpStream};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command};
+use std::sync::mpsc;
+use std::time::Duration;
+
+/// The checkout the test runs in: cargo sets CARGO_MANIFEST_DIR for the test process, which stays
+/// right when a binary built from another clone of the same sources is reused (the compile-time
+/// value then names that clone, whose untracked web-console/node_modules may be gone).
+pub fn workspace_root() -> PathBuf {
+    let manifest = std::env::var_os("CARGO_MANIFEST_DIR")
+        .map_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")), PathBuf::from);
+    manifest
+        .parent()
+        .expect("tests/ has a parent")
+        .to_path_buf()
+}
+
+/// target/<profile>/ of this build: the test binary is target/<profile>/deps/console-<hash>.
+pub fn profile_dir() -> PathBuf {
+    let exe = std::env::current_exe().expect("current exe");
+    exe.parent()
+        .and_then(Path::parent)
+        .expect("target/<profile>/deps/<exe>")
+        .to_path_buf()
+}
+
+/// Newest modification time of any file under `dir` (recursively).
+pub fn newest_mtime(dir: &Path) -> Option<std::time::SystemTime> {
+    let mut newest = None;
+    for entry in std::fs::read_dir(dir).ok()?.flatten() {
+        let path = entry.path();
+        let t = if path.is_dir() {
+            newest_mtime(&path)
+        } else {
+            entry.metadata().ok().and_then(|m| m.modified().ok())
+        };
+        newest = newest.max(t);
+    }
+    newest
+}
+
+/// The server binary. `cargo test --workspace` has built it already (occ-server has integration
+/// tests, so cargo builds its binary with the workspace's features); it is rebuilt here only when it
+/// is missing or older than the sources it is made of (e.g. when only this test was asked for), so
+/// that CI does not build the server a second time with another feature set.
+/// The release binary `name` of this workspace (occ-server, rov-agent), built first when missing or
+/// older than any of its sources.
+pub fn binary(name: &str) -> PathBuf {
+    let bin = profile_dir().join(name);
+    let root = workspace_root();
+    let sources = [
+        "occ-server/src",
+        "rov-agent/src",
+        "shared/src",
+        "web-console/assets",
+        "web-console/src",
+    ]
+    .iter()
+    .filter_map(|d| newest_mtime(&root.join(d)))
+    .max();
+    let built = std::fs::metadata(&bin).and_then(|m| m.modified()).ok();
+    let fresh = matches!((built, sources), (Some(b), Some(s)) if b >= s);
+    if !fresh {
+        eprintln!(
+            "building {name} ({})",
+            if built.is_some() {
+                "older than its sources"
+            } else {
+                "missing"
+            }
+        );
+        let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+        let status = Command::new(cargo)
+            // The workspace selection, as `cargo test --workspace` builds it: `-p occ-server` would
+            // unify other features and rebuild zenoh (minutes).
+            .args(["build", "--release", "--workspace", "--bins"])
+            .current_dir(&root)
+            .status()
+            .expect("run cargo build");
+        assert!(status.success(), "building {name} failed");
+    }
+    assert!(bin.exists(), "{name} binary not found at {}", bin.display());
+    bin
+}
+
+pub fn free_port() -> u16 {
+    TcpListener::bind("127.0.0.1:0")
+        .expect("bind a free port")
+        .local_addr()
+        .expect("addr")
+        .port()
+}
+
+pub fn http_get_status(port: u16, path: &str) -> Option<u16> {
+    let mut stream =
+        TcpStream::connect_timeout(&([127, 0, 0, 1], port).into(), Duration::from_millis(500))
+            .ok()?;
+    stream.set_read_timeout(Some(Duration::from_secs(2))).ok()?;
+    write!(
+        stream,
+        "GET {path} HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n"
+    )
+    .ok()?;
+    let mut head = [0u8; 64];
+    let n = stream.read(&mut head).ok()?;
+    let line = String::from_utf8_lossy(&head[..n]);
+    line.split_whitespace().nth(1)?.parse().ok()
+}
+
+/// Kills the child on drop, so that a failing assertion never leaves a server running.
+/// A child process killed and reaped when dropped (a failing test leaves nothing running).
+pub struct Killed(pub Child);
+
+impl Drop for Killed {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// Forwards a child's output to this test's output with a prefix, and keeps the last lines.
+pub fn forward(reader: impl Read + Send + 'static, prefix: &'static str) -> mpsc::Receiver<String> {
+    let (tx, rx) = mpsc::channel();
+    std::thread::spawn(move || {
+        for line in BufReader::new(reader).lines().map_while(Result::ok) {
+            eprintln!("{prefix} {line}");
+            let _ = tx.send(line);
+        }
+    });
+    rx
+}
+
+/// One HTTP request to 127.0.0.1:`port`: (status, body). `None` when the server cannot be reached.
+pub fn http(
+    port: u16,
+    method: &str,
+    path: &str,
+    token: Option<&str>,
+    body: Option<&str>,
+) -> Option<(u16, String)> {
+    let mut stream =
+        TcpStream::connect_timeout(&([127, 0, 0, 1], port).into(), Duration::from_secs(2)).ok()?;
+    stream
+        .set_read_timeout(Some(Duration::from_secs(60)))
+        .ok()?;
+    let auth = token.map_or_else(String::new, |t| format!("Authorization: Bearer {t}\r\n"));
+    let body = body.unwrap_or("");
+    write!(
+        stream,
+        "{method} {path} HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n{auth}\
+         Content-Type: application/json\r\nContent-Length: {}\r\n\r\n{body}",
+        body.len()
+    )
+    .ok()?;
+    let mut raw = Vec::new();
+    stream.read_to_end(&mut raw).ok()?;
+    let text = String::from_utf8_lossy(&raw);
+    let (head, rest) = text.split_once("\r\n\r\n")?;
+    let status = head.split_whitespace().nth(1)?.parse().ok()?;
+    let chunked = head.lines().any(|l| {
+        l.to_ascii_lowercase()
+            .starts_with("transfer-encoding: chunked")
+    });
+    Some((
+        status,
+        if chunked {
+            dechunk(rest)
+        } else {
+            rest.to_string()
+        },
+    ))
+}
+
+fn dechunk(mut rest: &str) -> String {
+    let mut out = String::new();
+    while let Some((size, tail)) = rest.split_once("\r\n") {
+        let Ok(n) = usize::from_str_radix(size.trim(), 16) else {
+            break;
+        };
+        if n == 0 || tail.len() < n {
+            break;
+        }
+        out.push_str(&tail[..n]);
+        rest = tail[n..].trim_start_matches("\r\n");
+    }
+    out
+}

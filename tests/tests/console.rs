@@ -12,145 +12,18 @@
 //! `OCC_SKIP_CONSOLE_E2E=1` is a developer's opt-out on a machine without them, which CI never sets
 //! (it is ignored under `CI=true`): the tests then skip with a SKIPPED line in the run's output.
 
-use std::io::{BufRead, BufReader, Read, Write};
-use std::net::{TcpListener, TcpStream};
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
-use std::sync::mpsc;
+use std::io::Write;
+use std::path::Path;
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
+use system_tests::{
+    binary, forward, free_port, http_get_status, profile_dir, workspace_root, Killed,
+};
 
 const TOKEN: &str = "console-e2e-token";
 /// Whole-run budget for the browser script (it has its own, slightly shorter, watchdog).
 const SCRIPT_BUDGET: Duration = Duration::from_secs(300);
 const SERVER_START_BUDGET: Duration = Duration::from_secs(90);
-
-/// The checkout the test runs in: cargo sets CARGO_MANIFEST_DIR for the test process, which stays
-/// right when a binary built from another clone of the same sources is reused (the compile-time
-/// value then names that clone, whose untracked web-console/node_modules may be gone).
-fn workspace_root() -> PathBuf {
-    let manifest = std::env::var_os("CARGO_MANIFEST_DIR")
-        .map_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")), PathBuf::from);
-    manifest
-        .parent()
-        .expect("tests/ has a parent")
-        .to_path_buf()
-}
-
-/// target/<profile>/ of this build: the test binary is target/<profile>/deps/console-<hash>.
-fn profile_dir() -> PathBuf {
-    let exe = std::env::current_exe().expect("current exe");
-    exe.parent()
-        .and_then(Path::parent)
-        .expect("target/<profile>/deps/<exe>")
-        .to_path_buf()
-}
-
-/// Newest modification time of any file under `dir` (recursively).
-fn newest_mtime(dir: &Path) -> Option<std::time::SystemTime> {
-    let mut newest = None;
-    for entry in std::fs::read_dir(dir).ok()?.flatten() {
-        let path = entry.path();
-        let t = if path.is_dir() {
-            newest_mtime(&path)
-        } else {
-            entry.metadata().ok().and_then(|m| m.modified().ok())
-        };
-        newest = newest.max(t);
-    }
-    newest
-}
-
-/// The server binary. `cargo test --workspace` has built it already (occ-server has integration
-/// tests, so cargo builds its binary with the workspace's features); it is rebuilt here only when it
-/// is missing or older than the sources it is made of (e.g. when only this test was asked for), so
-/// that CI does not build the server a second time with another feature set.
-fn server_binary() -> PathBuf {
-    let bin = profile_dir().join("occ-server");
-    let root = workspace_root();
-    let sources = [
-        "occ-server/src",
-        "rov-agent/src",
-        "shared/src",
-        "web-console/assets",
-        "web-console/src",
-    ]
-    .iter()
-    .filter_map(|d| newest_mtime(&root.join(d)))
-    .max();
-    let built = std::fs::metadata(&bin).and_then(|m| m.modified()).ok();
-    let fresh = matches!((built, sources), (Some(b), Some(s)) if b >= s);
-    if !fresh {
-        eprintln!(
-            "building occ-server ({})",
-            if built.is_some() {
-                "older than its sources"
-            } else {
-                "missing"
-            }
-        );
-        let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-        let status = Command::new(cargo)
-            // The workspace selection, as `cargo test --workspace` builds it: `-p occ-server` would
-            // unify other features and rebuild zenoh (minutes).
-            .args(["build", "--release", "--workspace", "--bins"])
-            .current_dir(&root)
-            .status()
-            .expect("run cargo build for occ-server");
-        assert!(status.success(), "building occ-server failed");
-    }
-    assert!(
-        bin.exists(),
-        "occ-server binary not found at {}",
-        bin.display()
-    );
-    bin
-}
-
-fn free_port() -> u16 {
-    TcpListener::bind("127.0.0.1:0")
-        .expect("bind a free port")
-        .local_addr()
-        .expect("addr")
-        .port()
-}
-
-fn http_get_status(port: u16, path: &str) -> Option<u16> {
-    let mut stream =
-        TcpStream::connect_timeout(&([127, 0, 0, 1], port).into(), Duration::from_millis(500))
-            .ok()?;
-    stream.set_read_timeout(Some(Duration::from_secs(2))).ok()?;
-    write!(
-        stream,
-        "GET {path} HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n"
-    )
-    .ok()?;
-    let mut head = [0u8; 64];
-    let n = stream.read(&mut head).ok()?;
-    let line = String::from_utf8_lossy(&head[..n]);
-    line.split_whitespace().nth(1)?.parse().ok()
-}
-
-/// Kills the child on drop, so that a failing assertion never leaves a server running.
-struct Killed(Child);
-
-impl Drop for Killed {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-/// Forwards a child's output to this test's output with a prefix, and keeps the last lines.
-fn forward(reader: impl Read + Send + 'static, prefix: &'static str) -> mpsc::Receiver<String> {
-    let (tx, rx) = mpsc::channel();
-    std::thread::spawn(move || {
-        for line in BufReader::new(reader).lines().map_while(Result::ok) {
-            eprintln!("{prefix} {line}");
-            let _ = tx.send(line);
-        }
-    });
-    rx
-}
 
 /// A missing tool: fails with the one command that installs everything, unless the developer's
 /// opt-out `OCC_SKIP_CONSOLE_E2E=1` is set outside CI; then the SKIPPED line is written past the test
@@ -206,7 +79,7 @@ fn console_end_to_end_in_headless_chromium() {
         return;
     }
 
-    let bin = server_binary();
+    let bin = binary("occ-server");
     let data = std::env::temp_dir().join(format!("occ-console-e2e-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&data);
     std::fs::create_dir_all(&data).expect("create data dir");

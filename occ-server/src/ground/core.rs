@@ -9,6 +9,7 @@
 
 use super::fleet::{Alert, AlertLevel, Fleet, VehicleInfo};
 use super::teleop::{Admit, ClientId, Forwarder, TeleopTiming};
+use super::trust::{AuthCounters, Belief, Trust};
 use super::GroundEvent;
 use shared::pose::Pose;
 use shared::wire::keys::{self, KeyKind};
@@ -17,14 +18,19 @@ use shared::wire::protocol::{
     RetransmitPolicy, SignedCommand, Status, TeleopSample, Tolerance, TrackedCommand,
     VideoFrameMeta,
 };
-use std::collections::HashMap;
+use std::collections::{HashMap, HashSet};
 use std::sync::Arc;
 use thiserror::Error;
 
 #[derive(Debug, Error, PartialEq)]
 pub enum GroundError {
-    #[error("no command key configured for vehicle {0}")]
-    NoKey(String),
+    #[error(
+        "vehicle {0} is not provisioned by this OCC (watch only): run `occ-server vehicles add {0}` \
+         and start the vehicle with the command it prints"
+    )]
+    NotProvisioned(String),
+    #[error("vehicle {0}'s credentials are revoked: its traffic is dropped and commands refused")]
+    Revoked(String),
     #[error("invalid vehicle id `{0}`")]
     BadVehicle(String),
     #[error("unknown skill {0} (register or upload it first)")]
@@ -39,11 +45,13 @@ pub enum GroundError {
     Zenoh(String),
 }
 
-/// Where the command keys come from.
+/// Where the vehicles' keys come from.
 #[derive(Clone, Default)]
 pub struct KeyStore {
-    /// Keys configured per vehicle.
+    /// Keys provisioned per vehicle (`DATA/vehicles/<id>.key`).
     pub vehicles: HashMap<String, AuthKey>,
+    /// Vehicles whose credentials were revoked: nothing from them is believed, nothing sent.
+    pub revoked: HashSet<String>,
     /// A site secret from which the key of any other vehicle is derived ([`AuthKey::derive`]).
     pub site_secret: Option<Vec<u8>>,
 }
@@ -52,6 +60,7 @@ impl std::fmt::Debug for KeyStore {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("KeyStore")
             .field("vehicles", &self.vehicles.keys().collect::<Vec<_>>())
+            .field("revoked", &self.revoked)
             .field("site_secret", &self.site_secret.as_ref().map(|_| "<set>"))
             .finish()
     }
@@ -59,12 +68,19 @@ impl std::fmt::Debug for KeyStore {
 
 impl KeyStore {
     pub fn key_for(&self, vehicle: &str) -> Option<AuthKey> {
+        if self.is_revoked(vehicle) {
+            return None;
+        }
         if let Some(k) = self.vehicles.get(vehicle) {
             return Some(k.clone());
         }
         self.site_secret
             .as_ref()
             .and_then(|s| AuthKey::derive(s, vehicle).ok())
+    }
+
+    pub fn is_revoked(&self, vehicle: &str) -> bool {
+        self.revoked.contains(vehicle)
     }
 }
 
@@ -132,6 +148,7 @@ pub struct GroundCore {
     config: GroundConfig,
     tracker: CommandTracker,
     fleet: Fleet,
+    trust: Trust,
     teleop: Forwarder,
     /// Skills known to the ground: id -> (sha256, document).
     skills: HashMap<String, (String, Arc<serde_json::Value>)>,
@@ -156,6 +173,7 @@ impl GroundCore {
             teleop: Forwarder::new(config.teleop),
             config,
             fleet: Fleet::default(),
+            trust: Trust::default(),
             skills: HashMap::new(),
             uploads: HashMap::new(),
             waiting: HashMap::new(),
@@ -169,6 +187,25 @@ impl GroundCore {
 
     pub fn config(&self) -> &GroundConfig {
         &self.config
+    }
+
+    /// New credentials (a vehicle provisioned or revoked while the server runs). A vehicle whose
+    /// key changed starts a new replay window.
+    pub fn set_keys(&mut self, keys: KeyStore) {
+        let changed: Vec<String> = self
+            .config
+            .keys
+            .vehicles
+            .keys()
+            .chain(keys.vehicles.keys())
+            .chain(keys.revoked.iter())
+            .filter(|v| self.config.keys.key_for(v) != keys.key_for(v))
+            .cloned()
+            .collect();
+        for v in changed {
+            self.trust.forget_key(&v);
+        }
+        self.config.keys = keys;
     }
 
     /// Handles what arrived, runs every timer due at `now`, and returns what to publish and report.
@@ -366,11 +403,26 @@ impl GroundCore {
 
     /// Every vehicle seen (liveliness or status), by id.
     pub fn vehicles(&self) -> Vec<VehicleInfo> {
-        self.fleet.list()
+        self.fleet
+            .list()
+            .into_iter()
+            .map(|v| self.with_trust(v))
+            .collect()
     }
 
-    pub fn vehicle(&self, id: &str) -> Option<&VehicleInfo> {
-        self.fleet.get(id)
+    pub fn vehicle(&self, id: &str) -> Option<VehicleInfo> {
+        self.fleet.get(id).cloned().map(|v| self.with_trust(v))
+    }
+
+    fn with_trust(&self, mut v: VehicleInfo) -> VehicleInfo {
+        v.auth = self.trust.counters(&v.id);
+        v.verified = v.verified && self.config.keys.key_for(&v.id).is_some();
+        v
+    }
+
+    /// Status and replies believed and dropped for one vehicle.
+    pub fn auth_counters(&self, vehicle: &str) -> AuthCounters {
+        self.trust.counters(vehicle)
     }
 
     /// The smoothed command round trip measured so far, seconds.
@@ -382,8 +434,11 @@ impl GroundCore {
         if !keys::is_valid_vehicle_id(vehicle) {
             return Err(GroundError::BadVehicle(vehicle.to_string()));
         }
+        if self.config.keys.is_revoked(vehicle) {
+            return Err(GroundError::Revoked(vehicle.to_string()));
+        }
         if self.config.keys.key_for(vehicle).is_none() {
-            return Err(GroundError::NoKey(vehicle.to_string()));
+            return Err(GroundError::NotProvisioned(vehicle.to_string()));
         }
         Ok(())
     }
@@ -445,9 +500,28 @@ impl GroundCore {
     fn run_timers(&mut self, now: f64) {
         let (resend, gave_up) = self.tracker.due(now);
         for id in resend {
-            if let Some((vehicle, command)) = self.commands.get(&id).cloned() {
-                self.transmit(&vehicle, &id, &command);
+            let Some((vehicle, command)) = self.commands.get(&id).cloned() else {
+                continue;
+            };
+            // A vehicle that answers, but never with our key, is not going to accept this command
+            // either: fail it at its first retransmission with the cause, not after the whole
+            // retransmission budget.
+            let sent_at = self.tracker.get(&id).map_or(now, |c| c.sent_at_s);
+            if self.trust.speaks_with_another_key(&vehicle, sent_at) {
+                let reason = format!(
+                    "{vehicle} answers, but nothing it sent since the command authenticates with \
+                     the key this OCC holds for it ({}): it holds other credentials. Provision it \
+                     with `occ-server vehicles add {vehicle}` and start it with the printed command",
+                    self.trust.summary(&vehicle)
+                );
+                if let Some(c) = self.tracker.fail(now, &id, &reason) {
+                    self.fail_waiting(now, &c);
+                    self.alert(Some(&vehicle), AlertLevel::Error, reason);
+                    self.out.events.push(GroundEvent::Command(c));
+                }
+                continue;
             }
+            self.transmit(&vehicle, &id, &command);
         }
         for c in gave_up {
             self.fail_waiting(now, &c);
@@ -513,13 +587,33 @@ impl GroundCore {
         }
     }
 
+    /// Judges a status or reply; false when it is to be dropped (counted, alerted).
+    fn believe(&mut self, now: f64, vehicle: &str, m: &Message) -> Option<bool> {
+        match self.trust.check(now, &self.config.keys, vehicle, m) {
+            Belief::Believed => Some(true),
+            Belief::Unverified => Some(false),
+            Belief::Dropped { alert, .. } => {
+                if let Some(text) = alert {
+                    self.alert(Some(vehicle), AlertLevel::Warning, text);
+                }
+                None
+            }
+        }
+    }
+
     fn on_sample(&mut self, now: f64, m: Message) {
         let Some((vehicle, kind)) = keys::parse(&m.key) else {
             return;
         };
         let vehicle = vehicle.to_string();
         match kind {
-            KeyKind::Status => self.on_status(now, &vehicle, &m.payload),
+            KeyKind::Status => {
+                if let Some(verified) = self.believe(now, &vehicle, &m) {
+                    self.on_status(now, &vehicle, &m.payload, verified);
+                }
+            }
+            // Replies move command states, so only authentic ones count.
+            KeyKind::Reply if self.believe(now, &vehicle, &m) != Some(true) => {}
             KeyKind::Reply => match decode::<Reply>(&m.payload) {
                 Ok(reply) if reply.vehicle == vehicle => {
                     let update = self.tracker.on_reply(now, &reply);
@@ -548,7 +642,7 @@ impl GroundCore {
         }
     }
 
-    fn on_status(&mut self, now: f64, vehicle: &str, bytes: &[u8]) {
+    fn on_status(&mut self, now: f64, vehicle: &str, bytes: &[u8], verified: bool) {
         let raw: serde_json::Value = match serde_json::from_slice(bytes) {
             Ok(v) => v,
             Err(e) => {
@@ -566,10 +660,13 @@ impl GroundCore {
         if status.vehicle != vehicle {
             return;
         }
-        let alerts = self.fleet.on_status(now, vehicle, &status, &raw);
-        for report in &status.commands {
-            let update = self.tracker.on_report(now, vehicle, report);
-            self.apply_update(now, update);
+        let alerts = self.fleet.on_status(now, vehicle, &status, &raw, verified);
+        // A vehicle without our credentials has no commands of ours, and says nothing about them.
+        if verified {
+            for report in &status.commands {
+                let update = self.tracker.on_report(now, vehicle, report);
+                self.apply_update(now, update);
+            }
         }
         self.raise(alerts);
         self.out.events.push(GroundEvent::Status {

@@ -1,6 +1,7 @@
 //! The vehicles the ground has seen: liveliness, the latest status, and the alerts a status or its
 //! absence raises. Part of [`super::GroundCore`]; no I/O, time an argument.
 
+use super::trust::AuthCounters;
 use shared::wire::protocol::Status;
 use std::collections::BTreeMap;
 
@@ -17,6 +18,11 @@ pub struct VehicleInfo {
     pub raw_status: Option<serde_json::Value>,
     /// Ground time the latest status arrived.
     pub status_received_s: Option<f64>,
+    /// Its status authenticates with credentials this OCC holds (`occ-server vehicles add`);
+    /// false: watch only, commands to it are refused.
+    pub verified: bool,
+    /// Downlink messages believed and dropped, by cause.
+    pub auth: AuthCounters,
 }
 
 impl VehicleInfo {
@@ -28,6 +34,8 @@ impl VehicleInfo {
             status: None,
             raw_status: None,
             status_received_s: None,
+            verified: false,
+            auth: AuthCounters::default(),
         }
     }
 }
@@ -62,14 +70,16 @@ pub struct Fleet {
 }
 
 impl Fleet {
-    /// A status arrived: remember it and return the alerts it raises (refused commands counted by
-    /// the vehicle's gate, and alerts the vehicle reports that are new since its last status).
+    /// A status arrived (`verified`: it authenticated as the vehicle's): remember it and return the
+    /// alerts it raises (refused commands counted by the vehicle's gate, and alerts the vehicle
+    /// reports that are new since its last status).
     pub fn on_status(
         &mut self,
         now: f64,
         vehicle: &str,
         status: &Status,
         raw: &serde_json::Value,
+        verified: bool,
     ) -> Vec<Alert> {
         let v = self.vehicles.entry(vehicle.to_string()).or_default();
         let info = v
@@ -79,6 +89,7 @@ impl Fleet {
         info.status = Some(status.clone());
         info.raw_status = Some(raw.clone());
         info.status_received_s = Some(now);
+        info.verified = verified;
         v.stale_alerted = false;
         let mut alerts = Vec::new();
         let rejected = status.command_gate.rejected();

@@ -4,7 +4,8 @@
 //!   argument, no I/O. It signs and tracks commands (retransmitting each until acknowledged, RFC
 //!   6298 timing), uploads a skill before the first execution that needs it, forwards teleoperation
 //!   with the rate limit and the dead-man ([`teleop`]), and keeps the vehicle list, liveliness and
-//!   alerts ([`fleet`]). The server and the latency experiment both run it.
+//!   alerts ([`fleet`]), and believes only status and replies that authenticate as their vehicle's
+//!   ([`trust`]). The server and the latency experiment both run it.
 //! - [`net`]: [`Ground`], the thin zenoh adapter around the core (subscriptions in, publications
 //!   out, a timer), used by the server.
 //!
@@ -16,6 +17,7 @@ pub mod core;
 pub mod fleet;
 pub mod net;
 pub mod teleop;
+pub mod trust;
 
 pub use self::core::{
     ExecuteRequest, GroundConfig, GroundCore, GroundError, GroundOutput, Incoming, KeyStore,
@@ -23,6 +25,7 @@ pub use self::core::{
 pub use fleet::{AlertLevel, VehicleInfo};
 pub use net::{Ground, GroundClock};
 pub use teleop::ClientId;
+pub use trust::AuthCounters;
 
 use shared::wire::protocol::{Status, TrackedCommand, VideoFrameMeta};
 use std::sync::Arc;

@@ -6,7 +6,9 @@
 //! core's decisions) and to the event channel the HTTP/WebSocket layer reads. Nothing here decides
 //! anything about a command.
 
-use super::core::{ExecuteRequest, GroundConfig, GroundCore, GroundError, GroundOutput, Incoming};
+use super::core::{
+    ExecuteRequest, GroundConfig, GroundCore, GroundError, GroundOutput, Incoming, KeyStore,
+};
 use super::fleet::VehicleInfo;
 use super::teleop::{Admit, ClientId};
 use super::GroundEvent;
@@ -290,7 +292,12 @@ impl Ground {
     }
 
     pub fn vehicle(&self, id: &str) -> Option<VehicleInfo> {
-        self.inner.lock().vehicle(id).cloned()
+        self.inner.lock().vehicle(id)
+    }
+
+    /// See [`GroundCore::set_keys`].
+    pub fn set_keys(&self, keys: KeyStore) {
+        self.inner.lock().set_keys(keys);
     }
 
     /// The smoothed command round trip measured so far, seconds.

@@ -4,9 +4,10 @@ use super::*;
 use shared::pose::Pose;
 use shared::wire::keys;
 use shared::wire::protocol::{
-    AuthKey, Command, CommandGate, CommandState, Message, Mode, Outcome, Reply, ReplyBody,
-    RetransmitPolicy, TeleopSample, Tolerance, Verdict,
+    AuthKey, Command, CommandGate, CommandState, DownlinkSigner, Message, Mode, Outcome, Reply,
+    ReplyBody, RetransmitPolicy, Status, TeleopSample, Tolerance, Verdict,
 };
+use std::sync::atomic::{AtomicU64, Ordering};
 
 const SECRET: &[u8] = b"ground core test site secret....";
 
@@ -47,11 +48,27 @@ fn accepted(gate: &mut CommandGate, messages: &[Message]) -> Vec<(String, Comman
         .collect()
 }
 
+/// Downlink sequence numbers: increasing across every message the tests sign.
+static DOWNLINK_SEQ: AtomicU64 = AtomicU64::new(1);
+
+/// Signs as the vehicle's agent does, with `key`.
+fn signed_with(key: AuthKey, m: Message) -> Incoming {
+    let seq = DOWNLINK_SEQ.fetch_add(1, Ordering::Relaxed);
+    Incoming::Sample(DownlinkSigner::new(key, seq).sign(m))
+}
+
+fn vehicle_key(vehicle: &str) -> AuthKey {
+    AuthKey::derive(SECRET, vehicle).expect("key")
+}
+
 fn reply(vehicle: &str, id: &str, t: f64, body: ReplyBody) -> Incoming {
-    Incoming::Sample(Message::new(
-        keys::reply(vehicle),
-        Reply::new(vehicle, id, t, body).to_bytes(),
-    ))
+    signed_with(
+        vehicle_key(vehicle),
+        Message::new(
+            keys::reply(vehicle),
+            Reply::new(vehicle, id, t, body).to_bytes(),
+        ),
+    )
 }
 
 fn done(vehicle: &str, id: &str, t: f64) -> Incoming {
@@ -161,20 +178,24 @@ fn a_reply_on_another_vehicles_key_changes_nothing() {
     let mut g = core();
     let id = g.set_mode(0.0, "rov-1", Mode::Hold).expect("accepted");
     g.step(0.0, Vec::new());
-    let forged = Incoming::Sample(Message::new(
-        keys::reply("rov-2"),
-        Reply::new(
-            "rov-1",
-            &id,
-            0.1,
-            ReplyBody::Result {
-                outcome: Outcome::Succeeded,
-                final_error: None,
-                reason: None,
-            },
-        )
-        .to_bytes(),
-    ));
+    // rov-2, authentic as itself, speaks for rov-1.
+    let forged = signed_with(
+        vehicle_key("rov-2"),
+        Message::new(
+            keys::reply("rov-2"),
+            Reply::new(
+                "rov-1",
+                &id,
+                0.1,
+                ReplyBody::Result {
+                    outcome: Outcome::Succeeded,
+                    final_error: None,
+                    reason: None,
+                },
+            )
+            .to_bytes(),
+        ),
+    );
     g.step(0.2, vec![forged]);
     assert_eq!(g.command(&id).map(|c| c.state), Some(CommandState::Sent));
 }
@@ -286,7 +307,7 @@ fn requests_the_ground_cannot_sign_or_send_are_refused_with_the_reason() {
     let mut g = GroundCore::new(GroundConfig::default(), 1);
     assert_eq!(
         g.set_mode(0.0, "rov-1", Mode::Hold),
-        Err(GroundError::NoKey("rov-1".into()))
+        Err(GroundError::NotProvisioned("rov-1".into()))
     );
     let mut g = core();
     assert!(matches!(
@@ -310,4 +331,180 @@ fn requests_the_ground_cannot_sign_or_send_are_refused_with_the_reason() {
         g.step(0.0, Vec::new()).messages.is_empty(),
         "nothing refused was sent"
     );
+}
+
+fn succeeded(vehicle: &str, id: &str) -> Message {
+    Message::new(
+        keys::reply(vehicle),
+        Reply::new(
+            vehicle,
+            id,
+            1.0,
+            ReplyBody::Result {
+                outcome: Outcome::Succeeded,
+                final_error: Some(shared::wire::protocol::FinalError {
+                    position_m: 0.0,
+                    orientation_rad: 0.0,
+                }),
+                reason: None,
+            },
+        )
+        .to_bytes(),
+    )
+}
+
+fn status_at(vehicle: &str, x: f64) -> Message {
+    let mut s: Status = shared::wire::protocol::decode(
+        format!(
+            r#"{{"v": 1, "vehicle": "{vehicle}", "t": 1.0, "mode": "skill",
+                "pose": {{"position": [{x}, 0, 95], "orientation": [1, 0, 0, 0]}},
+                "ee": {{"position": [{x}, 0, 96], "orientation": [1, 0, 0, 0]}}}}"#
+        )
+        .as_bytes(),
+    )
+    .expect("status");
+    s.seq = 1;
+    Message::new(keys::status(vehicle), serde_json::to_vec(&s).expect("json"))
+}
+
+fn alerts(out: &GroundOutput) -> Vec<String> {
+    out.events
+        .iter()
+        .filter_map(|e| match e {
+            GroundEvent::Alert { message, .. } => Some(message.clone()),
+            _ => None,
+        })
+        .collect()
+}
+
+#[test]
+fn forged_and_replayed_downlink_is_dropped_counted_and_alerted_and_the_real_result_counts() {
+    let mut g = core();
+    let id = g.set_mode(0.0, "rov-1", Mode::Hold).expect("accepted");
+    g.step(0.0, Vec::new());
+    let stranger = AuthKey::derive(b"another site's secret, not ours", "rov-1").expect("key");
+    // A node on the vehicle network: rov-1's result signed with another key, the same unsigned,
+    // and a status 500 m away.
+    let out = g.step(
+        0.5,
+        vec![
+            signed_with(stranger.clone(), succeeded("rov-1", &id)),
+            Incoming::Sample(succeeded("rov-1", &id)),
+            signed_with(stranger, status_at("rov-1", 500.0)),
+        ],
+    );
+    assert_eq!(g.command(&id).map(|c| c.state), Some(CommandState::Sent));
+    assert!(
+        g.vehicle("rov-1").is_none_or(|v| v.status.is_none()),
+        "the forged status is not shown"
+    );
+    let said = alerts(&out);
+    assert!(
+        said.iter().any(|a| a.contains("rov/rov-1/reply")
+            && a.contains("claiming to be rov-1")
+            && a.contains("does not verify")),
+        "{said:?}"
+    );
+    assert!(
+        said.iter().any(|a| a.contains("carries no authentication")),
+        "{said:?}"
+    );
+    let c = g.auth_counters("rov-1");
+    assert_eq!((c.bad_tag, c.unsigned, c.accepted), (2, 1, 0));
+
+    // The real vehicle's status and result: believed.
+    let real = signed_with(vehicle_key("rov-1"), succeeded("rov-1", &id));
+    g.step(
+        1.0,
+        vec![
+            signed_with(vehicle_key("rov-1"), status_at("rov-1", 2.0)),
+            real.clone(),
+        ],
+    );
+    assert_eq!(
+        g.command(&id).map(|c| c.state),
+        Some(CommandState::Succeeded)
+    );
+    let v = g.vehicle("rov-1").expect("listed");
+    assert!(v.verified);
+    assert_eq!(v.status.map(|s| s.pose.position[0]), Some(2.0));
+    // Captured and sent again: a replay.
+    let out = g.step(1.1, vec![real]);
+    assert_eq!(g.auth_counters("rov-1").replayed, 1);
+    assert!(alerts(&out).iter().any(|a| a.contains("replay")));
+}
+
+#[test]
+fn a_vehicle_with_other_credentials_fails_the_command_at_the_first_retransmission_with_the_cause() {
+    let mut g = core();
+    let id = g.set_mode(0.0, "rov-2", Mode::Hold).expect("accepted");
+    g.step(0.0, Vec::new());
+    let theirs = AuthKey::derive(b"the vehicle's own, other secret!", "rov-2").expect("key");
+    for i in 1..=30 {
+        let t = f64::from(i) * 0.05;
+        g.step(
+            t,
+            vec![signed_with(theirs.clone(), status_at("rov-2", 1.0))],
+        );
+    }
+    assert_eq!(g.command(&id).map(|c| c.state), Some(CommandState::Sent));
+    // The first retransmission is due at the initial RTO, 2 s.
+    let out = g.step(2.0, Vec::new());
+    let c = g.command(&id).expect("tracked");
+    assert_eq!(c.state, CommandState::Failed);
+    let reason = c.reason.clone().unwrap_or_default();
+    assert!(
+        reason.contains("rov-2")
+            && reason.contains("other credentials")
+            && reason.contains("30 with a tag that does not verify")
+            && reason.contains("occ-server vehicles add rov-2"),
+        "{reason}"
+    );
+    assert!(out.messages.is_empty(), "not retransmitted");
+    // A vehicle that is merely silent is retransmitted to as before.
+    let id = g.set_mode(3.0, "rov-3", Mode::Hold).expect("accepted");
+    g.step(3.0, Vec::new());
+    assert_eq!(g.step(5.0, Vec::new()).messages.len(), 1);
+    assert_eq!(g.command(&id).map(|c| c.state), Some(CommandState::Sent));
+}
+
+#[test]
+fn vehicles_without_credentials_are_watch_only_and_revoked_ones_are_refused() {
+    let key = AuthKey::derive(b"provisioned key of rov-7 .......", "rov-7").expect("key");
+    let mut keys = KeyStore::default();
+    keys.vehicles.insert("rov-7".into(), key.clone());
+    let mut g = GroundCore::new(
+        GroundConfig {
+            keys: keys.clone(),
+            ..GroundConfig::default()
+        },
+        1,
+    );
+    // A stranger: listed from its status, not verified, commands refused with the way out.
+    g.step(0.0, vec![Incoming::Sample(status_at("auv-9", 3.0))]);
+    let v = g.vehicle("auv-9").expect("listed");
+    assert!(!v.verified && v.status.is_some());
+    let refused = g.set_mode(0.0, "auv-9", Mode::Hold).unwrap_err();
+    assert_eq!(refused, GroundError::NotProvisioned("auv-9".into()));
+    assert!(refused
+        .to_string()
+        .contains("occ-server vehicles add auv-9"));
+    // Provisioned: verified, commandable.
+    g.step(0.1, vec![signed_with(key.clone(), status_at("rov-7", 1.0))]);
+    assert!(g.vehicle("rov-7").expect("listed").verified);
+    assert!(g.set_mode(0.1, "rov-7", Mode::Hold).is_ok());
+    // Revoked while running: refused, and its traffic dropped.
+    keys.vehicles.remove("rov-7");
+    keys.revoked.insert("rov-7".into());
+    g.set_keys(keys);
+    assert_eq!(
+        g.set_mode(0.2, "rov-7", Mode::Hold),
+        Err(GroundError::Revoked("rov-7".into()))
+    );
+    let out = g.step(0.3, vec![signed_with(key, status_at("rov-7", 9.0))]);
+    assert_eq!(g.auth_counters("rov-7").revoked, 1);
+    assert!(alerts(&out).iter().any(|a| a.contains("revoked")));
+    let v = g.vehicle("rov-7").expect("listed");
+    assert!(!v.verified);
+    assert_eq!(v.status.map(|s| s.pose.position[0]), Some(1.0));
 }

@@ -4,8 +4,9 @@
 //! - Ground to vehicle, on `rov/<id>/cmd/<kind>`: a [`SignedCommand`] (HMAC-SHA256 tag with the
 //!   vehicle's key, sequence number, command id) wrapping one [`Command`].
 //! - Vehicle to ground: [`Reply`] on `rov/<id>/reply` (acknowledgement, progress, result), [`Status`]
-//!   on `rov/<id>/status` (which also repeats the latest command states), video frames on
-//!   `rov/<id>/video` with a [`VideoFrameMeta`] attachment.
+//!   on `rov/<id>/status` (which also repeats the latest command states), both authenticated with
+//!   the vehicle's key by a [`DownlinkAuth`] attachment; video frames on `rov/<id>/video` with a
+//!   [`VideoFrameMeta`] attachment.
 //!
 //! The vehicle runs every command through a [`CommandGate`] (authenticity, replay, idempotence);
 //! the ground tracks and retransmits with a [`CommandTracker`].
@@ -15,20 +16,17 @@ use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 mod auth;
+mod downlink;
 mod gate;
 mod tracker;
 
 pub use auth::{canonical_json, skill_sha256, AuthKey, AuthKeyError};
+pub use downlink::{DownlinkAuth, DownlinkReject, DownlinkSigner, DownlinkVerifier, ReplayWindow};
 pub use gate::{CommandGate, GateCounters, RejectReason, Verdict};
 pub use tracker::{CommandTracker, RetransmitPolicy, TrackedCommand};
 
 /// The protocol version this build speaks.
 pub const PROTOCOL_VERSION: u32 = 1;
-
-/// The site secret that the ground side and the agent use when none is configured, so that a
-/// development setup works out of the box. Every real deployment configures its own
-/// (`--site-secret` on both sides); each vehicle's key is derived from it with [`AuthKey::derive`].
-pub const DEFAULT_SITE_SECRET: &str = "udmp-rov development site secret (replace in deployment)";
 
 #[derive(Debug, Error)]
 pub enum ProtocolError {

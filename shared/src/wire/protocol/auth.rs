@@ -10,7 +10,7 @@ use serde_json::Value;
 use sha2::{Digest, Sha256};
 use thiserror::Error;
 
-type HmacSha256 = Hmac<Sha256>;
+pub(super) type HmacSha256 = Hmac<Sha256>;
 
 /// Shortest key accepted: 128 bits.
 pub const MIN_KEY_BYTES: usize = 16;
@@ -60,7 +60,7 @@ impl AuthKey {
         Ok(Self(mac.finalize().into_bytes().to_vec()))
     }
 
-    fn mac(&self) -> HmacSha256 {
+    pub(super) fn mac(&self) -> HmacSha256 {
         // HMAC accepts keys of any length; the constructor cannot fail for it.
         HmacSha256::new_from_slice(&self.0)
             .unwrap_or_else(|_| unreachable!("HMAC takes any key length"))

@@ -9,12 +9,10 @@
 //! with the latest reply of that command again, and never executed twice.
 
 use super::{decode_value, CommandReport, ProtocolError, Reply, SignedCommand};
-use super::{AuthKey, Command};
+use super::{AuthKey, Command, ReplayWindow};
 use serde::{Deserialize, Serialize};
 use std::collections::{HashMap, VecDeque};
 
-/// Width of the anti-replay window.
-pub const REPLAY_WINDOW: u64 = 64;
 /// Command ids remembered for deduplication (teleop samples are not remembered).
 pub const REMEMBERED_COMMANDS: usize = 1024;
 
@@ -86,9 +84,7 @@ pub enum Verdict {
 pub struct CommandGate {
     vehicle: String,
     key: AuthKey,
-    highest_seq: Option<u64>,
-    /// Bit i set = sequence number `highest_seq - i` was seen.
-    window: u64,
+    window: ReplayWindow,
     /// Latest reply per remembered command id (None until the vehicle replied).
     replies: HashMap<String, Option<Reply>>,
     order: VecDeque<String>,
@@ -100,12 +96,26 @@ impl CommandGate {
         Self {
             vehicle: vehicle.to_string(),
             key,
-            highest_seq: None,
-            window: 0,
+            window: ReplayWindow::default(),
             replies: HashMap::new(),
             order: VecDeque::new(),
             counters: GateCounters::default(),
         }
+    }
+
+    /// A gate that refuses every sequence number at or below `floor`: the highest one this vehicle
+    /// accepted before it restarted (kept durably by the agent), so a command captured before the
+    /// restart is refused after it.
+    pub fn with_floor(mut self, floor: Option<u64>) -> Self {
+        if let Some(f) = floor {
+            self.window = ReplayWindow::above(f);
+        }
+        self
+    }
+
+    /// The highest sequence number accepted so far (what the agent keeps across restarts).
+    pub fn highest_seq(&self) -> Option<u64> {
+        self.window.highest()
     }
 
     pub fn counters(&self) -> GateCounters {
@@ -165,29 +175,11 @@ impl CommandGate {
     }
 
     fn accept_seq(&mut self, seq: u64) -> Result<(), RejectReason> {
-        match self.highest_seq {
-            None => {
-                self.highest_seq = Some(seq);
-                self.window = 1;
-            }
-            Some(h) if seq > h => {
-                let shift = seq - h;
-                self.window = if shift >= REPLAY_WINDOW {
-                    1
-                } else {
-                    (self.window << shift) | 1
-                };
-                self.highest_seq = Some(seq);
-            }
-            Some(h) => {
-                let age = h - seq;
-                if age >= REPLAY_WINDOW || self.window & (1 << age) != 0 {
-                    return Err(RejectReason::Replay { seq });
-                }
-                self.window |= 1 << age;
-            }
+        if self.window.accept(seq) {
+            Ok(())
+        } else {
+            Err(RejectReason::Replay { seq })
         }
-        Ok(())
     }
 
     fn remember(&mut self, command_id: &str) {
@@ -240,6 +232,7 @@ impl Verdict {
 
 #[cfg(test)]
 mod tests {
+    use super::super::downlink::REPLAY_WINDOW;
     use super::super::{Mode, ReplyBody, PROTOCOL_VERSION};
     use super::*;
     use crate::pose::Pose;
