@@ -11,8 +11,8 @@ use shared::pose::Pose;
 use shared::wire::keys;
 use shared::wire::link::{Direction, DirectionConfig, TrafficClass};
 use shared::wire::protocol::{
-    skill_sha256, AuthKey, Command, CommandGate, CommandState, Outcome, Reply, ReplyBody,
-    RetransmitPolicy, SignedCommand, Verdict,
+    skill_sha256, AuthKey, Command, CommandGate, CommandState, DownlinkSigner, Message, Outcome,
+    Reply, ReplyBody, RetransmitPolicy, SignedCommand, Verdict,
 };
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
@@ -322,6 +322,8 @@ struct TestVehicle {
 
 async fn test_vehicle(session: &Session, id: &str) -> TestVehicle {
     let key = AuthKey::derive(SITE_SECRET, id).unwrap();
+    // Replies are signed, as a real vehicle's are.
+    let signer = Mutex::new(DownlinkSigner::new(key.clone(), 1));
     let gate = Arc::new(Mutex::new(CommandGate::new(id, key)));
     let executions: Arc<Mutex<HashMap<String, usize>>> = Arc::default();
     let (g, ex, s, vid) = (
@@ -399,7 +401,14 @@ async fn test_vehicle(session: &Session, id: &str) -> TestVehicle {
             drop(gate);
             for r in replies {
                 use zenoh::Wait;
-                let _ = s.put(keys::reply(&vid), r.to_bytes()).wait();
+                let m = signer
+                    .lock()
+                    .unwrap()
+                    .sign(Message::new(keys::reply(&vid), r.to_bytes()));
+                let _ = s
+                    .put(m.key, m.payload)
+                    .attachment(m.attachment.unwrap_or_default())
+                    .wait();
             }
         })
         .await
@@ -627,6 +636,10 @@ async fn a_second_vehicle_joining_the_vehicle_network_appears_on_the_ground() {
     .await;
     assert!(seen, "{:?}", ground.vehicles());
     let v = ground.vehicle("rov-2").unwrap();
+    assert!(
+        !v.verified,
+        "another vendor's unsigned vehicle is watch only"
+    );
     assert_eq!(
         v.raw_status.unwrap()["battery"],
         0.9,

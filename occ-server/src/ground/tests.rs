@@ -379,7 +379,11 @@ fn alerts(out: &GroundOutput) -> Vec<String> {
 
 #[test]
 fn forged_and_replayed_downlink_is_dropped_counted_and_alerted_and_the_real_result_counts() {
+    // rov-1 provisioned with its own key (`occ-server vehicles add`): nothing unsigned is shown.
     let mut g = core();
+    let mut keys = g.config().keys.clone();
+    keys.vehicles.insert("rov-1".into(), vehicle_key("rov-1"));
+    g.set_keys(keys);
     let id = g.set_mode(0.0, "rov-1", Mode::Hold).expect("accepted");
     g.step(0.0, Vec::new());
     let stranger = AuthKey::derive(b"another site's secret, not ours", "rov-1").expect("key");
@@ -507,4 +511,24 @@ fn vehicles_without_credentials_are_watch_only_and_revoked_ones_are_refused() {
     let v = g.vehicle("rov-7").expect("listed");
     assert!(!v.verified);
     assert_eq!(v.status.map(|s| s.pose.position[0]), Some(1.0));
+}
+
+#[test]
+fn with_a_site_secret_an_unsigned_stranger_is_shown_until_its_id_has_authenticated() {
+    let mut g = core();
+    // Another vendor's vehicle, no attachment: shown, watch only.
+    g.step(0.0, vec![Incoming::Sample(status_at("auv-3", 4.0))]);
+    let v = g.vehicle("auv-3").expect("listed");
+    assert!(!v.verified);
+    assert_eq!(v.status.map(|s| s.pose.position[0]), Some(4.0));
+    // Once the id authenticates, unsigned messages under it are forgeries.
+    g.step(
+        0.1,
+        vec![signed_with(vehicle_key("auv-3"), status_at("auv-3", 5.0))],
+    );
+    assert!(g.vehicle("auv-3").expect("listed").verified);
+    g.step(0.2, vec![Incoming::Sample(status_at("auv-3", 500.0))]);
+    let v = g.vehicle("auv-3").expect("listed");
+    assert_eq!(v.status.map(|s| s.pose.position[0]), Some(5.0));
+    assert_eq!(g.auth_counters("auv-3").unsigned, 2);
 }

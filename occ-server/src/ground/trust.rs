@@ -75,6 +75,7 @@ impl Trust {
         let Some(key) = keys.key_for(vehicle) else {
             return Belief::Unverified;
         };
+        let provisioned = keys.vehicles.contains_key(vehicle);
         let v = self.vehicles.entry(vehicle.to_string()).or_default();
         let verifier = v.verifier.get_or_insert_with(|| DownlinkVerifier::new(key));
         match verifier.check(m) {
@@ -82,6 +83,15 @@ impl Trust {
                 v.counters.accepted += 1;
                 v.last_believed_s = Some(now);
                 Belief::Believed
+            }
+            // A key derived from the site secret exists for every id, so an unsigned status from a
+            // vehicle that never authenticated is another vendor's vehicle: shown, watch only. Once
+            // an id has authenticated, or when it was provisioned with its own key, unsigned
+            // messages under its keys are forgeries.
+            Err(DownlinkReject::Unsigned) if !provisioned && v.last_believed_s.is_none() => {
+                v.counters.unsigned += 1;
+                v.last_unauthentic_s = Some(now);
+                Belief::Unverified
             }
             Err(reason) => {
                 if reason != DownlinkReject::Replayed {
@@ -121,7 +131,7 @@ impl Trust {
             .unwrap_or_default()
     }
 
-    /// The drops in words, e.g. "40 messages with a tag that does not verify, 2 unsigned".
+    /// What did not authenticate, in words, e.g. "40 with a tag that does not verify, 2 unsigned".
     pub fn summary(&self, vehicle: &str) -> String {
         let c = self.counters(vehicle);
         let parts: Vec<String> = [
@@ -136,7 +146,7 @@ impl Trust {
         if parts.is_empty() {
             "nothing refused".into()
         } else {
-            format!("messages dropped: {}", parts.join(", "))
+            format!("messages that did not authenticate: {}", parts.join(", "))
         }
     }
 
