@@ -1,0 +1,84 @@
+// The Act tab: the skill and the target pose (typed, the valve, or a click on the valve in the 3D
+// view), previewing the generalised path, executing on the selected vehicle, aborting.
+
+import { notify } from "./api.js";
+import { onCommand, pollCommand } from "./commands.js";
+import { baseInWorld, compose, fmt, fmtVec, inverse, qnormalize } from "./geom.js";
+import { api, leaseFor, needToken, state } from "./state.js";
+import { currentStatus } from "./status.js";
+import { showView } from "./tabs.js";
+import { $, action } from "./ui.js";
+import { view } from "./view.js";
+
+export function initAct() {
+  $("#target-valve").onclick = () => {
+    if (state.scene) setTarget(state.scene.valve);
+    else notify("error", "the scene (valve pose) is not loaded yet");
+  };
+
+  action($("#act-preview"), async () => {
+    const skill = $("#act-skill").value;
+    if (!skill) throw new Error("learn a skill first (Learn tab)");
+    const target = readTarget();
+    const base = baseInWorld(currentStatus());
+    if (!base) throw new Error("no vehicle status yet: the preview needs the arm base pose");
+    // Skills live in the manipulator base frame: the goal is the world target seen from the base now.
+    const goal = compose(inverse(base), target);
+    const traj = await api.post(`/skills/${encodeURIComponent(skill)}/generalize`, { goal });
+    view.setPreview(traj);
+    showView("view3d");
+    notify("info", `preview: ${traj.t.length} samples over ${fmt(traj.t[traj.t.length - 1] - traj.t[0], 1)} s, drawn in orange (from the arm base as it is now)`);
+  });
+
+  action($("#act-execute"), async () => {
+    if (!needToken() || !state.selected) return;
+    const skill = $("#act-skill").value;
+    if (!skill) throw new Error("learn a skill first (Learn tab)");
+    const target = readTarget();
+    view.clearFlown();
+    const res = await api.post(`/vehicles/${state.selected}/execute`, { skill, target, ...leaseFor(state.selected) });
+    state.command = res.command_id;
+    onCommand({ command_id: res.command_id, vehicle: state.selected, skill, state: "sent", progress: 0, sent_at_s: null });
+    notify("info", `command ${res.command_id} sent to ${state.selected}: one short message across the link`);
+    pollCommand(res.command_id);
+  });
+
+  action($("#act-abort"), async () => {
+    if (!needToken() || !state.selected) return;
+    const res = await api.post(`/vehicles/${state.selected}/abort`);
+    notify("warning", `abort sent to ${state.selected}${res && res.command_id ? ` (command ${res.command_id})` : ""}`);
+  });
+}
+
+/** Makes `pose` the target: in the form and in the 3D view. */
+export function setTarget(pose) {
+  state.target = pose;
+  const [x, y, z] = pose.position;
+  const [w, qx, qy, qz] = pose.orientation;
+  Object.entries({ tx: x, ty: y, tz: z, tqw: w, tqx: qx, tqy: qy, tqz: qz }).forEach(([k, v]) => {
+    $(`#${k}`).value = Number(v).toFixed(4);
+  });
+  view.setTarget(pose);
+}
+
+/** A click on the valve in the 3D view. */
+export function onValvePicked(valve) {
+  setTarget(valve);
+  notify("info", `target set to the valve at ${fmtVec(valve.position)}`);
+}
+
+/** The typed target, checked: finite numbers and a non-zero quaternion (normalised here). */
+function readTarget() {
+  const vals = ["tx", "ty", "tz", "tqw", "tqx", "tqy", "tqz"].map((k) => Number($(`#${k}`).value));
+  const raw = ["tx", "ty", "tz", "tqw", "tqx", "tqy", "tqz"].map((k) => $(`#${k}`).value);
+  if (raw.some((r) => r.trim() === "") || vals.some((v) => !Number.isFinite(v))) throw new Error("the target pose needs seven numbers: position x y z and orientation w x y z");
+  let q;
+  try {
+    q = qnormalize(vals.slice(3));
+  } catch {
+    throw new Error("the target orientation is a zero quaternion");
+  }
+  const pose = { position: vals.slice(0, 3), orientation: q };
+  view.setTarget(pose);
+  return pose;
+}

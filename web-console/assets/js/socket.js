@@ -1,0 +1,55 @@
+// The live socket: its pill in the top bar, and where each message the server pushes goes.
+
+import { Live, notify } from "./api.js";
+import { onAlert } from "./alerts.js";
+import { onCommand } from "./commands.js";
+import { onLinkMessage } from "./link.js";
+import { state } from "./state.js";
+import { onHello } from "./token.js";
+import { $ } from "./ui.js";
+import { onStatusMessage, onVehicleMessage, refreshVehicles } from "./vehicles.js";
+import { onVideo } from "./video.js";
+
+function onLive(msg) {
+  switch (msg.type) {
+    case "hello":
+      state.serverOffset = msg.server_time_s - Date.now() / 1000;
+      onHello(msg);
+      refreshVehicles();
+      break;
+    case "status":
+      onStatusMessage(msg);
+      break;
+    case "video":
+      onVideo(msg);
+      break;
+    case "link":
+      onLinkMessage(msg);
+      break;
+    case "command":
+      onCommand(msg.command);
+      break;
+    case "vehicle":
+      onVehicleMessage(msg);
+      break;
+    case "alert":
+      onAlert(msg);
+      break;
+    case "error":
+      notify("error", `server: ${msg.message}`);
+      break;
+    default:
+      break;
+  }
+}
+
+/** Opens the socket with the current token; the returned `Live` sends teleop and reconnects. */
+export function connectLive() {
+  const live = new Live(state.token, onLive, (s) => {
+    const pill = $("#ws-state");
+    pill.textContent = { open: "live", closed: "disconnected: retrying", connecting: "connecting…" }[s];
+    pill.className = `pill ${s === "open" ? "ok" : s === "closed" ? "err" : "warn"}`;
+  });
+  live.connect();
+  return live;
+}
