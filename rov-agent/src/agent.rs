@@ -284,7 +284,17 @@ fn control_loop(
     if let Some(path) = gate_state {
         core_config.gate_floor = crate::gate_state::load(path)?;
     }
-    let mut saved_floor = core_config.gate_floor;
+    let gate_writer = match gate_state {
+        Some(path) => Some(crate::gate_state::GateWriter::start(
+            path,
+            core_config.gate_floor.unwrap_or(0),
+        )?),
+        None => None,
+    };
+    let mut handed_floor = core_config.gate_floor;
+    // Replies held until the high-water mark they need is on disk: (mark, reply).
+    let mut held: std::collections::VecDeque<(u64, shared::wire::protocol::Message)> =
+        Default::default();
     core_config.status_hz = config.status_hz;
     core_config.video_hz = config.camera.map_or(0.0, |c| c.rate_hz);
     core_config.teleop_timeout_s = config.teleop_timeout_s;
@@ -302,25 +312,36 @@ fn control_loop(
         let inbox: Vec<Message> = commands.try_iter().collect();
         summary.commands_received += inbox.len() as u64;
         let out = core.step(&mut sim, inbox);
-        // The highest accepted sequence number is on disk before the tick's replies leave. (A crash
-        // inside the one tick that accepted a command can still let that command be replayed once.)
-        if let Some(path) = gate_state {
+        // The highest accepted sequence number is on disk before the replies of the tick that
+        // accepted it leave; the writer thread does the fsync, the replies wait in `held`. (A crash
+        // before it is on disk can still let that command be replayed once.)
+        let mut needed = 0;
+        if let Some(writer) = &gate_writer {
+            writer.check()?;
             let highest = core.gate().highest_seq();
-            if highest != saved_floor {
+            if highest != handed_floor {
                 if let Some(h) = highest {
-                    crate::gate_state::save(path, h)?;
+                    writer.write(h)?;
+                    needed = h;
                 }
-                saved_floor = highest;
+                handed_floor = highest;
             }
         }
         for m in out.messages {
-            let sent = if m.key == status_key {
-                telemetry.try_send(Telemetry::Status(m)).is_ok()
+            if m.key == status_key {
+                if telemetry.try_send(Telemetry::Status(m)).is_err() {
+                    summary.dropped += 1;
+                }
             } else {
-                replies.try_send(m).is_ok()
-            };
-            if !sent {
-                summary.dropped += 1;
+                held.push_back((needed, m));
+            }
+        }
+        let durable = gate_writer.as_ref().map_or(u64::MAX, |w| w.durable());
+        while held.front().is_some_and(|(mark, _)| *mark <= durable) {
+            if let Some((_, m)) = held.pop_front() {
+                if replies.try_send(m).is_err() {
+                    summary.dropped += 1;
+                }
             }
         }
         if let (Some(meta), Some(cam)) = (out.video, &config.camera) {
@@ -351,6 +372,16 @@ fn control_loop(
                     summary.max_lateness_s = summary.max_lateness_s.max(late);
                 }
             }
+        }
+    }
+    // Stopping: the writer finishes its last write, then what it held may leave.
+    let durable = match gate_writer {
+        Some(writer) => writer.finish()?,
+        None => u64::MAX,
+    };
+    for (mark, m) in held {
+        if mark <= durable && replies.try_send(m).is_err() {
+            summary.dropped += 1;
         }
     }
     summary.ticks = sim.ticks();

@@ -119,3 +119,127 @@ async fn agent_binary_publishes_decodable_status_and_holds_its_token() {
     assert_eq!(&video.payload().to_bytes()[..8], b"\x89PNG\r\n\x1a\n");
     session.close().await.unwrap();
 }
+
+/// The agent binary with its key file; `--no-video` keeps it light.
+fn start_agent(endpoint: &str, key_file: &std::path::Path) -> Guard {
+    Guard(
+        Command::new(env!("CARGO_BIN_EXE_rov-agent"))
+            .args([
+                "--id",
+                "rov-g",
+                "--connect",
+                endpoint,
+                "--no-video",
+                "--key-file",
+            ])
+            .arg(key_file)
+            .stdout(Stdio::null())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .unwrap(),
+    )
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_command_captured_before_the_agent_is_killed_is_refused_after_its_restart() {
+    use shared::wire::protocol::{AuthKey, Command as Cmd, Mode, Reply, ReplyBody, SignedCommand};
+    let dir = std::env::temp_dir().join(format!("agent-gate-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let key_file = dir.join("rov-g.key");
+    let gate_file = dir.join("rov-g.key.gate");
+    let _ = std::fs::remove_file(&gate_file);
+    let key_hex = "5ca1ab1e".repeat(8);
+    std::fs::write(&key_file, format!("{key_hex}\n")).unwrap();
+    let key = AuthKey::from_hex(&key_hex).unwrap();
+
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let mut cfg = zenoh::Config::default();
+    cfg.insert_json5("mode", "\"peer\"").unwrap();
+    cfg.insert_json5("scouting/multicast/enabled", "false")
+        .unwrap();
+    cfg.insert_json5("listen/endpoints", &format!("[\"{endpoint}\"]"))
+        .unwrap();
+    let session = zenoh::open(cfg).await.unwrap();
+    let replies = session
+        .declare_subscriber(keys::reply("rov-g"))
+        .await
+        .unwrap();
+    let status = session
+        .declare_subscriber(keys::status("rov-g"))
+        .await
+        .unwrap();
+    let captured = SignedCommand::sign(
+        &key,
+        "rov-g",
+        "c-1",
+        1_000,
+        Cmd::SetMode { mode: Mode::Hold },
+    )
+    .to_bytes();
+
+    // First run: the command is acknowledged, and by then its number is on disk.
+    let agent = start_agent(&endpoint, &key_file);
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let mut acked = false;
+    while !acked {
+        assert!(Instant::now() < deadline, "no acknowledgement within 30 s");
+        session
+            .put(keys::cmd("rov-g", "set_mode"), captured.clone())
+            .await
+            .unwrap();
+        while let Ok(Ok(Some(sample))) =
+            tokio::time::timeout(Duration::from_millis(300), replies.recv_async())
+                .await
+                .map(|r| r.map(Some))
+        {
+            let reply: Reply = decode(&sample.payload().to_bytes()).unwrap();
+            if reply.command_id == "c-1" && matches!(reply.body, ReplyBody::Ack { .. }) {
+                acked = true;
+                break;
+            }
+        }
+    }
+    let on_disk = std::fs::read_to_string(&gate_file).unwrap();
+    assert_eq!(
+        on_disk, "1000\n",
+        "the acknowledged command's number is on disk"
+    );
+    drop(agent); // SIGKILL: a crash, nothing flushed on the way out
+    // What the first run sent is still queued at the subscribers: drop it.
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    while let Ok(Some(_)) = status.try_recv() {}
+    while let Ok(Some(_)) = replies.try_recv() {}
+
+    // Second run: the same captured command is refused as a replay.
+    let _agent = start_agent(&endpoint, &key_file);
+    let deadline = Instant::now() + Duration::from_secs(30);
+    loop {
+        assert!(
+            Instant::now() < deadline,
+            "the restarted agent never counted the replay"
+        );
+        session
+            .put(keys::cmd("rov-g", "set_mode"), captured.clone())
+            .await
+            .unwrap();
+        let Ok(Ok(sample)) =
+            tokio::time::timeout(Duration::from_secs(1), status.recv_async()).await
+        else {
+            continue;
+        };
+        let s: Status = decode(&sample.payload().to_bytes()).unwrap();
+        assert_eq!(s.command_gate.accepted, 0, "the replay was accepted: {s:?}");
+        if s.command_gate.rejected_replay > 0 {
+            break;
+        }
+    }
+    while let Ok(Some(sample)) = replies.try_recv() {
+        let reply: Reply = decode(&sample.payload().to_bytes()).unwrap();
+        assert_ne!(
+            reply.command_id, "c-1",
+            "the restarted agent answered the replay: {reply:?}"
+        );
+    }
+    session.close().await.unwrap();
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -79,6 +79,12 @@ impl KeyStore {
             .and_then(|s| AuthKey::derive(s, vehicle).ok())
     }
 
+    /// Whether [`Self::key_for`] has a key for the vehicle, without deriving it.
+    pub fn has_key(&self, vehicle: &str) -> bool {
+        !self.is_revoked(vehicle)
+            && (self.vehicles.contains_key(vehicle) || self.site_secret.is_some())
+    }
+
     pub fn is_revoked(&self, vehicle: &str) -> bool {
         self.revoked.contains(vehicle)
     }
@@ -416,7 +422,7 @@ impl GroundCore {
 
     fn with_trust(&self, mut v: VehicleInfo) -> VehicleInfo {
         v.auth = self.trust.counters(&v.id);
-        v.verified = v.verified && self.config.keys.key_for(&v.id).is_some();
+        v.verified = v.verified && self.config.keys.has_key(&v.id);
         v
     }
 
@@ -437,7 +443,7 @@ impl GroundCore {
         if self.config.keys.is_revoked(vehicle) {
             return Err(GroundError::Revoked(vehicle.to_string()));
         }
-        if self.config.keys.key_for(vehicle).is_none() {
+        if !self.config.keys.has_key(vehicle) {
             return Err(GroundError::NotProvisioned(vehicle.to_string()));
         }
         Ok(())

@@ -72,12 +72,24 @@ impl Trust {
         if keys.is_revoked(vehicle) {
             return self.dropped(now, vehicle, &m.key, Drop::Revoked);
         }
-        let Some(key) = keys.key_for(vehicle) else {
+        if !keys.has_key(vehicle) {
+            return Belief::Unverified;
+        }
+        let provisioned = keys.vehicles.contains_key(vehicle);
+        if !self.vehicles.contains_key(vehicle) {
+            self.vehicles
+                .insert(vehicle.to_string(), VehicleTrust::default());
+        }
+        let Some(v) = self.vehicles.get_mut(vehicle) else {
             return Belief::Unverified;
         };
-        let provisioned = keys.vehicles.contains_key(vehicle);
-        let v = self.vehicles.entry(vehicle.to_string()).or_default();
-        let verifier = v.verifier.get_or_insert_with(|| DownlinkVerifier::new(key));
+        // The key (derived from the site secret for an unprovisioned id) is made once per key.
+        if v.verifier.is_none() {
+            v.verifier = keys.key_for(vehicle).map(DownlinkVerifier::new);
+        }
+        let Some(verifier) = v.verifier.as_mut() else {
+            return Belief::Unverified;
+        };
         match verifier.check(m) {
             Ok(()) => {
                 v.counters.accepted += 1;

@@ -28,11 +28,28 @@ pub struct DownlinkAuth {
     pub tag: String,
 }
 
-impl AuthKey {
-    fn downlink_mac(&self, key_expr: &str, seq: u64, payload: &[u8]) -> super::auth::HmacSha256 {
+/// A vehicle key's HMAC state after the domain prefix: keyed once, cloned per message (keying
+/// HMAC anew would hash two more SHA-256 blocks for every status).
+#[derive(Clone)]
+struct DownlinkKey(super::auth::HmacSha256);
+
+impl std::fmt::Debug for DownlinkKey {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("DownlinkKey(<secret>)")
+    }
+}
+
+impl DownlinkKey {
+    fn new(key: &AuthKey) -> Self {
         use hmac::Mac;
-        let mut mac = self.mac();
+        let mut mac = key.mac();
         mac.update(DOMAIN);
+        Self(mac)
+    }
+
+    fn mac(&self, key_expr: &str, seq: u64, payload: &[u8]) -> super::auth::HmacSha256 {
+        use hmac::Mac;
+        let mut mac = self.0.clone();
         mac.update(key_expr.as_bytes());
         mac.update(b"\0");
         mac.update(&seq.to_be_bytes());
@@ -40,32 +57,37 @@ impl AuthKey {
         mac
     }
 
-    /// Hex tag of one downlink message.
-    pub fn tag_downlink(&self, key_expr: &str, seq: u64, payload: &[u8]) -> String {
+    fn tag(&self, key_expr: &str, seq: u64, payload: &[u8]) -> String {
         use hmac::Mac;
-        hex::encode(
-            self.downlink_mac(key_expr, seq, payload)
-                .finalize()
-                .into_bytes(),
-        )
+        hex::encode(self.mac(key_expr, seq, payload).finalize().into_bytes())
     }
 
-    /// Checks a downlink tag in constant time.
-    pub fn verify_downlink(&self, key_expr: &str, seq: u64, payload: &[u8], tag_hex: &str) -> bool {
+    /// Checks a hex tag in constant time.
+    fn verify(&self, key_expr: &str, seq: u64, payload: &[u8], tag_hex: &str) -> bool {
         use hmac::Mac;
         let Ok(tag) = hex::decode(tag_hex) else {
             return false;
         };
-        self.downlink_mac(key_expr, seq, payload)
-            .verify_slice(&tag)
-            .is_ok()
+        self.mac(key_expr, seq, payload).verify_slice(&tag).is_ok()
+    }
+}
+
+impl AuthKey {
+    /// Hex tag of one downlink message.
+    pub fn tag_downlink(&self, key_expr: &str, seq: u64, payload: &[u8]) -> String {
+        DownlinkKey::new(self).tag(key_expr, seq, payload)
+    }
+
+    /// Checks a downlink tag in constant time.
+    pub fn verify_downlink(&self, key_expr: &str, seq: u64, payload: &[u8], tag_hex: &str) -> bool {
+        DownlinkKey::new(self).verify(key_expr, seq, payload, tag_hex)
     }
 }
 
 /// The vehicle's side: tags every status and reply it publishes.
 #[derive(Debug, Clone)]
 pub struct DownlinkSigner {
-    key: AuthKey,
+    key: DownlinkKey,
     next_seq: u64,
 }
 
@@ -74,7 +96,7 @@ impl DownlinkSigner {
     /// module documentation).
     pub fn new(key: AuthKey, first_seq: u64) -> Self {
         Self {
-            key,
+            key: DownlinkKey::new(&key),
             next_seq: first_seq,
         }
     }
@@ -86,7 +108,7 @@ impl DownlinkSigner {
         let auth = DownlinkAuth {
             v: PROTOCOL_VERSION,
             seq,
-            tag: self.key.tag_downlink(&message.key, seq, &message.payload),
+            tag: self.key.tag(&message.key, seq, &message.payload),
         };
         message.attachment = serde_json::to_vec(&auth).ok();
         message
@@ -108,14 +130,14 @@ pub enum DownlinkReject {
 /// The ground's side, one per vehicle: the key and the replay window.
 #[derive(Debug, Clone)]
 pub struct DownlinkVerifier {
-    key: AuthKey,
+    key: DownlinkKey,
     window: ReplayWindow,
 }
 
 impl DownlinkVerifier {
     pub fn new(key: AuthKey) -> Self {
         Self {
-            key,
+            key: DownlinkKey::new(&key),
             window: ReplayWindow::default(),
         }
     }
@@ -129,7 +151,7 @@ impl DownlinkVerifier {
             .ok_or(DownlinkReject::Unsigned)?;
         if !self
             .key
-            .verify_downlink(&message.key, auth.seq, &message.payload, &auth.tag)
+            .verify(&message.key, auth.seq, &message.payload, &auth.tag)
         {
             return Err(DownlinkReject::BadTag);
         }
