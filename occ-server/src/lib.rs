@@ -20,5 +20,6 @@ pub mod server;
 pub mod state;
 pub mod store;
 pub mod telemetry;
+pub mod vehicle_tls;
 pub mod vehicles_cli;
 pub mod zenoh_net;

@@ -21,8 +21,10 @@ use occ_server::server::{start, RunningServer};
 use reqwest::StatusCode;
 use rov_agent::agent::{open_session, run_agent, AgentConfig};
 use serde_json::{json, Value};
-use shared::wire::protocol::AuthKey;
+use shared::wire::keys;
+use shared::wire::protocol::{AuthKey, DownlinkSigner, Message};
 use std::path::Path;
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 use tokio::sync::watch;
 
@@ -299,5 +301,290 @@ async fn split_deployment_through_a_router_over_quic_and_tls_executes_a_skill() 
         vehicle_connect: format!("tls/127.0.0.1:{router_port}{connect_tls}"),
     };
     run(d, &data, true).await;
+    std::fs::remove_dir_all(&data).unwrap();
+}
+
+/// Runs `occ-server ARGS` (the binary under test) and returns its standard output.
+fn occ_server(args: &[&str]) -> String {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_occ-server"))
+        .args(args)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "occ-server {args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout).unwrap()
+}
+
+/// The `--connect '...'` endpoint of the rov-agent line `vehicles add --tls` printed last.
+fn printed_endpoint(stdout: &str) -> String {
+    let last = stdout.lines().last().unwrap();
+    assert!(last.contains("--mode client --connect 'tls/"), "{last}");
+    let rest = last.split("--connect '").nth(1).unwrap();
+    rest.split('\'').next().unwrap().to_string()
+}
+
+/// What `zenohd -c FILE -l LISTEN` runs: the configuration file as written, plus the listen
+/// endpoint of the command line.
+async fn router_from_file(file: &Path, listen: &str) -> zenoh::Session {
+    let mut config = zenoh::Config::from_file(file).unwrap();
+    config
+        .insert_json5(
+            "listen/endpoints",
+            &serde_json::to_string(&[listen]).unwrap(),
+        )
+        .unwrap();
+    zenoh::open(config).await.expect("router opens")
+}
+
+/// A zenoh client that connects to `endpoint` only (errors at once when it cannot).
+async fn client(endpoint: &str) -> zenoh::Result<zenoh::Session> {
+    let text = shared::wire::netcfg::session_config_json5(
+        shared::wire::netcfg::SessionMode::Client,
+        &[],
+        &[endpoint],
+    );
+    zenoh::open(zenoh::Config::from_json5(&text).unwrap()).await
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_router_of_vehicles_add_tls_keeps_each_vehicle_to_its_own_keys() {
+    let _serial = SERIAL.lock().await;
+    let data = temp_dir("router-acl");
+    let d = data.to_str().unwrap();
+    let router_listen = format!("tls/127.0.0.1:{}", free_tcp_port());
+    let rov1 = printed_endpoint(&occ_server(&[
+        "vehicles",
+        "add",
+        "rov-1",
+        "--tls",
+        "--data",
+        d,
+        "--connect",
+        &router_listen,
+    ]));
+    let rov2 = printed_endpoint(&occ_server(&[
+        "vehicles",
+        "add",
+        "rov-2",
+        "--tls",
+        "--data",
+        d,
+        "--connect",
+        &router_listen,
+    ]));
+    let key = |id: &str| {
+        AuthKey::from_hex(
+            &std::fs::read_to_string(data.join(format!("vehicles/{id}.key"))).unwrap(),
+        )
+        .unwrap()
+    };
+
+    // The OCC behind the router, on the Unix socket `vehicles add --tls` named.
+    let socket = format!("unixsock-stream/{}/vehicle-router.sock", d);
+    let args = ServeArgs {
+        vehicle_listen: Some(socket),
+        link_profile: Some("direct".into()),
+        ..headless_server_args(&data, TOKEN)
+    };
+    let s = start(args.resolve().unwrap()).await.unwrap();
+    let router = router_from_file(&data.join("tls/vehicle-router.json5"), &router_listen).await;
+
+    // rov-1: the real vehicle, with the endpoint exactly as printed.
+    let session = open_session("client", &rov1).await.unwrap();
+    let mut config = AgentConfig::new("rov-1", key("rov-1"));
+    config.camera = None;
+    let (stop, stop_rx) = watch::channel(false);
+    let agent = tokio::spawn(run_agent(config, session, stop_rx));
+
+    // rov-2: provisioned, holding a valid certificate, and forging rov-1's traffic.
+    let forger = client(&rov2)
+        .await
+        .expect("rov-2 joins with its certificate");
+    let _alive = forger
+        .liveliness()
+        .declare_token(keys::alive("rov-2"))
+        .await
+        .unwrap();
+    // ... and rov-1's liveliness token, which would keep rov-1 listed as alive after it stopped.
+    let _forged_alive = forger
+        .liveliness()
+        .declare_token(keys::alive("rov-1"))
+        .await
+        .unwrap();
+    // What reaches rov-2 from elsewhere (its own puts are delivered to its own subscribers).
+    let overheard: Arc<std::sync::Mutex<Vec<String>>> = Arc::default();
+    let mut listeners = Vec::new();
+    for k in [
+        keys::cmd_all("rov-1"),
+        keys::status("rov-1"),
+        keys::reply("rov-1"),
+    ] {
+        let heard = overheard.clone();
+        listeners.push(
+            forger
+                .declare_subscriber(k)
+                .allowed_origin(zenoh::sample::Locality::Remote)
+                .callback(move |sample| {
+                    heard.lock().unwrap().push(sample.key_expr().to_string());
+                })
+                .await
+                .unwrap(),
+        );
+    }
+    let h = Http::new(&s, TOKEN);
+    let body = async {
+        let mut signer = DownlinkSigner::new(key("rov-2"), 1);
+        let status = |vehicle: &str, x: f64| {
+            serde_json::to_vec(
+                &json!({"v": 1, "vehicle": vehicle, "t": 1.0, "mode": "hold",
+                "pose": {"position": [x, 0.0, 95.0], "orientation": [1.0, 0.0, 0.0, 0.0]},
+                "ee": {"position": [x, 0.0, 96.0], "orientation": [1.0, 0.0, 0.0, 0.0]}}),
+            )
+            .unwrap()
+        };
+        let mut watcher = ws(&s, None).await;
+        let end = Instant::now() + Duration::from_secs(20);
+        let (mut rov1_listed, mut rov2_listed) = (false, false);
+        // Ten rounds of forgeries at least, then until both vehicles are listed.
+        let mut rounds = 0;
+        while Instant::now() < end && (rounds < 10 || !(rov1_listed && rov2_listed)) {
+            rounds += 1;
+            for m in [
+                Message::new(keys::status("rov-2"), status("rov-2", 10.0)),
+                Message::new(keys::status("rov-1"), status("rov-1", 500.0)),
+                Message::new(keys::alive("rov-1"), b"forged".to_vec()),
+            ] {
+                let m = signer.sign(m);
+                forger
+                    .put(m.key, m.payload)
+                    .attachment(m.attachment.unwrap())
+                    .await
+                    .unwrap();
+            }
+            tokio::time::sleep(Duration::from_millis(100)).await;
+            let (_, list) = h.get("/vehicles").await;
+            let listed = |id: &str| {
+                list.as_array()
+                    .unwrap()
+                    .iter()
+                    .any(|v| v["id"] == id && v["alive"] == true && v["verified"] == true)
+            };
+            (rov1_listed, rov2_listed) = (listed("rov-1"), listed("rov-2"));
+        }
+        let (_, list) = h.get("/vehicles").await;
+        let brief: Vec<String> = list
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| {
+                format!(
+                    "{} alive {} verified {} auth {}",
+                    v["id"], v["alive"], v["verified"], v["auth"]
+                )
+            })
+            .collect();
+        assert!(
+            rov1_listed && rov2_listed,
+            "both vehicles listed through the router: {brief:?}"
+        );
+
+        // A command to rov-1 crosses the router and succeeds; rov-2 hears none of it.
+        let (code, lease) = h
+            .post("/vehicles/rov-1/control", json!({"operator": "acl-test"}))
+            .await;
+        assert_eq!(code, StatusCode::OK, "{lease}");
+        let (code, r) = h
+            .send(
+                reqwest::Method::PUT,
+                "/vehicles/rov-1/mode",
+                Some(json!({"mode": "hold"})),
+            )
+            .await;
+        assert_eq!(code, StatusCode::ACCEPTED, "{r}");
+        let c = wait_command(
+            &h,
+            r["command_id"].as_str().unwrap(),
+            Duration::from_secs(10),
+        )
+        .await;
+        assert_eq!(c["state"], "succeeded", "{c}");
+
+        // Nothing rov-2 published under rov-1's keys reached the OCC: not one message of rov-1's
+        // was even refused by its key, and no status 500 m away was shown.
+        let (_, list) = h.get("/vehicles").await;
+        let v1 = list
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|v| v["id"] == "rov-1")
+            .unwrap()
+            .clone();
+        assert_eq!(v1["auth"]["bad_tag"], 0, "{v1}");
+        assert_eq!(v1["auth"]["unsigned"], 0, "{v1}");
+        assert!(v1["auth"]["accepted"].as_u64().unwrap() > 0, "{v1}");
+        let far = next_matching(&mut watcher, Duration::from_secs(1), |v| {
+            v["type"] == "status"
+                && v["vehicle"] == "rov-1"
+                && v["status"]["pose"]["position"][0].as_f64().unwrap_or(0.0) > 400.0
+        })
+        .await;
+        assert!(far.is_none(), "a forged status was shown: {far:?}");
+        let heard = overheard.lock().unwrap().clone();
+        assert!(
+            heard.is_empty(),
+            "rov-2 received rov-1's traffic: {heard:?}"
+        );
+    };
+    let outcome = tokio::time::timeout(Duration::from_secs(60), body).await;
+
+    // Without a certificate of this CA nobody joins: no certificate, or one of another CA.
+    let (_, cert, key_pem) = certificates(&data);
+    let plain = router_listen.clone()
+        + &format!(
+            "#root_ca_certificate_file={}",
+            data.join("tls/ca.pem").display()
+        );
+    let foreign = format!(
+        "{router_listen}#root_ca_certificate_file={};connect_certificate_file={cert};\
+         connect_private_key_file={key_pem};enable_mtls=true",
+        data.join("tls/ca.pem").display()
+    );
+    for (what, endpoint) in [
+        ("no certificate", plain),
+        ("another CA's certificate", foreign),
+    ] {
+        let joined = tokio::time::timeout(Duration::from_secs(15), client(&endpoint))
+            .await
+            .expect("a refused client gives up");
+        assert!(joined.is_err(), "a client with {what} joined the router");
+    }
+
+    stop.send(true).unwrap();
+    let _ = tokio::time::timeout(Duration::from_secs(10), agent).await;
+    let gone = wait_for(Duration::from_secs(5), || {
+        s.state
+            .gateway
+            .ground
+            .vehicle("rov-1")
+            .is_some_and(|v| !v.alive)
+    })
+    .await;
+    drop(listeners);
+    let _ = forger.close().await;
+    tokio::time::timeout(Duration::from_secs(20), s.shutdown())
+        .await
+        .expect("server stops")
+        .unwrap();
+    if let Err(e) = router.close().await {
+        eprintln!("router close: {e}");
+    }
+    outcome.expect("the ACL test ran out of time");
+    assert!(
+        gone,
+        "rov-1 still alive after it stopped: rov-2's forged token got through"
+    );
     std::fs::remove_dir_all(&data).unwrap();
 }
