@@ -6,8 +6,6 @@ use crate::api::demos::new_demos;
 use crate::store::Store;
 use shared::learning::demo::DemonstrationSet;
 
-const EXAMPLE: &str = include_str!("../../examples/valve-grip-demos.json");
-
 const MARKER: &str = ".bundled-demos-installed";
 
 pub fn ensure_bundled_demos(store: &Store) {
@@ -15,7 +13,7 @@ pub fn ensure_bundled_demos(store: &Store) {
     if marker.exists() {
         return;
     }
-    let set = match DemonstrationSet::from_json(EXAMPLE) {
+    let set = match DemonstrationSet::bundled() {
         Ok(set) => set,
         Err(e) => {
             tracing::warn!("bundled demonstrations are invalid ({e}); not installed");

@@ -94,7 +94,6 @@ impl From<crate::ground::GroundError> for ApiError {
                 ApiError::unprocessable(e.to_string())
             }
             NotProvisioned(_) | Revoked(_) => ApiError::conflict(e.to_string()),
-            Stopped => ApiError::unavailable("the ground side has stopped"),
             other => ApiError::internal("sending to the vehicle network", other),
         }
     }

@@ -103,12 +103,7 @@ fn status_far() -> Vec<u8> {
 }
 
 fn learned_skill() -> serde_json::Value {
-    let path = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../examples/valve-grip-demos.json"
-    );
-    let demos: DemonstrationSet =
-        serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+    let demos = DemonstrationSet::bundled().unwrap();
     let (skill, _) = learn(&demos, &LearnParams::default()).unwrap();
     serde_json::from_str(&skill.to_json()).unwrap()
 }

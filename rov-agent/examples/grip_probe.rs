@@ -22,7 +22,7 @@ use shared::models::scene::Scene;
 use shared::pose::Pose;
 use shared::wire::keys;
 use shared::wire::protocol::{
-    skill_sha256, AuthKey, Command, Reply, ReplyBody, SignedCommand, Tolerance,
+    AuthKey, Command, Reply, ReplyBody, SignedCommand, Tolerance,
 };
 
 const VEHICLE: &str = "rov-1";
@@ -57,15 +57,9 @@ fn main() -> Result<()> {
         .context("ROWS")?
         .unwrap_or(40);
 
-    let path = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../examples/valve-grip-demos.json"
-    );
-    let demos: DemonstrationSet =
-        serde_json::from_str(&std::fs::read_to_string(path).context("demos")?)?;
+    let demos = DemonstrationSet::bundled()?;
     let (skill, _) = learn(&demos, &LearnParams::default())?;
-    let document: serde_json::Value = serde_json::from_str(&skill.without_band().to_json())?;
-    let sha256 = skill_sha256(&document);
+    let (document, sha256) = skill.upload_document()?;
     let key = AuthKey::derive(b"grip probe site secret (local)..", VEHICLE)?;
     println!(
         "skill duration {:.2} s, learned goal (base) {:?}",

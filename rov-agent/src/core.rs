@@ -16,7 +16,7 @@
 //! arm moves.
 
 use crate::sim::{
-    ArmCommand, ControlInput, GripperCommand as SimGripper, Simulation, VehicleCommand,
+    ArmCommand, ControlInput, Simulation, VehicleCommand,
 };
 use nalgebra::Isometry3;
 use shared::learning::skill::{Skill, SkillExecutor};
@@ -141,7 +141,7 @@ pub struct AgentCore {
     skills: HashMap<String, (String, Skill)>,
     activity: Activity,
     /// The gripper command that persists across ticks (teleop button, skill close).
-    gripper: SimGripper,
+    gripper: Option<GripperCommand>,
     next_status: f64,
     next_video: f64,
     status_seq: u64,
@@ -166,7 +166,7 @@ impl AgentCore {
             signer,
             skills: HashMap::new(),
             activity: Activity::StationKeeping,
-            gripper: SimGripper::Keep,
+            gripper: None,
             next_status: 0.0,
             next_video: 0.0,
             status_seq: 0,
@@ -482,7 +482,7 @@ impl AgentCore {
         let executor = skill
             .try_executor(sim.ee_pose_base(), goal, sim.config().control_dt())
             .map_err(|e| SkillRefusal::CannotRun(e.to_string()))?;
-        self.gripper = SimGripper::Open;
+        self.gripper = Some(GripperCommand::Open);
         self.activity = Activity::Skill(Box::new(RunningSkill {
             command_id: command_id.to_string(),
             executor,
@@ -540,11 +540,8 @@ impl AgentCore {
                         ..ControlInput::station_keeping()
                     };
                 }
-                if let Some(g) = state.gripper {
-                    self.gripper = match g {
-                        GripperCommand::Open => SimGripper::Open,
-                        GripperCommand::Close => SimGripper::Close,
-                    };
+                if state.gripper.is_some() {
+                    self.gripper = state.gripper;
                 }
                 ControlInput {
                     master: Some(state.sample),
@@ -598,7 +595,7 @@ impl AgentCore {
                             > run.executor.duration() + self.config.settle_timeout_s)
                 {
                     run.phase = SkillPhase::Closing { since: now };
-                    self.gripper = SimGripper::Close;
+                    self.gripper = Some(GripperCommand::Close);
                 }
                 if let Some((id, body)) = progress {
                     self.reply(out, &id, now, body);

@@ -24,7 +24,8 @@ use shared::wire::protocol::Mode;
 use thiserror::Error;
 
 use crate::config::SimConfig;
-use crate::sim::{ArmCommand, ControlInput, GripperCommand, SimError, Simulation, VehicleCommand};
+use crate::sim::{ArmCommand, ControlInput, SimError, Simulation, VehicleCommand};
+use shared::wire::protocol::GripperCommand;
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct OperatorConfig {
@@ -254,11 +255,11 @@ pub fn record(
             target: TeleopTarget::Arm,
             engaged,
         };
-        let gripper = if matches!(phase, Phase::Close | Phase::Done) {
+        let gripper = Some(if matches!(phase, Phase::Close | Phase::Done) {
             GripperCommand::Close
         } else {
             GripperCommand::Open
-        };
+        });
         sim.tick(&ControlInput {
             vehicle: VehicleCommand::Hold(scene.vehicle_start),
             arm: ArmCommand::Hold,

@@ -20,5 +20,5 @@ pub mod world;
 
 pub use config::SimConfig;
 pub use sim::{
-    ArmCommand, ControlInput, GripperCommand, IkStatus, SimError, Simulation, VehicleCommand,
+    ArmCommand, ControlInput, IkStatus, SimError, Simulation, VehicleCommand,
 };

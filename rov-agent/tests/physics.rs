@@ -3,7 +3,7 @@
 use nalgebra::{UnitQuaternion, Vector3};
 use rov_agent::config::{work_class, SimConfig};
 use rov_agent::sim::{
-    ArmCommand, ControlInput, GripperCommand, IkStatus, Simulation, VehicleCommand,
+    ArmCommand, ControlInput, IkStatus, Simulation, VehicleCommand,
 };
 use shared::models::scene::Scene;
 use shared::models::vehicle::{CurrentConfig, Hydrodynamics, G, SEAWATER_DENSITY};
@@ -201,7 +201,7 @@ fn ten_minutes_of_aggressive_commands_do_not_pump_energy() {
         sim.tick(&ControlInput {
             vehicle: VehicleCommand::Wrench(w),
             arm: ArmCommand::Joints(arm),
-            gripper: GripperCommand::Keep,
+            gripper: None,
             master: None,
             mode: Mode::StationKeeping,
         });

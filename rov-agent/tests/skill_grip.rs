@@ -12,7 +12,7 @@ use shared::learning::skill::{learn, LearnParams};
 use shared::models::scene::Scene;
 use shared::wire::keys;
 use shared::wire::protocol::{
-    skill_sha256, AuthKey, Command, FinalError, GripperCommand, Mode, Outcome, Reply, ReplyBody,
+    AuthKey, Command, FinalError, GripperCommand, Mode, Outcome, Reply, ReplyBody,
     SignedCommand, TeleopSample, Tolerance,
 };
 
@@ -30,16 +30,9 @@ fn execute_after(
     seed: u64,
     before: impl FnOnce(&mut AgentCore, &mut Simulation, &dyn Fn(&str, u64, Command) -> Message),
 ) -> (Outcome, FinalError, f64, f64) {
-    let path = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../examples/valve-grip-demos.json"
-    );
-    let demos: DemonstrationSet =
-        serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+    let demos = DemonstrationSet::bundled().unwrap();
     let (skill, _) = learn(&demos, &LearnParams::default()).unwrap();
-    let document: serde_json::Value =
-        serde_json::from_str(&skill.without_band().to_json()).unwrap();
-    let sha256 = skill_sha256(&document);
+    let (document, sha256) = skill.upload_document().unwrap();
     let key = AuthKey::derive(TEST_SECRET, VEHICLE).unwrap();
     let scene = Scene::default();
     let target = scene.valve;

@@ -98,7 +98,8 @@ pub async fn execute(
         .ok_or_else(|| ApiError::conflict(format!("no status from {id} yet")))?;
     crate::reach::check_world_target(status, &req.target)?;
     // Only what the vehicle needs crosses the link: the skill without its plot band.
-    let document: Value = serde_json::from_str(&skill.without_band().to_json())
+    let (document, _) = skill
+        .upload_document()
         .map_err(|e| ApiError::internal("preparing a skill for upload", e))?;
     st.gateway.ground.register_skill(&stored.id, document);
     let deadline_s = req

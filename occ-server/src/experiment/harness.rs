@@ -25,7 +25,7 @@ use shared::models::vehicle::current::CurrentConfig;
 use shared::pose::Pose;
 use shared::wire::link::{Direction, DirectionConfig, LinkConfig};
 use shared::wire::protocol::{
-    skill_sha256, AuthKey, CommandState, GripperCommand, RetransmitPolicy, TeleopSample,
+    AuthKey, CommandState, GripperCommand, RetransmitPolicy, TeleopSample,
     TeleopTarget, Tolerance,
 };
 use std::collections::HashMap;
@@ -87,10 +87,8 @@ pub struct UploadableSkill {
 
 impl UploadableSkill {
     pub fn new(id: &str, skill: &Skill) -> Result<Self> {
+        let (document, sha256) = skill.upload_document().context("skill JSON")?;
         let skill = skill.without_band();
-        let document: serde_json::Value =
-            serde_json::from_str(&skill.to_json()).context("skill JSON")?;
-        let sha256 = skill_sha256(&document);
         Ok(Self {
             id: id.to_string(),
             skill,

@@ -39,8 +39,6 @@ pub enum GroundError {
     BadTarget(String),
     #[error("invalid teleoperation input: {0}")]
     BadTeleop(String),
-    #[error("the ground side has stopped")]
-    Stopped,
     #[error("zenoh: {0}")]
     Zenoh(String),
 }

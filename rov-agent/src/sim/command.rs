@@ -4,7 +4,7 @@ use serde::{Deserialize, Serialize};
 use shared::models::kinematics::Joints;
 use shared::models::teleop::MasterSample;
 use shared::pose::Pose;
-use shared::wire::protocol::Mode;
+use shared::wire::protocol::{GripperCommand, Mode};
 
 /// What the vehicle does this tick.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -36,21 +36,13 @@ pub enum ArmCommand {
     EndEffectorWorld(Pose),
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
-#[serde(rename_all = "snake_case")]
-pub enum GripperCommand {
-    #[default]
-    Keep,
-    Open,
-    Close,
-}
-
 /// The commands of one control tick. A skill executor or an operator link sets it every tick.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct ControlInput {
     pub vehicle: VehicleCommand,
     pub arm: ArmCommand,
-    pub gripper: GripperCommand,
+    /// Open or close the jaws; `None` keeps them going the way they were last sent.
+    pub gripper: Option<GripperCommand>,
     /// Master device sample: when present and engaged, the teleop mapping (seed eq. 1-2) overrides
     /// the arm command (arm target) or the vehicle command (vehicle target).
     pub master: Option<MasterSample>,
@@ -64,7 +56,7 @@ impl ControlInput {
         Self {
             vehicle: VehicleCommand::HoldHere,
             arm: ArmCommand::Hold,
-            gripper: GripperCommand::Keep,
+            gripper: None,
             master: None,
             mode: Mode::StationKeeping,
         }

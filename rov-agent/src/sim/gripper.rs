@@ -2,7 +2,8 @@
 
 use nalgebra::Vector3;
 
-use super::{GripperCommand, Simulation};
+use super::Simulation;
+use shared::wire::protocol::GripperCommand;
 
 /// Gripper jaw state: opening 0 (closed) ..= 1 (open).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -19,11 +20,11 @@ const JAW_STROKE_TIME_S: f64 = 2.0;
 pub const GRASP_CAPTURE_M: f64 = 0.03;
 
 impl Simulation {
-    pub(super) fn update_gripper(&mut self, cmd: GripperCommand, dt: f64) {
+    pub(super) fn update_gripper(&mut self, cmd: Option<GripperCommand>, dt: f64) {
         match cmd {
-            GripperCommand::Keep => {}
-            GripperCommand::Open => self.gripper.closing = false,
-            GripperCommand::Close => self.gripper.closing = true,
+            None => {}
+            Some(GripperCommand::Open) => self.gripper.closing = false,
+            Some(GripperCommand::Close) => self.gripper.closing = true,
         }
         let step = dt / JAW_STROKE_TIME_S;
         if self.gripper.closing {

@@ -40,7 +40,7 @@ mod positioning;
 mod status;
 
 pub use arm::IkStatus;
-pub use command::{ArmCommand, ControlInput, GripperCommand, VehicleCommand};
+pub use command::{ArmCommand, ControlInput, VehicleCommand};
 pub use divergence::{
     Divergence, DivergenceReason, DIVERGENCE_MAX_RATE_RAD_S, DIVERGENCE_MAX_REACH_FACTOR,
     DIVERGENCE_MAX_SPEED_M_S,

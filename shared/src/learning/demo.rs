@@ -122,7 +122,16 @@ impl Trajectory {
     }
 }
 
+/// The bundled example: six noisy valve-grip demonstrations (`examples/valve-grip-demos.json`), what
+/// the server installs on first start and what tests and probes learn from.
+pub const BUNDLED_JSON: &str = include_str!("../../../examples/valve-grip-demos.json");
+
 impl DemonstrationSet {
+    /// [`BUNDLED_JSON`], parsed and validated.
+    pub fn bundled() -> Result<Self, DemoError> {
+        Self::from_json(BUNDLED_JSON)
+    }
+
     /// Parses and validates a demonstration set from JSON text.
     pub fn from_json(text: &str) -> Result<Self, DemoError> {
         let set: DemonstrationSet =

@@ -168,6 +168,15 @@ impl Skill {
         serde_json::to_string(self).unwrap_or_default()
     }
 
+    /// What an upload carries: the skill without its plot band, as the JSON document the vehicle
+    /// parses, and that document's SHA-256 (canonical JSON), by which `execute` names it.
+    pub fn upload_document(&self) -> serde_json::Result<(serde_json::Value, String)> {
+        // Through text, as the vehicle receives it, so both sides hash the same parsed numbers.
+        let document: serde_json::Value = serde_json::from_str(&self.without_band().to_json())?;
+        let sha256 = crate::wire::protocol::skill_sha256(&document);
+        Ok((document, sha256))
+    }
+
     /// Size of [`Skill::to_json`] in bytes.
     pub fn size_bytes(&self) -> usize {
         self.to_json().len()
