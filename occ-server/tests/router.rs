@@ -125,6 +125,31 @@ async fn wait_command(h: &Http, id: &str, limit: Duration) -> Value {
     }
 }
 
+/// Takes rov-1's control lease as `operator` and commands mode hold; returns the command once it
+/// succeeded.
+async fn hold_rov1(h: &Http, operator: &str) -> Value {
+    let (code, lease) = h
+        .post("/vehicles/rov-1/control", json!({"operator": operator}))
+        .await;
+    assert_eq!(code, StatusCode::OK, "{lease}");
+    let (code, r) = h
+        .send(
+            reqwest::Method::PUT,
+            "/vehicles/rov-1/mode",
+            Some(json!({"mode": "hold"})),
+        )
+        .await;
+    assert_eq!(code, StatusCode::ACCEPTED, "{r}");
+    let c = wait_command(
+        h,
+        r["command_id"].as_str().unwrap(),
+        Duration::from_secs(10),
+    )
+    .await;
+    assert_eq!(c["state"], "succeeded", "{c}");
+    c
+}
+
 /// Brings up OCC, router and vehicle as `d` says; checks status and vehicle list through the router,
 /// a mode command's round trip, and (with `execute`) a learned skill executed to success.
 async fn run(d: Deployment, data: &Path, execute: bool) {
@@ -164,28 +189,7 @@ async fn run(d: Deployment, data: &Path, execute: bool) {
         );
 
         // A command and its acknowledgement and result cross it too.
-        let (code, lease) = h
-            .post(
-                "/vehicles/rov-1/control",
-                json!({"operator": "router-test"}),
-            )
-            .await;
-        assert_eq!(code, StatusCode::OK, "{lease}");
-        let (code, r) = h
-            .send(
-                reqwest::Method::PUT,
-                "/vehicles/rov-1/mode",
-                Some(json!({"mode": "hold"})),
-            )
-            .await;
-        assert_eq!(code, StatusCode::ACCEPTED, "{r}");
-        let c = wait_command(
-            &h,
-            r["command_id"].as_str().unwrap(),
-            Duration::from_secs(10),
-        )
-        .await;
-        assert_eq!(c["state"], "succeeded", "{c}");
+        let c = hold_rov1(&h, "router-test").await;
         assert!(c["acknowledged_at_s"].is_number(), "{c}");
         let held = next_matching(&mut watcher, Duration::from_secs(5), |v| {
             v["type"] == "status" && v["vehicle"] == "rov-1" && v["status"]["mode"] == "hold"
@@ -492,25 +496,7 @@ async fn the_router_of_vehicles_add_tls_keeps_each_vehicle_to_its_own_keys() {
         );
 
         // A command to rov-1 crosses the router and succeeds; rov-2 hears none of it.
-        let (code, lease) = h
-            .post("/vehicles/rov-1/control", json!({"operator": "acl-test"}))
-            .await;
-        assert_eq!(code, StatusCode::OK, "{lease}");
-        let (code, r) = h
-            .send(
-                reqwest::Method::PUT,
-                "/vehicles/rov-1/mode",
-                Some(json!({"mode": "hold"})),
-            )
-            .await;
-        assert_eq!(code, StatusCode::ACCEPTED, "{r}");
-        let c = wait_command(
-            &h,
-            r["command_id"].as_str().unwrap(),
-            Duration::from_secs(10),
-        )
-        .await;
-        assert_eq!(c["state"], "succeeded", "{c}");
+        hold_rov1(&h, "acl-test").await;
 
         // Nothing rov-2 published under rov-1's keys reached the OCC: not one message of rov-1's
         // was even refused by its key, and no status 500 m away was shown.

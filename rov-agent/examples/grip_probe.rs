@@ -21,9 +21,7 @@ use shared::learning::skill::{learn, LearnParams};
 use shared::models::scene::Scene;
 use shared::pose::Pose;
 use shared::wire::keys;
-use shared::wire::protocol::{
-    AuthKey, Command, Reply, ReplyBody, SignedCommand, Tolerance,
-};
+use shared::wire::protocol::{AuthKey, Command, Reply, ReplyBody, SignedCommand, Tolerance};
 
 const VEHICLE: &str = "rov-1";
 

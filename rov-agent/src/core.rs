@@ -15,9 +15,7 @@
 //! half the tolerance (or at the settle timeout); the result carries the final error. A target out of reach is refused before the
 //! arm moves.
 
-use crate::sim::{
-    ArmCommand, ControlInput, Simulation, VehicleCommand,
-};
+use crate::sim::{ArmCommand, ControlInput, Simulation, VehicleCommand};
 use nalgebra::Isometry3;
 use shared::learning::skill::{Skill, SkillExecutor};
 use shared::models::kinematics::solve_ik;

@@ -19,6 +19,4 @@ pub mod sim;
 pub mod world;
 
 pub use config::SimConfig;
-pub use sim::{
-    ArmCommand, ControlInput, IkStatus, SimError, Simulation, VehicleCommand,
-};
+pub use sim::{ArmCommand, ControlInput, IkStatus, SimError, Simulation, VehicleCommand};

@@ -25,19 +25,20 @@ fn free_port() -> u16 {
         .port()
 }
 
+/// The test's own peer, listening on a free loopback port; the agent connects to it, as to the
+/// server's vehicle network.
+async fn listening_peer() -> (String, zenoh::Session) {
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let text = shared::wire::netcfg::peer_config_json5(&[&endpoint], &[]);
+    let session = zenoh::open(zenoh::Config::from_json5(&text).unwrap())
+        .await
+        .unwrap();
+    (endpoint, session)
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn agent_binary_publishes_decodable_status_and_holds_its_token() {
-    let port = free_port();
-    let endpoint = format!("tcp/127.0.0.1:{port}");
-    // The test's own peer listens; the agent connects to it, as to the server's vehicle network.
-    let mut cfg = zenoh::Config::default();
-    cfg.insert_json5("mode", "\"peer\"").unwrap();
-    cfg.insert_json5("scouting/multicast/enabled", "false")
-        .unwrap();
-    cfg.insert_json5("listen/endpoints", &format!("[\"{endpoint}\"]"))
-        .unwrap();
-    cfg.insert_json5("connect/endpoints", "[]").unwrap();
-    let session = zenoh::open(cfg).await.unwrap();
+    let (endpoint, session) = listening_peer().await;
     let status_sub = session
         .declare_subscriber(keys::status("rov-t"))
         .await
@@ -152,14 +153,7 @@ async fn a_command_captured_before_the_agent_is_killed_is_refused_after_its_rest
     std::fs::write(&key_file, format!("{key_hex}\n")).unwrap();
     let key = AuthKey::from_hex(&key_hex).unwrap();
 
-    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
-    let mut cfg = zenoh::Config::default();
-    cfg.insert_json5("mode", "\"peer\"").unwrap();
-    cfg.insert_json5("scouting/multicast/enabled", "false")
-        .unwrap();
-    cfg.insert_json5("listen/endpoints", &format!("[\"{endpoint}\"]"))
-        .unwrap();
-    let session = zenoh::open(cfg).await.unwrap();
+    let (endpoint, session) = listening_peer().await;
     let replies = session
         .declare_subscriber(keys::reply("rov-g"))
         .await
@@ -205,7 +199,7 @@ async fn a_command_captured_before_the_agent_is_killed_is_refused_after_its_rest
         "the acknowledged command's number is on disk"
     );
     drop(agent); // SIGKILL: a crash, nothing flushed on the way out
-    // What the first run sent is still queued at the subscribers: drop it.
+                 // What the first run sent is still queued at the subscribers: drop it.
     tokio::time::sleep(Duration::from_millis(300)).await;
     while let Ok(Some(_)) = status.try_recv() {}
     while let Ok(Some(_)) = replies.try_recv() {}

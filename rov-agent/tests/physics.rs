@@ -2,9 +2,7 @@
 
 use nalgebra::{UnitQuaternion, Vector3};
 use rov_agent::config::{work_class, SimConfig};
-use rov_agent::sim::{
-    ArmCommand, ControlInput, IkStatus, Simulation, VehicleCommand,
-};
+use rov_agent::sim::{ArmCommand, ControlInput, IkStatus, Simulation, VehicleCommand};
 use shared::models::scene::Scene;
 use shared::models::vehicle::{CurrentConfig, Hydrodynamics, G, SEAWATER_DENSITY};
 use shared::pose::Pose;

@@ -12,8 +12,8 @@ use shared::learning::skill::{learn, LearnParams};
 use shared::models::scene::Scene;
 use shared::wire::keys;
 use shared::wire::protocol::{
-    AuthKey, Command, FinalError, GripperCommand, Mode, Outcome, Reply, ReplyBody,
-    SignedCommand, TeleopSample, Tolerance,
+    AuthKey, Command, FinalError, GripperCommand, Mode, Outcome, Reply, ReplyBody, SignedCommand,
+    TeleopSample, Tolerance,
 };
 
 const TEST_SECRET: &[u8] = b"skill grip test site secret.....";

@@ -25,8 +25,7 @@ use shared::models::vehicle::current::CurrentConfig;
 use shared::pose::Pose;
 use shared::wire::link::{Direction, DirectionConfig, LinkConfig};
 use shared::wire::protocol::{
-    AuthKey, CommandState, GripperCommand, RetransmitPolicy, TeleopSample,
-    TeleopTarget, Tolerance,
+    AuthKey, CommandState, GripperCommand, RetransmitPolicy, TeleopSample, TeleopTarget, Tolerance,
 };
 use std::collections::HashMap;
 
