@@ -14,8 +14,8 @@ use super::GroundEvent;
 use shared::pose::Pose;
 use shared::wire::keys::{self, KeyKind};
 use shared::wire::protocol::{
-    decode, skill_sha256, AuthKey, Command, CommandState, CommandTracker, Message, Mode, Reply,
-    RetransmitPolicy, SignedCommand, Status, TeleopSample, Tolerance, TrackedCommand,
+    decode, decode_ref, skill_sha256, AuthKey, Command, CommandState, CommandTracker, Message,
+    Mode, Reply, RetransmitPolicy, SignedCommand, Status, TeleopSample, Tolerance, TrackedCommand,
     VideoFrameMeta,
 };
 use std::collections::{HashMap, HashSet};
@@ -654,7 +654,8 @@ impl GroundCore {
                 return;
             }
         };
-        let status: Status = match decode(bytes) {
+        // Parsed once: the raw JSON is kept for the console and the recording.
+        let status: Status = match decode_ref(&raw) {
             Ok(s) => s,
             Err(e) => {
                 tracing::debug!(vehicle, error = %e, "status does not decode");

@@ -571,6 +571,15 @@ pub fn decode_value<T: serde::de::DeserializeOwned>(
     serde_json::from_value(value).map_err(|e| ProtocolError::Malformed(e.to_string()))
 }
 
+/// [`decode`] for a message already parsed as JSON that the caller keeps (read in place, not
+/// parsed again).
+pub fn decode_ref<T: serde::de::DeserializeOwned>(
+    value: &serde_json::Value,
+) -> Result<T, ProtocolError> {
+    check_version(value)?;
+    T::deserialize(value).map_err(|e| ProtocolError::Malformed(e.to_string()))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
