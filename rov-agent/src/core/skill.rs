@@ -1,0 +1,241 @@
+//! A running skill: starting one (refused before the arm moves when it cannot run), its control
+//! input every tick (the world target re-expressed in the moving base frame, terminal servoing past
+//! the skill's duration, closing the jaws on the handle) and its verdict after the tick.
+
+use super::{Activity, AgentCore, StepOutput};
+use crate::sim::{ArmCommand, ControlInput, Simulation, VehicleCommand};
+use nalgebra::Isometry3;
+use shared::learning::skill::SkillExecutor;
+use shared::models::kinematics::solve_ik;
+use shared::pose::Pose;
+use shared::wire::protocol::{FinalError, GripperCommand, Outcome, ReplyBody, Tolerance};
+
+/// Why an execute command is refused before the arm moves (the words go back in the result).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SkillRefusal {
+    #[error("another skill is running")]
+    Busy,
+    #[error("skill {0} is not cached on this vehicle; upload it first")]
+    NotCached(String),
+    #[error("cached skill {skill} has another version (sha256 {cached})")]
+    OtherVersion { skill: String, cached: String },
+    #[error("target pose is not finite or has a zero quaternion")]
+    BadTarget,
+    #[error("target out of reach: {0}")]
+    OutOfReach(String),
+    #[error("skill cannot run: {0}")]
+    CannotRun(String),
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(super) enum SkillPhase {
+    Moving,
+    Closing { since: f64 },
+}
+
+pub(super) struct RunningSkill {
+    pub(super) command_id: String,
+    pub(super) executor: SkillExecutor,
+    pub(super) target: Pose,
+    pub(super) tolerance: Tolerance,
+    pub(super) accepted_at: f64,
+    pub(super) deadline_s: f64,
+    pub(super) phase: SkillPhase,
+    pub(super) next_progress: f64,
+    pub(super) last_opening: f64,
+}
+
+pub(super) fn final_error(ee: &Isometry3<f64>, target: &Isometry3<f64>) -> FinalError {
+    FinalError {
+        position_m: (ee.translation.vector - target.translation.vector).norm(),
+        orientation_rad: ee.rotation.angle_to(&target.rotation),
+    }
+}
+
+impl AgentCore {
+    #[allow(clippy::too_many_arguments)]
+    pub(super) fn start_skill(
+        &mut self,
+        sim: &Simulation,
+        now: f64,
+        command_id: &str,
+        skill_id: &str,
+        sha256: &str,
+        target: Pose,
+        tolerance: Tolerance,
+        deadline_s: f64,
+    ) -> Result<(), SkillRefusal> {
+        if matches!(self.activity, Activity::Skill(_)) {
+            return Err(SkillRefusal::Busy);
+        }
+        let Some((hash, skill)) = self.skills.get(skill_id) else {
+            return Err(SkillRefusal::NotCached(skill_id.to_string()));
+        };
+        if hash != sha256 {
+            return Err(SkillRefusal::OtherVersion {
+                skill: skill_id.to_string(),
+                cached: hash.clone(),
+            });
+        }
+        if !target.is_valid() {
+            return Err(SkillRefusal::BadTarget);
+        }
+        let goal = Pose::from_isometry(&(sim.arm_base_isometry().inverse() * target.to_isometry()));
+        // Refuse a target out of reach before the arm moves.
+        let mut opts = sim.config().ik;
+        opts.restarts = true;
+        opts.max_iterations = opts.max_iterations.max(100);
+        if let Err(e) = solve_ik(sim.arm_model(), &goal, &sim.joints(), &opts) {
+            return Err(SkillRefusal::OutOfReach(e.to_string()));
+        }
+        let executor = skill
+            .try_executor(sim.ee_pose_base(), goal, sim.config().control_dt())
+            .map_err(|e| SkillRefusal::CannotRun(e.to_string()))?;
+        self.gripper = Some(GripperCommand::Open);
+        self.activity = Activity::Skill(Box::new(RunningSkill {
+            command_id: command_id.to_string(),
+            executor,
+            target,
+            tolerance,
+            accepted_at: now,
+            deadline_s: if deadline_s.is_finite() && deadline_s > 0.0 {
+                deadline_s
+            } else {
+                f64::INFINITY
+            },
+            phase: SkillPhase::Moving,
+            next_progress: now + self.config.progress_period_s,
+            last_opening: 1.0,
+        }));
+        Ok(())
+    }
+
+    pub(super) fn skill_error(&self, sim: &Simulation) -> Option<FinalError> {
+        match &self.activity {
+            Activity::Skill(s) => Some(final_error(
+                &sim.ee_isometry_world(),
+                &s.target.to_isometry(),
+            )),
+            _ => None,
+        }
+    }
+
+    /// The control input of a tick while a skill runs.
+    pub(super) fn skill_control(
+        &mut self,
+        sim: &Simulation,
+        now: f64,
+        out: &mut StepOutput,
+    ) -> ControlInput {
+        let mode = self.mode();
+        let Activity::Skill(run) = &mut self.activity else {
+            return ControlInput::station_keeping();
+        };
+        // The target stays put in the world; the base drifts: re-express it every tick.
+        let target = run.target.to_isometry();
+        let goal = Pose::from_isometry(&(sim.arm_base_isometry().inverse() * target));
+        // The jaws' error from the target as the vehicle measures it this tick: reported as
+        // progress and used for the decision to close.
+        let error = final_error(&sim.ee_isometry_world(), &target);
+        // No goal-velocity feed-forward here (`SkillExecutor::step_moving`): the terminal servo
+        // below removes the DMP's lag behind the drifting goal. (The feed-forward was taken out
+        // for a runaway that turned out to be the elbow's mirrored branch, docs/vehicle.md; it
+        // has not been tried on the vehicle since.)
+        let step = run.executor.step(&goal);
+        // Once past its nominal duration the motion is at the handle: from then on the
+        // jaws track the handle itself (terminal servoing). The DMP's own spring-damper
+        // would follow a goal that sways with the base only with its time-constant's lag,
+        // which in a strong current keeps the jaws ~1 cm off.
+        let past_duration = run.executor.time() >= run.executor.duration();
+        let arm_pose = if past_duration || run.phase != SkillPhase::Moving {
+            goal
+        } else {
+            step.pose
+        };
+        let mut progress = None;
+        if now >= run.next_progress {
+            run.next_progress = now + self.config.progress_period_s;
+            let fraction = (run.executor.time() / run.executor.duration()).min(1.0);
+            progress = Some((
+                run.command_id.clone(),
+                ReplyBody::Progress {
+                    progress: fraction,
+                    error: Some(error),
+                },
+            ));
+        }
+        // Close when the jaws are on the handle by the vehicle's own measure (within half the
+        // tolerance, so the ~1 s the jaws take to close leaves margin for the sway), or when
+        // the settle timeout says waiting longer will not help.
+        let on_handle = error.position_m <= 0.5 * run.tolerance.position_m
+            && error.orientation_rad <= 0.5 * run.tolerance.orientation_rad;
+        if run.phase == SkillPhase::Moving
+            && ((past_duration && on_handle)
+                || run.executor.time() > run.executor.duration() + self.config.settle_timeout_s)
+        {
+            run.phase = SkillPhase::Closing { since: now };
+            self.gripper = Some(GripperCommand::Close);
+        }
+        if let Some((id, body)) = progress {
+            self.reply(out, &id, now, body);
+        }
+        ControlInput {
+            vehicle: VehicleCommand::HoldHere,
+            arm: ArmCommand::EndEffector(arm_pose),
+            gripper: self.gripper,
+            master: None,
+            mode,
+        }
+    }
+
+    /// Ends a skill whose grasp is decided, or whose deadline passed.
+    pub(super) fn after_tick(&mut self, sim: &Simulation, out: &mut StepOutput) {
+        let now = sim.time();
+        let Activity::Skill(run) = &mut self.activity else {
+            return;
+        };
+        let gripper = sim.gripper();
+        let error = final_error(&sim.ee_isometry_world(), &run.target.to_isometry());
+        let mut verdict: Option<(Outcome, Option<String>)> = None;
+        if now - run.accepted_at > run.deadline_s {
+            verdict = Some((
+                Outcome::Failed,
+                Some(format!("deadline of {:.0} s passed", run.deadline_s)),
+            ));
+        } else if let SkillPhase::Closing { since } = run.phase {
+            // The jaws have stopped: on the handle (grasped) or on nothing (closed).
+            let stopped = (gripper.opening - run.last_opening).abs() < 1e-12;
+            run.last_opening = gripper.opening;
+            if gripper.grasped || stopped || now - since > self.config.grasp_timeout_s {
+                let within = error.position_m <= run.tolerance.position_m
+                    && error.orientation_rad <= run.tolerance.orientation_rad;
+                verdict = Some(if gripper.grasped && within {
+                    (Outcome::Succeeded, None)
+                } else if gripper.grasped {
+                    (
+                        Outcome::Failed,
+                        Some(format!(
+                            "gripped {:.1} mm / {:.2} deg from the target, outside the tolerance",
+                            error.position_m * 1e3,
+                            error.orientation_rad.to_degrees()
+                        )),
+                    )
+                } else {
+                    (
+                        Outcome::Failed,
+                        Some(format!(
+                            "the jaws closed on nothing ({:.1} mm from the target)",
+                            error.position_m * 1e3
+                        )),
+                    )
+                });
+            }
+        }
+        if let Some((outcome, reason)) = verdict {
+            let id = run.command_id.clone();
+            // The vehicle keeps holding what it gripped; station keeping, arm where it is.
+            self.activity = Activity::StationKeeping;
+            self.result(out, &id, now, outcome, Some(error), reason);
+        }
+    }
+}
