@@ -125,6 +125,18 @@ async fn wait_command(h: &Http, id: &str, limit: Duration) -> Value {
     }
 }
 
+/// Waits up to 5 s for the server to list rov-1 as no longer alive; whether it did.
+async fn rov1_gone(s: &RunningServer) -> bool {
+    wait_for(Duration::from_secs(5), || {
+        s.state
+            .gateway
+            .ground
+            .vehicle("rov-1")
+            .is_some_and(|v| !v.alive)
+    })
+    .await
+}
+
 /// Takes rov-1's control lease as `operator` and commands mode hold; returns the command once it
 /// succeeded.
 async fn hold_rov1(h: &Http, operator: &str) -> Value {
@@ -252,14 +264,7 @@ async fn run(d: Deployment, data: &Path, execute: bool) {
         summary.status_sent, summary.commands_received
     );
     // With the vehicle gone its liveliness token leaves through the router too.
-    let gone = wait_for(Duration::from_secs(5), || {
-        s.state
-            .gateway
-            .ground
-            .vehicle("rov-1")
-            .is_some_and(|v| !v.alive)
-    })
-    .await;
+    let gone = rov1_gone(&s).await;
     tokio::time::timeout(Duration::from_secs(20), s.shutdown())
         .await
         .expect("server stops")
@@ -550,14 +555,7 @@ async fn the_router_of_vehicles_add_tls_keeps_each_vehicle_to_its_own_keys() {
 
     stop.send(true).unwrap();
     let _ = tokio::time::timeout(Duration::from_secs(10), agent).await;
-    let gone = wait_for(Duration::from_secs(5), || {
-        s.state
-            .gateway
-            .ground
-            .vehicle("rov-1")
-            .is_some_and(|v| !v.alive)
-    })
-    .await;
+    let gone = rov1_gone(&s).await;
     drop(listeners);
     let _ = forger.close().await;
     tokio::time::timeout(Duration::from_secs(20), s.shutdown())
