@@ -209,6 +209,7 @@ impl AgentCore {
         status.mode = self.mode();
         status.commands = self.gate.reports(4);
         status.command_gate = self.gate.counters();
+        status.boot = self.config.downlink_first_seq;
         if let Activity::Hold { reason } = &self.activity {
             status.alerts.push(reason.clone());
         }

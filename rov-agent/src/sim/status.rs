@@ -41,6 +41,7 @@ impl Simulation {
             seq: 0,
             commands: Vec::new(),
             command_gate: Default::default(),
+            boot: 0,
         }
     }
 }

@@ -22,7 +22,7 @@ mod tracker;
 
 pub use auth::{canonical_json, skill_sha256, AuthKey, AuthKeyError};
 pub use downlink::{DownlinkAuth, DownlinkReject, DownlinkSigner, DownlinkVerifier, ReplayWindow};
-pub use gate::{CommandGate, GateCounters, RejectReason, Verdict};
+pub use gate::{CommandGate, GateCounters, RejectReason, Verdict, REMEMBERED_COMMANDS};
 pub use tracker::{CommandTracker, RetransmitPolicy, TrackedCommand};
 
 /// The protocol version this build speaks.
@@ -109,6 +109,11 @@ pub struct Status {
     /// Commands the vehicle's gate accepted and refused, by cause (forged, replayed, ...).
     #[serde(default)]
     pub command_gate: GateCounters,
+    /// This run of the vehicle: microseconds since the Unix epoch when it started (the first
+    /// sequence number of its downlink). It changes at every restart, which tells the ground that
+    /// the commands the vehicle held before are gone. 0: not reported.
+    #[serde(default)]
+    pub boot: u64,
 }
 
 /// How close is close enough at the end of a skill.

@@ -156,6 +156,58 @@ impl CommandTracker {
         }
     }
 
+    /// Tracks a command known from before a restart of the ground, as it was then, without a
+    /// retransmission timer: [`resume`](Self::resume) transmits it again once the ground knows
+    /// that is safe.
+    pub fn restore(&mut self, info: TrackedCommand) {
+        let id = info.command_id.clone();
+        let entry = Entry {
+            last_sent: info.sent_at_s,
+            info,
+            next_retransmit: None,
+            rto: self.rto(),
+        };
+        if self.commands.insert(id.clone(), entry).is_none() {
+            self.order.push(id);
+        }
+    }
+
+    /// Transmits an unfinished command again now, with a fresh timer (a restored command, or one
+    /// never transmitted yet). Returns false for an unknown or finished command.
+    pub fn resume(&mut self, now: f64, command_id: &str) -> bool {
+        let rto = self.rto();
+        let Some(e) = self.commands.get_mut(command_id) else {
+            return false;
+        };
+        if e.info.state.is_terminal() {
+            return false;
+        }
+        if e.info.attempts == 0 {
+            e.info.sent_at_s = now;
+        }
+        e.info.attempts += 1;
+        e.info.updated_at_s = now;
+        e.rto = rto;
+        e.last_sent = now;
+        e.next_retransmit = Some(now + rto);
+        true
+    }
+
+    /// How many tracked commands to `vehicle` came after `command_id` (all of them when it is
+    /// unknown): whether the vehicle may still remember it.
+    pub fn later_commands(&self, vehicle: &str, command_id: &str) -> usize {
+        self.order
+            .iter()
+            .rev()
+            .take_while(|id| id.as_str() != command_id)
+            .filter(|id| {
+                self.commands
+                    .get(*id)
+                    .is_some_and(|e| e.info.vehicle == vehicle)
+            })
+            .count()
+    }
+
     /// Ends a command on the ground's own decision (e.g. its prerequisite failed).
     pub fn fail(&mut self, now: f64, command_id: &str, reason: &str) -> Option<TrackedCommand> {
         let e = self.commands.get_mut(command_id)?;
@@ -435,6 +487,36 @@ mod tests {
         let s = t.on_report(5.0, "rov-1", &r).unwrap();
         assert_eq!(s.reason.as_deref(), Some("target out of reach"));
         assert_eq!(t.list()[0].command_id, "d");
+    }
+
+    #[test]
+    fn a_restored_command_waits_until_resumed_and_then_backs_off_as_new() {
+        let mut t = CommandTracker::new(RetransmitPolicy::default());
+        t.track(0.0, "a", "rov-1", "execute", Some("s"), true);
+        let mut before = t.get("a").unwrap().clone();
+        before.sent_at_s = -40.0;
+        let mut after = CommandTracker::new(RetransmitPolicy::default());
+        after.restore(before);
+        after.track(1.0, "b", "rov-1", "set_mode", None, true);
+        after.track(1.0, "c", "rov-2", "set_mode", None, true);
+        assert_eq!(after.next_deadline(), Some(3.0), "only b and c have timers");
+        assert_eq!(after.later_commands("rov-1", "a"), 1);
+        assert_eq!(after.later_commands("rov-2", "a"), 1);
+        assert!(after.resume(10.0, "a"));
+        let a = after.get("a").unwrap();
+        assert_eq!((a.attempts, a.sent_at_s, a.updated_at_s), (2, -40.0, 10.0));
+        assert!(!after.resume(10.0, "nope"));
+        // It still gives up counted from its first transmission before the restart.
+        let (resend, gave_up) = after.due(250.0);
+        assert!(resend.contains(&"a".to_string()), "{resend:?} {gave_up:?}");
+        let (_, gave_up) = after.due(300.0);
+        assert_eq!(
+            gave_up
+                .iter()
+                .map(|c| c.command_id.as_str())
+                .collect::<Vec<_>>(),
+            ["a"]
+        );
     }
 
     #[test]
