@@ -365,11 +365,39 @@ impl<W: Write + Seek> TelemetryWriter<W> {
         self.put("video", ns, &serde_json::to_vec(&msg)?)
     }
 
+    /// Ends the current chunk and hands it to the file: what a crash can take is what came after.
+    pub fn flush(&mut self) -> Result<(), McapIoError> {
+        self.writer.flush()?;
+        Ok(())
+    }
+
     /// Writes the summary and footer; the file is complete after this.
     pub fn finish(mut self) -> Result<W, McapIoError> {
         self.writer.finish()?;
         Ok(self.writer.into_inner())
     }
+}
+
+/// A recording cut short by a crash (no summary, no footer, maybe half a chunk), rewritten as a
+/// complete MCAP file of every message up to the last complete chunk. Returns the new file and how
+/// many messages it holds.
+pub fn repair_cut(bytes: &[u8]) -> Result<(Vec<u8>, usize), McapIoError> {
+    if !bytes.starts_with(mcap::MAGIC) {
+        return Err(McapError::BadMagic.into());
+    }
+    let stream =
+        MessageStream::new_with_options(bytes, mcap::read::Options::IgnoreEndMagic.into())?;
+    let mut w = WriteOptions::new()
+        .profile("")
+        .create(Cursor::new(Vec::new()))?;
+    let mut kept = 0;
+    // The first error is where the crash cut the file: what came before it is whole.
+    for message in stream.map_while(Result::ok) {
+        w.write(&message)?;
+        kept += 1;
+    }
+    w.finish()?;
+    Ok((w.into_inner().into_inner(), kept))
 }
 
 #[cfg(test)]
@@ -451,6 +479,54 @@ mod tests {
         assert_eq!(back[0].trajectory.t.len(), 3);
         assert!((back[0].trajectory.t[2] - 0.04).abs() < 1e-9);
         assert_eq!(back[0].trajectory.position[2], [2.0, 0.0, 0.0]);
+    }
+
+    #[test]
+    fn a_recording_cut_by_a_crash_is_completed_with_every_whole_chunk_before_the_cut() {
+        let status: Status = serde_json::from_str(
+            r#"{"v": 1, "vehicle": "rov-1", "t": 0.0, "mode": "hold",
+                "pose": {"position": [1, 2, 95], "orientation": [1, 0, 0, 0]},
+                "ee": {"position": [1, 2, 96], "orientation": [1, 0, 0, 0]}}"#,
+        )
+        .expect("status");
+        let raw = serde_json::to_vec(&status).expect("json");
+        let mut w = TelemetryWriter::new(Cursor::new(Vec::new()), "rov-1").expect("writer");
+        // Video frames of 40 kB: several chunks.
+        let frame = vec![7u8; 40_000];
+        for i in 0..200u64 {
+            w.status(i * 50_000_000, &raw, &status).expect("status");
+            if i % 10 == 0 {
+                w.video(i * 50_000_000, "png", &frame).expect("video");
+            }
+        }
+        let whole = w.finish().expect("finish").into_inner();
+        let all: Vec<_> = MessageStream::new(&whole)
+            .expect("stream")
+            .map(|m| m.expect("message"))
+            .collect();
+        // The crash: the file ends in the middle of its data.
+        let cut = &whole[..whole.len() * 3 / 5];
+        assert!(
+            MessageStream::new(cut).is_err()
+                || MessageStream::new(cut).expect("s").any(|m| m.is_err())
+        );
+        let (repaired, kept) = repair_cut(cut).expect("repaired");
+        assert!(kept > 0 && kept < all.len(), "kept {kept} of {}", all.len());
+        // A complete file now (summary, footer, end magic), holding the first `kept` messages.
+        let back: Vec<_> = MessageStream::new(&repaired)
+            .expect("complete")
+            .map(|m| m.expect("message"))
+            .collect();
+        assert_eq!(back.len(), kept);
+        for (a, b) in back.iter().zip(&all) {
+            assert_eq!(
+                (a.channel.topic.as_str(), a.log_time, &a.data),
+                (b.channel.topic.as_str(), b.log_time, &b.data)
+            );
+        }
+        assert!(mcap::Summary::read(&repaired).expect("summary").is_some());
+        // Nothing readable at all is an error, not an empty file.
+        assert!(repair_cut(&whole[..4]).is_err());
     }
 
     #[test]

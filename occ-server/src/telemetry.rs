@@ -1,7 +1,9 @@
 //! Telemetry of every vehicle recorded to MCAP, by default. One writer thread per vehicle, fed
 //! through a bounded channel (a slow disk drops telemetry, counted, rather than slowing the server).
 //! Files are written as `<name>.mcap.part` and renamed to `<name>.mcap` once complete (summary and
-//! footer written), every ten minutes and at shutdown.
+//! footer written), every ten minutes and at shutdown. A chunk is cut every second, so a crash
+//! loses about a second of telemetry; the next start completes what it left
+//! ([`repair_cut_recordings`]).
 
 use crate::mcap_io::TelemetryWriter;
 use crate::store::{now_unix_ns, rfc3339};
@@ -17,6 +19,9 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 const ROTATE_AFTER: Duration = Duration::from_secs(600);
+/// A chunk is cut (and written to the file) at least this often, so a crash loses at most about
+/// this much telemetry: what is in the open chunk lives in memory only.
+const CHUNK_EVERY: Duration = Duration::from_secs(1);
 const QUEUE: usize = 2048;
 
 enum Item {
@@ -43,6 +48,50 @@ pub struct TelemetryRecorder {
     vehicles: Mutex<HashMap<String, VehicleRecorder>>,
     pub dropped: Arc<AtomicU64>,
     pub written: Arc<AtomicU64>,
+}
+
+/// Completes the recordings a crash left as `<name>.mcap.part` under `dir/<vehicle>/`: each is
+/// rewritten as `<name>.mcap` with every message up to its last complete chunk (temp, fsync,
+/// rename), and the part removed. Returns what it did, in words, one line per file.
+pub fn repair_cut_recordings(dir: &Path) -> Vec<String> {
+    let mut said = Vec::new();
+    let parts = std::fs::read_dir(dir)
+        .into_iter()
+        .flatten()
+        .flatten()
+        .filter(|e| e.path().is_dir())
+        .flat_map(|vehicle| {
+            std::fs::read_dir(vehicle.path())
+                .into_iter()
+                .flatten()
+                .flatten()
+        })
+        .map(|e| e.path())
+        .filter(|p| p.to_string_lossy().ends_with(".mcap.part"));
+    for part in parts {
+        let done = part.with_extension("");
+        let result = std::fs::read(&part)
+            .map_err(anyhow::Error::from)
+            .and_then(|bytes| Ok(crate::mcap_io::repair_cut(&bytes)?))
+            .and_then(|(bytes, kept)| {
+                crate::store::atomic_write(&done, &bytes)?;
+                std::fs::remove_file(&part)?;
+                Ok(kept)
+            });
+        said.push(match result {
+            Ok(kept) => format!(
+                "recording {} was cut short by a crash: completed as {} with its {kept} whole \
+                 messages",
+                part.display(),
+                done.display()
+            ),
+            Err(e) => format!(
+                "recording {} was cut short by a crash and cannot be read ({e:#}); kept as it is",
+                part.display()
+            ),
+        });
+    }
+    said
 }
 
 impl TelemetryRecorder {
@@ -98,6 +147,7 @@ impl TelemetryRecorder {
         let written = self.written.clone();
         let thread = std::thread::spawn(move || {
             let mut current: Option<(TelemetryWriter<BufWriter<File>>, PathBuf, Instant)> = None;
+            let mut flushed = Instant::now();
             for item in rx {
                 if current
                     .as_ref()
@@ -128,6 +178,12 @@ impl TelemetryRecorder {
                         written.fetch_add(1, Ordering::Relaxed);
                     }
                     Err(e) => tracing::warn!("telemetry of {vehicle}: {e}"),
+                }
+                if flushed.elapsed() >= CHUNK_EVERY {
+                    flushed = Instant::now();
+                    if let Err(e) = w.flush() {
+                        tracing::warn!("telemetry of {vehicle}: {e}");
+                    }
                 }
             }
             if let Some((w, part, _)) = current.take() {
