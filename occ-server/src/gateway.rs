@@ -27,12 +27,14 @@ pub enum GatewayError {
 }
 
 impl Gateway {
-    /// Starts the link emulator (listening on both networks) and the ground side on the ground network.
+    /// Starts the link emulator (listening on both networks) and the ground side on the ground
+    /// network, with its command journal at `journal`.
     pub async fn start(
         vehicle_listen: &str,
         ground_listen: &str,
         link: LinkConfig,
         keys: KeyStore,
+        journal: Option<&std::path::Path>,
     ) -> anyhow::Result<Self> {
         use anyhow::Context;
         let emulator = LinkEmulator::start(EmulatorConfig {
@@ -51,7 +53,7 @@ impl Gateway {
             keys,
             ..Default::default()
         };
-        let ground = Ground::start(session, config)
+        let ground = Ground::start(session, config, journal)
             .await
             .map_err(|e| anyhow::anyhow!("cannot start the ground side: {e}"))?;
         Ok(Self {

@@ -11,6 +11,7 @@ pub mod error;
 pub mod experiment;
 pub mod gateway;
 pub mod ground;
+pub mod journal;
 pub mod link_emulator;
 pub mod mcap_io;
 pub mod offline;

@@ -139,6 +139,7 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
             &config.ground_listen,
             link,
             keys.clone(),
+            Some(&config.data.join(crate::journal::FILE_NAME)),
         )
         .await?,
     );
@@ -154,6 +155,9 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
     let addr = listener.local_addr()?;
     let (live, _) = broadcast::channel(1024);
     let recordings = Arc::new(Recordings::default());
+    for said in crate::telemetry::repair_cut_recordings(&store.recordings_dir()) {
+        tracing::warn!("{said}");
+    }
     let telemetry = config
         .record_telemetry
         .then(|| Arc::new(TelemetryRecorder::new(&store.recordings_dir())));

@@ -7,6 +7,7 @@
 //! skills/<id>.json             {"id","name","method","created","demonstrations","report","skill"}
 //! recordings/<vehicle>/...     telemetry of every vehicle, MCAP
 //! operator-token               the generated operator token (mode 0600)
+//! commands.journal             every accepted command and its states (`crate::journal`)
 //! ```
 //! Every file is written atomically (temporary file in the same folder, fsync, rename, fsync of the
 //! folder), so a crash leaves either the old file or the new one, never half of one. The index is

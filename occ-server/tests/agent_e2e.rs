@@ -60,6 +60,7 @@ async fn ground(emu: &LinkEmulator) -> Ground {
             keys,
             ..GroundConfig::default()
         },
+        None,
     )
     .await
     .unwrap()

@@ -118,6 +118,7 @@ async fn the_live_skill_cell_agrees_with_the_fast_harness_within_the_spread_of_t
             retransmit: harness::retransmit_policy(c.delay_s, skill.document.to_string().len()),
             ..GroundConfig::default()
         },
+        None,
     )
     .await
     .expect("ground starts");

@@ -453,7 +453,7 @@ async fn a_command_lost_several_times_is_delivered_and_executed_exactly_once() {
     let ground_session = peer(emu.ground_endpoint()).await;
     let vehicle_session = peer(emu.vehicle_endpoint()).await;
     let vehicle = test_vehicle(&vehicle_session, "rov-1").await;
-    let ground = Ground::start(ground_session, ground_config(0.2))
+    let ground = Ground::start(ground_session, ground_config(0.2), None)
         .await
         .unwrap();
     settle().await;
@@ -593,7 +593,7 @@ async fn a_second_vehicle_joining_the_vehicle_network_appears_on_the_ground() {
     let _serial = SERIAL.lock().await;
     // GEO-like delay so the vehicle has to cross a real link delay to appear.
     let emu = emulator(dir(260.0, 10.0, 512e3, 0.0), dir(260.0, 10.0, 2e6, 0.0), 9).await;
-    let ground = Ground::start(peer(emu.ground_endpoint()).await, ground_config(2.0))
+    let ground = Ground::start(peer(emu.ground_endpoint()).await, ground_config(2.0), None)
         .await
         .unwrap();
     let mut events = ground.subscribe();

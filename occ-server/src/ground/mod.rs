@@ -15,14 +15,17 @@
 
 pub mod core;
 pub mod fleet;
+pub mod keystore;
 pub mod net;
 pub mod teleop;
 pub mod trust;
 
 pub use self::core::{
-    ExecuteRequest, GroundConfig, GroundCore, GroundError, GroundOutput, Incoming, KeyStore,
+    CommandRecord, ExecuteRequest, GroundConfig, GroundCore, GroundError, GroundOutput, Incoming,
+    JOURNAL_VERSION,
 };
 pub use fleet::{AlertLevel, VehicleInfo};
+pub use keystore::KeyStore;
 pub use net::{Ground, GroundClock};
 pub use teleop::ClientId;
 pub use trust::AuthCounters;

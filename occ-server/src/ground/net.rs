@@ -6,15 +6,16 @@
 //! core's decisions) and to the event channel the HTTP/WebSocket layer reads. Nothing here decides
 //! anything about a command.
 
-use super::core::{
-    ExecuteRequest, GroundConfig, GroundCore, GroundError, GroundOutput, Incoming, KeyStore,
-};
+use super::core::{ExecuteRequest, GroundConfig, GroundCore, GroundError, GroundOutput, Incoming};
 use super::fleet::VehicleInfo;
+use super::keystore::KeyStore;
 use super::teleop::{Admit, ClientId};
 use super::GroundEvent;
+use crate::journal::{CommandJournal, Opened};
 use shared::wire::keys::{self, KeyKind};
 use shared::wire::protocol::{Message, Mode, TeleopSample, TrackedCommand};
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::path::Path;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 use tokio::sync::{broadcast, mpsc, Notify};
@@ -58,6 +59,10 @@ struct Inner {
     timer: Notify,
     clock: GroundClock,
     next_client: AtomicU64,
+    /// Where accepted commands and their states are written before anything goes on the wire.
+    journal: Mutex<Option<CommandJournal>>,
+    /// The last journal write failed (alerted once, until a write succeeds again).
+    journal_failing: AtomicBool,
 }
 
 impl Inner {
@@ -81,6 +86,7 @@ impl Inner {
     }
 
     fn dispatch(&self, out: GroundOutput) {
+        self.write_journal(&out.journal);
         let sent = !out.messages.is_empty();
         for m in out.messages {
             // The sender task lives as long as the ground; a closed channel means shutdown.
@@ -106,6 +112,41 @@ impl Inner {
     }
 }
 
+impl Inner {
+    /// Makes a step's records durable. A failure does not stop the ground (the vehicles are still
+    /// commanded), but the operator is told that what is accepted now may not survive a restart.
+    fn write_journal(&self, records: &[super::CommandRecord]) {
+        if records.is_empty() {
+            return;
+        }
+        let mut journal = self.journal.lock().unwrap_or_else(|p| p.into_inner());
+        let Some(journal) = journal.as_mut() else {
+            return;
+        };
+        let message = match journal.append(records) {
+            Ok(()) if self.journal_failing.swap(false, Ordering::Relaxed) => {
+                format!(
+                    "the command journal {} is written again",
+                    journal.path().display()
+                )
+            }
+            Ok(()) => return,
+            Err(e) => {
+                tracing::error!("{e}");
+                if self.journal_failing.swap(true, Ordering::Relaxed) {
+                    return;
+                }
+                format!("{e}: commands accepted from now on may be lost if the OCC restarts")
+            }
+        };
+        let _ = self.events.send(GroundEvent::Alert {
+            vehicle: None,
+            level: super::AlertLevel::Error,
+            message,
+        });
+    }
+}
+
 /// The ground side. Cheap to clone; every clone is the same ground.
 #[derive(Clone)]
 pub struct Ground {
@@ -114,9 +155,40 @@ pub struct Ground {
 }
 
 impl Ground {
-    /// Starts the ground side on `session` (a session of the ground-side network).
-    pub async fn start(session: Session, config: GroundConfig) -> Result<Ground, GroundError> {
-        let (ground, outbox_rx) = Self::new(config, GroundClock::Wall(Instant::now()));
+    /// Starts the ground side on `session` (a session of the ground-side network), with the
+    /// command journal at `journal` (recovered first, then written as commands go; None: commands
+    /// live in memory only).
+    pub async fn start(
+        session: Session,
+        config: GroundConfig,
+        journal: Option<&Path>,
+    ) -> Result<Ground, GroundError> {
+        let epoch = Instant::now();
+        let epoch_unix_s = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0.0, |d| d.as_secs_f64());
+        let opened = match journal {
+            Some(path) => {
+                let opened = CommandJournal::open(path, epoch_unix_s)
+                    .map_err(|e| GroundError::Journal(e.to_string()))?;
+                for w in &opened.warnings {
+                    tracing::warn!("{w}");
+                }
+                let open = opened
+                    .recovered
+                    .iter()
+                    .filter(|r| !r.command.state.is_terminal())
+                    .count();
+                tracing::info!(
+                    "command journal {}: {} commands recovered, {open} of them unfinished",
+                    path.display(),
+                    opened.recovered.len()
+                );
+                Some(opened)
+            }
+            None => None,
+        };
+        let (ground, outbox_rx) = Self::new(config, GroundClock::Wall(epoch), opened);
         let inner = &ground.inner;
         let zerr = |e: zenoh::Error| GroundError::Zenoh(e.to_string());
         let mut subscribers = Vec::new();
@@ -176,10 +248,14 @@ impl Ground {
         config: GroundConfig,
         clock: GroundClock,
     ) -> (Ground, mpsc::UnboundedReceiver<Message>) {
-        Self::new(config, clock)
+        Self::new(config, clock, None)
     }
 
-    fn new(config: GroundConfig, clock: GroundClock) -> (Ground, mpsc::UnboundedReceiver<Message>) {
+    fn new(
+        config: GroundConfig,
+        clock: GroundClock,
+        journal: Option<Opened>,
+    ) -> (Ground, mpsc::UnboundedReceiver<Message>) {
         let first_seq = config.first_seq.unwrap_or_else(|| {
             std::time::SystemTime::now()
                 .duration_since(std::time::UNIX_EPOCH)
@@ -188,13 +264,20 @@ impl Ground {
         });
         let (events, _) = broadcast::channel(config.event_capacity.max(16));
         let (outbox, outbox_rx) = mpsc::unbounded_channel();
+        let mut core = GroundCore::new(config, first_seq);
+        let journal = journal.map(|o| {
+            core.recover(clock.now(), o.recovered);
+            o.journal
+        });
         let inner = Arc::new(Inner {
-            core: Mutex::new(GroundCore::new(config, first_seq)),
+            core: Mutex::new(core),
             events,
             outbox,
             timer: Notify::new(),
             clock,
             next_client: AtomicU64::new(1),
+            journal: Mutex::new(journal),
+            journal_failing: AtomicBool::new(false),
         });
         tokio::spawn(timer_task(Arc::downgrade(&inner)));
         (

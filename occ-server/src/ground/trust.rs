@@ -5,7 +5,7 @@
 //! has no credentials for is shown (watch only) but moves no command. Part of
 //! [`super::GroundCore`]; no I/O, time an argument.
 
-use super::core::KeyStore;
+use super::keystore::KeyStore;
 use shared::wire::protocol::{DownlinkReject, DownlinkVerifier, Message};
 use std::collections::HashMap;
 

@@ -7,18 +7,24 @@
 //! does I/O, so the server's zenoh adapter ([`super::Ground`]) and the latency experiment's
 //! simulated clock run the same decisions.
 
+mod downlink;
+mod recovery;
+mod tracking;
+
+pub use recovery::{CommandRecord, JOURNAL_VERSION};
+
 use super::fleet::{Alert, AlertLevel, Fleet, VehicleInfo};
+use super::keystore::KeyStore;
 use super::teleop::{Admit, ClientId, Forwarder, TeleopTiming};
-use super::trust::{AuthCounters, Belief, Trust};
+use super::trust::{AuthCounters, Trust};
 use super::GroundEvent;
 use shared::pose::Pose;
-use shared::wire::keys::{self, KeyKind};
+use shared::wire::keys;
 use shared::wire::protocol::{
-    decode, decode_ref, skill_sha256, AuthKey, Command, CommandState, CommandTracker, Message,
-    Mode, Reply, RetransmitPolicy, SignedCommand, Status, TeleopSample, Tolerance, TrackedCommand,
-    VideoFrameMeta,
+    skill_sha256, Command, CommandState, CommandTracker, Message, Mode, RetransmitPolicy,
+    TeleopSample, Tolerance, TrackedCommand,
 };
-use std::collections::{HashMap, HashSet};
+use std::collections::HashMap;
 use std::sync::Arc;
 use thiserror::Error;
 
@@ -41,51 +47,9 @@ pub enum GroundError {
     BadTeleop(String),
     #[error("zenoh: {0}")]
     Zenoh(String),
-}
-
-/// Where the vehicles' keys come from.
-#[derive(Clone, Default)]
-pub struct KeyStore {
-    /// Keys provisioned per vehicle (`DATA/vehicles/<id>.key`).
-    pub vehicles: HashMap<String, AuthKey>,
-    /// Vehicles whose credentials were revoked: nothing from them is believed, nothing sent.
-    pub revoked: HashSet<String>,
-    /// A site secret from which the key of any other vehicle is derived ([`AuthKey::derive`]).
-    pub site_secret: Option<Vec<u8>>,
-}
-
-impl std::fmt::Debug for KeyStore {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("KeyStore")
-            .field("vehicles", &self.vehicles.keys().collect::<Vec<_>>())
-            .field("revoked", &self.revoked)
-            .field("site_secret", &self.site_secret.as_ref().map(|_| "<set>"))
-            .finish()
-    }
-}
-
-impl KeyStore {
-    pub fn key_for(&self, vehicle: &str) -> Option<AuthKey> {
-        if self.is_revoked(vehicle) {
-            return None;
-        }
-        if let Some(k) = self.vehicles.get(vehicle) {
-            return Some(k.clone());
-        }
-        self.site_secret
-            .as_ref()
-            .and_then(|s| AuthKey::derive(s, vehicle).ok())
-    }
-
-    /// Whether [`Self::key_for`] has a key for the vehicle, without deriving it.
-    pub fn has_key(&self, vehicle: &str) -> bool {
-        !self.is_revoked(vehicle)
-            && (self.vehicles.contains_key(vehicle) || self.site_secret.is_some())
-    }
-
-    pub fn is_revoked(&self, vehicle: &str) -> bool {
-        self.revoked.contains(vehicle)
-    }
+    /// The command journal could not be opened (see `crate::journal`).
+    #[error("{0}")]
+    Journal(String),
 }
 
 #[derive(Debug, Clone)]
@@ -140,6 +104,20 @@ pub struct GroundOutput {
     /// Signed commands and teleoperation samples to publish on their keys.
     pub messages: Vec<Message>,
     pub events: Vec<GroundEvent>,
+    /// What the command journal must hold before the messages leave (a command accepted, a
+    /// change of its state); see [`GroundCore::recover`].
+    pub journal: Vec<CommandRecord>,
+}
+
+/// A tracked command as sent, kept until it is finished (to transmit it again).
+#[derive(Debug, Clone)]
+struct Sent {
+    vehicle: String,
+    command: Arc<Command>,
+    /// The vehicle's run (`Status::boot`) when it was sent; None before its first status.
+    boot: Option<u64>,
+    /// The upload this execution waits for.
+    after: Option<String>,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -160,8 +138,16 @@ pub struct GroundCore {
     uploads: HashMap<(String, String, String), UploadState>,
     /// Executions waiting for an upload command to succeed: upload id -> execute ids.
     waiting: HashMap<String, Vec<String>>,
-    /// The command of every tracked id, to retransmit it.
-    commands: HashMap<String, (String, Arc<Command>)>,
+    /// Every unfinished tracked command, to transmit it again.
+    commands: HashMap<String, Sent>,
+    /// The latest run (`Status::boot`) of each vehicle, from its authenticated status.
+    boots: HashMap<String, u64>,
+    /// Commands recovered from the journal, per vehicle, until its first authenticated status.
+    unreconciled: HashMap<String, Vec<String>>,
+    /// When recovered commands stop waiting for their vehicle to report (ground time).
+    reconcile_deadline: Option<f64>,
+    /// The state last written to the journal, per command.
+    journaled: HashMap<String, CommandState>,
     next_command: u64,
     /// Distinguishes this OCC run's command ids from an earlier run's.
     run_id: u64,
@@ -182,6 +168,10 @@ impl GroundCore {
             uploads: HashMap::new(),
             waiting: HashMap::new(),
             commands: HashMap::new(),
+            boots: HashMap::new(),
+            unreconciled: HashMap::new(),
+            reconcile_deadline: None,
+            journaled: HashMap::new(),
             next_command: 1,
             run_id: first_seq,
             next_seq: first_seq,
@@ -230,6 +220,7 @@ impl GroundCore {
             self.tracker.next_deadline(),
             self.fleet.next_stale_check(self.config.status_timeout_s),
             self.teleop.next_deadline(),
+            self.reconcile_deadline,
         ]
         .into_iter()
         .flatten()
@@ -269,7 +260,7 @@ impl GroundCore {
             sha256: sha.to_string(),
             skill,
         };
-        let id = self.send(now, vehicle, command, Some(skill_id), true);
+        let id = self.send(now, vehicle, command, Some(skill_id), None);
         self.uploads.insert(
             (vehicle.to_string(), skill_id.to_string(), sha.to_string()),
             UploadState::InFlight(id.clone()),
@@ -315,14 +306,17 @@ impl GroundCore {
             Some(UploadState::InFlight(id)) => Some(id),
             None => Some(self.start_upload(now, vehicle, &request.skill_id, &sha)),
         };
-        match upload {
-            None => Ok(self.send(now, vehicle, command, Some(&request.skill_id), true)),
-            Some(upload_id) => {
-                let id = self.send(now, vehicle, command, Some(&request.skill_id), false);
-                self.waiting.entry(upload_id).or_default().push(id.clone());
-                Ok(id)
-            }
+        let id = self.send(
+            now,
+            vehicle,
+            command,
+            Some(&request.skill_id),
+            upload.as_deref(),
+        );
+        if let Some(upload_id) = upload {
+            self.waiting.entry(upload_id).or_default().push(id.clone());
         }
+        Ok(id)
     }
 
     /// Aborts the running skill (or only `command_id`, if that is what runs).
@@ -336,12 +330,12 @@ impl GroundCore {
         let command = Command::Abort {
             command_id: command_id.map(str::to_string),
         };
-        Ok(self.send(now, vehicle, command, None, true))
+        Ok(self.send(now, vehicle, command, None, None))
     }
 
     pub fn set_mode(&mut self, now: f64, vehicle: &str, mode: Mode) -> Result<String, GroundError> {
         self.check_vehicle(vehicle)?;
-        Ok(self.send(now, vehicle, Command::SetMode { mode }, None, true))
+        Ok(self.send(now, vehicle, Command::SetMode { mode }, None, None))
     }
 
     /// One teleoperation sample from `client` (not tracked, not retransmitted: the next one
@@ -359,7 +353,7 @@ impl GroundCore {
             .map_err(|e| GroundError::BadTeleop(e.to_string()))?;
         let admit = self.teleop.admit(now, client, vehicle, sample.deadman);
         if admit == Admit::Forward {
-            self.send(now, vehicle, Command::Teleop(sample), None, true);
+            self.send(now, vehicle, Command::Teleop(sample), None, None);
         }
         Ok(admit)
     }
@@ -381,14 +375,14 @@ impl GroundCore {
             vehicle,
             Command::Teleop(TeleopSample::released()),
             None,
-            true,
+            None,
         );
         self.send(
             now,
             vehicle,
             Command::SetMode { mode: Mode::Hold },
             None,
-            true,
+            None,
         );
         self.out.events.push(GroundEvent::Held {
             vehicle: vehicle.to_string(),
@@ -447,46 +441,6 @@ impl GroundCore {
         Ok(())
     }
 
-    /// Assigns an id, tracks it (tracked kinds), and transmits it unless deferred.
-    fn send(
-        &mut self,
-        now: f64,
-        vehicle: &str,
-        command: Command,
-        skill: Option<&str>,
-        transmit_now: bool,
-    ) -> String {
-        let id = format!("c{:x}-{}", self.run_id, self.next_command);
-        self.next_command += 1;
-        let command = Arc::new(command);
-        if command.is_tracked() {
-            self.tracker
-                .track(now, &id, vehicle, command.kind(), skill, transmit_now);
-            self.commands
-                .insert(id.clone(), (vehicle.to_string(), command.clone()));
-            if let Some(c) = self.tracker.get(&id) {
-                self.out.events.push(GroundEvent::Command(c.clone()));
-            }
-        }
-        if transmit_now {
-            self.transmit(vehicle, &id, &command);
-        }
-        id
-    }
-
-    /// Signs with the next sequence number (a retransmission is signed anew) and queues it.
-    fn transmit(&mut self, vehicle: &str, command_id: &str, command: &Command) {
-        let Some(key) = self.config.keys.key_for(vehicle) else {
-            return;
-        };
-        let msg = SignedCommand::sign(&key, vehicle, command_id, self.next_seq, command.clone());
-        self.next_seq += 1;
-        self.out.messages.push(Message::new(
-            keys::cmd(vehicle, command.kind()),
-            msg.to_bytes(),
-        ));
-    }
-
     fn alert(&mut self, vehicle: Option<&str>, level: AlertLevel, message: String) {
         self.out.events.push(GroundEvent::Alert {
             vehicle: vehicle.map(str::to_string),
@@ -498,207 +452,6 @@ impl GroundCore {
     fn raise(&mut self, alerts: Vec<Alert>) {
         for a in alerts {
             self.alert(Some(&a.vehicle), a.level, a.message);
-        }
-    }
-
-    fn run_timers(&mut self, now: f64) {
-        let (resend, gave_up) = self.tracker.due(now);
-        for id in resend {
-            let Some((vehicle, command)) = self.commands.get(&id).cloned() else {
-                continue;
-            };
-            // A vehicle that answers, but never with our key, is not going to accept this command
-            // either: fail it at its first retransmission with the cause, not after the whole
-            // retransmission budget.
-            let sent_at = self.tracker.get(&id).map_or(now, |c| c.sent_at_s);
-            if self.trust.speaks_with_another_key(&vehicle, sent_at) {
-                let reason = format!(
-                    "{vehicle} answers, but nothing it sent since the command authenticates with \
-                     the key this OCC holds for it ({}): it holds other credentials. Provision it \
-                     with `occ-server vehicles add {vehicle}` and start it with the printed command",
-                    self.trust.summary(&vehicle)
-                );
-                if let Some(c) = self.tracker.fail(now, &id, &reason) {
-                    self.fail_waiting(now, &c);
-                    self.alert(Some(&vehicle), AlertLevel::Error, reason);
-                    self.out.events.push(GroundEvent::Command(c));
-                }
-                continue;
-            }
-            self.transmit(&vehicle, &id, &command);
-        }
-        for c in gave_up {
-            self.fail_waiting(now, &c);
-            self.alert(
-                Some(&c.vehicle),
-                AlertLevel::Warning,
-                c.reason.clone().unwrap_or_default(),
-            );
-            self.out.events.push(GroundEvent::Command(c));
-        }
-        let stale = self.fleet.stale(now, self.config.status_timeout_s);
-        self.raise(stale);
-        for vehicle in self.teleop.timed_out(now) {
-            self.hold(now, &vehicle, "teleop input stopped");
-        }
-    }
-
-    /// Executions waiting for an upload that failed fail too.
-    fn fail_waiting(&mut self, now: f64, upload: &TrackedCommand) {
-        self.uploads
-            .retain(|_, u| *u != UploadState::InFlight(upload.command_id.clone()));
-        for id in self.waiting.remove(&upload.command_id).unwrap_or_default() {
-            let reason = format!(
-                "skill upload failed: {}",
-                upload
-                    .reason
-                    .clone()
-                    .unwrap_or_else(|| "no reason given".into())
-            );
-            if let Some(c) = self.tracker.fail(now, &id, &reason) {
-                self.out.events.push(GroundEvent::Command(c));
-            }
-        }
-    }
-
-    /// An upload's state changed: release or fail the executions waiting for it.
-    fn on_upload_update(&mut self, now: f64, c: &TrackedCommand) {
-        match c.state {
-            CommandState::Succeeded => {
-                for u in self.uploads.values_mut() {
-                    if *u == UploadState::InFlight(c.command_id.clone()) {
-                        *u = UploadState::Cached;
-                    }
-                }
-                for id in self.waiting.remove(&c.command_id).unwrap_or_default() {
-                    self.tracker.release(now, &id);
-                    if let Some((vehicle, command)) = self.commands.get(&id).cloned() {
-                        self.transmit(&vehicle, &id, &command);
-                    }
-                }
-            }
-            CommandState::Failed | CommandState::Aborted => self.fail_waiting(now, c),
-            _ => {}
-        }
-    }
-
-    fn apply_update(&mut self, now: f64, update: Option<TrackedCommand>) {
-        if let Some(c) = update {
-            if c.kind == "upload_skill" {
-                self.on_upload_update(now, &c);
-            }
-            self.out.events.push(GroundEvent::Command(c));
-        }
-    }
-
-    /// Judges a status or reply; false when it is to be dropped (counted, alerted).
-    fn believe(&mut self, now: f64, vehicle: &str, m: &Message) -> Option<bool> {
-        match self.trust.check(now, &self.config.keys, vehicle, m) {
-            Belief::Believed => Some(true),
-            Belief::Unverified => Some(false),
-            Belief::Dropped { alert, .. } => {
-                if let Some(text) = alert {
-                    self.alert(Some(vehicle), AlertLevel::Warning, text);
-                }
-                None
-            }
-        }
-    }
-
-    fn on_sample(&mut self, now: f64, m: Message) {
-        let Some((vehicle, kind)) = keys::parse(&m.key) else {
-            return;
-        };
-        let vehicle = vehicle.to_string();
-        match kind {
-            KeyKind::Status => {
-                if let Some(verified) = self.believe(now, &vehicle, &m) {
-                    self.on_status(now, &vehicle, &m.payload, verified);
-                }
-            }
-            // Replies move command states, so only authentic ones count.
-            KeyKind::Reply if self.believe(now, &vehicle, &m) != Some(true) => {}
-            KeyKind::Reply => match decode::<Reply>(&m.payload) {
-                Ok(reply) if reply.vehicle == vehicle => {
-                    let update = self.tracker.on_reply(now, &reply);
-                    self.apply_update(now, update);
-                }
-                Ok(_) => tracing::debug!(key = m.key, "reply names another vehicle than its key"),
-                Err(e) => tracing::debug!(key = m.key, error = %e, "undecodable reply"),
-            },
-            KeyKind::Video => {
-                let meta = m
-                    .attachment
-                    .as_deref()
-                    .and_then(|a| serde_json::from_slice::<VideoFrameMeta>(a).ok());
-                let format = meta
-                    .as_ref()
-                    .map_or_else(|| "png".to_string(), |m| m.format.clone());
-                self.out.events.push(GroundEvent::Video {
-                    vehicle,
-                    format,
-                    meta,
-                    data: Arc::new(m.payload),
-                    received_s: now,
-                });
-            }
-            _ => {}
-        }
-    }
-
-    fn on_status(&mut self, now: f64, vehicle: &str, bytes: &[u8], verified: bool) {
-        let raw: serde_json::Value = match serde_json::from_slice(bytes) {
-            Ok(v) => v,
-            Err(e) => {
-                tracing::debug!(vehicle, error = %e, "status is not JSON");
-                return;
-            }
-        };
-        // Parsed once: the raw JSON is kept for the console and the recording.
-        let status: Status = match decode_ref(&raw) {
-            Ok(s) => s,
-            Err(e) => {
-                tracing::debug!(vehicle, error = %e, "status does not decode");
-                return;
-            }
-        };
-        if status.vehicle != vehicle {
-            return;
-        }
-        let alerts = self.fleet.on_status(now, vehicle, &status, &raw, verified);
-        // A vehicle without our credentials has no commands of ours, and says nothing about them.
-        if verified {
-            for report in &status.commands {
-                let update = self.tracker.on_report(now, vehicle, report);
-                self.apply_update(now, update);
-            }
-        }
-        self.raise(alerts);
-        self.out.events.push(GroundEvent::Status {
-            vehicle: vehicle.to_string(),
-            status: Box::new(status),
-            raw: Arc::new(raw),
-            received_s: now,
-        });
-    }
-
-    fn on_alive(&mut self, now: f64, vehicle: &str, alive: bool) {
-        self.fleet.on_alive(now, vehicle, alive);
-        if !alive {
-            // A vehicle that went away may come back without its skill cache.
-            self.uploads
-                .retain(|(v, _, _), u| v != vehicle || matches!(u, UploadState::InFlight(_)));
-        }
-        self.out.events.push(GroundEvent::Vehicle {
-            vehicle: vehicle.to_string(),
-            alive,
-        });
-        if !alive {
-            self.alert(
-                Some(vehicle),
-                AlertLevel::Error,
-                format!("vehicle {vehicle} lost (liveliness token gone)"),
-            );
         }
     }
 }

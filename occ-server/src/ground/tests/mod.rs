@@ -532,3 +532,5 @@ fn with_a_site_secret_an_unsigned_stranger_is_shown_until_its_id_has_authenticat
     assert_eq!(v.status.map(|s| s.pose.position[0]), Some(5.0));
     assert_eq!(g.auth_counters("auv-3").unsigned, 2);
 }
+
+mod recovery;

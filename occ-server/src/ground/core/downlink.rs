@@ -1,0 +1,125 @@
+//! What arrives from the vehicle network, judged and applied: status, replies, video and
+//! liveliness. Part of [`GroundCore`]'s step; no I/O, time an argument.
+
+use super::{GroundCore, UploadState};
+use crate::ground::fleet::AlertLevel;
+use crate::ground::trust::Belief;
+use crate::ground::GroundEvent;
+use shared::wire::keys::{self, KeyKind};
+use shared::wire::protocol::{decode, decode_ref, Message, Reply, Status, VideoFrameMeta};
+use std::sync::Arc;
+
+impl GroundCore {
+    /// Judges a status or reply; false when it is to be dropped (counted, alerted).
+    fn believe(&mut self, now: f64, vehicle: &str, m: &Message) -> Option<bool> {
+        match self.trust.check(now, &self.config.keys, vehicle, m) {
+            Belief::Believed => Some(true),
+            Belief::Unverified => Some(false),
+            Belief::Dropped { alert, .. } => {
+                if let Some(text) = alert {
+                    self.alert(Some(vehicle), AlertLevel::Warning, text);
+                }
+                None
+            }
+        }
+    }
+
+    pub(super) fn on_sample(&mut self, now: f64, m: Message) {
+        let Some((vehicle, kind)) = keys::parse(&m.key) else {
+            return;
+        };
+        let vehicle = vehicle.to_string();
+        match kind {
+            KeyKind::Status => {
+                if let Some(verified) = self.believe(now, &vehicle, &m) {
+                    self.on_status(now, &vehicle, &m.payload, verified);
+                }
+            }
+            // Replies move command states, so only authentic ones count.
+            KeyKind::Reply if self.believe(now, &vehicle, &m) != Some(true) => {}
+            KeyKind::Reply => match decode::<Reply>(&m.payload) {
+                Ok(reply) if reply.vehicle == vehicle => {
+                    let update = self.tracker.on_reply(now, &reply);
+                    self.apply_update(now, update);
+                }
+                Ok(_) => tracing::debug!(key = m.key, "reply names another vehicle than its key"),
+                Err(e) => tracing::debug!(key = m.key, error = %e, "undecodable reply"),
+            },
+            KeyKind::Video => {
+                let meta = m
+                    .attachment
+                    .as_deref()
+                    .and_then(|a| serde_json::from_slice::<VideoFrameMeta>(a).ok());
+                let format = meta
+                    .as_ref()
+                    .map_or_else(|| "png".to_string(), |m| m.format.clone());
+                self.out.events.push(GroundEvent::Video {
+                    vehicle,
+                    format,
+                    meta,
+                    data: Arc::new(m.payload),
+                    received_s: now,
+                });
+            }
+            _ => {}
+        }
+    }
+
+    fn on_status(&mut self, now: f64, vehicle: &str, bytes: &[u8], verified: bool) {
+        let raw: serde_json::Value = match serde_json::from_slice(bytes) {
+            Ok(v) => v,
+            Err(e) => {
+                tracing::debug!(vehicle, error = %e, "status is not JSON");
+                return;
+            }
+        };
+        // Parsed once: the raw JSON is kept for the console and the recording.
+        let status: Status = match decode_ref(&raw) {
+            Ok(s) => s,
+            Err(e) => {
+                tracing::debug!(vehicle, error = %e, "status does not decode");
+                return;
+            }
+        };
+        if status.vehicle != vehicle {
+            return;
+        }
+        let alerts = self.fleet.on_status(now, vehicle, &status, &raw, verified);
+        // A vehicle without our credentials has no commands of ours, and says nothing about them.
+        if verified {
+            for report in &status.commands {
+                let update = self.tracker.on_report(now, vehicle, report);
+                self.apply_update(now, update);
+            }
+            let boot = (status.boot != 0).then_some(status.boot);
+            self.on_run(now, vehicle, boot, &status.commands);
+        }
+        self.raise(alerts);
+        self.out.events.push(GroundEvent::Status {
+            vehicle: vehicle.to_string(),
+            status: Box::new(status),
+            raw: Arc::new(raw),
+            received_s: now,
+        });
+    }
+
+    pub(super) fn on_alive(&mut self, now: f64, vehicle: &str, alive: bool) {
+        self.fleet.on_alive(now, vehicle, alive);
+        if !alive {
+            // A vehicle that went away may come back without its skill cache.
+            self.uploads
+                .retain(|(v, _, _), u| v != vehicle || matches!(u, UploadState::InFlight(_)));
+        }
+        self.out.events.push(GroundEvent::Vehicle {
+            vehicle: vehicle.to_string(),
+            alive,
+        });
+        if !alive {
+            self.alert(
+                Some(vehicle),
+                AlertLevel::Error,
+                format!("vehicle {vehicle} lost (liveliness token gone)"),
+            );
+        }
+    }
+}

@@ -1,0 +1,179 @@
+//! The commands the ground sent and their states: ids, signing with the next sequence number,
+//! the journal record of each change, retransmission and its give-up, and the upload an execution
+//! waits for. Part of [`GroundCore`]; no I/O, time an argument.
+
+use super::recovery::{CommandRecord, JOURNAL_VERSION};
+use super::{GroundCore, Sent, UploadState};
+use crate::ground::fleet::AlertLevel;
+use crate::ground::GroundEvent;
+use shared::wire::keys;
+use shared::wire::protocol::{Command, CommandState, Message, SignedCommand, TrackedCommand};
+use std::sync::Arc;
+
+impl GroundCore {
+    /// Assigns an id, tracks it (tracked kinds), and transmits it unless it waits for the upload
+    /// `after`.
+    pub(super) fn send(
+        &mut self,
+        now: f64,
+        vehicle: &str,
+        command: Command,
+        skill: Option<&str>,
+        after: Option<&str>,
+    ) -> String {
+        let id = format!("c{:x}-{}", self.run_id, self.next_command);
+        self.next_command += 1;
+        let command = Arc::new(command);
+        let transmit_now = after.is_none();
+        if command.is_tracked() {
+            self.tracker
+                .track(now, &id, vehicle, command.kind(), skill, transmit_now);
+            let sent = Sent {
+                vehicle: vehicle.to_string(),
+                command: command.clone(),
+                boot: self.boots.get(vehicle).copied(),
+                after: after.map(str::to_string),
+            };
+            self.commands.insert(id.clone(), sent);
+            if let Some(c) = self.tracker.get(&id).cloned() {
+                self.changed(c);
+            }
+        }
+        if transmit_now {
+            self.transmit(vehicle, &id, &command);
+        }
+        id
+    }
+
+    /// A command's state or progress changed: report it, journal a new state (the first record
+    /// of a command carries what it takes to send it again), and forget the body of a finished one.
+    pub(super) fn changed(&mut self, c: TrackedCommand) {
+        let id = c.command_id.clone();
+        let first = !self.journaled.contains_key(&id);
+        if self.journaled.get(&id) != Some(&c.state) {
+            self.journaled.insert(id.clone(), c.state);
+            let sent = self.commands.get(&id);
+            self.out.journal.push(CommandRecord {
+                v: JOURNAL_VERSION,
+                command: c.clone(),
+                body: sent.filter(|_| first).map(|s| (*s.command).clone()),
+                after: sent.and_then(|s| s.after.clone()),
+                boot: sent.and_then(|s| s.boot),
+            });
+        }
+        if c.state.is_terminal() {
+            self.commands.remove(&id);
+        }
+        self.out.events.push(GroundEvent::Command(c));
+    }
+
+    /// Signs with the next sequence number (a retransmission is signed anew) and queues it.
+    pub(super) fn transmit(&mut self, vehicle: &str, command_id: &str, command: &Command) {
+        let Some(key) = self.config.keys.key_for(vehicle) else {
+            return;
+        };
+        let msg = SignedCommand::sign(&key, vehicle, command_id, self.next_seq, command.clone());
+        self.next_seq += 1;
+        self.out.messages.push(Message::new(
+            keys::cmd(vehicle, command.kind()),
+            msg.to_bytes(),
+        ));
+    }
+
+    pub(super) fn run_timers(&mut self, now: f64) {
+        let (resend, gave_up) = self.tracker.due(now);
+        for id in resend {
+            let Some(Sent {
+                vehicle, command, ..
+            }) = self.commands.get(&id).cloned()
+            else {
+                continue;
+            };
+            // A vehicle that answers, but never with our key, is not going to accept this command
+            // either: fail it at its first retransmission with the cause, not after the whole
+            // retransmission budget.
+            let sent_at = self.tracker.get(&id).map_or(now, |c| c.sent_at_s);
+            if self.trust.speaks_with_another_key(&vehicle, sent_at) {
+                let reason = format!(
+                    "{vehicle} answers, but nothing it sent since the command authenticates with \
+                     the key this OCC holds for it ({}): it holds other credentials. Provision it \
+                     with `occ-server vehicles add {vehicle}` and start it with the printed command",
+                    self.trust.summary(&vehicle)
+                );
+                if let Some(c) = self.tracker.fail(now, &id, &reason) {
+                    self.fail_waiting(now, &c);
+                    self.alert(Some(&vehicle), AlertLevel::Error, reason);
+                    self.changed(c);
+                }
+                continue;
+            }
+            self.transmit(&vehicle, &id, &command);
+        }
+        for c in gave_up {
+            self.fail_waiting(now, &c);
+            self.alert(
+                Some(&c.vehicle),
+                AlertLevel::Warning,
+                c.reason.clone().unwrap_or_default(),
+            );
+            self.changed(c);
+        }
+        self.reconcile_timeout(now);
+        let stale = self.fleet.stale(now, self.config.status_timeout_s);
+        self.raise(stale);
+        for vehicle in self.teleop.timed_out(now) {
+            self.hold(now, &vehicle, "teleop input stopped");
+        }
+    }
+
+    /// Executions waiting for an upload that failed fail too.
+    pub(super) fn fail_waiting(&mut self, now: f64, upload: &TrackedCommand) {
+        self.uploads
+            .retain(|_, u| *u != UploadState::InFlight(upload.command_id.clone()));
+        for id in self.waiting.remove(&upload.command_id).unwrap_or_default() {
+            let reason = format!(
+                "skill upload failed: {}",
+                upload
+                    .reason
+                    .clone()
+                    .unwrap_or_else(|| "no reason given".into())
+            );
+            if let Some(c) = self.tracker.fail(now, &id, &reason) {
+                self.changed(c);
+            }
+        }
+    }
+
+    /// An upload's state changed: release or fail the executions waiting for it.
+    fn on_upload_update(&mut self, now: f64, c: &TrackedCommand) {
+        match c.state {
+            CommandState::Succeeded => {
+                for u in self.uploads.values_mut() {
+                    if *u == UploadState::InFlight(c.command_id.clone()) {
+                        *u = UploadState::Cached;
+                    }
+                }
+                for id in self.waiting.remove(&c.command_id).unwrap_or_default() {
+                    self.tracker.release(now, &id);
+                    if let Some(Sent {
+                        vehicle, command, ..
+                    }) = self.commands.get(&id).cloned()
+                    {
+                        self.transmit(&vehicle, &id, &command);
+                    }
+                }
+            }
+            CommandState::Failed | CommandState::Aborted => self.fail_waiting(now, c),
+            _ => {}
+        }
+    }
+
+    pub(super) fn apply_update(&mut self, now: f64, update: Option<TrackedCommand>) {
+        if let Some(c) = update {
+            if c.kind == "upload_skill" {
+                self.on_upload_update(now, &c);
+            }
+            self.changed(c);
+        }
+    }
+}
