@@ -2,12 +2,13 @@
 //! child processes that are killed when dropped, and a minimal HTTP/1.1 client (one request per
 //! connection, `Connection: close`).
 
+use serde_json::Value;
 use std::io::{BufRead, BufReader, Read, Write};
 use std::net::{TcpListener, TcpStream};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command};
 use std::sync::mpsc;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 /// The checkout the test runs in: cargo sets CARGO_MANIFEST_DIR for the test process, which stays
 /// right when a binary built from another clone of the same sources is reused (the compile-time
@@ -190,4 +191,61 @@ fn dechunk(mut rest: &str) -> String {
         rest = tail[n..].trim_start_matches("\r\n");
     }
     out
+}
+
+/// The commands of docs/deployment.md's split-deployment block, one per line.
+pub fn split_deployment_commands() -> Vec<String> {
+    let doc = std::fs::read_to_string(workspace_root().join("docs/deployment.md")).expect("doc");
+    let section = doc
+        .split("## Split deployment")
+        .nth(1)
+        .expect("a split deployment section");
+    let blocks: Vec<&str> = section.split("```sh\n").skip(1).collect();
+    // The first block builds and sets PATH; the second runs the deployment.
+    let block = blocks.get(1).expect("the deployment block");
+    let block = block.split("```").next().unwrap_or_default();
+    block
+        .lines()
+        .map(str::trim)
+        .filter(|l| !l.is_empty())
+        .map(str::to_string)
+        .collect()
+}
+
+/// `line` run by `sh -c` in `dir` with `PATH` set to `path_env` (a command exactly as a user types it).
+pub fn sh(line: &str, dir: &Path, path_env: &str) -> Command {
+    let mut c = Command::new("sh");
+    c.arg("-c")
+        .arg(format!("exec {line}"))
+        .current_dir(dir)
+        .env("PATH", path_env)
+        .env("RUST_LOG", "warn");
+    c
+}
+
+/// One API request with the operator token: (status, JSON body or the text as a JSON string).
+pub fn json(port: u16, method: &str, path: &str, token: &str, body: Option<&str>) -> (u16, Value) {
+    let (status, text) = http(port, method, path, Some(token), body)
+        .unwrap_or_else(|| panic!("{method} {path}: no answer"));
+    (
+        status,
+        serde_json::from_str(&text).unwrap_or(Value::String(text)),
+    )
+}
+
+/// Polls `f` every 250 ms until it returns something; fails the test after `limit`.
+pub fn wait<T>(what: &str, limit: Duration, mut f: impl FnMut() -> Option<T>) -> T {
+    let start = Instant::now();
+    loop {
+        if let Some(v) = f() {
+            return v;
+        }
+        assert!(start.elapsed() < limit, "timed out after {limit:?}: {what}");
+        std::thread::sleep(Duration::from_millis(250));
+    }
+}
+
+/// `GET /api/v1/commands/{id}`.
+pub fn command_state(port: u16, token: &str, id: &str) -> Value {
+    json(port, "GET", &format!("/api/v1/commands/{id}"), token, None).1
 }

@@ -11,65 +11,13 @@
 //! retransmission timeouts; revoking it makes commands to it a 409.
 
 use serde_json::Value;
-use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
-use system_tests::{binary, forward, free_port, http, workspace_root, Killed};
+use system_tests::{
+    binary, command_state, forward, free_port, json, sh, split_deployment_commands, wait, Killed,
+};
 
 const BUDGET: Duration = Duration::from_secs(240);
-
-/// The commands of the doc's split-deployment block.
-fn documented_commands() -> Vec<String> {
-    let doc = std::fs::read_to_string(workspace_root().join("docs/deployment.md")).expect("doc");
-    let section = doc
-        .split("## Split deployment")
-        .nth(1)
-        .expect("a split deployment section");
-    let blocks: Vec<&str> = section.split("```sh\n").skip(1).collect();
-    // The first block builds and sets PATH; the second runs the deployment.
-    let block = blocks.get(1).expect("the deployment block");
-    let block = block.split("```").next().unwrap_or_default();
-    block
-        .lines()
-        .map(str::trim)
-        .filter(|l| !l.is_empty())
-        .map(str::to_string)
-        .collect()
-}
-
-fn sh(line: &str, dir: &Path, path_env: &str) -> Command {
-    let mut c = Command::new("sh");
-    c.arg("-c")
-        .arg(format!("exec {line}"))
-        .current_dir(dir)
-        .env("PATH", path_env)
-        .env("RUST_LOG", "warn");
-    c
-}
-
-fn json(port: u16, method: &str, path: &str, token: &str, body: Option<&str>) -> (u16, Value) {
-    let (status, text) = http(port, method, path, Some(token), body)
-        .unwrap_or_else(|| panic!("{method} {path}: no answer"));
-    (
-        status,
-        serde_json::from_str(&text).unwrap_or(Value::String(text)),
-    )
-}
-
-fn wait<T>(what: &str, limit: Duration, mut f: impl FnMut() -> Option<T>) -> T {
-    let start = Instant::now();
-    loop {
-        if let Some(v) = f() {
-            return v;
-        }
-        assert!(start.elapsed() < limit, "timed out after {limit:?}: {what}");
-        std::thread::sleep(Duration::from_millis(250));
-    }
-}
-
-fn command_state(port: u16, token: &str, id: &str) -> Value {
-    json(port, "GET", &format!("/api/v1/commands/{id}"), token, None).1
-}
 
 #[test]
 fn the_documented_split_deployment_executes_a_skill_and_refuses_a_stranger() {
@@ -88,7 +36,7 @@ fn the_documented_split_deployment_executes_a_skill_and_refuses_a_stranger() {
         l.replace("127.0.0.1:8080", &format!("127.0.0.1:{http_port}"))
             .replace("127.0.0.1:7448", &format!("127.0.0.1:{vehicle_port}"))
     };
-    let lines = documented_commands();
+    let lines = split_deployment_commands();
     assert_eq!(lines.len(), 3, "add, server, vehicle: {lines:?}");
     assert!(
         lines[0].starts_with("occ-server vehicles add rov-1"),
