@@ -249,3 +249,79 @@ pub fn wait<T>(what: &str, limit: Duration, mut f: impl FnMut() -> Option<T>) ->
 pub fn command_state(port: u16, token: &str, id: &str) -> Value {
     json(port, "GET", &format!("/api/v1/commands/{id}"), token, None).1
 }
+
+/// Learns a UDMP skill from the bundled demonstrations through the API and executes it at the
+/// scene's valve on rov-1; returns the accepted command's id.
+pub fn learn_and_execute_at_the_valve(port: u16, token: &str) -> String {
+    let (_, demos) = json(port, "GET", "/api/v1/demonstrations", token, None);
+    let ids: Vec<Value> = demos
+        .as_array()
+        .expect("demonstrations")
+        .iter()
+        .filter(|d| d["source"] == "bundled")
+        .map(|d| d["id"].clone())
+        .collect();
+    assert!(ids.len() >= 3, "{demos}");
+    let learn = serde_json::json!({"name": "grip", "demonstrations": ids, "method": "udmp"});
+    let (status, skill) = json(
+        port,
+        "POST",
+        "/api/v1/skills",
+        token,
+        Some(&learn.to_string()),
+    );
+    assert_eq!(status, 201, "{skill}");
+    let (_, scene) = json(port, "GET", "/api/v1/scene", token, None);
+    let execute = serde_json::json!({"skill": skill["id"], "target": scene["valve"]});
+    let (status, accepted) = json(
+        port,
+        "POST",
+        "/api/v1/vehicles/rov-1/execute",
+        token,
+        Some(&execute.to_string()),
+    );
+    assert_eq!(status, 202, "{accepted}");
+    accepted["command_id"]
+        .as_str()
+        .expect("command id")
+        .to_string()
+}
+
+/// What a split-deployment test starts from: both release binaries (on `path_env`'s PATH), a fresh
+/// folder, and two free loopback ports standing in for the doc's 8080 (HTTP) and 7448 (vehicles).
+pub struct SplitSetup {
+    pub server_bin: PathBuf,
+    pub agent_bin: PathBuf,
+    pub path_env: String,
+    pub dir: PathBuf,
+    pub http_port: u16,
+    pub vehicle_port: u16,
+}
+
+impl SplitSetup {
+    /// `name` names the folder under the system's temporary folder (with this process's id).
+    pub fn new(name: &str) -> Self {
+        let server_bin = binary("occ-server");
+        let agent_bin = binary("rov-agent");
+        assert_eq!(server_bin.parent(), agent_bin.parent());
+        let bin_dir = server_bin.parent().expect("bin dir").display().to_string();
+        let path_env = format!("{bin_dir}:{}", std::env::var("PATH").unwrap_or_default());
+        let dir = std::env::temp_dir().join(format!("{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).expect("temp dir");
+        Self {
+            server_bin,
+            agent_bin,
+            path_env,
+            dir,
+            http_port: free_port(),
+            vehicle_port: free_port(),
+        }
+    }
+}
+
+/// A documented command line with the free ports in place of 8080 and 7448.
+pub fn with_ports(line: &str, http_port: u16, vehicle_port: u16) -> String {
+    line.replace("127.0.0.1:8080", &format!("127.0.0.1:{http_port}"))
+        .replace("127.0.0.1:7448", &format!("127.0.0.1:{vehicle_port}"))
+}

@@ -10,32 +10,28 @@
 //! runs but started with another key gets a failed command naming the cause within two
 //! retransmission timeouts; revoking it makes commands to it a 409.
 
-use serde_json::Value;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 use system_tests::{
-    binary, command_state, forward, free_port, json, sh, split_deployment_commands, wait, Killed,
+    binary, command_state, forward, json, learn_and_execute_at_the_valve, sh,
+    split_deployment_commands, wait, with_ports, Killed, SplitSetup,
 };
 
 const BUDGET: Duration = Duration::from_secs(240);
 
 #[test]
 fn the_documented_split_deployment_executes_a_skill_and_refuses_a_stranger() {
-    let server_bin = binary("occ-server");
-    let agent_bin = binary("rov-agent");
+    let SplitSetup {
+        agent_bin,
+        path_env,
+        dir,
+        http_port,
+        vehicle_port,
+        ..
+    } = SplitSetup::new("occ-split");
     // The budget counts from here: building the binaries (when stale) is not the deployment's time.
     let started = Instant::now();
-    assert_eq!(server_bin.parent(), agent_bin.parent());
-    let bin_dir = server_bin.parent().expect("bin dir").display().to_string();
-    let path_env = format!("{bin_dir}:{}", std::env::var("PATH").unwrap_or_default());
-    let dir = std::env::temp_dir().join(format!("occ-split-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).expect("temp dir");
-    let (http_port, vehicle_port) = (free_port(), free_port());
-    let ports = |l: &str| {
-        l.replace("127.0.0.1:8080", &format!("127.0.0.1:{http_port}"))
-            .replace("127.0.0.1:7448", &format!("127.0.0.1:{vehicle_port}"))
-    };
+    let ports = |l: &str| with_ports(l, http_port, vehicle_port);
     let lines = split_deployment_commands();
     assert_eq!(lines.len(), 3, "add, server, vehicle: {lines:?}");
     assert!(
@@ -107,38 +103,7 @@ fn the_documented_split_deployment_executes_a_skill_and_refuses_a_stranger() {
     );
 
     // 4. Learn from the bundled demonstrations and execute at the valve.
-    let (_, demos) = json(http_port, "GET", "/api/v1/demonstrations", &token, None);
-    let ids: Vec<Value> = demos
-        .as_array()
-        .expect("demonstrations")
-        .iter()
-        .filter(|d| d["source"] == "bundled")
-        .map(|d| d["id"].clone())
-        .collect();
-    assert!(ids.len() >= 3, "{demos}");
-    let learn = serde_json::json!({"name": "grip", "demonstrations": ids, "method": "udmp"});
-    let (status, skill) = json(
-        http_port,
-        "POST",
-        "/api/v1/skills",
-        &token,
-        Some(&learn.to_string()),
-    );
-    assert_eq!(status, 201, "{skill}");
-    let (_, scene) = json(http_port, "GET", "/api/v1/scene", &token, None);
-    let execute = serde_json::json!({"skill": skill["id"], "target": scene["valve"]});
-    let (status, accepted) = json(
-        http_port,
-        "POST",
-        "/api/v1/vehicles/rov-1/execute",
-        &token,
-        Some(&execute.to_string()),
-    );
-    assert_eq!(status, 202, "{accepted}");
-    let id = accepted["command_id"]
-        .as_str()
-        .expect("command id")
-        .to_string();
+    let id = learn_and_execute_at_the_valve(http_port, &token);
     let done = wait("the skill finishes", Duration::from_secs(150), || {
         let c = command_state(http_port, &token, &id);
         matches!(

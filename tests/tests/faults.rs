@@ -10,7 +10,8 @@ use std::process::{Child, Stdio};
 use std::sync::mpsc::Receiver;
 use std::time::{Duration, Instant};
 use system_tests::{
-    binary, command_state, forward, free_port, json, sh, split_deployment_commands, wait, Killed,
+    command_state, forward, json, learn_and_execute_at_the_valve, sh, split_deployment_commands,
+    wait, with_ports, Killed, SplitSetup,
 };
 
 const BUDGET: Duration = Duration::from_secs(300);
@@ -47,20 +48,15 @@ fn rov1(port: u16, token: &str) -> Option<Value> {
 
 #[test]
 fn an_occ_killed_mid_skill_comes_back_knowing_the_command_and_takes_its_result_from_the_vehicle() {
-    let server_bin = binary("occ-server");
-    let agent_bin = binary("rov-agent");
+    let SplitSetup {
+        path_env,
+        dir,
+        http_port,
+        vehicle_port,
+        ..
+    } = SplitSetup::new("occ-faults");
     let started = Instant::now();
-    let bin_dir = server_bin.parent().expect("bin dir").display().to_string();
-    assert_eq!(agent_bin.parent(), server_bin.parent());
-    let path_env = format!("{bin_dir}:{}", std::env::var("PATH").unwrap_or_default());
-    let dir = std::env::temp_dir().join(format!("occ-faults-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).expect("temp dir");
-    let (http_port, vehicle_port) = (free_port(), free_port());
-    let ports = |l: &str| {
-        l.replace("127.0.0.1:8080", &format!("127.0.0.1:{http_port}"))
-            .replace("127.0.0.1:7448", &format!("127.0.0.1:{vehicle_port}"))
-    };
+    let ports = |l: &str| with_ports(l, http_port, vehicle_port);
     let lines = split_deployment_commands();
     let add = sh(&ports(&lines[0]), &dir, &path_env)
         .output()
@@ -85,34 +81,7 @@ fn an_occ_killed_mid_skill_comes_back_knowing_the_command_and_takes_its_result_f
     });
 
     // A skill from the bundled demonstrations, executed at the valve.
-    let (_, demos) = json(http_port, "GET", "/api/v1/demonstrations", &token, None);
-    let ids: Vec<Value> = demos
-        .as_array()
-        .expect("demonstrations")
-        .iter()
-        .filter(|d| d["source"] == "bundled")
-        .map(|d| d["id"].clone())
-        .collect();
-    let learn = serde_json::json!({"name": "grip", "demonstrations": ids, "method": "udmp"});
-    let (status, skill) = json(
-        http_port,
-        "POST",
-        "/api/v1/skills",
-        &token,
-        Some(&learn.to_string()),
-    );
-    assert_eq!(status, 201, "{skill}");
-    let (_, scene) = json(http_port, "GET", "/api/v1/scene", &token, None);
-    let execute = serde_json::json!({"skill": skill["id"], "target": scene["valve"]});
-    let (status, accepted) = json(
-        http_port,
-        "POST",
-        "/api/v1/vehicles/rov-1/execute",
-        &token,
-        Some(&execute.to_string()),
-    );
-    assert_eq!(status, 202, "{accepted}");
-    let id = accepted["command_id"].as_str().expect("id").to_string();
+    let id = learn_and_execute_at_the_valve(http_port, &token);
     let running = wait("the skill runs", Duration::from_secs(60), || {
         let c = command_state(http_port, &token, &id);
         (c["state"] == "running").then_some(c)
