@@ -50,6 +50,9 @@ pub enum JournalError {
         line: usize,
         reason: String,
     },
+    /// The compacted journal could not be written in place of the old one.
+    #[error(transparent)]
+    Store(#[from] crate::store::StoreError),
     #[error("command journal {}: cannot encode a record: {reason}", .path.display())]
     Encode { path: PathBuf, reason: String },
 }
@@ -64,6 +67,13 @@ enum Entry {
         epoch_unix_s: f64,
     },
     Command(Box<CommandRecord>),
+}
+
+/// A command line as written: the record borrowed, not copied (an upload's body holds a skill).
+#[derive(Serialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+enum CommandLine<'a> {
+    Command(&'a CommandRecord),
 }
 
 /// What opening the journal found.
@@ -121,18 +131,15 @@ impl CommandJournal {
         }
         let mut text = line(
             path,
-            Entry::Run {
+            &Entry::Run {
                 v: RUN_VERSION,
                 epoch_unix_s,
             },
         )?;
         for r in &records {
-            text.push_str(&line(path, Entry::Command(Box::new(r.clone())))?);
+            text.push_str(&line(path, &CommandLine::Command(r))?);
         }
-        crate::store::atomic_write(path, text.as_bytes()).map_err(|e| JournalError::Io {
-            path: path.to_path_buf(),
-            source: std::io::Error::other(e.to_string()),
-        })?;
+        crate::store::atomic_write(path, text.as_bytes())?;
         let file = OpenOptions::new().append(true).open(path).map_err(io)?;
         Ok(Opened {
             journal: CommandJournal {
@@ -151,7 +158,7 @@ impl CommandJournal {
         }
         let mut text = String::new();
         for r in records {
-            text.push_str(&line(&self.path, Entry::Command(Box::new(r.clone())))?);
+            text.push_str(&line(&self.path, &CommandLine::Command(r))?);
         }
         let io = |source| JournalError::Io {
             path: self.path.clone(),
@@ -166,7 +173,7 @@ impl CommandJournal {
     }
 }
 
-fn line(path: &Path, entry: Entry) -> Result<String, JournalError> {
+fn line(path: &Path, entry: &impl Serialize) -> Result<String, JournalError> {
     let mut s = serde_json::to_string(&entry).map_err(|e| JournalError::Encode {
         path: path.to_path_buf(),
         reason: e.to_string(),
@@ -175,7 +182,7 @@ fn line(path: &Path, entry: Entry) -> Result<String, JournalError> {
     Ok(s)
 }
 
-/// Folds the lines into the latest record per command, oldest first, times moved to the ground
+/// Reads the lines into the latest record per command, oldest first, times moved to the ground
 /// time of the run starting at `epoch_unix_s`.
 fn read(
     path: &Path,
@@ -183,8 +190,7 @@ fn read(
     epoch_unix_s: f64,
     warnings: &mut Vec<String>,
 ) -> Result<Vec<CommandRecord>, JournalError> {
-    let mut order: Vec<String> = Vec::new();
-    let mut latest: HashMap<String, CommandRecord> = HashMap::new();
+    let mut records = Vec::new();
     // Ground time of the run that wrote the current lines, relative to the new run.
     let mut shift = 0.0;
     let lines: Vec<&[u8]> = bytes.split_inclusive(|b| *b == b'\n').collect();
@@ -239,28 +245,39 @@ fn read(
                 c.sent_at_s += shift;
                 c.updated_at_s += shift;
                 c.acknowledged_at_s = c.acknowledged_at_s.map(|t| t + shift);
-                let id = c.command_id.clone();
-                match latest.get_mut(&id) {
-                    Some(known) => {
-                        known.command = r.command;
-                        known.after = r.after.or(known.after.take());
-                        known.boot = r.boot.or(known.boot);
-                        if known.body.is_none() {
-                            known.body = r.body;
-                        }
-                    }
-                    None => {
-                        order.push(id.clone());
-                        latest.insert(id, r);
-                    }
-                }
+                records.push(r);
             }
         }
     }
-    Ok(order
+    Ok(latest_per_command(records))
+}
+
+/// The latest record of each command, in the order the commands first appear: its newest state,
+/// the body of its first record, the newest upload it waited for and vehicle run it went to.
+pub fn latest_per_command(records: impl IntoIterator<Item = CommandRecord>) -> Vec<CommandRecord> {
+    let mut order: Vec<String> = Vec::new();
+    let mut latest: HashMap<String, CommandRecord> = HashMap::new();
+    for r in records {
+        let id = r.command.command_id.clone();
+        match latest.get_mut(&id) {
+            Some(known) => {
+                known.command = r.command;
+                known.after = r.after.or(known.after.take());
+                known.boot = r.boot.or(known.boot);
+                if known.body.is_none() {
+                    known.body = r.body;
+                }
+            }
+            None => {
+                order.push(id.clone());
+                latest.insert(id, r);
+            }
+        }
+    }
+    order
         .into_iter()
         .filter_map(|id| latest.remove(&id))
-        .collect())
+        .collect()
 }
 
 #[cfg(test)]
@@ -369,7 +386,7 @@ mod tests {
         drop(j);
         let whole = line(
             &path,
-            Entry::Command(Box::new(record("b", CommandState::Sent, 2.0, true))),
+            &CommandLine::Command(&record("b", CommandState::Sent, 2.0, true)),
         )
         .expect("line");
         // A crash in the middle of the write: part of a record, no newline.
@@ -424,7 +441,7 @@ mod tests {
         j.write_all(
             line(
                 &path,
-                Entry::Command(Box::new(record("b", CommandState::Sent, 2.0, true))),
+                &CommandLine::Command(&record("b", CommandState::Sent, 2.0, true)),
             )
             .expect("line")
             .as_bytes(),

@@ -4,7 +4,6 @@
 use super::*;
 use crate::ground::CommandRecord;
 use shared::wire::protocol::CommandReport;
-use std::collections::HashMap;
 
 const BOOT: u64 = 1_700_000_000_000_000;
 
@@ -28,35 +27,17 @@ fn report(id: &str, state: CommandState, progress: f64) -> CommandReport {
     }
 }
 
-/// The journal's view: the latest record of each command, oldest first, as the file keeps it.
+/// Every record the core gave the journal; read back as the journal file reads them.
 #[derive(Default)]
-struct Journal {
-    order: Vec<String>,
-    latest: HashMap<String, CommandRecord>,
-}
+struct Journal(Vec<CommandRecord>);
 
 impl Journal {
     fn keep(&mut self, out: &GroundOutput) {
-        for r in &out.journal {
-            let id = r.command.command_id.clone();
-            match self.latest.get_mut(&id) {
-                Some(known) => {
-                    known.command = r.command.clone();
-                    known.boot = r.boot.or(known.boot);
-                }
-                None => {
-                    self.order.push(id.clone());
-                    self.latest.insert(id, r.clone());
-                }
-            }
-        }
+        self.0.extend(out.journal.iter().cloned());
     }
 
     fn records(&self) -> Vec<CommandRecord> {
-        self.order
-            .iter()
-            .map(|id| self.latest[id].clone())
-            .collect()
+        crate::journal::latest_per_command(self.0.clone())
     }
 }
 
@@ -174,8 +155,10 @@ fn a_vehicle_that_restarted_fails_what_it_held_and_is_never_sent_it_again() {
     );
     journal.keep(&out);
     accepted(&mut vehicle, &out.messages);
+    let journaled = journal.records();
+    let exec_record = journaled.iter().find(|r| r.command.command_id == exec);
     assert_eq!(
-        journal.latest[&exec].boot,
+        exec_record.and_then(|r| r.boot),
         Some(BOOT),
         "journaled with its run"
     );
