@@ -31,6 +31,7 @@ use crate::camera::{self, CameraConfig};
 use crate::config::SimConfig;
 use crate::core::{AgentCore, CoreConfig, Message};
 use crate::sim::Simulation;
+use crate::vehicle_state;
 
 #[derive(Debug, Clone)]
 pub struct AgentConfig {
@@ -56,6 +57,12 @@ pub struct AgentConfig {
     pub gate_state: Option<std::path::PathBuf>,
     /// Teleoperation input older than this makes the vehicle hold station (s).
     pub teleop_timeout_s: f64,
+    /// Where the vehicle's physical state and its running command are kept across restarts
+    /// ([`crate::vehicle_state`]); a start with one resumes from it. `None`: the vehicle starts at
+    /// the scene's start pose every time.
+    pub vehicle_state: Option<std::path::PathBuf>,
+    /// Start at the scene's start pose even when a saved state exists (it is replaced).
+    pub fresh: bool,
 }
 
 impl AgentConfig {
@@ -74,6 +81,8 @@ impl AgentConfig {
             gate_state: None,
             // ArduSub's pilot-input failsafe fires after 3 s without input.
             teleop_timeout_s: 3.0,
+            vehicle_state: None,
+            fresh: false,
         }
     }
 
@@ -277,8 +286,22 @@ fn control_loop(
     telemetry: &mpsc::Sender<Telemetry>,
     shutdown: &watch::Receiver<bool>,
 ) -> anyhow::Result<AgentSummary> {
-    let mut sim = Simulation::new(config.sim.clone(), config.scene.clone(), config.seed)?;
+    let saved = match &config.vehicle_state {
+        Some(path) if !config.fresh => vehicle_state::load(path)?,
+        _ => None,
+    };
+    let (sim_config, scene) = (config.sim.clone(), config.scene.clone());
+    let mut sim = match &saved {
+        Some(s) => Simulation::resume(sim_config, scene, config.seed, &s.physical)?,
+        None => Simulation::new(sim_config, scene, config.seed)?,
+    };
+    let state_writer = config
+        .vehicle_state
+        .as_deref()
+        .map(vehicle_state::StateWriter::start)
+        .transpose()?;
     let mut core_config = CoreConfig::new(&config.id, config.key.clone());
+    core_config.interrupted = saved.and_then(|s| s.running);
     core_config.downlink_first_seq = crate::gate_state::clock_seq();
     let gate_state = config.gate_state.as_deref();
     if let Some(path) = gate_state {
@@ -302,6 +325,8 @@ fn control_loop(
     let status_key = keys::status(&config.id);
     let mut summary = AgentSummary::default();
     let mut busy_s = 0.0;
+    let mut next_save = 0.0;
+    let mut saved_running: Option<String> = None;
     let started = Instant::now();
     loop {
         if *shutdown.borrow() {
@@ -312,6 +337,24 @@ fn control_loop(
         let inbox: Vec<Message> = commands.try_iter().collect();
         summary.commands_received += inbox.len() as u64;
         let out = core.step(&mut sim, inbox);
+        if let Some(writer) = &state_writer {
+            let running = core.running_command();
+            if sim.time() >= next_save || running != saved_running.as_deref() {
+                next_save = sim.time() + vehicle_state::SAVE_PERIOD_S;
+                saved_running = running.map(str::to_string);
+                writer.write(vehicle_state::SavedVehicle {
+                    v: vehicle_state::VERSION,
+                    t: sim.time(),
+                    physical: sim.physical_state(),
+                    running: saved_running.clone(),
+                });
+                core.set_agent_alert(
+                    writer
+                        .failure()
+                        .map(|e| format!("the vehicle's state is not saved: {e}")),
+                );
+            }
+        }
         // The highest accepted sequence number is on disk before the replies of the tick that
         // accepted it leave; the writer thread does the fsync, the replies wait in `held`. (A crash
         // before it is on disk can still let that command be replayed once.)

@@ -26,6 +26,9 @@ pub struct DpController {
 /// (1/0.25 s) and far below the 50 Hz control rate.
 const OMEGA_LIN: f64 = 0.8;
 const OMEGA_ROT: f64 = 1.6;
+/// Integral time of the velocity loop (s): with its gain `kv` of 1.5 /s the loop is damped at
+/// sqrt(kv T) / 2 = 0.87.
+const VELOCITY_INTEGRAL_TIME_S: f64 = 2.0;
 
 impl DpController {
     /// `extra_mass` is carried by the body but not in `hydro` (the arm); `wrench_limit` is what the
@@ -101,9 +104,22 @@ impl DpController {
         let attitude = self.hold(hydro, pose, nu, &level, dt);
         let desired = Vector6::new(linear.x, linear.y, linear.z, 0.0, 0.0, yaw_rate);
         let damping_ff = -hydro.damping(&desired);
+        // Proportional-integral on surge, sway, heave and yaw rate. The integral takes up what the
+        // model does not know (the current's drag, the arm's load) so that a commanded surge does
+        // not crab sideways in a cross current (a P loop alone let the strong current push the
+        // vehicle sideways at 6 cm/s). It is kept in the station-keeping integrators, in the
+        // units of the pose loop (ki * integral is the force), which makes the transfer to the
+        // next hold bumpless: station keeping starts with the force that was already holding the
+        // vehicle against the current, where starting from zero let it drift 104 mm in a 0.5 m/s
+        // current before the slow pose integral caught up.
         let mut tau = Vector6::zeros();
         for i in [0, 1, 2, 5] {
-            tau[i] = self.mass[i] * self.kv * (desired[i] - nu[i]) + damping_ff[i];
+            let error = desired[i] - nu[i];
+            let ki = self.ki[i].max(1e-9);
+            let lim = self.integral_limit[i] / ki;
+            let rate = self.mass[i] * self.kv / (VELOCITY_INTEGRAL_TIME_S * ki);
+            self.integral[i] = (self.integral[i] + rate * error * dt).clamp(-lim, lim);
+            tau[i] = self.mass[i] * self.kv * error + self.ki[i] * self.integral[i] + damping_ff[i];
         }
         tau[3] = attitude[3];
         tau[4] = attitude[4];
@@ -111,10 +127,6 @@ impl DpController {
         let ff = -hydro.restoring(&pose.rotation.to_rotation_matrix());
         for i in 0..3 {
             tau[i] += ff[i];
-        }
-        // Translation integrators are meaningless while moving: start from zero at the next hold.
-        for i in [0, 1, 2, 5] {
-            self.integral[i] = 0.0;
         }
         tau
     }

@@ -5,7 +5,6 @@
 //! of the folder: after a crash it holds either the old number or the new one, never a torn one.
 
 use anyhow::{anyhow, Context};
-use std::io::Write;
 use std::path::Path;
 
 /// The highest command sequence number accepted before, or `None` when the file does not exist
@@ -27,19 +26,8 @@ pub fn load(path: &Path) -> anyhow::Result<Option<u64>> {
 
 /// Replaces the stored number durably.
 pub fn save(path: &Path, highest: u64) -> anyhow::Result<()> {
-    let dir = path
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    let tmp = path.with_extension("tmp");
-    let write = || -> std::io::Result<()> {
-        let mut f = std::fs::File::create(&tmp)?;
-        writeln!(f, "{highest}")?;
-        f.sync_all()?;
-        std::fs::rename(&tmp, path)?;
-        std::fs::File::open(dir)?.sync_all()
-    };
-    write().with_context(|| format!("cannot write {}", path.display()))
+    crate::durable::replace(path, format!("{highest}\n").as_bytes())
+        .with_context(|| format!("cannot write {}", path.display()))
 }
 
 /// Writes the high-water mark on its own thread, so that the control tick never waits for an
@@ -155,7 +143,7 @@ mod tests {
         save(&path, 1_765_560_000_123_457).unwrap();
         save(&path, 1_765_560_000_123_458).unwrap();
         assert_eq!(load(&path).unwrap(), Some(1_765_560_000_123_458));
-        assert!(!path.with_extension("tmp").exists());
+        assert!(!dir.join("rov-1.gate.tmp").exists());
         std::fs::write(&path, "12a\n").unwrap();
         let err = load(&path).unwrap_err().to_string();
         assert!(err.contains("rov-1.gate") && err.contains("12a"), "{err}");

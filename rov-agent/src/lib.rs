@@ -6,6 +6,8 @@
 //! - [`demonstrator`]: a simulated operator that records valve-grip demonstrations through the
 //!   teleop mapping.
 //! - [`agent`]: the process that joins the vehicle zenoh network (`run_agent`).
+//! - [`gate_state`], [`vehicle_state`]: what the vehicle keeps on disk across a restart of its
+//!   computer (the replay floor; where it is and what it was doing).
 
 pub mod agent;
 pub mod camera;
@@ -14,8 +16,10 @@ pub mod control;
 pub mod convert;
 pub mod core;
 pub mod demonstrator;
+mod durable;
 pub mod gate_state;
 pub mod sim;
+pub mod vehicle_state;
 pub mod world;
 
 pub use config::SimConfig;

@@ -3,8 +3,9 @@
 //! ```text
 //! rov-agent --id rov-1 --connect tcp/127.0.0.1:7448 [--config FILE] [--profile work-class|bluerov2-heavy|FILE]
 //!           [--seed N] [--rate 1.0] [--mode peer|client] [--depth 95] [--status-hz 20]
-//!           [--video 160x120] [--video-hz 2] [--no-video] [--current-speed M_S]
+//!           [--video 160x120] [--video-hz 2] [--no-video] [--current moderate|strong|still] [--current-speed M_S]
 //!           (--key-file FILE | --site-secret HEX) [--gate-state FILE] [--teleop-timeout S]
+//!           [--vehicle-state FILE] [--fresh]
 //! rov-agent demonstrate --count 6 --out demos.json [--seed N] [--profile ...]
 //! ```
 
@@ -60,6 +61,10 @@ struct Cli {
     video_hz: Option<f64>,
     #[arg(long)]
     no_video: bool,
+    /// The current: moderate (0.25 m/s, the default), strong (0.5 m/s, more variation) or still,
+    /// in place of a config file's `[current]`; --current-speed then sets its mean speed.
+    #[arg(long)]
+    current: Option<String>,
     /// Mean current speed (m/s).
     #[arg(long)]
     current_speed: Option<f64>,
@@ -78,6 +83,14 @@ struct Cli {
     /// Seconds without teleoperation input before the vehicle holds station.
     #[arg(long)]
     teleop_timeout: Option<f64>,
+    /// Where the vehicle's pose, arm, gripper and running command are kept across restarts; a
+    /// start finds the vehicle there (default: the key file's path with `.vehicle` appended; with
+    /// --site-secret, none: every start is at the scene's start pose).
+    #[arg(long)]
+    vehicle_state: Option<PathBuf>,
+    /// Start at the scene's start pose, replacing a saved vehicle state.
+    #[arg(long)]
+    fresh: bool,
     #[command(subcommand)]
     command: Option<Command>,
 }
@@ -118,6 +131,7 @@ struct FileConfig {
     site_secret: Option<String>,
     gate_state: Option<PathBuf>,
     teleop_timeout_s: Option<f64>,
+    vehicle_state: Option<PathBuf>,
 }
 
 /// The vehicle's key from a key file or a site secret; there is no built-in one.
@@ -223,6 +237,9 @@ async fn main() -> anyhow::Result<()> {
     if let Some(c) = file.current {
         sim.current = c;
     }
+    if let Some(name) = &cli.current {
+        sim.current = CurrentConfig::named(name)?;
+    }
     if let Some(s) = cli.current_speed {
         sim.current.speed = s;
     }
@@ -238,13 +255,22 @@ async fn main() -> anyhow::Result<()> {
         cli.site_secret.or(file.site_secret),
     )?;
     let mut config = AgentConfig::new(&id, key);
-    config.gate_state = cli.gate_state.or(file.gate_state).or_else(|| {
-        key_path.map(|p| {
-            let mut name = p.into_os_string();
-            name.push(".gate");
+    let beside_key = |suffix: &str| {
+        key_path.as_ref().map(|p| {
+            let mut name = p.clone().into_os_string();
+            name.push(suffix);
             PathBuf::from(name)
         })
-    });
+    };
+    config.gate_state = cli
+        .gate_state
+        .or(file.gate_state)
+        .or_else(|| beside_key(".gate"));
+    config.vehicle_state = cli
+        .vehicle_state
+        .or(file.vehicle_state)
+        .or_else(|| beside_key(".vehicle"));
+    config.fresh = cli.fresh;
     config.sim = sim;
     config.scene = Scene::at_depth(
         cli.depth
@@ -278,13 +304,17 @@ async fn main() -> anyhow::Result<()> {
         let _ = tokio::signal::ctrl_c().await;
         let _ = stop_tx.send(true);
     });
-    eprintln!(
-        "rov-agent {id}: joined {connect} ({mode}), profile {}; accepted command numbers kept in {}",
-        config.sim.profile.name,
-        config
-            .gate_state
-            .as_ref()
+    let kept = |path: &Option<PathBuf>| {
+        path.as_ref()
             .map_or_else(|| "memory only".to_string(), |p| p.display().to_string())
+    };
+    eprintln!(
+        "rov-agent {id}: joined {connect} ({mode}), profile {}; accepted command numbers kept in {}; \
+         the vehicle's state kept in {}{}",
+        config.sim.profile.name,
+        kept(&config.gate_state),
+        kept(&config.vehicle_state),
+        if config.fresh { " (started fresh)" } else { "" }
     );
     let summary = run_agent(config, session.clone(), stop_rx).await?;
     eprintln!(

@@ -6,7 +6,7 @@ use rov_agent::sim::{ArmCommand, ControlInput, IkStatus, Simulation, VehicleComm
 use shared::models::scene::Scene;
 use shared::models::vehicle::{CurrentConfig, Hydrodynamics, G, SEAWATER_DENSITY};
 use shared::pose::Pose;
-use shared::wire::protocol::Mode;
+use shared::wire::protocol::{GripperCommand, Mode};
 
 fn input(vehicle: VehicleCommand) -> ControlInput {
     ControlInput {
@@ -388,4 +388,109 @@ fn one_seed_one_trajectory_bit_for_bit() {
     let b = run_once(9);
     assert_eq!(a, b, "same seed, different trajectory");
     assert_ne!(a, run_once(10), "the seed has no effect");
+}
+
+#[test]
+fn a_resumed_simulation_starts_where_the_vehicle_was_and_holds_station_there() {
+    let cfg = SimConfig::default();
+    let scene = Scene::default();
+    let mut sim = Simulation::new(cfg.clone(), scene.clone(), 3).unwrap();
+    // The arm off its ready pose, the jaws closing on nothing.
+    let mut joints = sim.joint_targets();
+    joints[0] += 0.3;
+    joints[1] -= 0.2;
+    let work = ControlInput {
+        arm: ArmCommand::Joints(joints),
+        gripper: Some(GripperCommand::Close),
+        ..ControlInput::station_keeping()
+    };
+    run(&mut sim, &work, 1.0);
+    let state = sim.physical_state();
+    assert!(state.gripper_closing && state.gripper_opening < 0.9 && state.gripper_opening > 0.0);
+
+    let mut resumed = Simulation::resume(cfg.clone(), scene.clone(), 3, &state).unwrap();
+    let start = resumed.physical_state();
+    assert!((start.pose.translation() - state.pose.translation()).norm() < 1e-9);
+    assert!(start.pose.rotation().angle_to(&state.pose.rotation()) < 1e-9);
+    for (a, b) in start.joints.iter().zip(&state.joints) {
+        assert!(
+            (a - b).abs() < 1e-6,
+            "joints {:?} resumed as {:?}",
+            state.joints,
+            start.joints
+        );
+    }
+    assert_eq!(
+        (start.gripper_opening, start.gripper_closing),
+        (state.gripper_opening, true)
+    );
+    assert_eq!(resumed.hold_position(), Some(state.pose.position));
+    // Left alone (station keeping, no gripper command) for 10 s in the default current: it stays,
+    // the arm stays, the jaws go on closing as they were told before the restart.
+    let mut worst_pos = 0.0f64;
+    let mut worst_joint = 0.0f64;
+    for _ in 0..(10.0 * cfg.control_hz) as usize {
+        resumed.tick(&ControlInput::station_keeping());
+        worst_pos =
+            worst_pos.max((resumed.vehicle_pose().translation() - state.pose.translation()).norm());
+        for (a, b) in resumed.joints().iter().zip(&state.joints) {
+            worst_joint = worst_joint.max((a - b).abs());
+        }
+    }
+    assert!(worst_pos < 0.05, "moved {worst_pos} m from where it was");
+    assert!(worst_joint < 0.02, "a joint moved {worst_joint} rad");
+    assert_eq!(
+        resumed.physical_state().gripper_opening,
+        0.0,
+        "the jaws closed"
+    );
+
+    // A saved state that is not physical is refused, with what is wrong with it.
+    let mut broken = state;
+    broken.gripper_opening = 2.0;
+    let err = Simulation::resume(cfg, scene, 3, &broken)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(err.contains("not physical"), "{err}");
+}
+
+#[test]
+fn flying_in_the_strong_current_keeps_its_course_and_the_hold_after_it_stays_within_75_mm() {
+    let cfg = SimConfig {
+        current: CurrentConfig::named("strong").unwrap(),
+        ..SimConfig::default()
+    };
+    let scene = Scene::default();
+    let mut sim = Simulation::new(cfg, scene.clone(), 7).unwrap();
+    run(&mut sim, &ControlInput::hold_at(scene.vehicle_start), 40.0);
+    // An operator flies back from the panel at 7.5 cm/s for 6 s, then lets go (the dead-man: hold
+    // here).
+    let fly = input(VehicleCommand::Velocity {
+        linear: [-0.075, 0.0, 0.0],
+        yaw_rate: 0.0,
+    });
+    run(&mut sim, &fly, 6.0);
+    let flying = sim.body_velocity();
+    assert!(sim.hold_position().is_none(), "no hold point while flying");
+    // The velocity loop's integral keeps the course in the cross current (a P loop alone flew
+    // -0.036 m/s surge and 0.058 m/s sway here).
+    assert!(
+        (flying[0] + 0.075).abs() < 0.01 && flying[1].abs() < 0.01 && flying[2].abs() < 0.01,
+        "flying at {flying:?} m/s for -0.075 surge"
+    );
+    let mut worst = 0.0f64;
+    let mut point = None;
+    for _ in 0..(20.0 * sim.config().control_hz) as usize {
+        sim.tick(&ControlInput::station_keeping());
+        let p = sim.hold_position().expect("a hold point while holding");
+        assert_eq!(*point.get_or_insert(p), p, "the hold point stays");
+        let d = Vector3::from(p) - sim.vehicle_pose().translation();
+        worst = worst.max(d.norm());
+    }
+    assert!(sim.current().norm() > 0.35, "current {}", sim.current());
+    // Measured 52 mm (2026-12-20): about 34 mm of it is the braking of a critically damped
+    // 0.8 rad/s loop from 7.5 cm/s (v / omega / e), the rest the current's changes, which the
+    // slow integral follows (38 mm worst over 20 s of hold from rest in the same current).
+    assert!(worst < 0.075, "{worst} m from the hold point");
 }

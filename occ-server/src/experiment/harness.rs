@@ -48,24 +48,6 @@ pub const UPLINK_BPS: f64 = 512e3;
 const STATUS_SHARE: f64 = 0.3;
 const VIDEO_SHARE: f64 = 0.4;
 
-/// A named current strength of the sweep.
-pub fn current_profile(name: &str) -> Result<CurrentConfig> {
-    let base = CurrentConfig::default();
-    match name {
-        // The default scenario: 0.25 m/s with slow variation.
-        "moderate" => Ok(base),
-        // Twice the speed and more variation: about a knot.
-        "strong" => Ok(CurrentConfig {
-            speed: 0.5,
-            speed_std: 0.08,
-            angle_std: 0.15,
-            ..base
-        }),
-        "still" => Ok(CurrentConfig::still()),
-        other => anyhow::bail!("unknown current profile {other:?} (moderate, strong, still)"),
-    }
-}
-
 /// Everything shared by the runs of an experiment: the scene of the demonstrations, the skills
 /// learned from them, the simulation settings.
 pub struct Fixture {
@@ -170,7 +152,7 @@ fn video_view(sim: &Simulation, stamp: f64) -> VideoView {
 /// The vehicle's simulation settings of a cell (the fixture's, with the cell's current).
 pub fn sim_config(fixture: &Fixture, c: &Condition) -> Result<SimConfig> {
     let mut sim_config = fixture.sim.clone();
-    sim_config.current = current_profile(&c.current)?;
+    sim_config.current = CurrentConfig::named(&c.current)?;
     Ok(sim_config)
 }
 

@@ -57,7 +57,14 @@ pub struct CoreConfig {
     /// the gate refuses it and everything older, so a command captured before a restart cannot be
     /// replayed after it.
     pub gate_floor: Option<u64>,
+    /// The command this vehicle was running when its computer stopped (kept durably by the
+    /// agent, [`crate::vehicle_state`]): reported failed, with [`INTERRUPTED`] as the reason.
+    pub interrupted: Option<String>,
 }
+
+/// The reason given for the command a restart of the vehicle interrupted.
+pub const INTERRUPTED: &str = "interrupted: the vehicle restarted while the skill ran; it holds \
+                               station where it is, with the gripper as it was";
 
 impl CoreConfig {
     pub fn new(vehicle_id: &str, key: AuthKey) -> Self {
@@ -73,6 +80,7 @@ impl CoreConfig {
             settle_timeout_s: 5.0,
             downlink_first_seq: 1,
             gate_floor: None,
+            interrupted: None,
         }
     }
 }
@@ -112,12 +120,27 @@ pub struct AgentCore {
     next_video: f64,
     status_seq: u64,
     video_seq: u64,
+    /// A problem of the agent's own that status reports as an alert (the vehicle state cannot be
+    /// saved).
+    agent_alert: Option<String>,
 }
 
 impl AgentCore {
     pub fn new(config: CoreConfig) -> Self {
-        let gate =
+        let mut gate =
             CommandGate::new(&config.vehicle_id, config.key.clone()).with_floor(config.gate_floor);
+        if let Some(id) = &config.interrupted {
+            gate.restore(Reply::new(
+                &config.vehicle_id,
+                id,
+                0.0,
+                ReplyBody::Result {
+                    outcome: Outcome::Failed,
+                    final_error: None,
+                    reason: Some(INTERRUPTED.to_string()),
+                },
+            ));
+        }
         let signer = DownlinkSigner::new(config.key.clone(), config.downlink_first_seq);
         Self {
             config,
@@ -130,6 +153,7 @@ impl AgentCore {
             next_video: 0.0,
             status_seq: 0,
             video_seq: 0,
+            agent_alert: None,
         }
     }
 
@@ -149,6 +173,19 @@ impl AgentCore {
 
     pub fn gate(&self) -> &CommandGate {
         &self.gate
+    }
+
+    /// The id of the command running now (a skill), if any.
+    pub fn running_command(&self) -> Option<&str> {
+        match &self.activity {
+            Activity::Skill(run) => Some(run.command_id.as_str()),
+            _ => None,
+        }
+    }
+
+    /// Sets or clears the agent's own alert shown in status.
+    pub fn set_agent_alert(&mut self, alert: Option<String>) {
+        self.agent_alert = alert;
     }
 
     /// True when a skill with this id and hash is cached.
@@ -212,6 +249,9 @@ impl AgentCore {
         status.boot = self.config.downlink_first_seq;
         if let Activity::Hold { reason } = &self.activity {
             status.alerts.push(reason.clone());
+        }
+        if let Some(alert) = &self.agent_alert {
+            status.alerts.push(alert.clone());
         }
         status
     }

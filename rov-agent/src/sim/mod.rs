@@ -58,6 +58,8 @@ pub enum SimError {
     Scene(#[from] shared::models::scene::SceneError),
     #[error("cannot build the physics world: {0}")]
     Build(String),
+    #[error("a saved vehicle state to resume from is not physical: {0}")]
+    Resume(String),
     #[error(transparent)]
     Diverged(#[from] Divergence),
 }
@@ -84,6 +86,9 @@ pub struct Simulation {
     arm_target_pose: Pose,
     gripper: Gripper,
     latched_hold: Option<Isometry3<f64>>,
+    /// The pose dynamic positioning held the vehicle at in the last tick (None while it flies at a
+    /// commanded velocity or wrench): reported in status as `hold_position`.
+    station: Option<Isometry3<f64>>,
     heading_ref: Option<f64>,
     mode: Mode,
     tick: u64,
@@ -92,15 +97,72 @@ pub struct Simulation {
     diverged: Option<Divergence>,
 }
 
+/// What of the simulated world outlives a restart of the vehicle's computer: where the vehicle is,
+/// its arm and its jaws ([`Simulation::physical_state`], [`Simulation::resume`]).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct PhysicalState {
+    /// Vehicle body pose, world frame (NED).
+    pub pose: Pose,
+    /// Arm joint angles (rad).
+    pub joints: Joints,
+    /// Jaw opening, 0 (closed) ..= 1 (open).
+    pub gripper_opening: f64,
+    /// The jaws were driven closed (they stay closed: the gripper holds what it held).
+    pub gripper_closing: bool,
+}
+
 impl Simulation {
     /// A vehicle at the scene's start pose, station keeping, arm in its ready configuration,
     /// gripper open. `seed` drives every random source (the current).
     pub fn new(config: SimConfig, scene: Scene, seed: u64) -> Result<Self, SimError> {
+        Self::build(config, scene, seed, None)
+    }
+
+    /// The vehicle where `state` left it, at rest: holding station at its pose, the arm at its
+    /// joint angles, the jaws as they were. What a vehicle looks like to its restarted computer.
+    pub fn resume(
+        config: SimConfig,
+        scene: Scene,
+        seed: u64,
+        state: &PhysicalState,
+    ) -> Result<Self, SimError> {
+        Self::build(config, scene, seed, Some(state))
+    }
+
+    /// The state [`Simulation::resume`] continues from.
+    pub fn physical_state(&self) -> PhysicalState {
+        PhysicalState {
+            pose: self.vehicle_pose(),
+            joints: self.joints(),
+            gripper_opening: self.gripper.opening,
+            gripper_closing: self.gripper.closing,
+        }
+    }
+
+    fn build(
+        config: SimConfig,
+        mut scene: Scene,
+        seed: u64,
+        resumed: Option<&PhysicalState>,
+    ) -> Result<Self, SimError> {
         config.validate()?;
         scene.validate()?;
         let hydro = Hydrodynamics::from_profile(&config.profile, config.water_density);
         let arm = ArmModel::with_reach(config.profile.arm.reach_m);
-        let ready = arm.ready;
+        let ready = match resumed {
+            Some(state) => {
+                if !(state.joints.iter().all(|q| q.is_finite())
+                    && state.pose.position.iter().all(|x| x.is_finite())
+                    && (0.0..=1.0).contains(&state.gripper_opening))
+                {
+                    return Err(SimError::Resume(format!("{state:?}")));
+                }
+                // The world is built around the vehicle where it is.
+                scene.vehicle_start = state.pose;
+                state.joints
+            }
+            None => arm.ready,
+        };
         let built = world::build(
             &scene,
             &config.profile,
@@ -153,11 +215,12 @@ impl Simulation {
             teleop: Teleop::new(TeleopConfig::default()),
             arm_target_pose,
             gripper: Gripper {
-                opening: 1.0,
-                closing: false,
+                opening: resumed.map_or(1.0, |r| r.gripper_opening),
+                closing: resumed.is_some_and(|r| r.gripper_closing),
                 grasped: false,
             },
             latched_hold: Some(start),
+            station: Some(start),
             heading_ref: None,
             mode: Mode::StationKeeping,
             tick: 0,
@@ -169,6 +232,7 @@ impl Simulation {
         };
         // Contact and broad-phase data for queries before the first tick.
         sim.world.detect_collisions(&(), &());
+        sim.check_grasp();
         Ok(sim)
     }
 

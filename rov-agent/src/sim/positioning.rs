@@ -14,38 +14,54 @@ impl Simulation {
         // links' poses and the arm's mass model), so the vehicle does not sink and pitch with every
         // change of the arm's pose until the integrators catch up (without it the vehicle sank 22 cm
         // and pitched 8.6 degrees in its first 5 s).
-        match cmd {
+        let (station, wrench) = match cmd {
             VehicleCommand::Hold(target) => {
                 self.latched_hold = None;
-                self.dp
-                    .hold(&self.hydro, &pose, &nu, &target.to_isometry(), dt)
-                    - self.arm_static_wrench_body()
+                let target = target.to_isometry();
+                (
+                    Some(target),
+                    self.dp.hold(&self.hydro, &pose, &nu, &target, dt),
+                )
             }
             VehicleCommand::HoldHere => {
                 let target = *self.latched_hold.get_or_insert(pose);
-                self.dp.hold(&self.hydro, &pose, &nu, &target, dt) - self.arm_static_wrench_body()
+                (
+                    Some(target),
+                    self.dp.hold(&self.hydro, &pose, &nu, &target, dt),
+                )
             }
             VehicleCommand::Velocity { linear, yaw_rate } => {
                 // When the vehicle next holds "here", here is where it stops.
                 self.latched_hold = None;
-                self.dp.velocity(
+                let w = self.dp.velocity(
                     &self.hydro,
                     &pose,
                     &nu,
                     &Vector3::from(*linear),
                     *yaw_rate,
                     dt,
-                ) - self.arm_static_wrench_body()
+                );
+                (None, w)
             }
             VehicleCommand::Wrench(w) => {
                 self.latched_hold = None;
-                Vector6::from_column_slice(w)
+                self.station = None;
+                return Vector6::from_column_slice(w);
             }
             VehicleCommand::ThrustersOff => {
                 self.latched_hold = None;
-                Vector6::zeros()
+                self.station = None;
+                return Vector6::zeros();
             }
-        }
+        };
+        self.station = station;
+        wrench - self.arm_static_wrench_body()
+    }
+
+    /// Where dynamic positioning holds the vehicle (world NED, m), while it holds station.
+    pub fn hold_position(&self) -> Option<[f64; 3]> {
+        self.station
+            .map(|s| [s.translation.x, s.translation.y, s.translation.z])
     }
 
     /// The static wrench the arm puts on the vehicle (body frame, about the vehicle's centre of mass):

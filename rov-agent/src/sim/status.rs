@@ -37,6 +37,7 @@ impl Simulation {
             gripper: self.gripper(),
             thrust_n: self.thrusts().to_vec(),
             current: [c.x, c.y, c.z],
+            hold_position: self.hold_position(),
             alerts,
             seq: 0,
             commands: Vec::new(),

@@ -96,6 +96,12 @@ pub struct Status {
     /// Ocean current at the vehicle, world frame (m/s).
     #[serde(default)]
     pub current: [f64; 3],
+    /// Where dynamic positioning holds the vehicle (world NED, m) while it holds station: in station
+    /// keeping, in hold, while a skill runs, and in teleoperation with the dead-man released.
+    /// Absent while the vehicle flies under teleoperation. `pose.position` minus this is the
+    /// station-keeping error.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub hold_position: Option<[f64; 3]>,
     /// Active alerts in words (e.g. "link lost: holding station").
     #[serde(default)]
     pub alerts: Vec<String>,

@@ -41,7 +41,32 @@ impl Default for CurrentConfig {
     }
 }
 
+/// A current profile name that is not one of [`CurrentConfig::PROFILES`].
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown current profile {0:?} (moderate, strong, still)")]
+pub struct UnknownCurrentProfile(pub String);
+
 impl CurrentConfig {
+    /// The named currents of the experiment and of `rov-agent --current`.
+    pub const PROFILES: [&'static str; 3] = ["moderate", "strong", "still"];
+
+    /// A named current: "moderate" (the default scenario, 0.25 m/s with slow variation), "strong"
+    /// (twice the speed and more variation: about a knot), "still".
+    pub fn named(name: &str) -> Result<Self, UnknownCurrentProfile> {
+        let base = Self::default();
+        match name {
+            "moderate" => Ok(base),
+            "strong" => Ok(Self {
+                speed: 0.5,
+                speed_std: 0.08,
+                angle_std: 0.15,
+                ..base
+            }),
+            "still" => Ok(Self::still()),
+            other => Err(UnknownCurrentProfile(other.to_string())),
+        }
+    }
+
     pub fn still() -> Self {
         Self {
             speed: 0.0,

@@ -192,6 +192,16 @@ impl CommandGate {
         }
     }
 
+    /// Remembers a command of the vehicle's earlier run with its final reply (the command a
+    /// restart interrupted): the status lists it, and a retransmission that got past the replay
+    /// floor would be answered with it, never executed.
+    pub fn restore(&mut self, reply: Reply) {
+        if !self.replies.contains_key(&reply.command_id) {
+            self.remember(&reply.command_id);
+        }
+        self.record_reply(&reply);
+    }
+
     /// Records a reply the vehicle sent, so a retransmission gets it again.
     pub fn record_reply(&mut self, reply: &Reply) {
         if let Some(slot) = self.replies.get_mut(&reply.command_id) {
