@@ -68,6 +68,30 @@ async function noErrorMessages(step) {
   return text;
 }
 
+/** Sets both directions of the emulated link up or down through the API, as a test rig would. */
+async function setLink(up) {
+  const headers = { Authorization: `Bearer ${TOKEN}`, "Content-Type": "application/json" };
+  const cfg = await (await fetch(`${BASE}/api/v1/link`, { headers })).json();
+  for (const d of ["uplink", "downlink"]) cfg[d].up = up;
+  if (!cfg.profile) delete cfg.profile;
+  const res = await fetch(`${BASE}/api/v1/link`, { method: "PUT", headers, body: JSON.stringify(cfg) });
+  check(res.ok, `PUT /api/v1/link up=${up}: ${res.status} ${await res.text()}`);
+}
+
+/** 6b. The link goes down while the skill runs: the top bar says so, with the age of the last
+ * status, and the skill goes on (the loop below still waits for "succeeded"). */
+async function linkOutage() {
+  await setLink(false);
+  const downAt = Date.now();
+  await page.waitForFunction(() => /^link down [3-9] s - the vehicle continues on its own · last status [\d.]+ s old$/.test(document.querySelector("#alert-pill").textContent) && !document.querySelector("#alert-pill").hidden, null, { timeout: 10000 });
+  const pill = await page.locator("#alert-pill").innerText();
+  log(`link down for ${((Date.now() - downAt) / 1000).toFixed(1)} s: top bar shows "${pill}"`);
+  await shot("console-link-down");
+  await setLink(true);
+  await page.waitForFunction(() => !/link down/.test(document.querySelector("#alert-pill").textContent) || document.querySelector("#alert-pill").hidden, null, { timeout: 15000 });
+  log("link up again: the link-down notice is gone");
+}
+
 try {
   // 1. The page loads, with its data, without console errors.
   await page.goto(`${BASE}/?token=${encodeURIComponent(TOKEN)}`);
@@ -246,6 +270,7 @@ try {
     if (st === "running" && !shotRunning) {
       shotRunning = true;
       await shot("console-act-running");
+      await linkOutage();
     }
     if (["succeeded", "failed", "aborted"].includes(st)) break;
     check(Date.now() - execStart < 150000, `the skill did not finish within 150 s (state ${st})`);

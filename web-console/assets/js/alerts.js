@@ -23,17 +23,20 @@ export function renderAlerts() {
   const pushed = state.alerts.filter((a) => a.vehicle === state.selected && Date.now() / 1000 - a.at < 120);
   const items = [...active.map((m) => `<li class="error">${m} <span class="muted">(active)</span></li>`), ...pushed.map((a) => `<li class="${a.level}">${a.message} <span class="muted">(${new Date(a.at * 1000).toLocaleTimeString()})</span></li>`)];
   $("#alert-list").innerHTML = items.join("") || "<li class='muted'>none</li>";
-  // Stale: nothing new from the vehicle for 2 s at the OCC (the link may be down).
+  // Stale: nothing new from the vehicle for 2 s at the OCC. A vehicle whose liveliness stays is
+  // still there: the link is down, and the vehicle goes on with what it was doing (a skill runs
+  // to its end, teleoperation falls back to holding station after its dead-man time); the command's
+  // result arrives with the first status after the link returns.
   const stale = age && age.atOcc > 2;
   const pill = $("#alert-pill");
   const lost = v && !v.alive;
   pill.hidden = active.length === 0 && !lost && !stale;
   pill.textContent = lost
     ? "vehicle lost"
-    : active.length
-      ? `⚠ ${active[0]}${active.length > 1 ? ` (+${active.length - 1})` : ""}`
-      : stale
-        ? `no status for ${fmt(age.atOcc, 0)} s`
+    : stale
+      ? `link down ${fmt(age.atOcc, 0)} s - the vehicle continues on its own · last status ${fmt(age.total, 1)} s old`
+      : active.length
+        ? `⚠ ${active[0]}${active.length > 1 ? ` (+${active.length - 1})` : ""}`
         : "";
   pill.className = "pill err";
   $("#hud").classList.toggle("stale", !!stale);

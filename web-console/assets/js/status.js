@@ -56,6 +56,7 @@ export function renderStatus() {
         ["vehicle time", `${fmt(s.t, 2)} s · seq ${s.seq ?? "—"}`],
         ["status age", age ? `${fmt(age.total, 2)} s (${fmt(age.down, 2)} s downlink + ${fmt(age.atOcc, 2)} s since it reached the OCC)` : "—"],
         ["position (world)", `${fmtVec(s.pose.position, 2)} m`],
+        ["holding station", Array.isArray(s.hold_position) ? `at ${fmtVec(s.hold_position, 2)} m, ${fmt(1000 * Math.hypot(...s.pose.position.map((x, i) => x - s.hold_position[i])), 0)} mm off` : "no (flying)"],
         ["depth", `${fmt(depth, 2)} m`],
         ["roll / pitch / yaw", `${fmt(deg(angles[0]), 1)}° / ${fmt(deg(angles[1]), 1)}° / ${fmt(deg(angles[2]), 1)}°`],
         ["velocity u v w", s.velocity ? `${fmtVec(s.velocity.slice(0, 3), 3)} m/s` : "—"],
