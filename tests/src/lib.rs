@@ -250,9 +250,8 @@ pub fn command_state(port: u16, token: &str, id: &str) -> Value {
     json(port, "GET", &format!("/api/v1/commands/{id}"), token, None).1
 }
 
-/// Learns a UDMP skill from the bundled demonstrations through the API and executes it at the
-/// scene's valve on rov-1; returns the accepted command's id.
-pub fn learn_and_execute_at_the_valve(port: u16, token: &str) -> String {
+/// Learns a UDMP skill from the bundled demonstrations through the API; returns its id.
+pub fn learn_from_the_bundled_demonstrations(port: u16, token: &str) -> String {
     let (_, demos) = json(port, "GET", "/api/v1/demonstrations", token, None);
     let ids: Vec<Value> = demos
         .as_array()
@@ -271,8 +270,13 @@ pub fn learn_and_execute_at_the_valve(port: u16, token: &str) -> String {
         Some(&learn.to_string()),
     );
     assert_eq!(status, 201, "{skill}");
+    skill["id"].as_str().expect("skill id").to_string()
+}
+
+/// Executes `skill` at the scene's valve on rov-1; returns the accepted command's id.
+pub fn execute_at_the_valve(port: u16, token: &str, skill: &str) -> String {
     let (_, scene) = json(port, "GET", "/api/v1/scene", token, None);
-    let execute = serde_json::json!({"skill": skill["id"], "target": scene["valve"]});
+    let execute = serde_json::json!({"skill": skill, "target": scene["valve"]});
     let (status, accepted) = json(
         port,
         "POST",
@@ -285,6 +289,13 @@ pub fn learn_and_execute_at_the_valve(port: u16, token: &str) -> String {
         .as_str()
         .expect("command id")
         .to_string()
+}
+
+/// Learns a UDMP skill from the bundled demonstrations through the API and executes it at the
+/// scene's valve on rov-1; returns the accepted command's id.
+pub fn learn_and_execute_at_the_valve(port: u16, token: &str) -> String {
+    let skill = learn_from_the_bundled_demonstrations(port, token);
+    execute_at_the_valve(port, token, &skill)
 }
 
 /// What a split-deployment test starts from: both release binaries (on `path_env`'s PATH), a fresh
