@@ -4,11 +4,13 @@
 
 use crate::ground::{Ground, GroundConfig, GroundEvent, KeyStore};
 use crate::link_emulator::{EmulatorConfig, LinkEmulator};
+use crate::live::{publish, LiveEvent, LiveKind};
 use crate::recording::Recordings;
-use crate::telemetry::TelemetryRecorder;
+use crate::telemetry::{DropReport, TelemetryRecorder};
 use base64::Engine;
 use serde_json::{json, Value};
 use shared::wire::link::{LinkConfig, LinkStats};
+use std::sync::atomic::Ordering;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 use tokio::sync::broadcast;
@@ -118,11 +120,13 @@ pub fn command_json(c: &shared::wire::protocol::TrackedCommand) -> Value {
 /// the demonstration recordings. Ends when the ground's channel closes.
 pub fn spawn_event_pump(
     ground: &Ground,
-    live: broadcast::Sender<Arc<str>>,
+    live: broadcast::Sender<LiveEvent>,
     telemetry: Option<Arc<TelemetryRecorder>>,
     recordings: Arc<Recordings>,
 ) -> tokio::task::JoinHandle<()> {
     let mut rx = ground.subscribe();
+    let started = std::time::Instant::now();
+    let mut drops = DropReport::default();
     tokio::spawn(async move {
         loop {
             let ev = match rx.recv().await {
@@ -133,7 +137,7 @@ pub fn spawn_event_pump(
                 }
                 Err(broadcast::error::RecvError::Closed) => break,
             };
-            let msg = match &ev {
+            let event = match &ev {
                 GroundEvent::Status {
                     vehicle,
                     status,
@@ -145,7 +149,11 @@ pub fn spawn_event_pump(
                         let bytes = serde_json::to_vec(raw.as_ref()).unwrap_or_default();
                         t.status(&bytes, status);
                     }
-                    json!({"type": "status", "vehicle": vehicle, "status": raw.as_ref(), "received_s": received_s})
+                    LiveEvent::about(
+                        LiveKind::Status,
+                        vehicle,
+                        &json!({"type": "status", "vehicle": vehicle, "status": raw.as_ref(), "received_s": received_s}),
+                    )
                 }
                 GroundEvent::Video {
                     vehicle,
@@ -159,24 +167,45 @@ pub fn spawn_event_pump(
                     }
                     let (width, height) =
                         meta.as_ref().map(|m| (m.width, m.height)).unwrap_or((0, 0));
-                    json!({"type": "video", "vehicle": vehicle, "format": format, "width": width, "height": height,
-                           "data": base64::engine::general_purpose::STANDARD.encode(data.as_slice()), "received_s": received_s})
+                    LiveEvent::about(
+                        LiveKind::Video,
+                        vehicle,
+                        &json!({"type": "video", "vehicle": vehicle, "format": format, "width": width, "height": height,
+                                "data": base64::engine::general_purpose::STANDARD.encode(data.as_slice()), "received_s": received_s}),
+                    )
                 }
-                GroundEvent::Command(c) => json!({"type": "command", "command": command_json(c)}),
-                GroundEvent::Vehicle { vehicle, alive } => {
-                    json!({"type": "vehicle", "vehicle": vehicle, "alive": alive})
+                GroundEvent::Command(c) => {
+                    LiveEvent::general(&json!({"type": "command", "command": command_json(c)}))
                 }
+                GroundEvent::Vehicle { vehicle, alive } => LiveEvent::general(
+                    &json!({"type": "vehicle", "vehicle": vehicle, "alive": alive}),
+                ),
                 GroundEvent::Alert {
                     vehicle,
                     level,
                     message,
-                } => {
-                    json!({"type": "alert", "vehicle": vehicle, "level": level, "message": message})
-                }
+                } => LiveEvent::general(
+                    &json!({"type": "alert", "vehicle": vehicle, "level": level, "message": message}),
+                ),
                 // The ground's log says why; the console sees the vehicle's mode change in its status.
                 GroundEvent::Held { .. } => continue,
             };
-            publish(&live, &msg);
+            publish(&live, event);
+            // A disk slower than the telemetry drops recording, never the live view: say so.
+            let dropped = telemetry
+                .as_ref()
+                .map(|t| t.dropped.load(Ordering::Relaxed));
+            if let Some(said) =
+                dropped.and_then(|d| drops.check(d, started.elapsed().as_secs_f64()))
+            {
+                tracing::warn!("{said}");
+                publish(
+                    &live,
+                    LiveEvent::general(
+                        &json!({"type": "alert", "vehicle": null, "level": "warning", "message": said}),
+                    ),
+                );
+            }
         }
     })
 }
@@ -184,7 +213,7 @@ pub fn spawn_event_pump(
 /// Pushes link statistics and configuration to the WebSocket clients once a second.
 pub fn spawn_link_ticker(
     gateway: Arc<Gateway>,
-    live: broadcast::Sender<Arc<str>>,
+    live: broadcast::Sender<LiveEvent>,
 ) -> tokio::task::JoinHandle<()> {
     tokio::spawn(async move {
         let mut tick = tokio::time::interval(Duration::from_secs(1));
@@ -198,7 +227,9 @@ pub fn spawn_link_ticker(
             }
             publish(
                 &live,
-                &json!({"type": "link", "stats": link_stats_json(&stats), "config": link_config_json(&config)}),
+                LiveEvent::general(
+                    &json!({"type": "link", "stats": link_stats_json(&stats), "config": link_config_json(&config)}),
+                ),
             );
         }
     })
@@ -210,10 +241,4 @@ pub fn link_config_json(c: &LinkConfig) -> Value {
 
 pub fn link_stats_json(s: &LinkStats) -> Value {
     json!({"uplink": s.uplink, "downlink": s.downlink})
-}
-
-/// Publishes a JSON value to every WebSocket client.
-pub fn publish(tx: &broadcast::Sender<Arc<str>>, value: &Value) {
-    // No client connected is fine.
-    let _ = tx.send(Arc::from(value.to_string()));
 }

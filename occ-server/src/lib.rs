@@ -13,6 +13,7 @@ pub mod gateway;
 pub mod ground;
 pub mod journal;
 pub mod link_emulator;
+pub mod live;
 pub mod mcap_io;
 pub mod offline;
 pub mod reach;

@@ -16,7 +16,7 @@ pub struct AppState {
     pub leases: Leases,
     pub gateway: Arc<Gateway>,
     /// Every live event as WebSocket JSON text, serialised once for all clients.
-    pub live: broadcast::Sender<Arc<str>>,
+    pub live: broadcast::Sender<crate::live::LiveEvent>,
     pub recordings: Arc<Recordings>,
     pub telemetry: Option<Arc<TelemetryRecorder>>,
     /// Becomes true when the server shuts down (long-lived connections end then).

@@ -42,6 +42,32 @@ struct VehicleRecorder {
     thread: JoinHandle<()>,
 }
 
+/// Turns the recorder's drop counter into words for the operator, at most once every
+/// [`DropReport::EVERY_S`] while drops go on. Pure: the time is an argument.
+#[derive(Debug, Default)]
+pub struct DropReport {
+    reported: u64,
+    last_s: Option<f64>,
+}
+
+impl DropReport {
+    pub const EVERY_S: f64 = 10.0;
+
+    /// What to tell the operator, given the recorder's `dropped` count at `now_s`.
+    pub fn check(&mut self, dropped: u64, now_s: f64) -> Option<String> {
+        if dropped <= self.reported || self.last_s.is_some_and(|t| now_s - t < Self::EVERY_S) {
+            return None;
+        }
+        let new = dropped - self.reported;
+        self.reported = dropped;
+        self.last_s = Some(now_s);
+        Some(format!(
+            "telemetry recording dropped {new} message(s) ({dropped} in all): the disk does not \
+             keep up; what the console shows is complete, the recording is not"
+        ))
+    }
+}
+
 /// Records every vehicle's telemetry under `DATA/recordings/<vehicle>/`.
 pub struct TelemetryRecorder {
     dir: PathBuf,
@@ -238,5 +264,22 @@ fn close(w: TelemetryWriter<BufWriter<File>>, part: &Path) {
             }
         }
         Err(e) => tracing::warn!("cannot complete {}: {e}", part.display()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::DropReport;
+
+    #[test]
+    fn drops_are_told_at_once_then_at_most_every_ten_seconds_with_what_came_since() {
+        let mut r = DropReport::default();
+        assert_eq!(r.check(0, 0.0), None);
+        let first = r.check(3, 1.0).expect("the first drops are told");
+        assert!(first.contains("dropped 3 message(s) (3 in all)"), "{first}");
+        assert_eq!(r.check(50, 5.0), None, "not again within 10 s");
+        let next = r.check(60, 11.0).expect("told again after 10 s");
+        assert!(next.contains("dropped 57 message(s) (60 in all)"), "{next}");
+        assert_eq!(r.check(60, 30.0), None, "nothing new, nothing said");
     }
 }

@@ -52,6 +52,16 @@ page.on("console", (m) => {
   if (m.type() === "error") consoleErrors.push({ phase, text: m.text() });
 });
 page.on("pageerror", (e) => consoleErrors.push({ phase, text: `uncaught: ${e.message}` }));
+// What the console says on its live socket, and the server's answers to its watch.
+const wsSent = [];
+const wsWatching = [];
+page.on("websocket", (ws) => {
+  ws.on("framesent", (f) => wsSent.push(String(f.payload)));
+  ws.on("framereceived", (f) => {
+    const text = String(f.payload);
+    if (text.includes('"type":"watching"')) wsWatching.push(text);
+  });
+});
 
 async function shot(name) {
   if (!SHOTS) return;
@@ -110,6 +120,13 @@ try {
   check(Number(t2) > Number(t1), `status does not update live (vehicle time ${t1} then ${t2})`);
   check((await page.locator("#watch-pill").innerText()) === "operator", "the server did not accept the operator token on the socket");
   log(`live status: vehicle time ${t1} s -> ${t2} s`);
+  // The console watches the vehicle it shows (the server then sends other vehicles' status once a
+  // second and none of their video), and the server confirms it.
+  const selected = await page.evaluate(() => document.querySelector("#vehicle-select").value);
+  const watch = wsSent.map((t) => JSON.parse(t)).find((m) => m.type === "watch");
+  check(watch && JSON.stringify(watch.vehicles) === JSON.stringify([selected]), `the console did not watch ${selected}: sent ${wsSent.slice(0, 3).join(" | ")}`);
+  check(wsWatching.some((t) => JSON.parse(t).vehicles[0] === selected), `no "watching" answer for ${selected}`);
+  log(`the console watches ${selected}`);
   await page.waitForTimeout(1000);
   await shot("console-3d");
 

@@ -1,11 +1,12 @@
-//! `GET /api/v1/ws`: one WebSocket per console. Server -> client: every live event (status, video,
-//! link stats, command progress, alerts) as it arrives, pre-serialised once for all clients.
-//! Client -> server: teleoperation input, rate-limited to 25 Hz per vehicle, with a dead-man: when a
-//! flying client's input stops for 0.5 s (or it lets go of the switch, or disconnects) the vehicle is
-//! told to hold.
+//! `GET /api/v1/ws`: one WebSocket per console. Server -> client: the live events (status, video,
+//! link stats, command progress, alerts) as they arrive, pre-serialised once for all clients, as
+//! much of them as the client watches ([`crate::live::Watch`]). Client -> server: what to watch, and
+//! teleoperation input, rate-limited to 25 Hz per vehicle, with a dead-man: when a flying client's
+//! input stops for 0.5 s (or it lets go of the switch, or disconnects) the vehicle is told to hold.
 
 use crate::api::extract::Shared;
 use crate::ground::{ClientId, GroundError};
+use crate::live::{Watch, WatchError};
 use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
 use axum::extract::{Query, State};
 use axum::response::Response;
@@ -36,6 +37,11 @@ pub async fn upgrade(
 #[serde(tag = "type", rename_all = "snake_case")]
 enum ClientMessage {
     Teleop(ClientTeleop),
+    /// `{"type": "watch", "vehicles": ["rov-1"] | null}`: full status and video of these vehicles
+    /// only (null: of every vehicle, the default).
+    Watch {
+        vehicles: Option<Vec<String>>,
+    },
 }
 
 /// `{"type": "teleop", "vehicle", "lease"?, ...the sample}`.
@@ -59,6 +65,8 @@ enum ClientError {
     Lease(String),
     #[error("teleop: {0}")]
     Refused(GroundError),
+    #[error("{0}")]
+    Watch(WatchError),
 }
 
 async fn session(mut socket: WebSocket, st: Shared, operator: bool) {
@@ -80,11 +88,13 @@ async fn session(mut socket: WebSocket, st: Shared, operator: bool) {
     // The ground core rate-limits this connection's teleop input and holds what it flies when the
     // input stops or the connection ends.
     let client = st.gateway.ground.new_client();
+    let mut watch = Watch::default();
     loop {
         tokio::select! {
             ev = events.recv() => match ev {
-                Ok(text) => {
-                    if socket.send(Message::Text(text.as_ref().into())).await.is_err() { break; }
+                Ok(event) => {
+                    if !watch.admits(&event, st.now_s()) { continue; }
+                    if socket.send(Message::Text(event.text.as_ref().into())).await.is_err() { break; }
                 }
                 // A slow client misses events rather than slowing everyone; it is told so.
                 Err(RecvError::Lagged(n)) => {
@@ -95,8 +105,11 @@ async fn session(mut socket: WebSocket, st: Shared, operator: bool) {
             },
             msg = socket.recv() => match msg {
                 Some(Ok(Message::Text(text))) => {
-                    if let Err(e) = on_client_text(&st, operator, client, text.as_str()) {
-                        let m = json!({"type": "error", "message": e.to_string()});
+                    let reply = match on_client_text(&st, operator, client, &mut watch, text.as_str()) {
+                        Ok(reply) => reply,
+                        Err(e) => Some(json!({"type": "error", "message": e.to_string()})),
+                    };
+                    if let Some(m) = reply {
                         if socket.send(Message::Text(m.to_string().into())).await.is_err() { break; }
                     }
                 }
@@ -117,14 +130,24 @@ async fn session(mut socket: WebSocket, st: Shared, operator: bool) {
     st.gateway.ground.client_gone(client);
 }
 
+/// Acts on one client message; the answer to send back, if it has one.
 fn on_client_text(
     st: &Shared,
     operator: bool,
     client: ClientId,
+    watch: &mut Watch,
     text: &str,
-) -> Result<(), ClientError> {
+) -> Result<Option<serde_json::Value>, ClientError> {
     let msg: ClientMessage = serde_json::from_str(text).map_err(ClientError::Unreadable)?;
     match msg {
+        // Watching is open to watch-only connections too: it only narrows what they are sent.
+        ClientMessage::Watch { vehicles } => {
+            watch.set(vehicles).map_err(ClientError::Watch)?;
+            Ok(Some(
+                json!({"type": "watching", "vehicles": watch.vehicles(),
+                           "others": "status once a second, no video"}),
+            ))
+        }
         ClientMessage::Teleop(input) => {
             if !operator {
                 return Err(ClientError::WatchOnly);
@@ -139,7 +162,7 @@ fn on_client_text(
                 .ground
                 .teleop(client, &input.vehicle, input.sample)
                 .map_err(ClientError::Refused)?;
-            Ok(())
+            Ok(None)
         }
     }
 }

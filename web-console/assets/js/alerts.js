@@ -11,7 +11,8 @@ import { $ } from "./ui.js";
 export function onAlert(msg) {
   state.alerts.unshift({ vehicle: msg.vehicle, level: msg.level, message: msg.message, at: Date.now() / 1000 });
   state.alerts.length = Math.min(state.alerts.length, 50);
-  notify(msg.level === "error" ? "error" : "warning", `${msg.vehicle}: ${msg.message}`);
+  // Alerts about the server itself (its journal, its recordings) name no vehicle.
+  notify(msg.level === "error" ? "error" : "warning", `${msg.vehicle || "server"}: ${msg.message}`);
 }
 
 export function renderAlerts() {

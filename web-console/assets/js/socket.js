@@ -7,7 +7,7 @@ import { onLinkMessage } from "./link.js";
 import { state } from "./state.js";
 import { onHello } from "./token.js";
 import { $ } from "./ui.js";
-import { onStatusMessage, onVehicleMessage, refreshVehicles } from "./vehicles.js";
+import { onSelect, onStatusMessage, onVehicleMessage, refreshVehicles } from "./vehicles.js";
 import { onVideo } from "./video.js";
 
 function onLive(msg) {
@@ -43,13 +43,25 @@ function onLive(msg) {
   }
 }
 
+/**
+ * Tells the server which vehicle this console shows: it then sends that vehicle's status and video
+ * at full rate and only a status a second of the others (enough for the vehicle list), so that a
+ * console on a large fleet is not sent every vehicle's video (docs/api.md, "watch").
+ */
+function watchSelected(live) {
+  if (state.selected) live.send({ type: "watch", vehicles: [state.selected] });
+}
+
 /** Opens the socket with the current token; the returned `Live` sends teleop and reconnects. */
 export function connectLive() {
   const live = new Live(state.token, onLive, (s) => {
     const pill = $("#ws-state");
     pill.textContent = { open: "live", closed: "disconnected: retrying", connecting: "connecting…" }[s];
     pill.className = `pill ${s === "open" ? "ok" : s === "closed" ? "err" : "warn"}`;
+    // A new connection watches everything until told otherwise.
+    if (s === "open") watchSelected(live);
   });
+  onSelect(() => watchSelected(live));
   live.connect();
   return live;
 }
