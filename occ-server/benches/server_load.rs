@@ -3,10 +3,14 @@
 //! clients with under 5 ms added to the link's delay."
 //!
 //! `cargo bench -p occ-server --bench server_load` (BENCH_SECS=N sets the measuring window, default
-//! 10 s; BENCH_LOADS="VxCxD[xnorec][xauth],..." replaces the default loads: vehicles x clients x
-//! one-way delay in ms, `norec` = --no-record, `auth` = the vehicles sign their status with their own
-//! keys (derived from a site secret the server is given) and the server verifies every one; without
-//! it the vehicles are unprovisioned and the server only shows them) prints one table row per load. The server is the real binary, `occ-server serve --no-agent`,
+//! 10 s; BENCH_LOADS="VxCxD[xnorec][xauth][xwatch][xrouter],..." replaces the default loads:
+//! vehicles x clients x one-way delay in ms, `norec` = --no-record, `auth` = the vehicles sign their
+//! status with their own keys (derived from a site secret the server is given) and the server
+//! verifies every one (without it the vehicles are unprovisioned and the server only shows them),
+//! `watch` = each client watches one vehicle (`{"type": "watch"}`, client k vehicle k mod V) as the
+//! console does, `router` = the vehicles reach the server through a zenoh router in a process of
+//! its own (this bench binary started again as one) as a deployment would) prints one table row per
+//! load. The server is the real binary, `occ-server serve --no-agent`,
 //! as a child process, so its CPU time (`/proc/<pid>/stat` utime + stime over the window) is its own
 //! and nobody else's. The vehicles are lightweight zenoh publishers in this process (one session
 //! each, holding `rov/<id>/alive`), sending the real wire messages at the agent's rates: a real
@@ -21,13 +25,14 @@
 //! reading client (so it is pessimistic on a busy machine). Every status received in the window
 //! counts, at every client.
 
-use futures::StreamExt;
+use futures::{SinkExt, StreamExt};
 use rov_agent::camera::{encode_png, render, CameraConfig};
 use rov_agent::config::SimConfig;
 use rov_agent::sim::{ControlInput, Simulation};
 use serde::Deserialize;
 use shared::models::scene::Scene;
 use shared::wire::keys;
+use shared::wire::netcfg::{session_config_json5, SessionMode};
 use shared::wire::protocol::{
     AuthKey, DownlinkSigner, Message as WireMessage, Status, VideoFrameMeta,
 };
@@ -51,6 +56,8 @@ struct Load {
     delay_ms: f64,
     record: bool,
     auth: bool,
+    watch: bool,
+    router: bool,
 }
 
 /// The site secret of the `auth` loads (hex, for `--site-secret`).
@@ -66,6 +73,10 @@ struct Row {
     samples: usize,
     delivered: f64,
     loadavg: String,
+    /// WebSocket text the clients received in the window, all clients (bytes per second).
+    ws_bytes_per_s: f64,
+    /// CPU of the router process (% of one core), with `router`.
+    router_cpu_percent: Option<f64>,
     /// The link model's own view of the downlink (delivery delay, drops), from GET /link/stats.
     downlink: serde_json::Value,
 }
@@ -185,6 +196,7 @@ type SendLog = Arc<Vec<Mutex<Vec<Instant>>>>;
 async fn vehicle(
     i: usize,
     auth: bool,
+    via_router: bool,
     endpoint: String,
     template: Status,
     png: Vec<u8>,
@@ -193,9 +205,14 @@ async fn vehicle(
     stop: Arc<AtomicBool>,
 ) {
     let id = format!("bench-{i}");
+    // Behind a router a vehicle is a zenoh client, as `rov-agent --mode client` (docs/deployment.md).
+    let mode = if via_router {
+        SessionMode::Client
+    } else {
+        SessionMode::Peer
+    };
     let session = zenoh::open(
-        zenoh::Config::from_json5(&shared::wire::netcfg::peer_config_json5(&[], &[&endpoint]))
-            .expect("config"),
+        zenoh::Config::from_json5(&session_config_json5(mode, &[], &[&endpoint])).expect("config"),
     )
     .await
     .expect("vehicle session");
@@ -282,19 +299,29 @@ struct Seq {
     seq: u64,
 }
 
-/// A console client: collects (vehicle index, seq, receive time) of every status in the window.
+/// A console client: collects (vehicle index, seq, receive time) of every status in the window
+/// (of the vehicle it watches, with `watches`), and counts the bytes it is sent in the window.
+#[allow(clippy::too_many_arguments)]
 async fn client(
     addr: String,
+    watches: Option<usize>,
     log: SendLog,
     window: Arc<Mutex<Option<(Instant, Instant)>>>,
     delay: f64,
     out: Arc<Mutex<Vec<f64>>>,
     count: Arc<AtomicU64>,
+    bytes: Arc<AtomicU64>,
     stop: Arc<AtomicBool>,
 ) {
     let (mut ws, _) = tokio_tungstenite::connect_async(format!("ws://{addr}/api/v1/ws"))
         .await
         .expect("websocket");
+    if let Some(i) = watches {
+        let watch = serde_json::json!({"type": "watch", "vehicles": [format!("bench-{i}")]});
+        ws.send(Message::Text(watch.to_string().into()))
+            .await
+            .expect("watch");
+    }
     let mut mine = Vec::new();
     while !stop.load(Ordering::Relaxed) {
         let Ok(Some(Ok(msg))) = tokio::time::timeout(Duration::from_millis(200), ws.next()).await
@@ -303,6 +330,13 @@ async fn client(
         };
         let at = Instant::now();
         let Message::Text(text) = msg else { continue };
+        if window
+            .lock()
+            .expect("window")
+            .is_some_and(|(from, to)| at >= from && at < to)
+        {
+            bytes.fetch_add(text.len() as u64, Ordering::Relaxed);
+        }
         // Video frames are large and not what is timed here: skip them without parsing. The server
         // writes keys in order, so "type" is near the end: look at the tail only.
         let bytes = text.as_str().as_bytes();
@@ -321,7 +355,7 @@ async fn client(
         ) else {
             continue;
         };
-        if m.ty != "status" {
+        if m.ty != "status" || watches.is_some_and(|w| w != i) {
             continue;
         }
         let Some(sent) = log[i].lock().expect("log").get(s.seq as usize).copied() else {
@@ -338,11 +372,66 @@ async fn client(
     out.lock().expect("out").extend(mine);
 }
 
+/// The zenoh router of the `router` loads, as a process of its own: this bench binary started again
+/// with `BENCH_ROUTER="LISTEN CONNECT"` runs [`router_process`] until it is killed.
+struct Router(Child);
+
+impl Router {
+    fn start(listen: &str, connect: &str) -> Self {
+        let child = Command::new(std::env::current_exe().expect("the bench binary"))
+            .env("BENCH_ROUTER", format!("{listen} {connect}"))
+            .stdout(Stdio::null())
+            .spawn()
+            .expect("start the router process");
+        Self(child)
+    }
+}
+
+impl Drop for Router {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// What `zenohd --listen LISTEN --connect CONNECT` runs (a zenoh session in router mode), without
+/// multicast scouting; until the process is killed.
+fn router_process(spec: &str) -> ! {
+    let (listen, connect) = spec
+        .split_once(' ')
+        .expect("BENCH_ROUTER=\"LISTEN CONNECT\"");
+    let config = format!(
+        r#"{{ mode: "router", listen: {{ endpoints: ["{listen}"] }}, connect: {{ endpoints: ["{connect}"] }},
+             scouting: {{ multicast: {{ enabled: false }} }} }}"#
+    );
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()
+        .expect("runtime");
+    runtime.block_on(async {
+        let _router = zenoh::open(zenoh::Config::from_json5(&config).expect("router config"))
+            .await
+            .expect("router session");
+        loop {
+            tokio::time::sleep(Duration::from_secs(3600)).await;
+        }
+    })
+}
+
 async fn run(load: Load, secs: f64) -> Row {
     let vehicle_port = free_port();
     let http_port = free_port();
     let server = start_server(&load, vehicle_port, http_port);
     let pid = server.child.id().to_string();
+    // With `router`, vehicles join the router, which connects to the server's vehicle network.
+    let server_endpoint = format!("tcp/127.0.0.1:{vehicle_port}");
+    let (router, vehicle_endpoint) = if load.router {
+        let listen = format!("tcp/127.0.0.1:{}", free_port());
+        (Some(Router::start(&listen, &server_endpoint)), listen)
+    } else {
+        (None, server_endpoint)
+    };
     let addr = format!("127.0.0.1:{http_port}");
     let http = reqwest::Client::new();
     let base = format!("http://{addr}/api/v1");
@@ -400,23 +489,28 @@ async fn run(load: Load, secs: f64) -> Row {
     let window = Arc::new(Mutex::new(None));
     let latencies = Arc::new(Mutex::new(Vec::new()));
     let count = Arc::new(AtomicU64::new(0));
+    let ws_bytes = Arc::new(AtomicU64::new(0));
     let mut tasks = Vec::new();
-    for _ in 0..load.clients {
+    let watched = |k: usize| load.watch.then_some(k % load.vehicles.max(1));
+    for k in 0..load.clients {
         tasks.push(tokio::spawn(client(
             addr.clone(),
+            watched(k),
             log.clone(),
             window.clone(),
             load.delay_ms / 1e3,
             latencies.clone(),
             count.clone(),
+            ws_bytes.clone(),
             stop.clone(),
         )));
     }
     for i in 0..load.vehicles {
-        let endpoint = format!("tcp/127.0.0.1:{vehicle_port}");
+        let endpoint = vehicle_endpoint.clone();
         tasks.push(tokio::spawn(vehicle(
             i,
             load.auth,
+            load.router,
             endpoint,
             status.clone(),
             png.clone(),
@@ -428,10 +522,13 @@ async fn run(load: Load, secs: f64) -> Row {
     tokio::time::sleep(WARMUP).await;
 
     let hz = clock_ticks_per_second();
+    let router_pid = router.as_ref().map(|r| r.0.id().to_string());
+    let router_ticks = || router_pid.as_deref().map(cpu_ticks);
+    let r0 = router_ticks();
     let (t0, c0, b0) = (Instant::now(), cpu_ticks(&pid), cpu_ticks("self"));
     *window.lock().expect("window") = Some((t0, t0 + Duration::from_secs_f64(secs)));
     tokio::time::sleep(Duration::from_secs_f64(secs)).await;
-    let (c1, b1) = (cpu_ticks(&pid), cpu_ticks("self"));
+    let (c1, b1, r1) = (cpu_ticks(&pid), cpu_ticks("self"), router_ticks());
     let stats: serde_json::Value = http
         .get(format!("{base}/link/stats"))
         .send()
@@ -448,21 +545,31 @@ async fn run(load: Load, secs: f64) -> Row {
     for t in tasks {
         let _ = tokio::time::timeout(Duration::from_secs(5), t).await;
     }
-    let sent_in_window: usize = log
-        .iter()
-        .map(|l| {
-            l.lock()
-                .expect("log")
-                .iter()
-                .filter(|s| **s >= t0 && s.duration_since(t0).as_secs_f64() < secs)
-                .count()
+    let sent_in_window = |i: usize| {
+        log[i]
+            .lock()
+            .expect("log")
+            .iter()
+            .filter(|s| **s >= t0 && s.duration_since(t0).as_secs_f64() < secs)
+            .count()
+    };
+    // Every client times every vehicle's status, or the one it watches.
+    let expected = (0..load.clients)
+        .map(|k| match watched(k) {
+            Some(i) => sent_in_window(i),
+            None => (0..load.vehicles).map(sent_in_window).sum(),
         })
-        .sum();
+        .sum::<usize>()
+        .max(1);
     let mut lat = latencies.lock().expect("latencies").clone();
     lat.sort_by(f64::total_cmp);
-    let expected = (sent_in_window * load.clients).max(1);
+    drop(router);
     drop(server);
     Row {
+        ws_bytes_per_s: ws_bytes.load(Ordering::Relaxed) as f64 / secs,
+        router_cpu_percent: r0
+            .zip(r1)
+            .map(|(r0, r1)| (r1 - r0) as f64 / hz / wall * 100.0),
         cpu_percent: (c1 - c0) as f64 / hz / wall * 100.0,
         bench_cpu_percent: (b1 - b0) as f64 / hz / wall * 100.0,
         p50_ms: q(&lat, 0.5) * 1e3,
@@ -477,6 +584,9 @@ async fn run(load: Load, secs: f64) -> Row {
 }
 
 fn main() {
+    if let Ok(spec) = std::env::var("BENCH_ROUTER") {
+        router_process(&spec);
+    }
     let secs: f64 = std::env::var("BENCH_SECS")
         .ok()
         .and_then(|s| s.parse().ok())
@@ -495,7 +605,7 @@ fn main() {
                 let n = |i: usize| {
                     f.get(i)
                         .and_then(|v| v.parse::<f64>().ok())
-                        .expect("BENCH_LOADS: VxCxD[xnorec][xauth],...")
+                        .expect("BENCH_LOADS: VxCxD[xnorec][xauth][xwatch][xrouter],...")
                 };
                 let flags = f.get(3..).unwrap_or_default();
                 Load {
@@ -504,6 +614,8 @@ fn main() {
                     delay_ms: n(2),
                     record: !flags.contains(&"norec"),
                     auth: flags.contains(&"auth"),
+                    watch: flags.contains(&"watch"),
+                    router: flags.contains(&"router"),
                 }
             })
             .collect(),
@@ -514,6 +626,8 @@ fn main() {
                 delay_ms: 260.0,
                 record: true,
                 auth: true,
+                watch: false,
+                router: false,
             },
             Load {
                 vehicles: 10,
@@ -521,6 +635,8 @@ fn main() {
                 delay_ms: 0.0,
                 record: true,
                 auth: true,
+                watch: false,
+                router: false,
             },
             Load {
                 vehicles: 10,
@@ -528,6 +644,8 @@ fn main() {
                 delay_ms: 260.0,
                 record: true,
                 auth: true,
+                watch: false,
+                router: false,
             },
             Load {
                 vehicles: 10,
@@ -535,22 +653,26 @@ fn main() {
                 delay_ms: 260.0,
                 record: false,
                 auth: true,
+                watch: false,
+                router: false,
             },
         ],
     };
     println!("server load: status {STATUS_HZ} Hz + PNG video {VIDEO_HZ} Hz per vehicle, {secs} s window after {} s warm-up", WARMUP.as_secs());
     println!(
-        "| vehicles | clients | link delay | telemetry MCAP | downlink auth | server CPU (% of one core) | WS added latency p50 / p99 / max | statuses timed | delivered | bench process CPU | load avg (1/5/15 min) |"
+        "| vehicles | clients | clients watch | vehicles via | link delay | telemetry MCAP | downlink auth | server CPU (% of one core) | WS added latency p50 / p99 / max | statuses timed | delivered | WS to clients | router CPU | bench process CPU | load avg (1/5/15 min) |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     let mut notes = Vec::new();
     for load in loads {
         let r = runtime.block_on(run(load, secs));
         notes.push(r.downlink.clone());
         println!(
-            "| {} | {} | {:.0} ms | {} | {} | {:.1} % | {:.2} / {:.2} / {:.2} ms | {} | {:.1} % | {:.1} % | {} |",
+            "| {} | {} | {} | {} | {:.0} ms | {} | {} | {:.1} % | {:.2} / {:.2} / {:.2} ms | {} | {:.1} % | {:.2} MB/s | {} | {:.1} % | {} |",
             r.load.vehicles,
             r.load.clients,
+            if r.load.watch { "one vehicle" } else { "all" },
+            if r.load.router { "router process" } else { "direct" },
             r.load.delay_ms,
             if r.load.record { "on" } else { "off" },
             if r.load.auth { "verified" } else { "none" },
@@ -560,6 +682,9 @@ fn main() {
             r.max_ms,
             r.samples,
             r.delivered * 100.0,
+            r.ws_bytes_per_s / 1e6,
+            r.router_cpu_percent
+                .map_or_else(|| "-".to_string(), |c| format!("{c:.1} %")),
             r.bench_cpu_percent,
             r.loadavg
         );

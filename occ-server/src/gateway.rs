@@ -146,14 +146,9 @@ pub fn spawn_event_pump(
                 } => {
                     recordings.on_status(status);
                     if let Some(t) = &telemetry {
-                        let bytes = serde_json::to_vec(raw.as_ref()).unwrap_or_default();
-                        t.status(&bytes, status);
+                        t.status(raw.get().as_bytes(), status);
                     }
-                    LiveEvent::about(
-                        LiveKind::Status,
-                        vehicle,
-                        &json!({"type": "status", "vehicle": vehicle, "status": raw.as_ref(), "received_s": received_s}),
-                    )
+                    status_event(vehicle, raw, *received_s)
                 }
                 GroundEvent::Video {
                     vehicle,
@@ -208,6 +203,32 @@ pub fn spawn_event_pump(
             }
         }
     })
+}
+
+/// `{"type": "status", "vehicle", "status", "received_s"}` with the status's text as received
+/// copied in, not parsed and serialised again.
+fn status_event(vehicle: &str, raw: &serde_json::value::RawValue, received_s: f64) -> LiveEvent {
+    // Keys in the order `json!` wrote them before (sorted), so the text is the same.
+    #[derive(serde::Serialize)]
+    struct StatusEvent<'a> {
+        received_s: f64,
+        status: &'a serde_json::value::RawValue,
+        #[serde(rename = "type")]
+        kind: &'static str,
+        vehicle: &'a str,
+    }
+    let text = serde_json::to_string(&StatusEvent {
+        kind: "status",
+        vehicle,
+        status: raw,
+        received_s,
+    })
+    .unwrap_or_default();
+    LiveEvent {
+        kind: LiveKind::Status,
+        vehicle: Some(Arc::from(vehicle)),
+        text: Arc::from(text),
+    }
 }
 
 /// Pushes link statistics and configuration to the WebSocket clients once a second.

@@ -641,7 +641,7 @@ async fn a_second_vehicle_joining_the_vehicle_network_appears_on_the_ground() {
         "another vendor's unsigned vehicle is watch only"
     );
     assert_eq!(
-        v.raw_status.unwrap()["battery"],
+        serde_json::from_str::<serde_json::Value>(v.raw_status.unwrap().get()).unwrap()["battery"],
         0.9,
         "unknown status fields are kept"
     );

@@ -17,7 +17,7 @@ use shared::wire::protocol::{Mode, Tolerance};
 
 fn vehicle_json(st: &Shared, v: &VehicleInfo) -> Value {
     json!({"id": v.id, "alive": v.alive, "last_seen_s": v.last_seen_s,
-           "status": v.raw_status, "status_received_s": v.status_received_s,
+           "status": v.raw_status.as_deref(), "status_received_s": v.status_received_s,
            "verified": v.verified, "auth": v.auth,
            "controller": st.leases.controller(&v.id), "recording": st.recordings.is_recording(&v.id)})
 }

@@ -6,7 +6,7 @@ use shared::wire::protocol::Status;
 use std::collections::BTreeMap;
 
 /// A vehicle as the ground sees it (`GET /api/v1/vehicles`).
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone)]
 pub struct VehicleInfo {
     pub id: String,
     /// Holds its liveliness token (as mirrored across the link).
@@ -15,7 +15,7 @@ pub struct VehicleInfo {
     pub last_seen_s: Option<f64>,
     pub status: Option<Status>,
     /// The latest status exactly as received (other vehicles may send more fields than we know).
-    pub raw_status: Option<serde_json::Value>,
+    pub raw_status: Option<std::sync::Arc<serde_json::value::RawValue>>,
     /// Ground time the latest status arrived.
     pub status_received_s: Option<f64>,
     /// Its status authenticates with credentials this OCC holds (`occ-server vehicles add`);
@@ -78,7 +78,7 @@ impl Fleet {
         now: f64,
         vehicle: &str,
         status: &Status,
-        raw: &serde_json::Value,
+        raw: &std::sync::Arc<serde_json::value::RawValue>,
         verified: bool,
     ) -> Vec<Alert> {
         let v = self.vehicles.entry(vehicle.to_string()).or_default();

@@ -39,7 +39,9 @@ pub enum GroundEvent {
     Status {
         vehicle: String,
         status: Box<Status>,
-        raw: Arc<serde_json::Value>,
+        /// The status exactly as received (other vehicles may send more fields than we know),
+        /// passed on to the console and the recording without being serialised again.
+        raw: Arc<serde_json::value::RawValue>,
         received_s: f64,
     },
     /// A video frame: `format` from its metadata ("png" when a vehicle sends none).

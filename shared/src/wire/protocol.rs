@@ -555,7 +555,11 @@ pub struct VideoFrameMeta {
 
 /// Reads the `v` field of a JSON message and rejects versions this build does not speak.
 pub fn check_version(value: &serde_json::Value) -> Result<(), ProtocolError> {
-    match value.get("v") {
+    check_version_field(value.get("v"))
+}
+
+fn check_version_field(v: Option<&serde_json::Value>) -> Result<(), ProtocolError> {
+    match v {
         None => Err(ProtocolError::MissingVersion),
         Some(v) => match v.as_u64() {
             Some(found) if found == u64::from(PROTOCOL_VERSION) => Ok(()),
@@ -568,10 +572,28 @@ pub fn check_version(value: &serde_json::Value) -> Result<(), ProtocolError> {
 }
 
 /// Decodes a versioned JSON message: the version is checked before the shape.
+///
+/// Without building a JSON tree: a first pass reads only the `v` field (skipping the rest), the
+/// second the message itself. At a hundred vehicles' status at 20 Hz the tree (and its drop) was
+/// a cost of its own. Anything that is not an object with one non-null `v` takes the tree path,
+/// which says what is wrong with it.
 pub fn decode<T: serde::de::DeserializeOwned>(bytes: &[u8]) -> Result<T, ProtocolError> {
-    let value: serde_json::Value =
-        serde_json::from_slice(bytes).map_err(|e| ProtocolError::Malformed(e.to_string()))?;
-    decode_value(value)
+    #[derive(Deserialize)]
+    struct Head {
+        v: Option<serde_json::Value>,
+    }
+    match serde_json::from_slice::<Head>(bytes) {
+        Ok(Head { v: Some(v) }) => {
+            check_version_field(Some(&v))?;
+            serde_json::from_slice(bytes).map_err(|e| ProtocolError::Malformed(e.to_string()))
+        }
+        // No `v`, a null one, or not an object: the tree says which.
+        _ => {
+            let value: serde_json::Value = serde_json::from_slice(bytes)
+                .map_err(|e| ProtocolError::Malformed(e.to_string()))?;
+            decode_value(value)
+        }
+    }
 }
 
 /// [`decode`] for a message already parsed as JSON.
@@ -594,6 +616,37 @@ pub fn decode_ref<T: serde::de::DeserializeOwned>(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn decoding_without_a_tree_says_what_the_tree_said() {
+        // Each message decoded both ways: from bytes (a pass for `v`, then the shape) and from
+        // a parsed tree (the reference); same result, same words.
+        for text in [
+            r#"{"v": 1, "vehicle": "x"}"#,
+            r#"{"v": 7, "vehicle": "x"}"#,
+            r#"{"v": null}"#,
+            r#"{"v": "one"}"#,
+            r#"{"vehicle": "x"}"#,
+            r#"[1, 2]"#,
+            r#"{"v": 1, "v": 2}"#,
+            r#"{"v": 1, "vehicle": "rov-9", "t": 1.5, "mode": "hold", "extra": {"a": [1]},
+                "pose": {"position": [0, 0, 95], "orientation": [1, 0, 0, 0]},
+                "ee": {"position": [1, 0, 96], "orientation": [1, 0, 0, 0]}}"#,
+        ] {
+            let fast = decode::<Status>(text.as_bytes()).map_err(|e| e.to_string());
+            let tree = serde_json::from_str::<serde_json::Value>(text)
+                .map_err(|e| e.to_string())
+                .and_then(|v| decode_value::<Status>(v).map_err(|e| e.to_string()));
+            match (&fast, &tree) {
+                (Err(a), Err(b)) => {
+                    // The shape's errors may differ in where they point; the kind must not.
+                    let kind = |e: &str| e.split(':').next().unwrap_or("").to_string();
+                    assert_eq!(kind(a), kind(b), "{text}: {a} vs {b}");
+                }
+                _ => assert_eq!(fast, tree, "{text}"),
+            }
+        }
+    }
 
     #[test]
     fn unknown_version_is_a_clear_error() {

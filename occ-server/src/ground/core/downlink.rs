@@ -5,8 +5,9 @@ use super::{GroundCore, UploadState};
 use crate::ground::fleet::AlertLevel;
 use crate::ground::trust::Belief;
 use crate::ground::GroundEvent;
+use serde_json::value::RawValue;
 use shared::wire::keys::{self, KeyKind};
-use shared::wire::protocol::{decode, decode_ref, Message, Reply, Status, VideoFrameMeta};
+use shared::wire::protocol::{decode, Message, Reply, Status, VideoFrameMeta};
 use std::sync::Arc;
 
 impl GroundCore {
@@ -66,15 +67,16 @@ impl GroundCore {
     }
 
     fn on_status(&mut self, now: f64, vehicle: &str, bytes: &[u8], verified: bool) {
-        let raw: serde_json::Value = match serde_json::from_slice(bytes) {
-            Ok(v) => v,
+        // The text as received is kept for the console and the recording (checked to be one JSON
+        // value, not parsed into a tree); the status is read from it.
+        let raw: Arc<RawValue> = match serde_json::from_slice::<Box<RawValue>>(bytes) {
+            Ok(v) => Arc::from(v),
             Err(e) => {
                 tracing::debug!(vehicle, error = %e, "status is not JSON");
                 return;
             }
         };
-        // Parsed once: the raw JSON is kept for the console and the recording.
-        let status: Status = match decode_ref(&raw) {
+        let status: Status = match decode(raw.get().as_bytes()) {
             Ok(s) => s,
             Err(e) => {
                 tracing::debug!(vehicle, error = %e, "status does not decode");
@@ -98,7 +100,7 @@ impl GroundCore {
         self.out.events.push(GroundEvent::Status {
             vehicle: vehicle.to_string(),
             status: Box::new(status),
-            raw: Arc::new(raw),
+            raw,
             received_s: now,
         });
     }
