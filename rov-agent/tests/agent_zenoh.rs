@@ -237,3 +237,67 @@ async fn a_command_captured_before_the_agent_is_killed_is_refused_after_its_rest
     session.close().await.unwrap();
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// `--vehicle-state` in a folder that does not exist: the vehicle goes on, and its status says in
+/// words that its state is not saved, naming the file; once the folder exists the alert goes.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_vehicle_state_that_cannot_be_saved_is_an_alert_in_status_until_it_can() {
+    let dir = std::env::temp_dir().join(format!("agent-state-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let state_file = dir.join("later/rov-s.vehicle");
+    let (endpoint, session) = listening_peer().await;
+    let status_sub = session
+        .declare_subscriber(keys::status("rov-s"))
+        .await
+        .unwrap();
+    let _agent = Guard(
+        Command::new(env!("CARGO_BIN_EXE_rov-agent"))
+            .args(["--id", "rov-s", "--connect", &endpoint, "--no-video"])
+            .args([
+                "--site-secret",
+                "76656869636c6520737461746520746573742073697465207365637265742e2e",
+            ])
+            .arg("--vehicle-state")
+            .arg(&state_file)
+            .stdout(Stdio::null())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .unwrap(),
+    );
+    // The first status within `limit` whose state alert is there (`want`) or not: its alert.
+    let alert_within = |limit: Duration, want: bool| {
+        let sub = &status_sub;
+        async move {
+            let deadline = Instant::now() + limit;
+            while let Some(left) = deadline.checked_duration_since(Instant::now()) {
+                let Ok(Ok(sample)) = tokio::time::timeout(left, sub.recv_async()).await else {
+                    break;
+                };
+                let status: Status = decode(&sample.payload().to_bytes()).unwrap();
+                let alert = status
+                    .alerts
+                    .iter()
+                    .find(|a| a.contains("the vehicle's state is not saved"))
+                    .cloned();
+                if alert.is_some() == want {
+                    return Some(alert);
+                }
+            }
+            None
+        }
+    };
+    let alert = alert_within(Duration::from_secs(30), true)
+        .await
+        .expect("no alert within 30 s")
+        .unwrap_or_default();
+    assert!(alert.contains("rov-s.vehicle"), "{alert}");
+    // The folder appears: the next save succeeds and the alert goes.
+    std::fs::create_dir_all(state_file.parent().unwrap()).unwrap();
+    assert!(
+        alert_within(Duration::from_secs(10), false).await.is_some(),
+        "the alert stayed after the folder appeared"
+    );
+    assert!(state_file.exists(), "{} not written", state_file.display());
+    session.close().await.unwrap();
+    let _ = std::fs::remove_dir_all(&dir);
+}
