@@ -10,7 +10,6 @@ use mcap::{McapError, MessageStream, WriteOptions, Writer};
 use serde::{Deserialize, Serialize};
 use shared::learning::demo::Trajectory;
 use shared::pose::Pose;
-use shared::wire::protocol::Status;
 use std::collections::{BTreeMap, HashMap};
 use std::io::{Cursor, Seek, Write};
 use thiserror::Error;
@@ -333,23 +332,30 @@ impl<W: Write + Seek> TelemetryWriter<W> {
         Ok(())
     }
 
-    /// Records one status; `raw` is the JSON exactly as received, `ns` the receive time (Unix ns).
-    pub fn status(&mut self, ns: u64, raw: &[u8], status: &Status) -> Result<(), McapIoError> {
+    /// Records one status; `raw` is the JSON exactly as received, `pose` and `ee` the vehicle's and
+    /// the end effector's poses read from it, `ns` the receive time (Unix ns).
+    pub fn status(
+        &mut self,
+        ns: u64,
+        raw: &[u8],
+        pose: &Pose,
+        ee: &Pose,
+    ) -> Result<(), McapIoError> {
         self.put("status", ns, raw)?;
         self.put(
             "pose",
             ns,
-            &serde_json::to_vec(&pose_in_frame(ns, "world", &status.pose))?,
+            &serde_json::to_vec(&pose_in_frame(ns, "world", pose))?,
         )?;
         self.put(
             "ee",
             ns,
-            &serde_json::to_vec(&pose_in_frame(ns, "world", &status.ee))?,
+            &serde_json::to_vec(&pose_in_frame(ns, "world", ee))?,
         )?;
-        let [w, x, y, z] = status.pose.orientation;
+        let [w, x, y, z] = pose.orientation;
         let tf = serde_json::json!({
             "timestamp": timestamp(ns), "parent_frame_id": "world", "child_frame_id": format!("{}/base_link", self.vehicle),
-            "translation": {"x": status.pose.position[0], "y": status.pose.position[1], "z": status.pose.position[2]},
+            "translation": {"x": pose.position[0], "y": pose.position[1], "z": pose.position[2]},
             "rotation": {"x": x, "y": y, "z": z, "w": w},
         });
         self.put("tf", ns, &serde_json::to_vec(&tf)?)
@@ -403,6 +409,7 @@ pub fn repair_cut(bytes: &[u8]) -> Result<(Vec<u8>, usize), McapIoError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use shared::wire::protocol::Status;
 
     fn traj() -> Trajectory {
         Trajectory {
@@ -494,7 +501,8 @@ mod tests {
         // Video frames of 40 kB: several chunks.
         let frame = vec![7u8; 40_000];
         for i in 0..200u64 {
-            w.status(i * 50_000_000, &raw, &status).expect("status");
+            w.status(i * 50_000_000, &raw, &status.pose, &status.ee)
+                .expect("status");
             if i % 10 == 0 {
                 w.video(i * 50_000_000, "png", &frame).expect("video");
             }

@@ -1,5 +1,7 @@
-//! Telemetry of every vehicle recorded to MCAP, by default. One writer thread per vehicle, fed
-//! through a bounded channel (a slow disk drops telemetry, counted, rather than slowing the server).
+//! Telemetry of every vehicle recorded to MCAP, by default. One writer thread for all vehicles (a
+//! file each), fed through a bounded channel: a slow disk drops telemetry, counted and said
+//! ([`DropReport`]), rather than slowing the server. (A thread per vehicle cost a hundred threads
+//! woken 22 times a second each at a hundred vehicles.)
 //! Files are written as `<name>.mcap.part` and renamed to `<name>.mcap` once complete (summary and
 //! footer written), every ten minutes and at shutdown. A chunk is cut every second, so a crash
 //! loses about a second of telemetry; the next start completes what it left
@@ -7,6 +9,7 @@
 
 use crate::mcap_io::TelemetryWriter;
 use crate::store::{now_unix_ns, rfc3339};
+use shared::pose::Pose;
 use shared::wire::protocol::Status;
 use std::collections::HashMap;
 use std::fs::File;
@@ -22,13 +25,16 @@ const ROTATE_AFTER: Duration = Duration::from_secs(600);
 /// A chunk is cut (and written to the file) at least this often, so a crash loses at most about
 /// this much telemetry: what is in the open chunk lives in memory only.
 const CHUNK_EVERY: Duration = Duration::from_secs(1);
-const QUEUE: usize = 2048;
+/// Messages waiting for the writer, all vehicles together (about 4 s of 100 vehicles' status and
+/// video).
+const QUEUE: usize = 8192;
 
 enum Item {
     Status {
         ns: u64,
         raw: Vec<u8>,
-        status: Box<Status>,
+        pose: Pose,
+        ee: Pose,
     },
     Video {
         ns: u64,
@@ -37,9 +43,18 @@ enum Item {
     },
 }
 
-struct VehicleRecorder {
-    tx: SyncSender<Item>,
+/// The writer thread and the way to it; started with the first message.
+struct Writer {
+    tx: SyncSender<(String, Item)>,
     thread: JoinHandle<()>,
+}
+
+/// One vehicle's open file.
+struct OpenFile {
+    writer: TelemetryWriter<BufWriter<File>>,
+    part: PathBuf,
+    since: Instant,
+    flushed: Instant,
 }
 
 /// Turns the recorder's drop counter into words for the operator, at most once every
@@ -71,7 +86,7 @@ impl DropReport {
 /// Records every vehicle's telemetry under `DATA/recordings/<vehicle>/`.
 pub struct TelemetryRecorder {
     dir: PathBuf,
-    vehicles: Mutex<HashMap<String, VehicleRecorder>>,
+    writer: Mutex<Option<Writer>>,
     pub dropped: Arc<AtomicU64>,
     pub written: Arc<AtomicU64>,
 }
@@ -124,7 +139,7 @@ impl TelemetryRecorder {
     pub fn new(dir: &Path) -> Self {
         Self {
             dir: dir.to_path_buf(),
-            vehicles: Mutex::new(HashMap::new()),
+            writer: Mutex::new(None),
             dropped: Arc::new(AtomicU64::new(0)),
             written: Arc::new(AtomicU64::new(0)),
         }
@@ -134,7 +149,8 @@ impl TelemetryRecorder {
         let item = Item::Status {
             ns: now_unix_ns(),
             raw: raw.to_vec(),
-            status: Box::new(status.clone()),
+            pose: status.pose,
+            ee: status.ee,
         };
         self.push(&status.vehicle, item);
     }
@@ -154,11 +170,9 @@ impl TelemetryRecorder {
         if !shared::wire::keys::is_valid_vehicle_id(vehicle) {
             return;
         }
-        let mut map = self.vehicles.lock().unwrap_or_else(|p| p.into_inner());
-        let rec = map
-            .entry(vehicle.to_string())
-            .or_insert_with(|| self.spawn(vehicle));
-        match rec.tx.try_send(item) {
+        let mut writer = self.writer.lock().unwrap_or_else(|p| p.into_inner());
+        let w = writer.get_or_insert_with(|| self.spawn());
+        match w.tx.try_send((vehicle.to_string(), item)) {
             Ok(()) => {}
             Err(TrySendError::Full(_)) | Err(TrySendError::Disconnected(_)) => {
                 self.dropped.fetch_add(1, Ordering::Relaxed);
@@ -166,38 +180,38 @@ impl TelemetryRecorder {
         }
     }
 
-    fn spawn(&self, vehicle: &str) -> VehicleRecorder {
-        let (tx, rx) = sync_channel::<Item>(QUEUE);
-        let dir = self.dir.join(vehicle);
-        let vehicle = vehicle.to_string();
+    fn spawn(&self) -> Writer {
+        let (tx, rx) = sync_channel::<(String, Item)>(QUEUE);
+        let dir = self.dir.clone();
         let written = self.written.clone();
         let thread = std::thread::spawn(move || {
-            let mut current: Option<(TelemetryWriter<BufWriter<File>>, PathBuf, Instant)> = None;
-            let mut flushed = Instant::now();
-            for item in rx {
-                if current
-                    .as_ref()
-                    .is_some_and(|(_, _, since)| since.elapsed() > ROTATE_AFTER)
+            let mut files: HashMap<String, OpenFile> = HashMap::new();
+            for (vehicle, item) in rx {
+                if files
+                    .get(&vehicle)
+                    .is_some_and(|f| f.since.elapsed() > ROTATE_AFTER)
                 {
-                    if let Some((w, part, _)) = current.take() {
-                        close(w, &part);
+                    if let Some(f) = files.remove(&vehicle) {
+                        close(f.writer, &f.part);
                     }
                 }
-                if current.is_none() {
-                    match open(&dir, &vehicle) {
-                        Ok(c) => current = Some(c),
+                if !files.contains_key(&vehicle) {
+                    match open(&dir.join(&vehicle), &vehicle) {
+                        Ok(f) => {
+                            files.insert(vehicle.clone(), f);
+                        }
                         Err(e) => {
                             tracing::warn!("cannot record telemetry of {vehicle}: {e}");
                             continue;
                         }
                     }
                 }
-                let Some((w, _, _)) = current.as_mut() else {
+                let Some(f) = files.get_mut(&vehicle) else {
                     continue;
                 };
                 let r = match &item {
-                    Item::Status { ns, raw, status } => w.status(*ns, raw, status),
-                    Item::Video { ns, format, data } => w.video(*ns, format, data),
+                    Item::Status { ns, raw, pose, ee } => f.writer.status(*ns, raw, pose, ee),
+                    Item::Video { ns, format, data } => f.writer.video(*ns, format, data),
                 };
                 match r {
                     Ok(()) => {
@@ -205,47 +219,43 @@ impl TelemetryRecorder {
                     }
                     Err(e) => tracing::warn!("telemetry of {vehicle}: {e}"),
                 }
-                if flushed.elapsed() >= CHUNK_EVERY {
-                    flushed = Instant::now();
-                    if let Err(e) = w.flush() {
+                if f.flushed.elapsed() >= CHUNK_EVERY {
+                    f.flushed = Instant::now();
+                    if let Err(e) = f.writer.flush() {
                         tracing::warn!("telemetry of {vehicle}: {e}");
                     }
                 }
             }
-            if let Some((w, part, _)) = current.take() {
-                close(w, &part);
+            for (_, f) in files.drain() {
+                close(f.writer, &f.part);
             }
         });
-        VehicleRecorder { tx, thread }
+        Writer { tx, thread }
     }
 
-    /// Completes every open file (waits for the writer threads).
+    /// Completes every open file (waits for the writer thread).
     pub fn finish(&self) {
-        let all: Vec<VehicleRecorder> = self
-            .vehicles
-            .lock()
-            .unwrap_or_else(|p| p.into_inner())
-            .drain()
-            .map(|(_, r)| r)
-            .collect();
-        for r in all {
-            drop(r.tx);
-            let _ = r.thread.join();
+        let writer = self.writer.lock().unwrap_or_else(|p| p.into_inner()).take();
+        if let Some(w) = writer {
+            drop(w.tx);
+            let _ = w.thread.join();
         }
     }
 }
 
-fn open(
-    dir: &Path,
-    vehicle: &str,
-) -> anyhow::Result<(TelemetryWriter<BufWriter<File>>, PathBuf, Instant)> {
+fn open(dir: &Path, vehicle: &str) -> anyhow::Result<OpenFile> {
     std::fs::create_dir_all(dir)?;
     // File names sort by time and contain no ':' (which some file systems refuse).
     let stamp = rfc3339(now_unix_ns()).replace([':', '.'], "-");
     let part = dir.join(format!("{vehicle}-{stamp}.mcap.part"));
     let file = File::create(&part)?;
-    let w = TelemetryWriter::new(BufWriter::new(file), vehicle)?;
-    Ok((w, part, Instant::now()))
+    let writer = TelemetryWriter::new(BufWriter::new(file), vehicle)?;
+    Ok(OpenFile {
+        writer,
+        part,
+        since: Instant::now(),
+        flushed: Instant::now(),
+    })
 }
 
 fn close(w: TelemetryWriter<BufWriter<File>>, part: &Path) {
