@@ -224,11 +224,7 @@ fn status_event(vehicle: &str, raw: &serde_json::value::RawValue, received_s: f6
         received_s,
     })
     .unwrap_or_default();
-    LiveEvent {
-        kind: LiveKind::Status,
-        vehicle: Some(Arc::from(vehicle)),
-        text: Arc::from(text),
-    }
+    LiveEvent::about_text(LiveKind::Status, vehicle, text)
 }
 
 /// Pushes link statistics and configuration to the WebSocket clients once a second.

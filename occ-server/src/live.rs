@@ -39,10 +39,15 @@ pub struct LiveEvent {
 impl LiveEvent {
     /// An event of `kind` about `vehicle`.
     pub fn about(kind: LiveKind, vehicle: &str, value: &Value) -> Self {
+        Self::about_text(kind, vehicle, value.to_string())
+    }
+
+    /// [`LiveEvent::about`] for JSON text already written.
+    pub fn about_text(kind: LiveKind, vehicle: &str, text: String) -> Self {
         Self {
             kind,
             vehicle: Some(Arc::from(vehicle)),
-            text: Arc::from(value.to_string()),
+            text: Arc::from(text),
         }
     }
 
@@ -110,10 +115,9 @@ impl Watch {
         let (Some(watched), Some(vehicle)) = (&self.vehicles, &event.vehicle) else {
             return true;
         };
-        if event.kind == LiveKind::Other || watched.contains(vehicle.as_ref()) {
-            return true;
-        }
         match event.kind {
+            LiveKind::Other => true,
+            _ if watched.contains(vehicle.as_ref()) => true,
             LiveKind::Video => false,
             LiveKind::Status => {
                 let last = self.last_status_s.get(vehicle).copied();
@@ -123,7 +127,6 @@ impl Watch {
                 }
                 due
             }
-            LiveKind::Other => true,
         }
     }
 }

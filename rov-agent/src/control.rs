@@ -110,8 +110,8 @@ impl DpController {
         // vehicle sideways at 6 cm/s). It is kept in the station-keeping integrators, in the
         // units of the pose loop (ki * integral is the force), which makes the transfer to the
         // next hold bumpless: station keeping starts with the force that was already holding the
-        // vehicle against the current, where starting from zero let it drift 104 mm in a 0.5 m/s
-        // current before the slow pose integral caught up.
+        // vehicle against the current, where starting from zero let it drift 131 mm in a 0.5 m/s
+        // current before the slow pose integral caught up (the physics test's flight).
         let mut tau = Vector6::zeros();
         for i in [0, 1, 2, 5] {
             let error = desired[i] - nu[i];

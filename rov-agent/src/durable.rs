@@ -28,3 +28,13 @@ pub fn replace(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
     written?;
     std::fs::File::open(dir)?.sync_all()
 }
+
+/// An empty folder of its own under the system's temporary folder, for the tests of the files
+/// kept with [`replace`].
+#[cfg(test)]
+pub(crate) fn empty_test_dir(tag: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).expect("a test folder");
+    dir
+}

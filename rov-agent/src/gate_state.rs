@@ -135,10 +135,8 @@ mod tests {
 
     #[test]
     fn the_number_survives_and_a_damaged_file_is_named() {
-        let dir = std::env::temp_dir().join(format!("gate-state-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
+        let dir = crate::durable::empty_test_dir("gate-state");
         let path = dir.join("rov-1.gate");
-        let _ = std::fs::remove_file(&path);
         assert_eq!(load(&path).unwrap(), None);
         save(&path, 1_765_560_000_123_457).unwrap();
         save(&path, 1_765_560_000_123_458).unwrap();
@@ -152,8 +150,7 @@ mod tests {
 
     #[test]
     fn the_writer_makes_every_mark_durable_and_reports_a_failed_write() {
-        let dir = std::env::temp_dir().join(format!("gate-writer-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
+        let dir = crate::durable::empty_test_dir("gate-writer");
         let path = dir.join("rov-1.gate");
         let writer = GateWriter::start(&path, 0).unwrap();
         for mark in [5, 9, 7, 12] {

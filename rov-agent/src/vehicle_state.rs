@@ -172,10 +172,8 @@ mod tests {
 
     #[test]
     fn the_state_survives_and_a_damaged_file_is_named() {
-        let dir = std::env::temp_dir().join(format!("vehicle-state-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
+        let dir = durable::empty_test_dir("vehicle-state");
         let path = dir.join("rov-1.vehicle.json");
-        let _ = std::fs::remove_file(&path);
         assert!(load(&path).unwrap().is_none());
         {
             let writer = StateWriter::start(&path).unwrap();
@@ -200,8 +198,7 @@ mod tests {
 
     #[test]
     fn a_failed_write_is_reported() {
-        let dir =
-            std::env::temp_dir().join(format!("vehicle-state-missing-{}", std::process::id()));
+        let dir = durable::empty_test_dir("vehicle-state-missing");
         let writer = StateWriter::start(&dir.join("no-such-folder/rov-1.vehicle.json")).unwrap();
         writer.write(state(1.0, None));
         let t0 = std::time::Instant::now();

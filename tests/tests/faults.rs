@@ -118,6 +118,23 @@ impl Deployment {
         self.vehicle = Some(Killed(vehicle));
     }
 
+    /// rov-1 killed (SIGKILL: its computer stops at once; the vehicle is still in the water) and
+    /// started again with its line; its first status from the new run (another `boot` than the
+    /// status `previous`).
+    fn restart_vehicle(&mut self, previous: &Value) -> Value {
+        self.vehicle.take();
+        self.start_vehicle();
+        wait(
+            "rov-1's status from its new run",
+            Duration::from_secs(60),
+            || {
+                self.rov1()
+                    .map(|v| v["status"].clone())
+                    .filter(|s| s["boot"] != previous["boot"] && s["boot"].is_u64())
+            },
+        )
+    }
+
     fn rov1(&self) -> Option<Value> {
         let (_, list) = json(self.http_port, "GET", "/api/v1/vehicles", &self.token, None);
         list.as_array()?
@@ -578,18 +595,7 @@ fn a_vehicle_restarted_mid_skill_comes_back_holding_station_and_reports_the_skil
         (c["state"] == "running" && c["progress"].as_f64().unwrap_or(0.0) > 0.2).then_some(c)
     });
     let before = d.rov1().expect("rov-1")["status"].clone();
-    // SIGKILL: the vehicle's computer stops at once; the vehicle itself is still in the water.
-    d.vehicle.take();
-    d.start_vehicle();
-    let after = wait(
-        "rov-1's status from its new run",
-        Duration::from_secs(60),
-        || {
-            d.rov1()
-                .map(|v| v["status"].clone())
-                .filter(|s| s["boot"] != before["boot"] && s["boot"].is_u64())
-        },
-    );
+    let after = d.restart_vehicle(&before);
     // The vehicle says what happened to the skill, and the ground shows its words.
     let done = d.settled(&id, Duration::from_secs(30));
     eprintln!("before the restart: {before}\nafter: {after}\ncommand: {done}");
@@ -629,18 +635,8 @@ fn a_vehicle_restarted_mid_skill_comes_back_holding_station_and_reports_the_skil
     );
 
     // `--fresh`, as docs/vehicle.md shows it: the start pose of the scene, the arm at home.
-    d.vehicle.take();
     d.vehicle_line.push_str(" --fresh");
-    d.start_vehicle();
-    let fresh = wait(
-        "rov-1's status from its fresh run",
-        Duration::from_secs(60),
-        || {
-            d.rov1()
-                .map(|v| v["status"].clone())
-                .filter(|s| s["boot"] != after["boot"] && s["boot"].is_u64())
-        },
-    );
+    let fresh = d.restart_vehicle(&after);
     let ee_moved = distance(&fresh["ee"]["position"], &before["ee"]["position"]);
     eprintln!(
         "started fresh: the end effector {:.1} mm from where the skill had taken it",

@@ -41,16 +41,13 @@ impl Default for CurrentConfig {
     }
 }
 
-/// A current profile name that is not one of [`CurrentConfig::PROFILES`].
+/// A current profile name that [`CurrentConfig::named`] does not know.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 #[error("unknown current profile {0:?} (moderate, strong, still)")]
 pub struct UnknownCurrentProfile(pub String);
 
 impl CurrentConfig {
-    /// The named currents of the experiment and of `rov-agent --current`.
-    pub const PROFILES: [&'static str; 3] = ["moderate", "strong", "still"];
-
-    /// A named current: "moderate" (the default scenario, 0.25 m/s with slow variation), "strong"
+    /// A named current of the experiment and of `rov-agent --current`: "moderate" (the default scenario, 0.25 m/s with slow variation), "strong"
     /// (twice the speed and more variation: about a knot), "still".
     pub fn named(name: &str) -> Result<Self, UnknownCurrentProfile> {
         let base = Self::default();
