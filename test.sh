@@ -2,7 +2,7 @@
 # The README's test command: sets up what the test suite needs, then runs it.
 #
 #   ./test.sh                      # the whole suite: cargo test --workspace --release
-#   ./test.sh --test api_live      # extra arguments go to cargo test (keep the workspace selection:
+#   ./test.sh --test server link:: # extra arguments go to cargo test (keep the workspace selection:
 #                                  # `-p CRATE` unifies other features and rebuilds zenoh)
 #
 # Each step installs only what is missing or changed, so a second run installs nothing:

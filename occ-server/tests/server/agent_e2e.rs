@@ -4,7 +4,7 @@
 //! stops every agent it started.
 #![allow(clippy::unwrap_used)]
 
-mod common;
+use crate::common;
 
 use common::{peer, wait_for};
 use occ_server::ground::{ExecuteRequest, Ground, GroundConfig, KeyStore};
@@ -30,9 +30,6 @@ const SECRET: &[u8] = b"agent end-to-end test secret....";
 fn agent_config(id: &str) -> AgentConfig {
     AgentConfig::new(id, AuthKey::derive(SECRET, id).unwrap())
 }
-
-/// Real-time agents on a 2-core machine: one test at a time.
-static SERIAL: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
 
 /// 300 ms each way = 600 ms RTT, 1% random loss, 2 Mbit/s.
 fn satellite() -> DirectionConfig {
@@ -111,7 +108,7 @@ fn learned_skill() -> serde_json::Value {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_skill_crosses_a_600_ms_lossy_link_and_the_vehicle_grips_the_valve() {
-    let _serial = SERIAL.lock().await;
+    let _alone = common::alone();
     let emu = emulator(11).await;
     let ground = ground(&emu).await;
     // A listener on the vehicle network counts the vehicle's first acknowledgements per command.
@@ -318,7 +315,7 @@ async fn a_skill_crosses_a_600_ms_lossy_link_and_the_vehicle_grips_the_valve() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_link_outage_during_teleoperation_brings_the_vehicle_to_hold_and_it_keeps_station() {
-    let _serial = SERIAL.lock().await;
+    let _alone = common::alone();
     let emu = emulator(12).await;
     let ground = ground(&emu).await;
     let mut config = agent_config("rov-1");
@@ -417,7 +414,7 @@ async fn a_link_outage_during_teleoperation_brings_the_vehicle_to_hold_and_it_ke
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_second_vehicle_joining_the_vehicle_network_appears_on_the_ground_side() {
-    let _serial = SERIAL.lock().await;
+    let _alone = common::alone();
     let emu = emulator(13).await;
     let ground = ground(&emu).await;
     let mut config = agent_config("rov-1");

@@ -7,7 +7,7 @@
 //! vehicle seen running the skill and then holding the valve.
 #![allow(clippy::unwrap_used)]
 
-mod common;
+use crate::common;
 
 use common::{next_matching, next_of_type, temp_dir, ws, Http};
 use occ_server::config::ServeArgs;
@@ -20,6 +20,7 @@ const TOKEN: &str = "all-in-one-token";
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn all_in_one_learns_from_the_bundled_demonstrations_and_a_skill_execution_succeeds() {
+    let _beside = crate::common::beside();
     let data = temp_dir("all-in-one");
     let args = ServeArgs {
         http: Some("127.0.0.1:0".into()),

@@ -3,7 +3,7 @@
 //! preset or seed count, 202 and a progress indication while it runs, 409 for a second start, and
 //! the contract's summary (one row per cell) once done, written into DATA/experiments/latency/.
 
-mod common;
+use crate::common;
 
 use common::{headless_server_args, temp_dir};
 use occ_server::server::start;
@@ -15,6 +15,7 @@ const TOKEN: &str = "test-operator-token";
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_api_runs_the_latency_experiment_in_the_background_one_at_a_time() {
+    let _beside = crate::common::beside();
     let data = temp_dir("exp-api");
     let server = start(
         headless_server_args(&data, TOKEN)

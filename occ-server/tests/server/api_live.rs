@@ -6,7 +6,7 @@
 //! dead-man, execute validation, telemetry MCAP read back by an independent reader.
 #![allow(clippy::unwrap_used)]
 
-mod common;
+use crate::common;
 
 use common::{next_of_type, temp_dir, ws, Http};
 use futures::SinkExt;
@@ -179,6 +179,7 @@ async fn wait_until<F: FnMut() -> bool>(what: &str, limit: Duration, mut f: F) {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn live_vehicle_websocket_recording_learning_lease_and_teleop() {
+    let _alone = crate::common::alone();
     let test = tokio::time::timeout(Duration::from_secs(120), async {
         let data = temp_dir("live");
         // Provisioned the way an operator does (`occ-server vehicles add`), before the server starts.

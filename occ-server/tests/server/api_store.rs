@@ -3,7 +3,7 @@
 //! 401 without the token, restart keeps everything, the OpenAPI document matches the routes.
 #![allow(clippy::unwrap_used)]
 
-mod common;
+use crate::common;
 
 use common::{headless_server_args, temp_dir};
 use occ_server::server::{start, RunningServer};
@@ -121,6 +121,7 @@ fn walk(dir: &Path) -> Vec<PathBuf> {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn health_and_openapi_describe_exactly_the_served_routes() {
+    let _beside = crate::common::beside();
     let data = temp_dir("openapi");
     let s = server(&data).await;
     let c = Client::new(&s);
@@ -185,6 +186,7 @@ async fn health_and_openapi_describe_exactly_the_served_routes() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn demonstrations_upload_list_get_export_delete_and_survive_restart() {
+    let _beside = crate::common::beside();
     let data = temp_dir("demos");
     let s = server(&data).await;
     let c = Client::new(&s);
@@ -259,6 +261,7 @@ async fn demonstrations_upload_list_get_export_delete_and_survive_restart() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn bad_input_gets_a_named_4xx_and_changes_nothing() {
+    let _beside = crate::common::beside();
     let data = temp_dir("bad");
     let s = server(&data).await;
     let c = Client::new(&s);

@@ -1,7 +1,6 @@
-//! Helpers shared by the integration tests (each test file has `mod common;`): the link emulator and
-//! zenoh peers on 127.0.0.1 (multicast scouting off, explicit endpoints), bounded waits, temporary
-//! data folders, and a real HTTP and WebSocket client for the server. Not every test file uses every
-//! helper, hence the `dead_code` allowance.
+//! Helpers shared by the integration tests: the link emulator and zenoh peers on 127.0.0.1
+//! (multicast scouting off, explicit endpoints), bounded waits, temporary data folders, a real HTTP
+//! and WebSocket client for the server, and the lock that keeps timing tests apart.
 #![allow(dead_code, clippy::unwrap_used)]
 
 use futures::StreamExt;
@@ -13,9 +12,30 @@ use reqwest::StatusCode;
 use serde_json::Value;
 use shared::wire::link::{DirectionConfig, LinkConfig};
 use std::path::{Path, PathBuf};
+use std::sync::{RwLock, RwLockReadGuard, RwLockWriteGuard};
 use std::time::{Duration, Instant};
 use tokio_tungstenite::tungstenite::Message;
 use zenoh::Session;
+
+/// Tests that measure time (delivery delays, real-time vehicles, live ticks, rates) must not share
+/// this 2-core machine with other tests: each holds [`alone`] for its whole run, and every other
+/// test holds [`beside`], so the others still run two at a time but never next to a timing test.
+static TIMING: RwLock<()> = RwLock::new(());
+
+/// For a test that measures time: waits until no other test of this binary runs.
+pub fn alone() -> RwLockWriteGuard<'static, ()> {
+    // A test that failed while holding the lock does not make the others fail.
+    TIMING
+        .write()
+        .unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
+/// For a test that does not measure time: runs beside other such tests, never beside [`alone`].
+pub fn beside() -> RwLockReadGuard<'static, ()> {
+    TIMING
+        .read()
+        .unwrap_or_else(std::sync::PoisonError::into_inner)
+}
 
 /// A link emulator with both networks on free loopback ports. It keeps its delivery log (the
 /// tests compare arrivals with the model's delivery times; the log is small at test rates).

@@ -20,6 +20,7 @@ fn median_time(cell: &[&RunRecord]) -> f64 {
 
 #[test]
 fn quick_preset_meets_the_issue_checks_and_writes_the_contract_outputs() {
+    let _beside = crate::common::beside();
     let out = std::env::temp_dir().join(format!("udmp-latency-quick-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&out);
     let opts = LatencyOptions {
@@ -134,6 +135,7 @@ fn quick_preset_meets_the_issue_checks_and_writes_the_contract_outputs() {
 
 #[test]
 fn one_seed_repeats_exactly() {
+    let _beside = crate::common::beside();
     let fixture = fixture::build(&[Mode::Skill]).expect("fixture");
     for mode in [Mode::Skill, Mode::Teleop] {
         let spec = RunSpec {

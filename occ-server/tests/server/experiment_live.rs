@@ -19,7 +19,7 @@
 //! phase of the current).
 #![allow(clippy::unwrap_used)]
 
-mod common;
+use crate::common;
 
 use common::wait_for;
 use occ_server::experiment::fixture;
@@ -57,6 +57,7 @@ fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_live_skill_cell_agrees_with_the_fast_harness_within_the_spread_of_the_seeds() {
+    let _alone = crate::common::alone();
     let started = Instant::now();
     let c = condition();
     let fixture = fixture::build(&[Mode::Skill]).expect("fixture");

@@ -2,7 +2,7 @@
 //! scouting off, explicit endpoints). Every test bounds its own time.
 #![allow(clippy::unwrap_used)]
 
-mod common;
+use crate::common;
 
 use common::{emulator, peer, wait_for};
 use occ_server::ground::{ExecuteRequest, Ground, GroundConfig, KeyStore};
@@ -20,9 +20,6 @@ use std::time::{Duration, Instant};
 use zenoh::qos::CongestionControl;
 use zenoh::sample::Sample;
 use zenoh::Session;
-
-/// These tests measure time on a 2-core machine: they run one at a time, not against each other.
-static SERIAL: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
 
 const SITE_SECRET: &[u8] = b"test site secret, 32 bytes long!";
 
@@ -47,7 +44,7 @@ fn quantile(sorted: &[f64], q: f64) -> f64 {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn each_message_arrives_within_2_ms_of_the_model_delivery_time() {
-    let _serial = SERIAL.lock().await;
+    let _alone = common::alone();
     let emu = emulator(dir(40.0, 5.0, 2e6, 0.0), dir(40.0, 5.0, 2e6, 0.0), 7).await;
     let ground = peer(emu.ground_endpoint()).await;
     let vehicle = peer(emu.vehicle_endpoint()).await;
@@ -161,7 +158,7 @@ async fn each_message_arrives_within_2_ms_of_the_model_delivery_time() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn throughput_matches_bandwidth_and_overflow_drops_video_first() {
-    let _serial = SERIAL.lock().await;
+    let _alone = common::alone();
     let bw = 400_000.0;
     let mut down = dir(10.0, 0.0, bw, 0.0);
     down.queue_bytes = 20_000;
@@ -260,7 +257,7 @@ async fn throughput_matches_bandwidth_and_overflow_drops_video_first() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn measured_loss_matches_the_configured_rate() {
-    let _serial = SERIAL.lock().await;
+    let _alone = common::alone();
     let p = 0.1;
     let emu = emulator(dir(1.0, 0.0, 0.0, p), DirectionConfig::direct(), 11).await;
     let ground = peer(emu.ground_endpoint()).await;
@@ -448,7 +445,7 @@ fn ground_config(initial_rto_s: f64) -> GroundConfig {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_command_lost_several_times_is_delivered_and_executed_exactly_once() {
-    let _serial = SERIAL.lock().await;
+    let _alone = common::alone();
     let emu = emulator(dir(50.0, 0.0, 1e6, 0.0), dir(50.0, 0.0, 1e6, 0.0), 5).await;
     let ground_session = peer(emu.ground_endpoint()).await;
     let vehicle_session = peer(emu.vehicle_endpoint()).await;
@@ -590,7 +587,7 @@ async fn a_command_lost_several_times_is_delivered_and_executed_exactly_once() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_second_vehicle_joining_the_vehicle_network_appears_on_the_ground() {
-    let _serial = SERIAL.lock().await;
+    let _alone = common::alone();
     // GEO-like delay so the vehicle has to cross a real link delay to appear.
     let emu = emulator(dir(260.0, 10.0, 512e3, 0.0), dir(260.0, 10.0, 2e6, 0.0), 9).await;
     let ground = Ground::start(peer(emu.ground_endpoint()).await, ground_config(2.0), None)

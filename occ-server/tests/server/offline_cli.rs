@@ -61,6 +61,7 @@ fn learn(demos: &Path, method: &str, out: &Path, report: Option<&Path>) -> Outpu
 
 #[test]
 fn learn_then_rollout_to_a_new_goal() {
+    let _beside = crate::common::beside();
     let dir = Scratch::new("happy");
     let demos = sample(&dir);
     for method in ["udmp", "dmp"] {
@@ -139,6 +140,7 @@ fn assert_rejected(o: &Output, needle: &str, out: &Path) {
 
 #[test]
 fn every_bad_demonstration_file_is_rejected() {
+    let _beside = crate::common::beside();
     let dir = Scratch::new("bad");
     let good_q = "[1,0,0,0]";
     let demo = |t: &str, p: &str, q: &str| {
@@ -222,6 +224,7 @@ fn every_bad_demonstration_file_is_rejected() {
 
 #[test]
 fn bad_rollout_arguments_are_rejected() {
+    let _beside = crate::common::beside();
     let dir = Scratch::new("rollout");
     let demos = sample(&dir);
     let skill = dir.path("skill.json");
@@ -269,6 +272,7 @@ fn bad_rollout_arguments_are_rejected() {
 /// skill as the JSON they came from; a file that is not a demonstration MCAP is refused by name.
 #[test]
 fn learn_reads_mcap_demonstrations() {
+    let _beside = crate::common::beside();
     use occ_server::mcap_io::{demonstration_to_mcap, DemoMeta};
     let dir = Scratch::new("mcap");
     let demos = sample(&dir);

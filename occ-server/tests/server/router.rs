@@ -13,7 +13,7 @@
 //! rcgen, names verified).
 #![allow(clippy::unwrap_used)]
 
-mod common;
+use crate::common;
 
 use common::{headless_server_args, next_matching, temp_dir, wait_for, ws, Http};
 use occ_server::config::ServeArgs;
@@ -31,9 +31,6 @@ use tokio::sync::watch;
 const TOKEN: &str = "router-test-token";
 /// 32 bytes of site secret, hex, given to the OCC and (as bytes) to the vehicle.
 const SECRET_HEX: &str = "7365637265742073686172656420627920746865206f636320616e6420726f76";
-
-/// Real-time vehicles on a 2-core machine: one deployment at a time.
-static SERIAL: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
 
 fn free_tcp_port() -> u16 {
     std::net::TcpListener::bind("127.0.0.1:0")
@@ -280,7 +277,7 @@ async fn run(d: Deployment, data: &Path, execute: bool) {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn split_deployment_through_a_router_over_tcp() {
-    let _serial = SERIAL.lock().await;
+    let _alone = common::alone();
     let data = temp_dir("router-tcp");
     let occ = format!("tcp/127.0.0.1:{}", free_tcp_port());
     let r = format!("tcp/127.0.0.1:{}", free_tcp_port());
@@ -296,7 +293,7 @@ async fn split_deployment_through_a_router_over_tcp() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn split_deployment_through_a_router_over_quic_and_tls_executes_a_skill() {
-    let _serial = SERIAL.lock().await;
+    let _alone = common::alone();
     let data = temp_dir("router-tls");
     let (ca, cert, key) = certificates(&data);
     let listen_tls = format!("#listen_certificate_file={cert};listen_private_key_file={key}");
@@ -360,7 +357,7 @@ async fn client(endpoint: &str) -> zenoh::Result<zenoh::Session> {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_router_of_vehicles_add_tls_keeps_each_vehicle_to_its_own_keys() {
-    let _serial = SERIAL.lock().await;
+    let _alone = common::alone();
     let data = temp_dir("router-acl");
     let d = data.to_str().unwrap();
     let router_listen = format!("tls/127.0.0.1:{}", free_tcp_port());

@@ -5,7 +5,7 @@
 //! a second (so its vehicle list stays complete) and none of rov-2's video.
 #![allow(clippy::unwrap_used)]
 
-mod common;
+use crate::common;
 
 use common::{headless_server_args, next_matching, temp_dir, ws, Ws};
 use futures::{SinkExt, StreamExt};
@@ -57,6 +57,7 @@ async fn say(w: &mut Ws, msg: Value) -> Value {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_console_watching_one_vehicle_is_sent_its_video_and_only_a_status_a_second_of_the_others()
 {
+    let _alone = crate::common::alone();
     let data = temp_dir("ws-watch");
     let args = occ_server::config::ServeArgs {
         link_profile: Some("direct".into()),
