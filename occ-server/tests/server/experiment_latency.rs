@@ -1,7 +1,7 @@
-//! The latency experiment's CI checks (issue 7), on the quick preset: at zero delay both modes
-//! succeed; at 1 s one-way delay the skill still succeeds within its own zero-delay time plus one
-//! round trip plus 10 %; teleoperation's time grows with delay; one seed repeats exactly; the
-//! outputs are written as the contracts say.
+//! The latency experiment's CI checks, on the quick preset: at zero delay both modes succeed; at 1 s
+//! one-way delay the skill still succeeds within its own zero-delay time plus one round trip plus
+//! 10 %; teleoperation's time grows with delay; one seed repeats exactly; the outputs are written as
+//! the contracts say. And the README's rule in its hardest cell, which the quick preset leaves out.
 
 use occ_server::experiment::harness::{self, RunSpec};
 use occ_server::experiment::report::{Condition, Mode, RunRecord};
@@ -152,5 +152,59 @@ fn one_seed_repeats_exactly() {
         let (a, _) = harness::run(&fixture, &spec).expect("run");
         let (b, _) = harness::run(&fixture, &spec).expect("run");
         assert_eq!(a, b, "{}", mode.as_str());
+    }
+}
+
+/// The README's rule where it is hardest: 3 s one way, a 10 kbit/s downlink, 2 % loss and the strong
+/// current, for both learning methods. Every run succeeds, in at most 1.1 x (its method's zero-delay
+/// median in the same link and current + one round trip).
+#[test]
+fn the_hardest_cell_of_the_readme_keeps_the_skill_rule_for_both_methods() {
+    let _beside = crate::common::beside();
+    const DELAY_S: f64 = 3.0;
+    const SEEDS: [u64; 3] = [0, 1, 2];
+    let fixture = fixture::build(&[Mode::Skill, Mode::SkillDmp]).expect("fixture");
+    let run = |mode: Mode, delay_s: f64, seed: u64| {
+        let spec = RunSpec {
+            condition: Condition {
+                mode,
+                delay_s,
+                bandwidth_bps: 1e4,
+                loss: 0.02,
+                current: "strong".into(),
+            },
+            seed,
+            record: false,
+        };
+        let (record, _) = harness::run(&fixture, &spec).expect("run");
+        eprintln!(
+            "{} d={delay_s} seed={seed} ok={} t={:?} err={:.2}mm fail={:?}",
+            mode.as_str(),
+            record.success,
+            record.completion_time_s,
+            record.final_position_error_m * 1e3,
+            record.failure
+        );
+        record
+    };
+    for mode in [Mode::Skill, Mode::SkillDmp] {
+        let zero: Vec<RunRecord> = SEEDS.iter().map(|&s| run(mode, 0.0, s)).collect();
+        let zero_median = median_time(&zero.iter().collect::<Vec<_>>());
+        let limit = 1.1 * (zero_median + 2.0 * DELAY_S);
+        for seed in SEEDS {
+            let r = run(mode, DELAY_S, seed);
+            assert!(
+                r.success,
+                "{} at 3 s, seed {seed}: {:?}",
+                mode.as_str(),
+                r.failure
+            );
+            let t = r.completion_time_s.unwrap_or(f64::INFINITY);
+            assert!(
+                t <= limit,
+                "{} at 3 s, seed {seed}: {t:.2} s, over 1.1 x ({zero_median:.2} s + 6 s) = {limit:.2} s",
+                mode.as_str()
+            );
+        }
     }
 }
