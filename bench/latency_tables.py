@@ -20,8 +20,8 @@ def load(path):
         rows = list(csv.DictReader(f))
     for r in rows:
         for k in ("delay_s", "bandwidth_bps", "loss", "completion_time_s", "final_position_error_m",
-                  "operator_inputs", "uplink_bytes", "downlink_bytes"):
-            r[k] = float(r[k]) if r[k] not in ("", "null") else None
+                  "motion_end_position_error_m", "operator_inputs", "uplink_bytes", "downlink_bytes"):
+            r[k] = float(r[k]) if r.get(k) not in (None, "", "null") else None
         r["success"] = r["success"].strip().lower() == "true"
     return rows
 
@@ -122,6 +122,18 @@ def main():
         for r in failed:
             print(f"  failed: {r['bandwidth_bps']:.0e} bit/s loss {r['loss']:g} {r['current']} seed {r['seed']}: "
                   f"{(r['final_position_error_m'] or 0) * 1e3:.1f} mm, {r['failure']}")
+    # The skills' own error: where the motion (the DMP) left the jaws, before terminal servoing
+    # closed the rest. The final error cannot tell the two learning methods apart; this can.
+    if any(r["motion_end_position_error_m"] is not None for r in rows):
+        print("\nThe skill's own error when its motion ended, before terminal servoing (median, max; mm):\n")
+        print("| mode | " + " | ".join(f"{d:g} s" for d in delays) + " |")
+        print("|---|" + "---:|" * len(delays))
+        for m in ("skill", "skill-dmp"):
+            txt = []
+            for d in delays:
+                e = [r["motion_end_position_error_m"] for r in by.get((m, d), []) if r["motion_end_position_error_m"] is not None]
+                txt.append(f"{1e3 * statistics.median(e):.1f}, {1e3 * max(e):.1f}" if e else "–")
+            print(f"| {m} | " + " | ".join(txt) + " |")
     good = [r for r in rows if r["mode"] == "teleop" and r["bandwidth_bps"] == 1e6 and r["current"] == "moderate"]
     g0 = summary([r for r in good if r["delay_s"] == 0.0])
     g3 = summary([r for r in good if r["delay_s"] == top])

@@ -316,6 +316,8 @@ pub fn run(fixture: &Fixture, spec: &RunSpec) -> Result<(RunRecord, Option<Trace
     let mut in_contact = false;
     // Error of the jaws when the current grasp took (see the end of the run).
     let mut grip: Option<(f64, f64)> = None;
+    // The skill's own error when its motion ended, before terminal servoing (position m, angle deg).
+    let mut motion_end: Option<(f64, f64)> = None;
     let mut contacts = 0u32;
     let mut last_hand = None;
 
@@ -445,6 +447,9 @@ pub fn run(fixture: &Fixture, spec: &RunSpec) -> Result<(RunRecord, Option<Trace
         // ---- vehicle side: one control tick.
         let inbox = link.receive(t, Direction::Uplink);
         let out = core.step(&mut sim, inbox);
+        if let Some(e) = out.motion_end_error {
+            motion_end = Some((e.position_m, e.orientation_rad.to_degrees()));
+        }
         // A diverged simulation ends the run with an error naming the body, never with NaN results.
         sim.check().context("the vehicle simulation")?;
         let now = sim.time();
@@ -514,6 +519,8 @@ pub fn run(fixture: &Fixture, spec: &RunSpec) -> Result<(RunRecord, Option<Trace
         completion_time_s: if success { completion } else { None },
         final_position_error_m: pos_err,
         final_orientation_error_deg: ang_err,
+        motion_end_position_error_m: motion_end.map(|e| e.0),
+        motion_end_orientation_error_deg: motion_end.map(|e| e.1),
         operator_inputs: station.operator_inputs,
         operator_moves: station.operator.stats().moves,
         uplink_bytes: link.uplink.bytes - setup_up.0,

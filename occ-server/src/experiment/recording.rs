@@ -207,6 +207,8 @@ mod tests {
             completion_time_s: Some(0.9),
             final_position_error_m: 0.003,
             final_orientation_error_deg: 0.5,
+            motion_end_position_error_m: Some(0.004),
+            motion_end_orientation_error_deg: Some(0.6),
             operator_inputs: 1,
             operator_moves: 0,
             uplink_bytes: 9,

@@ -73,6 +73,13 @@ pub struct RunRecord {
     /// Jaw-to-handle grasp pose error at the end of the run (ground truth).
     pub final_position_error_m: f64,
     pub final_orientation_error_deg: f64,
+    /// A skill's own error: jaws to the commanded target on the tick its motion (the DMP) reached
+    /// its duration, before terminal servoing closed the rest. This, not the final error, tells the
+    /// learning methods apart. None in teleoperation and when the motion never ended.
+    #[serde(default)]
+    pub motion_end_position_error_m: Option<f64>,
+    #[serde(default)]
+    pub motion_end_orientation_error_deg: Option<f64>,
     /// Operator input messages sent: device samples in teleoperation, commands (with retransmissions)
     /// for a skill.
     pub operator_inputs: u64,
@@ -166,8 +173,9 @@ pub fn summarise(runs: &[RunRecord]) -> Summary {
 }
 
 const CSV_HEADER: &str = "mode,delay_s,bandwidth_bps,loss,current,seed,success,completion_time_s,\
-final_position_error_m,final_orientation_error_deg,operator_inputs,operator_moves,uplink_bytes,\
-downlink_bytes,uplink_messages,downlink_messages,panel_contacts,sim_time_s,failure";
+final_position_error_m,final_orientation_error_deg,motion_end_position_error_m,\
+motion_end_orientation_error_deg,operator_inputs,operator_moves,uplink_bytes,downlink_bytes,\
+uplink_messages,downlink_messages,panel_contacts,sim_time_s,failure";
 
 /// Every run as CSV, one line each, header first.
 pub fn runs_csv(runs: &[RunRecord]) -> String {
@@ -185,9 +193,17 @@ pub fn runs_csv(runs: &[RunRecord]) -> String {
             .as_deref()
             .map(|f| format!("\"{}\"", f.replace('"', "\"\"")))
             .unwrap_or_default();
+        let motion_pos = r
+            .motion_end_position_error_m
+            .map(|e| format!("{e:.6}"))
+            .unwrap_or_default();
+        let motion_ang = r
+            .motion_end_orientation_error_deg
+            .map(|e| format!("{e:.4}"))
+            .unwrap_or_default();
         let _ = writeln!(
             out,
-            "{},{},{},{},{},{},{},{},{:.6},{:.4},{},{},{},{},{},{},{},{:.3},{}",
+            "{},{},{},{},{},{},{},{},{:.6},{:.4},{},{},{},{},{},{},{},{},{},{:.3},{}",
             c.mode.as_str(),
             c.delay_s,
             c.bandwidth_bps,
@@ -198,6 +214,8 @@ pub fn runs_csv(runs: &[RunRecord]) -> String {
             time,
             r.final_position_error_m,
             r.final_orientation_error_deg,
+            motion_pos,
+            motion_ang,
             r.operator_inputs,
             r.operator_moves,
             r.uplink_bytes,
@@ -240,6 +258,8 @@ mod tests {
             completion_time_s: success.then_some(time),
             final_position_error_m: if success { 0.004 } else { 0.2 },
             final_orientation_error_deg: 1.0,
+            motion_end_position_error_m: None,
+            motion_end_orientation_error_deg: None,
             operator_inputs: 1,
             operator_moves: 0,
             uplink_bytes: up,
@@ -305,10 +325,10 @@ mod tests {
         let csv = runs_csv(&runs);
         let lines: Vec<&str> = csv.lines().collect();
         assert_eq!(lines.len(), 2);
-        assert_eq!(lines[0].split(',').count(), 19);
-        // Outside the quoted failure text the line has exactly the header's 19 fields.
+        assert_eq!(lines[0].split(',').count(), 21);
+        // Outside the quoted failure text the line has exactly the header's 21 fields.
         let unquoted = &lines[1][..lines[1].find('"').unwrap()];
-        assert_eq!(unquoted.split(',').count(), 19);
+        assert_eq!(unquoted.split(',').count(), 21);
         assert!(
             lines[1].starts_with("skill-dmp,3,1000000,0,moderate,4,false,,"),
             "{}",

@@ -56,6 +56,19 @@ fn quick_preset_meets_the_issue_checks_and_writes_the_contract_outputs() {
             r.failure
         );
     }
+    // A skill's own error when its motion ended is in the record; teleoperation has none.
+    for r in &runs {
+        let own = r.motion_end_position_error_m;
+        match r.condition.mode {
+            Mode::Teleop => assert_eq!(own, None, "teleop seed {}", r.seed),
+            _ => assert!(
+                own.is_some_and(|e| e.is_finite() && e < 0.05),
+                "{} seed {}: motion end error {own:?}",
+                r.condition.mode.as_str(),
+                r.seed
+            ),
+        }
+    }
     // At zero delay both modes succeed.
     for mode in [Mode::Skill, Mode::Teleop] {
         for r in cell(&runs, mode, 0.0) {
@@ -178,11 +191,12 @@ fn the_hardest_cell_of_the_readme_keeps_the_skill_rule_for_both_methods() {
         };
         let (record, _) = harness::run(&fixture, &spec).expect("run");
         eprintln!(
-            "{} d={delay_s} seed={seed} ok={} t={:?} err={:.2}mm fail={:?}",
+            "{} d={delay_s} seed={seed} ok={} t={:?} err={:.2}mm motion end {:.2}mm fail={:?}",
             mode.as_str(),
             record.success,
             record.completion_time_s,
             record.final_position_error_m * 1e3,
+            record.motion_end_position_error_m.unwrap_or(f64::NAN) * 1e3,
             record.failure
         );
         record

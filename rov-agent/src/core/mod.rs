@@ -92,6 +92,10 @@ pub struct StepOutput {
     pub messages: Vec<Message>,
     /// A video frame is due: render it (the camera) and publish it with this metadata.
     pub video: Option<VideoFrameMeta>,
+    /// On the tick a running skill's motion (its DMP) reaches its duration: the jaws' error from
+    /// the target then, before terminal servoing takes over. A measurement for the experiment,
+    /// which tells the learning methods apart by it; it is not sent.
+    pub motion_end_error: Option<FinalError>,
 }
 
 struct TeleopState {

@@ -43,6 +43,8 @@ pub(super) struct RunningSkill {
     pub(super) phase: SkillPhase,
     pub(super) next_progress: f64,
     pub(super) last_opening: f64,
+    /// The motion has reached its duration (and `StepOutput::motion_end_error` was given).
+    pub(super) motion_ended: bool,
 }
 
 pub(super) fn final_error(ee: &Isometry3<f64>, target: &Isometry3<f64>) -> FinalError {
@@ -106,6 +108,7 @@ impl AgentCore {
             phase: SkillPhase::Moving,
             next_progress: now + self.config.progress_period_s,
             last_opening: 1.0,
+            motion_ended: false,
         }));
         Ok(())
     }
@@ -147,6 +150,10 @@ impl AgentCore {
         // would follow a goal that sways with the base only with its time-constant's lag,
         // which in a strong current keeps the jaws ~1 cm off.
         let past_duration = run.executor.time() >= run.executor.duration();
+        if past_duration && !run.motion_ended {
+            run.motion_ended = true;
+            out.motion_end_error = Some(error);
+        }
         let arm_pose = if past_duration || run.phase != SkillPhase::Moving {
             goal
         } else {
