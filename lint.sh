@@ -15,4 +15,4 @@ cargo fmt --all --check
 cargo clippy --workspace --all-targets --release -- -D warnings
 # Clippy type-checks the benchmarks; `cargo test` never builds them. Build and link them here, so that
 # a benchmark cannot stop building unnoticed.
-cargo bench --workspace --benches --no-run
+cargo bench --workspace --bench '*' --no-run

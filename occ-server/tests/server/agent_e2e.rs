@@ -6,12 +6,10 @@
 
 use crate::common;
 
-use common::{peer, wait_for};
+use common::{learned_skill, peer, wait_for, Agent};
 use occ_server::ground::{ExecuteRequest, Ground, GroundConfig, KeyStore};
 use occ_server::link_emulator::LinkEmulator;
-use rov_agent::agent::{run_agent, AgentConfig, AgentSummary};
-use shared::learning::demo::DemonstrationSet;
-use shared::learning::skill::{learn, LearnParams};
+use rov_agent::agent::AgentConfig;
 use shared::models::scene::Scene;
 use shared::wire::keys;
 use shared::wire::link::{Direction, DirectionConfig};
@@ -21,7 +19,6 @@ use shared::wire::protocol::{
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 use tokio::sync::watch;
-use tokio::task::JoinHandle;
 use zenoh::sample::Sample;
 
 /// The site secret of this test's ground and vehicles.
@@ -63,32 +60,6 @@ async fn ground(emu: &LinkEmulator) -> Ground {
     .unwrap()
 }
 
-/// A real-time agent on its own session of the vehicle network.
-struct Agent {
-    stop: watch::Sender<bool>,
-    task: JoinHandle<anyhow::Result<AgentSummary>>,
-}
-
-impl Agent {
-    async fn start(emu: &LinkEmulator, config: AgentConfig) -> Agent {
-        let session = peer(emu.vehicle_endpoint()).await;
-        let (stop, rx) = watch::channel(false);
-        let task = tokio::spawn(run_agent(config, session, rx));
-        Agent { stop, task }
-    }
-
-    async fn stop(self) -> AgentSummary {
-        self.stop.send(true).unwrap();
-        let summary = tokio::time::timeout(Duration::from_secs(10), self.task)
-            .await
-            .expect("agent stops")
-            .unwrap()
-            .unwrap();
-        println!("agent summary: {summary:?}");
-        summary
-    }
-}
-
 /// A sample as a listener kept it: payload and attachment.
 type Captured = (Vec<u8>, Vec<u8>);
 
@@ -98,12 +69,6 @@ fn status_far() -> Vec<u8> {
         "pose": {"position": [500, 0, 95], "orientation": [1, 0, 0, 0]},
         "ee": {"position": [501, 0, 96], "orientation": [1, 0, 0, 0]}}"#
         .to_vec()
-}
-
-fn learned_skill() -> serde_json::Value {
-    let demos = DemonstrationSet::bundled().unwrap();
-    let (skill, _) = learn(&demos, &LearnParams::default()).unwrap();
-    serde_json::from_str(&skill.to_json()).unwrap()
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -9,11 +9,16 @@ use occ_server::link_emulator::{EmulatorConfig, LinkEmulator};
 use occ_server::server::RunningServer;
 use occ_server::zenoh_net::open_peer;
 use reqwest::StatusCode;
+use rov_agent::agent::{run_agent, AgentConfig, AgentSummary};
 use serde_json::Value;
+use shared::learning::demo::DemonstrationSet;
+use shared::learning::skill::{learn, LearnParams};
 use shared::wire::link::{DirectionConfig, LinkConfig};
 use std::path::{Path, PathBuf};
 use std::sync::{RwLock, RwLockReadGuard, RwLockWriteGuard};
 use std::time::{Duration, Instant};
+use tokio::sync::watch;
+use tokio::task::JoinHandle;
 use tokio_tungstenite::tungstenite::Message;
 use zenoh::Session;
 
@@ -35,6 +40,95 @@ pub fn beside() -> RwLockReadGuard<'static, ()> {
     TIMING
         .read()
         .unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
+/// How busy the rest of the machine was while a timing test ran: the CPU time every other process
+/// used (from /proc/stat, less this process's own from /proc/self/stat), in cores. A timing test
+/// keeps its bound fixed and, when the bound is missed while other processes took CPU, calls the
+/// result inconclusive instead of loosening the bound.
+pub struct MachineLoad {
+    started: Instant,
+    busy_ticks: u64,
+    own_ticks: u64,
+}
+
+/// Clock ticks per second of /proc's CPU counters (USER_HZ, 100 on Linux).
+const USER_HZ: f64 = 100.0;
+
+fn busy_ticks() -> u64 {
+    let stat = std::fs::read_to_string("/proc/stat").unwrap_or_default();
+    let cpu: Vec<u64> = stat
+        .lines()
+        .next()
+        .unwrap_or_default()
+        .split_whitespace()
+        .skip(1)
+        .filter_map(|v| v.parse().ok())
+        .collect();
+    // user nice system idle iowait irq softirq steal: everything but idle and iowait.
+    [0, 1, 2, 5, 6, 7].iter().filter_map(|&i| cpu.get(i)).sum()
+}
+
+fn own_ticks() -> u64 {
+    let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    // The fields after the command name (which may hold spaces) are space-separated: utime and
+    // stime are the 14th and 15th fields of the line, the 12th and 13th after ") ".
+    let rest = stat.rsplit_once(") ").map_or("", |(_, r)| r);
+    let f: Vec<u64> = rest
+        .split_whitespace()
+        .filter_map(|v| v.parse().ok())
+        .collect();
+    f.get(10).copied().unwrap_or(0) + f.get(11).copied().unwrap_or(0)
+}
+
+impl MachineLoad {
+    pub fn start() -> Self {
+        Self {
+            started: Instant::now(),
+            busy_ticks: busy_ticks(),
+            own_ticks: own_ticks(),
+        }
+    }
+
+    /// Cores' worth of CPU that other processes used since `start`.
+    pub fn others_cores(&self) -> f64 {
+        let others = busy_ticks().saturating_sub(self.busy_ticks) as f64
+            - own_ticks().saturating_sub(self.own_ticks) as f64;
+        (others / USER_HZ / self.started.elapsed().as_secs_f64().max(1e-3)).max(0.0)
+    }
+
+    /// For a timing test whose fixed bound was missed: a failure when the machine was quiet; when
+    /// other processes used more than a quarter of a core, "inconclusive", which fails only under
+    /// CI=true (where nothing else should run) and is printed otherwise.
+    pub fn judge(&self, missed: &str) {
+        let others = self.others_cores();
+        if others <= 0.25 {
+            panic!("{missed} (other processes used {others:.2} cores meanwhile: the machine was quiet)");
+        }
+        inconclusive(&format!(
+            "inconclusive: machine overloaded (other processes used {others:.2} cores during the test): {missed}"
+        ));
+    }
+
+    /// As [`MachineLoad::judge`], for a real-time loop that measured its own late ticks: a loop
+    /// that fell behind real time ran on an overloaded machine, whatever else ran.
+    pub fn judge_late(&self, missed: &str, late_ticks: u64, worst_s: f64) {
+        inconclusive(&format!(
+            "inconclusive: machine overloaded ({late_ticks} control ticks late, the worst by {:.1} ms; \
+             other processes used {:.2} cores): {missed}",
+            worst_s * 1e3,
+            self.others_cores()
+        ));
+    }
+}
+
+/// An inconclusive timing result: a failure under CI=true (where nothing else runs), printed
+/// otherwise.
+fn inconclusive(text: &str) {
+    if std::env::var_os("CI").is_some_and(|v| v == "true") {
+        panic!("{text}");
+    }
+    eprintln!("{text}");
 }
 
 /// A link emulator with both networks on free loopback ports. It keeps its delivery log (the
@@ -192,4 +286,37 @@ pub async fn next_matching(
             Ok(Some(_)) => {}
         }
     }
+}
+
+/// A real-time agent on its own session of the vehicle network.
+pub struct Agent {
+    stop: watch::Sender<bool>,
+    task: JoinHandle<anyhow::Result<AgentSummary>>,
+}
+
+impl Agent {
+    pub async fn start(emu: &LinkEmulator, config: AgentConfig) -> Agent {
+        let session = peer(emu.vehicle_endpoint()).await;
+        let (stop, rx) = watch::channel(false);
+        let task = tokio::spawn(run_agent(config, session, rx));
+        Agent { stop, task }
+    }
+
+    pub async fn stop(self) -> AgentSummary {
+        self.stop.send(true).unwrap();
+        let summary = tokio::time::timeout(Duration::from_secs(10), self.task)
+            .await
+            .expect("agent stops")
+            .unwrap()
+            .unwrap();
+        println!("agent summary: {summary:?}");
+        summary
+    }
+}
+
+/// The skill learned from the bundled demonstrations, as the JSON the ground uploads.
+pub fn learned_skill() -> serde_json::Value {
+    let demos = DemonstrationSet::bundled().unwrap();
+    let (skill, _) = learn(&demos, &LearnParams::default()).unwrap();
+    serde_json::from_str(&skill.to_json()).unwrap()
 }

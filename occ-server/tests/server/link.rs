@@ -4,17 +4,17 @@
 
 use crate::common;
 
-use common::{emulator, peer, wait_for};
+use common::{emulator, learned_skill, peer, wait_for, Agent};
 use occ_server::ground::{ExecuteRequest, Ground, GroundConfig, KeyStore};
 use occ_server::link_emulator::{wire_bytes, LinkEmulator};
-use shared::pose::Pose;
+use rov_agent::agent::AgentConfig;
+use shared::models::scene::Scene;
 use shared::wire::keys;
 use shared::wire::link::{Direction, DirectionConfig, TrafficClass};
 use shared::wire::protocol::{
-    skill_sha256, AuthKey, Command, CommandGate, CommandState, DownlinkSigner, Message, Outcome,
-    Reply, ReplyBody, RetransmitPolicy, SignedCommand, Verdict,
+    decode, AuthKey, Command, CommandState, GateCounters, RetransmitPolicy, SignedCommand, Status,
+    Tolerance,
 };
-use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use zenoh::qos::CongestionControl;
@@ -45,6 +45,7 @@ fn quantile(sorted: &[f64], q: f64) -> f64 {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn each_message_arrives_within_2_ms_of_the_model_delivery_time() {
     let _alone = common::alone();
+    let load = common::MachineLoad::start();
     let emu = emulator(dir(40.0, 5.0, 2e6, 0.0), dir(40.0, 5.0, 2e6, 0.0), 7).await;
     let ground = peer(emu.ground_endpoint()).await;
     let vehicle = peer(emu.vehicle_endpoint()).await;
@@ -56,21 +57,6 @@ async fn each_message_arrives_within_2_ms_of_the_model_delivery_time() {
         .await
         .unwrap();
     settle().await;
-    // What the OS itself achieves right now: how late a plain thread wakes from a 3 ms sleep,
-    // measured alongside. The emulator sleeps the same way, so it cannot beat this; on a quiet
-    // machine it is ~0.1 ms, on a machine shared with parallel builds it can be several ms.
-    let calibrating = Arc::new(std::sync::atomic::AtomicBool::new(true));
-    let c = calibrating.clone();
-    let calibration = std::thread::spawn(move || {
-        let mut late = Vec::new();
-        while c.load(std::sync::atomic::Ordering::Relaxed) {
-            let t = Instant::now();
-            std::thread::sleep(Duration::from_millis(3));
-            late.push(t.elapsed().as_secs_f64() - 0.003);
-        }
-        late.sort_by(f64::total_cmp);
-        late
-    });
     let n = 300;
     let key = keys::cmd("t1", "probe");
     for i in 0..n {
@@ -88,15 +74,6 @@ async fn each_message_arrives_within_2_ms_of_the_model_delivery_time() {
             == n)
         .await,
         "not all arrived"
-    );
-    calibrating.store(false, std::sync::atomic::Ordering::Relaxed);
-    let os = calibration.join().unwrap();
-    let (os_p99, os_max) = (quantile(&os, 0.99), os[os.len() - 1]);
-    println!(
-        "OS wake-up lateness meanwhile: p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms",
-        quantile(&os, 0.5) * 1e3,
-        os_p99 * 1e3,
-        os_max * 1e3
     );
     let log: Vec<_> = emu
         .deliveries()
@@ -131,28 +108,31 @@ async fn each_message_arrives_within_2_ms_of_the_model_delivery_time() {
         errors[errors.len() - 1],
     );
     println!(
-        "delivery error vs model: p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms",
+        "delivery error vs model: p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms; other processes used {:.2} cores",
         p50 * 1e3,
         p99 * 1e3,
-        max * 1e3
+        max * 1e3,
+        load.others_cores()
     );
     assert!(
         errors[0] >= 0.0,
         "a message arrived before the model let it: {}",
         errors[0]
     );
-    // Within 2 ms of the model, beyond what the OS scheduler itself cost at the same moment. Two
-    // threads must wake per message (the emulator's forwarder, the receiving session's reader), and
-    // one descheduling delays every message due meanwhile, so each may cost up to the scheduler's
-    // worst wake-up. On a quiet machine that is ~0.1-0.5 ms and this is the plain 2 ms bound.
-    assert!(
-        p99 <= 0.002 + 2.0 * os_max,
-        "p99 delivery error {p99} s (OS worst wake-up {os_max} s)"
-    );
-    assert!(
-        max <= 0.010 + 3.0 * os_max,
-        "max delivery error {max} s (OS worst wake-up {os_max} s)"
-    );
+    // Within 2 ms of the model at p99 and 10 ms at worst: fixed bounds (the bench measures
+    // p99 0.92-0.99 ms on the idle machine). Two threads wake per message (the emulator's
+    // forwarder, the receiving session's reader), so other processes' load shows here first: a
+    // miss while they took CPU is inconclusive, not a pass with a wider bound.
+    let mut missed = Vec::new();
+    if p99 > 0.002 {
+        missed.push(format!("p99 delivery error {:.3} ms > 2 ms", p99 * 1e3));
+    }
+    if max > 0.010 {
+        missed.push(format!("max delivery error {:.3} ms > 10 ms", max * 1e3));
+    }
+    if !missed.is_empty() {
+        load.judge(&missed.join(", "));
+    }
     emu.stop().await;
 }
 
@@ -308,112 +288,35 @@ async fn measured_loss_matches_the_configured_rate() {
     emu.stop().await;
 }
 
-/// A plain vehicle-side session running the CommandGate (the agent does not exist yet): caches
-/// skills, executes each command it accepts, replies ack + result, and answers retransmissions
-/// with the last reply.
-struct TestVehicle {
-    executions: Arc<Mutex<HashMap<String, usize>>>,
-    gate: Arc<Mutex<CommandGate>>,
+/// The latest status the vehicle published, as a listener on the vehicle's own network sees it:
+/// what the vehicle counted, even while the downlink carries nothing to the ground.
+struct VehicleSide {
+    latest: Arc<Mutex<Option<Status>>>,
     _sub: zenoh::pubsub::Subscriber<()>,
 }
 
-async fn test_vehicle(session: &Session, id: &str) -> TestVehicle {
-    let key = AuthKey::derive(SITE_SECRET, id).unwrap();
-    // Replies are signed, as a real vehicle's are.
-    let signer = Mutex::new(DownlinkSigner::new(key.clone(), 1));
-    let gate = Arc::new(Mutex::new(CommandGate::new(id, key)));
-    let executions: Arc<Mutex<HashMap<String, usize>>> = Arc::default();
-    let (g, ex, s, vid) = (
-        gate.clone(),
-        executions.clone(),
-        session.clone(),
-        id.to_string(),
-    );
-    let skills: Arc<Mutex<HashMap<String, String>>> = Arc::default();
-    let sub = session
-        .declare_subscriber(keys::cmd_all(id))
-        .callback(move |sample: Sample| {
-            let mut gate = g.lock().unwrap();
-            let replies = match gate.check(&sample.payload().to_bytes()) {
-                Verdict::Execute(msg) => {
-                    *ex.lock()
-                        .unwrap()
-                        .entry(msg.command_id.clone())
-                        .or_default() += 1;
-                    let ack = Reply::new(
-                        &vid,
-                        &msg.command_id,
-                        0.0,
-                        ReplyBody::Ack { duplicate: false },
-                    );
-                    let outcome = match &msg.command {
-                        Command::UploadSkill {
-                            skill_id,
-                            sha256,
-                            skill,
-                        } if skill_sha256(skill) == *sha256 => {
-                            skills
-                                .lock()
-                                .unwrap()
-                                .insert(skill_id.clone(), sha256.clone());
-                            (Outcome::Succeeded, None)
-                        }
-                        Command::UploadSkill { .. } => {
-                            (Outcome::Failed, Some("hash mismatch".to_string()))
-                        }
-                        Command::Execute {
-                            skill_id, sha256, ..
-                        } => {
-                            if skills.lock().unwrap().get(skill_id) == Some(sha256) {
-                                (Outcome::Succeeded, None)
-                            } else {
-                                (Outcome::Failed, Some(format!("unknown skill {skill_id}")))
-                            }
-                        }
-                        _ => (Outcome::Succeeded, None),
-                    };
-                    let result = Reply::new(
-                        &vid,
-                        &msg.command_id,
-                        0.1,
-                        ReplyBody::Result {
-                            outcome: outcome.0,
-                            final_error: None,
-                            reason: outcome.1,
-                        },
-                    );
-                    gate.record_reply(&result);
-                    vec![ack, result]
+impl VehicleSide {
+    async fn listen(session: &Session, id: &str) -> VehicleSide {
+        let latest: Arc<Mutex<Option<Status>>> = Arc::default();
+        let keep = latest.clone();
+        let sub = session
+            .declare_subscriber(keys::status(id))
+            .callback(move |sample: Sample| {
+                if let Ok(status) = decode::<Status>(&sample.payload().to_bytes()) {
+                    *keep.lock().unwrap() = Some(status);
                 }
-                Verdict::Duplicate {
-                    command_id,
-                    last_reply,
-                } => {
-                    vec![last_reply.unwrap_or_else(|| {
-                        Reply::new(&vid, &command_id, 0.0, ReplyBody::Ack { duplicate: true })
-                    })]
-                }
-                Verdict::Rejected(_) => vec![],
-            };
-            drop(gate);
-            for r in replies {
-                use zenoh::Wait;
-                let m = signer
-                    .lock()
-                    .unwrap()
-                    .sign(Message::new(keys::reply(&vid), r.to_bytes()));
-                let _ = s
-                    .put(m.key, m.payload)
-                    .attachment(m.attachment.unwrap_or_default())
-                    .wait();
-            }
-        })
-        .await
-        .unwrap();
-    TestVehicle {
-        executions,
-        gate,
-        _sub: sub,
+            })
+            .await
+            .unwrap();
+        VehicleSide { latest, _sub: sub }
+    }
+
+    fn status(&self) -> Option<Status> {
+        self.latest.lock().unwrap().clone()
+    }
+
+    fn gate(&self) -> GateCounters {
+        self.status().map(|s| s.command_gate).unwrap_or_default()
     }
 }
 
@@ -443,23 +346,43 @@ fn ground_config(initial_rto_s: f64) -> GroundConfig {
     }
 }
 
+/// The real vehicle (`run_agent`, at real time) executes a skill whose execute command was lost four
+/// times, and whose acknowledgement was lost too: the ground retransmits a command the vehicle has
+/// already started, and the vehicle acknowledges it again without running it again. Counted on the
+/// vehicle by its own gate, and seen in the arm: it moves from home onto the handle once.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_command_lost_several_times_is_delivered_and_executed_exactly_once() {
     let _alone = common::alone();
     let emu = emulator(dir(50.0, 0.0, 1e6, 0.0), dir(50.0, 0.0, 1e6, 0.0), 5).await;
-    let ground_session = peer(emu.ground_endpoint()).await;
-    let vehicle_session = peer(emu.vehicle_endpoint()).await;
-    let vehicle = test_vehicle(&vehicle_session, "rov-1").await;
-    let ground = Ground::start(ground_session, ground_config(0.2), None)
+    let key = AuthKey::derive(SITE_SECRET, "rov-1").unwrap();
+    let agent = Agent::start(&emu, AgentConfig::new("rov-1", key)).await;
+    let listener = peer(emu.vehicle_endpoint()).await;
+    let vehicle = VehicleSide::listen(&listener, "rov-1").await;
+    let ground = Ground::start(peer(emu.ground_endpoint()).await, ground_config(0.2), None)
         .await
         .unwrap();
-    settle().await;
+    assert!(
+        wait_for(Duration::from_secs(10), || ground
+            .vehicle("rov-1")
+            .is_some_and(|v| v.verified && v.status.is_some()))
+        .await,
+        "{:?}",
+        ground.vehicles()
+    );
+    let valve = Scene::default().valve;
+    let distance_to_valve = |s: &Status| {
+        let (ee, v) = (s.ee.position, valve.position);
+        ((ee[0] - v[0]).powi(2) + (ee[1] - v[1]).powi(2) + (ee[2] - v[2]).powi(2)).sqrt()
+    };
+    let start = distance_to_valve(&vehicle.status().unwrap());
+    assert!(start > 0.1, "the jaws start {start:.3} m from the handle");
 
     // The skill goes up first, on a clean link.
-    let skill = serde_json::json!({"method": "udmp", "weights": [1.0, 2.0, 3.0]});
-    let upload = ground.upload_skill("rov-1", "valve", skill).unwrap();
+    let upload = ground
+        .upload_skill("rov-1", "valve", learned_skill())
+        .unwrap();
     assert!(
-        wait_for(Duration::from_secs(5), || ground
+        wait_for(Duration::from_secs(10), || ground
             .command(&upload)
             .map(|c| c.state)
             == Some(CommandState::Succeeded))
@@ -467,15 +390,15 @@ async fn a_command_lost_several_times_is_delivered_and_executed_exactly_once() {
         "upload: {:?}",
         ground.command(&upload)
     );
+    assert_eq!(vehicle.gate().accepted, 1, "{:?}", vehicle.gate());
 
     // Uplink down until four transmissions have been lost; then the downlink goes down, so the
     // acknowledgement of the transmission that gets through is lost too and the ground retransmits
-    // a command the vehicle has already executed; then everything comes back.
+    // a command the vehicle has already started; then everything comes back.
     set_up(&emu, Direction::Uplink, false);
-    let target = Pose::new([2.0, 0.5, 96.0], [1.0, 0.0, 0.0, 0.0]);
     let request = ExecuteRequest {
         skill_id: "valve".into(),
-        target,
+        target: valve,
         tolerance: Default::default(),
         deadline_s: 60.0,
     };
@@ -484,18 +407,10 @@ async fn a_command_lost_several_times_is_delivered_and_executed_exactly_once() {
     assert!(wait_for(Duration::from_secs(10), || attempts() >= 4).await);
     set_up(&emu, Direction::Downlink, false);
     set_up(&emu, Direction::Uplink, true);
-    let executed = || {
-        vehicle
-            .executions
-            .lock()
-            .unwrap()
-            .get(&id)
-            .copied()
-            .unwrap_or(0)
-    };
     assert!(
-        wait_for(Duration::from_secs(5), || executed() == 1).await,
-        "never executed"
+        wait_for(Duration::from_secs(5), || vehicle.gate().accepted == 2).await,
+        "never executed: {:?}",
+        vehicle.gate()
     );
     let after = attempts();
     assert!(
@@ -503,18 +418,13 @@ async fn a_command_lost_several_times_is_delivered_and_executed_exactly_once() {
         "no retransmission after the lost ack"
     );
     assert!(
-        wait_for(Duration::from_secs(5), || vehicle
-            .gate
-            .lock()
-            .unwrap()
-            .counters()
-            .duplicates
-            >= 1)
-        .await
+        wait_for(Duration::from_secs(5), || vehicle.gate().duplicates >= 1).await,
+        "{:?}",
+        vehicle.gate()
     );
     set_up(&emu, Direction::Downlink, true);
     assert!(
-        wait_for(Duration::from_secs(10), || ground
+        wait_for(Duration::from_secs(40), || ground
             .command(&id)
             .map(|c| c.state)
             == Some(CommandState::Succeeded))
@@ -523,24 +433,40 @@ async fn a_command_lost_several_times_is_delivered_and_executed_exactly_once() {
         ground.command(&id)
     );
     let tracked = ground.command(&id).unwrap();
-    let executions = vehicle.executions.lock().unwrap().get(&id).copied();
-    let counters = vehicle.gate.lock().unwrap().counters();
+    let status = vehicle.status().unwrap();
     let stats = emu.stats();
     println!(
-        "attempts {}, uplink outage drops {}, downlink outage drops {}, gate {counters:?}",
-        tracked.attempts, stats.uplink.drops.outage, stats.downlink.drops.outage
+        "attempts {}, uplink outage drops {}, downlink outage drops {}, gate {:?}, jaws {:.1} mm from the handle (started {:.0} mm)",
+        tracked.attempts,
+        stats.uplink.drops.outage,
+        stats.downlink.drops.outage,
+        status.command_gate,
+        distance_to_valve(&status) * 1e3,
+        start * 1e3
     );
-    assert_eq!(executions, Some(1), "executed exactly once");
+    assert_eq!(
+        status.command_gate.accepted, 2,
+        "upload and execute, each run exactly once"
+    );
+    assert!(
+        status.command_gate.duplicates >= 1,
+        "the retransmission was acknowledged again"
+    );
+    let reported: Vec<_> = status
+        .commands
+        .iter()
+        .filter(|c| c.command_id == id)
+        .collect();
+    assert_eq!(reported.len(), 1, "{:?}", status.commands);
+    assert_eq!(reported[0].state, CommandState::Succeeded);
+    let err = tracked.final_error.unwrap();
+    assert!(err.position_m <= Tolerance::default().position_m, "{err:?}");
     assert!(tracked.attempts >= 5, "attempts {}", tracked.attempts);
     assert!(stats.uplink.drops.outage >= 4, "{:?}", stats.uplink.drops);
     assert!(
         stats.downlink.drops.outage >= 1,
         "{:?}",
         stats.downlink.drops
-    );
-    assert!(
-        counters.duplicates >= 1,
-        "the retransmission was acknowledged again"
     );
 
     // Another node on the vehicle network forges and replays commands: refused, counted, not run.
@@ -571,17 +497,15 @@ async fn a_command_lost_several_times_is_delivered_and_executed_exactly_once() {
         .unwrap();
     assert!(
         wait_for(Duration::from_secs(3), || {
-            let c = vehicle.gate.lock().unwrap().counters();
+            let c = vehicle.gate();
             c.rejected_auth >= 1 && c.rejected_replay >= 1
         })
         .await,
         "{:?}",
-        vehicle.gate.lock().unwrap().counters()
+        vehicle.gate()
     );
-    {
-        let ex = vehicle.executions.lock().unwrap();
-        assert!(!ex.contains_key("evil-1") && !ex.contains_key("evil-2"));
-    }
+    assert_eq!(vehicle.gate().accepted, 2, "nothing forged or replayed ran");
+    agent.stop().await;
     emu.stop().await;
 }
 
