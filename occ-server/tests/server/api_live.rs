@@ -353,6 +353,7 @@ async fn live_vehicle_websocket_recording_learning_lease_and_teleop() {
         };
         let before = teleops(&vehicle);
         let t0 = Instant::now();
+        let mut last_sent = t0;
         let mut sent = 0;
         while t0.elapsed() < Duration::from_secs(1) {
             let m = json!({"type": "teleop", "vehicle": VEHICLE, "master": [0.01, 0.0, 0.0], "master_orientation": [1, 0, 0, 0],
@@ -361,12 +362,15 @@ async fn live_vehicle_websocket_recording_learning_lease_and_teleop() {
                 .send(Message::Text(m.to_string().into()))
                 .await
                 .unwrap();
+            last_sent = Instant::now();
             sent += 1;
             tokio::time::sleep(Duration::from_millis(5)).await;
         }
         let stopped_at = Instant::now();
-        assert!(sent > 100, "sent {sent}");
-        // Stop sending: within the dead-man timeout (+ margin) the vehicle is told to hold.
+        // Stop sending: after the dead-man timeout the vehicle is told to hold. The exact timing
+        // and the 25 Hz limit are the ground core's, tested on its simulated clock
+        // (ground/tests: teleop_is_rate_limited_and_the_deadman_holds_the_vehicle_when_input_stops);
+        // here only bounds that a loaded machine cannot break: load delays, it never hurries.
         wait_until("dead-man hold", Duration::from_secs(3), || {
             vehicle.commands().iter().any(|(at, c)| {
                 *at > stopped_at && matches!(c.command, Command::SetMode { mode: Mode::Hold })
@@ -385,14 +389,19 @@ async fn live_vehicle_websocket_recording_learning_lease_and_teleop() {
             })
             .map(|(at, _)| at.duration_since(stopped_at))
             .expect("a teleop sample with the dead-man released");
+        // The dead-man timeout is 0.5 s after the last input reached the ground, which was after
+        // it was sent.
+        let released = released + stopped_at.duration_since(last_sent);
         assert!(
-            released >= Duration::from_millis(400) && released < Duration::from_millis(1500),
-            "hold after {released:?}"
+            released >= Duration::from_millis(499),
+            "released {released:?} after the last input was sent"
         );
+        // At most one sample per 40 ms of input went on (the 25 Hz limit), plus the release.
         let forwarded = teleops(&vehicle) - before;
+        let most = (stopped_at.duration_since(t0).as_secs_f64() / 0.04).floor() as usize + 2;
         assert!(
-            (20..=28).contains(&forwarded),
-            "{sent} teleop messages in 1 s, {forwarded} forwarded (25 Hz limit)"
+            forwarded >= 2 && forwarded <= most && forwarded < sent,
+            "{sent} teleop messages in 1 s, {forwarded} forwarded (25 Hz limit: at most {most})"
         );
 
         // Execute: bad input is refused before anything is sent; a good one is 202 and tracked.
