@@ -183,24 +183,19 @@ pub fn runs_csv(runs: &[RunRecord]) -> String {
     out.push('\n');
     for r in runs {
         let c = &r.condition;
-        let time = r
-            .completion_time_s
-            .map(|t| format!("{t:.3}"))
-            .unwrap_or_default();
+        // An absent value is an empty field.
+        let optional = |v: Option<f64>, decimals: usize| {
+            v.map(|v| format!("{v:.decimals$}")).unwrap_or_default()
+        };
+        let time = optional(r.completion_time_s, 3);
         // Failure texts are ours; quote them and double any quote, as CSV wants.
         let failure = r
             .failure
             .as_deref()
             .map(|f| format!("\"{}\"", f.replace('"', "\"\"")))
             .unwrap_or_default();
-        let motion_pos = r
-            .motion_end_position_error_m
-            .map(|e| format!("{e:.6}"))
-            .unwrap_or_default();
-        let motion_ang = r
-            .motion_end_orientation_error_deg
-            .map(|e| format!("{e:.4}"))
-            .unwrap_or_default();
+        let motion_pos = optional(r.motion_end_position_error_m, 6);
+        let motion_ang = optional(r.motion_end_orientation_error_deg, 4);
         let _ = writeln!(
             out,
             "{},{},{},{},{},{},{},{},{:.6},{:.4},{},{},{},{},{},{},{},{},{},{:.3},{}",
