@@ -13,9 +13,10 @@
 //! load. The server is the real binary, `occ-server serve --no-agent`,
 //! as a child process, so its CPU time (`/proc/<pid>/stat` utime + stime over the window) is its own
 //! and nobody else's. The vehicles are lightweight zenoh publishers in this process (one session
-//! each, holding `rov/<id>/alive`), sending the real wire messages at the agent's rates: a real
-//! `shared::wire::protocol::Status` (taken from a rov-agent simulation) at 20 Hz and a real 160x120 PNG
-//! camera frame with its `VideoFrameMeta` attachment at 2 Hz. The console clients are real
+//! each, holding `rov/<id>/alive`), sending the real wire messages at the agent's rates: real
+//! `shared::wire::protocol::Status`es at 20 Hz, recorded from a running rov-agent simulation (10 s
+//! of a vehicle holding station in the strong current with its arm moving, cycled), and a real
+//! 160x120 PNG camera frame with its `VideoFrameMeta` attachment at 2 Hz. The console clients are real
 //! WebSocket clients of `/api/v1/ws` in this process.
 //!
 //! Added latency of a status = the time a WebSocket client has it, minus the time it was published,
@@ -28,9 +29,10 @@
 use futures::{SinkExt, StreamExt};
 use rov_agent::camera::{encode_png, render, CameraConfig};
 use rov_agent::config::SimConfig;
-use rov_agent::sim::{ControlInput, Simulation};
+use rov_agent::sim::{ArmCommand, ControlInput, Simulation};
 use serde::Deserialize;
 use shared::models::scene::Scene;
+use shared::models::vehicle::CurrentConfig;
 use shared::wire::keys;
 use shared::wire::netcfg::{session_config_json5, SessionMode};
 use shared::wire::protocol::{
@@ -178,15 +180,42 @@ fn start_server(load: &Load, vehicle_port: u16, http_port: u16) -> Server {
     Server { child, data }
 }
 
-/// One real status and one real camera frame of a simulated vehicle at the valve panel.
-fn real_messages() -> (Status, Vec<u8>, CameraConfig) {
-    let mut sim = Simulation::new(SimConfig::default(), Scene::default(), 1).expect("simulation");
+/// How long the recorded status loop lasts (s of vehicle time): each vehicle cycles through it.
+const STATUS_LOOP_S: f64 = 10.0;
+
+/// Real statuses of a running simulation and one real camera frame: the vehicle holds station at
+/// the valve panel in the strong current while its arm swings through a slow circle, and a status
+/// is taken every 1/STATUS_HZ s of its time for STATUS_LOOP_S s. Poses, joints, thrust and current
+/// change from one status to the next as a working vehicle's do (and so do their encoded lengths).
+fn real_messages() -> (Vec<Status>, Vec<u8>, CameraConfig) {
+    let config = SimConfig {
+        current: CurrentConfig::named("strong").expect("the strong current profile"),
+        ..SimConfig::default()
+    };
+    let mut sim = Simulation::new(config, Scene::default(), 1).expect("simulation");
     for _ in 0..50 {
         sim.tick(&ControlInput::station_keeping());
     }
     let camera = CameraConfig::default();
     let png = encode_png(&render(&sim, &camera)).expect("png");
-    (sim.status("bench"), png, camera)
+    let home = sim.ee_pose_base();
+    let start = sim.time();
+    let mut statuses = Vec::new();
+    while statuses.len() < (STATUS_LOOP_S * STATUS_HZ) as usize {
+        let t = sim.time() - start;
+        if t + 1e-9 >= statuses.len() as f64 / STATUS_HZ {
+            statuses.push(sim.status("bench"));
+        }
+        let phase = std::f64::consts::TAU * t / STATUS_LOOP_S;
+        let mut target = home;
+        target.position[1] += 0.05 * phase.sin();
+        target.position[2] += 0.05 * (1.0 - phase.cos());
+        sim.tick(&ControlInput {
+            arm: ArmCommand::EndEffector(target),
+            ..ControlInput::station_keeping()
+        });
+    }
+    (statuses, png, camera)
 }
 
 /// Send times per vehicle, indexed by status seq.
@@ -198,7 +227,7 @@ async fn vehicle(
     auth: bool,
     via_router: bool,
     endpoint: String,
-    template: Status,
+    statuses: Arc<Vec<Status>>,
     png: Vec<u8>,
     camera: CameraConfig,
     log: SendLog,
@@ -231,8 +260,8 @@ async fn vehicle(
         .encoding(Encoding::IMAGE_PNG)
         .await
         .expect("pub");
-    let mut status = template;
-    status.vehicle = id.clone();
+    // Each vehicle starts at another point of the recorded loop.
+    let offset = i * 37;
     let per_video = (STATUS_HZ / VIDEO_HZ).round() as u64;
     // Vehicles are not in phase with one another.
     tokio::time::sleep(Duration::from_secs_f64(i as f64 * 0.05 / 10.0)).await;
@@ -245,6 +274,8 @@ async fn vehicle(
     let mut seq = 0u64;
     while !stop.load(Ordering::Relaxed) {
         tick.tick().await;
+        let mut status = statuses[(offset + seq as usize) % statuses.len()].clone();
+        status.vehicle.clone_from(&id);
         status.seq = seq;
         status.t = seq as f64 / STATUS_HZ;
         let bytes = serde_json::to_vec(&status).expect("status json");
@@ -479,7 +510,8 @@ async fn run(load: Load, secs: f64) -> Row {
         r.text().await.unwrap_or_default()
     );
 
-    let (status, png, camera) = real_messages();
+    let (statuses, png, camera) = real_messages();
+    let statuses = Arc::new(statuses);
     let log: SendLog = Arc::new(
         (0..load.vehicles)
             .map(|_| Mutex::new(Vec::with_capacity(4096)))
@@ -512,7 +544,7 @@ async fn run(load: Load, secs: f64) -> Row {
             load.auth,
             load.router,
             endpoint,
-            status.clone(),
+            statuses.clone(),
             png.clone(),
             camera,
             log.clone(),
