@@ -13,7 +13,7 @@ use super::teleop::{Admit, ClientId};
 use super::GroundEvent;
 use crate::journal::{CommandJournal, Opened};
 use shared::wire::keys::{self, KeyKind};
-use shared::wire::protocol::{Message, Mode, TeleopSample, TrackedCommand};
+use shared::wire::protocol::{LinkHint, Message, Mode, TeleopSample, TrackedCommand};
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
@@ -376,6 +376,11 @@ impl Ground {
 
     pub fn vehicle(&self, id: &str) -> Option<VehicleInfo> {
         self.inner.lock().vehicle(id)
+    }
+
+    /// See [`GroundCore::set_link`].
+    pub fn set_link(&self, link: LinkHint) {
+        self.inner.lock().set_link(link);
     }
 
     /// See [`GroundCore::set_keys`].

@@ -23,7 +23,7 @@ mod tracker;
 pub use auth::{canonical_json, skill_sha256, AuthKey, AuthKeyError};
 pub use downlink::{DownlinkAuth, DownlinkReject, DownlinkSigner, DownlinkVerifier, ReplayWindow};
 pub use gate::{CommandGate, GateCounters, RejectReason, Verdict, REMEMBERED_COMMANDS};
-pub use tracker::{CommandTracker, RetransmitPolicy, TrackedCommand};
+pub use tracker::{CommandTracker, LinkHint, RetransmitPolicy, TrackedCommand};
 
 /// The protocol version this build speaks.
 pub const PROTOCOL_VERSION: u32 = 1;

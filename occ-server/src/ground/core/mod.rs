@@ -21,7 +21,7 @@ use super::GroundEvent;
 use shared::pose::Pose;
 use shared::wire::keys;
 use shared::wire::protocol::{
-    skill_sha256, Command, CommandState, CommandTracker, Message, Mode, RetransmitPolicy,
+    skill_sha256, Command, CommandState, CommandTracker, LinkHint, Message, Mode, RetransmitPolicy,
     TeleopSample, Tolerance, TrackedCommand,
 };
 use std::collections::HashMap;
@@ -64,6 +64,10 @@ pub struct GroundConfig {
     /// Alert when a live vehicle's status has not arrived for this long, seconds.
     pub status_timeout_s: f64,
     pub teleop: TeleopTiming,
+    /// What the ground knows of its link (the emulator's configuration, when it runs one): the
+    /// retransmission timers wait for the uplink to carry each command and for the known round
+    /// trip.
+    pub link: LinkHint,
 }
 
 impl Default for GroundConfig {
@@ -75,6 +79,7 @@ impl Default for GroundConfig {
             event_capacity: 1024,
             status_timeout_s: 3.0,
             teleop: TeleopTiming::default(),
+            link: LinkHint::default(),
         }
     }
 }
@@ -158,8 +163,10 @@ pub struct GroundCore {
 impl GroundCore {
     /// `first_seq` numbers the first signed message (and names this run in command ids).
     pub fn new(config: GroundConfig, first_seq: u64) -> Self {
+        let mut tracker = CommandTracker::new(config.retransmit);
+        tracker.set_link(config.link);
         Self {
-            tracker: CommandTracker::new(config.retransmit),
+            tracker,
             teleop: Forwarder::new(config.teleop),
             config,
             fleet: Fleet::default(),
@@ -181,6 +188,12 @@ impl GroundCore {
 
     pub fn config(&self) -> &GroundConfig {
         &self.config
+    }
+
+    /// The link changed (`PUT /api/v1/link`): timers set from now on use it.
+    pub fn set_link(&mut self, link: LinkHint) {
+        self.config.link = link;
+        self.tracker.set_link(link);
     }
 
     /// New credentials (a vehicle provisioned or revoked while the server runs). A vehicle whose

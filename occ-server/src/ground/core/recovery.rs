@@ -232,7 +232,7 @@ impl GroundCore {
             return;
         }
         if self.tracker.resume(now, id) {
-            self.transmit(&sent.vehicle, id, &sent.command);
+            self.transmit(now, &sent.vehicle, id, &sent.command);
         }
     }
 

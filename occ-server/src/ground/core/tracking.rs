@@ -40,7 +40,7 @@ impl GroundCore {
             }
         }
         if transmit_now {
-            self.transmit(vehicle, &id, &command);
+            self.transmit(now, vehicle, &id, &command);
         }
         id
     }
@@ -67,17 +67,24 @@ impl GroundCore {
         self.out.events.push(GroundEvent::Command(c));
     }
 
-    /// Signs with the next sequence number (a retransmission is signed anew) and queues it.
-    pub(super) fn transmit(&mut self, vehicle: &str, command_id: &str, command: &Command) {
+    /// Signs with the next sequence number (a retransmission is signed anew) and queues it; its
+    /// retransmission timer runs from when the uplink will have carried it.
+    pub(super) fn transmit(
+        &mut self,
+        now: f64,
+        vehicle: &str,
+        command_id: &str,
+        command: &Command,
+    ) {
         let Some(key) = self.config.keys.key_for(vehicle) else {
             return;
         };
         let msg = SignedCommand::sign(&key, vehicle, command_id, self.next_seq, command.clone());
         self.next_seq += 1;
-        self.out.messages.push(Message::new(
-            keys::cmd(vehicle, command.kind()),
-            msg.to_bytes(),
-        ));
+        let message = Message::new(keys::cmd(vehicle, command.kind()), msg.to_bytes());
+        self.tracker
+            .transmitted(now, command_id, message.key.len() + message.len());
+        self.out.messages.push(message);
     }
 
     pub(super) fn run_timers(&mut self, now: f64) {
@@ -107,7 +114,7 @@ impl GroundCore {
                 }
                 continue;
             }
-            self.transmit(&vehicle, &id, &command);
+            self.transmit(now, &vehicle, &id, &command);
         }
         for c in gave_up {
             self.fail_waiting(now, &c);
@@ -159,7 +166,7 @@ impl GroundCore {
                         vehicle, command, ..
                     }) = self.commands.get(&id).cloned()
                     {
-                        self.transmit(&vehicle, &id, &command);
+                        self.transmit(now, &vehicle, &id, &command);
                     }
                 }
             }

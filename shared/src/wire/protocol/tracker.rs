@@ -6,6 +6,14 @@
 //! at their first transmission (Karn's rule: an ack of a retransmitted command is ambiguous), and
 //! doubles at each retransmission of the same command up to `max_rto_s`. A command still
 //! unacknowledged `give_up_after_s` after it was first sent fails with a reason.
+//!
+//! When the ground knows its link ([`LinkHint`]: the uplink's rate and the round trip of its
+//! propagation), a timer starts only once the uplink has carried the transmission: after the bytes
+//! queued before it and its own serialisation at that rate. So nothing is retransmitted before it
+//! could have been acknowledged, however large it is on however narrow a link. The timeout itself
+//! is then never below twice the known round trip before a round trip was measured, nor below
+//! the known round trip after; and a measured round trip leaves out the time the transmission spent
+//! in the uplink's queue and transmitter.
 
 use super::{CommandReport, CommandState, FinalError, Reply, ReplyBody};
 use serde::{Deserialize, Serialize};
@@ -58,6 +66,16 @@ pub struct TrackedCommand {
     pub acknowledged_at_s: Option<f64>,
 }
 
+/// What the ground knows of its link in advance (from its configuration): the retransmission
+/// timer waits for what the link cannot do faster.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct LinkHint {
+    /// The uplink's rate, bit/s; None = unknown or unlimited (no serialisation time).
+    pub uplink_bps: Option<f64>,
+    /// Round trip of the propagation alone (both one-way delays), s; 0 = unknown.
+    pub round_trip_s: f64,
+}
+
 #[derive(Debug, Clone)]
 struct Entry {
     info: TrackedCommand,
@@ -65,12 +83,17 @@ struct Entry {
     next_retransmit: Option<f64>,
     rto: f64,
     last_sent: f64,
+    /// How long the last transmission waited for and occupied the uplink, s.
+    wire_s: f64,
 }
 
 /// Tracks commands and drives their retransmission by explicit time.
 #[derive(Debug, Clone)]
 pub struct CommandTracker {
     policy: RetransmitPolicy,
+    link: LinkHint,
+    /// When the uplink's transmitter is free of what the ground has given it.
+    uplink_free_at: f64,
     srtt: Option<f64>,
     rttvar: f64,
     commands: HashMap<String, Entry>,
@@ -81,6 +104,8 @@ impl CommandTracker {
     pub fn new(policy: RetransmitPolicy) -> Self {
         Self {
             policy,
+            link: LinkHint::default(),
+            uplink_free_at: f64::NEG_INFINITY,
             srtt: None,
             rttvar: 0.0,
             commands: HashMap::new(),
@@ -88,12 +113,62 @@ impl CommandTracker {
         }
     }
 
+    /// What the ground knows of its link now (it may change while commands are in flight; the
+    /// next timers use it).
+    pub fn set_link(&mut self, link: LinkHint) {
+        self.link = LinkHint {
+            uplink_bps: link.uplink_bps.filter(|b| b.is_finite() && *b > 0.0),
+            round_trip_s: if link.round_trip_s.is_finite() {
+                link.round_trip_s.max(0.0)
+            } else {
+                0.0
+            },
+        };
+    }
+
+    pub fn link(&self) -> LinkHint {
+        self.link
+    }
+
     /// The current retransmission timeout for a first transmission.
     pub fn rto(&self) -> f64 {
+        let known = self.link.round_trip_s;
         match self.srtt {
-            None => self.policy.initial_rto_s,
+            None => self.policy.initial_rto_s.max(2.0 * known),
             Some(srtt) => (srtt + (4.0 * self.rttvar).max(0.01))
-                .clamp(self.policy.min_rto_s, self.policy.max_rto_s),
+                .clamp(self.policy.min_rto_s, self.policy.max_rto_s)
+                .max(known),
+        }
+    }
+
+    /// `bytes` were given to the uplink at `now`: when their last bit will have left, by the
+    /// link's rate and what was queued before them (`now` when the rate is unknown).
+    fn occupy_uplink(&mut self, now: f64, bytes: usize) -> f64 {
+        match self.link.uplink_bps {
+            Some(bps) => {
+                let end = self.uplink_free_at.max(now) + bytes as f64 * 8.0 / bps;
+                self.uplink_free_at = end;
+                end
+            }
+            None => now,
+        }
+    }
+
+    /// A message that is not tracked (a teleoperation sample, say) took `bytes` of the uplink.
+    pub fn uplink_used(&mut self, now: f64, bytes: usize) {
+        self.occupy_uplink(now, bytes);
+    }
+
+    /// A transmission of `command_id`, `bytes` long on the wire, was given to the uplink at `now`
+    /// (after [`track`](Self::track), [`release`](Self::release), [`resume`](Self::resume) or
+    /// [`due`](Self::due) decided to send it): its timer runs from when the uplink has carried it.
+    pub fn transmitted(&mut self, now: f64, command_id: &str, bytes: usize) {
+        let end = self.occupy_uplink(now, bytes);
+        if let Some(e) = self.commands.get_mut(command_id) {
+            e.wire_s = end - now;
+            if e.next_retransmit.is_some() {
+                e.next_retransmit = Some(end + e.rto);
+            }
         }
     }
 
@@ -136,6 +211,7 @@ impl CommandTracker {
                 next_retransmit,
                 rto,
                 last_sent: now,
+                wire_s: 0.0,
             },
         );
         self.order.push(command_id.to_string());
@@ -166,6 +242,7 @@ impl CommandTracker {
             info,
             next_retransmit: None,
             rto: self.rto(),
+            wire_s: 0.0,
         };
         if self.commands.insert(id.clone(), entry).is_none() {
             self.order.push(id);
@@ -275,7 +352,8 @@ impl CommandTracker {
             }
             let first_ack = e.info.acknowledged_at_s.is_none()
                 && !matches!(reply.body, ReplyBody::Progress { .. });
-            (first_ack && e.info.attempts == 1).then_some(now - e.last_sent)
+            // The time in the uplink's queue and transmitter is not part of the round trip.
+            (first_ack && e.info.attempts == 1).then_some((now - e.last_sent - e.wire_s).max(0.0))
         };
         if let Some(r) = sample_rtt {
             self.add_rtt_sample(r);
@@ -405,6 +483,48 @@ mod tests {
         t.on_reply(1.6, &reply("b", ReplyBody::Ack { duplicate: false }));
         // rttvar = 0.75*0.3 + 0.25*0 = 0.225, srtt = 0.6: rto = 0.6 + 0.9 = 1.5.
         assert!((t.rto() - 1.5).abs() < 1e-12, "{}", t.rto());
+    }
+
+    #[test]
+    fn a_timer_starts_when_the_uplink_has_carried_the_command() {
+        let policy = RetransmitPolicy {
+            initial_rto_s: 1.0,
+            ..Default::default()
+        };
+        let mut t = CommandTracker::new(policy);
+        // 8 kbit/s = 1 byte per ms; a round trip of 0.4 s known from the configuration.
+        t.set_link(LinkHint {
+            uplink_bps: Some(8000.0),
+            round_trip_s: 0.4,
+        });
+        t.track(0.0, "up", "rov-1", "upload_skill", Some("s"), true);
+        t.transmitted(0.0, "up", 3000);
+        // On the wire until 3.0 s, then the initial timeout (1 s; twice the round trip is less).
+        assert_eq!(t.next_deadline(), Some(4.0));
+        // A teleoperation sample and then a command queue behind the upload.
+        t.uplink_used(0.5, 500);
+        t.track(0.5, "ex", "rov-1", "execute", Some("s"), true);
+        t.transmitted(0.5, "ex", 500);
+        let ex_deadline = t.commands.get("ex").and_then(|e| e.next_retransmit);
+        assert_eq!(
+            ex_deadline,
+            Some(4.0 + 1.0),
+            "on the wire 3.0-3.5-4.0 s, then 1 s"
+        );
+        assert!(
+            t.due(3.99).0.is_empty(),
+            "nothing before it could be acknowledged"
+        );
+        // The upload is acknowledged 0.45 s after its last byte left: that is the round trip.
+        t.on_reply(3.45, &reply("up", ReplyBody::Ack { duplicate: false }));
+        assert_eq!(t.srtt().map(|r| (r * 1e9).round() / 1e9), Some(0.45));
+        // RFC 6298 from there (3 x 0.45 s), never below the known round trip.
+        assert!((t.rto() - 1.35).abs() < 1e-9, "{}", t.rto());
+        t.set_link(LinkHint {
+            uplink_bps: None,
+            round_trip_s: 2.0,
+        });
+        assert_eq!(t.rto(), 2.0, "at least the known round trip");
     }
 
     #[test]
