@@ -126,10 +126,6 @@ impl CommandTracker {
         };
     }
 
-    pub fn link(&self) -> LinkHint {
-        self.link
-    }
-
     /// The current retransmission timeout for a first transmission.
     pub fn rto(&self) -> f64 {
         let known = self.link.round_trip_s;
@@ -154,14 +150,10 @@ impl CommandTracker {
         }
     }
 
-    /// A message that is not tracked (a teleoperation sample, say) took `bytes` of the uplink.
-    pub fn uplink_used(&mut self, now: f64, bytes: usize) {
-        self.occupy_uplink(now, bytes);
-    }
-
     /// A transmission of `command_id`, `bytes` long on the wire, was given to the uplink at `now`
     /// (after [`track`](Self::track), [`release`](Self::release), [`resume`](Self::resume) or
     /// [`due`](Self::due) decided to send it): its timer runs from when the uplink has carried it.
+    /// An id that is not tracked (a teleoperation sample) only takes its share of the uplink.
     pub fn transmitted(&mut self, now: f64, command_id: &str, bytes: usize) {
         let end = self.occupy_uplink(now, bytes);
         if let Some(e) = self.commands.get_mut(command_id) {
@@ -502,7 +494,7 @@ mod tests {
         // On the wire until 3.0 s, then the initial timeout (1 s; twice the round trip is less).
         assert_eq!(t.next_deadline(), Some(4.0));
         // A teleoperation sample and then a command queue behind the upload.
-        t.uplink_used(0.5, 500);
+        t.transmitted(0.5, "teleop-sample", 500);
         t.track(0.5, "ex", "rov-1", "execute", Some("s"), true);
         t.transmitted(0.5, "ex", 500);
         let ex_deadline = t.commands.get("ex").and_then(|e| e.next_retransmit);
