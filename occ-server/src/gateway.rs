@@ -267,7 +267,7 @@ pub fn link_stats_json(s: &LinkStats) -> Value {
 
 /// What the ground may assume of the emulated link: its uplink's rate (0 = unlimited) and the
 /// shortest round trip its delays allow (jitter taken off both ways).
-fn link_hint(link: &LinkConfig) -> LinkHint {
+pub(crate) fn link_hint(link: &LinkConfig) -> LinkHint {
     let shortest = |d: &DirectionConfig| (d.delay_ms - d.jitter_ms).max(0.0);
     LinkHint {
         uplink_bps: (link.uplink.bandwidth_bps > 0.0).then_some(link.uplink.bandwidth_bps),

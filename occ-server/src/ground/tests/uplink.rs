@@ -8,7 +8,6 @@ use crate::experiment::simlink::SimLink;
 use shared::learning::demo::DemonstrationSet;
 use shared::learning::skill::{learn, LearnParams};
 use shared::wire::link::{Direction, Profile};
-use shared::wire::protocol::LinkHint;
 
 struct Run {
     uplink_messages: u64,
@@ -37,12 +36,8 @@ fn run(profile: Profile, skill: &serde_json::Value, knows_link: bool) -> Run {
         ..GroundConfig::default()
     };
     if knows_link {
-        let shortest = |d: &shared::wire::link::DirectionConfig| (d.delay_ms - d.jitter_ms) / 1e3;
-        config.link = LinkHint {
-            uplink_bps: (link_config.uplink.bandwidth_bps > 0.0)
-                .then_some(link_config.uplink.bandwidth_bps),
-            round_trip_s: shortest(&link_config.uplink) + shortest(&link_config.downlink),
-        };
+        // What the server tells its ground about the emulated link.
+        config.link = crate::gateway::link_hint(&link_config);
     }
     let mut g = GroundCore::new(config, 100);
     let mut vehicle = gate("rov-1");
