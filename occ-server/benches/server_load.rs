@@ -26,6 +26,10 @@
 //! reading client (so it is pessimistic on a busy machine). Every status received in the window
 //! counts, at every client.
 
+/// The /proc CPU readers the timing tests use too.
+#[path = "../tests/server/cpu.rs"]
+mod cpu;
+
 use futures::{SinkExt, StreamExt};
 use rov_agent::camera::{encode_png, render, CameraConfig};
 use rov_agent::config::SimConfig;
@@ -38,7 +42,6 @@ use shared::wire::netcfg::{session_config_json5, SessionMode};
 use shared::wire::protocol::{
     AuthKey, DownlinkSigner, Message as WireMessage, Status, VideoFrameMeta,
 };
-use std::io::Read;
 use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -116,26 +119,9 @@ fn free_port() -> u16 {
         .port()
 }
 
-fn clock_ticks_per_second() -> f64 {
-    Command::new("getconf")
-        .arg("CLK_TCK")
-        .output()
-        .ok()
-        .and_then(|o| String::from_utf8(o.stdout).ok())
-        .and_then(|s| s.trim().parse().ok())
-        .unwrap_or(100.0)
-}
-
-/// utime + stime of a process, in clock ticks (`/proc/<pid>/stat` fields 14 and 15).
+/// utime + stime of a process, in clock ticks.
 fn cpu_ticks(pid: &str) -> u64 {
-    let mut text = String::new();
-    std::fs::File::open(format!("/proc/{pid}/stat"))
-        .and_then(|mut f| f.read_to_string(&mut text))
-        .expect("read /proc stat");
-    // The command name (field 2) is in parentheses and may contain spaces: count after the last ')'.
-    let rest = &text[text.rfind(')').expect("stat format") + 1..];
-    let f: Vec<&str> = rest.split_whitespace().collect();
-    f[11].parse::<u64>().expect("utime") + f[12].parse::<u64>().expect("stime")
+    cpu::process_ticks(pid).expect("read /proc/<pid>/stat")
 }
 
 fn loadavg() -> String {
@@ -553,7 +539,7 @@ async fn run(load: Load, secs: f64) -> Row {
     }
     tokio::time::sleep(WARMUP).await;
 
-    let hz = clock_ticks_per_second();
+    let hz = cpu::clock_ticks_per_second();
     let router_pid = router.as_ref().map(|r| r.0.id().to_string());
     let router_ticks = || router_pid.as_deref().map(cpu_ticks);
     let r0 = router_ticks();

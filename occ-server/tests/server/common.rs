@@ -43,48 +43,29 @@ pub fn beside() -> RwLockReadGuard<'static, ()> {
 }
 
 /// How busy the rest of the machine was while a timing test ran: the CPU time every other process
-/// used (from /proc/stat, less this process's own from /proc/self/stat), in cores. A timing test
+/// used (from /proc/stat, less this process's own from /proc/self/stat: `cpu`), in cores. A timing test
 /// keeps its bound fixed and, when the bound is missed while other processes took CPU, calls the
 /// result inconclusive instead of loosening the bound.
 pub struct MachineLoad {
     started: Instant,
+    ticks_per_s: f64,
     busy_ticks: u64,
     own_ticks: u64,
 }
 
-/// Clock ticks per second of /proc's CPU counters (USER_HZ, 100 on Linux).
-const USER_HZ: f64 = 100.0;
-
 fn busy_ticks() -> u64 {
-    let stat = std::fs::read_to_string("/proc/stat").unwrap_or_default();
-    let cpu: Vec<u64> = stat
-        .lines()
-        .next()
-        .unwrap_or_default()
-        .split_whitespace()
-        .skip(1)
-        .filter_map(|v| v.parse().ok())
-        .collect();
-    // user nice system idle iowait irq softirq steal: everything but idle and iowait.
-    [0, 1, 2, 5, 6, 7].iter().filter_map(|&i| cpu.get(i)).sum()
+    crate::cpu::machine_busy_ticks().unwrap_or(0)
 }
 
 fn own_ticks() -> u64 {
-    let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
-    // The fields after the command name (which may hold spaces) are space-separated: utime and
-    // stime are the 14th and 15th fields of the line, the 12th and 13th after ") ".
-    let rest = stat.rsplit_once(") ").map_or("", |(_, r)| r);
-    let f: Vec<u64> = rest
-        .split_whitespace()
-        .filter_map(|v| v.parse().ok())
-        .collect();
-    f.get(10).copied().unwrap_or(0) + f.get(11).copied().unwrap_or(0)
+    crate::cpu::process_ticks("self").unwrap_or(0)
 }
 
 impl MachineLoad {
     pub fn start() -> Self {
         Self {
             started: Instant::now(),
+            ticks_per_s: crate::cpu::clock_ticks_per_second(),
             busy_ticks: busy_ticks(),
             own_ticks: own_ticks(),
         }
@@ -94,7 +75,7 @@ impl MachineLoad {
     pub fn others_cores(&self) -> f64 {
         let others = busy_ticks().saturating_sub(self.busy_ticks) as f64
             - own_ticks().saturating_sub(self.own_ticks) as f64;
-        (others / USER_HZ / self.started.elapsed().as_secs_f64().max(1e-3)).max(0.0)
+        (others / self.ticks_per_s / self.started.elapsed().as_secs_f64().max(1e-3)).max(0.0)
     }
 
     /// For a timing test whose fixed bound was missed: a failure when the machine was quiet; when

@@ -11,6 +11,7 @@
 #![allow(clippy::await_holding_lock)]
 
 mod common;
+mod cpu;
 
 mod agent_e2e;
 mod all_in_one;
