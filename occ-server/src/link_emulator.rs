@@ -16,7 +16,8 @@
 use crate::zenoh_net::{open_peer, resolve_port_zero, ZenohError};
 use shared::wire::keys;
 use shared::wire::link::{
-    Direction, Link, LinkConfig, LinkConfigError, LinkStats, MsgMeta, Outage, Profile, TrafficClass,
+    wire_bytes, Direction, Link, LinkConfig, LinkConfigError, LinkStats, MsgMeta, Outage, Profile,
+    TrafficClass,
 };
 use std::collections::HashMap;
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};
@@ -28,15 +29,6 @@ use zenoh::pubsub::{Publisher, Subscriber};
 use zenoh::qos::{CongestionControl, Priority};
 use zenoh::sample::{Locality, Sample, SampleKind};
 use zenoh::{Session, Wait};
-
-/// Bytes every message costs on the wire on top of key, payload and attachment: a nominal
-/// IP + UDP + zenoh framing overhead, so that many tiny messages are not free.
-pub const OVERHEAD_BYTES: usize = 40;
-
-/// A message's size as the link model counts it.
-pub fn wire_bytes(key: &str, payload: usize, attachment: usize) -> usize {
-    key.len() + payload + attachment + OVERHEAD_BYTES
-}
 
 #[derive(Debug, Error)]
 pub enum EmulatorError {

@@ -6,11 +6,11 @@ use crate::common;
 
 use common::{emulator, learned_skill, peer, wait_for, Agent};
 use occ_server::ground::{ExecuteRequest, Ground, GroundConfig, KeyStore};
-use occ_server::link_emulator::{wire_bytes, LinkEmulator};
+use occ_server::link_emulator::LinkEmulator;
 use rov_agent::agent::AgentConfig;
 use shared::models::scene::Scene;
 use shared::wire::keys;
-use shared::wire::link::{Direction, DirectionConfig, TrafficClass};
+use shared::wire::link::{wire_bytes, Direction, DirectionConfig, TrafficClass};
 use shared::wire::protocol::{
     decode, AuthKey, Command, CommandState, GateCounters, RetransmitPolicy, SignedCommand, Status,
     Tolerance,

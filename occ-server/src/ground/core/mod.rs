@@ -64,9 +64,9 @@ pub struct GroundConfig {
     /// Alert when a live vehicle's status has not arrived for this long, seconds.
     pub status_timeout_s: f64,
     pub teleop: TeleopTiming,
-    /// What the ground knows of its link (the emulator's configuration, when it runs one): the
-    /// retransmission timers wait for the uplink to carry each command and for the known round
-    /// trip.
+    /// What the ground knows of its link at start (the emulator's configuration, when it runs
+    /// one; later changes go through `GroundCore::set_link`): the retransmission timers wait for
+    /// the uplink to carry each command and for the known round trip.
     pub link: LinkHint,
 }
 
@@ -190,9 +190,9 @@ impl GroundCore {
         &self.config
     }
 
-    /// The link changed (`PUT /api/v1/link`): timers set from now on use it.
+    /// The link changed (`PUT /api/v1/link`): timers set from now on use it. (The tracker holds
+    /// it; `config().link` stays what the ground started with.)
     pub fn set_link(&mut self, link: LinkHint) {
-        self.config.link = link;
         self.tracker.set_link(link);
     }
 

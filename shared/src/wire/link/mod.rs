@@ -150,6 +150,16 @@ pub struct Lost {
     pub cause: DropCause,
 }
 
+/// Bytes every message costs on the wire on top of key, payload and attachment: a nominal
+/// IP + UDP + zenoh framing overhead, so that many tiny messages are not free.
+pub const OVERHEAD_BYTES: usize = 40;
+
+/// A message's size as the link model counts it: the emulator charges the link this, and the
+/// ground's retransmission timer waits for this many bytes to cross the uplink.
+pub fn wire_bytes(key: &str, payload: usize, attachment: usize) -> usize {
+    key.len() + payload + attachment + OVERHEAD_BYTES
+}
+
 /// Which way a message goes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
