@@ -52,9 +52,14 @@ fn accepted(gate: &mut CommandGate, messages: &[Message]) -> Vec<(String, Comman
 static DOWNLINK_SEQ: AtomicU64 = AtomicU64::new(1);
 
 /// Signs as the vehicle's agent does, with `key`.
-fn signed_with(key: AuthKey, m: Message) -> Incoming {
+fn signed_message(key: AuthKey, m: Message) -> Message {
     let seq = DOWNLINK_SEQ.fetch_add(1, Ordering::Relaxed);
-    Incoming::Sample(DownlinkSigner::new(key, seq).sign(m))
+    DownlinkSigner::new(key, seq).sign(m)
+}
+
+/// [`signed_message`], as the ground receives it.
+fn signed_with(key: AuthKey, m: Message) -> Incoming {
+    Incoming::Sample(signed_message(key, m))
 }
 
 fn vehicle_key(vehicle: &str) -> AuthKey {

@@ -41,7 +41,6 @@ fn run(profile: Profile, skill: &serde_json::Value, knows_link: bool) -> Run {
     }
     let mut g = GroundCore::new(config, 100);
     let mut vehicle = gate("rov-1");
-    let mut signer = DownlinkSigner::new(vehicle_key("rov-1"), 1);
     let mut link = SimLink::new(link_config, 7);
     g.register_skill("grip", skill.clone());
     let exec = g.execute(0.0, "rov-1", request()).expect("accepted");
@@ -82,7 +81,10 @@ fn run(profile: Profile, skill: &serde_json::Value, knows_link: bool) -> Run {
                 Verdict::Rejected(e) => panic!("the vehicle's gate refused {}: {e:?}", m.key),
             };
             for r in replies {
-                let signed = signer.sign(Message::new(keys::reply("rov-1"), r.to_bytes()));
+                let signed = signed_message(
+                    vehicle_key("rov-1"),
+                    Message::new(keys::reply("rov-1"), r.to_bytes()),
+                );
                 link.send(t, Direction::Downlink, signed);
             }
         }
