@@ -1,24 +1,26 @@
 //! The live side through real parts: the real server on port 0 (link emulator, ground side, HTTP,
-//! WebSocket), and a vehicle that is a plain zenoh session speaking the contract (holds
-//! `rov/<id>/alive`, publishes contract-shaped status, listens to its commands), as any third-party
-//! vehicle may. Covers: vehicles list, WebSocket status push, recording from live status reads back
-//! as the same samples and learns into a skill, the control lease, mode, teleop rate limit and
-//! dead-man, execute validation, telemetry MCAP read back by an independent reader.
+//! WebSocket) and the real vehicle (`rov_agent::agent::run_agent`, the code of the `rov-agent`
+//! binary, at real time on its own session of the server's vehicle network), flown by a console
+//! over the WebSocket. A third node on the vehicle network only watches: it keeps every status the
+//! vehicle published and every command the vehicle was sent, so the test can compare what the
+//! server did with what really crossed. Covers: vehicles list, WebSocket status push, recording
+//! from live status (exactly the statuses the vehicle published) learned into a skill, the control
+//! lease and mode (the vehicle reports the mode it was put in), the teleop rate limit and the
+//! dead-man (the vehicle holds with its arm still), execute validation and the upload the vehicle
+//! acknowledges, telemetry MCAP read back by an independent reader.
 #![allow(clippy::unwrap_used)]
 
 use crate::common;
 
-use common::{next_of_type, temp_dir, ws, Http};
+use common::{next_of_type, temp_dir, ws, Agent, Http, Ws};
 use futures::SinkExt;
 use occ_server::config::ServeArgs;
 use occ_server::server::{start, RunningServer};
 use reqwest::StatusCode;
-use serde_json::json;
-use shared::pose::Pose;
-use shared::wire::protocol::{
-    AuthKey, Command, DownlinkSigner, Message as WireMessage, Mode, SignedCommand, Status,
-    TeleopSample,
-};
+use rov_agent::agent::AgentConfig;
+use serde_json::{json, Value};
+use shared::wire::keys;
+use shared::wire::protocol::{Command, Mode, SignedCommand, Status, TeleopSample};
 use std::path::Path;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -42,130 +44,70 @@ async fn server(data: &Path, record: bool) -> RunningServer {
     start(args.resolve().unwrap()).await.unwrap()
 }
 
-/// The end-effector pose (base frame) of sample k of the fake vehicle: small motions around the
-/// arm's ready pose (so it stays reachable), z rising 1 cm per second so a sample names its k.
-fn ee_base(k: u64) -> Pose {
-    let arm = shared::models::kinematics::ArmModel::work_class();
-    let p0 = Pose::from_isometry(&arm.forward(&arm.ready));
-    let s = k as f64 * 0.02;
-    let z0 = p0.position[2];
-    Pose::new(
-        [
-            p0.position[0] + 0.02 * (s / 4.0).min(1.0),
-            p0.position[1] + 0.01 * s.sin(),
-            z0 + 0.01 * s,
-        ],
-        p0.orientation,
-    )
-}
-
-fn z0() -> f64 {
-    ee_base(0).position[2]
-}
-
-fn status(k: u64) -> Status {
-    let base_world = Pose::new([10.0, 2.0, 95.0], [1.0, 0.0, 0.0, 0.0]);
-    let eb = ee_base(k);
-    let ee = Pose::from_isometry(&(base_world.to_isometry() * eb.to_isometry()));
-    Status {
-        v: 1,
-        vehicle: VEHICLE.into(),
-        t: k as f64 * 0.02,
-        mode: Mode::Teleoperation,
-        pose: Pose::new([9.0, 2.0, 94.5], [1.0, 0.0, 0.0, 0.0]),
-        ee,
-        ee_base: eb,
-        velocity: [0.0; 6],
-        depth_m: 94.5,
-        rpy: [0.0; 3],
-        joints: vec![0.0; 6],
-        gripper: Default::default(),
-        thrust_n: vec![],
-        current: [0.0; 3],
-        alerts: vec![],
-        seq: k,
-        ..serde_json::from_value(json!({"v": 1, "vehicle": VEHICLE, "t": 0.0, "mode": "hold",
-            "pose": Pose::IDENTITY, "ee": Pose::IDENTITY}))
-        .unwrap()
-    }
-}
-
-/// A contract-shaped vehicle on the vehicle network. Publishes status k = 0, 1, 2, ... at 50 Hz
-/// (vehicle time 0.02 s per sample) and keeps every command it receives.
-struct FakeVehicle {
+/// A node on the vehicle network that only listens: every status the vehicle published (in the
+/// order they came) and every command sent to it, with the moment it passed.
+struct Observer {
     _session: zenoh::Session,
-    next: Arc<Mutex<u64>>,
-    received: Arc<Mutex<Vec<(Instant, SignedCommand)>>>,
-    task: tokio::task::JoinHandle<()>,
-    _token: zenoh::liveliness::LivelinessToken,
-    _sub: zenoh::pubsub::Subscriber<()>,
+    statuses: Arc<Mutex<Vec<Status>>>,
+    commands: Arc<Mutex<Vec<(Instant, SignedCommand)>>>,
+    _subs: [zenoh::pubsub::Subscriber<()>; 2],
 }
 
-impl FakeVehicle {
-    /// Signs its status with `key`, as a provisioned vehicle does.
-    async fn start(endpoint: &str, key: AuthKey) -> Self {
-        let session = occ_server::zenoh_net::open_peer(&[], &[endpoint])
-            .await
-            .unwrap();
-        let token = session
-            .liveliness()
-            .declare_token(shared::wire::keys::alive(VEHICLE))
-            .await
-            .unwrap();
-        let received = Arc::new(Mutex::new(Vec::new()));
-        let r2 = received.clone();
-        let sub = session
-            .declare_subscriber(shared::wire::keys::cmd_all(VEHICLE))
+impl Observer {
+    async fn start(endpoint: &str) -> Self {
+        let session = common::peer(endpoint).await;
+        let statuses: Arc<Mutex<Vec<Status>>> = Arc::default();
+        let commands: Arc<Mutex<Vec<(Instant, SignedCommand)>>> = Arc::default();
+        let s2 = statuses.clone();
+        let status_sub = session
+            .declare_subscriber(keys::status(VEHICLE))
             .callback(move |sample| {
-                if let Ok(c) = serde_json::from_slice::<SignedCommand>(&sample.payload().to_bytes())
-                {
-                    r2.lock().unwrap().push((Instant::now(), c));
+                if let Ok(s) = serde_json::from_slice::<Status>(&sample.payload().to_bytes()) {
+                    s2.lock().unwrap().push(s);
                 }
             })
             .await
             .unwrap();
-        let publisher = session
-            .declare_publisher(shared::wire::keys::status(VEHICLE))
+        let c2 = commands.clone();
+        let command_sub = session
+            .declare_subscriber(keys::cmd_all(VEHICLE))
+            .callback(move |sample| {
+                if let Ok(c) = serde_json::from_slice::<SignedCommand>(&sample.payload().to_bytes())
+                {
+                    c2.lock().unwrap().push((Instant::now(), c));
+                }
+            })
             .await
             .unwrap();
-        let next = Arc::new(Mutex::new(0u64));
-        let n2 = next.clone();
-        let mut signer = DownlinkSigner::new(key, 1);
-        let task = tokio::spawn(async move {
-            let mut tick = tokio::time::interval(Duration::from_millis(20));
-            loop {
-                tick.tick().await;
-                let k = {
-                    let mut n = n2.lock().unwrap();
-                    *n += 1;
-                    *n - 1
-                };
-                let m = signer.sign(WireMessage::new(
-                    shared::wire::keys::status(VEHICLE),
-                    serde_json::to_vec(&status(k)).unwrap(),
-                ));
-                let _ = publisher
-                    .put(m.payload)
-                    .attachment(m.attachment.unwrap_or_default())
-                    .await;
-            }
-        });
         Self {
             _session: session,
-            next,
-            received,
-            task,
-            _token: token,
-            _sub: sub,
+            statuses,
+            commands,
+            _subs: [status_sub, command_sub],
         }
     }
 
-    fn sent_so_far(&self) -> u64 {
-        *self.next.lock().unwrap()
+    fn status_count(&self) -> usize {
+        self.statuses.lock().unwrap().len()
+    }
+
+    fn statuses(&self) -> Vec<Status> {
+        self.statuses.lock().unwrap().clone()
+    }
+
+    fn last_status(&self) -> Option<Status> {
+        self.statuses.lock().unwrap().last().cloned()
     }
 
     fn commands(&self) -> Vec<(Instant, SignedCommand)> {
-        self.received.lock().unwrap().clone()
+        self.commands.lock().unwrap().clone()
+    }
+
+    fn teleops(&self) -> usize {
+        self.commands()
+            .iter()
+            .filter(|(_, c)| matches!(c.command, Command::Teleop(_)))
+            .count()
     }
 }
 
@@ -177,10 +119,83 @@ async fn wait_until<F: FnMut() -> bool>(what: &str, limit: Duration, mut f: F) {
     }
 }
 
+/// Flies the arm from the console: a teleop message every `period`, the master handle moving along
+/// a smooth path (`gain` shapes it, so two demonstrations differ), until the vehicle has published
+/// `statuses` more statuses. Returns how many messages were sent and when the last one went.
+async fn fly(
+    pilot: &mut Ws,
+    lease: &Value,
+    observer: &Observer,
+    statuses: usize,
+    period: Duration,
+    gain: f64,
+) -> (usize, Instant) {
+    let from = observer.status_count();
+    let t0 = Instant::now();
+    let mut sent = 0;
+    let mut last = t0;
+    while observer.status_count() < from + statuses {
+        assert!(
+            t0.elapsed() < Duration::from_secs(30),
+            "the vehicle stopped publishing"
+        );
+        let s = (t0.elapsed().as_secs_f64() / 5.0).min(1.0);
+        // Back and up, away from the panel in front (a hand pressed on it would be pushed about).
+        let master = [-0.06 * gain * s, 0.02 * (3.0 * s).sin(), -0.03 * s];
+        let m = json!({"type": "teleop", "vehicle": VEHICLE, "master": master,
+                       "master_orientation": [1, 0, 0, 0], "target": "arm", "deadman": true,
+                       "gripper": null, "lease": lease});
+        pilot
+            .send(Message::Text(m.to_string().into()))
+            .await
+            .unwrap();
+        last = Instant::now();
+        sent += 1;
+        tokio::time::sleep(period).await;
+    }
+    (sent, last)
+}
+
+/// The recorded demonstration is exactly a run of consecutive statuses the vehicle published: the
+/// same end-effector poses in the arm's base frame, the same vehicle times less the first.
+fn assert_recorded_as_published(tr: &shared::learning::demo::Trajectory, published: &[Status]) {
+    let first = published
+        .iter()
+        .position(|s| s.ee_base.position == tr.position[0])
+        .expect("the recording's first sample is a status the vehicle published");
+    let run = &published[first..];
+    assert!(
+        run.len() >= tr.len(),
+        "the recording outlasts what was published"
+    );
+    let t0 = run[0].t;
+    for (i, s) in run.iter().take(tr.len()).enumerate() {
+        assert!(
+            (tr.t[i] - (s.t - t0)).abs() < 1e-9,
+            "t[{i}] = {} vs {}",
+            tr.t[i],
+            s.t - t0
+        );
+        assert_eq!(tr.position[i], s.ee_base.position, "sample {i} position");
+        assert_eq!(
+            tr.orientation[i], s.ee_base.orientation,
+            "sample {i} orientation"
+        );
+    }
+    let moved = (0..3)
+        .map(|a| (tr.position[tr.len() - 1][a] - tr.position[0][a]).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    assert!(
+        moved > 0.02,
+        "the arm moved only {moved:.4} m while recording"
+    );
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn live_vehicle_websocket_recording_learning_lease_and_teleop() {
     let _alone = crate::common::alone();
-    let test = tokio::time::timeout(Duration::from_secs(120), async {
+    let test = tokio::time::timeout(Duration::from_secs(150), async {
         let data = temp_dir("live");
         // Provisioned the way an operator does (`occ-server vehicles add`), before the server starts.
         let key = occ_server::credentials::Credentials::new(&data)
@@ -188,7 +203,8 @@ async fn live_vehicle_websocket_recording_learning_lease_and_teleop() {
             .unwrap();
         let s = server(&data, true).await;
         let h = Http::new(&s, TOKEN);
-        let vehicle = FakeVehicle::start(&s.vehicle_endpoint, key.clone()).await;
+        let observer = Observer::start(&s.vehicle_endpoint).await;
+        let agent = Agent::start_at(&s.vehicle_endpoint, AgentConfig::new(VEHICLE, key)).await;
 
         // The WebSocket pushes the vehicle's status as it arrives; a watcher needs no token.
         let mut watcher = ws(&s, None).await;
@@ -212,25 +228,85 @@ async fn live_vehicle_websocket_recording_learning_lease_and_teleop() {
         assert_eq!(v["alive"], true);
         assert_eq!(v["status"]["vehicle"], VEHICLE);
 
-        // Recording from live status: the demonstration is exactly the samples the vehicle sent.
-        let mut demo_ids = Vec::new();
-        for name in ["first", "second"] {
-            let (code, r) = h
-                .post(
-                    &format!("/vehicles/{VEHICLE}/recording/start"),
-                    json!({"name": name}),
-                )
-                .await;
-            assert_eq!(code, StatusCode::CREATED, "{r}");
-            let (code, r) = h
-                .post(&format!("/vehicles/{VEHICLE}/recording/start"), json!({}))
-                .await;
-            assert_eq!(code, StatusCode::CONFLICT, "{r}");
-            let from = vehicle.sent_so_far();
-            wait_until("120 more samples", Duration::from_secs(20), || {
-                vehicle.sent_so_far() > from + 120
-            })
+        // Control lease; the mode the lease holder sets is the mode the vehicle reports.
+        let control = format!("/vehicles/{VEHICLE}/control");
+        let (code, a) = h.post(&control, json!({"operator": "alice"})).await;
+        assert_eq!(code, StatusCode::OK, "{a}");
+        let (code, e) = h.post(&control, json!({"operator": "bob"})).await;
+        assert_eq!(code, StatusCode::CONFLICT);
+        assert!(
+            e["error"].as_str().unwrap().contains("controlled by alice"),
+            "{e}"
+        );
+        let (code, b) = h
+            .post(&control, json!({"operator": "bob", "takeover": true}))
             .await;
+        assert_eq!(code, StatusCode::OK);
+        assert_eq!(h.get("/vehicles").await.1[0]["controller"], "bob");
+        let mode = format!("/vehicles/{VEHICLE}/mode");
+        let (code, e) = h
+            .send(
+                reqwest::Method::PUT,
+                &mode,
+                Some(json!({"mode": "hold", "lease": a["lease"]})),
+            )
+            .await;
+        assert_eq!(code, StatusCode::CONFLICT, "{e}");
+        let (code, _) = h
+            .send(
+                reqwest::Method::PUT,
+                &mode,
+                Some(json!({"mode": "hold", "lease": b["lease"]})),
+            )
+            .await;
+        assert_eq!(code, StatusCode::ACCEPTED);
+        wait_until("the vehicle reports hold", Duration::from_secs(5), || {
+            observer.last_status().is_some_and(|s| s.mode == Mode::Hold)
+        })
+        .await;
+        let (code, _) = h
+            .send(reqwest::Method::PUT, &mode, Some(json!({"mode": "skill"})))
+            .await;
+        assert_eq!(code, StatusCode::UNPROCESSABLE_ENTITY);
+
+        // Teleop is refused on a watch-only socket.
+        watcher
+            .send(Message::Text(json!({"type": "teleop", "vehicle": VEHICLE, "master": [0.0, 0.0, 0.0], "deadman": true}).to_string().into()))
+            .await
+            .unwrap();
+        let err = next_of_type(&mut watcher, "error", Duration::from_secs(5)).await;
+        assert!(
+            err["message"].as_str().unwrap().contains("watch-only"),
+            "{err}"
+        );
+        let mut pilot = ws(&s, Some(TOKEN)).await;
+        assert_eq!(
+            next_of_type(&mut pilot, "hello", Duration::from_secs(5)).await["watch_only"],
+            false
+        );
+
+        // Two demonstrations flown from the console and recorded from live status. The second is
+        // flown with a message every 5 ms, eight times what the ground forwards (25 Hz).
+        let mut demo_ids = Vec::new();
+        let mut last_flight = (0, Instant::now(), Instant::now(), 0);
+        for (name, gain, period) in [("first", 1.0, 40), ("second", 0.8, 5)] {
+            let start = format!("/vehicles/{VEHICLE}/recording/start");
+            let (code, r) = h.post(&start, json!({"name": name})).await;
+            assert_eq!(code, StatusCode::CREATED, "{r}");
+            let (code, r) = h.post(&start, json!({})).await;
+            assert_eq!(code, StatusCode::CONFLICT, "{r}");
+            let teleops_before = observer.teleops();
+            let began = Instant::now();
+            let (sent, last_sent) = fly(
+                &mut pilot,
+                &b["lease"],
+                &observer,
+                120,
+                Duration::from_millis(period),
+                gain,
+            )
+            .await;
+            last_flight = (sent, began, last_sent, teleops_before);
             let (code, r) = h
                 .post(&format!("/vehicles/{VEHICLE}/recording/stop"), json!({}))
                 .await;
@@ -241,21 +317,75 @@ async fn live_vehicle_websocket_recording_learning_lease_and_teleop() {
             let tr: shared::learning::demo::Trajectory =
                 serde_json::from_value(d["trajectory"].clone()).unwrap();
             assert!(tr.len() >= 100, "{} samples", tr.len());
-            // Sample i is status k0 + i: consecutive (nothing lost on a direct link), same poses.
-            let k0 = (tr.position[0][2] - z0()) / 0.01 / 0.02;
-            let k0 = k0.round() as u64;
-            for (i, (t, p)) in tr.t.iter().zip(&tr.position).enumerate() {
-                let want = ee_base(k0 + i as u64);
-                assert!((t - i as f64 * 0.02).abs() < 1e-9, "t[{i}] = {t}");
-                for (a, (got, want)) in p.iter().zip(&want.position).enumerate() {
-                    assert!(
-                        (got - want).abs() < 1e-12,
-                        "sample {i} axis {a}: {got} vs {want}"
-                    );
-                }
-            }
+            assert_recorded_as_published(&tr, &observer.statuses());
             demo_ids.push(id);
+            // Input stops: the dead-man (0.5 s after the last input reached the ground) puts the
+            // vehicle on hold before the next flight.
+            wait_until("dead-man hold", Duration::from_secs(5), || {
+                observer.last_status().is_some_and(|s| s.mode == Mode::Hold)
+            })
+            .await;
         }
+
+        // The dead-man as the vehicle saw it, after the second flight. The exact timing and the
+        // 25 Hz limit are the ground core's, tested on its simulated clock
+        // (ground/tests: teleop_is_rate_limited_and_the_deadman_holds_the_vehicle_when_input_stops);
+        // here only bounds that a loaded machine cannot break: load delays, it never hurries.
+        let (sent, began, last_sent, teleops_before) = last_flight;
+        let commands = observer.commands();
+        let hold_at = commands
+            .iter()
+            .find(|(at, c)| {
+                *at > last_sent && matches!(c.command, Command::SetMode { mode: Mode::Hold })
+            })
+            .map(|(at, _)| *at)
+            .expect("the vehicle was told to hold");
+        let released = commands
+            .iter()
+            .find(|(at, c)| {
+                *at > last_sent
+                    && matches!(
+                        c.command,
+                        Command::Teleop(TeleopSample { deadman: false, .. })
+                    )
+            })
+            .map(|(at, _)| *at)
+            .expect("a teleop sample with the dead-man released");
+        for (what, at) in [("released", released), ("hold", hold_at)] {
+            let after = at.duration_since(last_sent);
+            assert!(
+                after >= Duration::from_millis(499),
+                "{what} {after:?} after the last input was sent"
+            );
+        }
+        // At most one sample per 40 ms of input went on (the 25 Hz limit), plus the release.
+        let forwarded = observer.teleops() - teleops_before;
+        let most = (last_sent.duration_since(began).as_secs_f64() / 0.04).floor() as usize + 2;
+        assert!(
+            forwarded >= 2 && forwarded <= most && forwarded < sent,
+            "{sent} teleop messages, {forwarded} forwarded (25 Hz limit: at most {most})"
+        );
+        // On hold the arm stays where it was: the hand moves less than 1 mm in the base frame
+        // over the next 20 statuses.
+        let from = observer.status_count();
+        wait_until("20 statuses on hold", Duration::from_secs(10), || {
+            observer.status_count() >= from + 20
+        })
+        .await;
+        let held = &observer.statuses()[from..];
+        assert!(held.iter().all(|s| s.mode == Mode::Hold), "left hold");
+        let drift = held
+            .iter()
+            .map(|s| {
+                (0..3)
+                    .map(|a| (s.ee_base.position[a] - held[0].ee_base.position[a]).powi(2))
+                    .sum::<f64>()
+                    .sqrt()
+            })
+            .fold(0.0, f64::max);
+        println!("hand drift on hold over 20 statuses: {:.2} mm", drift * 1e3);
+        assert!(drift < 0.001, "the arm moved {drift} m on hold");
+
         // Bad learning parameters are refused with the reason, and nothing is stored.
         for (params, reason) in [
             (
@@ -278,145 +408,26 @@ async fn live_vehicle_websocket_recording_learning_lease_and_teleop() {
         assert_eq!(r["report"]["method"], "udmp");
         let skill = r["id"].as_str().unwrap().to_string();
 
-        // Control lease.
-        let (code, a) = h
-            .post(
-                &format!("/vehicles/{VEHICLE}/control"),
-                json!({"operator": "alice"}),
-            )
-            .await;
-        assert_eq!(code, StatusCode::OK, "{a}");
-        let (code, e) = h
-            .post(
-                &format!("/vehicles/{VEHICLE}/control"),
-                json!({"operator": "bob"}),
-            )
-            .await;
-        assert_eq!(code, StatusCode::CONFLICT);
-        assert!(
-            e["error"].as_str().unwrap().contains("controlled by alice"),
-            "{e}"
-        );
-        let (code, b) = h
-            .post(
-                &format!("/vehicles/{VEHICLE}/control"),
-                json!({"operator": "bob", "takeover": true}),
-            )
-            .await;
-        assert_eq!(code, StatusCode::OK);
-        assert_eq!(h.get("/vehicles").await.1[0]["controller"], "bob");
-        let (code, e) = h
-            .send(
-                reqwest::Method::PUT,
-                &format!("/vehicles/{VEHICLE}/mode"),
-                Some(json!({"mode": "hold", "lease": a["lease"]})),
-            )
-            .await;
-        assert_eq!(code, StatusCode::CONFLICT, "{e}");
-        let (code, _) = h
-            .send(
-                reqwest::Method::PUT,
-                &format!("/vehicles/{VEHICLE}/mode"),
-                Some(json!({"mode": "hold", "lease": b["lease"]})),
-            )
-            .await;
-        assert_eq!(code, StatusCode::ACCEPTED);
-        let (code, _) = h
-            .send(
-                reqwest::Method::PUT,
-                &format!("/vehicles/{VEHICLE}/mode"),
-                Some(json!({"mode": "skill"})),
-            )
-            .await;
-        assert_eq!(code, StatusCode::UNPROCESSABLE_ENTITY);
-
-        // Teleop: refused on a watch-only socket; rate-limited to 25 Hz; dead-man -> hold.
-        watcher
-            .send(Message::Text(json!({"type": "teleop", "vehicle": VEHICLE, "master": [0.0, 0.0, 0.0], "deadman": true}).to_string().into()))
-            .await
-            .unwrap();
-        let err = next_of_type(&mut watcher, "error", Duration::from_secs(5)).await;
-        assert!(
-            err["message"].as_str().unwrap().contains("watch-only"),
-            "{err}"
-        );
-        let mut pilot = ws(&s, Some(TOKEN)).await;
-        assert_eq!(
-            next_of_type(&mut pilot, "hello", Duration::from_secs(5)).await["watch_only"],
-            false
-        );
-        let teleops = |v: &FakeVehicle| {
-            v.commands()
-                .into_iter()
-                .filter(|(_, c)| matches!(c.command, Command::Teleop(_)))
-                .count()
-        };
-        let before = teleops(&vehicle);
-        let t0 = Instant::now();
-        let mut last_sent = t0;
-        let mut sent = 0;
-        while t0.elapsed() < Duration::from_secs(1) {
-            let m = json!({"type": "teleop", "vehicle": VEHICLE, "master": [0.01, 0.0, 0.0], "master_orientation": [1, 0, 0, 0],
-                           "target": "arm", "deadman": true, "gripper": null, "lease": b["lease"]});
-            pilot
-                .send(Message::Text(m.to_string().into()))
-                .await
-                .unwrap();
-            last_sent = Instant::now();
-            sent += 1;
-            tokio::time::sleep(Duration::from_millis(5)).await;
-        }
-        let stopped_at = Instant::now();
-        // Stop sending: after the dead-man timeout the vehicle is told to hold. The exact timing
-        // and the 25 Hz limit are the ground core's, tested on its simulated clock
-        // (ground/tests: teleop_is_rate_limited_and_the_deadman_holds_the_vehicle_when_input_stops);
-        // here only bounds that a loaded machine cannot break: load delays, it never hurries.
-        wait_until("dead-man hold", Duration::from_secs(3), || {
-            vehicle.commands().iter().any(|(at, c)| {
-                *at > stopped_at && matches!(c.command, Command::SetMode { mode: Mode::Hold })
-            })
-        })
-        .await;
-        let released = vehicle
-            .commands()
-            .iter()
-            .find(|(at, c)| {
-                *at > stopped_at
-                    && matches!(
-                        c.command,
-                        Command::Teleop(TeleopSample { deadman: false, .. })
-                    )
-            })
-            .map(|(at, _)| at.duration_since(stopped_at))
-            .expect("a teleop sample with the dead-man released");
-        // The dead-man timeout is 0.5 s after the last input reached the ground, which was after
-        // it was sent.
-        let released = released + stopped_at.duration_since(last_sent);
-        assert!(
-            released >= Duration::from_millis(499),
-            "released {released:?} after the last input was sent"
-        );
-        // At most one sample per 40 ms of input went on (the 25 Hz limit), plus the release.
-        let forwarded = teleops(&vehicle) - before;
-        let most = (stopped_at.duration_since(t0).as_secs_f64() / 0.04).floor() as usize + 2;
-        assert!(
-            forwarded >= 2 && forwarded <= most && forwarded < sent,
-            "{sent} teleop messages in 1 s, {forwarded} forwarded (25 Hz limit: at most {most})"
-        );
-
         // Execute: bad input is refused before anything is sent; a good one is 202 and tracked.
-        let far = json!({"skill": skill, "target": {"position": [30.0, 2.0, 95.0], "orientation": [1, 0, 0, 0]}});
-        let (code, e) = h.post(&format!("/vehicles/{VEHICLE}/execute"), far).await;
+        let here = observer.last_status().unwrap();
+        let mut far = here.ee;
+        far.position[0] += 20.0;
+        let (code, e) = h
+            .post(
+                &format!("/vehicles/{VEHICLE}/execute"),
+                json!({"skill": skill, "target": far}),
+            )
+            .await;
         assert_eq!(code, StatusCode::UNPROCESSABLE_ENTITY, "{e}");
         assert!(e["error"].as_str().unwrap().contains("reachable"), "{e}");
-        let target = status(0).ee;
-        let ok = json!({"skill": skill, "target": target});
+        // Where the hand is now: within reach by definition.
+        let ok = json!({"skill": skill, "target": here.ee});
         let (code, e) = h.post("/vehicles/rov-nope/execute", ok.clone()).await;
         assert_eq!(code, StatusCode::NOT_FOUND, "{e}");
         let (code, e) = h
             .post(
                 &format!("/vehicles/{VEHICLE}/execute"),
-                json!({"skill": "skill-nope", "target": target}),
+                json!({"skill": "skill-nope", "target": here.ee}),
             )
             .await;
         assert_eq!(code, StatusCode::UNPROCESSABLE_ENTITY, "{e}");
@@ -429,17 +440,33 @@ async fn live_vehicle_websocket_recording_learning_lease_and_teleop() {
         assert_eq!(c["vehicle"], VEHICLE);
         let pushed = next_of_type(&mut watcher, "command", Duration::from_secs(5)).await;
         assert!(pushed["command"]["command_id"].is_string());
-        // The skill is uploaded before the execution (the vehicle lacks it).
+        // The skill is uploaded before the execution (the vehicle lacks it), and the vehicle
+        // acknowledges the execute: it verified the skill it received and started it.
         wait_until("skill upload", Duration::from_secs(5), || {
-            vehicle.commands().iter().any(|(_, c)| matches!(&c.command, Command::UploadSkill { skill_id, .. } if *skill_id == skill))
+            observer.commands().iter().any(|(_, c)| matches!(&c.command, Command::UploadSkill { skill_id, .. } if *skill_id == skill))
         })
         .await;
+        let acknowledged = Instant::now();
+        let state = loop {
+            let state = h.get(&format!("/commands/{cmd}")).await.1["state"].clone();
+            if state != "sent" {
+                break state;
+            }
+            assert!(
+                acknowledged.elapsed() < Duration::from_secs(10),
+                "the vehicle never acknowledged the execute"
+            );
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        };
+        println!("execute at the hand's own pose: {state}");
 
-        vehicle.task.abort();
+        let summary = agent.stop().await;
+        assert_eq!(summary.commands_dropped, 0, "{summary:?}");
         drop(pilot);
         drop(watcher);
         s.shutdown().await.unwrap();
-        // Telemetry was recorded: a complete MCAP file per vehicle, readable, with the schemas.
+        // Telemetry was recorded: a complete MCAP file per vehicle, readable, with the schemas,
+        // holding at least the statuses the two demonstrations were recorded from.
         let dir = data.join("recordings").join(VEHICLE);
         let files: Vec<_> = std::fs::read_dir(&dir)
             .unwrap()
@@ -463,7 +490,7 @@ async fn live_vehicle_websocket_recording_learning_lease_and_teleop() {
             .unwrap()
             .filter(|m| m.as_ref().unwrap().channel.topic == format!("/{VEHICLE}/status"))
             .count();
-        assert!(statuses > 200, "{statuses} statuses recorded");
+        assert!(statuses >= 240, "{statuses} statuses recorded");
         mcap_python_check(&files[0], &data);
         std::fs::remove_dir_all(&data).unwrap();
     });

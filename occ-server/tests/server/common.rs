@@ -277,7 +277,12 @@ pub struct Agent {
 
 impl Agent {
     pub async fn start(emu: &LinkEmulator, config: AgentConfig) -> Agent {
-        let session = peer(emu.vehicle_endpoint()).await;
+        Self::start_at(emu.vehicle_endpoint(), config).await
+    }
+
+    /// On the vehicle network reached at `endpoint` (a server's own emulator, for instance).
+    pub async fn start_at(endpoint: &str, config: AgentConfig) -> Agent {
+        let session = peer(endpoint).await;
         let (stop, rx) = watch::channel(false);
         let task = tokio::spawn(run_agent(config, session, rx));
         Agent { stop, task }
