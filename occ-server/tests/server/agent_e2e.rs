@@ -127,7 +127,10 @@ async fn a_skill_crosses_a_600_ms_lossy_link_and_the_vehicle_grips_the_valve() {
     // rov-1's `succeeded` with error 0 (unsigned, and signed with another key), rov-1's status 500 m
     // away, a genuine reply of rov-1 played again, and an abort with a wrong tag.
     let forging = Arc::new(std::sync::atomic::AtomicBool::new(true));
+    // Forged statuses and replies published, each of which the ground must refuse.
+    let forged = Arc::new(std::sync::atomic::AtomicU64::new(0));
     let forger = {
+        let forged = forged.clone();
         let session = watcher.clone();
         let id = id.clone();
         let forging = forging.clone();
@@ -182,6 +185,8 @@ async fn a_skill_crosses_a_600_ms_lossy_link_and_the_vehicle_grips_the_valve() {
                     .put(keys::cmd("rov-1", "abort"), abort.clone())
                     .await
                     .unwrap();
+                // An unsigned reply, a reply and a status signed with the stranger's key.
+                let mut judged = 3;
                 let replay = captured.lock().unwrap().first().cloned();
                 if let Some((payload, attachment)) = replay {
                     session
@@ -189,7 +194,9 @@ async fn a_skill_crosses_a_600_ms_lossy_link_and_the_vehicle_grips_the_valve() {
                         .attachment(attachment)
                         .await
                         .unwrap();
+                    judged += 1;
                 }
+                forged.fetch_add(judged, std::sync::atomic::Ordering::Relaxed);
                 tokio::time::sleep(Duration::from_millis(200)).await;
             }
         })
@@ -216,12 +223,6 @@ async fn a_skill_crosses_a_600_ms_lossy_link_and_the_vehicle_grips_the_valve() {
     println!("execute: {cmd:?}");
     assert!(early.is_none(), "a forged result was believed: {early:?}");
     assert!(!far_shown, "the forged status 500 m away was shown");
-    let auth = ground.vehicle("rov-1").unwrap().auth;
-    println!("downlink authentication at rov-1: {auth:?}");
-    assert!(
-        auth.unsigned > 0 && auth.bad_tag > 0 && auth.replayed > 0 && auth.accepted > 100,
-        "{auth:?}"
-    );
     assert!(
         cmd.final_error.is_some_and(|e| e.position_m > 0.0),
         "the recorded result is the vehicle's own: {cmd:?}"
@@ -236,6 +237,37 @@ async fn a_skill_crosses_a_600_ms_lossy_link_and_the_vehicle_grips_the_valve() {
     })
     .await;
     let summary = agent.stop().await;
+    // What is still on the link (300 ms one way) lands before the ground's counts are read.
+    tokio::time::sleep(Duration::from_secs(1)).await;
+    let auth = ground.vehicle("rov-1").unwrap().auth;
+    let judged = emu
+        .deliveries()
+        .iter()
+        .filter(|d| {
+            d.direction == Direction::Downlink
+                && (d.key == keys::status("rov-1") || d.key == keys::reply("rov-1"))
+        })
+        .count() as u64;
+    let forged = forged.load(std::sync::atomic::Ordering::Relaxed);
+    println!(
+        "downlink authentication at rov-1: {auth:?}; {judged} statuses and replies delivered, \
+         {forged} forged, the vehicle sent {} statuses and {} replies",
+        summary.status_sent, summary.replies_sent
+    );
+    let refused = auth.unsigned + auth.bad_tag + auth.replayed;
+    assert!(
+        auth.unsigned > 0 && auth.bad_tag > 0 && auth.replayed > 0,
+        "each kind of forgery was tried and refused: {auth:?}"
+    );
+    // Every status and reply that crossed was judged once; no more were refused than were
+    // forged, and no more believed than the vehicle sent: so every genuine one that crossed was
+    // believed, and no forged one.
+    assert_eq!(auth.accepted + refused, judged, "{auth:?}");
+    assert!(refused <= forged, "{refused} refused, {forged} forged");
+    assert!(
+        auth.accepted <= summary.status_sent + summary.replies_sent,
+        "{auth:?}"
+    );
     assert!(done, "the command did not finish: {cmd:?}");
     assert_eq!(cmd.state, CommandState::Succeeded, "{cmd:?}");
     let err = cmd.final_error.unwrap();
