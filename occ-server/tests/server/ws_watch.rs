@@ -21,22 +21,41 @@ use tokio_tungstenite::tungstenite::Message;
 const TOKEN: &str = "watch-test-token";
 const SECRET_HEX: &str = "776174636820746573742073656372657420666f7220746865206f63632e2e2e";
 
-/// Messages of each (type, vehicle) a client receives over `window`, and their bytes.
-async fn count(w: &mut Ws, window: Duration) -> (BTreeMap<(String, String), usize>, usize) {
+/// What a client received over a window: messages and bytes per (type, vehicle), and per vehicle
+/// the first and last vehicle time (`t`) among its statuses.
+#[derive(Debug, Default)]
+struct Received {
+    messages: BTreeMap<(String, String), usize>,
+    bytes: usize,
+    status_t: BTreeMap<String, (f64, f64)>,
+}
+
+impl Received {
+    /// Vehicle seconds between the first and last status of `vehicle` received.
+    fn status_span_s(&self, vehicle: &str) -> f64 {
+        self.status_t.get(vehicle).map_or(0.0, |(a, b)| b - a)
+    }
+}
+
+async fn count(w: &mut Ws, window: Duration) -> Received {
     let end = Instant::now() + window;
-    let (mut seen, mut bytes) = (BTreeMap::new(), 0);
+    let mut got = Received::default();
     while let Some(left) = end.checked_duration_since(Instant::now()) {
         let Ok(Some(Ok(Message::Text(t)))) = tokio::time::timeout(left, w.next()).await else {
             continue;
         };
-        bytes += t.len();
+        got.bytes += t.len();
         let v: Value = serde_json::from_str(t.as_str()).unwrap();
         let vehicle = v["vehicle"].as_str().unwrap_or("").to_string();
-        *seen
+        if let Some(vt) = v["status"]["t"].as_f64() {
+            let span = got.status_t.entry(vehicle.clone()).or_insert((vt, vt));
+            *span = (span.0.min(vt), span.1.max(vt));
+        }
+        *got.messages
             .entry((v["type"].as_str().unwrap_or("").to_string(), vehicle))
             .or_insert(0) += 1;
     }
-    (seen, bytes)
+    got
 }
 
 fn of(seen: &BTreeMap<(String, String), usize>, ty: &str, vehicle: &str) -> usize {
@@ -92,27 +111,43 @@ async fn a_console_watching_one_vehicle_is_sent_its_video_and_only_a_status_a_se
         assert_eq!(answer["vehicles"], json!(["rov-1"]), "{answer}");
 
         let window = Duration::from_secs(6);
-        let ((all, all_bytes), (mine, mine_bytes)) =
-            tokio::join!(count(&mut everything, window), count(&mut one, window));
-        println!("watching everything: {all:?}, {all_bytes} bytes");
-        println!("watching rov-1: {mine:?}, {mine_bytes} bytes");
+        let load = common::MachineLoad::start();
+        let (all, mine) = tokio::join!(count(&mut everything, window), count(&mut one, window));
+        println!("watching everything: {all:?}");
+        println!("watching rov-1: {mine:?}");
         // rov-1 at full rate: what the other client got, give or take the start of the window.
+        // The bounds come from what the vehicles published, not from the wall clock: a loaded
+        // machine publishes less, and the comparisons still hold.
+        let of = |r: &Received, ty: &str, vehicle: &str| of(&r.messages, ty, vehicle);
         let (full, got) = (of(&all, "status", "rov-1"), of(&mine, "status", "rov-1"));
-        assert!(full >= 60, "rov-1 sent {full} statuses in 6 s");
+        assert!(full > 0, "rov-1 published nothing in 6 s");
         assert!(
             got + 5 >= full,
             "rov-1: {got} statuses watched, {full} sent"
         );
-        assert!(of(&mine, "video", "rov-1") >= 6, "{mine:?}");
-        // rov-2: a status a second, no video; the other client had all of it.
-        let theirs = of(&mine, "status", "rov-2");
+        let video = of(&all, "video", "rov-1");
         assert!(
-            (4..=7).contains(&theirs),
-            "{theirs} statuses of rov-2 in 6 s"
+            video > 0 && of(&mine, "video", "rov-1") + 2 >= video,
+            "{mine:?}"
         );
+        // rov-2: about a status a second, no video; the other client had all of it. At most one
+        // per second of the window (plus its two edges); at least one per second of the vehicle
+        // time rov-2 covered (less the two edges), since a late vehicle covers less.
+        let theirs = of(&mine, "status", "rov-2");
+        let span = all.status_span_s("rov-2");
+        assert!(
+            theirs <= window.as_secs() as usize + 1 && theirs as f64 >= span.floor() - 2.0,
+            "{theirs} statuses of rov-2 in 6 s of wall clock, {span:.2} s of its time"
+        );
+        if span < 3.0 {
+            // A real-time vehicle covers 6 s; this little leaves the rate above untested.
+            load.judge(&format!(
+                "rov-2 covered only {span:.2} s of its time in 6 s"
+            ));
+        }
         assert_eq!(of(&mine, "video", "rov-2"), 0, "{mine:?}");
-        assert!(of(&all, "video", "rov-2") >= 6, "{all:?}");
-        assert!(of(&all, "status", "rov-2") >= 60, "{all:?}");
+        assert!(of(&all, "video", "rov-2") > 0, "{all:?}");
+        assert!(of(&all, "status", "rov-2") > 2 * theirs, "{all:?}");
 
         // A bad watch is refused in words and changes nothing.
         let refused = say(&mut one, json!({"type": "watch", "vehicles": ["rov/2"]})).await;
