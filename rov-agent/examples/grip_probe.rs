@@ -21,7 +21,9 @@ use shared::learning::skill::{learn, LearnParams};
 use shared::models::scene::Scene;
 use shared::pose::Pose;
 use shared::wire::keys;
-use shared::wire::protocol::{AuthKey, Command, Reply, ReplyBody, SignedCommand, Tolerance};
+use shared::wire::protocol::{
+    AuthKey, Command, Reply, ReplyBody, SignedCommand, SkillUpload, Tolerance,
+};
 
 const VEHICLE: &str = "rov-1";
 
@@ -57,7 +59,10 @@ fn main() -> Result<()> {
 
     let demos = DemonstrationSet::bundled()?;
     let (skill, _) = learn(&demos, &LearnParams::default())?;
-    let (document, sha256) = skill.upload_document()?;
+    let SkillUpload {
+        sha256,
+        skill: compact,
+    } = SkillUpload::of(&skill)?;
     let key = AuthKey::derive(b"grip probe site secret (local)..", VEHICLE)?;
     println!(
         "skill duration {:.2} s, learned goal (base) {:?}",
@@ -78,7 +83,7 @@ fn main() -> Result<()> {
         let upload = Command::UploadSkill {
             skill_id: "grip".into(),
             sha256: sha256.clone(),
-            skill: document.clone(),
+            skill: compact.clone(),
         };
         let exec = Command::Execute {
             skill_id: "grip".into(),
@@ -86,6 +91,7 @@ fn main() -> Result<()> {
             target,
             tolerance: Tolerance::default(),
             deadline_s: 60.0,
+            upload: None,
         };
         let inbox = |id: &str, seq: u64, c: Command| {
             let kind = c.kind();

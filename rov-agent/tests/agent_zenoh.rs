@@ -187,7 +187,8 @@ async fn a_command_captured_before_the_agent_is_killed_is_refused_after_its_rest
                 .map(|r| r.map(Some))
         {
             let reply: Reply = decode(&sample.payload().to_bytes()).unwrap();
-            if reply.command_id == "c-1" && matches!(reply.body, ReplyBody::Ack { .. }) {
+            // A set_mode is answered with its result at once (no separate acknowledgement).
+            if reply.command_id == "c-1" && matches!(reply.body, ReplyBody::Result { .. }) {
                 acked = true;
                 break;
             }

@@ -13,7 +13,7 @@ use shared::models::scene::Scene;
 use shared::wire::keys;
 use shared::wire::protocol::{
     AuthKey, Command, FinalError, GripperCommand, Mode, Outcome, Reply, ReplyBody, SignedCommand,
-    TeleopSample, Tolerance,
+    SkillUpload, TeleopSample, Tolerance,
 };
 
 const TEST_SECRET: &[u8] = b"skill grip test site secret.....";
@@ -32,7 +32,10 @@ fn execute_after(
 ) -> (Outcome, FinalError, f64, f64) {
     let demos = DemonstrationSet::bundled().unwrap();
     let (skill, _) = learn(&demos, &LearnParams::default()).unwrap();
-    let (document, sha256) = skill.upload_document().unwrap();
+    let SkillUpload {
+        sha256,
+        skill: compact,
+    } = SkillUpload::of(&skill).unwrap();
     let key = AuthKey::derive(TEST_SECRET, VEHICLE).unwrap();
     let scene = Scene::default();
     let target = scene.valve;
@@ -56,7 +59,7 @@ fn execute_after(
             Command::UploadSkill {
                 skill_id: "grip".into(),
                 sha256: sha256.clone(),
-                skill: document,
+                skill: compact,
             },
         )],
     );
@@ -67,6 +70,7 @@ fn execute_after(
         target,
         tolerance: Tolerance::default(),
         deadline_s: 60.0,
+        upload: None,
     };
     let mut out = core.step(&mut sim, vec![msg("x", 1_000_000, exec)]);
     while sim.time() - t0 < 65.0 {
@@ -252,4 +256,108 @@ fn status_and_replies_are_signed_and_a_command_captured_before_a_restart_is_refu
         assert_eq!(ground.check(m), Ok(()), "numbered above the earlier run");
     }
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// The ground sends an execute right behind its skill's upload. When the upload is lost, the
+/// execute that names it waits on the vehicle (acknowledged, nothing moves) and starts the moment
+/// the retransmitted upload lands; one whose upload never comes fails at its deadline, in words.
+#[test]
+fn an_execute_that_arrives_before_its_upload_waits_for_it_and_starts_when_it_lands() {
+    let demos = DemonstrationSet::bundled().unwrap();
+    let (skill, _) = learn(&demos, &LearnParams::default()).unwrap();
+    let SkillUpload {
+        sha256,
+        skill: compact,
+    } = SkillUpload::of(&skill).unwrap();
+    let key = AuthKey::derive(TEST_SECRET, VEHICLE).unwrap();
+    let scene = Scene::default();
+    let target = scene.valve;
+    let mut sim = Simulation::new(SimConfig::default(), scene, 1).unwrap();
+    let mut core = AgentCore::new(CoreConfig::new(VEHICLE, key.clone()));
+    let msg = |id: &str, seq: u64, c: Command| {
+        Message::new(
+            keys::cmd(VEHICLE, c.kind()),
+            SignedCommand::sign(&key, VEHICLE, id, seq, c).to_bytes(),
+        )
+    };
+    let replies = |out: &rov_agent::core::StepOutput| -> Vec<(String, ReplyBody)> {
+        out.messages
+            .iter()
+            .filter_map(|m| serde_json::from_slice::<Reply>(&m.payload).ok())
+            .map(|r| (r.command_id, r.body))
+            .collect()
+    };
+    let execute = |deadline_s: f64| Command::Execute {
+        skill_id: "grip".into(),
+        sha256: sha256.clone(),
+        target,
+        tolerance: Tolerance::default(),
+        deadline_s,
+        upload: Some("u".into()),
+    };
+    for _ in 0..50 {
+        core.step(&mut sim, Vec::new());
+    }
+    // The upload was lost; its execute arrives alone.
+    let out = core.step(&mut sim, vec![msg("x", 10, execute(60.0))]);
+    assert_eq!(
+        replies(&out),
+        [("x".to_string(), ReplyBody::Ack { duplicate: false })],
+        "acknowledged, neither refused nor started"
+    );
+    for _ in 0..25 {
+        assert!(replies(&core.step(&mut sim, Vec::new())).is_empty());
+    }
+    assert_eq!(core.mode(), Mode::StationKeeping);
+    // The ground's retransmission of the upload lands: the execute starts in the same tick (a
+    // command answered at once gets no separate acknowledgement).
+    let upload = Command::UploadSkill {
+        skill_id: "grip".into(),
+        sha256: sha256.clone(),
+        skill: compact.clone(),
+    };
+    let out = core.step(&mut sim, vec![msg("u", 11, upload)]);
+    let got = replies(&out);
+    assert!(
+        matches!(&got[..], [(u, ReplyBody::Result { outcome: Outcome::Succeeded, .. }), (x, ReplyBody::Progress { .. })]
+            if u == "u" && x == "x"),
+        "{got:?}"
+    );
+    assert_eq!(core.mode(), Mode::Skill);
+    core.step(
+        &mut sim,
+        vec![msg("a", 12, Command::Abort { command_id: None })],
+    );
+
+    // An execute whose upload never comes: failed at its deadline (0.5 s), with the reason.
+    let mut other = execute(0.5);
+    if let Command::Execute { sha256, upload, .. } = &mut other {
+        *sha256 = "0".repeat(64);
+        *upload = Some("u2".into());
+    }
+    core.step(&mut sim, vec![msg("y", 13, other)]);
+    let t0 = sim.time();
+    let reason = loop {
+        let out = core.step(&mut sim, Vec::new());
+        if let Some((
+            _,
+            ReplyBody::Result {
+                outcome, reason, ..
+            },
+        )) = replies(&out).into_iter().find(|(id, _)| id == "y")
+        {
+            assert_eq!(outcome, Outcome::Failed);
+            break reason.unwrap_or_default();
+        }
+        assert!(sim.time() - t0 < 2.0, "no result for the waiting execute");
+    };
+    assert!(
+        sim.time() - t0 >= 0.5,
+        "failed early, after {} s",
+        sim.time() - t0
+    );
+    assert_eq!(
+        reason,
+        "its skill's upload (command u2) did not arrive within the deadline (0.5 s)"
+    );
 }

@@ -178,6 +178,8 @@ pub async fn get_one(State(st): State<Shared>, Id(id): Id) -> ApiResult<Json<Val
     v["start"] = json!(skill.start());
     v["goal"] = json!(skill.goal());
     v["duration_s"] = json!(skill.duration());
+    // What an upload of it puts on the link: its compact form, as base64 in the command.
+    v["upload_bytes"] = json!(shared::wire::protocol::CompactSkill(skill.to_compact()).wire_len());
     Ok(Json(v))
 }
 

@@ -13,7 +13,7 @@ use serde::Deserialize;
 use serde_json::{json, Value};
 use shared::learning::demo::DemonstrationSet;
 use shared::pose::Pose;
-use shared::wire::protocol::{Mode, Tolerance};
+use shared::wire::protocol::{Mode, SkillUpload, Tolerance};
 
 fn vehicle_json(st: &Shared, v: &VehicleInfo) -> Value {
     json!({"id": v.id, "alive": v.alive, "last_seen_s": v.last_seen_s,
@@ -97,11 +97,10 @@ pub async fn execute(
         .as_ref()
         .ok_or_else(|| ApiError::conflict(format!("no status from {id} yet")))?;
     crate::reach::check_world_target(status, &req.target)?;
-    // Only what the vehicle needs crosses the link: the skill without its plot band.
-    let (document, _) = skill
-        .upload_document()
+    // Only what the vehicle needs crosses the link: the skill's compact form, without its band.
+    let upload = SkillUpload::of(&skill)
         .map_err(|e| ApiError::internal("preparing a skill for upload", e))?;
-    st.gateway.ground.register_skill(&stored.id, document);
+    st.gateway.ground.register_skill(&stored.id, upload);
     let deadline_s = req
         .deadline_s
         .unwrap_or_else(|| (4.0 * skill.duration()).max(60.0));

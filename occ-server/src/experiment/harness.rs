@@ -25,7 +25,8 @@ use shared::models::vehicle::current::CurrentConfig;
 use shared::pose::Pose;
 use shared::wire::link::{Direction, DirectionConfig, LinkConfig};
 use shared::wire::protocol::{
-    AuthKey, CommandState, GripperCommand, RetransmitPolicy, TeleopSample, TeleopTarget, Tolerance,
+    AuthKey, CommandState, GripperCommand, RetransmitPolicy, SkillUpload, TeleopSample,
+    TeleopTarget, Tolerance,
 };
 use std::collections::HashMap;
 
@@ -57,24 +58,21 @@ pub struct Fixture {
     pub operator: OperatorParams,
 }
 
-/// A skill as it crosses the link: its JSON document and content hash.
+/// A skill as it crosses the link: its compact form and content hash.
 #[derive(Clone)]
 pub struct UploadableSkill {
     pub id: String,
     pub skill: Skill,
-    pub document: serde_json::Value,
-    pub sha256: String,
+    pub upload: SkillUpload,
 }
 
 impl UploadableSkill {
     pub fn new(id: &str, skill: &Skill) -> Result<Self> {
-        let (document, sha256) = skill.upload_document().context("skill JSON")?;
-        let skill = skill.without_band();
+        let upload = SkillUpload::of(skill).context("skill JSON")?;
         Ok(Self {
             id: id.to_string(),
-            skill,
-            document,
-            sha256,
+            skill: skill.without_band(),
+            upload,
         })
     }
 }
@@ -286,10 +284,7 @@ pub fn run(fixture: &Fixture, spec: &RunSpec) -> Result<(RunRecord, Option<Trace
             site_secret: Some(SITE_SECRET.to_vec()),
             ..KeyStore::default()
         },
-        retransmit: retransmit_policy(
-            c.delay_s,
-            upload.map_or(0, |u| u.document.to_string().len()),
-        ),
+        retransmit: retransmit_policy(c.delay_s, upload.map_or(0, |u| u.upload.skill.wire_len())),
         ..GroundConfig::default()
     };
     let mut ground = GroundCore::new(ground_config, 1);
@@ -344,7 +339,7 @@ pub fn run(fixture: &Fixture, spec: &RunSpec) -> Result<(RunRecord, Option<Trace
                             t,
                             VEHICLE,
                             &skill.id,
-                            skill.document.clone(),
+                            skill.upload.clone(),
                         )?);
                     }
                     let uploaded = upload_id

@@ -13,7 +13,7 @@ use super::teleop::{Admit, ClientId};
 use super::GroundEvent;
 use crate::journal::{CommandJournal, Opened};
 use shared::wire::keys::{self, KeyKind};
-use shared::wire::protocol::{LinkHint, Message, Mode, TeleopSample, TrackedCommand};
+use shared::wire::protocol::{LinkHint, Message, Mode, SkillUpload, TeleopSample, TrackedCommand};
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
@@ -305,7 +305,7 @@ impl Ground {
     }
 
     /// See [`GroundCore::register_skill`].
-    pub fn register_skill(&self, skill_id: &str, skill: serde_json::Value) -> String {
+    pub fn register_skill(&self, skill_id: &str, skill: SkillUpload) -> String {
         self.inner.lock().register_skill(skill_id, skill)
     }
 
@@ -314,7 +314,7 @@ impl Ground {
         &self,
         vehicle: &str,
         skill_id: &str,
-        skill: serde_json::Value,
+        skill: SkillUpload,
     ) -> Result<String, GroundError> {
         self.inner.with_core(Vec::new(), |c, now| {
             c.upload_skill(now, vehicle, skill_id, skill)

@@ -275,25 +275,26 @@ async fn a_skill_crosses_a_600_ms_lossy_link_and_the_vehicle_grips_the_valve() {
         err.position_m <= tolerance.position_m && err.orientation_rad <= tolerance.orientation_rad,
         "{err:?}"
     );
-    let first_acks = replies
+    // Started once: a retransmission is answered with the last reply, never a new start.
+    let starts = replies
         .lock()
         .unwrap()
         .iter()
-        .filter(|r| r.command_id == id && matches!(r.body, ReplyBody::Ack { duplicate: false }))
+        .filter(|r| {
+            r.command_id == id
+                && matches!(r.body, ReplyBody::Progress { progress, .. } if progress == 0.0)
+        })
         .count();
-    assert_eq!(
-        first_acks, 1,
-        "the vehicle must acknowledge the execute command exactly once"
-    );
+    assert!(starts >= 1, "the execute never started");
     let status = ground.vehicle("rov-1").unwrap().status.unwrap();
     assert!(
         holding,
         "the vehicle should keep holding the valve, station keeping: {:?} {:?}",
         status.mode, status.gripper
     );
-    assert!(
-        status.command_gate.accepted >= 2,
-        "upload and execute accepted: {:?}",
+    assert_eq!(
+        status.command_gate.accepted, 2,
+        "upload and execute accepted, each once: {:?}",
         status.command_gate
     );
     assert!(

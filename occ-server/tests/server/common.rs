@@ -14,6 +14,7 @@ use serde_json::Value;
 use shared::learning::demo::DemonstrationSet;
 use shared::learning::skill::{learn, LearnParams};
 use shared::wire::link::{DirectionConfig, LinkConfig};
+use shared::wire::protocol::SkillUpload;
 use std::path::{Path, PathBuf};
 use std::sync::{RwLock, RwLockReadGuard, RwLockWriteGuard};
 use std::time::{Duration, Instant};
@@ -300,9 +301,9 @@ impl Agent {
     }
 }
 
-/// The skill learned from the bundled demonstrations, as the JSON the ground uploads.
-pub fn learned_skill() -> serde_json::Value {
+/// The skill learned from the bundled demonstrations, as the ground uploads it.
+pub fn learned_skill() -> SkillUpload {
     let demos = DemonstrationSet::bundled().unwrap();
     let (skill, _) = learn(&demos, &LearnParams::default()).unwrap();
-    serde_json::from_str(&skill.to_json()).unwrap()
+    SkillUpload::of(&skill).unwrap()
 }

@@ -105,7 +105,7 @@ async fn the_live_skill_cell_agrees_with_the_fast_harness_run_of_the_same_seed()
         ground_session,
         GroundConfig {
             keys,
-            retransmit: harness::retransmit_policy(c.delay_s, skill.document.to_string().len()),
+            retransmit: harness::retransmit_policy(c.delay_s, skill.upload.skill.wire_len()),
             ..GroundConfig::default()
         },
         None,
@@ -147,7 +147,7 @@ async fn the_live_skill_cell_agrees_with_the_fast_harness_run_of_the_same_seed()
 
     // Setup (not timed, as in the harness): the upload; then the task: one execute command.
     let upload = ground
-        .upload_skill(harness::VEHICLE, &skill.id, skill.document.clone())
+        .upload_skill(harness::VEHICLE, &skill.id, skill.upload.clone())
         .expect("upload sent");
     let uploaded = wait_for(Duration::from_secs(15), || {
         ground

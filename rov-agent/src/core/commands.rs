@@ -1,14 +1,12 @@
 //! One command that passed the gate: acknowledged, then acted on (mode changes, teleoperation
 //! input, skill upload, execute, abort).
 
-use super::{Activity, AgentCore, StepOutput, TeleopState};
+use super::skill::{ExecuteOrder, ParkedExecute};
+use super::{Activity, AgentCore, SkillRefusal, StepOutput, TeleopState};
 use crate::sim::Simulation;
-use shared::learning::skill::Skill;
 use shared::models::teleop::{MasterSample, TeleopTarget};
 use shared::wire::keys;
-use shared::wire::protocol::{
-    skill_sha256, Command, Message, Mode, Outcome, Reply, ReplyBody, Verdict,
-};
+use shared::wire::protocol::{Command, Message, Mode, Outcome, Reply, ReplyBody, Verdict};
 
 impl AgentCore {
     pub(super) fn handle(
@@ -44,30 +42,39 @@ impl AgentCore {
         };
         let id = msg.command_id.clone();
         let tracked = msg.command.is_tracked();
-        if tracked {
+        self.act(sim, now, &id, msg.command, out);
+        // A command that was answered in the same tick (a result, or a skill's first progress)
+        // needs no acknowledgement besides: on a 9.6 kbit/s link each reply is a quarter second.
+        if tracked && !self.gate.has_replied(&id) {
             self.reply(out, &id, now, ReplyBody::Ack { duplicate: false });
         }
-        match msg.command {
+    }
+
+    fn act(
+        &mut self,
+        sim: &Simulation,
+        now: f64,
+        id: &str,
+        command: Command,
+        out: &mut StepOutput,
+    ) {
+        let id = id.to_string();
+        match command {
             Command::UploadSkill {
                 skill_id,
                 sha256,
                 skill,
             } => {
-                let (outcome, reason) = if skill_sha256(&skill) != sha256 {
-                    (
-                        Outcome::Failed,
-                        Some("skill content does not match its sha256".to_string()),
-                    )
-                } else {
-                    match Skill::from_json(&skill.to_string()) {
-                        Ok(parsed) => {
-                            self.skills.insert(skill_id, (sha256, parsed));
-                            (Outcome::Succeeded, None)
-                        }
-                        Err(e) => (Outcome::Failed, Some(format!("skill does not load: {e}"))),
+                let (outcome, reason) = match skill.open(&sha256) {
+                    Ok(parsed) => {
+                        self.skills
+                            .insert(skill_id.clone(), (sha256.clone(), parsed));
+                        (Outcome::Succeeded, None)
                     }
+                    Err(e) => (Outcome::Failed, Some(e.to_string())),
                 };
-                self.result(out, &id, now, outcome, None, reason);
+                self.result(out, &id, now, outcome, None, reason.clone());
+                self.upload_landed(sim, now, &skill_id, &sha256, reason, out);
             }
             Command::Execute {
                 skill_id,
@@ -75,28 +82,45 @@ impl AgentCore {
                 target,
                 tolerance,
                 deadline_s,
+                upload,
             } => {
-                if let Err(refusal) = self.start_skill(
-                    sim, now, &id, &skill_id, &sha256, target, tolerance, deadline_s,
-                ) {
-                    self.result(
+                let order = ExecuteOrder {
+                    command_id: id.clone(),
+                    skill_id,
+                    sha256,
+                    target,
+                    tolerance,
+                    deadline_s,
+                    accepted_at: now,
+                };
+                match (self.start_skill(sim, now, &order), upload) {
+                    (Ok(()), _) => self.started(out, &id, now),
+                    // Sent right behind its upload, which has not landed (lost, or the ground's
+                    // retransmission is on its way): wait for it rather than refuse.
+                    (
+                        Err(SkillRefusal::NotCached(_) | SkillRefusal::OtherVersion { .. }),
+                        Some(upload),
+                    ) => {
+                        if let Some(older) = self.parked.replace(ParkedExecute { order, upload }) {
+                            let reason = format!("superseded by command {id}");
+                            self.result(
+                                out,
+                                &older.order.command_id,
+                                now,
+                                Outcome::Failed,
+                                None,
+                                Some(reason),
+                            );
+                        }
+                    }
+                    (Err(refusal), _) => self.result(
                         out,
                         &id,
                         now,
                         Outcome::Failed,
                         None,
                         Some(refusal.to_string()),
-                    );
-                } else {
-                    self.reply(
-                        out,
-                        &id,
-                        now,
-                        ReplyBody::Progress {
-                            progress: 0.0,
-                            error: None,
-                        },
-                    );
+                    ),
                 }
             }
             Command::Abort { command_id } => {
@@ -172,6 +196,75 @@ impl AgentCore {
                 }
                 self.result(out, &id, now, Outcome::Succeeded, None, None);
             }
+        }
+    }
+}
+
+impl AgentCore {
+    /// A skill started: its first progress says so (the state `running` on the ground).
+    fn started(&mut self, out: &mut StepOutput, id: &str, now: f64) {
+        self.reply(
+            out,
+            id,
+            now,
+            ReplyBody::Progress {
+                progress: 0.0,
+                error: None,
+            },
+        );
+    }
+
+    /// An upload of `skill_id` was handled (`failure` is why it was refused): the execute waiting
+    /// for it starts, or fails with the upload's reason.
+    fn upload_landed(
+        &mut self,
+        sim: &Simulation,
+        now: f64,
+        skill_id: &str,
+        sha256: &str,
+        failure: Option<String>,
+        out: &mut StepOutput,
+    ) {
+        let waits = self
+            .parked
+            .as_ref()
+            .is_some_and(|p| p.order.skill_id == skill_id && p.order.sha256 == sha256);
+        let Some(parked) = self.parked.take_if(|_| waits) else {
+            return;
+        };
+        let id = parked.order.command_id.clone();
+        let refused = match failure {
+            Some(reason) => Some(format!("skill upload failed: {reason}")),
+            None => self
+                .start_skill(sim, now, &parked.order)
+                .err()
+                .map(|r| r.to_string()),
+        };
+        match refused {
+            None => self.started(out, &id, now),
+            Some(reason) => self.result(out, &id, now, Outcome::Failed, None, Some(reason)),
+        }
+    }
+
+    /// An execute that waited for its upload past its deadline fails.
+    pub(super) fn expire_parked(&mut self, now: f64, out: &mut StepOutput) {
+        let late = self
+            .parked
+            .as_ref()
+            .is_some_and(|p| now - p.order.accepted_at > p.order.deadline_s);
+        if let Some(p) = self.parked.take_if(|_| late) {
+            let reason = format!(
+                "its skill's upload (command {}) did not arrive within the deadline ({} s)",
+                p.upload, p.order.deadline_s
+            );
+            self.result(
+                out,
+                &p.order.command_id,
+                now,
+                Outcome::Failed,
+                None,
+                Some(reason),
+            );
         }
     }
 }

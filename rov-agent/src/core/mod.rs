@@ -29,8 +29,8 @@ use std::collections::HashMap;
 mod commands;
 mod skill;
 
-use skill::RunningSkill;
 pub use skill::SkillRefusal;
+use skill::{ParkedExecute, RunningSkill};
 
 #[derive(Debug, Clone)]
 pub struct CoreConfig {
@@ -127,6 +127,8 @@ pub struct AgentCore {
     /// A problem of the agent's own that status reports as an alert (the vehicle state cannot be
     /// saved).
     agent_alert: Option<String>,
+    /// An execute waiting for the upload it was sent behind.
+    parked: Option<ParkedExecute>,
 }
 
 impl AgentCore {
@@ -158,6 +160,7 @@ impl AgentCore {
             status_seq: 0,
             video_seq: 0,
             agent_alert: None,
+            parked: None,
         }
     }
 
@@ -208,6 +211,7 @@ impl AgentCore {
             }
             self.handle(sim, now, &msg.payload, &mut out);
         }
+        self.expire_parked(now, &mut out);
         let input = self.control(sim, now, &mut out);
         sim.tick(&input);
         self.after_tick(sim, &mut out);

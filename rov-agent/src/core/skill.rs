@@ -54,19 +54,44 @@ pub(super) fn final_error(ee: &Isometry3<f64>, target: &Isometry3<f64>) -> Final
     }
 }
 
+/// An execute command as the vehicle accepted it.
+#[derive(Debug, Clone)]
+pub(super) struct ExecuteOrder {
+    pub(super) command_id: String,
+    pub(super) skill_id: String,
+    pub(super) sha256: String,
+    pub(super) target: Pose,
+    pub(super) tolerance: Tolerance,
+    pub(super) deadline_s: f64,
+    /// When the gate accepted it: the deadline counts from here.
+    pub(super) accepted_at: f64,
+}
+
+/// An execute that arrived before its skill: the ground sent it right behind the upload `upload`
+/// (pipelined, to save a round trip), and the upload was lost or is still arriving.
+#[derive(Debug, Clone)]
+pub(super) struct ParkedExecute {
+    pub(super) order: ExecuteOrder,
+    pub(super) upload: String,
+}
+
 impl AgentCore {
-    #[allow(clippy::too_many_arguments)]
     pub(super) fn start_skill(
         &mut self,
         sim: &Simulation,
         now: f64,
-        command_id: &str,
-        skill_id: &str,
-        sha256: &str,
-        target: Pose,
-        tolerance: Tolerance,
-        deadline_s: f64,
+        order: &ExecuteOrder,
     ) -> Result<(), SkillRefusal> {
+        let ExecuteOrder {
+            command_id,
+            skill_id,
+            sha256,
+            target,
+            tolerance,
+            deadline_s,
+            accepted_at,
+        } = order;
+        let (target, tolerance, deadline_s) = (*target, *tolerance, *deadline_s);
         if matches!(self.activity, Activity::Skill(_)) {
             return Err(SkillRefusal::Busy);
         }
@@ -99,7 +124,7 @@ impl AgentCore {
             executor,
             target,
             tolerance,
-            accepted_at: now,
+            accepted_at: *accepted_at,
             deadline_s: if deadline_s.is_finite() && deadline_s > 0.0 {
                 deadline_s
             } else {

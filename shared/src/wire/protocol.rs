@@ -19,11 +19,13 @@ mod auth;
 mod downlink;
 mod gate;
 mod tracker;
+mod upload;
 
 pub use auth::{canonical_json, skill_sha256, AuthKey, AuthKeyError};
 pub use downlink::{DownlinkAuth, DownlinkReject, DownlinkSigner, DownlinkVerifier, ReplayWindow};
 pub use gate::{CommandGate, GateCounters, RejectReason, Verdict, REMEMBERED_COMMANDS};
 pub use tracker::{CommandTracker, LinkHint, RetransmitPolicy, TrackedCommand};
+pub use upload::{CompactSkill, SkillUpload, UploadError};
 
 /// The protocol version this build speaks.
 pub const PROTOCOL_VERSION: u32 = 1;
@@ -273,10 +275,10 @@ pub enum Command {
     /// The learned skill, sent once; the vehicle caches it by id and content hash.
     UploadSkill {
         skill_id: String,
-        /// SHA-256 of the skill's canonical JSON ([`skill_sha256`]), hex.
+        /// SHA-256 of the skill's JSON upload document ([`skill_sha256`]), hex.
         sha256: String,
-        /// The skill document, opaque to the protocol.
-        skill: serde_json::Value,
+        /// The skill in its compact wire form, base64 ([`SkillUpload`]).
+        skill: CompactSkill,
     },
     /// Execute a cached skill with its goal at `target` (world frame).
     Execute {
@@ -288,6 +290,11 @@ pub enum Command {
         tolerance: Tolerance,
         /// Give up (result `failed`) when not done this many seconds after the vehicle accepts it.
         deadline_s: f64,
+        /// The upload this execute was sent right behind (the ground does not wait for its
+        /// result). A vehicle that lacks the skill keeps the execute until that upload arrives,
+        /// within `deadline_s`, instead of refusing it.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        upload: Option<String>,
     },
     /// Stop the running skill at once (or the named command only, if it is the one running).
     Abort {
@@ -674,6 +681,7 @@ mod tests {
             target: Pose::new([2.0, 0.5, 96.0], [1.0, 0.0, 0.0, 0.0]),
             tolerance: Tolerance::default(),
             deadline_s: 120.0,
+            upload: None,
         };
         let m = SignedCommand::sign(&key, "rov-1", "c-1", 7, exec);
         let v: serde_json::Value = serde_json::from_slice(&m.to_bytes()).unwrap();

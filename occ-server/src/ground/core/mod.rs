@@ -21,7 +21,7 @@ use super::GroundEvent;
 use shared::pose::Pose;
 use shared::wire::keys;
 use shared::wire::protocol::{
-    skill_sha256, Command, CommandState, CommandTracker, LinkHint, Message, Mode, RetransmitPolicy,
+    Command, CommandState, CommandTracker, LinkHint, Message, Mode, RetransmitPolicy, SkillUpload,
     TeleopSample, Tolerance, TrackedCommand,
 };
 use std::collections::HashMap;
@@ -138,7 +138,7 @@ pub struct GroundCore {
     trust: Trust,
     teleop: Forwarder,
     /// Skills known to the ground: id -> (sha256, document).
-    skills: HashMap<String, (String, Arc<serde_json::Value>)>,
+    skills: HashMap<String, Arc<SkillUpload>>,
     /// Per (vehicle, skill id, sha256): where its upload stands.
     uploads: HashMap<(String, String, String), UploadState>,
     /// Executions waiting for an upload command to succeed: upload id -> execute ids.
@@ -242,10 +242,9 @@ impl GroundCore {
 
     /// Makes a skill known so that `execute` can upload it when a vehicle lacks it. Returns its
     /// content hash.
-    pub fn register_skill(&mut self, skill_id: &str, skill: serde_json::Value) -> String {
-        let sha = skill_sha256(&skill);
-        self.skills
-            .insert(skill_id.to_string(), (sha.clone(), Arc::new(skill)));
+    pub fn register_skill(&mut self, skill_id: &str, skill: SkillUpload) -> String {
+        let sha = skill.sha256.clone();
+        self.skills.insert(skill_id.to_string(), Arc::new(skill));
         sha
     }
 
@@ -255,34 +254,40 @@ impl GroundCore {
         now: f64,
         vehicle: &str,
         skill_id: &str,
-        skill: serde_json::Value,
+        skill: SkillUpload,
     ) -> Result<String, GroundError> {
         self.check_vehicle(vehicle)?;
-        let sha = self.register_skill(skill_id, skill);
-        Ok(self.start_upload(now, vehicle, skill_id, &sha))
+        let upload = Arc::new(skill);
+        self.skills.insert(skill_id.to_string(), upload.clone());
+        Ok(self.start_upload(now, vehicle, skill_id, &upload))
     }
 
-    fn start_upload(&mut self, now: f64, vehicle: &str, skill_id: &str, sha: &str) -> String {
-        let skill = self
-            .skills
-            .get(skill_id)
-            .map(|(_, s)| (**s).clone())
-            .unwrap_or(serde_json::Value::Null);
+    fn start_upload(
+        &mut self,
+        now: f64,
+        vehicle: &str,
+        skill_id: &str,
+        upload: &SkillUpload,
+    ) -> String {
         let command = Command::UploadSkill {
             skill_id: skill_id.to_string(),
-            sha256: sha.to_string(),
-            skill,
+            sha256: upload.sha256.clone(),
+            skill: upload.skill.clone(),
         };
         let id = self.send(now, vehicle, command, Some(skill_id), None);
         self.uploads.insert(
-            (vehicle.to_string(), skill_id.to_string(), sha.to_string()),
+            (
+                vehicle.to_string(),
+                skill_id.to_string(),
+                upload.sha256.clone(),
+            ),
             UploadState::InFlight(id.clone()),
         );
         id
     }
 
     /// "Execute learned skill at target". Uploads the skill first when this vehicle does not have
-    /// this version yet; the execution is sent once the vehicle confirms the upload.
+    /// this version yet, and sends the execution right behind it (it fails if the upload does).
     pub fn execute(
         &mut self,
         now: f64,
@@ -301,23 +306,27 @@ impl GroundCore {
                 request.deadline_s
             )));
         }
-        let sha = self
+        let upload = self
             .skills
             .get(&request.skill_id)
-            .map(|(sha, _)| sha.clone())
+            .cloned()
             .ok_or_else(|| GroundError::UnknownSkill(request.skill_id.clone()))?;
+        let sha = upload.sha256.clone();
+        let upload_key = (vehicle.to_string(), request.skill_id.clone(), sha.clone());
+        let upload = match self.uploads.get(&upload_key).cloned() {
+            Some(UploadState::Cached) => None,
+            Some(UploadState::InFlight(id)) => Some(id),
+            None => Some(self.start_upload(now, vehicle, &request.skill_id, &upload)),
+        };
+        // Sent right behind the upload, not after its result: the vehicle keeps an execute that
+        // names its upload until the skill has landed, so a first use costs one round trip.
         let command = Command::Execute {
             skill_id: request.skill_id.clone(),
             sha256: sha.clone(),
             target: request.target,
             tolerance: request.tolerance,
             deadline_s: request.deadline_s,
-        };
-        let upload_key = (vehicle.to_string(), request.skill_id.clone(), sha.clone());
-        let upload = match self.uploads.get(&upload_key).cloned() {
-            Some(UploadState::Cached) => None,
-            Some(UploadState::InFlight(id)) => Some(id),
-            None => Some(self.start_upload(now, vehicle, &request.skill_id, &sha)),
+            upload: upload.clone(),
         };
         let id = self.send(
             now,

@@ -12,8 +12,8 @@ use shared::wire::protocol::{Command, CommandState, Message, SignedCommand, Trac
 use std::sync::Arc;
 
 impl GroundCore {
-    /// Assigns an id, tracks it (tracked kinds), and transmits it unless it waits for the upload
-    /// `after`.
+    /// Assigns an id, tracks it (tracked kinds), and transmits it. `after` is the upload it was
+    /// sent behind: if that upload fails, so does this command.
     pub(super) fn send(
         &mut self,
         now: f64,
@@ -25,10 +25,9 @@ impl GroundCore {
         let id = format!("c{:x}-{}", self.run_id, self.next_command);
         self.next_command += 1;
         let command = Arc::new(command);
-        let transmit_now = after.is_none();
         if command.is_tracked() {
             self.tracker
-                .track(now, &id, vehicle, command.kind(), skill, transmit_now);
+                .track(now, &id, vehicle, command.kind(), skill, true);
             let sent = Sent {
                 vehicle: vehicle.to_string(),
                 command: command.clone(),
@@ -40,9 +39,7 @@ impl GroundCore {
                 self.changed(c);
             }
         }
-        if transmit_now {
-            self.transmit(now, vehicle, &id, &command);
-        }
+        self.transmit(now, vehicle, &id, &command);
         id
     }
 
@@ -166,6 +163,11 @@ impl GroundCore {
                     }
                 }
                 for id in self.waiting.remove(&c.command_id).unwrap_or_default() {
+                    // Sent already, behind the upload; only one a journal of an older build
+                    // recorded as waiting has never left.
+                    if self.tracker.get(&id).is_some_and(|e| e.attempts > 0) {
+                        continue;
+                    }
                     self.tracker.release(now, &id);
                     if let Some(Sent {
                         vehicle, command, ..

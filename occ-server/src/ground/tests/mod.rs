@@ -4,8 +4,9 @@ use super::*;
 use shared::pose::Pose;
 use shared::wire::keys;
 use shared::wire::protocol::{
-    AuthKey, Command, CommandGate, CommandState, DownlinkSigner, Message, Mode, Outcome, Reply,
-    ReplyBody, RetransmitPolicy, Status, TeleopSample, Tolerance, Verdict,
+    AuthKey, Command, CommandGate, CommandState, CompactSkill, DownlinkSigner, Message, Mode,
+    Outcome, Reply, ReplyBody, RetransmitPolicy, SkillUpload, Status, TeleopSample, Tolerance,
+    Verdict,
 };
 use std::sync::atomic::{AtomicU64, Ordering};
 
@@ -89,6 +90,14 @@ fn done(vehicle: &str, id: &str, t: f64) -> Incoming {
     )
 }
 
+/// An upload the ground handles as it handles any: it never looks inside a skill.
+fn opaque_skill() -> SkillUpload {
+    SkillUpload {
+        sha256: "5e".repeat(32),
+        skill: CompactSkill(b"any bytes".to_vec()),
+    }
+}
+
 fn request() -> ExecuteRequest {
     ExecuteRequest {
         skill_id: "grip".into(),
@@ -99,44 +108,75 @@ fn request() -> ExecuteRequest {
 }
 
 #[test]
-fn an_execute_uploads_its_skill_first_and_is_sent_once_the_vehicle_has_it() {
+fn an_execute_goes_right_behind_its_skills_upload_and_names_it() {
     let mut g = core();
     let mut vehicle = gate("rov-1");
-    let sha = g.register_skill("grip", serde_json::json!({"any": "document"}));
+    let sha = g.register_skill("grip", opaque_skill());
     let exec = g.execute(0.0, "rov-1", request()).expect("accepted");
     let out = g.step(0.0, Vec::new());
     let sent = accepted(&mut vehicle, &out.messages);
-    assert_eq!(sent.len(), 1, "only the upload goes first");
-    let (upload, Command::UploadSkill { sha256, .. }) = &sent[0] else {
+    // Both at once, the upload first: the vehicle keeps an execute that names its upload until
+    // the skill has landed, so the first use costs one round trip, not two.
+    let [(upload, Command::UploadSkill { sha256, .. }), (
+        id,
+        Command::Execute {
+            sha256: exec_sha,
+            upload: named,
+            ..
+        },
+    )] = &sent[..]
+    else {
         panic!("{sent:?}")
     };
-    assert_eq!(sha256, &sha);
+    assert_eq!((sha256, exec_sha), (&sha, &sha));
+    assert_eq!((id, named.as_ref()), (&exec, Some(upload)));
     assert_eq!(
         g.command(&exec).map(|c| (c.state, c.attempts)),
-        Some((CommandState::Sent, 0))
+        Some((CommandState::Sent, 1))
     );
-
-    let out = g.step(
+    g.step(
         0.5,
         vec![
             reply("rov-1", upload, 0.4, ReplyBody::Ack { duplicate: false }),
             done("rov-1", upload, 0.4),
         ],
     );
-    let sent = accepted(&mut vehicle, &out.messages);
-    assert!(
-        matches!(&sent[..], [(id, Command::Execute { sha256, .. })] if *id == exec && *sha256 == sha),
-        "{sent:?}"
-    );
     // The round trip was measured on the upload (0.5 s): the execute's timer follows RFC 6298.
     assert_eq!(g.round_trip_s(), Some(0.5));
 
-    // The same skill again: no second upload.
+    // The same skill again: no second upload, and the execute names none.
     let again = g.execute(1.0, "rov-1", request()).expect("accepted");
     let sent = accepted(&mut vehicle, &g.step(1.0, Vec::new()).messages);
     assert!(
-        matches!(&sent[..], [(id, Command::Execute { .. })] if *id == again),
+        matches!(&sent[..], [(id, Command::Execute { upload: None, .. })] if *id == again),
         "{sent:?}"
+    );
+}
+
+#[test]
+fn an_execute_fails_with_its_upload() {
+    let mut g = core();
+    let mut vehicle = gate("rov-1");
+    g.register_skill("grip", opaque_skill());
+    let exec = g.execute(0.0, "rov-1", request()).expect("accepted");
+    let sent = accepted(&mut vehicle, &g.step(0.0, Vec::new()).messages);
+    let upload = sent[0].0.clone();
+    let refused = reply(
+        "rov-1",
+        &upload,
+        0.4,
+        ReplyBody::Result {
+            outcome: Outcome::Failed,
+            final_error: None,
+            reason: Some("skill content does not match its sha256".into()),
+        },
+    );
+    g.step(0.5, vec![refused]);
+    let c = g.command(&exec).expect("tracked");
+    assert_eq!(c.state, CommandState::Failed);
+    assert_eq!(
+        c.reason.as_deref(),
+        Some("skill upload failed: skill content does not match its sha256")
     );
 }
 
@@ -272,7 +312,7 @@ fn teleop_is_rate_limited_and_the_deadman_holds_the_vehicle_when_input_stops() {
 fn a_lost_vehicle_is_alerted_and_gets_its_skill_uploaded_again() {
     let mut g = core();
     let mut vehicle = gate("rov-1");
-    g.register_skill("grip", serde_json::json!({"any": "document"}));
+    g.register_skill("grip", opaque_skill());
     g.step(
         0.0,
         vec![Incoming::Liveliness {
@@ -282,13 +322,9 @@ fn a_lost_vehicle_is_alerted_and_gets_its_skill_uploaded_again() {
     );
     g.execute(0.0, "rov-1", request()).expect("accepted");
     let sent = accepted(&mut vehicle, &g.step(0.0, Vec::new()).messages);
-    let upload = sent[0].0.clone();
-    let sent = accepted(
-        &mut vehicle,
-        &g.step(0.5, vec![done("rov-1", &upload, 0.4)]).messages,
-    );
-    // The execute went out once the skill was there; it runs to its end before the vehicle is lost.
-    let execute = sent[0].0.clone();
+    let (upload, execute) = (sent[0].0.clone(), sent[1].0.clone());
+    // The skill lands and the execute runs to its end before the vehicle is lost.
+    g.step(0.5, vec![done("rov-1", &upload, 0.4)]);
     g.step(0.6, vec![done("rov-1", &execute, 0.55)]);
     let out = g.step(
         1.0,
@@ -302,7 +338,13 @@ fn a_lost_vehicle_is_alerted_and_gets_its_skill_uploaded_again() {
     g.execute(2.0, "rov-1", request()).expect("accepted");
     let sent = accepted(&mut vehicle, &g.step(2.0, Vec::new()).messages);
     assert!(
-        matches!(&sent[..], [(_, Command::UploadSkill { .. })]),
+        matches!(
+            &sent[..],
+            [
+                (_, Command::UploadSkill { .. }),
+                (_, Command::Execute { .. })
+            ]
+        ),
         "uploaded again: {sent:?}"
     );
 }
@@ -323,7 +365,7 @@ fn requests_the_ground_cannot_sign_or_send_are_refused_with_the_reason() {
         g.execute(0.0, "rov-1", request()),
         Err(GroundError::UnknownSkill("grip".into()))
     );
-    g.register_skill("grip", serde_json::json!({}));
+    g.register_skill("grip", opaque_skill());
     let late = ExecuteRequest {
         deadline_s: 0.0,
         ..request()

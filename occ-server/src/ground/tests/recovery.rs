@@ -51,7 +51,7 @@ fn a_restarted_ground_settles_every_recovered_command_from_the_vehicle_and_runs_
     let mut vehicle = gate("rov-1");
     let mut journal = Journal::default();
     journal.keep(&g.step(0.0, vec![status(BOOT, Vec::new())]));
-    g.register_skill("grip", serde_json::json!({"any": "document"}));
+    g.register_skill("grip", opaque_skill());
 
     // Finished before the crash.
     let hold = g.set_mode(1.0, "rov-1", Mode::Hold).expect("accepted");
@@ -64,16 +64,13 @@ fn a_restarted_ground_settles_every_recovered_command_from_the_vehicle_and_runs_
     let exec = g.execute(2.0, "rov-1", request()).expect("accepted");
     let out = g.step(2.0, Vec::new());
     journal.keep(&out);
-    let [(upload, _)] = &accepted(&mut vehicle, &out.messages)[..] else {
-        panic!("one upload")
+    let [(upload, _), (sent_exec, _)] = &accepted(&mut vehicle, &out.messages)[..] else {
+        panic!("the upload and the execute behind it")
     };
+    assert_eq!(sent_exec, &exec);
     let out = g.step(2.5, vec![done("rov-1", upload, 2.4)]);
     journal.keep(&out);
-    assert_eq!(
-        accepted(&mut vehicle, &out.messages).len(),
-        1,
-        "the execute"
-    );
+    assert!(out.messages.is_empty(), "nothing sent twice");
     let ack = ReplyBody::Ack { duplicate: false };
     let out = g.step(3.0, vec![reply("rov-1", &exec, 2.9, ack.clone())]);
     journal.keep(&out);
@@ -141,13 +138,13 @@ fn a_vehicle_that_restarted_fails_what_it_held_and_is_never_sent_it_again() {
     let mut g = core();
     let mut vehicle = gate("rov-1");
     let mut journal = Journal::default();
-    g.register_skill("grip", serde_json::json!({"any": "document"}));
+    g.register_skill("grip", opaque_skill());
     // Sent before the vehicle's first status: it learns the run from that status.
     let exec = g.execute(0.0, "rov-1", request()).expect("accepted");
     let out = g.step(0.0, Vec::new());
     journal.keep(&out);
-    let [(upload, _)] = &accepted(&mut vehicle, &out.messages)[..] else {
-        panic!("one upload")
+    let [(upload, _), _] = &accepted(&mut vehicle, &out.messages)[..] else {
+        panic!("the upload and the execute behind it")
     };
     let out = g.step(
         0.5,
@@ -200,7 +197,13 @@ fn a_vehicle_that_restarted_fails_what_it_held_and_is_never_sent_it_again() {
     g.execute(3.0, "rov-1", request()).expect("accepted");
     let sent = accepted(&mut gate("rov-1"), &g.step(3.0, Vec::new()).messages);
     assert!(
-        matches!(&sent[..], [(_, Command::UploadSkill { .. })]),
+        matches!(
+            &sent[..],
+            [
+                (_, Command::UploadSkill { .. }),
+                (_, Command::Execute { .. })
+            ]
+        ),
         "{sent:?}"
     );
 }

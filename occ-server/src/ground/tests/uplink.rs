@@ -12,19 +12,20 @@ use shared::wire::link::{Direction, Profile};
 struct Run {
     uplink_messages: u64,
     uplink_bytes: u64,
+    downlink_bytes: u64,
     upload_bytes: u64,
     /// When the ground knew the execute had succeeded, s.
     done_at: f64,
 }
 
 /// What the server uploads: the skill learned from the bundled demonstrations, without its plot band.
-fn learned_skill() -> serde_json::Value {
+fn learned_skill() -> SkillUpload {
     let demos = DemonstrationSet::bundled().expect("bundled demonstrations");
     let (skill, _) = learn(&demos, &LearnParams::default()).expect("learns");
-    skill.upload_document().expect("upload document").0
+    SkillUpload::of(&skill).expect("upload")
 }
 
-fn run(profile: Profile, skill: &serde_json::Value, knows_link: bool) -> Run {
+fn run(profile: Profile, skill: &SkillUpload, knows_link: bool) -> Run {
     let mut link_config = profile.config();
     link_config.uplink.loss = 0.0;
     link_config.downlink.loss = 0.0;
@@ -97,6 +98,7 @@ fn run(profile: Profile, skill: &serde_json::Value, knows_link: bool) -> Run {
             return Run {
                 uplink_messages: link.uplink.messages,
                 uplink_bytes: link.uplink.bytes,
+                downlink_bytes: link.downlink.bytes,
                 upload_bytes,
                 done_at: t,
             };
@@ -134,21 +136,27 @@ fn a_ground_that_knows_its_link_sends_no_byte_twice_on_any_profile() {
             "{}: the upload and the execute, once each",
             profile.name()
         );
-        // The first use costs the upload's serialisation and two round trips (upload, execute),
-        // and the commands' timers never fired early to get there sooner.
+        // The first use costs the upload's and the execute's serialisation and one round trip
+        // (the execute goes right behind the upload), and the timers never fired early to get
+        // there sooner. At most: both directions' serialisation, the round trip, and on each of
+        // its two crossings the jitter and one tick of this loop.
         if link.uplink.bandwidth_bps > 0.0 {
             let serialisation = r.uplink_bytes as f64 * 8.0 / link.uplink.bandwidth_bps;
-            let round_trips = 2.0 * (link.uplink.delay_ms + link.downlink.delay_ms) / 1e3;
+            let replies = r.downlink_bytes as f64 * 8.0 / link.downlink.bandwidth_bps;
+            let round_trip = (link.uplink.delay_ms + link.downlink.delay_ms) / 1e3;
+            let slack = (link.uplink.jitter_ms + link.downlink.jitter_ms) / 1e3 + 2.0 * 0.01;
             assert!(
-                r.done_at >= serialisation + 0.9 * round_trips,
-                "{}: {:.2} s",
+                r.done_at >= serialisation + 0.9 * round_trip
+                    && r.done_at <= serialisation + replies + round_trip + slack,
+                "{}: {:.2} s, serialisation {serialisation:.2} + {replies:.2} s, round trip \
+                 {round_trip:.2} s",
                 profile.name(),
                 r.done_at
             );
         }
     }
     // The same run on the acoustic modem by a ground that does not know the link: its first
-    // timeout (2 s) fires while the upload (about 7 s at 9.6 kbit/s) is still on the wire.
+    // timeout (2 s) fires while the upload (about 3.2 s at 9.6 kbit/s) is still on the wire.
     let blind = run(Profile::Acoustic, &skill, false);
     println!(
         "acoustic, link unknown: {} uplink messages, {} B, execute succeeded after {:.2} s",

@@ -207,7 +207,7 @@ impl Skill {
         Ok(skill)
     }
 
-    fn validate(&self) -> Result<(), LearnError> {
+    pub(super) fn validate(&self) -> Result<(), LearnError> {
         if !(self.duration.is_finite() && self.duration > 0.0) {
             return Err(LearnError::Invalid("duration must be positive".into()));
         }

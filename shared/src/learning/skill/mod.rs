@@ -9,11 +9,13 @@
 //! - `typical`: the GMR typical trajectory of the demonstrations and its band ([`state_points`]);
 //! - `encode`: the GMM encoding both methods use (BIC sweep, pooled EM runs);
 //! - `report`: [`LearnReport`] and how its reproduction errors are measured;
+//! - `compact`: the compact binary wire form ([`Skill::to_compact`], [`Skill::from_compact`]);
 //! - `format`: the versioned `udmp-skill` JSON format ([`SKILL_FORMAT`], [`Skill::to_json`],
 //!   [`Skill::from_json`]) and the stored parts;
 //! - `rollout`: offline rollouts ([`Skill::rollout`], [`RolloutSpec`]);
 //! - `executor`: the allocation-free per-tick [`SkillExecutor`].
 
+mod compact;
 mod encode;
 mod error;
 mod executor;

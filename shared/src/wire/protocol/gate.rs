@@ -203,6 +203,11 @@ impl CommandGate {
     }
 
     /// Records a reply the vehicle sent, so a retransmission gets it again.
+    /// True once a reply to this (remembered) command was recorded.
+    pub fn has_replied(&self, command_id: &str) -> bool {
+        self.replies.get(command_id).is_some_and(Option::is_some)
+    }
+
     pub fn record_reply(&mut self, reply: &Reply) {
         if let Some(slot) = self.replies.get_mut(&reply.command_id) {
             *slot = Some(reply.clone());
@@ -258,6 +263,7 @@ mod tests {
             target: Pose::IDENTITY,
             tolerance: Default::default(),
             deadline_s: 60.0,
+            upload: None,
         }
     }
 
