@@ -12,7 +12,8 @@ import statistics
 import sys
 from collections import defaultdict
 
-MODES = ["skill", "skill-dmp", "teleop"]
+FIRST_USE = "skill, first use"
+MODES = ["skill", FIRST_USE, "skill-dmp", "teleop"]
 
 
 def load(path):
@@ -23,6 +24,10 @@ def load(path):
                   "motion_end_position_error_m", "operator_inputs", "uplink_bytes", "downlink_bytes"):
             r[k] = float(r[k]) if r.get(k) not in (None, "", "null") else None
         r["success"] = r["success"].strip().lower() == "true"
+        # A UDMP run whose upload was part of the task is its own row, never pooled with the
+        # runs whose vehicle already held the skill.
+        if r.get("upload") == "in task":
+            r["mode"] = FIRST_USE
     return rows
 
 
@@ -122,13 +127,29 @@ def main():
         for r in failed:
             print(f"  failed: {r['bandwidth_bps']:.0e} bit/s loss {r['loss']:g} {r['current']} seed {r['seed']}: "
                   f"{(r['final_position_error_m'] or 0) * 1e3:.1f} mm, {r['failure']}")
+    # What a skill's first use costs on each link: the upload inside the task, against the same
+    # cells with the skill already on board (both currents pooled).
+    if any(r["mode"] == FIRST_USE for r in rows):
+        print("\nA skill's first use (its upload in the task) against the skill already on board, per link "
+              "(currents pooled; median time s, median uplink B):\n")
+        print("| one-way delay (s) | downlink (bit/s) | loss | first use: success | time | uplink | on board: time | uplink |")
+        print("|---:|---:|---:|---:|---:|---:|---:|---:|")
+        links = defaultdict(lambda: defaultdict(list))
+        for r in rows:
+            if r["mode"] in ("skill", FIRST_USE):
+                links[(r["delay_s"], r["bandwidth_bps"], r["loss"])][r["mode"]].append(r)
+        for key in sorted(links):
+            d, bw, loss = key
+            f, b = summary(links[key][FIRST_USE]), summary(links[key]["skill"])
+            print(f"| {d:g} | {bw:.0e} | {loss:g} | {100 * f['ok'] / f['runs']:.0f} % | {fmt_time(f['time'])} | {f['up']:.0f} "
+                  f"| {fmt_time(b['time'])} | {b['up']:.0f} |")
     # The skills' own error: where the motion (the DMP) left the jaws, before terminal servoing
     # closed the rest. The final error cannot tell the two learning methods apart; this can.
     if any(r["motion_end_position_error_m"] is not None for r in rows):
         print("\nThe skill's own error when its motion ended, before terminal servoing (median, max; mm):\n")
         print("| mode | " + " | ".join(f"{d:g} s" for d in delays) + " |")
         print("|---|" + "---:|" * len(delays))
-        for m in ("skill", "skill-dmp"):
+        for m in ("skill", FIRST_USE, "skill-dmp"):
             txt = []
             for d in delays:
                 e = [r["motion_end_position_error_m"] for r in by.get((m, d), []) if r["motion_end_position_error_m"] is not None]

@@ -7,7 +7,7 @@
 
 use super::operator::{GripperButton, Operator, OperatorParams, StatusView, VideoView};
 use super::recording::{Trace, TraceEvent, TraceFrame};
-use super::report::{Condition, Mode, RunRecord};
+use super::report::{Condition, Mode, RunRecord, Upload};
 use super::simlink::SimLink;
 use crate::ground::{
     ClientId, ExecuteRequest, GroundConfig, GroundCore, GroundEvent, GroundOutput, Incoming,
@@ -333,8 +333,15 @@ pub fn run(fixture: &Fixture, spec: &RunSpec) -> Result<(RunRecord, Option<Trace
                     let Some(skill) = upload else {
                         anyhow::bail!("no {} skill in the fixture", c.mode.as_str())
                     };
-                    // Setup (not timed): upload the skill once; the task is the one execute command.
-                    if upload_id.is_none() {
+                    // Setup (not timed): upload the skill once; the task is the one execute
+                    // command. On its first use the execute itself uploads it (the ground does,
+                    // for a vehicle without the skill), inside the task.
+                    let in_task = c.upload == Some(Upload::InTask);
+                    if in_task {
+                        if execute_id.is_none() {
+                            ground.register_skill(&skill.id, skill.upload.clone());
+                        }
+                    } else if upload_id.is_none() {
                         upload_id = Some(ground.upload_skill(
                             t,
                             VEHICLE,
@@ -349,7 +356,9 @@ pub fn run(fixture: &Fixture, spec: &RunSpec) -> Result<(RunRecord, Option<Trace
                     if uploaded == Some(CommandState::Failed) {
                         station.failure.get_or_insert("skill upload failed".into());
                     }
-                    if execute_id.is_none() && uploaded == Some(CommandState::Succeeded) {
+                    if execute_id.is_none()
+                        && (in_task || uploaded == Some(CommandState::Succeeded))
+                    {
                         setup_up = (link.uplink.bytes, link.uplink.messages);
                         setup_down = (link.downlink.bytes, link.downlink.messages);
                         task_start = Some(t);

@@ -16,7 +16,7 @@ pub mod report;
 pub mod simlink;
 
 use anyhow::{Context, Result};
-use report::{Condition, Mode, RunRecord, Summary};
+use report::{Condition, Mode, RunRecord, Summary, Upload};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
@@ -30,6 +30,8 @@ pub struct Sweep {
     pub losses: Vec<f64>,
     pub currents: Vec<String>,
     pub seeds: u64,
+    /// Also run UDMP skills whose upload is part of the task (their first use), on every cell.
+    pub first_use: bool,
 }
 
 impl Sweep {
@@ -42,6 +44,7 @@ impl Sweep {
             losses: vec![0.0],
             currents: vec!["moderate".into()],
             seeds: 3,
+            first_use: false,
         }
     }
 
@@ -55,6 +58,7 @@ impl Sweep {
             losses: vec![0.0, 0.02],
             currents: vec!["moderate".into(), "strong".into()],
             seeds: 10,
+            first_use: true,
         }
     }
 
@@ -66,10 +70,20 @@ impl Sweep {
         }
     }
 
-    /// Every run, in a fixed order (mode, delay, bandwidth, loss, current, seed).
+    /// Every run, in a fixed order (mode, upload, delay, bandwidth, loss, current, seed).
     pub fn runs(&self) -> Vec<harness::RunSpec> {
         let mut out = Vec::new();
-        for &mode in &self.modes {
+        let cells = self.modes.iter().flat_map(|&mode| {
+            let uploads = match mode {
+                Mode::Teleop => vec![None],
+                Mode::Skill if self.first_use => {
+                    vec![Some(Upload::BeforeTask), Some(Upload::InTask)]
+                }
+                Mode::Skill | Mode::SkillDmp => vec![Some(Upload::BeforeTask)],
+            };
+            uploads.into_iter().map(move |upload| (mode, upload))
+        });
+        for (mode, upload) in cells {
             for &delay_s in &self.delays_s {
                 for &bandwidth_bps in &self.bandwidths_bps {
                     for &loss in &self.losses {
@@ -82,6 +96,7 @@ impl Sweep {
                                         bandwidth_bps,
                                         loss,
                                         current: current.clone(),
+                                        upload,
                                     },
                                     seed,
                                     record: false,
@@ -156,19 +171,31 @@ fn series_by_mode(
     delays: &[f64],
     stat: impl Fn(&[&RunRecord]) -> Option<f64>,
 ) -> Vec<plot::Series> {
-    let mut modes: Vec<Mode> = runs.iter().map(|r| r.condition.mode).collect();
+    // A skill's first use (its upload in the task) is a series of its own, never pooled with
+    // the runs whose vehicle already held the skill.
+    let mut modes: Vec<(Mode, Option<Upload>)> = runs
+        .iter()
+        .map(|r| (r.condition.mode, r.condition.upload))
+        .collect();
     modes.sort();
     modes.dedup();
     modes
         .into_iter()
-        .map(|mode| plot::Series {
-            name: mode.as_str().to_string(),
+        .map(|(mode, upload)| plot::Series {
+            name: match upload {
+                Some(Upload::InTask) => format!("{}, first use", mode.as_str()),
+                _ => mode.as_str().to_string(),
+            },
             values: delays
                 .iter()
                 .map(|&d| {
                     let cell: Vec<&RunRecord> = runs
                         .iter()
-                        .filter(|r| r.condition.mode == mode && r.condition.delay_s == d)
+                        .filter(|r| {
+                            r.condition.mode == mode
+                                && r.condition.upload == upload
+                                && r.condition.delay_s == d
+                        })
                         .collect();
                     if cell.is_empty() {
                         None
@@ -325,6 +352,7 @@ pub fn latency(opts: &LatencyOptions) -> Result<Summary> {
                     .first()
                     .cloned()
                     .unwrap_or_else(|| "moderate".into()),
+                upload: (req.mode != Mode::Teleop).then_some(Upload::BeforeTask),
             },
             seed: req.seed,
             record: true,
@@ -362,7 +390,8 @@ mod tests {
         assert_eq!(q.runs().len(), 2 * 2 * 3);
         let f = Sweep::full();
         assert_eq!(f.delays_s, [0.0, 0.1, 0.3, 1.0, 3.0]);
-        assert_eq!(f.runs().len(), 3 * 5 * 3 * 2 * 2 * 10);
+        // Three modes, and UDMP's first use (upload in the task) on every cell.
+        assert_eq!(f.runs().len(), 4 * 5 * 3 * 2 * 2 * 10);
         assert!(Sweep::preset("medium").is_err());
     }
 

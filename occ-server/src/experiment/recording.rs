@@ -165,7 +165,7 @@ pub fn write_mcap<W: Write + Seek>(out: W, record: &RunRecord, trace: &Trace) ->
 
 #[cfg(test)]
 mod tests {
-    use super::super::report::{Condition, Mode};
+    use super::super::report::{Condition, Mode, Upload};
     use super::*;
 
     #[test]
@@ -201,6 +201,7 @@ mod tests {
                 bandwidth_bps: 1e4,
                 loss: 0.02,
                 current: "strong".into(),
+                upload: Some(Upload::BeforeTask),
             },
             seed: 3,
             success: true,

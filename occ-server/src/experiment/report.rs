@@ -32,6 +32,26 @@ impl Mode {
     pub const ALL: [Mode; 3] = [Mode::Skill, Mode::SkillDmp, Mode::Teleop];
 }
 
+/// When a skill run uploads its skill.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+pub enum Upload {
+    /// Before the task (setup, not counted): the vehicle already holds the skill.
+    #[serde(rename = "before task")]
+    BeforeTask,
+    /// Inside the task: its execute is the skill's first use, and pays the upload.
+    #[serde(rename = "in task")]
+    InTask,
+}
+
+impl Upload {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Upload::BeforeTask => "before task",
+            Upload::InTask => "in task",
+        }
+    }
+}
+
 /// The conditions of one cell of the sweep.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Condition {
@@ -44,13 +64,17 @@ pub struct Condition {
     pub loss: f64,
     /// Name of the current profile (e.g. "moderate", "strong").
     pub current: String,
+    /// When the skill is uploaded (skill modes only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub upload: Option<Upload>,
 }
 
 impl Condition {
-    /// A key that orders and groups cells: (mode, delay, bandwidth, loss, current).
-    fn key(&self) -> (Mode, u64, u64, u64, String) {
+    /// A key that orders and groups cells: (mode, upload, delay, bandwidth, loss, current).
+    fn key(&self) -> CellKey {
         (
             self.mode,
+            self.upload,
             self.delay_s.to_bits(),
             self.bandwidth_bps.to_bits(),
             self.loss.to_bits(),
@@ -58,6 +82,8 @@ impl Condition {
         )
     }
 }
+
+type CellKey = (Mode, Option<Upload>, u64, u64, u64, String);
 
 /// Everything measured in one run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -101,6 +127,9 @@ pub struct RunRecord {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SummaryRow {
     pub mode: Mode,
+    /// Skill rows: "before task" or "in task" (the first use, which pays the upload).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub upload: Option<Upload>,
     pub delay_s: f64,
     pub bandwidth_bps: f64,
     pub loss: f64,
@@ -136,7 +165,7 @@ pub fn median(values: &[f64]) -> Option<f64> {
 /// Groups runs into cells and summarises each, in a stable order (mode, delay, bandwidth, loss,
 /// current).
 pub fn summarise(runs: &[RunRecord]) -> Summary {
-    let mut cells: BTreeMap<(Mode, u64, u64, u64, String), Vec<&RunRecord>> = BTreeMap::new();
+    let mut cells: BTreeMap<CellKey, Vec<&RunRecord>> = BTreeMap::new();
     for r in runs {
         cells.entry(r.condition.key()).or_default().push(r);
     }
@@ -151,6 +180,7 @@ pub fn summarise(runs: &[RunRecord]) -> Summary {
             let err: Vec<f64> = cell.iter().map(|r| r.final_position_error_m).collect();
             SummaryRow {
                 mode: c.mode,
+                upload: c.upload,
                 delay_s: c.delay_s,
                 bandwidth_bps: c.bandwidth_bps,
                 loss: c.loss,
@@ -165,14 +195,29 @@ pub fn summarise(runs: &[RunRecord]) -> Summary {
         .collect();
     // BTreeMap over f64 bits orders non-negative floats correctly; keep it explicit anyway.
     rows.sort_by(|a, b| {
-        (a.mode, a.delay_s, a.bandwidth_bps, a.loss, &a.current)
-            .partial_cmp(&(b.mode, b.delay_s, b.bandwidth_bps, b.loss, &b.current))
+        (
+            a.mode,
+            a.upload,
+            a.delay_s,
+            a.bandwidth_bps,
+            a.loss,
+            &a.current,
+        )
+            .partial_cmp(&(
+                b.mode,
+                b.upload,
+                b.delay_s,
+                b.bandwidth_bps,
+                b.loss,
+                &b.current,
+            ))
             .unwrap_or(std::cmp::Ordering::Equal)
     });
     Summary { rows }
 }
 
-const CSV_HEADER: &str = "mode,delay_s,bandwidth_bps,loss,current,seed,success,completion_time_s,\
+const CSV_HEADER: &str =
+    "mode,upload,delay_s,bandwidth_bps,loss,current,seed,success,completion_time_s,\
 final_position_error_m,final_orientation_error_deg,motion_end_position_error_m,\
 motion_end_orientation_error_deg,operator_inputs,operator_moves,uplink_bytes,downlink_bytes,\
 uplink_messages,downlink_messages,panel_contacts,sim_time_s,failure";
@@ -198,8 +243,9 @@ pub fn runs_csv(runs: &[RunRecord]) -> String {
         let motion_ang = optional(r.motion_end_orientation_error_deg, 4);
         let _ = writeln!(
             out,
-            "{},{},{},{},{},{},{},{},{:.6},{:.4},{},{},{},{},{},{},{},{},{},{:.3},{}",
+            "{},{},{},{},{},{},{},{},{},{:.6},{:.4},{},{},{},{},{},{},{},{},{},{:.3},{}",
             c.mode.as_str(),
+            c.upload.map_or("", Upload::as_str),
             c.delay_s,
             c.bandwidth_bps,
             c.loss,
@@ -247,6 +293,7 @@ mod tests {
                 bandwidth_bps: 1e6,
                 loss: 0.0,
                 current: "moderate".into(),
+                upload: (mode != Mode::Teleop).then_some(Upload::BeforeTask),
             },
             seed,
             success,
@@ -307,11 +354,15 @@ mod tests {
                 "median_uplink_bytes",
                 "mode",
                 "runs",
-                "success_rate"
+                "success_rate",
+                "upload"
             ]
         );
         assert_eq!(v["rows"][0]["mode"], "skill");
+        assert_eq!(v["rows"][0]["upload"], "before task");
+        // Teleoperation uploads nothing: its rows have the contract's fields only.
         assert_eq!(v["rows"][1]["mode"], "teleop");
+        assert_eq!(v["rows"][1].as_object().unwrap().len(), 10);
     }
 
     #[test]
@@ -320,12 +371,12 @@ mod tests {
         let csv = runs_csv(&runs);
         let lines: Vec<&str> = csv.lines().collect();
         assert_eq!(lines.len(), 2);
-        assert_eq!(lines[0].split(',').count(), 21);
-        // Outside the quoted failure text the line has exactly the header's 21 fields.
+        assert_eq!(lines[0].split(',').count(), 22);
+        // Outside the quoted failure text the line has exactly the header's 22 fields.
         let unquoted = &lines[1][..lines[1].find('"').unwrap()];
-        assert_eq!(unquoted.split(',').count(), 21);
+        assert_eq!(unquoted.split(',').count(), 22);
         assert!(
-            lines[1].starts_with("skill-dmp,3,1000000,0,moderate,4,false,,"),
+            lines[1].starts_with("skill-dmp,before task,3,1000000,0,moderate,4,false,,"),
             "{}",
             lines[1]
         );

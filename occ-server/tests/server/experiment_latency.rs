@@ -4,7 +4,7 @@
 //! the contracts say. And the README's rule in its hardest cell, which the quick preset leaves out.
 
 use occ_server::experiment::harness::{self, RunSpec};
-use occ_server::experiment::report::{Condition, Mode, RunRecord};
+use occ_server::experiment::report::{Condition, Mode, RunRecord, Upload};
 use occ_server::experiment::{fixture, latency, LatencyOptions, McapRequest, Sweep};
 
 fn cell(runs: &[RunRecord], mode: Mode, delay: f64) -> Vec<&RunRecord> {
@@ -99,7 +99,8 @@ fn quick_preset_meets_the_issue_checks_and_writes_the_contract_outputs() {
         "teleop {tele0:.2} s at 0 s, {tele1:.2} s at 1 s"
     );
 
-    // summary.json: exactly the contract's fields, one row per cell.
+    // summary.json: the contract's fields, one row per cell; a skill row also says when its
+    // skill was uploaded.
     let text = std::fs::read_to_string(out.join("summary.json")).expect("summary.json");
     let v: serde_json::Value = serde_json::from_str(&text).expect("summary parses");
     let rows = v["rows"].as_array().expect("rows");
@@ -113,6 +114,11 @@ fn quick_preset_meets_the_issue_checks_and_writes_the_contract_outputs() {
             .map(String::as_str)
             .collect();
         keys.sort_unstable();
+        let skill = row["mode"] != "teleop";
+        if skill {
+            assert_eq!(row["upload"], "before task", "{row}");
+            keys.retain(|k| *k != "upload");
+        }
         assert_eq!(
             keys,
             [
@@ -158,6 +164,7 @@ fn one_seed_repeats_exactly() {
                 bandwidth_bps: 1e6,
                 loss: 0.02,
                 current: "strong".into(),
+                upload: (mode != Mode::Teleop).then_some(Upload::BeforeTask),
             },
             seed: 5,
             record: false,
@@ -185,6 +192,7 @@ fn the_hardest_cell_of_the_readme_keeps_the_skill_rule_for_both_methods() {
                 bandwidth_bps: 1e4,
                 loss: 0.02,
                 current: "strong".into(),
+                upload: Some(Upload::BeforeTask),
             },
             seed,
             record: false,
@@ -221,4 +229,51 @@ fn the_hardest_cell_of_the_readme_keeps_the_skill_rule_for_both_methods() {
             );
         }
     }
+}
+
+/// A skill's first use pays its upload inside the task: the same run with the skill uploaded
+/// before the task and with the upload in it, at 1 s one way. The first use sends the upload's
+/// bytes more, and takes at most the upload's serialisation and 10 % longer: the execute goes
+/// right behind the upload, so the first use costs no extra round trip.
+#[test]
+fn a_skills_first_use_pays_its_upload_and_no_extra_round_trip() {
+    let _beside = crate::common::beside();
+    let fixture = fixture::build(&[Mode::Skill]).expect("fixture");
+    let upload_bytes = fixture.skills[&Mode::Skill].upload.skill.wire_len() as u64;
+    let run = |upload: Upload| {
+        let spec = RunSpec {
+            condition: Condition {
+                mode: Mode::Skill,
+                delay_s: 1.0,
+                bandwidth_bps: 1e6,
+                loss: 0.0,
+                current: "moderate".into(),
+                upload: Some(upload),
+            },
+            seed: 2,
+            record: false,
+        };
+        harness::run(&fixture, &spec).expect("run").0
+    };
+    let (before, first) = (run(Upload::BeforeTask), run(Upload::InTask));
+    eprintln!(
+        "before task: {:?} s, {} B up; in task: {:?} s, {} B up",
+        before.completion_time_s, before.uplink_bytes, first.completion_time_s, first.uplink_bytes
+    );
+    assert!(before.success && first.success, "{before:?}\n{first:?}");
+    assert!(
+        first.uplink_bytes >= before.uplink_bytes + upload_bytes,
+        "{} B vs {} B + the {upload_bytes} B upload",
+        first.uplink_bytes,
+        before.uplink_bytes
+    );
+    let (tb, tf) = (
+        before.completion_time_s.unwrap_or(f64::NAN),
+        first.completion_time_s.unwrap_or(f64::NAN),
+    );
+    let serialisation = upload_bytes as f64 * 8.0 / harness::UPLINK_BPS;
+    assert!(
+        tf >= tb && tf <= 1.1 * (tb + serialisation),
+        "first use {tf:.2} s, on board {tb:.2} s"
+    );
 }

@@ -24,7 +24,7 @@ use crate::common;
 use common::wait_for;
 use occ_server::experiment::fixture;
 use occ_server::experiment::harness::{self, RunSpec, TOLERANCE_DEG, TOLERANCE_M, WARMUP_S};
-use occ_server::experiment::report::{Condition, Mode};
+use occ_server::experiment::report::{Condition, Mode, Upload};
 use occ_server::ground::{ExecuteRequest, Ground, GroundConfig, KeyStore};
 use occ_server::link_emulator::{EmulatorConfig, LinkEmulator};
 use occ_server::zenoh_net::open_peer;
@@ -45,6 +45,7 @@ fn condition() -> Condition {
         bandwidth_bps: 1e6,
         loss: 0.0,
         current: "moderate".into(),
+        upload: Some(Upload::BeforeTask),
     }
 }
 
