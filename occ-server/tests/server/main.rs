@@ -13,6 +13,7 @@
 mod common;
 mod cpu;
 
+mod acoustic;
 mod agent_e2e;
 mod all_in_one;
 mod api_experiment;

@@ -1,0 +1,137 @@
+//! A new skill's first use over the acoustic modem profile (1 s one way, 9.6 kbit/s, 1 % loss,
+//! both directions), through the real all-in-one server on port 0: a skill learned from the
+//! bundled demonstrations is executed at the valve, so the execute pays the upload. What the
+//! uplink carried for it and the time until the vehicle ran it are held to what the link allows:
+//! its upload once in its compact form and the execute once, and the upload's serialisation plus
+//! two round trips.
+#![allow(clippy::unwrap_used)]
+
+use crate::common;
+
+use common::{next_matching, temp_dir, ws, Http};
+use occ_server::config::ServeArgs;
+use occ_server::server::start;
+use reqwest::StatusCode;
+use serde_json::{json, Value};
+use std::time::{Duration, Instant};
+
+const TOKEN: &str = "acoustic-test-token";
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_first_execute_of_a_new_skill_over_the_acoustic_modem_pays_its_upload_once() {
+    let _alone = common::alone();
+    let data = temp_dir("acoustic");
+    let args = ServeArgs {
+        http: Some("127.0.0.1:0".into()),
+        data: Some(data.clone()),
+        token: Some(TOKEN.into()),
+        vehicle_listen: Some("tcp/127.0.0.1:0".into()),
+        ground_listen: Some("tcp/127.0.0.1:0".into()),
+        link_profile: Some("acoustic".into()),
+        no_record: true,
+        ..Default::default()
+    };
+    let s = start(args.resolve().unwrap()).await.unwrap();
+    let h = Http::new(&s, TOKEN);
+    let run = tokio::time::timeout(Duration::from_secs(150), async {
+        let (_, link) = h.get("/link").await;
+        let uplink = link["uplink"].clone();
+        assert_eq!(link["profile"], "acoustic", "{link}");
+        let bandwidth = uplink["bandwidth_bps"].as_f64().unwrap();
+        let rtt = (uplink["delay_ms"].as_f64().unwrap()
+            + link["downlink"]["delay_ms"].as_f64().unwrap())
+            / 1e3;
+        let mut watcher = ws(&s, None).await;
+        next_matching(&mut watcher, Duration::from_secs(30), |v| {
+            v["type"] == "status" && v["vehicle"] == "rov-1"
+        })
+        .await
+        .expect("no status of rov-1 over the acoustic link");
+
+        let (_, demos) = h.get("/demonstrations").await;
+        let bundled: Vec<Value> = demos
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|d| d["source"] == "bundled")
+            .map(|d| d["id"].clone())
+            .collect();
+        let (code, r) = h
+            .post(
+                "/skills",
+                json!({"name": "valve grip", "demonstrations": bundled, "method": "udmp"}),
+            )
+            .await;
+        assert_eq!(code, StatusCode::CREATED, "{r}");
+        let skill = r["id"].as_str().unwrap().to_string();
+        let (_, stored) = h.get(&format!("/skills/{skill}")).await;
+        let compact = stored["upload_bytes"].as_u64().unwrap() as f64;
+
+        let offered = |stats: &Value| stats["uplink"]["offered_bytes"].as_u64().unwrap();
+        let before = offered(&h.get("/link/stats").await.1);
+        let target = h.get("/scene").await.1["valve"].clone();
+        let sent_at = Instant::now();
+        let (code, r) = h
+            .post(
+                "/vehicles/rov-1/execute",
+                json!({"skill": skill, "target": target}),
+            )
+            .await;
+        assert_eq!(code, StatusCode::ACCEPTED, "{r}");
+        let cmd = r["command_id"].as_str().unwrap().to_string();
+        let mut running_after = None;
+        let last = loop {
+            let (_, c) = h.get(&format!("/commands/{cmd}")).await;
+            let state = c["state"].as_str().unwrap_or("").to_string();
+            if running_after.is_none() && !["sent", "acknowledged"].contains(&state.as_str()) {
+                running_after = Some(sent_at.elapsed().as_secs_f64());
+            }
+            if ["succeeded", "failed", "aborted"].contains(&state.as_str()) {
+                break c;
+            }
+            assert!(
+                sent_at.elapsed() < Duration::from_secs(90),
+                "not finished after 90 s: {c}"
+            );
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        };
+        let running_after = running_after.unwrap();
+        let stats = h.get("/link/stats").await.1;
+        println!(
+            "DEBUG downlink {}",
+            serde_json::to_string(&stats["downlink"]["by_class"]).unwrap()
+        );
+        println!(
+            "DEBUG downlink delay {}",
+            serde_json::to_string(&stats["downlink"]["delay_ms"]).unwrap()
+        );
+        let task_bytes = offered(&stats) - before;
+        println!(
+            "acoustic first use: upload {compact} B, uplink {task_bytes} B for the task, running \
+             after {running_after:.2} s, {} after {:.2} s",
+            last["state"],
+            sent_at.elapsed().as_secs_f64()
+        );
+        assert_eq!(last["state"], "succeeded", "{last}");
+        // The upload once and the execute once (about 400 B; 600 B allowed with the framing).
+        assert!(
+            task_bytes as f64 <= 1.2 * compact + 600.0,
+            "the uplink carried {task_bytes} B for a {compact} B upload and its execute"
+        );
+        // The issue's bound: the upload's serialisation and two round trips, +10 %. The execute
+        // goes right behind the upload, so one round trip is spare for the replies waiting
+        // behind a status on the 9.6 kbit/s downlink.
+        let limit = 1.1 * (compact * 8.0 / bandwidth + 2.0 * rtt);
+        assert!(
+            running_after <= limit,
+            "running after {running_after:.2} s, limit {limit:.2} s"
+        );
+    })
+    .await;
+    tokio::time::timeout(Duration::from_secs(20), s.shutdown())
+        .await
+        .expect("server stops")
+        .unwrap();
+    run.expect("the acoustic test ran out of time");
+    std::fs::remove_dir_all(&data).unwrap();
+}
