@@ -34,7 +34,7 @@ pub struct CommandRecord {
     /// The command as sent, in the command's first record only.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub body: Option<Command>,
-    /// The upload this execution waited for.
+    /// The upload this execution was sent behind (it fails if that upload does).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub after: Option<String>,
     /// The vehicle's run (`Status::boot`) the command was sent to, once known.
