@@ -361,10 +361,13 @@ async fn a_command_lost_several_times_is_delivered_and_executed_exactly_once() {
     let ground = Ground::start(peer(emu.ground_endpoint()).await, ground_config(0.2), None)
         .await
         .unwrap();
+    // Both have heard the vehicle: the ground, and the listener beside it on the vehicle network
+    // (its subscription can be the later of the two to come up).
     assert!(
         wait_for(Duration::from_secs(10), || ground
             .vehicle("rov-1")
-            .is_some_and(|v| v.verified && v.status.is_some()))
+            .is_some_and(|v| v.verified && v.status.is_some())
+            && vehicle.status().is_some())
         .await,
         "{:?}",
         ground.vehicles()
