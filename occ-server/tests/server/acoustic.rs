@@ -48,14 +48,7 @@ async fn the_first_execute_of_a_new_skill_over_the_acoustic_modem_pays_its_uploa
         .await
         .expect("no status of rov-1 over the acoustic link");
 
-        let (_, demos) = h.get("/demonstrations").await;
-        let bundled: Vec<Value> = demos
-            .as_array()
-            .unwrap()
-            .iter()
-            .filter(|d| d["source"] == "bundled")
-            .map(|d| d["id"].clone())
-            .collect();
+        let bundled = h.bundled_demonstrations().await;
         let (code, r) = h
             .post(
                 "/skills",

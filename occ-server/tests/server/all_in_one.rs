@@ -13,7 +13,7 @@ use common::{next_matching, next_of_type, temp_dir, ws, Http};
 use occ_server::config::ServeArgs;
 use occ_server::server::start;
 use reqwest::StatusCode;
-use serde_json::{json, Value};
+use serde_json::json;
 use std::time::{Duration, Instant};
 
 const TOKEN: &str = "all-in-one-token";
@@ -61,15 +61,7 @@ async fn all_in_one_learns_from_the_bundled_demonstrations_and_a_skill_execution
         );
 
         // Learn from the bundled example set (present on first start).
-        let (_, demos) = h.get("/demonstrations").await;
-        let bundled: Vec<Value> = demos
-            .as_array()
-            .unwrap()
-            .iter()
-            .filter(|d| d["source"] == "bundled")
-            .map(|d| d["id"].clone())
-            .collect();
-        assert!(bundled.len() >= 2, "bundled demonstrations: {demos}");
+        let bundled = h.bundled_demonstrations().await;
         let (code, r) = h
             .post(
                 "/skills",

@@ -227,6 +227,22 @@ impl Http {
     pub async fn post(&self, p: &str, body: Value) -> (StatusCode, Value) {
         self.send(reqwest::Method::POST, p, Some(body)).await
     }
+
+    /// The ids of the example demonstrations a fresh data folder is given (at least two).
+    pub async fn bundled_demonstrations(&self) -> Vec<Value> {
+        let (_, demos) = self.get("/demonstrations").await;
+        let bundled: Vec<Value> = demos
+            .as_array()
+            .map(|all| {
+                all.iter()
+                    .filter(|d| d["source"] == "bundled")
+                    .map(|d| d["id"].clone())
+                    .collect()
+            })
+            .unwrap_or_default();
+        assert!(bundled.len() >= 2, "bundled demonstrations: {demos}");
+        bundled
+    }
 }
 
 pub type Ws =
