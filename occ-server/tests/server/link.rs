@@ -407,7 +407,13 @@ async fn a_command_lost_several_times_is_delivered_and_executed_exactly_once() {
     };
     let id = ground.execute("rov-1", request).unwrap();
     let attempts = || ground.command(&id).map_or(0, |c| c.attempts);
-    assert!(wait_for(Duration::from_secs(10), || attempts() >= 4).await);
+    // Counted where they were lost (the ground's count of attempts can be ahead of the link's by
+    // the one transmission still on its way to the emulator).
+    assert!(
+        wait_for(Duration::from_secs(10), || emu.stats().uplink.drops.outage
+            >= 4)
+        .await
+    );
     set_up(&emu, Direction::Downlink, false);
     set_up(&emu, Direction::Uplink, true);
     assert!(
