@@ -175,7 +175,12 @@ impl<const D: usize> Components<D> {
         }
         let mut sum = 0.0;
         for v in lp.iter_mut() {
-            *v = (*v - max).exp();
+            // A term below e^-40 = 4e-18 changes `sum` (at least 1: the maximum's own term) by less
+            // than 4e-18 per component, and such a responsibility does not move the M-step; not
+            // taking its `exp` saves EM most of its exponentials, which were most of its time
+            // (far components, many in glibc's slow underflow path).
+            let d = *v - max;
+            *v = if d < -40.0 { 0.0 } else { d.exp() };
             sum += *v;
         }
         (max, sum)
