@@ -21,6 +21,9 @@ use thiserror::Error;
 
 const LN_2PI: f64 = 1.837_877_066_409_345_3;
 
+/// How many other seeds [`pooled_runs`] tries for a run that ends degenerate.
+const RETRIES: usize = 3;
+
 #[derive(Debug, Clone, PartialEq, Error)]
 pub enum GmmError {
     #[error("no data points to fit")]
@@ -108,6 +111,15 @@ impl<const D: usize> Gmm<D> {
         let comps = Components::new(self, 0.0);
         let mut lp = vec![0.0; self.components()];
         data.iter().map(|x| comps.log_sum_exp(x, &mut lp)).sum()
+    }
+
+    /// Whether a component holds fewer than `D + 1` of the `n` points it was fitted on (its weight
+    /// times `n`): fewer points than it takes to determine a full covariance, so only `reg_covar`
+    /// keeps that covariance invertible, and EM has shrunk it onto those points (the classic
+    /// singularity of maximum likelihood for mixtures). Its likelihood is an artefact, and in GMR
+    /// it makes a spike as narrow in time as `reg_covar` allows.
+    pub fn degenerate(&self, n: usize) -> bool {
+        self.weights.iter().any(|w| (w * n as f64) < (D + 1) as f64)
     }
 
     /// Log density at one point.
@@ -464,7 +476,8 @@ fn kmeans<const D: usize>(z: &[SVector<f64, D>], k: usize, seed: u64, iters: usi
     labels
 }
 
-/// Fits K = 1..=kmax and keeps the whole BIC curve and the model with the smallest BIC. The fits are
+/// Fits K = 1..=kmax and keeps the whole BIC curve and the model with the smallest BIC among those
+/// without a degenerate component ([`Gmm::degenerate`]; the curve keeps every K). The fits are
 /// independent (each K has its own seed), so spreading them over `threads` worker threads gives the
 /// same result as one thread.
 pub fn bic_sweep<const D: usize>(
@@ -521,10 +534,18 @@ pub fn bic_sweep<const D: usize>(
         .enumerate()
         .map(|(i, f)| (i + 1, f.bic))
         .collect();
-    let (best_idx, _) = curve.iter().enumerate().fold(
-        (0, f64::INFINITY),
-        |(bi, bv), (i, (_, v))| if *v < bv { (i, *v) } else { (bi, bv) },
-    );
+    // A fit with a degenerate component is not eligible (its likelihood is reg_covar's artefact).
+    let (best_idx, _) =
+        curve
+            .iter()
+            .enumerate()
+            .fold((0, f64::INFINITY), |(bi, bv), (i, (_, v))| {
+                if *v < bv && !fits[i].gmm.degenerate(data.len()) {
+                    (i, *v)
+                } else {
+                    (bi, bv)
+                }
+            });
     let best = fits[best_idx].clone();
     Ok(BicSweep {
         curve,
@@ -541,7 +562,9 @@ pub fn bic_sweep<const D: usize>(
 /// of any one of them errs in its own places. Averaging the densities averages those errors out
 /// (docs/learning.md, "Pooled EM runs"). Run 0 is `first` (the BIC sweep's model, already fitted);
 /// run `r >= 1` starts from k-means++ with seed `seed + r * 2^32` (seed 0 under `Init::TimeBins`,
-/// whose own start is the same every time), far from the `seed + K` the sweep itself uses.
+/// whose own start is the same every time), far from the `seed + K` the sweep itself uses; a run
+/// that ends degenerate ([`Gmm::degenerate`]) is replaced by the run from seed
+/// `seed + (r + runs) * 2^32`, then `r + 2 runs`, up to three times.
 pub fn pooled_runs<const D: usize>(
     data: &[SVector<f64, D>],
     k: usize,
@@ -572,13 +595,26 @@ pub fn pooled_runs<const D: usize>(
     };
     add(first);
     for r in 1..runs {
-        let o = EmOptions {
-            init: Init::KMeans {
-                seed: base.wrapping_add((r as u64) << 32),
-            },
-            ..*opts
-        };
-        add(&fit_standardised(&z, k, &o, &m, &s)?.gmm);
+        // A degenerate run ([`Gmm::degenerate`]) is replaced by the run from the next unused seed
+        // (`r + runs`, `r + 2 runs`, ...), at most `RETRIES` times; the last one is kept anyway.
+        let mut g = None;
+        for attempt in 0..=RETRIES {
+            let o = EmOptions {
+                init: Init::KMeans {
+                    seed: base.wrapping_add(((r + attempt * runs) as u64) << 32),
+                },
+                ..*opts
+            };
+            let f = fit_standardised(&z, k, &o, &m, &s)?.gmm;
+            let done = !f.degenerate(z.len());
+            g = Some(f);
+            if done {
+                break;
+            }
+        }
+        if let Some(g) = g {
+            add(&g);
+        }
     }
     Ok(pooled)
 }
@@ -752,6 +788,27 @@ mod tests {
                 mean_density.ln()
             );
         }
+    }
+
+    #[test]
+    fn a_component_on_fewer_than_d_plus_1_points_is_degenerate_and_bic_does_not_pick_it() {
+        // One Gaussian cloud and one far point: a second component can shrink onto that point
+        // until reg_covar stops it, and its likelihood then beats any honest model's.
+        let mut data = sample_mixture(300, &three_components()[..1], 5);
+        data.push(Vector2::new(40.0, -40.0));
+        let opts = EmOptions::default();
+        let two = fit(&data, 2, &opts).unwrap();
+        assert!(two.gmm.degenerate(data.len()), "{:?}", two.gmm.weights);
+        let one = fit(&data, 1, &opts).unwrap();
+        assert!(!one.gmm.degenerate(data.len()));
+        assert!(two.bic < one.bic, "the artefact wins on BIC alone");
+        let sweep = bic_sweep(&data, 4, &opts, 1).unwrap();
+        assert!(
+            !sweep.best.gmm.degenerate(data.len()),
+            "K = {}",
+            sweep.best_k
+        );
+        assert_eq!(sweep.curve[1].1, two.bic, "the curve still shows every K");
     }
 
     #[test]

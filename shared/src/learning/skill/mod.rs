@@ -33,7 +33,7 @@ pub use learn::learn;
 pub use params::{GmmState, LearnParams, Method};
 pub use report::{Axes, ErrorStats, LearnReport, Timings};
 pub use rollout::RolloutSpec;
-pub use typical::state_points;
+pub use typical::{staggered_phase, staggered_state_points, state_points};
 
 use crate::pose::Pose;
 use serde::{Deserialize, Serialize};

@@ -8,7 +8,7 @@
 //! is a unit quaternion by construction; the band's orientation variance is the GMR variance of `r`
 //! (rad^2 per axis).
 
-use super::encode::{encode_both, pick};
+use super::encode::encode_both;
 use super::{GmmState, GmrBand, LearnError, LearnParams};
 use crate::learning::align::Aligned;
 use crate::learning::demo::Trajectory;
@@ -63,6 +63,118 @@ pub fn state_points<const D: usize>(
     out
 }
 
+/// The phase of sample `j` of `m` that demonstration `i` of `n` contributes to the GMMs:
+/// `u = (j + (i + 1/2) / n) / m`. Every demonstration covers each of the `m` equal bins of the
+/// phase once, and the demonstrations take turns within a bin, so the `n m` points lie at `n m`
+/// distinct, evenly spread instants, none at exactly 0 or 1.
+pub fn staggered_phase(i: usize, n: usize, j: usize, m: usize) -> f64 {
+    (j as f64 + (i as f64 + 0.5) / n.max(1) as f64) / m.max(1) as f64
+}
+
+/// Linear interpolation of a series sampled uniformly over the phase [0, 1].
+fn interpolate(v: &[Vec3], u: f64) -> Vec3 {
+    let last = v.len().saturating_sub(1);
+    if last == 0 {
+        return v.first().copied().unwrap_or([0.0; 3]);
+    }
+    let x = (u.clamp(0.0, 1.0) * last as f64).min(last as f64);
+    let a = (x.floor() as usize).min(last - 1);
+    let f = x - a as f64;
+    [0, 1, 2].map(|k| v[a][k] + f * (v[a + 1][k] - v[a][k]))
+}
+
+/// The share of the duration at each end whose GMM points are also mirrored beyond that end
+/// ([`staggered_state_points`]): 0.33 s of an 11 s skill, about the standard deviation in time of
+/// the components there (0.06-0.3 s). Measured 0.02-0.08 (docs/learning.md, "Set size").
+pub const END_REFLECTION: f64 = 0.03;
+
+/// GMM rows `[t, v, v', v'']` (as many derivative orders as `D = 1 + 3 (orders + 1)` holds) of
+/// every demonstration's series `v`, sampled uniformly over `duration`, at `m` staggered phases per
+/// demonstration ([`staggered_phase`]): values and derivatives (a local quadratic over
+/// `2 half + 1` samples of the series) interpolated linearly between the series' samples. Points
+/// within [`END_REFLECTION`] of either end are also mirrored through that end of their own
+/// demonstration: `(t, v)` near the start adds `(-t, 2 v(0) - v)` (velocity kept, acceleration
+/// negated, as the mirrored curve's own derivatives), and likewise about `(T, v(T))`.
+///
+/// Why staggered: sampled at common instants, all demonstrations put a point at every instant of
+/// one grid, so every slice of the data at one grid instant has zero spread in `t` (and, after
+/// endpoint alignment, zero spread in position too at `t = 0` and `t = T`). EM can then shrink a
+/// component onto a slice until only `reg_covar` bounds it, and the likelihood it gains grows with
+/// the number of points in the slice, that is with the number of demonstrations; with 50 of them
+/// BIC keeps such a component at `t = 0`, and the GMR mean jumps from it to its neighbours' within
+/// a few milliseconds (docs/learning.md, "Set size").
+///
+/// Why mirrored: the components at either end see data on one side only, and GMR's mean is linear
+/// in `t` within each component, so where the motion curves there (it starts and ends at rest) the
+/// mean at the end is the component's line extrapolated: 1-7 mm off the demonstrations' mean start
+/// and 1-3 mm off their mean end, in the direction of travel. Each DMP reproduction starts at its
+/// reference's start, so that offset becomes a transient fading with the phase. Mirrored, the data
+/// near an end are point-symmetric about it and the end components' lines pass through it.
+pub fn staggered_state_points<const D: usize>(
+    duration: f64,
+    series: &[Vec<Vec3>],
+    m: usize,
+    half: usize,
+) -> Vec<SVector<f64, D>> {
+    let orders = (D - 1) / 3 - 1;
+    let n = series.len();
+    let mut out = Vec::with_capacity(m * n + m * n / 5);
+    for (i, v) in series.iter().enumerate() {
+        let (Some(first), Some(last)) = (v.first().copied(), v.last().copied()) else {
+            continue;
+        };
+        let dt = duration / (v.len().saturating_sub(1).max(1)) as f64;
+        let (_, d1, d2) = if orders > 0 {
+            local_quadratic(v, dt, half)
+        } else {
+            (Vec::new(), Vec::new(), Vec::new())
+        };
+        for j in 0..m {
+            let u = staggered_phase(i, n, j, m);
+            let mut row = SVector::<f64, D>::zeros();
+            row[0] = u * duration;
+            let x = interpolate(v, u);
+            let x1 = if orders >= 1 {
+                interpolate(&d1, u)
+            } else {
+                [0.0; 3]
+            };
+            let x2 = if orders >= 2 {
+                interpolate(&d2, u)
+            } else {
+                [0.0; 3]
+            };
+            for a in 0..3 {
+                row[1 + a] = x[a];
+                if orders >= 1 {
+                    row[4 + a] = x1[a];
+                }
+                if orders >= 2 {
+                    row[7 + a] = x2[a];
+                }
+            }
+            out.push(row);
+            for (near, t_end, v_end) in [
+                (u < END_REFLECTION, 0.0, first),
+                (u > 1.0 - END_REFLECTION, duration, last),
+            ] {
+                if near {
+                    let mut r = row;
+                    r[0] = 2.0 * t_end - row[0];
+                    for a in 0..3 {
+                        r[1 + a] = 2.0 * v_end[a] - row[1 + a];
+                        if orders >= 2 {
+                            r[7 + a] = -row[7 + a];
+                        }
+                    }
+                    out.push(r);
+                }
+            }
+        }
+    }
+    out
+}
+
 /// Normalised mean of the demonstrations' final orientations (sign-consistent after alignment).
 fn mean_goal_orientation(al: &Aligned) -> Quat {
     let mut s = [0.0; 4];
@@ -78,24 +190,23 @@ fn mean_goal_orientation(al: &Aligned) -> Quat {
 
 /// The GMR typical trajectory (on `fine.t`) and its band, from GMMs over the state `params.gmm_state`.
 ///
-/// `Pose` fits the `gmm_points` samples per demonstration of `coarse`. The derivative states fit the
-/// same number of samples, evenly picked from `fine` (at `rate_hz`), with derivatives from a local
-/// quadratic over +-`derivative_smoothing_s` there (enough samples to smooth the sensor noise); with
-/// `derivative_smoothing_s` = 0 they take plain central differences on `coarse` instead (no
-/// smoothing beyond the resampling's own).
+/// Every demonstration contributes `gmm_points` points at staggered phases
+/// ([`staggered_state_points`]), interpolated in `fine` (at `rate_hz`); the derivative states
+/// differentiate `fine` by a local quadratic over +-`derivative_smoothing_s` (enough samples to
+/// smooth the sensor noise), or with `derivative_smoothing_s` = 0 by plain central differences on
+/// `coarse` (the `gmm_points` grid: no smoothing beyond the resampling's own).
 pub(super) fn typical(
     coarse: &Aligned,
     fine: &Aligned,
     params: &LearnParams,
 ) -> Result<Typical, LearnError> {
-    let all = |al: &Aligned| (0..al.t.len()).collect::<Vec<usize>>();
-    let (src, picks, half) =
-        if params.gmm_state == GmmState::Pose || params.derivative_smoothing_s == 0.0 {
-            (coarse, all(coarse), 1)
-        } else {
-            let half = ((params.derivative_smoothing_s * params.rate_hz).round() as usize).max(1);
-            (fine, pick(fine.t.len(), params.gmm_points).collect(), half)
-        };
+    let (src, half) = if params.gmm_state != GmmState::Pose && params.derivative_smoothing_s == 0.0
+    {
+        (coarse, 1)
+    } else {
+        let half = ((params.derivative_smoothing_s * params.rate_hz).round() as usize).max(1);
+        (fine, half)
+    };
     let g_ref = mean_goal_orientation(coarse);
     // Only the samples the GMMs see are endpoint-aligned; `fine` otherwise gives just the time base.
     let aligned;
@@ -107,7 +218,7 @@ pub(super) fn typical(
     };
     let sampled = Sampled {
         al: src,
-        picks: &picks,
+        points: params.gmm_points,
         half,
         g_ref,
     };
@@ -118,12 +229,12 @@ pub(super) fn typical(
     }
 }
 
-/// Where the typical trajectory's GMM samples come from: these sample indices of these aligned
-/// demonstrations, differentiated over `2 half + 1` samples, orientations in the tangent space at
-/// `g_ref`.
+/// Where the typical trajectory's GMM samples come from: `points` staggered phases per
+/// demonstration ([`staggered_state_points`]) of these aligned demonstrations, differentiated over
+/// `2 half + 1` samples, orientations in the tangent space at `g_ref`.
 struct Sampled<'a> {
     al: &'a Aligned,
-    picks: &'a [usize],
+    points: usize,
     half: usize,
     g_ref: Quat,
 }
@@ -145,8 +256,8 @@ fn typical_over<const D: usize>(
                 .collect()
         })
         .collect();
-    let pts_p = state_points::<D>(&al.t, &positions, src.picks, al.dt(), src.half);
-    let pts_o = state_points::<D>(&al.t, &rotations, src.picks, al.dt(), src.half);
+    let pts_p = staggered_state_points::<D>(al.duration, &positions, src.points, src.half);
+    let pts_o = staggered_state_points::<D>(al.duration, &rotations, src.points, src.half);
     let (enc_p, enc_o) = encode_both(&pts_p, &pts_o, params, params.em_runs)?;
     let gp = Gmr::new(&enc_p.model);
     let go = Gmr::new(&enc_o.model);
@@ -231,5 +342,72 @@ mod tests {
         }
         let p7 = state_points::<7>(&t, &series, &picks, dt, 1);
         assert!((p7[2][4] - v(t[20])[0]).abs() < 1e-12);
+    }
+
+    #[test]
+    fn staggered_phases_are_distinct_evenly_spread_and_inside_the_ends() {
+        let (n, m) = (3, 4);
+        let mut u: Vec<f64> = (0..n)
+            .flat_map(|i| (0..m).map(move |j| staggered_phase(i, n, j, m)))
+            .collect();
+        u.sort_by(f64::total_cmp);
+        for (k, v) in u.iter().enumerate() {
+            // The union is the midpoints of n m equal bins: no two demonstrations share an instant.
+            assert!((v - (k as f64 + 0.5) / 12.0).abs() < 1e-12, "{k}: {v}");
+        }
+        // Each demonstration has one point per 1/m bin.
+        for i in 0..n {
+            for j in 0..m {
+                let v = staggered_phase(i, n, j, m);
+                assert!(v > j as f64 / m as f64 && v < (j + 1) as f64 / m as f64);
+            }
+        }
+    }
+
+    #[test]
+    fn staggered_points_interpolate_and_mirror_through_each_end() {
+        // Two series on 201 samples over 10 s: a parabola and the same shifted by 1 m.
+        let duration = 10.0;
+        let f = |t: f64, c: f64| [c + 0.1 * t * t, -0.2 * t, 0.5];
+        let series: Vec<Vec<Vec3>> = [0.0, 1.0]
+            .iter()
+            .map(|c| (0..201).map(|k| f(k as f64 * 0.05, *c)).collect())
+            .collect();
+        let m = 50;
+        let pts = staggered_state_points::<10>(duration, &series, m, 3);
+        let (inside, mirrored): (Vec<&SVector<f64, 10>>, Vec<&SVector<f64, 10>>) =
+            pts.iter().partition(|r| (0.0..=duration).contains(&r[0]));
+        assert_eq!(inside.len(), 2 * m);
+        // Phases within END_REFLECTION (3 %) of an end, in bins of 2 %: series 0 at 0.5 % and
+        // 2.5 %, series 1 at 1.5 % (its next at 3.5 %), and likewise at the other end.
+        assert_eq!(mirrored.len(), 6, "{mirrored:?}");
+        for r in &inside {
+            let c = if r[1] - 0.1 * r[0] * r[0] > 0.5 {
+                1.0
+            } else {
+                0.0
+            };
+            let want = f(r[0], c);
+            // Linear interpolation of a parabola sampled every 0.05 s: within 0.1 * 0.05^2 / 4.
+            assert!((r[1] - want[0]).abs() < 1e-4 && (r[2] - want[1]).abs() < 1e-12);
+            assert!((r[4] - 0.2 * r[0]).abs() < 1e-9, "velocity {r:?}");
+            assert!((r[7] - 0.2).abs() < 1e-9, "acceleration {r:?}");
+        }
+        for r in &mirrored {
+            // Mirrored through (0, v(0)) or (T, v(T)) of its own series; the original is the one
+            // point at the mirrored instant (staggered: no two share one).
+            let t_end = if r[0] < 0.0 { 0.0 } else { duration };
+            let o = inside
+                .iter()
+                .find(|o| (o[0] - (2.0 * t_end - r[0])).abs() < 1e-12)
+                .expect("the mirrored point's original");
+            let c = (o[1] - 0.1 * o[0] * o[0]).round();
+            let end = f(t_end, c);
+            for a in 0..3 {
+                assert!((r[1 + a] - (2.0 * end[a] - o[1 + a])).abs() < 1e-12);
+                assert_eq!(r[4 + a], o[4 + a], "velocity kept");
+                assert_eq!(r[7 + a], -o[7 + a], "acceleration negated");
+            }
+        }
     }
 }
