@@ -486,7 +486,32 @@ pub fn bic_sweep<const D: usize>(
     opts: &EmOptions,
     threads: usize,
 ) -> Result<BicSweep<D>, GmmError> {
+    bic_sweep_scaled(data, 1.0, kmax, opts, threads)
+}
+
+/// [`bic_sweep`] for data that stand for `scale` times as many points drawn the same way: EM fits
+/// the points as they are, and each fit's BIC is `-2 scale ln L + p ln(scale N)` (its
+/// `log_likelihood` stays the points' own), the expectation of the BIC of the larger sample.
+/// `scale` = 1 is [`bic_sweep`].
+///
+/// Why: BIC's penalty grows with `ln N` and the likelihood with `N`, so the K it picks depends on
+/// how many points there are, not only on their distribution. A subsample of a large set (the
+/// learner bounds the GMM's points, `LearnParams::gmm_max_points`) would otherwise get fewer
+/// components than the whole set, and GMR's mean, linear within each component, would follow the
+/// data more coarsely.
+pub fn bic_sweep_scaled<const D: usize>(
+    data: &[SVector<f64, D>],
+    scale: f64,
+    kmax: usize,
+    opts: &EmOptions,
+    threads: usize,
+) -> Result<BicSweep<D>, GmmError> {
     check(data)?;
+    let scale = if scale.is_finite() && scale > 0.0 {
+        scale
+    } else {
+        1.0
+    };
     if kmax == 0 {
         return Err(GmmError::ZeroComponents);
     }
@@ -525,16 +550,23 @@ pub fn bic_sweep<const D: usize>(
             fits[k - 1] = Some(r?);
         }
     }
-    let fits: Vec<Fit<D>> = fits.into_iter().flatten().collect();
+    let mut fits: Vec<Fit<D>> = fits.into_iter().flatten().collect();
     if fits.len() != kmax {
         return Err(GmmError::NoData);
+    }
+    if scale != 1.0 {
+        let n = scale * data.len() as f64;
+        for (i, f) in fits.iter_mut().enumerate() {
+            f.bic = -2.0 * scale * f.log_likelihood + parameter_count(i + 1, D) as f64 * n.ln();
+        }
     }
     let curve: Vec<(usize, f64)> = fits
         .iter()
         .enumerate()
         .map(|(i, f)| (i + 1, f.bic))
         .collect();
-    // A fit with a degenerate component is not eligible (its likelihood is reg_covar's artefact).
+    // A fit with a degenerate component is not eligible (its likelihood is reg_covar's artefact,
+    // and `scale` would multiply it).
     let (best_idx, _) =
         curve
             .iter()
@@ -572,16 +604,37 @@ pub fn pooled_runs<const D: usize>(
     first: &Gmm<D>,
     runs: usize,
 ) -> Result<Gmm<D>, GmmError> {
+    pooled_runs_over(std::slice::from_ref(&data), k, opts, first, runs)
+}
+
+/// [`pooled_runs`] where run `r` fits `data[r % data.len()]` (`first` having been fitted on
+/// `data[0]`): the runs can each see another sample of the same distribution, and the pooled
+/// model then averages over the samples as well as over EM's optima.
+pub fn pooled_runs_over<const D: usize, S: AsRef<[SVector<f64, D>]>>(
+    data: &[S],
+    k: usize,
+    opts: &EmOptions,
+    first: &Gmm<D>,
+    runs: usize,
+) -> Result<Gmm<D>, GmmError> {
     if runs <= 1 {
         return Ok(first.clone());
     }
-    check(data)?;
+    if data.is_empty() {
+        return Err(GmmError::NoData);
+    }
     let base = match opts.init {
         Init::KMeans { seed } => seed,
         Init::TimeBins => 0,
     };
-    let (m, s) = standardiser(data);
-    let z: Vec<SVector<f64, D>> = data.iter().map(|x| (x - m).component_div(&s)).collect();
+    let mut prepared = Vec::with_capacity(data.len().min(runs));
+    for d in data.iter().take(runs) {
+        let d = d.as_ref();
+        check(d)?;
+        let (m, s) = standardiser(d);
+        let z: Vec<SVector<f64, D>> = d.iter().map(|x| (x - m).component_div(&s)).collect();
+        prepared.push((z, m, s));
+    }
     let share = 1.0 / runs as f64;
     let mut pooled = Gmm {
         weights: Vec::with_capacity(k * runs),
@@ -595,6 +648,7 @@ pub fn pooled_runs<const D: usize>(
     };
     add(first);
     for r in 1..runs {
+        let (z, m, s) = &prepared[r % prepared.len()];
         // A degenerate run ([`Gmm::degenerate`]) is replaced by the run from the next unused seed
         // (`r + runs`, `r + 2 runs`, ...), at most `RETRIES` times; the last one is kept anyway.
         let mut g = None;
@@ -605,7 +659,7 @@ pub fn pooled_runs<const D: usize>(
                 },
                 ..*opts
             };
-            let f = fit_standardised(&z, k, &o, &m, &s)?.gmm;
+            let f = fit_standardised(z, k, &o, m, s)?.gmm;
             let done = !f.degenerate(z.len());
             g = Some(f);
             if done {
@@ -809,6 +863,25 @@ mod tests {
             sweep.best_k
         );
         assert_eq!(sweep.curve[1].1, two.bic, "the curve still shows every K");
+    }
+
+    #[test]
+    fn a_scaled_sweep_counts_each_point_as_scale_points() {
+        let data = sample_mixture(400, &three_components(), 6);
+        let opts = EmOptions::default();
+        let plain = bic_sweep(&data, 6, &opts, 1).unwrap();
+        assert_eq!(bic_sweep_scaled(&data, 1.0, 6, &opts, 1).unwrap(), plain);
+        let scaled = bic_sweep_scaled(&data, 5.0, 6, &opts, 2).unwrap();
+        for (k, b) in &scaled.curve {
+            let f = fit(&data, *k, &opts).unwrap();
+            let want = -10.0 * f.log_likelihood + parameter_count(*k, 2) as f64 * 2000f64.ln();
+            assert!(
+                (b - want).abs() < 1e-9 * want.abs(),
+                "K = {k}: {b} vs {want}"
+            );
+        }
+        // The penalty weighs less against the likelihood: never fewer components.
+        assert!(scaled.best_k >= plain.best_k);
     }
 
     #[test]

@@ -52,7 +52,7 @@ fn baseline_sweeps(
         let (tp, _) = position_targets(&d.position, dt, tau, &params.position, half);
         let qs = smooth_orientation(&d.orientation, dt, half);
         let (to, _) = orientation_targets(&qs, dt, tau, &params.orientation);
-        for i in pick(n, params.gmm_points) {
+        for i in pick(n, params.points_per_demo(fine.demos.len())) {
             pts_p.push(SVector::<f64, 4>::new(
                 tp.s[i], tp.f[i][0], tp.f[i][1], tp.f[i][2],
             ));
@@ -61,7 +61,9 @@ fn baseline_sweeps(
             ));
         }
     }
-    encode_both(&pts_p, &pts_o, params, params.baseline_em_runs)
+    // The baseline samples every demonstration's forcing term at the same phases (as its
+    // reference [12] does), so its points are not scaled for BIC: one sample stands for itself.
+    encode_both(&[pts_p], &[pts_o], 1.0, params, params.baseline_em_runs)
 }
 
 /// Learns a skill from demonstrations. Pure: the caller times it and fills `timings_ms`.

@@ -87,8 +87,18 @@ pub struct LearnParams {
     /// Half-width (seconds) of the local quadratic that differentiates the aligned demonstrations
     /// for the velocity and acceleration dimensions of [`GmmState`] (unused for `Pose`).
     pub derivative_smoothing_s: f64,
-    /// Points per demonstration the GMMs are fitted on (the demonstrations are resampled to this).
+    /// Points per demonstration the GMMs are fitted on (the demonstrations are resampled to this),
+    /// at most; see `gmm_max_points`.
     pub gmm_points: usize,
+    /// At most this many GMM points over all demonstrations: with `n` demonstrations each gives
+    /// `min(gmm_points, ceil(gmm_max_points / n))` ([`LearnParams::points_per_demo`]). EM's cost is
+    /// linear in the points, so this bounds the learning time as demonstrations are added, while
+    /// every demonstration still contributes (at its own staggered instants, so the union covers
+    /// the time axis as densely as before) and BIC counts the points as the `gmm_points` per
+    /// demonstration they stand for ([`LearnParams::bic_scale`]). Default 600: 100 per
+    /// demonstration up to 6 demonstrations, 12 each for 50, 6 for 100 (docs/learning.md, "Set
+    /// size").
+    pub gmm_max_points: usize,
     /// Rate of the typical trajectory, the references and the DMP fit (Hz).
     pub rate_hz: f64,
     /// Samples of the stored GMR band (for plots).
@@ -129,6 +139,7 @@ impl Default for LearnParams {
             align_endpoints: true,
             derivative_smoothing_s: 0.1,
             gmm_points: 100,
+            gmm_max_points: 600,
             rate_hz: 100.0,
             band_points: 100,
             baseline_smoothing_s: 0.1,
@@ -159,6 +170,19 @@ impl LearnParams {
             orientation: Gains::critical(1.0, 900.0),
             ..Self::default()
         }
+    }
+
+    /// GMM points each of `demonstrations` demonstrations contributes: `gmm_points`, or fewer so
+    /// that all of them together stay within `gmm_max_points` (at least one each).
+    pub fn points_per_demo(&self, demonstrations: usize) -> usize {
+        let budget = self.gmm_max_points.div_ceil(demonstrations.max(1));
+        self.gmm_points.min(budget).max(1)
+    }
+
+    /// How many samples each GMM point of a set of `demonstrations` stands for, for BIC: the
+    /// `gmm_points` per demonstration over [`LearnParams::points_per_demo`] (1 when not bounded).
+    pub fn bic_scale(&self, demonstrations: usize) -> f64 {
+        self.gmm_points as f64 / self.points_per_demo(demonstrations) as f64
     }
 
     pub(super) fn check(&self) -> Result<(), LearnError> {
@@ -196,6 +220,9 @@ impl LearnParams {
             || self.band_points < 2
         {
             return bad("gmm_points and band_points must be at least 2, rate_hz positive");
+        }
+        if self.gmm_max_points < 2 {
+            return bad("gmm_max_points must be at least 2");
         }
         if !(self.baseline_smoothing_s.is_finite() && self.baseline_smoothing_s >= 0.0) {
             return bad("baseline_smoothing_s must be finite and non-negative");
@@ -250,6 +277,24 @@ mod tests {
             learn(&empty, &LearnParams::default()).unwrap_err(),
             LearnError::Demo(DemoError::Empty)
         );
+    }
+
+    #[test]
+    fn the_gmm_points_are_bounded_over_all_demonstrations() {
+        let p = LearnParams::default();
+        assert_eq!(p.points_per_demo(2), 100);
+        assert_eq!(p.points_per_demo(6), 100);
+        assert_eq!(p.points_per_demo(7), 86);
+        assert_eq!(p.points_per_demo(50), 12);
+        assert_eq!(p.points_per_demo(100), 6);
+        assert_eq!(p.points_per_demo(1000), 1);
+        assert_eq!(p.bic_scale(6), 1.0);
+        assert_eq!(p.bic_scale(50), 100.0 / 12.0);
+        let bad = LearnParams {
+            gmm_max_points: 1,
+            ..LearnParams::default()
+        };
+        assert!(matches!(learn(demos(), &bad), Err(LearnError::Params(_))));
     }
 
     #[test]

@@ -15,6 +15,9 @@ use crate::learning::demo::Trajectory;
 use crate::learning::gmr::Gmr;
 use crate::math::{local_quadratic, qnormalize, rotate_by, rotation_error, Quat, Vec3};
 use nalgebra::SVector;
+use rand::seq::SliceRandom;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
 
 pub(super) struct Typical {
     pub(super) k_p: usize,
@@ -63,12 +66,30 @@ pub fn state_points<const D: usize>(
     out
 }
 
-/// The phase of sample `j` of `m` that demonstration `i` of `n` contributes to the GMMs:
-/// `u = (j + (i + 1/2) / n) / m`. Every demonstration covers each of the `m` equal bins of the
-/// phase once, and the demonstrations take turns within a bin, so the `n m` points lie at `n m`
-/// distinct, evenly spread instants, none at exactly 0 or 1.
-pub fn staggered_phase(i: usize, n: usize, j: usize, m: usize) -> f64 {
-    (j as f64 + (i as f64 + 0.5) / n.max(1) as f64) / m.max(1) as f64
+/// The phase of the point in bin `j` of `m` that takes slot `slot` of the bin's `n` (one per
+/// demonstration): `u = (j + (slot + shift) / n) / m`, `shift` in (0, 1). Every demonstration
+/// covers each of the `m` equal bins of the phase once, and the demonstrations take turns within a
+/// bin, so the `n m` points lie at `n m` distinct, evenly spread instants, none at exactly 0 or 1.
+pub fn staggered_phase(slot: usize, n: usize, j: usize, m: usize, shift: f64) -> f64 {
+    (j as f64 + (slot as f64 + shift) / n.max(1) as f64) / m.max(1) as f64
+}
+
+/// `slots[j][i]`: the slot of demonstration `i` in bin `j` of `m` ([`staggered_phase`]), a
+/// permutation of `0..n` shuffled anew for every bin (seeded by `run`). With one fixed order a
+/// demonstration would sit at the same place in every bin, so whatever sets it apart from the
+/// others (its sway, its offset) would recur once per bin as a sawtooth in time that the GMM's
+/// components, a few bins wide, partly follow: with 10 points each from 100 demonstrations (bins
+/// of 1.1 s) the reproduction was 0.5 mm further from their mean per axis (medians over 4 sets:
+/// 1.28 0.99 1.01 mm in one order, 0.75 0.50 0.54 shuffled).
+pub fn staggered_slots(n: usize, m: usize, run: usize) -> Vec<Vec<usize>> {
+    let mut rng = ChaCha8Rng::seed_from_u64(run as u64);
+    (0..m)
+        .map(|_| {
+            let mut p: Vec<usize> = (0..n).collect();
+            p.shuffle(&mut rng);
+            p
+        })
+        .collect()
 }
 
 /// Linear interpolation of a series sampled uniformly over the phase [0, 1].
@@ -114,10 +135,13 @@ pub fn staggered_state_points<const D: usize>(
     duration: f64,
     series: &[Vec<Vec3>],
     m: usize,
+    (run, runs): (usize, usize),
     half: usize,
 ) -> Vec<SVector<f64, D>> {
     let orders = (D - 1) / 3 - 1;
     let n = series.len();
+    let slots = staggered_slots(n, m, run);
+    let shift = (run as f64 + 0.5) / runs.max(1) as f64;
     let mut out = Vec::with_capacity(m * n + m * n / 5);
     for (i, v) in series.iter().enumerate() {
         let (Some(first), Some(last)) = (v.first().copied(), v.last().copied()) else {
@@ -129,8 +153,8 @@ pub fn staggered_state_points<const D: usize>(
         } else {
             (Vec::new(), Vec::new(), Vec::new())
         };
-        for j in 0..m {
-            let u = staggered_phase(i, n, j, m);
+        for (j, bin) in slots.iter().enumerate() {
+            let u = staggered_phase(bin[i], n, j, m, shift);
             let mut row = SVector::<f64, D>::zeros();
             row[0] = u * duration;
             let x = interpolate(v, u);
@@ -190,7 +214,7 @@ fn mean_goal_orientation(al: &Aligned) -> Quat {
 
 /// The GMR typical trajectory (on `fine.t`) and its band, from GMMs over the state `params.gmm_state`.
 ///
-/// Every demonstration contributes `gmm_points` points at staggered phases
+/// Every demonstration contributes [`LearnParams::points_per_demo`] points at staggered phases
 /// ([`staggered_state_points`]), interpolated in `fine` (at `rate_hz`); the derivative states
 /// differentiate `fine` by a local quadratic over +-`derivative_smoothing_s` (enough samples to
 /// smooth the sensor noise), or with `derivative_smoothing_s` = 0 by plain central differences on
@@ -218,7 +242,7 @@ pub(super) fn typical(
     };
     let sampled = Sampled {
         al: src,
-        points: params.gmm_points,
+        points: params.points_per_demo(fine.demos.len()),
         half,
         g_ref,
     };
@@ -256,9 +280,17 @@ fn typical_over<const D: usize>(
                 .collect()
         })
         .collect();
-    let pts_p = staggered_state_points::<D>(al.duration, &positions, src.points, src.half);
-    let pts_o = staggered_state_points::<D>(al.duration, &rotations, src.points, src.half);
-    let (enc_p, enc_o) = encode_both(&pts_p, &pts_o, params, params.em_runs)?;
+    let runs = params.em_runs.max(1);
+    let sample = |series: &[Vec<Vec3>]| -> Vec<Vec<SVector<f64, D>>> {
+        (0..runs)
+            .map(|r| {
+                staggered_state_points::<D>(al.duration, series, src.points, (r, runs), src.half)
+            })
+            .collect()
+    };
+    let (pts_p, pts_o) = (sample(&positions), sample(&rotations));
+    let scale = params.bic_scale(al.demos.len());
+    let (enc_p, enc_o) = encode_both(&pts_p, &pts_o, scale, params, runs)?;
     let gp = Gmr::new(&enc_p.model);
     let go = Gmr::new(&enc_o.model);
     let mut position = Vec::with_capacity(fine_t.len());
@@ -348,7 +380,7 @@ mod tests {
     fn staggered_phases_are_distinct_evenly_spread_and_inside_the_ends() {
         let (n, m) = (3, 4);
         let mut u: Vec<f64> = (0..n)
-            .flat_map(|i| (0..m).map(move |j| staggered_phase(i, n, j, m)))
+            .flat_map(|i| (0..m).map(move |j| staggered_phase(i, n, j, m, 0.5)))
             .collect();
         u.sort_by(f64::total_cmp);
         for (k, v) in u.iter().enumerate() {
@@ -358,7 +390,7 @@ mod tests {
         // Each demonstration has one point per 1/m bin.
         for i in 0..n {
             for j in 0..m {
-                let v = staggered_phase(i, n, j, m);
+                let v = staggered_phase(i, n, j, m, 0.5);
                 assert!(v > j as f64 / m as f64 && v < (j + 1) as f64 / m as f64);
             }
         }
@@ -374,7 +406,7 @@ mod tests {
             .map(|c| (0..201).map(|k| f(k as f64 * 0.05, *c)).collect())
             .collect();
         let m = 50;
-        let pts = staggered_state_points::<10>(duration, &series, m, 3);
+        let pts = staggered_state_points::<10>(duration, &series, m, (0, 1), 3);
         let (inside, mirrored): (Vec<&SVector<f64, 10>>, Vec<&SVector<f64, 10>>) =
             pts.iter().partition(|r| (0.0..=duration).contains(&r[0]));
         assert_eq!(inside.len(), 2 * m);
