@@ -250,6 +250,61 @@ mod tests {
         assert!(failures.is_empty(), "{failures:?}");
     }
 
+    /// The set-size issue: with 50 demonstrations of ~1000 samples the skill was worse than with
+    /// 20 (reproduction vs typical 1.3 / 0.2 / 0.8 mm RMSE, 5.3 / 0.9 / 3.1 mm max on seed 1; vs
+    /// mean 7.65 / 1.45 / 4.67 mm; start velocity 0.1 m/s from a kink at t = 0). Over set sizes
+    /// 2 to 50 and three seeds: vs typical under 0.5 mm RMSE and 2 mm max per axis, vs mean
+    /// under 2.5 mm per axis, no start velocity above 30 mm/s per axis (the demonstrations start
+    /// near rest), and the 50-demonstration skill no further from the mean than the
+    /// 6-demonstration one plus 0.5 mm (docs/learning.md, "Set size").
+    #[test]
+    fn quality_does_not_fall_as_demonstrations_are_added() {
+        let mut failures = Vec::new();
+        for seed in [1u64, 2, 3] {
+            let mut vs_mean = Vec::new();
+            for n in [2usize, 3, 6, 20, 50] {
+                let set = valve_grip_demos(&SampleSpec {
+                    demonstrations: n,
+                    rate_hz: 100.0,
+                    seed,
+                    ..SampleSpec::default()
+                });
+                let (skill, r) = learn(&set, &LearnParams::default()).unwrap();
+                let (t, m) = (&r.reproduction_vs_typical, &r.reproduction_vs_mean);
+                let v0 = skill.start_velocity();
+                let checks = [
+                    ("vs typical rmse", [t.rmse.x, t.rmse.y, t.rmse.z], 0.5e-3),
+                    (
+                        "vs typical max",
+                        [t.max_error.x, t.max_error.y, t.max_error.z],
+                        2e-3,
+                    ),
+                    ("vs mean rmse", [m.rmse.x, m.rmse.y, m.rmse.z], 2.5e-3),
+                    (
+                        "start velocity",
+                        [v0[0].abs(), v0[1].abs(), v0[2].abs()],
+                        0.03,
+                    ),
+                ];
+                for (what, v, bound) in checks {
+                    if v.iter().any(|e| *e >= bound) {
+                        failures.push(format!("seed {seed}, {n} demos: {what} {v:?} >= {bound}"));
+                    }
+                }
+                vs_mean.push([m.rmse.x, m.rmse.y, m.rmse.z]);
+            }
+            for a in 0..3 {
+                if vs_mean[4][a] > vs_mean[2][a] + 0.5e-3 {
+                    failures.push(format!(
+                        "seed {seed}: vs mean with 50 demos {:?} > with 6 {:?} + 0.5 mm",
+                        vs_mean[4], vs_mean[2]
+                    ));
+                }
+            }
+        }
+        assert!(failures.is_empty(), "{failures:#?}");
+    }
+
     #[test]
     fn a_velocity_state_gives_its_own_typical_reference_and_reproduces_it() {
         let p = LearnParams {
