@@ -2,10 +2,14 @@
 //!
 //! Goals (issue 2): the whole learn (both BIC sweeps to K = 20, GMR, both DMPs) on six
 //! demonstrations of ~1000 samples under 250 ms on the 2-core machine; a 1000-step 6-D rollout
-//! under 1 ms. Also prints the reproduction figures of both methods on a few seeded sets.
+//! under 1 ms. Learning time against the set (docs/learning.md, "Set size"): 50 demonstrations of
+//! ~1000 samples under 500 ms and 100 under 1 s; the tables of learn time against demonstrations x
+//! samples per demonstration and against kmax say how the cost grows. Also prints the
+//! reproduction figures of both methods on a few seeded sets.
 #![allow(clippy::unwrap_used)] // a failed setup step should abort the test or bench
 
 use shared::learning::align::align;
+use shared::learning::demo::DemonstrationSet;
 use shared::learning::gmm::bic_sweep;
 use shared::learning::sample::{valve_grip_demos, SampleSpec};
 use shared::learning::skill::{learn, GmmState, LearnParams, Method, RolloutSpec};
@@ -23,7 +27,86 @@ fn median_ms<F: FnMut()>(runs: usize, mut f: F) -> (f64, f64) {
     (v[v.len() / 2], v[0])
 }
 
+/// User + system CPU time of this process so far (all its threads, ended ones included), ms.
+fn cpu_ms() -> f64 {
+    let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    let fields: Vec<&str> = stat
+        .rsplit(')')
+        .next()
+        .unwrap_or("")
+        .split_whitespace()
+        .collect();
+    // utime and stime (fields 14 and 15 of stat: 11 and 12 after the command), in 1/100 s.
+    let ticks = |i: usize| {
+        fields
+            .get(i)
+            .and_then(|v| v.parse::<f64>().ok())
+            .unwrap_or(0.0)
+    };
+    (ticks(11) + ticks(12)) * 10.0
+}
+
+/// Median wall time (ms) of `runs` learns and their mean CPU time (ms, both threads).
+fn learn_ms(set: &DemonstrationSet, p: &LearnParams, runs: usize) -> (f64, f64) {
+    let c0 = cpu_ms();
+    let (m, _) = median_ms(runs, || {
+        learn(set, p).unwrap();
+    });
+    (m, (cpu_ms() - c0) / runs as f64)
+}
+
+/// Learn time against the number of demonstrations and their samples, and against kmax.
+fn scaling_tables() {
+    let load = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
+    println!();
+    println!(
+        "learn udmp, defaults: median wall ms (mean CPU ms) of 3; load average before: {}",
+        load.split_whitespace()
+            .take(3)
+            .collect::<Vec<_>>()
+            .join(" ")
+    );
+    let sizes = [2usize, 3, 6, 20, 50, 100];
+    let rates = [50.0, 100.0, 200.0];
+    print!("{:>14}", "demos \\ rate");
+    for r in rates {
+        print!(
+            " {:>22}",
+            format!("{r} Hz (~{} samples)", (11.0 * r) as usize)
+        );
+    }
+    println!();
+    let p = LearnParams::default();
+    for n in sizes {
+        print!("{n:>14}");
+        for rate_hz in rates {
+            let set = valve_grip_demos(&SampleSpec {
+                demonstrations: n,
+                rate_hz,
+                seed: 1,
+                ..SampleSpec::default()
+            });
+            let (m, c) = learn_ms(&set, &p, 3);
+            print!(" {:>22}", format!("{m:.0} ({c:.0})"));
+        }
+        println!();
+    }
+    let set = valve_grip_demos(&SampleSpec {
+        demonstrations: 50,
+        rate_hz: 100.0,
+        seed: 1,
+        ..SampleSpec::default()
+    });
+    print!("{:>14}", "50 demos, kmax");
+    for kmax in [5usize, 10, 20, 30] {
+        let (m, c) = learn_ms(&set, &LearnParams { kmax, ..p.clone() }, 3);
+        print!("  {kmax}: {m:.0} ({c:.0})");
+    }
+    println!();
+}
+
 fn main() {
+    scaling_tables();
     let set = valve_grip_demos(&SampleSpec {
         seed: 1,
         rate_hz: 100.0,
