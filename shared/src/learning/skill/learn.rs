@@ -14,7 +14,9 @@
 //! reference's own start (position and velocity) to its own goal over its duration.
 
 use super::encode::{encode_both, pick, Encoded};
-use super::report::{pose_at, reference_start_velocity, reproduce, START_VELOCITY_WINDOW_S};
+use super::report::{
+    pose_at, reference_start_velocity, reproduce, set_warnings, START_VELOCITY_WINDOW_S,
+};
 use super::typical::typical;
 use super::{
     ForcingSpec, GmmSpec, LearnError, LearnParams, LearnReport, Method, PartSpec, Skill, Timings,
@@ -179,6 +181,7 @@ pub fn learn(
         skill_bytes: skill.size_bytes(),
         skill_bytes_without_band: skill.without_band().size_bytes(),
         params: params.clone(),
+        warnings: set_warnings(demos),
     };
     Ok((skill, report))
 }

@@ -31,7 +31,10 @@ pub use executor::{ExecutorStep, SkillExecutor};
 pub use format::{ForcingSpec, GmmSpec, GmrBand, PartSpec, SKILL_FORMAT, SKILL_VERSION};
 pub use learn::learn;
 pub use params::{GmmState, LearnParams, Method};
-pub use report::{Axes, ErrorStats, LearnReport, Timings};
+pub use report::{
+    set_warnings, Axes, ErrorStats, LearnReport, Timings, GOAL_ORIENTATION_SPREAD_RAD,
+    GOAL_POSITION_SPREAD_M,
+};
 pub use rollout::RolloutSpec;
 pub use typical::{staggered_phase, staggered_state_points, state_points};
 

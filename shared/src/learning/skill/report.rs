@@ -3,8 +3,10 @@
 //! over its duration, compared sample by sample.
 
 use super::{LearnParams, Method, RolloutSpec, Skill};
-use crate::learning::demo::Trajectory;
-use crate::math::{local_quadratic, rotation_error, rpy, wrap_angle, Vec3};
+use crate::learning::demo::{DemonstrationSet, Trajectory};
+use crate::math::{
+    local_quadratic, norm3, qdot, qnormalize, rotation_error, rpy, sub3, wrap_angle, Quat, Vec3,
+};
 use crate::pose::Pose;
 use serde::{Deserialize, Serialize};
 
@@ -67,6 +69,92 @@ pub struct LearnReport {
     pub skill_bytes: usize,
     pub skill_bytes_without_band: usize,
     pub params: LearnParams,
+    /// What makes the set unfit to average, in words ([`set_warnings`]): fewer than two
+    /// demonstrations, or demonstrations that end at clearly different goals. Empty when none;
+    /// the skill is still learned (from the average), so read these before using it.
+    #[serde(default)]
+    pub warnings: Vec<String>,
+}
+
+/// A demonstration whose final position is further than this from the median of the others'
+/// final positions ends at a different goal. 2 cm: about the size of the valve handle the task
+/// grips, and 20 times the spread of the goals of the generated sets (their sway fades to zero at
+/// the grasp, leaving the 0.5 mm sensor noise), while the starts scatter by 4-8 cm; endpoint
+/// alignment would blend such an offset into every demonstration and the skill would go to
+/// neither goal.
+pub const GOAL_POSITION_SPREAD_M: f64 = 0.02;
+
+/// The same for the final orientation: 0.2 rad (11 degrees) from the normalised mean of the
+/// others' final orientations (100 times the generated sets' 2 mrad noise).
+pub const GOAL_ORIENTATION_SPREAD_RAD: f64 = 0.2;
+
+/// The report's warnings for a set: fewer than two demonstrations, and every demonstration whose
+/// final pose is further than [`GOAL_POSITION_SPREAD_M`] or [`GOAL_ORIENTATION_SPREAD_RAD`] from
+/// the other demonstrations' (median of their final positions; normalised mean of their final
+/// quaternions, sign-consistent), each naming the demonstration (index from 0) and the distance.
+pub fn set_warnings(set: &DemonstrationSet) -> Vec<String> {
+    let n = set.demonstrations.len();
+    let mut out = Vec::new();
+    if n < 2 {
+        out.push(format!(
+            "only {n} demonstration: the skill reproduces it as it is (there is no typical motion \
+             to learn from fewer than two, and no spread to average out)"
+        ));
+        return out;
+    }
+    let ends: Vec<(Vec3, Quat)> = set
+        .demonstrations
+        .iter()
+        .filter_map(|d| Some((*d.position.last()?, qnormalize(d.orientation.last()?)?)))
+        .collect();
+    if ends.len() != n {
+        return out;
+    }
+    for (i, (p, q)) in ends.iter().enumerate() {
+        let others = || ends.iter().enumerate().filter(move |(j, _)| *j != i);
+        let median = [0, 1, 2].map(|a| {
+            let mut v: Vec<f64> = others().map(|(_, (o, _))| o[a]).collect();
+            v.sort_by(f64::total_cmp);
+            let h = v.len() / 2;
+            if v.len() % 2 == 1 {
+                v[h]
+            } else {
+                0.5 * (v[h - 1] + v[h])
+            }
+        });
+        let d = norm3(&sub3(p, &median));
+        if d > GOAL_POSITION_SPREAD_M {
+            out.push(format!(
+                "demonstration {i} ends {:.0} mm from where the other {} demonstrations end \
+                 (median of their final positions; more than {:.0} mm apart is a different goal): the skill's goal \
+                 is their average",
+                d * 1e3,
+                n - 1,
+                GOAL_POSITION_SPREAD_M * 1e3
+            ));
+        }
+        let mut sum = [0.0; 4];
+        for (_, (_, o)) in others() {
+            let sign = if qdot(o, q) < 0.0 { -1.0 } else { 1.0 };
+            for a in 0..4 {
+                sum[a] += sign * o[a];
+            }
+        }
+        if let Some(mean) = qnormalize(&sum) {
+            let angle = norm3(&rotation_error(&mean, q));
+            if angle > GOAL_ORIENTATION_SPREAD_RAD {
+                out.push(format!(
+                    "demonstration {i} ends turned {:.2} rad ({:.0} degrees) from the other {} \
+                     demonstrations' final orientation (more than {GOAL_ORIENTATION_SPREAD_RAD} rad is a \
+                     different grasp): the skill's goal orientation is their average",
+                    angle,
+                    angle.to_degrees(),
+                    n - 1
+                ));
+            }
+        }
+    }
+    out
 }
 
 /// Half-width of the window that estimates the mean reference's start velocity: the mean of a few
@@ -161,5 +249,56 @@ mod tests {
         assert!(v["bic_position"][0][0].as_u64() == Some(1) && v["bic_position"][0][1].is_f64());
         assert!(v["reproduction_vs_mean"]["max_error"]["yaw"].is_f64());
         assert!(v["timings_ms"]["total"].is_f64());
+    }
+
+    #[test]
+    fn sets_that_cannot_be_averaged_say_so() {
+        use crate::learning::sample::{valve_grip_demos, SampleSpec};
+        let spec = SampleSpec {
+            rate_hz: 20.0,
+            ..SampleSpec::default()
+        };
+        // The generated sets all end at one valve: no warning (their goals spread by ~1 mm).
+        let set = valve_grip_demos(&spec);
+        assert_eq!(set_warnings(&set), Vec::<String>::new());
+        assert!(learned(Method::Udmp).1.warnings.is_empty());
+        // One demonstration.
+        let one = DemonstrationSet {
+            demonstrations: set.demonstrations[..1].to_vec(),
+        };
+        let w = set_warnings(&one);
+        assert_eq!(w.len(), 1);
+        assert!(w[0].starts_with("only 1 demonstration"), "{w:?}");
+        // Demonstration 4 ends 5 cm further along y (shifted over its last half), and 2 ends
+        // turned 0.3 rad about z.
+        let mut other = set.clone();
+        let d = &mut other.demonstrations[4];
+        let len = d.len();
+        for (k, p) in d.position.iter_mut().enumerate() {
+            p[1] += 0.05 * (2.0 * k as f64 / (len - 1) as f64 - 1.0).max(0.0);
+        }
+        let d = &mut other.demonstrations[2];
+        let len = d.len();
+        for (k, q) in d.orientation.iter_mut().enumerate() {
+            let a = 0.3 * k as f64 / (len - 1) as f64;
+            *q = crate::math::qmul(&crate::math::from_rpy(0.0, 0.0, a), q);
+        }
+        let w = set_warnings(&other);
+        assert_eq!(w.len(), 2, "{w:#?}");
+        assert!(
+            w.iter().any(|m| m.starts_with("demonstration 4 ends 4")
+                && m.contains(" mm from where the other 5 demonstrations end")),
+            "{w:#?}"
+        );
+        assert!(
+            w.iter()
+                .any(|m| m.starts_with("demonstration 2 ends turned 0.30 rad")),
+            "{w:#?}"
+        );
+        // And the report carries them.
+        let (_, r) = crate::learning::skill::learn(&other, &LearnParams::default()).unwrap();
+        assert_eq!(r.warnings, w);
+        let v: serde_json::Value = serde_json::to_value(&r).unwrap();
+        assert_eq!(v["warnings"].as_array().map(Vec::len), Some(2));
     }
 }
