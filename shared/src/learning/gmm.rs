@@ -586,6 +586,49 @@ pub fn bic_sweep_scaled<const D: usize>(
     })
 }
 
+/// `iters` more EM iterations from `g` on `data` (its own standardisation), without the
+/// initialisation or convergence test of [`fit`]: for a model found on a subsample, to move its
+/// components to where the whole data put them.
+pub fn refine<const D: usize>(
+    data: &[SVector<f64, D>],
+    g: &Gmm<D>,
+    opts: &EmOptions,
+    iters: usize,
+) -> Result<Gmm<D>, GmmError> {
+    check(data)?;
+    let k = g.components();
+    if k == 0 {
+        return Err(GmmError::ZeroComponents);
+    }
+    let (m, s) = standardiser(data);
+    let z: Vec<SVector<f64, D>> = data.iter().map(|x| (x - m).component_div(&s)).collect();
+    let inv = s.map(|v| 1.0 / v);
+    let di = SMatrix::<f64, D, D>::from_diagonal(&inv);
+    let mut gz = Gmm {
+        weights: g.weights.clone(),
+        means: g
+            .means
+            .iter()
+            .map(|mu| (mu - m).component_mul(&inv))
+            .collect(),
+        covariances: g.covariances.iter().map(|c| di * c * di).collect(),
+    };
+    let mut resp = vec![0.0; z.len() * k];
+    let mut lp = vec![0.0; k];
+    for _ in 0..iters {
+        let comps = Components::new(&gz, 0.0);
+        for (i, x) in z.iter().enumerate() {
+            let (_, sum) = comps.shifted(x, &mut lp);
+            let inv = 1.0 / sum;
+            for (r, v) in resp[i * k..(i + 1) * k].iter_mut().zip(&lp) {
+                *r = v * inv;
+            }
+        }
+        gz = m_step(&z, &resp, k, opts.reg_covar);
+    }
+    Ok(gz.unstandardise(&m, &s))
+}
+
 /// Pools `runs` EM fits of `k` components into one mixture of `k * runs` components whose density is
 /// the average of theirs (each run's weights divided by `runs`).
 ///
@@ -882,6 +925,23 @@ mod tests {
         }
         // The penalty weighs less against the likelihood: never fewer components.
         assert!(scaled.best_k >= plain.best_k);
+    }
+
+    #[test]
+    fn refining_a_subsample_model_on_all_the_data_raises_its_likelihood_there() {
+        let data = sample_mixture(3000, &three_components(), 7);
+        let opts = EmOptions::default();
+        let sub: Vec<Vector2<f64>> = data.iter().step_by(20).copied().collect();
+        let g = fit(&sub, 3, &opts).unwrap().gmm;
+        let same = refine(&data, &g, &opts, 0).unwrap();
+        for (a, b) in same.means.iter().zip(&g.means) {
+            assert!((a - b).norm() < 1e-12);
+        }
+        let (before, after) = (
+            g.log_likelihood(&data),
+            refine(&data, &g, &opts, 3).unwrap().log_likelihood(&data),
+        );
+        assert!(after > before, "{after} <= {before}");
     }
 
     #[test]

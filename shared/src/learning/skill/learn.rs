@@ -65,7 +65,14 @@ fn baseline_sweeps(
     }
     // The baseline samples every demonstration's forcing term at the same phases (as its
     // reference [12] does), so its points are not scaled for BIC: one sample stands for itself.
-    encode_both(&[pts_p], &[pts_o], 1.0, params, params.baseline_em_runs)
+    encode_both(
+        &[pts_p],
+        &[pts_o],
+        None,
+        1.0,
+        params,
+        params.baseline_em_runs,
+    )
 }
 
 /// Learns a skill from demonstrations. Pure: the caller times it and fills `timings_ms`.

@@ -290,7 +290,15 @@ fn typical_over<const D: usize>(
     };
     let (pts_p, pts_o) = (sample(&positions), sample(&rotations));
     let scale = params.bic_scale(al.demos.len());
-    let (enc_p, enc_o) = encode_both(&pts_p, &pts_o, scale, params, runs)?;
+    // Bounded: every run's model is refined on all `gmm_points` per demonstration.
+    let full = (src.points < params.gmm_points).then(|| {
+        let all = |series: &[Vec<Vec3>]| {
+            staggered_state_points::<D>(al.duration, series, params.gmm_points, (0, 1), src.half)
+        };
+        (all(&positions), all(&rotations))
+    });
+    let full_refs = full.as_ref().map(|(p, o)| (p.as_slice(), o.as_slice()));
+    let (enc_p, enc_o) = encode_both(&pts_p, &pts_o, full_refs, scale, params, runs)?;
     let gp = Gmr::new(&enc_p.model);
     let go = Gmr::new(&enc_o.model);
     let mut position = Vec::with_capacity(fine_t.len());
