@@ -23,7 +23,9 @@ fn encode<const D: usize>(
     let sweep = bic_sweep_scaled(first, scale, params.kmax, &params.em, 1)?;
     let mut model = pooled_runs_over(data, sweep.best_k, &params.em, &sweep.best.gmm, runs)?;
     if let Some(full) = full {
-        // Every run refined on its own: pooled, the runs' components would compete.
+        // Every run refined on its own (pooled, the runs' components would compete); a run that
+        // the refinement left degenerate (seed 4 with 20 demonstrations: a 0.6 mm spike) stays
+        // as the sample gave it.
         let k = sweep.best_k;
         let n_runs = model.components() / k.max(1);
         let mut refined = Gmm {
@@ -40,7 +42,12 @@ fn encode<const D: usize>(
                 means: model.means[r * k..(r + 1) * k].to_vec(),
                 covariances: model.covariances[r * k..(r + 1) * k].to_vec(),
             };
-            let g = refine(full, &run, &params.em, REFINE_ITERATIONS)?;
+            let refined_run = refine(full, &run, &params.em, REFINE_ITERATIONS)?;
+            let g = if refined_run.degenerate(full.len()) {
+                run
+            } else {
+                refined_run
+            };
             refined
                 .weights
                 .extend(g.weights.iter().map(|w| w / n_runs as f64));
