@@ -21,6 +21,9 @@ use thiserror::Error;
 
 const LN_2PI: f64 = 1.837_877_066_409_345_3;
 
+/// How many other seeds [`pooled_runs`] tries for a run that ends degenerate.
+const RETRIES: usize = 3;
+
 #[derive(Debug, Clone, PartialEq, Error)]
 pub enum GmmError {
     #[error("no data points to fit")]
@@ -110,6 +113,15 @@ impl<const D: usize> Gmm<D> {
         data.iter().map(|x| comps.log_sum_exp(x, &mut lp)).sum()
     }
 
+    /// Whether a component holds fewer than `D + 1` of the `n` points it was fitted on (its weight
+    /// times `n`): fewer points than it takes to determine a full covariance, so only `reg_covar`
+    /// keeps that covariance invertible, and EM has shrunk it onto those points (the classic
+    /// singularity of maximum likelihood for mixtures). Its likelihood is an artefact, and in GMR
+    /// it makes a spike as narrow in time as `reg_covar` allows.
+    pub fn degenerate(&self, n: usize) -> bool {
+        self.weights.iter().any(|w| (w * n as f64) < (D + 1) as f64)
+    }
+
     /// Log density at one point.
     pub fn log_pdf(&self, x: &SVector<f64, D>) -> f64 {
         let comps = Components::new(self, 0.0);
@@ -175,7 +187,12 @@ impl<const D: usize> Components<D> {
         }
         let mut sum = 0.0;
         for v in lp.iter_mut() {
-            *v = (*v - max).exp();
+            // A term below e^-40 = 4e-18 changes `sum` (at least 1: the maximum's own term) by less
+            // than 4e-18 per component, and such a responsibility does not move the M-step; not
+            // taking its `exp` saves EM most of its exponentials, which were most of its time
+            // (far components, many in glibc's slow underflow path).
+            let d = *v - max;
+            *v = if d < -40.0 { 0.0 } else { d.exp() };
             sum += *v;
         }
         (max, sum)
@@ -459,7 +476,8 @@ fn kmeans<const D: usize>(z: &[SVector<f64, D>], k: usize, seed: u64, iters: usi
     labels
 }
 
-/// Fits K = 1..=kmax and keeps the whole BIC curve and the model with the smallest BIC. The fits are
+/// Fits K = 1..=kmax and keeps the whole BIC curve and the model with the smallest BIC among those
+/// without a degenerate component ([`Gmm::degenerate`]; the curve keeps every K). The fits are
 /// independent (each K has its own seed), so spreading them over `threads` worker threads gives the
 /// same result as one thread.
 pub fn bic_sweep<const D: usize>(
@@ -468,7 +486,32 @@ pub fn bic_sweep<const D: usize>(
     opts: &EmOptions,
     threads: usize,
 ) -> Result<BicSweep<D>, GmmError> {
+    bic_sweep_scaled(data, 1.0, kmax, opts, threads)
+}
+
+/// [`bic_sweep`] for data that stand for `scale` times as many points drawn the same way: EM fits
+/// the points as they are, and each fit's BIC is `-2 scale ln L + p ln(scale N)` (its
+/// `log_likelihood` stays the points' own), the expectation of the BIC of the larger sample.
+/// `scale` = 1 is [`bic_sweep`].
+///
+/// Why: BIC's penalty grows with `ln N` and the likelihood with `N`, so the K it picks depends on
+/// how many points there are, not only on their distribution. A subsample of a large set (the
+/// learner bounds the GMM's points, `LearnParams::gmm_max_points`) would otherwise get fewer
+/// components than the whole set, and GMR's mean, linear within each component, would follow the
+/// data more coarsely.
+pub fn bic_sweep_scaled<const D: usize>(
+    data: &[SVector<f64, D>],
+    scale: f64,
+    kmax: usize,
+    opts: &EmOptions,
+    threads: usize,
+) -> Result<BicSweep<D>, GmmError> {
     check(data)?;
+    let scale = if scale.is_finite() && scale > 0.0 {
+        scale
+    } else {
+        1.0
+    };
     if kmax == 0 {
         return Err(GmmError::ZeroComponents);
     }
@@ -507,25 +550,83 @@ pub fn bic_sweep<const D: usize>(
             fits[k - 1] = Some(r?);
         }
     }
-    let fits: Vec<Fit<D>> = fits.into_iter().flatten().collect();
+    let mut fits: Vec<Fit<D>> = fits.into_iter().flatten().collect();
     if fits.len() != kmax {
         return Err(GmmError::NoData);
+    }
+    if scale != 1.0 {
+        let n = scale * data.len() as f64;
+        for (i, f) in fits.iter_mut().enumerate() {
+            f.bic = -2.0 * scale * f.log_likelihood + parameter_count(i + 1, D) as f64 * n.ln();
+        }
     }
     let curve: Vec<(usize, f64)> = fits
         .iter()
         .enumerate()
         .map(|(i, f)| (i + 1, f.bic))
         .collect();
-    let (best_idx, _) = curve.iter().enumerate().fold(
-        (0, f64::INFINITY),
-        |(bi, bv), (i, (_, v))| if *v < bv { (i, *v) } else { (bi, bv) },
-    );
+    // A fit with a degenerate component is not eligible (its likelihood is reg_covar's artefact,
+    // and `scale` would multiply it).
+    let (best_idx, _) =
+        curve
+            .iter()
+            .enumerate()
+            .fold((0, f64::INFINITY), |(bi, bv), (i, (_, v))| {
+                if *v < bv && !fits[i].gmm.degenerate(data.len()) {
+                    (i, *v)
+                } else {
+                    (bi, bv)
+                }
+            });
     let best = fits[best_idx].clone();
     Ok(BicSweep {
         curve,
         best_k: best_idx + 1,
         best,
     })
+}
+
+/// `iters` more EM iterations from `g` on `data` (its own standardisation), without the
+/// initialisation or convergence test of [`fit`]: for a model found on a subsample, to move its
+/// components to where the whole data put them.
+pub fn refine<const D: usize>(
+    data: &[SVector<f64, D>],
+    g: &Gmm<D>,
+    opts: &EmOptions,
+    iters: usize,
+) -> Result<Gmm<D>, GmmError> {
+    check(data)?;
+    let k = g.components();
+    if k == 0 {
+        return Err(GmmError::ZeroComponents);
+    }
+    let (m, s) = standardiser(data);
+    let z: Vec<SVector<f64, D>> = data.iter().map(|x| (x - m).component_div(&s)).collect();
+    let inv = s.map(|v| 1.0 / v);
+    let di = SMatrix::<f64, D, D>::from_diagonal(&inv);
+    let mut gz = Gmm {
+        weights: g.weights.clone(),
+        means: g
+            .means
+            .iter()
+            .map(|mu| (mu - m).component_mul(&inv))
+            .collect(),
+        covariances: g.covariances.iter().map(|c| di * c * di).collect(),
+    };
+    let mut resp = vec![0.0; z.len() * k];
+    let mut lp = vec![0.0; k];
+    for _ in 0..iters {
+        let comps = Components::new(&gz, 0.0);
+        for (i, x) in z.iter().enumerate() {
+            let (_, sum) = comps.shifted(x, &mut lp);
+            let inv = 1.0 / sum;
+            for (r, v) in resp[i * k..(i + 1) * k].iter_mut().zip(&lp) {
+                *r = v * inv;
+            }
+        }
+        gz = m_step(&z, &resp, k, opts.reg_covar);
+    }
+    Ok(gz.unstandardise(&m, &s))
 }
 
 /// Pools `runs` EM fits of `k` components into one mixture of `k * runs` components whose density is
@@ -536,9 +637,24 @@ pub fn bic_sweep<const D: usize>(
 /// of any one of them errs in its own places. Averaging the densities averages those errors out
 /// (docs/learning.md, "Pooled EM runs"). Run 0 is `first` (the BIC sweep's model, already fitted);
 /// run `r >= 1` starts from k-means++ with seed `seed + r * 2^32` (seed 0 under `Init::TimeBins`,
-/// whose own start is the same every time), far from the `seed + K` the sweep itself uses.
+/// whose own start is the same every time), far from the `seed + K` the sweep itself uses; a run
+/// that ends degenerate ([`Gmm::degenerate`]) is replaced by the run from seed
+/// `seed + (r + runs) * 2^32`, then `r + 2 runs`, up to three times.
 pub fn pooled_runs<const D: usize>(
     data: &[SVector<f64, D>],
+    k: usize,
+    opts: &EmOptions,
+    first: &Gmm<D>,
+    runs: usize,
+) -> Result<Gmm<D>, GmmError> {
+    pooled_runs_over(std::slice::from_ref(&data), k, opts, first, runs)
+}
+
+/// [`pooled_runs`] where run `r` fits `data[r % data.len()]` (`first` having been fitted on
+/// `data[0]`): the runs can each see another sample of the same distribution, and the pooled
+/// model then averages over the samples as well as over EM's optima.
+pub fn pooled_runs_over<const D: usize, S: AsRef<[SVector<f64, D>]>>(
+    data: &[S],
     k: usize,
     opts: &EmOptions,
     first: &Gmm<D>,
@@ -547,13 +663,21 @@ pub fn pooled_runs<const D: usize>(
     if runs <= 1 {
         return Ok(first.clone());
     }
-    check(data)?;
+    if data.is_empty() {
+        return Err(GmmError::NoData);
+    }
     let base = match opts.init {
         Init::KMeans { seed } => seed,
         Init::TimeBins => 0,
     };
-    let (m, s) = standardiser(data);
-    let z: Vec<SVector<f64, D>> = data.iter().map(|x| (x - m).component_div(&s)).collect();
+    let mut prepared = Vec::with_capacity(data.len().min(runs));
+    for d in data.iter().take(runs) {
+        let d = d.as_ref();
+        check(d)?;
+        let (m, s) = standardiser(d);
+        let z: Vec<SVector<f64, D>> = d.iter().map(|x| (x - m).component_div(&s)).collect();
+        prepared.push((z, m, s));
+    }
     let share = 1.0 / runs as f64;
     let mut pooled = Gmm {
         weights: Vec::with_capacity(k * runs),
@@ -567,13 +691,27 @@ pub fn pooled_runs<const D: usize>(
     };
     add(first);
     for r in 1..runs {
-        let o = EmOptions {
-            init: Init::KMeans {
-                seed: base.wrapping_add((r as u64) << 32),
-            },
-            ..*opts
-        };
-        add(&fit_standardised(&z, k, &o, &m, &s)?.gmm);
+        let (z, m, s) = &prepared[r % prepared.len()];
+        // A degenerate run ([`Gmm::degenerate`]) is replaced by the run from the next unused seed
+        // (`r + runs`, `r + 2 runs`, ...), at most `RETRIES` times; the last one is kept anyway.
+        let mut g = None;
+        for attempt in 0..=RETRIES {
+            let o = EmOptions {
+                init: Init::KMeans {
+                    seed: base.wrapping_add(((r + attempt * runs) as u64) << 32),
+                },
+                ..*opts
+            };
+            let f = fit_standardised(z, k, &o, m, s)?.gmm;
+            let done = !f.degenerate(z.len());
+            g = Some(f);
+            if done {
+                break;
+            }
+        }
+        if let Some(g) = g {
+            add(&g);
+        }
     }
     Ok(pooled)
 }
@@ -747,6 +885,63 @@ mod tests {
                 mean_density.ln()
             );
         }
+    }
+
+    #[test]
+    fn a_component_on_fewer_than_d_plus_1_points_is_degenerate_and_bic_does_not_pick_it() {
+        // One Gaussian cloud and one far point: a second component can shrink onto that point
+        // until reg_covar stops it, and its likelihood then beats any honest model's.
+        let mut data = sample_mixture(300, &three_components()[..1], 5);
+        data.push(Vector2::new(40.0, -40.0));
+        let opts = EmOptions::default();
+        let two = fit(&data, 2, &opts).unwrap();
+        assert!(two.gmm.degenerate(data.len()), "{:?}", two.gmm.weights);
+        let one = fit(&data, 1, &opts).unwrap();
+        assert!(!one.gmm.degenerate(data.len()));
+        assert!(two.bic < one.bic, "the artefact wins on BIC alone");
+        let sweep = bic_sweep(&data, 4, &opts, 1).unwrap();
+        assert!(
+            !sweep.best.gmm.degenerate(data.len()),
+            "K = {}",
+            sweep.best_k
+        );
+        assert_eq!(sweep.curve[1].1, two.bic, "the curve still shows every K");
+    }
+
+    #[test]
+    fn a_scaled_sweep_counts_each_point_as_scale_points() {
+        let data = sample_mixture(400, &three_components(), 6);
+        let opts = EmOptions::default();
+        let plain = bic_sweep(&data, 6, &opts, 1).unwrap();
+        assert_eq!(bic_sweep_scaled(&data, 1.0, 6, &opts, 1).unwrap(), plain);
+        let scaled = bic_sweep_scaled(&data, 5.0, 6, &opts, 2).unwrap();
+        for (k, b) in &scaled.curve {
+            let f = fit(&data, *k, &opts).unwrap();
+            let want = -10.0 * f.log_likelihood + parameter_count(*k, 2) as f64 * 2000f64.ln();
+            assert!(
+                (b - want).abs() < 1e-9 * want.abs(),
+                "K = {k}: {b} vs {want}"
+            );
+        }
+        // The penalty weighs less against the likelihood: never fewer components.
+        assert!(scaled.best_k >= plain.best_k);
+    }
+
+    #[test]
+    fn refining_a_subsample_model_on_all_the_data_raises_its_likelihood_there() {
+        let data = sample_mixture(3000, &three_components(), 7);
+        let opts = EmOptions::default();
+        let sub: Vec<Vector2<f64>> = data.iter().step_by(20).copied().collect();
+        let g = fit(&sub, 3, &opts).unwrap().gmm;
+        let same = refine(&data, &g, &opts, 0).unwrap();
+        for (a, b) in same.means.iter().zip(&g.means) {
+            assert!((a - b).norm() < 1e-12);
+        }
+        let (before, after) = (
+            g.log_likelihood(&data),
+            refine(&data, &g, &opts, 3).unwrap().log_likelihood(&data),
+        );
+        assert!(after > before, "{after} <= {before}");
     }
 
     #[test]

@@ -14,7 +14,9 @@
 //! reference's own start (position and velocity) to its own goal over its duration.
 
 use super::encode::{encode_both, pick, Encoded};
-use super::report::{pose_at, reference_start_velocity, reproduce, START_VELOCITY_WINDOW_S};
+use super::report::{
+    pose_at, reference_start_velocity, reproduce, set_warnings, START_VELOCITY_WINDOW_S,
+};
 use super::typical::typical;
 use super::{
     ForcingSpec, GmmSpec, LearnError, LearnParams, LearnReport, Method, PartSpec, Skill, Timings,
@@ -52,7 +54,7 @@ fn baseline_sweeps(
         let (tp, _) = position_targets(&d.position, dt, tau, &params.position, half);
         let qs = smooth_orientation(&d.orientation, dt, half);
         let (to, _) = orientation_targets(&qs, dt, tau, &params.orientation);
-        for i in pick(n, params.gmm_points) {
+        for i in pick(n, params.points_per_demo(fine.demos.len())) {
             pts_p.push(SVector::<f64, 4>::new(
                 tp.s[i], tp.f[i][0], tp.f[i][1], tp.f[i][2],
             ));
@@ -61,7 +63,16 @@ fn baseline_sweeps(
             ));
         }
     }
-    encode_both(&pts_p, &pts_o, params, params.baseline_em_runs)
+    // The baseline samples every demonstration's forcing term at the same phases (as its
+    // reference [12] does), so its points are not scaled for BIC: one sample stands for itself.
+    encode_both(
+        &[pts_p],
+        &[pts_o],
+        None,
+        1.0,
+        params,
+        params.baseline_em_runs,
+    )
 }
 
 /// Learns a skill from demonstrations. Pure: the caller times it and fills `timings_ms`.
@@ -177,6 +188,7 @@ pub fn learn(
         skill_bytes: skill.size_bytes(),
         skill_bytes_without_band: skill.without_band().size_bytes(),
         params: params.clone(),
+        warnings: set_warnings(demos),
     };
     Ok((skill, report))
 }
@@ -246,6 +258,61 @@ mod tests {
             }
         }
         assert!(failures.is_empty(), "{failures:?}");
+    }
+
+    /// The set-size issue: with 50 demonstrations of ~1000 samples the skill was worse than with
+    /// 20 (reproduction vs typical 1.3 / 0.2 / 0.8 mm RMSE, 5.3 / 0.9 / 3.1 mm max on seed 1; vs
+    /// mean 7.65 / 1.45 / 4.67 mm; start velocity 0.1 m/s from a kink at t = 0). Over set sizes
+    /// 2 to 50 and three seeds: vs typical under 0.5 mm RMSE and 2 mm max per axis, vs mean
+    /// under 2.5 mm per axis, no start velocity above 30 mm/s per axis (the demonstrations start
+    /// near rest), and the 50-demonstration skill no further from the mean than the
+    /// 6-demonstration one plus 0.5 mm (docs/learning.md, "Set size").
+    #[test]
+    fn quality_does_not_fall_as_demonstrations_are_added() {
+        let mut failures = Vec::new();
+        for seed in [1u64, 2, 3] {
+            let mut vs_mean = Vec::new();
+            for n in [2usize, 3, 6, 20, 50] {
+                let set = valve_grip_demos(&SampleSpec {
+                    demonstrations: n,
+                    rate_hz: 100.0,
+                    seed,
+                    ..SampleSpec::default()
+                });
+                let (skill, r) = learn(&set, &LearnParams::default()).unwrap();
+                let (t, m) = (&r.reproduction_vs_typical, &r.reproduction_vs_mean);
+                let v0 = skill.start_velocity();
+                let checks = [
+                    ("vs typical rmse", [t.rmse.x, t.rmse.y, t.rmse.z], 0.5e-3),
+                    (
+                        "vs typical max",
+                        [t.max_error.x, t.max_error.y, t.max_error.z],
+                        2e-3,
+                    ),
+                    ("vs mean rmse", [m.rmse.x, m.rmse.y, m.rmse.z], 2.5e-3),
+                    (
+                        "start velocity",
+                        [v0[0].abs(), v0[1].abs(), v0[2].abs()],
+                        0.03,
+                    ),
+                ];
+                for (what, v, bound) in checks {
+                    if v.iter().any(|e| *e >= bound) {
+                        failures.push(format!("seed {seed}, {n} demos: {what} {v:?} >= {bound}"));
+                    }
+                }
+                vs_mean.push([m.rmse.x, m.rmse.y, m.rmse.z]);
+            }
+            for a in 0..3 {
+                if vs_mean[4][a] > vs_mean[2][a] + 0.5e-3 {
+                    failures.push(format!(
+                        "seed {seed}: vs mean with 50 demos {:?} > with 6 {:?} + 0.5 mm",
+                        vs_mean[4], vs_mean[2]
+                    ));
+                }
+            }
+        }
+        assert!(failures.is_empty(), "{failures:#?}");
     }
 
     #[test]
