@@ -7,6 +7,7 @@ pub mod demo;
 pub mod dmp;
 pub mod gmm;
 pub mod gmr;
+pub mod outliers;
 pub mod qdmp;
 pub mod sample;
 pub mod skill;

@@ -11,6 +11,8 @@ pub enum LearnError {
     Demo(#[from] DemoError),
     #[error("GMM fit failed: {0}")]
     Gmm(#[from] GmmError),
+    #[error("cannot leave out demonstrations: {0}")]
+    Exclude(String),
     #[error("bad parameters: {0}")]
     Params(String),
     #[error("malformed skill JSON: {0}")]

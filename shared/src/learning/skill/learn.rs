@@ -15,7 +15,7 @@
 
 use super::encode::{encode_both, pick, Encoded};
 use super::report::{
-    pose_at, reference_start_velocity, reproduce, set_warnings, START_VELOCITY_WINDOW_S,
+    named_set_warnings, pose_at, reference_start_velocity, reproduce, START_VELOCITY_WINDOW_S,
 };
 use super::typical::typical;
 use super::{
@@ -25,6 +25,7 @@ use super::{
 use crate::learning::align::{align, Aligned};
 use crate::learning::demo::{DemonstrationSet, Trajectory};
 use crate::learning::dmp::{position_targets, Basis};
+use crate::learning::outliers::outliers;
 use crate::learning::qdmp::orientation_targets;
 use crate::math::{local_quadratic, qdot, rotate_by, rotation_error, Quat, Vec3};
 use nalgebra::SVector;
@@ -80,8 +81,53 @@ pub fn learn(
     demos: &DemonstrationSet,
     params: &LearnParams,
 ) -> Result<(Skill, LearnReport), LearnError> {
+    learn_excluding(demos, &[], params)
+}
+
+/// [`learn`] from the demonstrations of `given` other than those at the indices in `exclude`. The
+/// report's outliers are those of the set as given, its warnings those of the demonstrations
+/// learned from, both naming demonstrations by their index in `given`.
+pub fn learn_excluding(
+    given: &DemonstrationSet,
+    exclude: &[usize],
+    params: &LearnParams,
+) -> Result<(Skill, LearnReport), LearnError> {
     params.check()?;
-    demos.validate()?;
+    given.validate()?;
+    let n_given = given.demonstrations.len();
+    let mut excluded = exclude.to_vec();
+    excluded.sort_unstable();
+    if let Some(bad) = excluded.iter().find(|i| **i >= n_given) {
+        return Err(LearnError::Exclude(format!(
+            "demonstration {bad} does not exist (the set has {n_given}, numbered from 0)"
+        )));
+    }
+    if excluded.windows(2).any(|w| w[0] == w[1]) {
+        return Err(LearnError::Exclude(
+            "a demonstration is left out twice".to_string(),
+        ));
+    }
+    let kept: Vec<usize> = (0..n_given)
+        .filter(|i| excluded.binary_search(i).is_err())
+        .collect();
+    if kept.is_empty() {
+        return Err(LearnError::Exclude(format!(
+            "all {n_given} demonstrations are left out: nothing to learn from"
+        )));
+    }
+    let outliers = outliers(given)?;
+    let subset;
+    let demos = if excluded.is_empty() {
+        given
+    } else {
+        subset = DemonstrationSet {
+            demonstrations: kept
+                .iter()
+                .map(|i| given.demonstrations[*i].clone())
+                .collect(),
+        };
+        &subset
+    };
     let mean_duration = demos
         .demonstrations
         .iter()
@@ -188,7 +234,9 @@ pub fn learn(
         skill_bytes: skill.size_bytes(),
         skill_bytes_without_band: skill.without_band().size_bytes(),
         params: params.clone(),
-        warnings: set_warnings(demos),
+        warnings: named_set_warnings(demos, &kept),
+        outliers,
+        excluded,
     };
     Ok((skill, report))
 }

@@ -5,7 +5,7 @@
 //! - this file: [`Skill`], the learned skill, and its accessors;
 //! - `params`: [`LearnParams`] and its presets, [`Method`], [`GmmState`];
 //! - `error`: [`LearnError`];
-//! - `learn`: [`learn`] (UDMP and the baseline of the paper's reference [12]);
+//! - `learn`: [`learn`], [`learn_excluding`] (UDMP and the baseline of the paper's reference [12]);
 //! - `typical`: the GMR typical trajectory of the demonstrations and its band ([`state_points`]);
 //! - `encode`: the GMM encoding both methods use (BIC sweep, pooled EM runs);
 //! - `report`: [`LearnReport`] and how its reproduction errors are measured;
@@ -31,7 +31,7 @@ mod typical;
 pub use error::LearnError;
 pub use executor::{ExecutorStep, SkillExecutor};
 pub use format::{ForcingSpec, GmmSpec, GmrBand, PartSpec, SKILL_FORMAT, SKILL_VERSION};
-pub use learn::learn;
+pub use learn::{learn, learn_excluding};
 pub use params::{GmmState, LearnParams, Method};
 pub use report::{
     set_warnings, Axes, ErrorStats, LearnReport, Timings, GOAL_ORIENTATION_SPREAD_RAD,

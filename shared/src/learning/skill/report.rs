@@ -4,6 +4,9 @@
 
 use super::{LearnParams, Method, RolloutSpec, Skill};
 use crate::learning::demo::{DemonstrationSet, Trajectory};
+#[cfg(doc)]
+use crate::learning::outliers::outliers;
+use crate::learning::outliers::Outlier;
 use crate::math::{
     local_quadratic, norm3, qdot, qnormalize, rotation_error, rpy, sub3, wrap_angle, Quat, Vec3,
 };
@@ -74,6 +77,13 @@ pub struct LearnReport {
     /// the skill is still learned (from the average), so read these before using it.
     #[serde(default)]
     pub warnings: Vec<String>,
+    /// The demonstrations that depart from the others ([`outliers`]), over the set as given
+    /// (left-out ones included, so the operator sees why they were left out).
+    #[serde(default)]
+    pub outliers: Vec<Outlier>,
+    /// The demonstrations left out of learning (0-based indices into the set as given).
+    #[serde(default)]
+    pub excluded: Vec<usize>,
 }
 
 /// A demonstration whose final position is further than this from the median of the others'
@@ -93,6 +103,13 @@ pub const GOAL_ORIENTATION_SPREAD_RAD: f64 = 0.2;
 /// the other demonstrations' (median of their final positions; normalised mean of their final
 /// quaternions, sign-consistent), each naming the demonstration (index from 0) and the distance.
 pub fn set_warnings(set: &DemonstrationSet) -> Vec<String> {
+    let names: Vec<usize> = (0..set.demonstrations.len()).collect();
+    named_set_warnings(set, &names)
+}
+
+/// [`set_warnings`] naming demonstration `i` of `set` as `names[i]` (its index in the set as given,
+/// when some were left out).
+pub(super) fn named_set_warnings(set: &DemonstrationSet, names: &[usize]) -> Vec<String> {
     let n = set.demonstrations.len();
     let mut out = Vec::new();
     if n < 2 {
@@ -111,6 +128,7 @@ pub fn set_warnings(set: &DemonstrationSet) -> Vec<String> {
         return out;
     }
     for (i, (p, q)) in ends.iter().enumerate() {
+        let name = names.get(i).copied().unwrap_or(i);
         let others = || ends.iter().enumerate().filter(move |(j, _)| *j != i);
         let median = [0, 1, 2].map(|a| {
             let mut v: Vec<f64> = others().map(|(_, (o, _))| o[a]).collect();
@@ -125,7 +143,7 @@ pub fn set_warnings(set: &DemonstrationSet) -> Vec<String> {
         let d = norm3(&sub3(p, &median));
         if d > GOAL_POSITION_SPREAD_M {
             out.push(format!(
-                "demonstration {i} ends {:.0} mm from where the other {} demonstrations end \
+                "demonstration {name} ends {:.0} mm from where the other {} demonstrations end \
                  (median of their final positions; more than {:.0} mm apart is a different goal): the skill's goal \
                  is their average",
                 d * 1e3,
@@ -144,7 +162,7 @@ pub fn set_warnings(set: &DemonstrationSet) -> Vec<String> {
             let angle = norm3(&rotation_error(&mean, q));
             if angle > GOAL_ORIENTATION_SPREAD_RAD {
                 out.push(format!(
-                    "demonstration {i} ends turned {:.2} rad ({:.0} degrees) from the other {} \
+                    "demonstration {name} ends turned {:.2} rad ({:.0} degrees) from the other {} \
                      demonstrations' final orientation (more than {GOAL_ORIENTATION_SPREAD_RAD} rad is a \
                      different grasp): the skill's goal orientation is their average",
                     angle,

@@ -1,0 +1,290 @@
+//! Demonstrations that depart from the others ([`outliers`]): an operator's slip, a grab at the
+//! wrong handle, a recording that caught a transit.
+//!
+//! The distance of a demonstration from the rest is its largest departure over time from the
+//! others' path: every demonstration is resampled onto the common phase base and its start and end
+//! scatter taken out (the DMP re-targets both, [`Aligned::endpoint_aligned`]); at each phase the
+//! others' per-axis median stands for "the rest" (one slip among them does not move it), and the
+//! demonstration's departure there is its distance to the nearest point of that median path within
+//! [`PHASE_TOLERANCE`] of the same phase (operators are faster or slower in different parts of a
+//! motion; without the tolerance a demonstration that is merely early would depart where the
+//! motion is fast). The set's own spread is the median of these distances over the demonstrations,
+//! and a demonstration is flagged when its distance is more than [`OUTLIER_RATIO`] times that and
+//! more than [`OUTLIER_FLOOR_M`] (so a tight set does not flag millimetres).
+//!
+//! Orientation is not part of the distance: a slip moves the gripper; a wrong grasp orientation at
+//! the end is a goal warning ([`super::skill::set_warnings`]).
+
+use crate::learning::align::{align, Aligned};
+use crate::learning::demo::{DemoError, DemonstrationSet};
+use crate::math::{norm3, sub3, Vec3};
+use serde::{Deserialize, Serialize};
+
+/// With fewer demonstrations nothing is flagged: with three, the median of the other two is their
+/// midpoint, and a slip in one moves it half as far as the slip departs, so every demonstration
+/// departs by about the same.
+pub const OUTLIER_MIN_DEMONSTRATIONS: usize = 4;
+
+/// Phases the demonstrations are compared at.
+pub const OUTLIER_SAMPLES: usize = 200;
+
+/// Half-width of the phase window searched for the nearest point of the others' path, as a
+/// fraction of the motion.
+pub const PHASE_TOLERANCE: f64 = 0.1;
+
+/// A demonstration is flagged when its distance is more than this many times the set's median
+/// distance...
+pub const OUTLIER_RATIO: f64 = 2.5;
+
+/// ... and more than this, metres.
+pub const OUTLIER_FLOOR_M: f64 = 0.02;
+
+/// One flagged demonstration (the contracts' learn report `outliers`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Outlier {
+    /// 0-based index into the set as given.
+    pub index: usize,
+    /// Largest departure from the others' path, metres.
+    pub distance: f64,
+    /// In words: how far, where, and against what.
+    pub reason: String,
+}
+
+/// How far one demonstration departs from the others, and where.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Departure {
+    /// Largest departure from the others' path, metres.
+    pub distance: f64,
+    /// Where, as a fraction of the motion.
+    pub phase: f64,
+}
+
+/// Each demonstration's departure from the others. Fewer than [`OUTLIER_MIN_DEMONSTRATIONS`]: empty.
+pub fn departures(set: &DemonstrationSet) -> Result<Vec<Departure>, DemoError> {
+    let n = set.demonstrations.len();
+    if n < OUTLIER_MIN_DEMONSTRATIONS {
+        return Ok(Vec::new());
+    }
+    let aligned: Aligned = align(set, OUTLIER_SAMPLES)?.endpoint_aligned();
+    let m = aligned.t.len();
+    let window = ((PHASE_TOLERANCE * (m - 1) as f64).round() as usize).max(1);
+    let mut column = Vec::with_capacity(n);
+    // r[i][k]: demonstration i's departure at phase k from the others' per-axis median path (the
+    // nearest point of it within the phase window).
+    let mut r = vec![vec![0.0; m]; n];
+    for (i, ri) in r.iter_mut().enumerate() {
+        let median: Vec<Vec3> = (0..m)
+            .map(|k| {
+                [0, 1, 2].map(|a| {
+                    column.clear();
+                    column.extend(
+                        aligned
+                            .demos
+                            .iter()
+                            .enumerate()
+                            .filter(|(j, _)| *j != i)
+                            .map(|(_, d)| d.position[k][a]),
+                    );
+                    median_of(&mut column)
+                })
+            })
+            .collect();
+        let p = &aligned.demos[i].position;
+        for (k, rik) in ri.iter_mut().enumerate() {
+            let lo = k.saturating_sub(window);
+            let hi = (k + window).min(m - 1);
+            *rik = (lo..=hi)
+                .map(|k2| norm3(&sub3(&p[k], &median[k2])))
+                .fold(f64::INFINITY, f64::min);
+        }
+    }
+    Ok(r.iter()
+        .map(|ri| {
+            let (mut distance, mut at) = (0.0f64, 0usize);
+            for (k, rik) in ri.iter().enumerate() {
+                if *rik > distance {
+                    distance = *rik;
+                    at = k;
+                }
+            }
+            Departure {
+                distance,
+                phase: at as f64 / (m - 1) as f64,
+            }
+        })
+        .collect())
+}
+
+/// The demonstrations of `set` that depart from the others (module docs: distance and threshold).
+pub fn outliers(set: &DemonstrationSet) -> Result<Vec<Outlier>, DemoError> {
+    let n = set.demonstrations.len();
+    let d = departures(set)?;
+    let mut all: Vec<f64> = d.iter().map(|x| x.distance).collect();
+    if all.is_empty() {
+        return Ok(Vec::new());
+    }
+    let spread = median_of(&mut all);
+    let threshold = (OUTLIER_RATIO * spread).max(OUTLIER_FLOOR_M);
+    let duration = set.demonstrations.iter().map(|t| t.duration()).sum::<f64>() / n as f64;
+    Ok(d.iter()
+        .enumerate()
+        .filter(|(_, x)| x.distance > threshold)
+        .map(|(index, x)| Outlier {
+            index,
+            distance: x.distance,
+            reason: format!(
+                "departs {:.0} mm from the other {} demonstrations' path, at {:.0} % of the motion \
+                 (t = {:.1} s of {:.1} s): {:.1} times the set's median departure of {:.0} mm (an \
+                 outlier departs more than {OUTLIER_RATIO} times that, and more than {:.0} mm)",
+                x.distance * 1e3,
+                n - 1,
+                x.phase * 100.0,
+                x.phase * duration,
+                duration,
+                x.distance / spread,
+                spread * 1e3,
+                OUTLIER_FLOOR_M * 1e3,
+            ),
+        })
+        .collect())
+}
+
+fn median_of(v: &mut [f64]) -> f64 {
+    v.sort_by(f64::total_cmp);
+    let h = v.len() / 2;
+    if v.len() % 2 == 1 {
+        v[h]
+    } else {
+        0.5 * (v[h - 1] + v[h])
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::learning::demo::Trajectory;
+    use crate::learning::sample::{valve_grip_demos, SampleSpec};
+    use crate::learning::skill::{learn, learn_excluding, LearnParams};
+
+    /// Adds a smooth bump of peak `amp` (metres per axis) over phases `from..to` to `d`.
+    fn detour(d: &mut Trajectory, amp: [f64; 3], from: f64, to: f64) {
+        let len = d.len();
+        for (k, p) in d.position.iter_mut().enumerate() {
+            let u = k as f64 / (len - 1) as f64;
+            if u > from && u < to {
+                let b = (std::f64::consts::PI * (u - from) / (to - from))
+                    .sin()
+                    .powi(2);
+                for a in 0..3 {
+                    p[a] += amp[a] * b;
+                }
+            }
+        }
+    }
+
+    /// Five identical straight moves along x, one with an 8 cm bump across: the others depart by
+    /// nothing, the bumped one by the bump's peak, and only it is flagged.
+    #[test]
+    fn a_bump_across_identical_moves_departs_by_its_peak() {
+        let n = 201;
+        let straight = Trajectory {
+            t: (0..n).map(|k| k as f64 * 0.05).collect(),
+            position: (0..n).map(|k| [k as f64 * 0.005, 0.0, 0.3]).collect(),
+            orientation: vec![[1.0, 0.0, 0.0, 0.0]; n],
+        };
+        let mut set = DemonstrationSet {
+            demonstrations: vec![straight; 5],
+        };
+        detour(&mut set.demonstrations[2], [0.0, 0.08, 0.0], 0.3, 0.7);
+        let d = departures(&set).unwrap();
+        for (i, x) in d.iter().enumerate() {
+            if i == 2 {
+                assert!((x.distance - 0.08).abs() < 1e-4, "{x:?}");
+                assert!((x.phase - 0.5).abs() < 0.01, "{x:?}");
+            } else {
+                assert!(x.distance < 1e-12, "{i}: {x:?}");
+            }
+        }
+        let o = outliers(&set).unwrap();
+        assert_eq!(o.len(), 1, "{o:#?}");
+        assert_eq!(o[0].index, 2);
+        assert!(
+            o[0].reason.starts_with("departs 80 mm from the other 4"),
+            "{}",
+            o[0].reason
+        );
+        // Three demonstrations cannot say which one departs.
+        set.demonstrations.truncate(3);
+        assert!(outliers(&set).unwrap().is_empty());
+    }
+
+    /// The issue's case on generated sets: one of six demonstrations detoured. Clean sets of six
+    /// (seeds 1-5) flag nothing; with demonstration 3 of seed 1 detoured by 15 cm across the path
+    /// (the generated demonstrations already depart from each other by 27-56 mm, docs/learning.md
+    /// "Outliers"), it alone is flagged, and learning without it gives exactly the skill of the
+    /// other five.
+    #[test]
+    fn a_detoured_demonstration_among_six_is_flagged_and_can_be_left_out() {
+        let spec = |seed| SampleSpec {
+            rate_hz: 20.0,
+            seed,
+            ..SampleSpec::default()
+        };
+        for seed in 1..=5 {
+            let o = outliers(&valve_grip_demos(&spec(seed))).unwrap();
+            assert!(o.is_empty(), "seed {seed}: {o:#?}");
+        }
+        let clean = valve_grip_demos(&spec(1));
+        let mut set = clean.clone();
+        detour(&mut set.demonstrations[3], [0.0, 0.15, 0.0], 0.3, 0.6);
+        let p = LearnParams {
+            rate_hz: 20.0,
+            ..LearnParams::default()
+        };
+        let (with, report) = learn(&set, &p).unwrap();
+        assert_eq!(report.outliers.len(), 1, "{:#?}", report.outliers);
+        assert_eq!(report.outliers[0].index, 3);
+        assert!(
+            report.outliers[0].distance > 0.1,
+            "{:?}",
+            report.outliers[0]
+        );
+        assert!(report.excluded.is_empty());
+        let (without, r) = learn_excluding(&set, &[3], &p).unwrap();
+        let five = DemonstrationSet {
+            demonstrations: [0, 1, 2, 4, 5]
+                .map(|i| set.demonstrations[i].clone())
+                .to_vec(),
+        };
+        let (of_five, _) = learn(&five, &p).unwrap();
+        assert_eq!(without, of_five);
+        assert_ne!(with, of_five);
+        assert_eq!(r.excluded, vec![3]);
+        assert_eq!(r.demonstrations, 5);
+        // Still flagged (over the set as given), so the operator sees why it was left out.
+        assert_eq!(r.outliers, report.outliers);
+        let v = serde_json::to_value(&r).unwrap();
+        assert_eq!(v["outliers"][0]["index"], 3);
+        assert!(v["outliers"][0]["distance"].is_f64() && v["outliers"][0]["reason"].is_string());
+    }
+
+    #[test]
+    fn leaving_out_what_is_not_there_is_refused() {
+        let set = valve_grip_demos(&SampleSpec {
+            rate_hz: 10.0,
+            ..SampleSpec::default()
+        });
+        let p = LearnParams::default();
+        for (exclude, says) in [
+            (
+                vec![6],
+                "demonstration 6 does not exist (the set has 6, numbered from 0)",
+            ),
+            (vec![1, 1], "a demonstration is left out twice"),
+            ((0..6).collect(), "all 6 demonstrations are left out"),
+        ] {
+            let e = learn_excluding(&set, &exclude, &p).unwrap_err().to_string();
+            assert!(e.contains(says), "{exclude:?}: {e}");
+        }
+    }
+}
