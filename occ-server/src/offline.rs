@@ -8,7 +8,7 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 use shared::learning::demo::{DemonstrationSet, Trajectory};
 use shared::learning::sample::{valve_grip_demos, SampleSpec};
-use shared::learning::skill::{learn, LearnParams, Method, RolloutSpec, Skill};
+use shared::learning::skill::{learn_excluding, LearnParams, Method, RolloutSpec, Skill};
 use shared::pose::Pose;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -60,6 +60,10 @@ pub struct LearnArgs {
     pub basis: Option<u16>,
     #[arg(long, value_enum, default_value = "default")]
     pub preset: Preset,
+    /// Demonstrations to leave out, by 0-based index into the set as read (all files in order),
+    /// e.g. the report's outliers: `--exclude 3` or `--exclude 3,5`.
+    #[arg(long, value_delimiter = ',')]
+    pub exclude: Vec<usize>,
 }
 
 #[derive(Debug, Args)]
@@ -247,10 +251,11 @@ pub fn learn_command(args: &LearnArgs) -> Result<()> {
         params.basis = n as usize;
     }
     let started = Instant::now();
-    let (skill, mut report) = learn(&demos, &params).with_context(|| {
-        let files: Vec<String> = args.demos.iter().map(|p| p.display().to_string()).collect();
-        format!("cannot learn from {}", files.join(", "))
-    })?;
+    let (skill, mut report) =
+        learn_excluding(&demos, &args.exclude, &params).with_context(|| {
+            let files: Vec<String> = args.demos.iter().map(|p| p.display().to_string()).collect();
+            format!("cannot learn from {}", files.join(", "))
+        })?;
     report.timings_ms.total = started.elapsed().as_secs_f64() * 1e3;
     let skill_json = skill.to_json();
     let mut files = vec![(args.out.as_path(), skill_json)];
@@ -278,6 +283,18 @@ pub fn learn_command(args: &LearnArgs) -> Result<()> {
         args.out.display(),
         report.skill_bytes
     );
+    // What the operator must read before using the skill: on stderr, so stdout stays one line.
+    for w in &report.warnings {
+        eprintln!("warning: {w}");
+    }
+    for o in &report.outliers {
+        let left_out = if report.excluded.contains(&o.index) {
+            " (left out)"
+        } else {
+            " (learned from: leave it out with --exclude)"
+        };
+        eprintln!("outlier: demonstration {} {}{left_out}", o.index, o.reason);
+    }
     Ok(())
 }
 

@@ -112,7 +112,9 @@ pub fn routes() -> Vec<Route> {
             .body(json!({"type": "object", "required": ["name", "demonstrations"], "properties": {
                 "name": {"type": "string"}, "demonstrations": {"type": "array", "items": {"type": "string"}},
                 "method": {"type": "string", "enum": ["udmp", "dmp"]},
-                "params": {"type": "object", "description": "learning parameters (kmax, basis, ...), see docs/learning.md"}}}))
+                "params": {"type": "object", "description": "learning parameters (kmax, basis, ...), see docs/learning.md"},
+                "exclude": {"type": "array", "items": {"type": "integer", "minimum": 0},
+                    "description": "demonstrations to leave out, by 0-based index into demonstrations (as the report's outliers name them)"}}}))
             .responds(&[(201, "{\"id\", \"report\"}"), (401, "no operator token"), (422, "invalid request, unknown demonstration, or learning failed (named)")]),
         route(Method::GET, "/skills", "List skills", get(skills::list)),
         route(Method::GET, "/skills/{id}", "One skill with report, GMR band and reproduction", get(skills::get_one))

@@ -11,7 +11,7 @@ use axum::Json;
 use serde::Deserialize;
 use serde_json::{json, Map, Value};
 use shared::learning::demo::DemonstrationSet;
-use shared::learning::skill::{learn, LearnParams, Method, RolloutSpec, Skill};
+use shared::learning::skill::{learn_excluding, LearnParams, Method, RolloutSpec, Skill};
 use shared::pose::Pose;
 
 /// Server-side caps on parameters, so one request cannot occupy the machine for minutes.
@@ -19,7 +19,7 @@ const MAX_KMAX: usize = 30;
 const MAX_BASIS: usize = 300;
 const MAX_GMM_POINTS: usize = 1000;
 const MAX_RATE_HZ: f64 = 500.0;
-const MAX_DEMOS: usize = 50;
+const MAX_DEMOS: usize = 100;
 /// Pooled EM runs of the typical trajectory's GMMs (default 8) and of the baseline's, whose skill
 /// carries its pooled GMM.
 const MAX_EM_RUNS: usize = 16;
@@ -31,6 +31,10 @@ pub struct CreateSkill {
     demonstrations: Vec<String>,
     method: Option<String>,
     params: Option<Map<String, Value>>,
+    /// Demonstrations to leave out, by 0-based index into `demonstrations` (the report's outliers
+    /// name them the same way).
+    #[serde(default)]
+    exclude: Vec<usize>,
 }
 
 /// Learning parameters from the request: defaults, overridden by `params`, whose keys must be
@@ -113,13 +117,14 @@ pub async fn create(
         trajectories.push(d.trajectory);
     }
     let params = learn_params(method, req.params)?;
+    let exclude = req.exclude;
     let set = DemonstrationSet {
         demonstrations: trajectories,
     };
     // Learning is CPU work of up to a second: off the async workers.
     let (learned, ms) = tokio::task::spawn_blocking(move || {
         let t0 = std::time::Instant::now();
-        let r = learn(&set, &params);
+        let r = learn_excluding(&set, &exclude, &params);
         (r, t0.elapsed().as_secs_f64() * 1e3)
     })
     .await

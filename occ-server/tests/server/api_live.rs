@@ -402,6 +402,18 @@ async fn live_vehicle_websocket_recording_learning_lease_and_teleop() {
             assert_eq!(code, StatusCode::UNPROCESSABLE_ENTITY, "{e}");
             assert!(e["error"].as_str().unwrap().contains(reason), "{e}");
         }
+        for (exclude, reason) in [
+            (
+                json!([99]),
+                "cannot leave out demonstrations: demonstration 99 does not exist",
+            ),
+            (json!([0, 0]), "a demonstration is left out twice"),
+            (json!([-1]), "invalid request body"),
+        ] {
+            let (code, e) = h.post("/skills", json!({"name": "bad", "demonstrations": demo_ids, "method": "udmp", "exclude": exclude})).await;
+            assert_eq!(code, StatusCode::UNPROCESSABLE_ENTITY, "{e}");
+            assert!(e["error"].as_str().unwrap().contains(reason), "{e}");
+        }
         assert_eq!(h.get("/skills").await.1, json!([]));
         let (code, r) = h.post("/skills", json!({"name": "recorded", "demonstrations": demo_ids, "method": "udmp", "params": {"kmax": 6}})).await;
         assert_eq!(code, StatusCode::CREATED, "{r}");

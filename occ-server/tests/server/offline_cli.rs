@@ -345,3 +345,85 @@ fn learn_reads_mcap_demonstrations() {
         &out,
     );
 }
+
+/// A demonstration detoured 15 cm across its path among six: `learn` names it on stderr as an
+/// outlier (and in the report), `--exclude 3` leaves it out, and leaving out one that is not there
+/// is one line naming the problem, with no file written.
+#[test]
+fn learn_flags_an_outlier_and_leaves_it_out_with_exclude() {
+    let _beside = crate::common::beside();
+    let dir = Scratch::new("outlier");
+    let demos = sample(&dir);
+    let mut set: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&demos).unwrap()).unwrap();
+    let p = set["demonstrations"][3]["position"].as_array_mut().unwrap();
+    let n = p.len();
+    for (k, s) in p.iter_mut().enumerate() {
+        let u = k as f64 / (n - 1) as f64;
+        if u > 0.3 && u < 0.6 {
+            let bump = (std::f64::consts::PI * (u - 0.3) / 0.3).sin().powi(2);
+            s[1] = serde_json::json!(s[1].as_f64().unwrap() + 0.15 * bump);
+        }
+    }
+    std::fs::write(&demos, set.to_string()).unwrap();
+    let (skill, report) = (dir.path("skill.json"), dir.path("report.json"));
+    let o = learn(&demos, "udmp", &skill, Some(&report));
+    assert!(o.status.success(), "{}", stderr(&o));
+    let e = stderr(&o);
+    assert!(e.contains("outlier: demonstration 3 departs "), "{e}");
+    assert!(
+        e.contains("(learned from: leave it out with --exclude)"),
+        "{e}"
+    );
+    assert_eq!(
+        e.lines().filter(|l| l.starts_with("outlier:")).count(),
+        1,
+        "{e}"
+    );
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    assert_eq!(r["outliers"][0]["index"], 3);
+    assert_eq!(r["excluded"], serde_json::json!([]));
+
+    let o = run(bin()
+        .args(["learn", "--demos"])
+        .arg(&demos)
+        .arg("--out")
+        .arg(&skill)
+        .arg("--report")
+        .arg(&report)
+        .args(["--exclude", "3"]));
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        stdout_of(&o).contains("from 5 demonstrations"),
+        "{}",
+        stdout_of(&o)
+    );
+    assert!(stderr(&o).contains("outlier: demonstration 3 departs "));
+    assert!(stderr(&o).contains("(left out)"), "{}", stderr(&o));
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    assert_eq!(r["excluded"], serde_json::json!([3]));
+    assert_eq!(r["demonstrations"], 5);
+
+    let fresh = dir.path("never.json");
+    let o = run(bin()
+        .args(["learn", "--demos"])
+        .arg(&demos)
+        .arg("--out")
+        .arg(&fresh)
+        .args(["--exclude", "2,9"]));
+    assert!(!o.status.success());
+    let e = stderr(&o);
+    assert!(
+        e.contains(
+            "cannot leave out demonstrations: demonstration 9 does not exist (the set has 6"
+        ),
+        "{e}"
+    );
+    assert!(!fresh.exists());
+}
+
+fn stdout_of(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
