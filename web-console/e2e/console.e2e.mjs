@@ -253,6 +253,56 @@ try {
   await page.locator("#error-table-section").scrollIntoViewIfNeeded();
   await shot("console-learn-table");
 
+  // 5b. An outlier: one of the demonstrations learned from, detoured by 15 cm across its path
+  // (y) over 30-60 % of the motion, is uploaded and learned with the others. Learn names it as an
+  // outlier and the Teach list marks it; "Leave it out and learn again" learns without it, the
+  // report names it as left out, and the GMR plot draws it red and dashed.
+  {
+    const headers = { Authorization: `Bearer ${TOKEN}`, "Content-Type": "application/json" };
+    const list = await (await fetch(`${BASE}/api/v1/demonstrations`, { headers })).json();
+    const base = list.find((d) => d.source === learnFrom);
+    const tr = (await (await fetch(`${BASE}/api/v1/demonstrations/${encodeURIComponent(base.id)}`, { headers })).json()).trajectory;
+    const n = tr.t.length;
+    tr.position = tr.position.map((p, k) => {
+      const u = k / (n - 1);
+      const bump = u > 0.3 && u < 0.6 ? Math.sin((Math.PI * (u - 0.3)) / 0.3) ** 2 : 0;
+      return [p[0], p[1] + 0.15 * bump, p[2]];
+    });
+    const up = await fetch(`${BASE}/api/v1/demonstrations`, { method: "POST", headers, body: JSON.stringify({ name: "detoured", demonstrations: [tr] }) });
+    check(up.status === 201, `uploading the detoured demonstration: HTTP ${up.status} ${await up.text()}`);
+    const detoured = (await up.json()).ids[0];
+    await tab("tab-teach");
+    await page.click("#demo-refresh");
+    const row = `#demo-table tr[data-id="${detoured}"]`;
+    await page.waitForSelector(row, { timeout: 10000 });
+    await page.check(`${row} .demo-check`);
+    await tab("tab-learn");
+    await page.uncheck("#learn-compare");
+    await page.click("#learn-go");
+    await page.waitForSelector(`.learn-outlier[data-id="${detoured}"]`, { timeout: 120000 });
+    const said = await page.locator(`.learn-outlier[data-id="${detoured}"]`).innerText();
+    check(/departs \d+ mm from the other \d+ demonstrations' path/.test(said), `the outlier is not explained: ${said}`);
+    const flagged = await page.$$eval(".learn-outlier", (ps) => ps.map((p) => p.dataset.id));
+    check(flagged.length === 1, `Learn flags ${flagged.length} demonstrations, want only the detoured one: ${flagged.join(", ")}`);
+    await tab("tab-teach");
+    check((await page.locator(`${row}.outlier .outlier-mark`).count()) === 1, "the Teach list does not mark the outlier");
+    await tab("tab-learn");
+    await page.click(`.learn-outlier[data-id="${detoured}"] .outlier-toggle`);
+    await page.waitForFunction((id) => /left out of this skill/.test(document.querySelector(`.learn-outlier[data-id="${id}"]`)?.textContent || ""), detoured, { timeout: 120000 });
+    // Learn makes the skill it learned Act's choice.
+    const last = { id: await page.inputValue("#act-skill") };
+    const detail = await (await fetch(`${BASE}/api/v1/skills/${encodeURIComponent(last.id)}`, { headers })).json();
+    const at = detail.demonstrations.indexOf(detoured);
+    check(at >= 0 && JSON.stringify(detail.report.excluded) === JSON.stringify([at]), `the last skill does not leave the outlier out: excluded ${JSON.stringify(detail.report.excluded)}, outlier at ${at}`);
+    check(detail.report.outliers.length === 1 && detail.report.outliers[0].index === at, `the last skill's report does not flag the outlier: ${JSON.stringify(detail.report.outliers)}`);
+    await page.waitForSelector("#plot-band-position", { timeout: 30000 });
+    const marked = await page.locator('#plot-band-position polyline[stroke="#ff5d5d"][stroke-dasharray="5 4"]').count();
+    check(marked === 3, `the GMR plot draws ${marked} red dashed curves, want the outlier on each of x, y, z`);
+    log(`outlier ${detoured} flagged (${said.slice(0, 160)}…), left out: skill ${last.id} excludes index ${at}`);
+    await noErrorMessages("outlier");
+    await shot("console-learn-outlier");
+  }
+
   // 6. Act: target by clicking the valve in the 3D view, preview, execute; wait for "succeeded".
   await view("view3d");
   await tab("tab-act");

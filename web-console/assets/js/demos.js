@@ -1,5 +1,6 @@
-// The Teach tab's list of demonstrations: load, tick (drawn in the 3D view and learned from), replay,
-// download, delete, select all, upload a JSON or MCAP file.
+// The Teach tab's list of demonstrations: load, tick (drawn in the 3D view and learned from), leave
+// out of learning (marked as outliers by the last learn), replay, download, delete, select all, upload
+// a JSON or MCAP file.
 
 import { notify } from "./api.js";
 import { fmt } from "./geom.js";
@@ -54,11 +55,24 @@ async function drawCheckedDemos() {
   view.setDemos(demos);
 }
 
-function renderDemos() {
-  const rows = state.demos.map((d) => `<tr data-id="${d.id}">
+/** A demonstration's marks from the last learn: flagged as an outlier (why, on hover), left out. */
+function marks(id) {
+  const o = state.outliers.get(id);
+  const flag = o ? ` <span class="pill warn outlier-mark" title="${escapeAttr(o.reason)}">outlier ${(o.distance * 1000).toFixed(0)} mm</span>` : "";
+  const out = state.leftOut.has(id) ? ` <span class="pill left-out-mark">left out</span>` : "";
+  return flag + out;
+}
+
+function escapeAttr(text) {
+  return String(text).replace(/&/g, "&amp;").replace(/"/g, "&quot;").replace(/</g, "&lt;");
+}
+
+export function renderDemos() {
+  const rows = state.demos.map((d) => `<tr data-id="${d.id}"${state.outliers.has(d.id) ? ' class="outlier"' : ""}>
       <td><input type="checkbox" class="demo-check" ${state.checkedDemos.has(d.id) ? "checked" : ""}></td>
-      <td>${d.name ?? d.id}</td><td class="num">${d.samples ?? "—"}</td><td class="num">${fmt(d.duration_s, 1)} s</td><td>${d.source ?? ""}</td>
-      <td><button class="demo-replay" title="Replay in the 3D view">▶</button>
+      <td>${d.name ?? d.id}${marks(d.id)}</td><td class="num">${d.samples ?? "—"}</td><td class="num">${fmt(d.duration_s, 1)} s</td><td>${d.source ?? ""}</td>
+      <td><button class="demo-leave-out" title="${state.leftOut.has(d.id) ? "Learn from it again" : "Keep it ticked but leave it out of learning"}">${state.leftOut.has(d.id) ? "include" : "leave out"}</button>
+          <button class="demo-replay" title="Replay in the 3D view">▶</button>
           <a href="/api/v1/demonstrations/${encodeURIComponent(d.id)}/export?format=json" download title="Download as JSON">⬇</a>
           <button class="demo-delete danger" title="Delete">✕</button></td></tr>`);
   $("#demo-table").innerHTML = `<tr><th></th><th>name</th><th class="num">samples</th><th class="num">duration</th><th>source</th><th></th></tr>${rows.join("") || "<tr><td colspan='6' class='muted'>no demonstrations yet</td></tr>"}`;
@@ -70,6 +84,11 @@ function renderDemos() {
       renderLearnSelection();
       await drawCheckedDemos().catch(() => {});
     };
+    action(tr.querySelector(".demo-leave-out"), () => {
+      if (state.leftOut.has(id)) state.leftOut.delete(id);
+      else state.leftOut.add(id);
+      renderDemos();
+    });
     action(tr.querySelector(".demo-replay"), async () => {
       const traj = await demoTrajectory(id);
       showView("view3d");
@@ -81,6 +100,8 @@ function renderDemos() {
       if (!window.confirm(`Delete demonstration ${id}? This cannot be undone.`)) return;
       await api.del(`/demonstrations/${encodeURIComponent(id)}`);
       state.checkedDemos.delete(id);
+      state.leftOut.delete(id);
+      state.outliers.delete(id);
       state.demoCache.delete(id);
       notify("info", `demonstration ${id} deleted`);
       await loadDemos();

@@ -6,7 +6,7 @@
 import { interp, rpy, unwrap } from "./geom.js";
 import { legend, linePlot } from "./plots.js";
 
-const C = { demo: "#8a9bb0", band: "#3fa7ff", typical: "#1b5fd1", udmp: "#ff9f1c", dmp: "#e14fd8" };
+const C = { demo: "#8a9bb0", outlier: "#ff5d5d", band: "#3fa7ff", typical: "#1b5fd1", udmp: "#ff9f1c", dmp: "#e14fd8" };
 const AXES = ["x", "y", "z"];
 const ANGLES = ["roll", "pitch", "yaw"];
 
@@ -70,6 +70,20 @@ export function renderLearning(host, demos, skills) {
   const t1 = band ? band.t[band.t.length - 1] : 1;
   const demoT = demos.map((d) => (band ? scaledTime(d.trajectory.t, t0, t1) : d.trajectory.t));
   const demoRpy = demos.map((d) => rpySeries(d.trajectory.orientation));
+  // The report's outliers (red) and left-out demonstrations (dashed), by index into `demos`.
+  const judged = (skills.udmp || skills[methods[0]] || {}).report || {};
+  const outlierAt = new Set((judged.outliers || []).map((o) => o.index));
+  const leftOutAt = new Set(judged.excluded || []);
+  const demoStyle = (i, opacity) => ({
+    color: outlierAt.has(i) ? C.outlier : C.demo,
+    width: outlierAt.has(i) ? 1.5 : 1,
+    opacity,
+    ...(leftOutAt.has(i) ? { dash: "5 4" } : {}),
+  });
+  const judgedLegend = [
+    ...(outlierAt.size ? [{ label: "outlier (report)", color: C.outlier }] : []),
+    ...(leftOutAt.size ? [{ label: "dashed: left out", color: C.demo }] : []),
+  ];
 
   // BIC.
   const bic = section("Model selection: BIC against the number of Gaussian components", "plot-bic");
@@ -97,6 +111,7 @@ export function renderLearning(host, demos, skills) {
       { label: "demonstrations (time-normalised)", color: C.demo },
       { label: "GMR typical trajectory", color: C.typical },
       { label: "± 2σ", color: C.band, band: true },
+      ...judgedLegend,
     ];
     const fig6 = section("GMM-GMR over the demonstrations: position (paper Fig. 6)", "plot-band-position");
     fig6.append(legend(lg), row(AXES.map((name, axis) => {
@@ -105,7 +120,7 @@ export function renderLearning(host, demos, skills) {
         title: `${name} (m)`, xlabel: "t (s)",
         bands: [{ x: band.t, lo: b.lo, hi: b.hi, color: C.band }],
         series: [
-          ...demos.map((d, i) => ({ x: demoT[i], y: d.trajectory.position.map((p) => p[axis]), color: C.demo, width: 1, opacity: 0.8 })),
+          ...demos.map((d, i) => ({ x: demoT[i], y: d.trajectory.position.map((p) => p[axis]), ...demoStyle(i, 0.8) })),
           { x: band.t, y: b.mean, color: C.typical, width: 2 },
         ],
       });
@@ -119,7 +134,7 @@ export function renderLearning(host, demos, skills) {
           title: `${name} (rad)`, xlabel: "t (s)",
           bands: [{ x: band.t, lo: b.lo, hi: b.hi, color: C.band }],
           series: [
-            ...demos.map((d, i) => ({ x: demoT[i], y: demoRpy[i][axis], color: C.demo, width: 1, opacity: 0.8 })),
+            ...demos.map((d, i) => ({ x: demoT[i], y: demoRpy[i][axis], ...demoStyle(i, 0.8) })),
             { x: band.t, y: b.mean, color: C.typical, width: 2 },
           ],
         });
@@ -135,6 +150,7 @@ export function renderLearning(host, demos, skills) {
       { label: "demonstrations", color: C.demo },
       ...(band ? [{ label: "GMR typical", color: C.typical }] : []),
       ...repro.map((m) => ({ label: `${m.toUpperCase()} reproduction`, color: C[m] })),
+      ...judgedLegend,
     ];
     for (const [key, names, fig, id] of [
       ["position", AXES, "10", "plot-repro-position"],
@@ -148,7 +164,7 @@ export function renderLearning(host, demos, skills) {
       sec.append(legend(lg), row(names.map((name, axis) => linePlot({
         title: `${name} (${unit})`, xlabel: "t (s)",
         series: [
-          ...demos.map((d, i) => ({ x: demoT[i], y: key === "position" ? d.trajectory.position.map((p) => p[axis]) : demoRpy[i][axis], color: C.demo, width: 1, opacity: 0.7 })),
+          ...demos.map((d, i) => ({ x: demoT[i], y: key === "position" ? d.trajectory.position.map((p) => p[axis]) : demoRpy[i][axis], ...demoStyle(i, 0.7) })),
           ...(typical ? [{ x: band.t, y: typical[axis], color: C.typical, width: 1.5, dash: "4 3" }] : []),
           ...repro.map((m) => ({ x: skills[m].reproduction.t, y: rep[m][axis], color: C[m], width: 1.8 })),
         ],

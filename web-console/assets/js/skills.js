@@ -1,8 +1,9 @@
-// The Learn tab: learning skills from the ticked demonstrations (one or both methods), the Skills
-// list (which also fills Act's skill choice), and showing a skill's figures in Learning plots.
+// The Learn tab: learning skills from the ticked demonstrations (one or both methods), what the report
+// says about the set (warnings, outliers to leave out), the Skills list (which also fills Act's skill choice), and showing a skill's figures in Learning plots.
 
 import { notify } from "./api.js";
 import { fmt } from "./geom.js";
+import { renderDemos } from "./demos.js";
 import { renderLearning } from "./learnview.js";
 import { api, demoTrajectory, needToken, state } from "./state.js";
 import { showView } from "./tabs.js";
@@ -16,7 +17,10 @@ export function initSkills() {
 /** The line at the top of Learn: what Teach's ticks will be learned from. */
 export function renderLearnSelection() {
   const n = state.checkedDemos.size;
-  $("#learn-selection").textContent = n ? `${n} demonstration(s) ticked in Teach will be learned from.` : "Tick demonstrations in the Teach tab to learn from them.";
+  const out = [...state.checkedDemos].filter((id) => state.leftOut.has(id)).length;
+  $("#learn-selection").textContent = n
+    ? `${n - out} demonstration(s) ticked in Teach will be learned from${out ? ` (${out} more ticked but left out)` : ""}.`
+    : "Tick demonstrations in the Teach tab to learn from them.";
 }
 
 export async function loadSkills() {
@@ -64,12 +68,56 @@ export async function showSkills(ids) {
   showView("plots");
 }
 
+/**
+ * What the report says about the set, in words: its warnings, and each outlier with a button that
+ * leaves it out (or brings it back) and learns again. The outliers also mark the Teach list.
+ */
+function renderJudgement(ids, report) {
+  const outliers = report.outliers || [];
+  state.outliers = new Map(outliers.map((o) => [ids[o.index], o]));
+  renderDemos();
+  const host = $("#learn-result");
+  for (const w of report.warnings || []) {
+    const p = document.createElement("p");
+    p.className = "learn-warning";
+    p.textContent = `⚠ ${w}`;
+    host.append(p);
+  }
+  for (const o of outliers) {
+    const id = ids[o.index];
+    const name = state.demos.find((d) => d.id === id)?.name ?? id;
+    const out = state.leftOut.has(id);
+    const p = document.createElement("p");
+    p.className = "learn-outlier";
+    p.dataset.id = id;
+    p.textContent = `⚠ outlier: demonstration ${o.index} (${name}) ${o.reason}${out ? " — left out of this skill." : "."} `;
+    const b = document.createElement("button");
+    b.className = "outlier-toggle";
+    b.textContent = out ? "Include it and learn again" : "Leave it out and learn again";
+    action(b, async () => {
+      if (out) state.leftOut.delete(id);
+      else state.leftOut.add(id);
+      renderDemos();
+      await learn();
+    });
+    p.append(b);
+    host.append(p);
+  }
+}
+
 /** The Learn button: learns the chosen method (and the other one with compare), then shows them. */
 async function learn() {
   if (!needToken()) return;
   const ids = state.demos.map((d) => d.id).filter((id) => state.checkedDemos.has(id));
   if (ids.length === 0) {
     notify("error", "pick at least one demonstration in the Teach tab before learning");
+    return;
+  }
+  // Left-out demonstrations are sent too, by index in `exclude`: the report still judges them, so
+  // the Teach list keeps saying why they were left out.
+  const exclude = ids.map((id, i) => (state.leftOut.has(id) ? i : -1)).filter((i) => i >= 0);
+  if (exclude.length === ids.length) {
+    notify("error", "every ticked demonstration is left out: include one (Teach) before learning");
     return;
   }
   const method = $("#learn-method").value;
@@ -85,13 +133,14 @@ async function learn() {
   const started = performance.now();
   bar.hidden = false;
   const tick = setInterval(() => {
-    progress.textContent = `learning ${methods.join(" + ")} from ${ids.length} demonstration(s)… ${((performance.now() - started) / 1000).toFixed(1)} s`;
+    progress.textContent = `learning ${methods.join(" + ")} from ${ids.length - exclude.length} demonstration(s)… ${((performance.now() - started) / 1000).toFixed(1)} s`;
   }, 100);
   const learned = [];
   try {
     for (const m of methods) {
       const body = { name: methods.length > 1 && m !== method ? `${name}-${m}` : name, demonstrations: ids, method: m };
       if (Object.keys(params).length) body.params = params;
+      if (exclude.length) body.exclude = exclude;
       const res = await api.post("/skills", body);
       learned.push({ method: m, id: res.id, report: res.report });
     }
@@ -112,7 +161,8 @@ async function learn() {
       return `<p><b>${l.method.toUpperCase()}</b> ${l.id}: K ${l.report.k_position}/${l.report.k_orientation}${e ? `, RMSE vs typical x ${fmt(e.x * 1000, 2)} y ${fmt(e.y * 1000, 2)} z ${fmt(e.z * 1000, 2)} mm` : ""}</p>`;
     })
     .join("");
-  notify("ok", `learned ${learned.length} skill(s) in ${secs} s`);
+  renderJudgement(ids, learned[0].report);
+  notify(learned[0].report.outliers?.length || learned[0].report.warnings?.length ? "warning" : "ok", `learned ${learned.length} skill(s) in ${secs} s`);
   await loadSkills();
   $("#act-skill").value = learned[0].id;
   await showSkills(learned.map((l) => l.id));

@@ -15,6 +15,8 @@ export const state = {
   demos: [],
   checkedDemos: new Set(),
   demoCache: new Map(), // id -> trajectory
+  outliers: new Map(), // demonstration id -> {index, distance, reason}: flagged by the last learn
+  leftOut: new Set(), // demonstration ids ticked but left out of learning (the request's exclude)
   skills: [],
   lease: null, // {vehicle, lease, operator}
   recording: null, // {vehicle, started}
