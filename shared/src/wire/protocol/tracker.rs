@@ -15,7 +15,7 @@
 //! the known round trip after; and a measured round trip leaves out the time the transmission spent
 //! in the uplink's queue and transmitter.
 
-use super::{CommandReport, CommandState, FinalError, Reply, ReplyBody};
+use super::{CommandReport, CommandState, FinalError, Outcome, Reply, ReplyBody};
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 
@@ -342,8 +342,21 @@ impl CommandTracker {
             if e.info.vehicle != reply.vehicle {
                 return None;
             }
-            let first_ack = e.info.acknowledged_at_s.is_none()
-                && !matches!(reply.body, ReplyBody::Progress { .. });
+            // The vehicle answers every command in the tick it receives it, with exactly one
+            // reply: an ack, the start of a skill (progress 0: an execute's ack) or a refusal.
+            // A later progress or a success only comes first when that answer was lost, and
+            // would time the skill, not the link.
+            let answers_receipt = !matches!(
+                reply.body,
+                ReplyBody::Progress { progress, .. } if progress > 0.0
+            ) && !matches!(
+                reply.body,
+                ReplyBody::Result {
+                    outcome: Outcome::Succeeded,
+                    ..
+                }
+            );
+            let first_ack = e.info.acknowledged_at_s.is_none() && answers_receipt;
             // The time in the uplink's queue and transmitter is not part of the round trip.
             (first_ack && e.info.attempts == 1).then_some((now - e.last_sent - e.wire_s).max(0.0))
         };
@@ -427,7 +440,7 @@ impl CommandTracker {
 
 #[cfg(test)]
 mod tests {
-    use super::super::{Outcome, PROTOCOL_VERSION};
+    use super::super::PROTOCOL_VERSION;
     use super::*;
 
     fn reply(id: &str, body: ReplyBody) -> Reply {
@@ -475,6 +488,50 @@ mod tests {
         t.on_reply(1.6, &reply("b", ReplyBody::Ack { duplicate: false }));
         // rttvar = 0.75*0.3 + 0.25*0 = 0.225, srtt = 0.6: rto = 0.6 + 0.9 = 1.5.
         assert!((t.rto() - 1.5).abs() < 1e-12, "{}", t.rto());
+    }
+
+    /// An execute's answer is the start of its skill (progress 0) or its refusal: both time the
+    /// round trip. A later progress or a success arriving first (the answer was lost) do not.
+    #[test]
+    fn an_executes_first_answer_is_a_round_trip_sample() {
+        let mut t = CommandTracker::new(RetransmitPolicy::default());
+        t.track(0.0, "ex", "rov-1", "execute", Some("s"), true);
+        let started = ReplyBody::Progress {
+            progress: 0.0,
+            error: None,
+        };
+        t.on_reply(0.5, &reply("ex", started));
+        assert_eq!(t.srtt(), Some(0.5));
+        t.track(1.0, "refused", "rov-1", "execute", Some("s"), true);
+        let refused = ReplyBody::Result {
+            outcome: Outcome::Failed,
+            final_error: None,
+            reason: Some("no such skill".into()),
+        };
+        t.on_reply(1.5, &reply("refused", refused));
+        assert_eq!(t.srtt(), Some(0.5), "a second 0.5 s sample");
+        for (id, late) in [
+            (
+                "late-progress",
+                ReplyBody::Progress {
+                    progress: 0.4,
+                    error: None,
+                },
+            ),
+            (
+                "late-success",
+                ReplyBody::Result {
+                    outcome: Outcome::Succeeded,
+                    final_error: None,
+                    reason: None,
+                },
+            ),
+        ] {
+            t.track(2.0, id, "rov-1", "execute", Some("s"), true);
+            let up = t.on_reply(9.0, &reply(id, late)).unwrap();
+            assert!(up.acknowledged_at_s.is_some());
+        }
+        assert_eq!(t.srtt(), Some(0.5), "no 7 s sample from a skill's own time");
     }
 
     #[test]
