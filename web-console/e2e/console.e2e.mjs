@@ -269,8 +269,9 @@ try {
       return [p[0], p[1] + 0.15 * bump, p[2]];
     });
     const up = await fetch(`${BASE}/api/v1/demonstrations`, { method: "POST", headers, body: JSON.stringify({ name: "detoured", demonstrations: [tr] }) });
-    check(up.status === 201, `uploading the detoured demonstration: HTTP ${up.status} ${await up.text()}`);
-    const detoured = (await up.json()).ids[0];
+    const upText = await up.text();
+    check(up.status === 201, `uploading the detoured demonstration: HTTP ${up.status} ${upText}`);
+    const detoured = JSON.parse(upText).ids[0];
     await tab("tab-teach");
     await page.click("#demo-refresh");
     const row = `#demo-table tr[data-id="${detoured}"]`;

@@ -153,7 +153,8 @@ pub async fn create(
 
 fn summary(s: &StoredSkill) -> Value {
     json!({"id": s.id, "name": s.name, "method": s.method, "created": s.created,
-           "demonstrations": s.demonstrations, "size_bytes": s.skill.len()})
+           "demonstrations": s.demonstrations, "size_bytes": s.skill.len(),
+           "excluded": s.report.get("excluded").cloned().unwrap_or_else(|| json!([]))})
 }
 
 pub async fn list(State(st): State<Shared>) -> Json<Value> {

@@ -30,7 +30,7 @@ export async function loadSkills() {
 }
 
 function renderSkills() {
-  const rows = state.skills.map((s) => `<tr data-id="${s.id}"><td>${s.name}</td><td>${s.method}</td><td class="num">${(s.demonstrations || []).length}</td>
+  const rows = state.skills.map((s) => `<tr data-id="${s.id}"><td>${s.name}</td><td>${s.method}</td><td class="num">${(s.demonstrations || []).length - (s.excluded || []).length}${(s.excluded || []).length ? ` <span class="muted">(${s.excluded.length} left out)</span>` : ""}</td>
       <td><button class="skill-show">plots</button> <button class="skill-delete danger">✕</button></td></tr>`);
   $("#skill-table").innerHTML = `<tr><th>name</th><th>method</th><th class="num">demos</th><th></th></tr>${rows.join("") || "<tr><td colspan='4' class='muted'>no skills yet</td></tr>"}`;
   for (const tr of $$("#skill-table tr[data-id]")) {
@@ -162,7 +162,12 @@ async function learn() {
     })
     .join("");
   renderJudgement(ids, learned[0].report);
-  notify(learned[0].report.outliers?.length || learned[0].report.warnings?.length ? "warning" : "ok", `learned ${learned.length} skill(s) in ${secs} s`);
+  const judged = learned[0].report;
+  const flags = [
+    ...(judged.warnings?.length ? [`${judged.warnings.length} warning(s)`] : []),
+    ...(judged.outliers?.length ? [`${judged.outliers.length} outlier(s)`] : []),
+  ];
+  notify(flags.length ? "warning" : "ok", `learned ${learned.length} skill(s) in ${secs} s${flags.length ? `: ${flags.join(", ")}, read them in Learn` : ""}`);
   await loadSkills();
   $("#act-skill").value = learned[0].id;
   await showSkills(learned.map((l) => l.id));
