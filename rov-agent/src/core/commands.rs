@@ -1,7 +1,8 @@
 //! One command that passed the gate: acknowledged, then acted on (mode changes, teleoperation
-//! input, skill upload, execute, abort).
+//! input, skill upload, execute, abort, and the supervision of a running skill: nudge, pause,
+//! resume).
 
-use super::skill::{ExecuteOrder, ParkedExecute};
+use super::skill::{ExecuteOrder, ParkedExecute, SupervisionRefusal};
 use super::{Activity, AgentCore, SkillRefusal, StepOutput, TeleopState};
 use crate::sim::Simulation;
 use shared::models::teleop::{MasterSample, TeleopTarget};
@@ -146,6 +147,18 @@ impl AgentCore {
                 }
                 self.result(out, &id, now, Outcome::Succeeded, None, None);
             }
+            Command::Nudge { command_id, offset } => {
+                let done = self.nudge(sim, command_id.as_deref(), offset);
+                self.supervision_result(out, &id, now, done);
+            }
+            Command::Pause { command_id } => {
+                let done = self.pause(now, command_id.as_deref());
+                self.supervision_result(out, &id, now, done);
+            }
+            Command::Resume { command_id } => {
+                let done = self.resume(now, command_id.as_deref());
+                self.supervision_result(out, &id, now, done);
+            }
             Command::Teleop(input) => {
                 if matches!(self.activity, Activity::Skill(_)) {
                     // A running skill owns the arm; the operator aborts it first.
@@ -201,6 +214,20 @@ impl AgentCore {
 }
 
 impl AgentCore {
+    /// The result of a nudge, pause or resume: done, or refused with the reason.
+    fn supervision_result(
+        &mut self,
+        out: &mut StepOutput,
+        id: &str,
+        now: f64,
+        done: Result<(), SupervisionRefusal>,
+    ) {
+        match done {
+            Ok(()) => self.result(out, id, now, Outcome::Succeeded, None, None),
+            Err(e) => self.result(out, id, now, Outcome::Failed, None, Some(e.to_string())),
+        }
+    }
+
     /// A skill started: its first progress says so (the state `running` on the ground).
     fn started(&mut self, out: &mut StepOutput, id: &str, now: f64) {
         self.reply(
@@ -210,6 +237,7 @@ impl AgentCore {
             ReplyBody::Progress {
                 progress: 0.0,
                 error: None,
+                paused: false,
             },
         );
     }

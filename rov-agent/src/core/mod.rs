@@ -29,8 +29,8 @@ use std::collections::HashMap;
 mod commands;
 mod skill;
 
-pub use skill::SkillRefusal;
 use skill::{ParkedExecute, RunningSkill};
+pub use skill::{SkillRefusal, SupervisionRefusal};
 
 #[derive(Debug, Clone)]
 pub struct CoreConfig {

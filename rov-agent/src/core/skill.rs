@@ -1,5 +1,5 @@
-//! A running skill: starting one (refused before the arm moves when it cannot run), its control
-//! input every tick (the world target re-expressed in the moving base frame, terminal servoing past
+//! A running skill: starting one (refused before the arm moves when it cannot run), the operator's
+//! supervision of it (nudge its target, pause, resume), its control input every tick (the world target re-expressed in the moving base frame, terminal servoing past
 //! the skill's duration, closing the jaws on the handle) and its verdict after the tick.
 
 use super::{Activity, AgentCore, StepOutput};
@@ -8,7 +8,9 @@ use nalgebra::Isometry3;
 use shared::learning::skill::SkillExecutor;
 use shared::models::kinematics::solve_ik;
 use shared::pose::Pose;
-use shared::wire::protocol::{FinalError, GripperCommand, Outcome, ReplyBody, Tolerance};
+use shared::wire::protocol::{
+    FinalError, GripperCommand, Outcome, ReplyBody, Tolerance, MAX_NUDGE_M,
+};
 
 /// Why an execute command is refused before the arm moves (the words go back in the result).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -45,6 +47,45 @@ pub(super) struct RunningSkill {
     pub(super) last_opening: f64,
     /// The motion has reached its duration (and `StepOutput::motion_end_error` was given).
     pub(super) motion_ended: bool,
+    /// Paused by the operator since this time, holding the arm at `held` (base frame).
+    pub(super) paused: Option<Paused>,
+    /// Seconds spent paused before the current pause: the deadline does not count them.
+    pub(super) paused_s: f64,
+    /// The arm pose the last tick commanded (base frame): what a pause holds.
+    pub(super) last_arm: Pose,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(super) struct Paused {
+    pub(super) since: f64,
+    pub(super) held: Pose,
+}
+
+impl RunningSkill {
+    /// Seconds since the vehicle accepted the command that count towards its deadline.
+    pub(super) fn active_time(&self, now: f64) -> f64 {
+        let pausing = self.paused.map_or(0.0, |p| now - p.since);
+        now - self.accepted_at - self.paused_s - pausing
+    }
+}
+
+/// Why a supervision command (nudge, pause, resume) is refused (the words go back in its result).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SupervisionRefusal {
+    #[error("no skill is running")]
+    NothingRunning,
+    #[error("command {asked} is not the running skill (that is {running})")]
+    OtherCommand { asked: String, running: String },
+    #[error("the jaws are already closing on the handle: abort and execute again")]
+    Closing,
+    #[error(
+        "a nudge of {got:.3} m is over the {max} m allowed (send a new execute for a new target)"
+    )]
+    TooFar { got: f64, max: f64 },
+    #[error("the nudged target is out of reach: {0}")]
+    OutOfReach(String),
+    #[error("the skill is not paused")]
+    NotPaused,
 }
 
 pub(super) fn final_error(ee: &Isometry3<f64>, target: &Isometry3<f64>) -> FinalError {
@@ -134,7 +175,98 @@ impl AgentCore {
             next_progress: now + self.config.progress_period_s,
             last_opening: 1.0,
             motion_ended: false,
+            paused: None,
+            paused_s: 0.0,
+            last_arm: sim.ee_pose_base(),
         }));
+        Ok(())
+    }
+
+    /// The running skill that `command_id` names (any running skill when `None`).
+    fn supervised(
+        &mut self,
+        command_id: Option<&str>,
+    ) -> Result<&mut RunningSkill, SupervisionRefusal> {
+        let Activity::Skill(run) = &mut self.activity else {
+            return Err(SupervisionRefusal::NothingRunning);
+        };
+        match command_id {
+            Some(asked) if asked != run.command_id => Err(SupervisionRefusal::OtherCommand {
+                asked: asked.to_string(),
+                running: run.command_id.clone(),
+            }),
+            _ => Ok(run),
+        }
+    }
+
+    /// Moves the running skill's world target by `offset`: the DMP's goal follows from the next
+    /// tick (the path bends towards it; nothing restarts). Refused, with the skill left as it
+    /// was, when the new target cannot be reached or the jaws are closing.
+    pub(super) fn nudge(
+        &mut self,
+        sim: &Simulation,
+        command_id: Option<&str>,
+        offset: [f64; 3],
+    ) -> Result<(), SupervisionRefusal> {
+        // (JSON carries no NaN or infinity: a command with one never passes the gate.)
+        let length = offset.iter().map(|v| v * v).sum::<f64>().sqrt();
+        if length > MAX_NUDGE_M {
+            return Err(SupervisionRefusal::TooFar {
+                got: length,
+                max: MAX_NUDGE_M,
+            });
+        }
+        let run = self.supervised(command_id)?;
+        if run.phase != SkillPhase::Moving {
+            return Err(SupervisionRefusal::Closing);
+        }
+        let mut target = run.target;
+        for (p, d) in target.position.iter_mut().zip(offset) {
+            *p += d;
+        }
+        let goal = Pose::from_isometry(&(sim.arm_base_isometry().inverse() * target.to_isometry()));
+        let mut opts = sim.config().ik;
+        opts.restarts = true;
+        opts.max_iterations = opts.max_iterations.max(100);
+        solve_ik(sim.arm_model(), &goal, &sim.joints(), &opts)
+            .map_err(|e| SupervisionRefusal::OutOfReach(e.to_string()))?;
+        run.target = target;
+        Ok(())
+    }
+
+    /// Pauses the running skill (a second pause changes nothing).
+    pub(super) fn pause(
+        &mut self,
+        now: f64,
+        command_id: Option<&str>,
+    ) -> Result<(), SupervisionRefusal> {
+        let run = self.supervised(command_id)?;
+        if run.phase != SkillPhase::Moving {
+            return Err(SupervisionRefusal::Closing);
+        }
+        if run.paused.is_none() {
+            run.paused = Some(Paused {
+                since: now,
+                held: run.last_arm,
+            });
+            // Say so now rather than at the next progress period.
+            run.next_progress = now;
+        }
+        Ok(())
+    }
+
+    /// Resumes a paused skill where it stopped.
+    pub(super) fn resume(
+        &mut self,
+        now: f64,
+        command_id: Option<&str>,
+    ) -> Result<(), SupervisionRefusal> {
+        let run = self.supervised(command_id)?;
+        let Some(p) = run.paused.take() else {
+            return Err(SupervisionRefusal::NotPaused);
+        };
+        run.paused_s += now - p.since;
+        run.next_progress = now;
         Ok(())
     }
 
@@ -169,6 +301,30 @@ impl AgentCore {
         // below removes the DMP's lag behind the drifting goal. (The feed-forward was taken out
         // for a runaway that turned out to be the elbow's mirrored branch, docs/vehicle.md; it
         // has not been tried on the vehicle since.)
+        // Paused: the executor stands still (its time, phase and state wait), the arm holds
+        // where it was relative to the vehicle, nothing closes.
+        if let Some(p) = run.paused {
+            if now >= run.next_progress {
+                run.next_progress = now + self.config.progress_period_s;
+                let fraction = (run.executor.time() / run.executor.duration()).min(1.0);
+                let (id, body) = (
+                    run.command_id.clone(),
+                    ReplyBody::Progress {
+                        progress: fraction,
+                        error: Some(error),
+                        paused: true,
+                    },
+                );
+                self.reply(out, &id, now, body);
+            }
+            return ControlInput {
+                vehicle: VehicleCommand::HoldHere,
+                arm: ArmCommand::EndEffector(p.held),
+                gripper: self.gripper,
+                master: None,
+                mode,
+            };
+        }
         let step = run.executor.step(&goal);
         // Once past its nominal duration the motion is at the handle: from then on the
         // jaws track the handle itself (terminal servoing). The DMP's own spring-damper
@@ -184,6 +340,7 @@ impl AgentCore {
         } else {
             step.pose
         };
+        run.last_arm = arm_pose;
         let mut progress = None;
         if now >= run.next_progress {
             run.next_progress = now + self.config.progress_period_s;
@@ -193,6 +350,7 @@ impl AgentCore {
                 ReplyBody::Progress {
                     progress: fraction,
                     error: Some(error),
+                    paused: false,
                 },
             ));
         }
@@ -229,7 +387,7 @@ impl AgentCore {
         let gripper = sim.gripper();
         let error = final_error(&sim.ee_isometry_world(), &run.target.to_isometry());
         let mut verdict: Option<(Outcome, Option<String>)> = None;
-        if now - run.accepted_at > run.deadline_s {
+        if run.active_time(now) > run.deadline_s {
             verdict = Some((
                 Outcome::Failed,
                 Some(format!("deadline of {:.0} s passed", run.deadline_s)),

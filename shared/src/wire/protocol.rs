@@ -267,6 +267,10 @@ impl Message {
     }
 }
 
+/// The largest single nudge of a running skill's target, metres: a correction of what the
+/// operator sees, not a new target (that is a new execute).
+pub const MAX_NUDGE_M: f64 = 0.10;
+
 /// One command from the OCC. The `kind` tag names it on the wire and in the key
 /// `rov/<id>/cmd/<kind>`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -301,6 +305,26 @@ pub enum Command {
         #[serde(default, skip_serializing_if = "Option::is_none")]
         command_id: Option<String>,
     },
+    /// Supervised autonomy: move the running skill's target by `offset` (world frame, metres) without
+    /// restarting it (its DMP's goal moves and the path bends towards the new goal). Refused with
+    /// the reason when no skill runs (or another than `command_id`), the jaws are already closing,
+    /// the offset is over [`MAX_NUDGE_M`] or the new target is out of reach.
+    Nudge {
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        command_id: Option<String>,
+        offset: [f64; 3],
+    },
+    /// Pause the running skill: the arm holds where the skill had it (relative to the vehicle),
+    /// the vehicle keeps station, the deadline stops counting.
+    Pause {
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        command_id: Option<String>,
+    },
+    /// Resume a paused skill where it stopped.
+    Resume {
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        command_id: Option<String>,
+    },
     /// Master-device input for the heteromorphic mapping (eq. 1-2). A stream: never acknowledged
     /// or retransmitted; the next sample replaces it.
     Teleop(TeleopSample),
@@ -316,6 +340,9 @@ impl Command {
             Command::UploadSkill { .. } => "upload_skill",
             Command::Execute { .. } => "execute",
             Command::Abort { .. } => "abort",
+            Command::Nudge { .. } => "nudge",
+            Command::Pause { .. } => "pause",
+            Command::Resume { .. } => "resume",
             Command::Teleop { .. } => "teleop",
             Command::SetMode { .. } => "set_mode",
         }
@@ -454,6 +481,9 @@ pub enum ReplyBody {
         progress: f64,
         #[serde(default, skip_serializing_if = "Option::is_none")]
         error: Option<FinalError>,
+        /// The skill is paused by the operator ([`Command::Pause`]).
+        #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+        paused: bool,
     },
     /// The command is over.
     Result {
@@ -504,9 +534,17 @@ impl Reply {
 
     /// The same information as a status entry.
     pub fn report(&self) -> CommandReport {
+        let mut paused = false;
         let (progress, final_error, reason) = match &self.body {
             ReplyBody::Ack { .. } => (0.0, None, None),
-            ReplyBody::Progress { progress, error } => (*progress, *error, None),
+            ReplyBody::Progress {
+                progress,
+                error,
+                paused: p,
+            } => {
+                paused = *p;
+                (*progress, *error, None)
+            }
             ReplyBody::Result {
                 outcome,
                 final_error,
@@ -527,6 +565,7 @@ impl Reply {
             progress,
             final_error,
             reason,
+            paused,
         }
     }
 }
@@ -542,6 +581,9 @@ pub struct CommandReport {
     pub final_error: Option<FinalError>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub reason: Option<String>,
+    /// A running skill the operator paused.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub paused: bool,
 }
 
 /// Metadata of a video frame, sent as the zenoh attachment of the sample on `rov/<id>/video` (the

@@ -64,6 +64,9 @@ pub struct TrackedCommand {
     /// Transmissions so far (1 = never retransmitted).
     pub attempts: u32,
     pub acknowledged_at_s: Option<f64>,
+    /// A running skill the operator paused (the vehicle's latest word on it).
+    #[serde(default)]
+    pub paused: bool,
 }
 
 /// What the ground knows of its link in advance (from its configuration): the retransmission
@@ -194,6 +197,7 @@ impl CommandTracker {
             updated_at_s: now,
             attempts: u32::from(sent),
             acknowledged_at_s: None,
+            paused: false,
         };
         let next_retransmit = sent.then_some(now + rto);
         self.commands.insert(
@@ -387,9 +391,10 @@ impl CommandTracker {
         if e.info.acknowledged_at_s.is_none() {
             e.info.acknowledged_at_s = Some(now);
         }
-        let before = (e.info.state, e.info.progress);
+        let before = (e.info.state, e.info.progress, e.info.paused);
         if e.info.state.can_become(report.state) {
             e.info.state = report.state;
+            e.info.paused = report.paused && report.state == CommandState::Running;
             let reported = report.progress.clamp(0.0, 1.0);
             // Progress never goes back (an older progress message may arrive late).
             e.info.progress = if report.state == CommandState::Succeeded {
@@ -404,7 +409,7 @@ impl CommandTracker {
                 e.info.reason = report.reason.clone();
             }
         }
-        if (e.info.state, e.info.progress) == before {
+        if (e.info.state, e.info.progress, e.info.paused) == before {
             return None;
         }
         e.info.updated_at_s = now;
@@ -499,6 +504,7 @@ mod tests {
         let started = ReplyBody::Progress {
             progress: 0.0,
             error: None,
+            paused: false,
         };
         t.on_reply(0.5, &reply("ex", started));
         assert_eq!(t.srtt(), Some(0.5));
@@ -516,6 +522,7 @@ mod tests {
                 ReplyBody::Progress {
                     progress: 0.4,
                     error: None,
+                    paused: false,
                 },
             ),
             (
@@ -589,6 +596,7 @@ mod tests {
                     ReplyBody::Progress {
                         progress: 0.5,
                         error: None,
+                        paused: false,
                     },
                 ),
             )
@@ -605,7 +613,8 @@ mod tests {
                     "c",
                     ReplyBody::Progress {
                         progress: 0.4,
-                        error: None
+                        error: None,
+                        paused: false,
                     }
                 )
             )
@@ -652,6 +661,7 @@ mod tests {
             progress: 0.0,
             final_error: None,
             reason: Some("target out of reach".into()),
+            paused: false,
         };
         let s = t.on_report(5.0, "rov-1", &r).unwrap();
         assert_eq!(s.reason.as_deref(), Some("target out of reach"));
