@@ -90,7 +90,7 @@ impl From<crate::ground::GroundError> for ApiError {
     fn from(e: crate::ground::GroundError) -> Self {
         use crate::ground::GroundError::*;
         match e {
-            BadVehicle(_) | BadTarget(_) | BadTeleop(_) | UnknownSkill(_) => {
+            BadVehicle(_) | BadTarget(_) | BadTeleop(_) | BadSupervision(_) | UnknownSkill(_) => {
                 ApiError::unprocessable(e.to_string())
             }
             NotProvisioned(_) | Revoked(_) => ApiError::conflict(e.to_string()),

@@ -322,6 +322,7 @@ mod tests {
                 updated_at_s: at,
                 attempts: 1,
                 acknowledged_at_s: None,
+                paused: false,
             },
             body: body.then_some(Command::SetMode { mode: Mode::Hold }),
             after: None,

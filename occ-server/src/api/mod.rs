@@ -76,6 +76,19 @@ pub(crate) fn pose_schema() -> Value {
                         "description": "unit quaternion [w, x, y, z]"}}})
 }
 
+/// The body of nudge (`offset` required) and of pause / resume (no `offset`).
+fn supervise_schema(nudge: bool) -> Value {
+    let mut properties = json!({
+        "command_id": {"type": "string", "description": "the running skill's execute command (any running skill when absent)"},
+        "lease": {"type": "string"}});
+    if nudge {
+        properties["offset"] = json!({"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3,
+            "description": "north, east, down in metres (world frame), at most 0.1 m long"});
+        return json!({"type": "object", "required": ["offset"], "properties": properties});
+    }
+    json!({"type": "object", "properties": properties})
+}
+
 pub(crate) fn link_schema() -> Value {
     json!({"type": "object", "required": ["delay_ms", "bandwidth_bps"], "properties": {
         "delay_ms": {"type": "number"}, "jitter_ms": {"type": "number"}, "bandwidth_bps": {"type": "number"},
@@ -139,6 +152,15 @@ pub fn routes() -> Vec<Route> {
             .responds(&[(202, "{\"command_id\"}"), (401, "no operator token"), (404, "unknown vehicle"), (409, "vehicle not reachable or lease taken over"), (422, "invalid or unreachable target, unknown skill")]),
         route(Method::POST, "/vehicles/{id}/abort", "Abort the running skill", post(vehicles::abort))
             .responds(&[(202, "{\"command_id\"}"), (404, "unknown vehicle")]),
+        route(Method::POST, "/vehicles/{id}/nudge", "Move the running skill's target by an offset (world frame, m) without restarting it", post(vehicles::nudge))
+            .body(supervise_schema(true))
+            .responds(&[(202, "{\"command_id\"}: the vehicle's verdict is that command's result"), (401, "no operator token"), (404, "unknown vehicle"), (409, "lease taken over"), (422, "no offset, or over 0.1 m")]),
+        route(Method::POST, "/vehicles/{id}/pause", "Pause the running skill (the arm holds, the deadline stops)", post(vehicles::pause))
+            .body(supervise_schema(false))
+            .responds(&[(202, "{\"command_id\"}"), (401, "no operator token"), (404, "unknown vehicle"), (409, "lease taken over")]),
+        route(Method::POST, "/vehicles/{id}/resume", "Resume the paused skill", post(vehicles::resume))
+            .body(supervise_schema(false))
+            .responds(&[(202, "{\"command_id\"}"), (401, "no operator token"), (404, "unknown vehicle"), (409, "lease taken over")]),
         route(Method::GET, "/commands", "Every command, newest first", get(vehicles::commands)),
         route(Method::GET, "/commands/{id}", "One command's state and progress", get(vehicles::command))
             .responds(&[(200, "OK"), (404, "unknown command")]),

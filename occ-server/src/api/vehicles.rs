@@ -1,4 +1,5 @@
-//! Vehicles: list, execute/abort, commands, control lease, mode, demonstration recording.
+//! Vehicles: list, execute/abort, the supervision of a running skill (nudge, pause, resume),
+//! commands, control lease, mode, demonstration recording.
 
 use super::demos::{check_name, new_demos};
 use super::extract::{Body, Id, Operator, OptionalBody, Shared};
@@ -13,7 +14,7 @@ use serde::Deserialize;
 use serde_json::{json, Value};
 use shared::learning::demo::DemonstrationSet;
 use shared::pose::Pose;
-use shared::wire::protocol::{Mode, SkillUpload, Tolerance};
+use shared::wire::protocol::{Command, Mode, SkillUpload, Tolerance};
 
 fn vehicle_json(st: &Shared, v: &VehicleInfo) -> Value {
     json!({"id": v.id, "alive": v.alive, "last_seen_s": v.last_seen_s,
@@ -136,6 +137,86 @@ pub async fn abort(
         StatusCode::ACCEPTED,
         Json(json!({"command_id": command_id})),
     ))
+}
+
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct Supervise {
+    /// The running skill's execute command (any running skill when absent).
+    command_id: Option<String>,
+    /// World frame (NED), metres: only for a nudge.
+    offset: Option<[f64; 3]>,
+    lease: Option<String>,
+}
+
+/// Which supervision a route asks for.
+#[derive(Clone, Copy)]
+pub enum Supervision {
+    Nudge,
+    Pause,
+    Resume,
+}
+
+/// `POST /vehicles/{id}/nudge|pause|resume`: supervised autonomy of the running skill.
+pub async fn supervise(
+    what: Supervision,
+    st: Shared,
+    id: String,
+    req: Option<Supervise>,
+) -> ApiResult<(StatusCode, Json<Value>)> {
+    let req = req.unwrap_or_default();
+    vehicle(&st, &id, false)?;
+    if let Some(lease) = &req.lease {
+        st.leases.check(&id, Some(lease))?;
+    }
+    let command_id = req.command_id;
+    let command = match (what, req.offset) {
+        (Supervision::Nudge, Some(offset)) => Command::Nudge { command_id, offset },
+        (Supervision::Nudge, None) => {
+            return Err(ApiError::unprocessable(
+                "a nudge needs \"offset\": [north, east, down] in metres",
+            ))
+        }
+        (_, Some(_)) => {
+            return Err(ApiError::unprocessable(
+                "\"offset\" belongs to a nudge, not to a pause or resume",
+            ))
+        }
+        (Supervision::Pause, None) => Command::Pause { command_id },
+        (Supervision::Resume, None) => Command::Resume { command_id },
+    };
+    let command_id = st.gateway.ground.supervise(&id, command)?;
+    Ok((
+        StatusCode::ACCEPTED,
+        Json(json!({"command_id": command_id})),
+    ))
+}
+
+pub async fn nudge(
+    _: Operator,
+    State(st): State<Shared>,
+    Id(id): Id,
+    OptionalBody(req): OptionalBody<Supervise>,
+) -> ApiResult<(StatusCode, Json<Value>)> {
+    supervise(Supervision::Nudge, st, id, req).await
+}
+
+pub async fn pause(
+    _: Operator,
+    State(st): State<Shared>,
+    Id(id): Id,
+    OptionalBody(req): OptionalBody<Supervise>,
+) -> ApiResult<(StatusCode, Json<Value>)> {
+    supervise(Supervision::Pause, st, id, req).await
+}
+
+pub async fn resume(
+    _: Operator,
+    State(st): State<Shared>,
+    Id(id): Id,
+    OptionalBody(req): OptionalBody<Supervise>,
+) -> ApiResult<(StatusCode, Json<Value>)> {
+    supervise(Supervision::Resume, st, id, req).await
 }
 
 pub async fn command(State(st): State<Shared>, Id(id): Id) -> ApiResult<Json<Value>> {

@@ -13,7 +13,9 @@ use super::teleop::{Admit, ClientId};
 use super::GroundEvent;
 use crate::journal::{CommandJournal, Opened};
 use shared::wire::keys::{self, KeyKind};
-use shared::wire::protocol::{LinkHint, Message, Mode, SkillUpload, TeleopSample, TrackedCommand};
+use shared::wire::protocol::{
+    Command, LinkHint, Message, Mode, SkillUpload, TeleopSample, TrackedCommand,
+};
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
@@ -331,6 +333,12 @@ impl Ground {
     pub fn abort(&self, vehicle: &str, command_id: Option<&str>) -> Result<String, GroundError> {
         self.inner
             .with_core(Vec::new(), |c, now| c.abort(now, vehicle, command_id))
+    }
+
+    /// See [`GroundCore::supervise`].
+    pub fn supervise(&self, vehicle: &str, command: Command) -> Result<String, GroundError> {
+        self.inner
+            .with_core(Vec::new(), |c, now| c.supervise(now, vehicle, command))
     }
 
     pub fn set_mode(&self, vehicle: &str, mode: Mode) -> Result<String, GroundError> {

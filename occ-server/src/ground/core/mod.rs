@@ -22,7 +22,7 @@ use shared::pose::Pose;
 use shared::wire::keys;
 use shared::wire::protocol::{
     Command, CommandState, CommandTracker, LinkHint, Message, Mode, RetransmitPolicy, SkillUpload,
-    TeleopSample, Tolerance, TrackedCommand,
+    TeleopSample, Tolerance, TrackedCommand, MAX_NUDGE_M,
 };
 use std::collections::HashMap;
 use std::sync::Arc;
@@ -45,6 +45,8 @@ pub enum GroundError {
     BadTarget(String),
     #[error("invalid teleoperation input: {0}")]
     BadTeleop(String),
+    #[error("invalid supervision of a running skill: {0}")]
+    BadSupervision(String),
     #[error("zenoh: {0}")]
     Zenoh(String),
     /// The command journal could not be opened (see `crate::journal`).
@@ -352,6 +354,36 @@ impl GroundCore {
         let command = Command::Abort {
             command_id: command_id.map(str::to_string),
         };
+        Ok(self.send(now, vehicle, command, None, None))
+    }
+
+    /// Supervised autonomy: a nudge of the running skill's target, a pause or a resume
+    /// ([`Command::Nudge`], [`Command::Pause`], [`Command::Resume`]); the vehicle decides, and
+    /// says why when it refuses.
+    pub fn supervise(
+        &mut self,
+        now: f64,
+        vehicle: &str,
+        command: Command,
+    ) -> Result<String, GroundError> {
+        self.check_vehicle(vehicle)?;
+        if !matches!(
+            command,
+            Command::Nudge { .. } | Command::Pause { .. } | Command::Resume { .. }
+        ) {
+            return Err(GroundError::BadSupervision(format!(
+                "{} is not a supervision command",
+                command.kind()
+            )));
+        }
+        if let Command::Nudge { offset, .. } = &command {
+            let length = offset.iter().map(|v| v * v).sum::<f64>().sqrt();
+            if !length.is_finite() || length > MAX_NUDGE_M {
+                return Err(GroundError::BadSupervision(format!(
+                    "a nudge moves the target by at most {MAX_NUDGE_M} m (got {length:.3} m): send a new execute for a new target"
+                )));
+            }
+        }
         Ok(self.send(now, vehicle, command, None, None))
     }
 

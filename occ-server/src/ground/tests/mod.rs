@@ -380,6 +380,67 @@ fn requests_the_ground_cannot_sign_or_send_are_refused_with_the_reason() {
     );
 }
 
+/// A nudge, pause or resume crosses as its own signed command on its kind's key, is tracked to the
+/// vehicle's verdict like any other, and a nudge over 0.1 m or another command is refused unsent.
+#[test]
+fn supervision_commands_are_signed_tracked_and_bounded() {
+    let mut g = core();
+    let mut gate = gate("rov-1");
+    let nudge = Command::Nudge {
+        command_id: Some("x".into()),
+        offset: [0.0, 0.04, 0.0],
+    };
+    let n = g.supervise(0.0, "rov-1", nudge.clone()).unwrap();
+    let p = g
+        .supervise(0.0, "rov-1", Command::Pause { command_id: None })
+        .unwrap();
+    let out = g.step(0.0, Vec::new());
+    let sent = accepted(&mut gate, &out.messages);
+    assert_eq!(
+        sent,
+        vec![
+            (n.clone(), nudge),
+            (p.clone(), Command::Pause { command_id: None })
+        ]
+    );
+    g.step(1.0, vec![done("rov-1", &n, 1.0)]);
+    assert_eq!(
+        g.command(&n).map(|c| c.state),
+        Some(CommandState::Succeeded)
+    );
+    assert_eq!(g.command(&p).map(|c| c.kind.as_str()), Some("pause"));
+    let far = Command::Nudge {
+        command_id: None,
+        offset: [0.0, 0.08, 0.08],
+    };
+    assert!(matches!(
+        g.supervise(2.0, "rov-1", far),
+        Err(GroundError::BadSupervision(e)) if e.contains("at most 0.1 m (got 0.113 m)")
+    ));
+    assert!(matches!(
+        g.supervise(2.0, "rov-1", Command::Abort { command_id: None }),
+        Err(GroundError::BadSupervision(e)) if e == "abort is not a supervision command"
+    ));
+    // A paused skill's progress shows in its record.
+    g.register_skill("grip", opaque_skill());
+    let x = g.execute(3.0, "rov-1", request()).unwrap();
+    let paused = ReplyBody::Progress {
+        progress: 0.4,
+        error: None,
+        paused: true,
+    };
+    g.step(4.0, vec![reply("rov-1", &x, 4.0, paused)]);
+    let c = g.command(&x).unwrap();
+    assert!(c.paused && c.state == CommandState::Running, "{c:?}");
+    let resumed = ReplyBody::Progress {
+        progress: 0.45,
+        error: None,
+        paused: false,
+    };
+    g.step(5.0, vec![reply("rov-1", &x, 5.0, resumed)]);
+    assert!(!g.command(&x).unwrap().paused);
+}
+
 fn succeeded(vehicle: &str, id: &str) -> Message {
     Message::new(
         keys::reply(vehicle),

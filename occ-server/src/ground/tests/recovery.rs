@@ -24,6 +24,7 @@ fn report(id: &str, state: CommandState, progress: f64) -> CommandReport {
         progress,
         final_error: None,
         reason: None,
+        paused: false,
     }
 }
 
