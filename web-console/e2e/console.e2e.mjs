@@ -339,6 +339,15 @@ try {
       shotRunning = true;
       await shot("console-act-running");
       await linkOutage();
+      // Supervised autonomy: Pause holds the skill (the command box says so once the vehicle's
+      // paused progress is back), Resume lets it go on to its result.
+      await page.click("#act-pause");
+      await page.waitForFunction(() => document.querySelector("#command-state").textContent === "running (paused)", null, { timeout: 20000 });
+      log(`paused (${((Date.now() - execStart) / 1000).toFixed(1)} s): the command box says "running (paused)"`);
+      await page.waitForTimeout(1000);
+      await page.click("#act-resume");
+      await page.waitForFunction(() => document.querySelector("#command-state").textContent !== "running (paused)", null, { timeout: 20000 });
+      log(`resumed (${((Date.now() - execStart) / 1000).toFixed(1)} s)`);
     }
     if (["succeeded", "failed", "aborted"].includes(st)) break;
     check(Date.now() - execStart < 150000, `the skill did not finish within 150 s (state ${st})`);

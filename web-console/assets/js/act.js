@@ -1,5 +1,6 @@
 // The Act tab: the skill and the target pose (typed, the valve, or a click on the valve in the 3D
-// view), previewing the generalised path, executing on the selected vehicle, aborting.
+// view), previewing the generalised path, executing on the selected vehicle, supervising the
+// running skill (nudge its target, pause, resume), aborting.
 
 import { notify } from "./api.js";
 import { onCommand, pollCommand } from "./commands.js";
@@ -43,11 +44,57 @@ export function initAct() {
     pollCommand(res.command_id);
   });
 
+  // Supervised autonomy: the running skill's target nudged, or the skill paused and resumed.
+  action($("#act-pause"), () => supervise("pause"));
+  action($("#act-resume"), () => supervise("resume"));
+  for (const b of document.querySelectorAll("#supervise-row .nudge")) {
+    action(b, () => {
+      const step = Number($("#nudge-step").value) / 100;
+      if (!(step > 0 && step <= 0.1)) throw new Error("the nudge step must be in (0, 10] cm");
+      const offset = [0, 0, 0];
+      offset[Number(b.dataset.axis)] = Number(b.dataset.sign) * step;
+      return supervise("nudge", offset);
+    });
+  }
+
   action($("#act-abort"), async () => {
     if (!needToken() || !state.selected) return;
     const res = await api.post(`/vehicles/${state.selected}/abort`);
     notify("warning", `abort sent to ${state.selected}${res && res.command_id ? ` (command ${res.command_id})` : ""}`);
   });
+}
+
+/**
+ * Sends a nudge (with `offset`, world frame, m), pause or resume for the skill this page started;
+ * a nudge also moves the target in the form and redraws the path to it from where the arm is.
+ * The vehicle's verdict comes back as that command's result (Messages).
+ */
+async function supervise(what, offset) {
+  if (!needToken() || !state.selected) return;
+  const running = state.command && state.commands.get(state.command);
+  if (!running || running.state !== "running") throw new Error(`no skill of this console is running to ${what}`);
+  const body = { command_id: running.command_id, ...leaseFor(state.selected), ...(offset ? { offset } : {}) };
+  const res = await api.post(`/vehicles/${state.selected}/${what}`, body);
+  pollVerdict(res.command_id, what);
+  if (!offset) return;
+  const target = readTarget();
+  setTarget({ position: target.position.map((v, i) => v + offset[i]), orientation: target.orientation });
+  notify("info", `nudge ${fmtVec(offset.map((v) => v * 100))} cm sent: the skill's goal moves without a restart`);
+  const base = baseInWorld(currentStatus());
+  if (base) {
+    const traj = await api.post(`/skills/${encodeURIComponent(running.skill)}/generalize`, { goal: compose(inverse(base), state.target), start: currentStatus().ee_base });
+    view.setPreview(traj);
+  }
+}
+
+/** Says what the vehicle answered to a supervision command, when it arrives (a round trip later). */
+async function pollVerdict(id, what) {
+  for (let i = 0; i < 120; i++) {
+    await new Promise((r) => setTimeout(r, 500));
+    const c = await api.get(`/commands/${encodeURIComponent(id)}`, { quiet: true }).catch(() => null);
+    if (c && c.state === "succeeded") return notify("ok", `${what}: done by the vehicle`);
+    if (c && (c.state === "failed" || c.state === "aborted")) return notify("error", `${what} refused by the vehicle: ${c.reason ?? c.state}`);
+  }
 }
 
 /** Makes `pose` the target: in the form and in the 3D view. */

@@ -38,7 +38,7 @@ export function onCommand(c) {
     const merged = state.commands.get(c.command_id);
     $("#command-id").textContent = merged.command_id;
     const stateEl = $("#command-state");
-    stateEl.textContent = merged.state;
+    stateEl.textContent = merged.paused && merged.state === "running" ? "running (paused)" : merged.state;
     stateEl.className = `state ${merged.state}`;
     $("#command-bar").style.width = `${(100 * Math.max(0, Math.min(1, merged.progress ?? 0))).toFixed(1)}%`;
     const fe = merged.final_error;
