@@ -290,8 +290,10 @@ try {
     await tab("tab-learn");
     await page.click(`.learn-outlier[data-id="${detoured}"] .outlier-toggle`);
     await page.waitForFunction((id) => /left out of this skill/.test(document.querySelector(`.learn-outlier[data-id="${id}"]`)?.textContent || ""), detoured, { timeout: 120000 });
-    // Learn makes the skill it learned Act's choice.
-    const last = { id: await page.inputValue("#act-skill") };
+    // The skill just learned, as Learn's result names it (written with the outlier's words).
+    const learnedId = ((await page.locator("#learn-result p").first().innerText()).match(/skill-[0-9a-f]+/) || [])[0];
+    check(learnedId, "Learn's result does not name the skill it learned");
+    const last = { id: learnedId };
     const detail = await (await fetch(`${BASE}/api/v1/skills/${encodeURIComponent(last.id)}`, { headers })).json();
     const at = detail.demonstrations.indexOf(detoured);
     check(at >= 0 && JSON.stringify(detail.report.excluded) === JSON.stringify([at]), `the last skill does not leave the outlier out: excluded ${JSON.stringify(detail.report.excluded)}, outlier at ${at}`);
