@@ -3,6 +3,7 @@
 //! the one flagged, over seeds, set sizes and detour sizes.
 //!
 //!     cargo run --release -p shared --example outlier_probe
+#![allow(clippy::unwrap_used)] // a failed setup step should abort the probe
 use shared::learning::demo::DemonstrationSet;
 use shared::learning::outliers::{departures, outliers};
 use shared::learning::sample::{valve_grip_demos, SampleSpec};
