@@ -91,22 +91,66 @@ async fn all_in_one_learns_from_the_bundled_demonstrations_and_a_skill_execution
         let cmd = r["command_id"].as_str().unwrap().to_string();
 
         // Follow the socket until the command's final event; note the vehicle's modes meanwhile.
+        // Once it runs, the operator nudges its target 2 cm east and back (the vehicle's verdicts
+        // cross the real link as those commands' results; the grip below must still hold).
         let mut saw_skill_mode = false;
         let mut states = Vec::new();
-        let last = next_matching(&mut watcher, Duration::from_secs(55), |v| {
+        let mut nudges: Vec<String> = Vec::new();
+        let mut verdicts = std::collections::HashMap::new();
+        let mut follow = |v: &serde_json::Value, until: &[&str]| {
             if v["type"] == "status" && v["vehicle"] == "rov-1" && v["status"]["mode"] == "skill" {
                 saw_skill_mode = true;
             }
-            if v["type"] == "command" && v["command"]["command_id"] == cmd.as_str() {
-                let state = v["command"]["state"].as_str().unwrap_or("").to_string();
-                if states.last() != Some(&state) {
-                    states.push(state.clone());
-                }
-                return ["succeeded", "failed", "aborted"].contains(&state.as_str());
+            if v["type"] != "command" {
+                return false;
             }
-            false
+            let id = v["command"]["command_id"]
+                .as_str()
+                .unwrap_or("")
+                .to_string();
+            let state = v["command"]["state"].as_str().unwrap_or("").to_string();
+            if id != cmd {
+                verdicts.insert(id, (state, v["command"]["reason"].clone()));
+                return false;
+            }
+            if states.last() != Some(&state) {
+                states.push(state.clone());
+            }
+            until.contains(&state.as_str())
+        };
+        let finals = ["succeeded", "failed", "aborted"];
+        let running = next_matching(&mut watcher, Duration::from_secs(30), |v| {
+            follow(v, &["running", "succeeded", "failed", "aborted"])
         })
         .await;
+        assert_eq!(
+            running.as_ref().map(|v| v["command"]["state"].clone()),
+            Some(json!("running")),
+            "states {states:?}"
+        );
+        for east in [0.02, -0.02] {
+            let (code, r) = h
+                .post(
+                    "/vehicles/rov-1/nudge",
+                    json!({"command_id": cmd, "offset": [0.0, east, 0.0]}),
+                )
+                .await;
+            assert_eq!(code, StatusCode::ACCEPTED, "{r}");
+            nudges.push(r["command_id"].as_str().unwrap().to_string());
+        }
+        let last = next_matching(&mut watcher, Duration::from_secs(55), |v| {
+            follow(v, &finals)
+        })
+        .await;
+        for n in &nudges {
+            let (code, c) = h.get(&format!("/commands/{n}")).await;
+            assert_eq!(code, StatusCode::OK);
+            assert_eq!(c["kind"], "nudge", "{c}");
+            assert_eq!(
+                c["state"], "succeeded",
+                "the vehicle refused a nudge: {c} (pushed: {verdicts:?})"
+            );
+        }
         let (code, c) = h.get(&format!("/commands/{cmd}")).await;
         assert_eq!(code, StatusCode::OK);
         println!(
