@@ -80,6 +80,12 @@ impl Flight {
         self.collect(&out.messages);
     }
 
+    /// The same command id again under a new sequence number: what the ground's retransmission
+    /// sends when it has not heard the verdict.
+    fn resend(&mut self, id: &str, command: Command) {
+        self.send(id, command);
+    }
+
     fn execute(&mut self, id: &str, deadline_s: f64) -> f64 {
         let target = self.sim.scene().valve;
         let exec = Command::Execute {
@@ -149,7 +155,7 @@ fn moved(p: &Pose, by: [f64; 3]) -> Pose {
 /// The valve moves 4 cm east along the panel four seconds into the skill (the operator sees it
 /// on the video a link delay later). Without a correction the skill goes to where the valve was
 /// and fails; one nudge by the same offset bends the running path and the jaws grip the valve
-/// where it is now, inside the task tolerance.
+/// where it is now, inside the task tolerance, even though the nudge was retransmitted once.
 #[test]
 fn a_valve_moved_mid_run_is_gripped_after_one_nudge() {
     let shift = [0.0, 0.04, 0.0];
@@ -169,6 +175,32 @@ fn a_valve_moved_mid_run_is_gripped_after_one_nudge() {
                 },
             );
             assert_eq!(f.outcome("n").map(|r| r.0), Some(Outcome::Succeeded));
+            // Its verdict was lost, so the ground sends it again: answered again, applied once
+            // (twice would put the target 8 cm east and the grip would miss).
+            let replies = f.replies.len();
+            f.resend(
+                "n",
+                Command::Nudge {
+                    command_id: Some("x".into()),
+                    offset: shift,
+                },
+            );
+            let again: Vec<&Reply> = f.replies[replies..]
+                .iter()
+                .map(|(_, r)| r)
+                .filter(|r| r.command_id == "n")
+                .collect();
+            assert_eq!(again.len(), 1, "{again:?}");
+            assert!(
+                matches!(
+                    again[0].body,
+                    ReplyBody::Result {
+                        outcome: Outcome::Succeeded,
+                        ..
+                    }
+                ),
+                "the retransmission is answered with the verdict: {again:?}"
+            );
             // Nothing restarted: the skill's progress goes on from where it was.
             let before: Vec<f64> = f
                 .replies
