@@ -80,12 +80,6 @@ impl Flight {
         self.collect(&out.messages);
     }
 
-    /// The same command id again under a new sequence number: what the ground's retransmission
-    /// sends when it has not heard the verdict.
-    fn resend(&mut self, id: &str, command: Command) {
-        self.send(id, command);
-    }
-
     fn execute(&mut self, id: &str, deadline_s: f64) -> f64 {
         let target = self.sim.scene().valve;
         let exec = Command::Execute {
@@ -177,8 +171,9 @@ fn a_valve_moved_mid_run_is_gripped_after_one_nudge() {
             assert_eq!(f.outcome("n").map(|r| r.0), Some(Outcome::Succeeded));
             // Its verdict was lost, so the ground sends it again: answered again, applied once
             // (twice would put the target 8 cm east and the grip would miss).
+            // (`send` signs it under the next sequence number, as a retransmission is.)
             let replies = f.replies.len();
-            f.resend(
+            f.send(
                 "n",
                 Command::Nudge {
                     command_id: Some("x".into()),
@@ -259,6 +254,7 @@ fn a_paused_skill_holds_and_resumes_where_it_stopped() {
         .map(|a| (f.sim.ee_pose_base().position[a] - held.position[a]).powi(2))
         .sum::<f64>()
         .sqrt();
+    println!("held within {:.3} mm over 5 s of pause", drift * 1e3);
     assert!(drift < 1e-3, "the arm moved {drift} m while paused");
     let during: Vec<(f64, bool)> = f
         .replies

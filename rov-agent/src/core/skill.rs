@@ -62,6 +62,29 @@ pub(super) struct Paused {
 }
 
 impl RunningSkill {
+    /// The progress reply when one is due (every `period` s): the share of the motion done, the
+    /// jaws' error, and whether the skill is paused.
+    fn progress_due(
+        &mut self,
+        now: f64,
+        period: f64,
+        error: FinalError,
+    ) -> Option<(String, ReplyBody)> {
+        if now < self.next_progress {
+            return None;
+        }
+        self.next_progress = now + period;
+        let fraction = (self.executor.time() / self.executor.duration()).min(1.0);
+        Some((
+            self.command_id.clone(),
+            ReplyBody::Progress {
+                progress: fraction,
+                error: Some(error),
+                paused: self.paused.is_some(),
+            },
+        ))
+    }
+
     /// Seconds since the vehicle accepted the command that count towards its deadline.
     pub(super) fn active_time(&self, now: f64) -> f64 {
         let pausing = self.paused.map_or(0.0, |p| now - p.since);
@@ -116,6 +139,17 @@ pub(super) struct ParkedExecute {
     pub(super) upload: String,
 }
 
+/// A world target as the arm's goal from where its base is now, if the arm can reach it (IK with
+/// restarts); else why not.
+fn reachable_goal(sim: &Simulation, target: &Pose) -> Result<Pose, String> {
+    let goal = Pose::from_isometry(&(sim.arm_base_isometry().inverse() * target.to_isometry()));
+    let mut opts = sim.config().ik;
+    opts.restarts = true;
+    opts.max_iterations = opts.max_iterations.max(100);
+    solve_ik(sim.arm_model(), &goal, &sim.joints(), &opts).map_err(|e| e.to_string())?;
+    Ok(goal)
+}
+
 impl AgentCore {
     pub(super) fn start_skill(
         &mut self,
@@ -148,14 +182,8 @@ impl AgentCore {
         if !target.is_valid() {
             return Err(SkillRefusal::BadTarget);
         }
-        let goal = Pose::from_isometry(&(sim.arm_base_isometry().inverse() * target.to_isometry()));
         // Refuse a target out of reach before the arm moves.
-        let mut opts = sim.config().ik;
-        opts.restarts = true;
-        opts.max_iterations = opts.max_iterations.max(100);
-        if let Err(e) = solve_ik(sim.arm_model(), &goal, &sim.joints(), &opts) {
-            return Err(SkillRefusal::OutOfReach(e.to_string()));
-        }
+        let goal = reachable_goal(sim, &target).map_err(SkillRefusal::OutOfReach)?;
         let executor = skill
             .try_executor(sim.ee_pose_base(), goal, sim.config().control_dt())
             .map_err(|e| SkillRefusal::CannotRun(e.to_string()))?;
@@ -224,12 +252,7 @@ impl AgentCore {
         for (p, d) in target.position.iter_mut().zip(offset) {
             *p += d;
         }
-        let goal = Pose::from_isometry(&(sim.arm_base_isometry().inverse() * target.to_isometry()));
-        let mut opts = sim.config().ik;
-        opts.restarts = true;
-        opts.max_iterations = opts.max_iterations.max(100);
-        solve_ik(sim.arm_model(), &goal, &sim.joints(), &opts)
-            .map_err(|e| SupervisionRefusal::OutOfReach(e.to_string()))?;
+        reachable_goal(sim, &target).map_err(SupervisionRefusal::OutOfReach)?;
         run.target = target;
         Ok(())
     }
@@ -301,20 +324,11 @@ impl AgentCore {
         // below removes the DMP's lag behind the drifting goal. (The feed-forward was taken out
         // for a runaway that turned out to be the elbow's mirrored branch, docs/vehicle.md; it
         // has not been tried on the vehicle since.)
+        let period = self.config.progress_period_s;
         // Paused: the executor stands still (its time, phase and state wait), the arm holds
         // where it was relative to the vehicle, nothing closes.
         if let Some(p) = run.paused {
-            if now >= run.next_progress {
-                run.next_progress = now + self.config.progress_period_s;
-                let fraction = (run.executor.time() / run.executor.duration()).min(1.0);
-                let (id, body) = (
-                    run.command_id.clone(),
-                    ReplyBody::Progress {
-                        progress: fraction,
-                        error: Some(error),
-                        paused: true,
-                    },
-                );
+            if let Some((id, body)) = run.progress_due(now, period, error) {
                 self.reply(out, &id, now, body);
             }
             return ControlInput {
@@ -341,19 +355,7 @@ impl AgentCore {
             step.pose
         };
         run.last_arm = arm_pose;
-        let mut progress = None;
-        if now >= run.next_progress {
-            run.next_progress = now + self.config.progress_period_s;
-            let fraction = (run.executor.time() / run.executor.duration()).min(1.0);
-            progress = Some((
-                run.command_id.clone(),
-                ReplyBody::Progress {
-                    progress: fraction,
-                    error: Some(error),
-                    paused: false,
-                },
-            ));
-        }
+        let progress = run.progress_due(now, period, error);
         // Close when the jaws are on the handle by the vehicle's own measure (within half the
         // tolerance, so the ~1 s the jaws take to close leaves margin for the sway), or when
         // the settle timeout says waiting longer will not help.
