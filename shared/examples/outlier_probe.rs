@@ -4,26 +4,8 @@
 //!
 //!     cargo run --release -p shared --example outlier_probe
 #![allow(clippy::unwrap_used)] // a failed setup step should abort the probe
-use shared::learning::demo::DemonstrationSet;
 use shared::learning::outliers::{departures, outliers};
-use shared::learning::sample::{valve_grip_demos, SampleSpec};
-
-/// Adds a smooth bump of `amp` (peak, metres per axis) over phases `from..to` to demonstration `i`.
-fn detour(set: &mut DemonstrationSet, i: usize, amp: [f64; 3], from: f64, to: f64) {
-    let d = &mut set.demonstrations[i];
-    let len = d.len();
-    for (k, p) in d.position.iter_mut().enumerate() {
-        let u = k as f64 / (len - 1) as f64;
-        if u > from && u < to {
-            let b = (std::f64::consts::PI * (u - from) / (to - from))
-                .sin()
-                .powi(2);
-            for a in 0..3 {
-                p[a] += amp[a] * b;
-            }
-        }
-    }
-}
+use shared::learning::sample::{detour, valve_grip_demos, SampleSpec};
 
 const SEEDS: u64 = 30;
 
@@ -62,7 +44,12 @@ fn main() {
                 let from = 0.2 + 0.05 * (seed % 6) as f64;
                 let mut bad = set.clone();
                 let i = seed as usize % n;
-                detour(&mut bad, i, dir.map(|a| a * peak), from, from + 0.3);
+                detour(
+                    &mut bad.demonstrations[i],
+                    dir.map(|a| a * peak),
+                    from,
+                    from + 0.3,
+                );
                 let o = outliers(&bad).unwrap();
                 found[slot] += usize::from(o.len() == 1 && o[0].index == i);
             }

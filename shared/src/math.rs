@@ -195,6 +195,18 @@ pub fn scale3(a: &Vec3, k: f64) -> Vec3 {
 }
 
 #[inline]
+/// The median of `v` (sorted in place; the mean of the middle two for an even count). `v` must
+/// not be empty.
+pub fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(f64::total_cmp);
+    let h = v.len() / 2;
+    if v.len() % 2 == 1 {
+        v[h]
+    } else {
+        0.5 * (v[h - 1] + v[h])
+    }
+}
+
 pub fn norm3(a: &Vec3) -> f64 {
     (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt()
 }

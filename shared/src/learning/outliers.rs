@@ -17,7 +17,7 @@
 
 use crate::learning::align::{align, Aligned};
 use crate::learning::demo::{DemoError, DemonstrationSet};
-use crate::math::{norm3, sub3, Vec3};
+use crate::math::{median, norm3, sub3, Vec3};
 use serde::{Deserialize, Serialize};
 
 /// With fewer demonstrations nothing is flagged: with three, the median of the other two is their
@@ -85,7 +85,7 @@ pub fn departures(set: &DemonstrationSet) -> Result<Vec<Departure>, DemoError> {
                             .filter(|(j, _)| *j != i)
                             .map(|(_, d)| d.position[k][a]),
                     );
-                    median_of(&mut column)
+                    median(&mut column)
                 })
             })
             .collect();
@@ -123,7 +123,7 @@ pub fn outliers(set: &DemonstrationSet) -> Result<Vec<Outlier>, DemoError> {
     if all.is_empty() {
         return Ok(Vec::new());
     }
-    let spread = median_of(&mut all);
+    let spread = median(&mut all);
     let threshold = (OUTLIER_RATIO * spread).max(OUTLIER_FLOOR_M);
     let duration = set.demonstrations.iter().map(|t| t.duration()).sum::<f64>() / n as f64;
     Ok(d.iter()
@@ -149,38 +149,12 @@ pub fn outliers(set: &DemonstrationSet) -> Result<Vec<Outlier>, DemoError> {
         .collect())
 }
 
-fn median_of(v: &mut [f64]) -> f64 {
-    v.sort_by(f64::total_cmp);
-    let h = v.len() / 2;
-    if v.len() % 2 == 1 {
-        v[h]
-    } else {
-        0.5 * (v[h - 1] + v[h])
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::learning::demo::Trajectory;
-    use crate::learning::sample::{valve_grip_demos, SampleSpec};
+    use crate::learning::sample::{detour, valve_grip_demos, SampleSpec};
     use crate::learning::skill::{learn, learn_excluding, LearnParams};
-
-    /// Adds a smooth bump of peak `amp` (metres per axis) over phases `from..to` to `d`.
-    fn detour(d: &mut Trajectory, amp: [f64; 3], from: f64, to: f64) {
-        let len = d.len();
-        for (k, p) in d.position.iter_mut().enumerate() {
-            let u = k as f64 / (len - 1) as f64;
-            if u > from && u < to {
-                let b = (std::f64::consts::PI * (u - from) / (to - from))
-                    .sin()
-                    .powi(2);
-                for a in 0..3 {
-                    p[a] += amp[a] * b;
-                }
-            }
-        }
-    }
 
     /// Five identical straight moves along x, one with an 8 cm bump across: the others depart by
     /// nothing, the bumped one by the bump's peak, and only it is flagged.

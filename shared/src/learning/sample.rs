@@ -70,6 +70,18 @@ fn bump(u: f64, a: f64, b: f64) -> f64 {
     (std::f64::consts::PI * x).sin().powi(2)
 }
 
+/// An operator's slip added to `d`: a smooth bump of peak `amp` (metres per axis) over the share
+/// `from..to` of its samples (`bump`'s shape), the rest unchanged. For outlier tests and probes.
+pub fn detour(d: &mut Trajectory, amp: Vec3, from: f64, to: f64) {
+    let last = d.len().saturating_sub(1).max(1) as f64;
+    for (k, p) in d.position.iter_mut().enumerate() {
+        let b = bump(k as f64 / last, from, to);
+        for (x, a) in p.iter_mut().zip(amp) {
+            *x += a * b;
+        }
+    }
+}
+
 fn round6(v: f64) -> f64 {
     (v * 1e6).round() / 1e6
 }

@@ -8,7 +8,8 @@ use crate::learning::demo::{DemonstrationSet, Trajectory};
 use crate::learning::outliers::outliers;
 use crate::learning::outliers::Outlier;
 use crate::math::{
-    local_quadratic, norm3, qdot, qnormalize, rotation_error, rpy, sub3, wrap_angle, Quat, Vec3,
+    local_quadratic, median, norm3, qdot, qnormalize, rotation_error, rpy, sub3, wrap_angle, Quat,
+    Vec3,
 };
 use crate::pose::Pose;
 use serde::{Deserialize, Serialize};
@@ -130,17 +131,11 @@ pub(super) fn named_set_warnings(set: &DemonstrationSet, names: &[usize]) -> Vec
     for (i, (p, q)) in ends.iter().enumerate() {
         let name = names.get(i).copied().unwrap_or(i);
         let others = || ends.iter().enumerate().filter(move |(j, _)| *j != i);
-        let median = [0, 1, 2].map(|a| {
+        let middle = [0, 1, 2].map(|a| {
             let mut v: Vec<f64> = others().map(|(_, (o, _))| o[a]).collect();
-            v.sort_by(f64::total_cmp);
-            let h = v.len() / 2;
-            if v.len() % 2 == 1 {
-                v[h]
-            } else {
-                0.5 * (v[h - 1] + v[h])
-            }
+            median(&mut v)
         });
-        let d = norm3(&sub3(p, &median));
+        let d = norm3(&sub3(p, &middle));
         if d > GOAL_POSITION_SPREAD_M {
             out.push(format!(
                 "demonstration {name} ends {:.0} mm from where the other {} demonstrations end \
