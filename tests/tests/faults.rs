@@ -311,19 +311,24 @@ fn a_skill_goes_on_through(name: &str, fault: LinkFault) {
     let skill = learn_from_the_bundled_demonstrations(d.http_port, &d.token);
     let accepted_before = d.gate()["accepted"].as_u64().expect("accepted");
     let sent_before = d.commands_sent();
-    let link_before = d.link_stats();
-    if let LinkFault::Burst = fault {
-        // Mean loss p/(p+r) = 0.05/0.25 = 20 %, bursts of 1/r = 5 messages on average.
-        d.edit_link(|c| {
-            c["gilbert_elliott"] = json_value!({"p_good_to_bad": 0.05, "p_bad_to_good": 0.2,
-                "loss_good": 0.0, "loss_bad": 1.0});
-        });
-    }
+    let mut link_before = d.link_stats();
     let id = execute_at_the_valve(d.http_port, &d.token, &skill);
     let running = wait("the skill runs", Duration::from_secs(120), || {
         let c = d.command(&id);
         (c["state"] == "running").then_some(c)
     });
+    if let LinkFault::Burst = fault {
+        // Mid-skill, as the issue asks. Mean loss p/(p+r) = 0.05/0.25 = 20 %, bursts of 1/r = 5
+        // messages on average. Not before the execute: the chain steps per message (netem's
+        // gemodel), and the uplink carries little besides the command's own retransmissions, so
+        // a burst met by the execute lasts 5 retransmissions on average, about a minute of backoff
+        // (docs/protocol.md, fault table), which says nothing about the skill going on.
+        link_before = d.link_stats();
+        d.edit_link(|c| {
+            c["gilbert_elliott"] = json_value!({"p_good_to_bad": 0.05, "p_bad_to_good": 0.2,
+                "loss_good": 0.0, "loss_bad": 1.0});
+        });
+    }
     if let LinkFault::Outage(length) = fault {
         d.edit_link(|c| c["up"] = Value::Bool(false));
         let down_at = Instant::now();
