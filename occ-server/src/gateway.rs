@@ -9,7 +9,7 @@ use crate::recording::Recordings;
 use crate::telemetry::{DropReport, TelemetryRecorder};
 use base64::Engine;
 use serde_json::{json, Value};
-use shared::wire::link::{DirectionConfig, LinkConfig, LinkStats};
+use shared::wire::link::{LinkConfig, LinkStats};
 use shared::wire::protocol::LinkHint;
 use std::sync::atomic::Ordering;
 use std::sync::{Arc, Mutex};
@@ -54,7 +54,7 @@ impl Gateway {
             .context("cannot join the ground network")?;
         let config = GroundConfig {
             keys,
-            link: link_hint(&emulator.config()),
+            link: LinkHint::of(&emulator.config()),
             ..Default::default()
         };
         let ground = Ground::start(session, config, journal)
@@ -89,7 +89,7 @@ impl Gateway {
     }
 
     pub fn set_link(&self, config: LinkConfig) -> Result<(), GatewayError> {
-        let hint = link_hint(&config);
+        let hint = LinkHint::of(&config);
         self.with_emulator(|e| e.set_config(config))?
             .map_err(|e| GatewayError::BadLink(e.to_string()))?;
         self.ground.set_link(hint);
@@ -263,14 +263,4 @@ pub fn link_config_json(c: &LinkConfig) -> Value {
 
 pub fn link_stats_json(s: &LinkStats) -> Value {
     json!({"uplink": s.uplink, "downlink": s.downlink})
-}
-
-/// What the ground may assume of the emulated link: its uplink's rate (0 = unlimited) and the
-/// shortest round trip its delays allow (jitter taken off both ways).
-pub(crate) fn link_hint(link: &LinkConfig) -> LinkHint {
-    let shortest = |d: &DirectionConfig| (d.delay_ms - d.jitter_ms).max(0.0);
-    LinkHint {
-        uplink_bps: (link.uplink.bandwidth_bps > 0.0).then_some(link.uplink.bandwidth_bps),
-        round_trip_s: (shortest(&link.uplink) + shortest(&link.downlink)) / 1e3,
-    }
 }

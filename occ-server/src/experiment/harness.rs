@@ -25,8 +25,8 @@ use shared::models::vehicle::current::CurrentConfig;
 use shared::pose::Pose;
 use shared::wire::link::{Direction, DirectionConfig, LinkConfig};
 use shared::wire::protocol::{
-    AuthKey, CommandState, GripperCommand, RetransmitPolicy, SkillUpload, TeleopSample,
-    TeleopTarget, Tolerance,
+    AuthKey, CommandState, GripperCommand, LinkHint, SkillUpload, TeleopSample, TeleopTarget,
+    Tolerance,
 };
 use std::collections::HashMap;
 
@@ -162,18 +162,6 @@ pub fn run_scene(fixture: &Fixture, seed: u64) -> Scene {
         .with_valve(moved_valve(&fixture.demo_scene.valve, seed))
 }
 
-/// The ground's retransmission policy for a link of one-way delay `delay_s` and a first upload of
-/// `upload_bytes`: a ground station configured for its link starts retransmitting after a round
-/// trip plus the time the upload takes to serialise, with margin (RFC 6298's 1 s would fire
-/// needlessly on GEO).
-pub fn retransmit_policy(delay_s: f64, upload_bytes: usize) -> RetransmitPolicy {
-    let upload_s = upload_bytes as f64 * 8.0 / UPLINK_BPS;
-    RetransmitPolicy {
-        initial_rto_s: (3.0 * delay_s + upload_s + 1.0).max(2.0),
-        ..RetransmitPolicy::default()
-    }
-}
-
 /// How long a task may take before the run counts as failed (s): 90 s plus 25 round trips.
 pub fn max_task_s(delay_s: f64) -> f64 {
     90.0 + 50.0 * delay_s
@@ -284,7 +272,9 @@ pub fn run(fixture: &Fixture, spec: &RunSpec) -> Result<(RunRecord, Option<Trace
             site_secret: Some(SITE_SECRET.to_vec()),
             ..KeyStore::default()
         },
-        retransmit: retransmit_policy(c.delay_s, upload.map_or(0, |u| u.upload.skill.wire_len())),
+        // A ground station configured for its link, as the server is: its timers wait for the
+        // upload's serialisation and for replies behind the downlink's telemetry.
+        link: LinkHint::of(&link_config(c)),
         ..GroundConfig::default()
     };
     let mut ground = GroundCore::new(ground_config, 1);

@@ -277,3 +277,53 @@ fn a_skills_first_use_pays_its_upload_and_no_extra_round_trip() {
         "first use {tf:.2} s, on board {tb:.2} s"
     );
 }
+
+/// Over the sweep's narrowest downlink (10 kbit/s, PNG frames of several kB on it) the upload's
+/// result waits behind a frame on its way back; a ground that knows its link waits for it, so a
+/// loss-free first use sends the upload once: one message and its bytes more than the same run
+/// with the skill on board, at no delay and at 3 s one way.
+#[test]
+fn a_skills_first_use_over_a_10_kbit_downlink_sends_its_upload_once() {
+    let _beside = crate::common::beside();
+    let fixture = fixture::build(&[Mode::Skill]).expect("fixture");
+    let upload_bytes = fixture.skills[&Mode::Skill].upload.skill.wire_len() as u64;
+    for delay_s in [0.0, 3.0] {
+        let run = |upload: Upload| {
+            let spec = RunSpec {
+                condition: Condition {
+                    mode: Mode::Skill,
+                    delay_s,
+                    bandwidth_bps: 1e4,
+                    loss: 0.0,
+                    current: "moderate".into(),
+                    upload: Some(upload),
+                },
+                seed: 0,
+                record: false,
+            };
+            harness::run(&fixture, &spec).expect("run").0
+        };
+        let (before, first) = (run(Upload::BeforeTask), run(Upload::InTask));
+        eprintln!(
+            "{delay_s} s: before task {:?} s, {} B in {} messages up; in task {:?} s, {} B in {}",
+            before.completion_time_s,
+            before.uplink_bytes,
+            before.uplink_messages,
+            first.completion_time_s,
+            first.uplink_bytes,
+            first.uplink_messages
+        );
+        assert!(before.success && first.success, "{before:?}\n{first:?}");
+        assert_eq!(
+            first.uplink_messages,
+            before.uplink_messages + 1,
+            "at {delay_s} s: the upload once, nothing sent again"
+        );
+        assert!(
+            first.uplink_bytes < before.uplink_bytes + upload_bytes + 600,
+            "at {delay_s} s: {} B vs {} B + the {upload_bytes} B upload",
+            first.uplink_bytes,
+            before.uplink_bytes
+        );
+    }
+}

@@ -29,7 +29,7 @@ use occ_server::ground::{ExecuteRequest, Ground, GroundConfig, KeyStore};
 use occ_server::link_emulator::{EmulatorConfig, LinkEmulator};
 use occ_server::zenoh_net::open_peer;
 use rov_agent::agent::{run_agent, AgentConfig};
-use shared::wire::protocol::{AuthKey, CommandState, Tolerance};
+use shared::wire::protocol::{AuthKey, CommandState, LinkHint, Tolerance};
 use std::time::{Duration, Instant};
 use tokio::sync::watch;
 
@@ -106,7 +106,7 @@ async fn the_live_skill_cell_agrees_with_the_fast_harness_run_of_the_same_seed()
         ground_session,
         GroundConfig {
             keys,
-            retransmit: harness::retransmit_policy(c.delay_s, skill.upload.skill.wire_len()),
+            link: LinkHint::of(&harness::link_config(&c)),
             ..GroundConfig::default()
         },
         None,

@@ -8,6 +8,7 @@ use crate::experiment::simlink::SimLink;
 use shared::learning::demo::DemonstrationSet;
 use shared::learning::skill::{learn, LearnParams};
 use shared::wire::link::{Direction, Profile};
+use shared::wire::protocol::LinkHint;
 
 struct Run {
     uplink_messages: u64,
@@ -38,7 +39,7 @@ fn run(profile: Profile, skill: &SkillUpload, knows_link: bool) -> Run {
     };
     if knows_link {
         // What the server tells its ground about the emulated link.
-        config.link = crate::gateway::link_hint(&link_config);
+        config.link = LinkHint::of(&link_config);
     }
     let mut g = GroundCore::new(config, 100);
     let mut vehicle = gate("rov-1");

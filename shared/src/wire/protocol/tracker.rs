@@ -7,15 +7,20 @@
 //! doubles at each retransmission of the same command up to `max_rto_s`. A command still
 //! unacknowledged `give_up_after_s` after it was first sent fails with a reason.
 //!
-//! When the ground knows its link ([`LinkHint`]: the uplink's rate and the round trip of its
-//! propagation), a timer starts only once the uplink has carried the transmission: after the bytes
-//! queued before it and its own serialisation at that rate. So nothing is retransmitted before it
-//! could have been acknowledged, however large it is on however narrow a link. The timeout itself
-//! is then never below twice the known round trip before a round trip was measured, nor below
-//! the known round trip after; and a measured round trip leaves out the time the transmission spent
-//! in the uplink's queue and transmitter.
+//! When the ground knows its link ([`LinkHint`]: the rates of both directions and the round trip of
+//! its propagation), a timer starts only once the uplink has carried the transmission: after the
+//! bytes queued before it and its own serialisation at that rate. The answer's way back is known
+//! too: on the downlink a reply goes before telemetry, but waits for the message being sent when it
+//! comes (the link does not cut a message), so it may wait for the largest message the downlink has
+//! carried, then take its own serialisation ([`downlink_carried`](CommandTracker::downlink_carried)
+//! learns both sizes from what arrives). The known round trip is the propagation plus that wait.
+//! The timeout is never below twice the propagation plus that wait before a round trip was
+//! measured, nor below the known round trip after; and a measured round trip leaves out the time
+//! the transmission spent in the uplink's queue and transmitter. So nothing is retransmitted
+//! before it could have been acknowledged, however large it is on however narrow a link.
 
 use super::{CommandReport, CommandState, FinalError, Outcome, Reply, ReplyBody};
+use crate::wire::link::{DirectionConfig, LinkConfig};
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 
@@ -75,8 +80,24 @@ pub struct TrackedCommand {
 pub struct LinkHint {
     /// The uplink's rate, bit/s; None = unknown or unlimited (no serialisation time).
     pub uplink_bps: Option<f64>,
+    /// The downlink's rate, bit/s; None = unknown or unlimited (replies wait for nothing).
+    pub downlink_bps: Option<f64>,
     /// Round trip of the propagation alone (both one-way delays), s; 0 = unknown.
     pub round_trip_s: f64,
+}
+
+impl LinkHint {
+    /// What the ground may assume of a configured (or emulated) link: both rates (0 = unlimited)
+    /// and the shortest round trip its delays allow (jitter taken off both ways).
+    pub fn of(link: &LinkConfig) -> Self {
+        let shortest = |d: &DirectionConfig| (d.delay_ms - d.jitter_ms).max(0.0);
+        let rate = |d: &DirectionConfig| (d.bandwidth_bps > 0.0).then_some(d.bandwidth_bps);
+        Self {
+            uplink_bps: rate(&link.uplink),
+            downlink_bps: rate(&link.downlink),
+            round_trip_s: (shortest(&link.uplink) + shortest(&link.downlink)) / 1e3,
+        }
+    }
 }
 
 #[derive(Debug, Clone)]
@@ -97,6 +118,9 @@ pub struct CommandTracker {
     link: LinkHint,
     /// When the uplink's transmitter is free of what the ground has given it.
     uplink_free_at: f64,
+    /// The largest message, and the largest reply, the downlink has carried (bytes on the wire).
+    largest_downlink: usize,
+    largest_reply: usize,
     srtt: Option<f64>,
     rttvar: f64,
     commands: HashMap<String, Entry>,
@@ -109,6 +133,8 @@ impl CommandTracker {
             policy,
             link: LinkHint::default(),
             uplink_free_at: f64::NEG_INFINITY,
+            largest_downlink: 0,
+            largest_reply: 0,
             srtt: None,
             rttvar: 0.0,
             commands: HashMap::new(),
@@ -119,8 +145,10 @@ impl CommandTracker {
     /// What the ground knows of its link now (it may change while commands are in flight; the
     /// next timers use it).
     pub fn set_link(&mut self, link: LinkHint) {
+        let rate = |bps: Option<f64>| bps.filter(|b| b.is_finite() && *b > 0.0);
         self.link = LinkHint {
-            uplink_bps: link.uplink_bps.filter(|b| b.is_finite() && *b > 0.0),
+            uplink_bps: rate(link.uplink_bps),
+            downlink_bps: rate(link.downlink_bps),
             round_trip_s: if link.round_trip_s.is_finite() {
                 link.round_trip_s.max(0.0)
             } else {
@@ -129,14 +157,33 @@ impl CommandTracker {
         };
     }
 
+    /// A message of `bytes` on the wire arrived over the downlink (`reply`: a command's reply).
+    pub fn downlink_carried(&mut self, bytes: usize, reply: bool) {
+        self.largest_downlink = self.largest_downlink.max(bytes);
+        if reply {
+            self.largest_reply = self.largest_reply.max(bytes);
+        }
+    }
+
+    /// The longest a reply can wait on the downlink and take to cross it, s: the largest message
+    /// in transmission when it comes, then its own serialisation. At most `max_rto_s`, so no
+    /// message (a forged video frame, say) can stretch the timer past the policy's bound.
+    pub fn reply_wait_s(&self) -> f64 {
+        self.link.downlink_bps.map_or(0.0, |bps| {
+            ((self.largest_downlink + self.largest_reply) as f64 * 8.0 / bps)
+                .min(self.policy.max_rto_s)
+        })
+    }
+
     /// The current retransmission timeout for a first transmission.
     pub fn rto(&self) -> f64 {
-        let known = self.link.round_trip_s;
+        let propagation = self.link.round_trip_s;
+        let wait = self.reply_wait_s();
         match self.srtt {
-            None => self.policy.initial_rto_s.max(2.0 * known),
+            None => self.policy.initial_rto_s.max(2.0 * propagation + wait),
             Some(srtt) => (srtt + (4.0 * self.rttvar).max(0.01))
                 .clamp(self.policy.min_rto_s, self.policy.max_rto_s)
-                .max(known),
+                .max(propagation + wait),
         }
     }
 
@@ -551,6 +598,7 @@ mod tests {
         // 8 kbit/s = 1 byte per ms; a round trip of 0.4 s known from the configuration.
         t.set_link(LinkHint {
             uplink_bps: Some(8000.0),
+            downlink_bps: None,
             round_trip_s: 0.4,
         });
         t.track(0.0, "up", "rov-1", "upload_skill", Some("s"), true);
@@ -578,9 +626,60 @@ mod tests {
         assert!((t.rto() - 1.35).abs() < 1e-9, "{}", t.rto());
         t.set_link(LinkHint {
             uplink_bps: None,
+            downlink_bps: None,
             round_trip_s: 2.0,
         });
         assert_eq!(t.rto(), 2.0, "at least the known round trip");
+    }
+
+    #[test]
+    fn a_reply_may_wait_behind_the_largest_downlink_message() {
+        let policy = RetransmitPolicy {
+            initial_rto_s: 1.0,
+            ..Default::default()
+        };
+        let mut t = CommandTracker::new(policy);
+        // 8 kbit/s down = 1 byte per ms; a propagation round trip of 0.4 s.
+        t.set_link(LinkHint {
+            uplink_bps: None,
+            downlink_bps: Some(8000.0),
+            round_trip_s: 0.4,
+        });
+        assert_eq!(t.rto(), 1.0, "nothing seen yet: max(1, 2 x 0.4)");
+        t.downlink_carried(5000, false); // a video frame: 5 s on the wire
+        t.downlink_carried(300, true); // a reply: 0.3 s
+        t.downlink_carried(200, true);
+        t.downlink_carried(1000, false);
+        assert!(
+            (t.reply_wait_s() - 5.3).abs() < 1e-12,
+            "{}",
+            t.reply_wait_s()
+        );
+        assert!((t.rto() - (0.8 + 5.3)).abs() < 1e-12, "{}", t.rto());
+        // Measured: 0.5 s (the reply came between frames). RFC 6298 gives 1.5 s, but the next
+        // reply may meet a frame: never below the propagation and the wait.
+        t.track(0.0, "a", "rov-1", "set_mode", None, true);
+        t.on_reply(0.5, &reply("a", ReplyBody::Ack { duplicate: false }));
+        assert!((t.rto() - (0.4 + 5.3)).abs() < 1e-12, "{}", t.rto());
+        // A forged giant frame stretches the timer to the policy's bound, no further.
+        t.downlink_carried(10_000_000, false);
+        assert_eq!(t.reply_wait_s(), 30.0);
+        assert_eq!(t.rto(), 30.4);
+        // Unknown downlink rate: replies are assumed to wait for nothing.
+        t.set_link(LinkHint::default());
+        assert_eq!(t.reply_wait_s(), 0.0);
+    }
+
+    #[test]
+    fn the_hint_of_a_link_takes_both_rates_and_the_shortest_round_trip() {
+        let mut link = crate::wire::link::Profile::Geo.config();
+        link.uplink.bandwidth_bps = 0.0;
+        let hint = LinkHint::of(&link);
+        assert_eq!(hint.uplink_bps, None, "0 = unlimited");
+        assert_eq!(hint.downlink_bps, Some(link.downlink.bandwidth_bps));
+        let shortest = link.uplink.delay_ms - link.uplink.jitter_ms + link.downlink.delay_ms
+            - link.downlink.jitter_ms;
+        assert!((hint.round_trip_s - shortest / 1e3).abs() < 1e-12);
     }
 
     #[test]
