@@ -49,7 +49,12 @@ const page = context.pages()[0] || (await context.newPage());
 let phase = "normal";
 const consoleErrors = [];
 page.on("console", (m) => {
-  if (m.type() === "error") consoleErrors.push({ phase, text: m.text() });
+  if (m.type() !== "error") return;
+  // Asking for the last experiment before any was run is answered 404 ("no latency experiment has
+  // been run yet"), which the Experiment tab shows in words; Chromium logs every 404 as an error.
+  const url = (m.location() && m.location().url) || "";
+  if (/status of 404/.test(m.text()) && url.endsWith("/api/v1/experiments/latency/last")) return;
+  consoleErrors.push({ phase, text: `${m.text()} (${url})` });
 });
 page.on("pageerror", (e) => consoleErrors.push({ phase, text: `uncaught: ${e.message}` }));
 // What the console says on its live socket, and the server's answers to its watch.
@@ -360,6 +365,24 @@ try {
   log(`executed at the clicked valve: succeeded in ${((Date.now() - execStart) / 1000).toFixed(1)} s; ${detail}`);
   await page.waitForTimeout(500);
   await shot("console-act-succeeded");
+
+  // 6b. The Experiment tab runs the quick preset (one seed per cell: 4 runs) on the server: its
+  // progress shows at once, then the two figures (served by the server) and the table of 4 cells.
+  await tab("tab-experiment");
+  await page.selectOption("#exp-preset", "quick");
+  await page.fill("#exp-seeds", "1");
+  const expStart = Date.now();
+  await page.click("#exp-start");
+  await page.waitForFunction(() => /of 4 runs done/.test(document.querySelector("#exp-state").textContent), null, { timeout: 10000 });
+  log(`experiment started: ${await page.locator("#exp-state").innerText()}`);
+  await page.waitForFunction(() => document.body.dataset.experiment === "done", null, { timeout: 180000 });
+  await page.waitForFunction(() => [...document.querySelectorAll("#exp-figures img")].filter((i) => i.complete && i.naturalWidth > 0).length === 2, null, { timeout: 10000 });
+  const cells = await page.locator("#exp-table tr").count() - 1;
+  check(cells === 4, `the experiment's table has ${cells} cells, want 4`);
+  const expText = await page.locator("#exp-state").innerText();
+  check(/4 cells/.test(expText), `the Experiment tab says ${expText}`);
+  log(`experiment done in ${((Date.now() - expStart) / 1000).toFixed(1)} s: ${expText}; 2 figures shown`);
+  await shot("console-experiment");
 
   // No console error so far.
   const early = consoleErrors.filter((e) => e.phase === "normal");

@@ -178,7 +178,9 @@ pub fn routes() -> Vec<Route> {
         route(Method::POST, "/vehicles/{id}/recording/stop", "Stop recording; store the demonstration", post(vehicles::stop_recording))
             .responds(&[(201, "{\"ids\": [demonstration id]}"), (409, "not recording"), (422, "too few samples")]),
         route(Method::GET, "/experiments/latency/last", "The last latency experiment's summary.json, with the run in progress (running) and the last failure", get(system::last_experiment))
-            .responds(&[(200, "summary.json {rows} plus running, last_failure"), (404, "no experiment yet")]),
+            .responds(&[(200, "summary.json {rows} plus running (with rows of the runs done so far), last_failure"), (404, "no experiment yet")]),
+        route(Method::GET, "/experiments/latency/last/{file}", "A file of the last latency experiment: time_vs_delay.svg, success_vs_delay.svg or runs.csv", get(system::experiment_file))
+            .responds(&[(200, "the file (SVG or CSV)"), (404, "unknown file, or no experiment yet")]),
         route(Method::POST, "/experiments/latency", "Start the latency experiment in the background ({preset: quick|full, seeds}; empty body = quick)", post(system::start_experiment))
             .body(json!({"type": "object", "properties": {
                 "preset": {"type": "string", "enum": ["quick", "full"]},

@@ -60,6 +60,37 @@ pub async fn last_experiment(
     Ok(Json(v))
 }
 
+/// The files of the last latency experiment the API serves, with their content types.
+const EXPERIMENT_FILES: [(&str, &str); 3] = [
+    ("time_vs_delay.svg", "image/svg+xml"),
+    ("success_vs_delay.svg", "image/svg+xml"),
+    ("runs.csv", "text/csv; charset=utf-8"),
+];
+
+/// One of the last latency experiment's figures, or its runs, as written beside summary.json.
+pub async fn experiment_file(
+    axum::extract::State(st): axum::extract::State<super::extract::Shared>,
+    super::extract::Id(name): super::extract::Id,
+) -> crate::error::ApiResult<Response> {
+    let Some((_, content_type)) = EXPERIMENT_FILES.iter().find(|(n, _)| *n == name) else {
+        let known: Vec<&str> = EXPERIMENT_FILES.iter().map(|(n, _)| *n).collect();
+        return Err(crate::error::ApiError::not_found(format!(
+            "no experiment file {name:?} (there are {})",
+            known.join(", ")
+        )));
+    };
+    let bytes = std::fs::read(st.experiments.out_dir().join(&name))
+        .map_err(|_| crate::error::ApiError::not_found("no latency experiment has been run yet"))?;
+    Ok((
+        [
+            (header::CONTENT_TYPE, *content_type),
+            (header::CACHE_CONTROL, "no-cache"),
+        ],
+        bytes,
+    )
+        .into_response())
+}
+
 /// The body of `POST /experiments/latency` (all optional).
 #[derive(Debug, serde::Deserialize)]
 #[serde(deny_unknown_fields)]

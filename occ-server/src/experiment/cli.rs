@@ -56,7 +56,7 @@ pub fn run(args: &ExperimentArgs) -> Result<()> {
                 threads: a.threads.max(1),
                 progress: !a.quiet,
                 mcap: a.mcap.clone(),
-                done: None,
+                tally: None,
             };
             let summary = latency(&opts)?;
             for row in &summary.rows {

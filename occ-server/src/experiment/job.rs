@@ -3,10 +3,10 @@
 //! async runtime), writing into the data folder's `experiments/latency/`, with a progress count the
 //! API reports while it runs.
 
-use super::{latency, LatencyOptions, Sweep};
+use super::report::SummaryRow;
+use super::{latency, LatencyOptions, Sweep, Tally};
 use serde::Serialize;
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Instant, SystemTime, UNIX_EPOCH};
 
@@ -34,6 +34,8 @@ pub struct Progress {
     pub elapsed_s: f64,
     /// Unix time it started (s).
     pub started_unix_s: f64,
+    /// summary.json's rows of the runs done so far (a cell's `runs` counts its seeds done).
+    pub rows: Vec<SummaryRow>,
 }
 
 /// How the last run started from the API ended, when it did not write a result.
@@ -47,7 +49,7 @@ struct Running {
     preset: String,
     seeds: u64,
     runs: usize,
-    done: Arc<AtomicUsize>,
+    tally: Arc<Tally>,
     started: Instant,
     started_unix_s: f64,
 }
@@ -104,16 +106,16 @@ impl LatencyJobs {
         let mut st = self.lock();
         if let Some(r) = &st.running {
             return Err(StartError::Busy {
-                done: r.done.load(Ordering::Relaxed),
+                done: r.tally.done(),
                 runs: r.runs,
             });
         }
-        let done = Arc::new(AtomicUsize::new(0));
+        let tally = Arc::new(Tally::default());
         let running = Running {
             preset: preset.to_string(),
             seeds: sweep.seeds,
             runs: sweep.runs().len(),
-            done: done.clone(),
+            tally: tally.clone(),
             started: Instant::now(),
             started_unix_s: SystemTime::now()
                 .duration_since(UNIX_EPOCH)
@@ -129,7 +131,7 @@ impl LatencyJobs {
             threads: self.threads,
             progress: false,
             mcap: None,
-            done: Some(done),
+            tally: Some(tally),
         };
         let jobs = Arc::clone(self);
         let preset = preset.to_string();
@@ -175,7 +177,8 @@ fn progress_of(r: &Running) -> Progress {
         preset: r.preset.clone(),
         seeds: r.seeds,
         runs: r.runs,
-        done: r.done.load(Ordering::Relaxed),
+        done: r.tally.done(),
+        rows: r.tally.partial().rows,
         elapsed_s: r.started.elapsed().as_secs_f64(),
         started_unix_s: r.started_unix_s,
     }

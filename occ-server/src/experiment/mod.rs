@@ -112,13 +112,14 @@ impl Sweep {
 }
 
 /// Runs `specs` on `threads` worker threads (independent runs; results in spec order, so the output
-/// does not depend on the thread count). `done`, when given, counts finished runs (for the API).
+/// does not depend on the thread count). `tally`, when given, keeps each finished run (for the
+/// API's progress and partial results).
 pub fn run_all(
     fixture: &harness::Fixture,
     specs: &[harness::RunSpec],
     threads: usize,
     show_progress: bool,
-    done: Option<&AtomicUsize>,
+    tally: Option<&Tally>,
 ) -> Result<Vec<RunRecord>> {
     let next = AtomicUsize::new(0);
     let results: Mutex<Vec<Option<Result<RunRecord>>>> =
@@ -130,6 +131,9 @@ pub fn run_all(
                 let i = next.fetch_add(1, Ordering::Relaxed);
                 let Some(spec) = specs.get(i) else { break };
                 let outcome = harness::run(fixture, spec).map(|(r, _)| r);
+                if let (Some(t), Ok(record)) = (tally, &outcome) {
+                    t.add(record.clone());
+                }
                 let label = format!(
                     "{} d={}s bw={} loss={} {} seed {}",
                     spec.condition.mode.as_str(),
@@ -144,9 +148,6 @@ pub fn run_all(
                 }
                 if let Ok(mut p) = progress.lock() {
                     p.advance(&label);
-                }
-                if let Some(d) = done {
-                    d.fetch_add(1, Ordering::Relaxed);
                 }
             });
         }
@@ -322,8 +323,36 @@ pub struct LatencyOptions {
     pub threads: usize,
     pub progress: bool,
     pub mcap: Option<McapRequest>,
-    /// Counts finished runs while the sweep goes (the API's progress); `None` from the terminal.
-    pub done: Option<Arc<AtomicUsize>>,
+    /// Keeps the finished runs while the sweep goes (the API's progress); `None` from the terminal.
+    pub tally: Option<Arc<Tally>>,
+}
+
+/// What a sweep has finished so far, for whoever watches it while it runs.
+#[derive(Debug, Default)]
+pub struct Tally {
+    finished: Mutex<Vec<RunRecord>>,
+}
+
+impl Tally {
+    fn add(&self, record: RunRecord) {
+        self.lock().push(record);
+    }
+
+    fn lock(&self) -> std::sync::MutexGuard<'_, Vec<RunRecord>> {
+        // Plain data: a panic elsewhere leaves it whole.
+        self.finished.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    /// Runs finished so far.
+    pub fn done(&self) -> usize {
+        self.lock().len()
+    }
+
+    /// The summary of the runs finished so far, one row per cell that has any (`runs` says how
+    /// many of its seeds are in).
+    pub fn partial(&self) -> Summary {
+        report::summarise(&self.lock())
+    }
 }
 
 /// The whole command: build the fixture, run the sweep, write the outputs (and the MCAP asked for).
@@ -336,7 +365,7 @@ pub fn latency(opts: &LatencyOptions) -> Result<Summary> {
         &specs,
         opts.threads,
         opts.progress,
-        opts.done.as_deref(),
+        opts.tally.as_deref(),
     )?;
     let summary = write_outputs(&opts.out, &runs)?;
     if let Some(req) = &opts.mcap {

@@ -1,7 +1,8 @@
 //! `POST /api/v1/experiments/latency` and `GET /api/v1/experiments/latency/last` through the real
 //! server on port 0 with a real HTTP client: 404 before any run, 401 without the token, 422 for a bad
 //! preset or seed count, 202 and a progress indication while it runs, 409 for a second start, and
-//! the contract's summary (one row per cell) once done, written into DATA/experiments/latency/.
+//! the contract's summary (one row per cell) once done, written into DATA/experiments/latency/, with
+//! the rows of the runs done so far while it runs and its figures and runs.csv served by name.
 
 use crate::common;
 
@@ -93,13 +94,20 @@ async fn the_api_runs_the_latency_experiment_in_the_background_one_at_a_time() {
 
     let end = Instant::now() + Duration::from_secs(150);
     let mut v = Value::Null;
+    let mut partial_seen = 0;
     while Instant::now() < end {
         v = last().await.1;
         if v["running"].is_null() {
             break;
         }
+        // While it runs, the rows of the runs done so far: one per cell with a run done.
+        let done = v["running"]["done"].as_u64().expect("done");
+        let partial = v["running"]["rows"].as_array().expect("partial rows").len();
+        assert_eq!(partial as u64, done, "one run per cell: {v}");
+        partial_seen = partial_seen.max(partial);
         tokio::time::sleep(Duration::from_millis(500)).await;
     }
+    eprintln!("partial rows seen while running: up to {partial_seen} of 4");
     assert!(v["running"].is_null(), "still running after 150 s: {v}");
     assert!(v["last_failure"].is_null(), "{v}");
     let rows = v["rows"].as_array().expect("rows");
@@ -127,6 +135,50 @@ async fn the_api_runs_the_latency_experiment_in_the_background_one_at_a_time() {
         "success_vs_delay.svg",
     ] {
         assert!(dir.join(name).is_file(), "{name} missing");
+    }
+    // Its figures and runs are served as written; other names are refused by name.
+    for (name, kind, start) in [
+        ("time_vs_delay.svg", "image/svg+xml", "<svg"),
+        ("success_vs_delay.svg", "image/svg+xml", "<svg"),
+        ("runs.csv", "text/csv", "mode,"),
+    ] {
+        let r = http
+            .get(format!("{base}/experiments/latency/last/{name}"))
+            .send()
+            .await
+            .expect("GET file");
+        assert_eq!(r.status(), StatusCode::OK, "{name}");
+        let ct = r.headers()[reqwest::header::CONTENT_TYPE]
+            .to_str()
+            .unwrap_or("")
+            .to_string();
+        assert!(ct.starts_with(kind), "{name}: {ct}");
+        let text = r.text().await.expect("body");
+        assert_eq!(
+            text,
+            std::fs::read_to_string(dir.join(name)).expect("file"),
+            "{name} as written"
+        );
+        assert!(
+            text.trim_start().contains(start),
+            "{name}: {}",
+            &text[..80.min(text.len())]
+        );
+    }
+    for name in ["summary.json", "..%2F..%2Fgate.key", "runs.json"] {
+        let r = http
+            .get(format!("{base}/experiments/latency/last/{name}"))
+            .send()
+            .await
+            .expect("GET file");
+        assert_eq!(r.status(), StatusCode::NOT_FOUND, "{name}");
+        let v: Value = r.json().await.unwrap_or(Value::Null);
+        assert!(
+            v["error"]
+                .as_str()
+                .is_some_and(|e| e.contains("time_vs_delay.svg")),
+            "{name}: {v}"
+        );
     }
     // The route is in the OpenAPI document.
     let doc: Value = http

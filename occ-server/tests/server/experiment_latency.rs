@@ -33,7 +33,7 @@ fn quick_preset_meets_the_issue_checks_and_writes_the_contract_outputs() {
             delay_s: 1.0,
             seed: 0,
         }),
-        done: None,
+        tally: None,
     };
     let summary = latency(&opts).expect("the quick preset runs");
     let runs: Vec<RunRecord> =

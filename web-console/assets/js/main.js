@@ -7,6 +7,7 @@ import { renderAlerts } from "./alerts.js";
 import { loadCommands } from "./commands.js";
 import { initControl, renderLease } from "./control.js";
 import { initDemos, loadDemos } from "./demos.js";
+import { initExperiment, loadExperiment } from "./experiment.js";
 import { initFly } from "./fly.js";
 import { initLink, loadLink, renderStatusAge } from "./link.js";
 import { initMessages } from "./messages.js";
@@ -51,6 +52,7 @@ initDemos();
 initRecording();
 initSkills();
 initAct();
+initExperiment();
 // action() re-enables its button when done; the recording buttons follow the recording instead.
 afterEachAction(renderRecording);
 
@@ -66,6 +68,7 @@ async function start() {
     loadSkills(),
     refreshVehicles(),
     loadCommands(),
+    loadExperiment(),
   ]);
   // Failures were shown by the API layer; the page stays usable for what did load.
   if (results.every((r) => r.status === "fulfilled")) document.body.dataset.ready = "true";
