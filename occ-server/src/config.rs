@@ -11,6 +11,8 @@ pub const DEFAULT_HTTP: &str = "127.0.0.1:8080";
 pub const DEFAULT_VEHICLE_LISTEN: &str = "tcp/127.0.0.1:7448";
 pub const DEFAULT_GROUND_LISTEN: &str = "tcp/127.0.0.1:7449";
 pub const DEFAULT_DATA: &str = "./data";
+/// Foxglove's default connection string is ws://localhost:8765.
+pub const DEFAULT_FOXGLOVE: &str = "127.0.0.1:8765";
 pub const LINK_PROFILES: [&str; 4] = ["direct", "leo", "geo", "acoustic"];
 
 /// Flags of the server run mode (the default when no subcommand is given).
@@ -51,6 +53,11 @@ pub struct ServeArgs {
     /// TOML configuration file (flags given on the command line win over it).
     #[arg(long, value_name = "FILE.toml")]
     pub config: Option<PathBuf>,
+    /// Where Foxglove's live WebSocket protocol listens (watch only), or `off`. Default
+    /// 127.0.0.1:8765, Foxglove's own default; when that port is taken the server starts without
+    /// it and says so. An address given here must be free.
+    #[arg(long, value_name = "ADDR:PORT|off")]
+    pub foxglove: Option<String>,
 }
 
 /// The TOML file: every key optional, unknown keys are an error (a typo must not pass silently).
@@ -68,6 +75,8 @@ pub struct FileConfig {
     pub link_profile: Option<String>,
     pub record_telemetry: Option<bool>,
     pub site_secret: Option<String>,
+    /// Like --foxglove.
+    pub foxglove: Option<String>,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -82,6 +91,18 @@ pub struct ServerConfig {
     pub link_profile: String,
     pub record_telemetry: bool,
     pub site_secret: Option<Vec<u8>>,
+    pub foxglove: Foxglove,
+}
+
+/// Where Foxglove's live connection listens.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Foxglove {
+    Off,
+    /// `required`: the address was asked for, so a port in use is an error; the default is not.
+    Listen {
+        addr: SocketAddr,
+        required: bool,
+    },
 }
 
 #[derive(Debug, Error)]
@@ -105,6 +126,8 @@ pub enum ConfigError {
     SiteSecret,
     #[error("--link-profile {0:?} is not one of direct, leo, geo, acoustic")]
     Profile(String),
+    #[error("--foxglove {0:?} is neither ADDR:PORT (e.g. 127.0.0.1:8765) nor off")]
+    Foxglove(String),
 }
 
 impl ServeArgs {
@@ -161,7 +184,24 @@ impl ServeArgs {
             ),
             None => None,
         };
+        let foxglove = match self.foxglove.clone().or(file.foxglove) {
+            None => Foxglove::Listen {
+                addr: DEFAULT_FOXGLOVE
+                    .parse()
+                    .map_err(|_| ConfigError::Foxglove(DEFAULT_FOXGLOVE.into()))?,
+                required: false,
+            },
+            Some(v) if v.trim() == "off" => Foxglove::Off,
+            Some(v) => Foxglove::Listen {
+                addr: v
+                    .trim()
+                    .parse()
+                    .map_err(|_| ConfigError::Foxglove(v.clone()))?,
+                required: true,
+            },
+        };
         Ok(ServerConfig {
+            foxglove,
             site_secret,
             http,
             data: self
@@ -223,6 +263,37 @@ mod tests {
         assert_eq!(c.vehicles, 1);
         assert_eq!(c.link_profile, "geo");
         assert!(c.record_telemetry);
+        assert_eq!(
+            c.foxglove,
+            Foxglove::Listen {
+                addr: DEFAULT_FOXGLOVE.parse().unwrap(),
+                required: false
+            }
+        );
+    }
+
+    #[test]
+    fn foxglove_is_an_address_or_off() {
+        let with = |v: &str| {
+            ServeArgs {
+                foxglove: Some(v.into()),
+                ..Default::default()
+            }
+            .resolve()
+        };
+        assert_eq!(with("off").unwrap().foxglove, Foxglove::Off);
+        assert_eq!(
+            with("127.0.0.1:0").unwrap().foxglove,
+            Foxglove::Listen {
+                addr: "127.0.0.1:0".parse().unwrap(),
+                required: true
+            }
+        );
+        let e = with("8765").unwrap_err().to_string();
+        assert!(
+            e.contains("--foxglove \"8765\"") && e.contains("off"),
+            "{e}"
+        );
     }
 
     #[test]

@@ -9,6 +9,7 @@ pub mod config;
 pub mod credentials;
 pub mod error;
 pub mod experiment;
+pub mod foxglove_live;
 pub mod gateway;
 pub mod ground;
 pub mod journal;

@@ -94,6 +94,11 @@ fn serve(args: ServeArgs) -> anyhow::Result<()> {
             );
         }
         println!("vehicle network: {}", server.vehicle_endpoint);
+        match &server.foxglove {
+            Ok(Some(addr)) => println!("Foxglove live (watch only): ws://{addr}"),
+            Ok(None) => println!("Foxglove live: off"),
+            Err(said) => println!("{said}"),
+        }
         tokio::signal::ctrl_c()
             .await
             .context("cannot wait for Ctrl-C")?;

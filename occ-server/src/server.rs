@@ -2,8 +2,9 @@
 //! event pump, HTTP listener, and (all-in-one) the simulated vehicles.
 
 use crate::auth::{generate_token, write_token_file, Leases, OperatorToken};
-use crate::config::ServerConfig;
+use crate::config::{Foxglove, ServerConfig};
 use crate::credentials::Credentials;
+use crate::foxglove_live::FoxgloveLive;
 use crate::gateway::{spawn_event_pump, spawn_link_ticker, Gateway};
 use crate::recording::Recordings;
 use crate::state::AppState;
@@ -23,6 +24,9 @@ pub struct RunningServer {
     pub token_generated: bool,
     /// Where vehicles join (the vehicle side of the link emulator).
     pub vehicle_endpoint: String,
+    /// Where Foxglove connects (ws://ADDR), or why it cannot (the default port was taken).
+    pub foxglove: Result<Option<SocketAddr>, String>,
+    foxglove_live: Option<crate::foxglove_live::FoxgloveLive>,
     pub state: Arc<AppState>,
     stop: watch::Sender<bool>,
     http: JoinHandle<std::io::Result<()>>,
@@ -50,6 +54,9 @@ impl RunningServer {
         let _ = self.stop.send(true);
         let http = self.http.await;
         self.agents.stop().await;
+        if let Some(f) = self.foxglove_live {
+            f.stop().await;
+        }
         for t in &self.tasks {
             t.abort();
         }
@@ -187,6 +194,32 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
     } else {
         crate::allinone::Agents::none()
     };
+    let (foxglove_live, foxglove) = match config.foxglove {
+        Foxglove::Off => (None, Ok(None)),
+        Foxglove::Listen { addr, required } => {
+            match FoxgloveLive::start(
+                addr,
+                gateway.clone(),
+                shared::models::scene::Scene::default(),
+            )
+            .await
+            {
+                Ok(f) => {
+                    let bound = f.addr;
+                    (Some(f), Ok(Some(bound)))
+                }
+                Err(e) if required => return Err(e.into()),
+                // The default port: the OCC's work does not wait on a viewer; say it loudly.
+                Err(e) => {
+                    let said = format!(
+                        "{e}; Foxglove live is off (--foxglove ADDR:PORT to choose another port)"
+                    );
+                    tracing::warn!("{said}");
+                    (None, Err(said))
+                }
+            }
+        }
+    };
     let (stop, mut stopped) = watch::channel(false);
     // Two worker threads: the machine the server shares with its vehicles is small.
     let experiments = Arc::new(crate::experiment::job::LatencyJobs::new(
@@ -228,6 +261,8 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
         token,
         token_generated,
         vehicle_endpoint,
+        foxglove,
+        foxglove_live,
         state,
         stop,
         http,

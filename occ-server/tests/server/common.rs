@@ -166,6 +166,8 @@ pub fn headless_server_args(data: &Path, token: &str) -> ServeArgs {
         no_record: true,
         vehicle_listen: Some("tcp/127.0.0.1:0".into()),
         ground_listen: Some("tcp/127.0.0.1:0".into()),
+        // Tests run many servers at once; Foxglove's port is tested by tests/tests/foxglove.rs.
+        foxglove: Some("off".into()),
         ..Default::default()
     }
 }

@@ -1,0 +1,226 @@
+//! Foxglove live, as a user gets it: `occ-server --foxglove 127.0.0.1:0` run as a process with its
+//! bundled vehicle, and an independent client (tests/foxglove_client.py: Python `websockets` and
+//! Google's `protobuf`, not the Foxglove SDK) that connects with Foxglove's subprotocol, reads
+//! serverInfo and the advertised channels with their schema names, subscribes, and decodes one
+//! message of each channel with the schema the server advertised. A second server asked for the
+//! same port refuses to start, naming it.
+
+use serde_json::Value;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+use system_tests::{binary, forward, free_port, workspace_root, Killed};
+
+const TOKEN: &str = "foxglove-test-token";
+/// How long the client may take to see a message on every channel.
+const CLIENT_SECONDS: &str = "40";
+
+fn occ_server(data: &std::path::Path, foxglove: &str) -> Command {
+    let mut c = Command::new(binary("occ-server"));
+    c.arg("--http")
+        .arg(format!("127.0.0.1:{}", free_port()))
+        .arg("--data")
+        .arg(data)
+        .arg("--token")
+        .arg(TOKEN)
+        .arg("--vehicle-listen")
+        .arg(format!("tcp/127.0.0.1:{}", free_port()))
+        .arg("--ground-listen")
+        .arg(format!("tcp/127.0.0.1:{}", free_port()))
+        .arg("--no-record")
+        .arg("--foxglove")
+        .arg(foxglove)
+        .env("RUST_LOG", "warn")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped());
+    c
+}
+
+fn position(pose: &Value) -> [f64; 3] {
+    ["x", "y", "z"].map(|k| pose["position"][k].as_f64().unwrap_or(0.0))
+}
+
+#[test]
+fn foxglove_sees_every_channel_live_and_a_taken_port_is_refused_by_name() {
+    let data = std::env::temp_dir().join(format!("occ-foxglove-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&data);
+    let mut child = occ_server(&data, "127.0.0.1:0")
+        .spawn()
+        .expect("start occ-server");
+    let out = forward(child.stdout.take().expect("stdout"), "[occ-server]");
+    let _err = forward(child.stderr.take().expect("stderr"), "[occ-server]");
+    let _server = Killed(child);
+    // The server says where Foxglove connects.
+    let started = Instant::now();
+    let port: u16 = loop {
+        let line = out
+            .recv_timeout(Duration::from_secs(60))
+            .expect("occ-server printed its Foxglove address within 60 s");
+        if let Some(url) = line.strip_prefix("Foxglove live (watch only): ws://127.0.0.1:") {
+            break url.trim().parse().expect("a port");
+        }
+    };
+    eprintln!("Foxglove live on port {port} after {:?}", started.elapsed());
+
+    let topics = [
+        "/rov-1/pose",
+        "/rov-1/ee",
+        "/rov-1/camera",
+        "/rov-1/status",
+        "/tf",
+        "/scene",
+        "/link",
+    ];
+    let python = std::env::var("UDMP_PYTHON").unwrap_or_else(|_| "python3".into());
+    let client = Command::new(&python)
+        .arg(workspace_root().join("tests/foxglove_client.py"))
+        .arg(port.to_string())
+        .arg(CLIENT_SECONDS)
+        .args(topics)
+        .output()
+        .expect("run the Python Foxglove client");
+    assert!(
+        client.status.success(),
+        "the client failed: {}\n{}",
+        String::from_utf8_lossy(&client.stderr),
+        String::from_utf8_lossy(&client.stdout)
+    );
+    let seen: Value = serde_json::from_slice(&client.stdout).expect("the client's JSON");
+    assert_eq!(seen["subprotocol"], "foxglove.sdk.v1", "{seen}");
+    // Watch only: the server offers no client publishing, services or parameters.
+    let capabilities = seen["serverInfo"]["capabilities"]
+        .as_array()
+        .expect("capabilities");
+    assert!(
+        !capabilities
+            .iter()
+            .any(|c| c == "clientPublish" || c == "services" || c == "parameters"),
+        "{capabilities:?}"
+    );
+    for (topic, schema, encoding) in [
+        ("/rov-1/pose", "foxglove.PoseInFrame", "protobuf"),
+        ("/rov-1/ee", "foxglove.PoseInFrame", "protobuf"),
+        ("/rov-1/camera", "foxglove.CompressedImage", "protobuf"),
+        ("/rov-1/status", "udmp.Status", "json"),
+        ("/tf", "foxglove.FrameTransforms", "protobuf"),
+        ("/scene", "foxglove.SceneUpdate", "protobuf"),
+        ("/link", "udmp.LinkStats", "json"),
+    ] {
+        assert_eq!(seen["channels"][topic]["schemaName"], schema, "{topic}");
+        assert_eq!(seen["channels"][topic]["encoding"], encoding, "{topic}");
+    }
+    let m = |topic: &str| &seen["messages"][topic]["message"];
+
+    // The vehicle's pose in the world frame (NED): at its working depth, where its status says.
+    let pose = m("/rov-1/pose");
+    assert_eq!(pose["frame_id"], "world");
+    let p = position(&pose["pose"]);
+    assert!((p[2] - 95.0).abs() < 1.0, "depth {p:?}");
+    let status = m("/rov-1/status");
+    assert_eq!(status["vehicle"], "rov-1");
+    assert_eq!(status["v"], 1);
+    // The end effector is the arm's length ahead of the vehicle, not on it.
+    let ee = position(&m("/rov-1/ee")["pose"]);
+    let reach = ((ee[0] - p[0]).powi(2) + (ee[1] - p[1]).powi(2) + (ee[2] - p[2]).powi(2)).sqrt();
+    assert!(
+        (0.5..3.0).contains(&reach),
+        "end effector {reach:.2} m from the vehicle"
+    );
+
+    // A PNG as the vehicle's camera sent it.
+    let camera = m("/rov-1/camera");
+    assert_eq!(camera["format"], "png");
+    assert_eq!(camera["data"]["head"], "89504e470d0a1a0a", "{camera}");
+    assert!(camera["data"]["bytes"].as_u64().unwrap_or(0) > 100);
+
+    // The transform tree: map -> world -> rov-1 -> arm base -> links -> end effector.
+    let frames: Vec<(String, String)> = m("/tf")["transforms"]
+        .as_array()
+        .expect("transforms")
+        .iter()
+        .map(|t| {
+            (
+                t["parent_frame_id"].as_str().unwrap_or("").to_string(),
+                t["child_frame_id"].as_str().unwrap_or("").to_string(),
+            )
+        })
+        .collect();
+    let mut chain = vec!["map".to_string()];
+    while let Some((_, child)) = frames.iter().find(|(p, _)| Some(p) == chain.last()) {
+        chain.push(child.clone());
+    }
+    assert_eq!(
+        chain,
+        [
+            "map",
+            "world",
+            "rov-1",
+            "rov-1/arm_base",
+            "rov-1/link1",
+            "rov-1/link2",
+            "rov-1/link3",
+            "rov-1/link4",
+            "rov-1/link5",
+            "rov-1/link6",
+            "rov-1/ee"
+        ],
+        "{frames:?}"
+    );
+
+    // The scene: entities with primitives (the site, or the vehicle's hull and path).
+    let entities = m("/scene")["entities"].as_array().expect("entities");
+    assert!(!entities.is_empty());
+    let link = m("/link");
+    assert_eq!(link["config"]["profile"], "geo", "{link}");
+    assert!(link["stats"]["downlink"].is_object(), "{link}");
+    eprintln!(
+        "Foxglove client: {} channels, {} decoded, tf chain of {} frames, camera {} B",
+        seen["channels"].as_object().map_or(0, |c| c.len()),
+        seen["messages"].as_object().map_or(0, |c| c.len()),
+        chain.len(),
+        camera["data"]["bytes"]
+    );
+
+    // The layout of docs/ecosystem.md names only channels the server advertises.
+    let layout: Value = serde_json::from_str(
+        &std::fs::read_to_string(workspace_root().join("docs/foxglove-layout.json"))
+            .expect("docs/foxglove-layout.json"),
+    )
+    .expect("the layout is JSON");
+    let mut named = Vec::new();
+    for panel in layout["configById"]
+        .as_object()
+        .expect("configById")
+        .values()
+    {
+        let text = panel.to_string();
+        for topic in seen["channels"].as_object().expect("channels").keys() {
+            if text.contains(&format!("\"{topic}")) {
+                named.push(topic.clone());
+            }
+        }
+        for path in [&panel["topicPath"], &panel["imageMode"]["imageTopic"]] {
+            if let Some(p) = path.as_str() {
+                let topic = p.split('.').next().unwrap_or(p);
+                assert!(
+                    seen["channels"][topic].is_object(),
+                    "the layout names {topic}"
+                );
+            }
+        }
+    }
+    assert!(named.len() >= 5, "the layout shows {named:?}");
+
+    // Asked for a port already in use, a second server refuses to start and names it.
+    let other = std::env::temp_dir().join(format!("occ-foxglove-2-{}", std::process::id()));
+    let refused = occ_server(&other, &format!("127.0.0.1:{port}"))
+        .output()
+        .expect("run a second occ-server");
+    let said = String::from_utf8_lossy(&refused.stderr);
+    assert!(!refused.status.success(), "it started: {said}");
+    assert!(
+        said.contains(&format!("127.0.0.1:{port}")) && said.contains("Foxglove"),
+        "{said}"
+    );
+    let _ = std::fs::remove_dir_all(&data);
+    let _ = std::fs::remove_dir_all(&other);
+}
