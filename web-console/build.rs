@@ -1,7 +1,9 @@
 //! Generates the table of embedded assets from the files under `assets/`, so that adding a file to the
 //! console needs no edit in Rust and no file can be forgotten. Every file becomes one
-//! `include_bytes!` entry; nothing is read at run time.
+//! `include_bytes!` entry with its ETag (the first 16 bytes of its SHA-256, hex); nothing is read at
+//! run time.
 
+use sha2::{Digest, Sha256};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -24,7 +26,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut files = Vec::new();
     collect(&assets, &mut files)?;
     files.sort();
-    let mut table = String::from("/// Every embedded file: (path relative to assets/, contents).\npub(crate) static FILES: &[(&str, &[u8])] = &[\n");
+    let mut table = String::from("/// Every embedded file: (path relative to assets/, contents, ETag).\npub(crate) static FILES: &[(&str, &[u8], &str)] = &[\n");
     for file in &files {
         // Directories are watched too, so that a new or changed file reruns this script.
         if let Some(parent) = file.parent() {
@@ -35,9 +37,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             .strip_prefix(&assets)?
             .to_string_lossy()
             .replace('\\', "/");
+        let digest = Sha256::digest(std::fs::read(file)?);
+        let etag: String = digest[..16].iter().map(|b| format!("{b:02x}")).collect();
         writeln!(
             table,
-            "    ({rel:?}, include_bytes!({:?})),",
+            "    ({rel:?}, include_bytes!({:?}), \"\\\"{etag}\\\"\"),",
             file.display().to_string()
         )?;
     }

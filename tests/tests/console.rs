@@ -183,7 +183,8 @@ fn console_end_to_end_in_headless_chromium() {
 }
 
 /// The page's own frame maths (world target -> arm-base goal, base frame from a status, roll/pitch/yaw)
-/// against closed forms, with node's test runner on web-console/test/.
+/// against closed forms, and the vendored three.js against web-console/package.json, with node's
+/// test runner on web-console/test/.
 #[test]
 fn console_frame_maths_match_closed_forms() {
     let console_dir = workspace_root().join("web-console");

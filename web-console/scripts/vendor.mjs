@@ -4,19 +4,14 @@
 import { copyFileSync, mkdirSync, readFileSync, writeFileSync } from "node:fs";
 import { dirname, join } from "node:path";
 import { fileURLToPath } from "node:url";
+import { THREE_FILES } from "./vendored.mjs";
 
 const root = join(dirname(fileURLToPath(import.meta.url)), "..");
 const three = join(root, "node_modules", "three");
 const out = join(root, "assets", "vendor", "three");
 mkdirSync(out, { recursive: true });
 
-const files = [
-  ["build/three.module.js", "three.module.js"],
-  ["build/three.core.js", "three.core.js"],
-  ["examples/jsm/controls/OrbitControls.js", "OrbitControls.js"],
-  ["LICENSE", "LICENSE"],
-];
-for (const [from, to] of files) copyFileSync(join(three, from), join(out, to));
+for (const [from, to] of THREE_FILES) copyFileSync(join(three, from), join(out, to));
 
 const version = JSON.parse(readFileSync(join(three, "package.json"), "utf8")).version;
 writeFileSync(join(out, "VERSION"), `three ${version} (npm registry), MIT licence (see LICENSE)\n`);

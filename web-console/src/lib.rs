@@ -12,6 +12,8 @@ include!(concat!(env!("OUT_DIR"), "/assets.rs"));
 pub struct Asset {
     pub body: &'static [u8],
     pub content_type: &'static str,
+    /// A strong validator of the body (quoted, as in an `ETag` header): the start of its SHA-256.
+    pub etag: &'static str,
 }
 
 /// The embedded file at `path` (relative to the console's root, with or without a leading `/`).
@@ -25,16 +27,17 @@ pub fn asset(path: &str) -> Option<Asset> {
     }
     FILES
         .iter()
-        .find(|(name, _)| *name == path)
-        .map(|(name, body)| Asset {
+        .find(|(name, _, _)| *name == path)
+        .map(|(name, body, etag)| Asset {
             body,
             content_type: content_type(name),
+            etag,
         })
 }
 
 /// Paths of every embedded file (for the server's route listing and for tests).
 pub fn paths() -> impl Iterator<Item = &'static str> {
-    FILES.iter().map(|(name, _)| *name)
+    FILES.iter().map(|(name, _, _)| *name)
 }
 
 /// The `Content-Type` for a file name, by its extension. Module scripts must be served as JavaScript
@@ -80,6 +83,22 @@ mod tests {
         assert_eq!(asset("nope.js"), None);
         assert_eq!(asset("../Cargo.toml"), None);
         assert_eq!(asset("js/../index.html"), None);
+    }
+
+    #[test]
+    fn every_file_has_a_distinct_quoted_etag() {
+        let mut seen = std::collections::HashMap::new();
+        for name in paths() {
+            let a = asset(name).expect("listed");
+            assert!(
+                a.etag.len() == 34 && a.etag.starts_with('"') && a.etag.ends_with('"'),
+                "{name}: {}",
+                a.etag
+            );
+            if let Some(other) = seen.insert(a.etag, (name, a.body)) {
+                assert_eq!(other.1, a.body, "{name} and {} share an ETag", other.0);
+            }
+        }
     }
 
     /// Every module the page imports (relative imports and the import map) is embedded, so the page

@@ -15,12 +15,20 @@ pub async fn scene() -> Json<shared::models::scene::Scene> {
 }
 
 /// Everything outside `/api/v1` is the console, embedded in the binary by the `web-console` crate.
-pub async fn console_asset(uri: Uri) -> Response {
+/// Each file has a strong ETag (its content hash) and `no-cache`: a browser asks again each time,
+/// and a file it already holds (three.js is 2 MB) is answered 304 without its body.
+pub async fn console_asset(uri: Uri, headers: axum::http::HeaderMap) -> Response {
     match web_console::asset(uri.path()) {
+        Some(a) if if_none_match(&headers, a.etag) => (
+            StatusCode::NOT_MODIFIED,
+            [(header::ETAG, a.etag), (header::CACHE_CONTROL, "no-cache")],
+        )
+            .into_response(),
         Some(a) => (
             [
                 (header::CONTENT_TYPE, a.content_type),
                 (header::CACHE_CONTROL, "no-cache"),
+                (header::ETAG, a.etag),
             ],
             a.body,
         )
@@ -32,6 +40,18 @@ pub async fn console_asset(uri: Uri) -> Response {
         )
             .into_response(),
     }
+}
+
+/// Whether `If-None-Match` names `etag` (RFC 9110 13.1.2: a list of tags, weak ones compared
+/// weakly, or `*`).
+fn if_none_match(headers: &axum::http::HeaderMap, etag: &str) -> bool {
+    headers
+        .get_all(header::IF_NONE_MATCH)
+        .iter()
+        .filter_map(|v| v.to_str().ok())
+        .flat_map(|v| v.split(','))
+        .map(|t| t.trim().trim_start_matches("W/"))
+        .any(|t| t == "*" || t == etag)
 }
 
 /// The latest latency experiment's summary (`DATA/experiments/latency/summary.json`, the contract's

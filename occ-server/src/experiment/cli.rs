@@ -14,7 +14,7 @@ pub struct ExperimentArgs {
 
 #[derive(Debug, Subcommand)]
 pub enum Experiment {
-    /// Direct teleoperation against autonomous skills across injected link delay (issue 7).
+    /// Direct teleoperation against autonomous skills across injected link delay (docs/experiment.md).
     Latency(LatencyArgs),
 }
 

@@ -32,7 +32,7 @@ use std::collections::HashMap;
 
 /// The vehicle of every run.
 pub const VEHICLE: &str = "rov-1";
-/// Task tolerance (issue 7): within 1 cm and 3 degrees, gripper closed on the handle.
+/// Task tolerance (docs/experiment.md): within 1 cm and 3 degrees, gripper closed on the handle.
 pub const TOLERANCE_M: f64 = 0.01;
 pub const TOLERANCE_DEG: f64 = 3.0;
 /// Station keeping before the task starts, so dynamic positioning has settled in the current (s).

@@ -1,5 +1,5 @@
 //! The latency experiment: direct teleoperation against autonomous skills across injected delay
-//! (issue 7). `harness` runs one run on one simulated clock, `report` is the output contract and the
+//! (docs/experiment.md). `harness` runs one run on one simulated clock, `report` is the output contract and the
 //! table of runs, `plot` draws the SVG figures, `progress` the terminal bar, `recording` the MCAP of
 //! one run, `simlink` the link model carrying payloads, `job` the one-at-a-time background run the
 //! API starts.
@@ -48,7 +48,7 @@ impl Sweep {
         }
     }
 
-    /// Issue 7's sweep: delay 0, 0.1, 0.3, 1, 3 s; downlink from acoustic-modem rates to 10 Mbit/s;
+    /// The full sweep: delay 0, 0.1, 0.3, 1, 3 s; downlink from acoustic-modem rates to 10 Mbit/s;
     /// loss 0 and 2 %; two current strengths; ten seeds per cell.
     pub fn full() -> Self {
         Self {

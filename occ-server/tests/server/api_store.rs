@@ -425,3 +425,49 @@ async fn bad_input_gets_a_named_4xx_and_changes_nothing() {
     s.shutdown().await.unwrap();
     std::fs::remove_dir_all(&data).unwrap();
 }
+
+/// The console's files carry strong ETags: a browser that holds a file asks with If-None-Match and
+/// gets 304 without the body (three.js is 2 MB), a changed or unknown tag gets the file again.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn console_files_are_revalidated_by_etag_and_not_sent_again() {
+    let _beside = crate::common::beside();
+    let data = temp_dir("etag");
+    let s = server(&data).await;
+    let http = reqwest::Client::new();
+    let url = |p: &str| format!("http://{}{p}", s.addr);
+    let mut tags = std::collections::BTreeSet::new();
+    for path in ["/", "/js/main.js", "/vendor/three/three.module.js"] {
+        let first = http.get(url(path)).send().await.expect("GET");
+        assert_eq!(first.status(), StatusCode::OK, "{path}");
+        let etag = first.headers()[reqwest::header::ETAG]
+            .to_str()
+            .expect("ascii")
+            .to_string();
+        assert_eq!(first.headers()[reqwest::header::CACHE_CONTROL], "no-cache");
+        let body = first.bytes().await.expect("body");
+        assert!(!body.is_empty());
+        tags.insert(etag.clone());
+        for asked in [etag.clone(), format!("\"other\", W/{etag}"), "*".to_string()] {
+            let again = http
+                .get(url(path))
+                .header(reqwest::header::IF_NONE_MATCH, &asked)
+                .send()
+                .await
+                .expect("GET");
+            assert_eq!(again.status(), StatusCode::NOT_MODIFIED, "{path} with {asked}");
+            assert_eq!(again.headers()[reqwest::header::ETAG], etag.as_str());
+            assert!(again.bytes().await.expect("body").is_empty(), "{path}: a 304 has no body");
+        }
+        let changed = http
+            .get(url(path))
+            .header(reqwest::header::IF_NONE_MATCH, "\"0123456789abcdef0123456789abcdef\"")
+            .send()
+            .await
+            .expect("GET");
+        assert_eq!(changed.status(), StatusCode::OK, "{path}");
+        assert_eq!(changed.bytes().await.expect("body"), body);
+    }
+    assert_eq!(tags.len(), 3, "each file its own tag: {tags:?}");
+    s.shutdown().await.expect("shutdown");
+    let _ = std::fs::remove_dir_all(&data);
+}
