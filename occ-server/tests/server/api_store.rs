@@ -447,20 +447,34 @@ async fn console_files_are_revalidated_by_etag_and_not_sent_again() {
         let body = first.bytes().await.expect("body");
         assert!(!body.is_empty());
         tags.insert(etag.clone());
-        for asked in [etag.clone(), format!("\"other\", W/{etag}"), "*".to_string()] {
+        for asked in [
+            etag.clone(),
+            format!("\"other\", W/{etag}"),
+            "*".to_string(),
+        ] {
             let again = http
                 .get(url(path))
                 .header(reqwest::header::IF_NONE_MATCH, &asked)
                 .send()
                 .await
                 .expect("GET");
-            assert_eq!(again.status(), StatusCode::NOT_MODIFIED, "{path} with {asked}");
+            assert_eq!(
+                again.status(),
+                StatusCode::NOT_MODIFIED,
+                "{path} with {asked}"
+            );
             assert_eq!(again.headers()[reqwest::header::ETAG], etag.as_str());
-            assert!(again.bytes().await.expect("body").is_empty(), "{path}: a 304 has no body");
+            assert!(
+                again.bytes().await.expect("body").is_empty(),
+                "{path}: a 304 has no body"
+            );
         }
         let changed = http
             .get(url(path))
-            .header(reqwest::header::IF_NONE_MATCH, "\"0123456789abcdef0123456789abcdef\"")
+            .header(
+                reqwest::header::IF_NONE_MATCH,
+                "\"0123456789abcdef0123456789abcdef\"",
+            )
             .send()
             .await
             .expect("GET");
