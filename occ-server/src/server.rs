@@ -26,7 +26,7 @@ pub struct RunningServer {
     pub vehicle_endpoint: String,
     /// Where Foxglove connects (ws://ADDR), or why it cannot (the default port was taken).
     pub foxglove: Result<Option<SocketAddr>, String>,
-    foxglove_live: Option<crate::foxglove_live::FoxgloveLive>,
+    foxglove_live: Option<FoxgloveLive>,
     pub state: Arc<AppState>,
     stop: watch::Sender<bool>,
     http: JoinHandle<std::io::Result<()>>,
@@ -182,18 +182,6 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
             gateway.clone(),
         ),
     ];
-    let agents = if config.agent {
-        match crate::allinone::Agents::start(config.vehicles, &vehicle_endpoint, &keys).await {
-            Ok(a) => a,
-            // The server is still useful without its own vehicle (split deployment); say so loudly.
-            Err(e) => {
-                tracing::error!("no simulated vehicle: {e:#}");
-                crate::allinone::Agents::none()
-            }
-        }
-    } else {
-        crate::allinone::Agents::none()
-    };
     let (foxglove_live, foxglove) = match config.foxglove {
         Foxglove::Off => (None, Ok(None)),
         Foxglove::Listen { addr, required } => {
@@ -208,6 +196,7 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
                     let bound = f.addr;
                     (Some(f), Ok(Some(bound)))
                 }
+                // Before the vehicles start: an error leaves nothing running.
                 Err(e) if required => return Err(e.into()),
                 // The default port: the OCC's work does not wait on a viewer; say it loudly.
                 Err(e) => {
@@ -219,6 +208,18 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
                 }
             }
         }
+    };
+    let agents = if config.agent {
+        match crate::allinone::Agents::start(config.vehicles, &vehicle_endpoint, &keys).await {
+            Ok(a) => a,
+            // The server is still useful without its own vehicle (split deployment); say so loudly.
+            Err(e) => {
+                tracing::error!("no simulated vehicle: {e:#}");
+                crate::allinone::Agents::none()
+            }
+        }
+    } else {
+        crate::allinone::Agents::none()
     };
     let (stop, mut stopped) = watch::channel(false);
     // Two worker threads: the machine the server shares with its vehicles is small.
