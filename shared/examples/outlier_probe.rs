@@ -1,5 +1,5 @@
 //! Probe behind docs/learning.md's "Outliers": how far the demonstrations of generated sets depart
-//! from each other ([`departures`]), and how often one demonstration detoured by a smooth bump is
+//! from each other ([`departures`]: how far each bends away from the others), and how often one demonstration detoured by a smooth bump is
 //! the one flagged, over seeds, set sizes and detour sizes.
 //!
 //!     cargo run --release -p shared --example outlier_probe
@@ -10,7 +10,7 @@ use shared::learning::sample::{detour, valve_grip_demos, SampleSpec};
 const SEEDS: u64 = 30;
 
 fn main() {
-    println!("set size | median departure (mm, min-max over sets) | largest / median, clean | clean sets flagged | detoured and flagged alone, by detour peak: 5 / 8 / 12 / 16 cm");
+    println!("set size | median bend (mm, min-max over sets) | largest / median, clean | clean sets flagged | detoured and flagged alone, by detour peak: 5 / 8 / 12 / 16 cm");
     for n in [4usize, 6, 20, 50] {
         let (mut ratio_max, mut false_sets) = (0.0f64, 0);
         let mut medians = Vec::new();

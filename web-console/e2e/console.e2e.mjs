@@ -287,7 +287,7 @@ try {
     await page.click("#learn-go");
     await page.waitForSelector(`.learn-outlier[data-id="${detoured}"]`, { timeout: 120000 });
     const said = await page.locator(`.learn-outlier[data-id="${detoured}"]`).innerText();
-    check(/departs \d+ mm from the other \d+ demonstrations' path/.test(said), `the outlier is not explained: ${said}`);
+    check(/bends \d+ mm away from the other \d+ demonstrations' path/.test(said), `the outlier is not explained: ${said}`);
     const flagged = await page.$$eval(".learn-outlier", (ps) => ps.map((p) => p.dataset.id));
     check(flagged.length === 1, `Learn flags ${flagged.length} demonstrations, want only the detoured one: ${flagged.join(", ")}`);
     await tab("tab-teach");

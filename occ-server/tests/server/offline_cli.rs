@@ -370,7 +370,7 @@ fn learn_flags_an_outlier_and_leaves_it_out_with_exclude() {
     let o = learn(&demos, "udmp", &skill, Some(&report));
     assert!(o.status.success(), "{}", stderr(&o));
     let e = stderr(&o);
-    assert!(e.contains("outlier: demonstration 3 departs "), "{e}");
+    assert!(e.contains("outlier: demonstration 3 bends "), "{e}");
     assert!(
         e.contains("(learned from: leave it out with --exclude)"),
         "{e}"
@@ -399,7 +399,7 @@ fn learn_flags_an_outlier_and_leaves_it_out_with_exclude() {
         "{}",
         stdout_of(&o)
     );
-    assert!(stderr(&o).contains("outlier: demonstration 3 departs "));
+    assert!(stderr(&o).contains("outlier: demonstration 3 bends "));
     assert!(stderr(&o).contains("(left out)"), "{}", stderr(&o));
     let r: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();

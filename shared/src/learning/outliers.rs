@@ -1,14 +1,18 @@
 //! Demonstrations that depart from the others ([`outliers`]): an operator's slip, a grab at the
 //! wrong handle, a recording that caught a transit.
 //!
-//! The distance of a demonstration from the rest is its largest departure over time from the
-//! others' path: every demonstration is resampled onto the common phase base and its start and end
-//! scatter taken out (the DMP re-targets both, [`Aligned::endpoint_aligned`]); at each phase the
-//! others' per-axis median stands for "the rest" (one slip among them does not move it), and the
-//! demonstration's departure there is its distance to the nearest point of that median path within
+//! The distance of a demonstration from the rest is how far it bends away from the others' path:
+//! every demonstration is resampled onto the common phase base and its start and end scatter taken
+//! out (the DMP re-targets both, [`Aligned::endpoint_aligned`]); at each phase the others' per-axis
+//! median stands for "the rest" (one slip among them does not move it), and the demonstration's
+//! departure there is the vector to the nearest point of that median path within
 //! [`PHASE_TOLERANCE`] of the same phase (operators are faster or slower in different parts of a
 //! motion; without the tolerance a demonstration that is merely early would depart where the
-//! motion is fast). The set's own spread is the median of these distances over the demonstrations,
+//! motion is fast). Its bend at a phase is that departure less the mean of its departures
+//! [`BEND_WINDOW`] of the motion before and after, and its distance is its largest bend. Ordinary
+//! variation (a higher lift, a wider swing, a swaying base) departs smoothly over most of the
+//! motion and bends little at that scale; a slip (a detour over a third of the motion) bends by
+//! its whole size. The set's own spread is the median of these distances over the demonstrations,
 //! and a demonstration is flagged when its distance is more than [`OUTLIER_RATIO`] times that and
 //! more than [`OUTLIER_FLOOR_M`] (so a tight set does not flag millimetres).
 //!
@@ -32,6 +36,12 @@ pub const OUTLIER_SAMPLES: usize = 200;
 /// fraction of the motion.
 pub const PHASE_TOLERANCE: f64 = 0.1;
 
+/// Half the span a bend is measured over, as a fraction of the motion: a departure is compared
+/// with the mean of the departures this far before and after it. On generated sets of 6 / 20 / 50
+/// (docs/learning.md "Outliers") an 8 cm detour was flagged alone in 12 / 24 / 27 of 30 sets,
+/// against 4 / 7 / 7 by the largest departure; 10 % and 22.5 % did worse.
+pub const BEND_WINDOW: f64 = 0.15;
+
 /// A demonstration is flagged when its distance is more than this many times the set's median
 /// distance...
 pub const OUTLIER_RATIO: f64 = 2.5;
@@ -44,16 +54,16 @@ pub const OUTLIER_FLOOR_M: f64 = 0.02;
 pub struct Outlier {
     /// 0-based index into the set as given.
     pub index: usize,
-    /// Largest departure from the others' path, metres.
+    /// Largest bend away from the others' path, metres (module docs).
     pub distance: f64,
     /// In words: how far, where, and against what.
     pub reason: String,
 }
 
-/// How far one demonstration departs from the others, and where.
+/// How far one demonstration bends away from the others, and where.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Departure {
-    /// Largest departure from the others' path, metres.
+    /// Largest bend away from the others' path, metres.
     pub distance: f64,
     /// Where, as a fraction of the motion.
     pub phase: f64,
@@ -68,9 +78,9 @@ pub fn departures(set: &DemonstrationSet) -> Result<Vec<Departure>, DemoError> {
     let aligned: Aligned = align(set, OUTLIER_SAMPLES)?.endpoint_aligned();
     let m = aligned.t.len();
     let window = ((PHASE_TOLERANCE * (m - 1) as f64).round() as usize).max(1);
+    let bend = ((BEND_WINDOW * (m - 1) as f64).round() as usize).max(1);
     let mut column = Vec::with_capacity(n);
-    // r[i][k]: demonstration i's departure at phase k from the others' per-axis median path (the
-    // nearest point of it within the phase window).
+    // r[i][k]: demonstration i's bend at phase k away from the others' per-axis median path.
     let mut r = vec![vec![0.0; m]; n];
     for (i, ri) in r.iter_mut().enumerate() {
         let median: Vec<Vec3> = (0..m)
@@ -90,12 +100,21 @@ pub fn departures(set: &DemonstrationSet) -> Result<Vec<Departure>, DemoError> {
             })
             .collect();
         let p = &aligned.demos[i].position;
+        // The departure: to the nearest point of the median path within the phase window.
+        let e: Vec<Vec3> = (0..m)
+            .map(|k| {
+                let lo = k.saturating_sub(window);
+                let hi = (k + window).min(m - 1);
+                (lo..=hi)
+                    .map(|k2| sub3(&p[k], &median[k2]))
+                    .min_by(|a, b| norm3(a).total_cmp(&norm3(b)))
+                    .unwrap_or([0.0; 3])
+            })
+            .collect();
         for (k, rik) in ri.iter_mut().enumerate() {
-            let lo = k.saturating_sub(window);
-            let hi = (k + window).min(m - 1);
-            *rik = (lo..=hi)
-                .map(|k2| norm3(&sub3(&p[k], &median[k2])))
-                .fold(f64::INFINITY, f64::min);
+            let (before, after) = (&e[k.saturating_sub(bend)], &e[(k + bend).min(m - 1)]);
+            let around = [0, 1, 2].map(|a| 0.5 * (before[a] + after[a]));
+            *rik = norm3(&sub3(&e[k], &around));
         }
     }
     Ok(r.iter()
@@ -133,9 +152,9 @@ pub fn outliers(set: &DemonstrationSet) -> Result<Vec<Outlier>, DemoError> {
             index,
             distance: x.distance,
             reason: format!(
-                "departs {:.0} mm from the other {} demonstrations' path, at {:.0} % of the motion \
-                 (t = {:.1} s of {:.1} s): {:.1} times the set's median departure of {:.0} mm (an \
-                 outlier departs more than {OUTLIER_RATIO} times that, and more than {:.0} mm)",
+                "bends {:.0} mm away from the other {} demonstrations' path, at {:.0} % of the \
+                 motion (t = {:.1} s of {:.1} s): {:.1} times the set's median bend of {:.0} mm (an \
+                 outlier bends more than {OUTLIER_RATIO} times that, and more than {:.0} mm)",
                 x.distance * 1e3,
                 n - 1,
                 x.phase * 100.0,
@@ -156,10 +175,12 @@ mod tests {
     use crate::learning::sample::{detour, valve_grip_demos, SampleSpec};
     use crate::learning::skill::{learn, learn_excluding, LearnParams};
 
-    /// Five identical straight moves along x, one with an 8 cm bump across: the others depart by
-    /// nothing, the bumped one by the bump's peak, and only it is flagged.
+    /// Five identical straight moves along x, one with an 8 cm bump across over 40 % of the motion:
+    /// the others bend by nothing, the bumped one at its peak by the peak less the bump's mean
+    /// height a bend window before and after (sin^2 bump: 80 mm x sin^2(pi x 0.15 / 0.4), 68 mm),
+    /// and only it is flagged.
     #[test]
-    fn a_bump_across_identical_moves_departs_by_its_peak() {
+    fn a_bump_across_identical_moves_bends_by_its_peak_less_its_flanks() {
         let n = 201;
         let straight = Trajectory {
             t: (0..n).map(|k| k as f64 * 0.05).collect(),
@@ -171,9 +192,11 @@ mod tests {
         };
         detour(&mut set.demonstrations[2], [0.0, 0.08, 0.0], 0.3, 0.7);
         let d = departures(&set).unwrap();
+        let w = (BEND_WINDOW * (OUTLIER_SAMPLES - 1) as f64).round() / (OUTLIER_SAMPLES - 1) as f64;
+        let bend = 0.08 * (std::f64::consts::PI * w / 0.4).sin().powi(2);
         for (i, x) in d.iter().enumerate() {
             if i == 2 {
-                assert!((x.distance - 0.08).abs() < 1e-4, "{x:?}");
+                assert!((x.distance - bend).abs() < 1e-3, "{x:?} vs {bend}");
                 assert!((x.phase - 0.5).abs() < 0.01, "{x:?}");
             } else {
                 assert!(x.distance < 1e-12, "{i}: {x:?}");
@@ -183,7 +206,8 @@ mod tests {
         assert_eq!(o.len(), 1, "{o:#?}");
         assert_eq!(o[0].index, 2);
         assert!(
-            o[0].reason.starts_with("departs 80 mm from the other 4"),
+            o[0].reason
+                .starts_with(&format!("bends {:.0} mm away from the other 4", bend * 1e3)),
             "{}",
             o[0].reason
         );
@@ -194,7 +218,7 @@ mod tests {
 
     /// The issue's case on generated sets: one of six demonstrations detoured. Clean sets of six
     /// (seeds 1-5) flag nothing; with demonstration 3 of seed 1 detoured by 15 cm across the path
-    /// (the generated demonstrations already depart from each other by 27-56 mm, docs/learning.md
+    /// (the generated demonstrations already bend away from each other by 25-57 mm, docs/learning.md
     /// "Outliers"), it alone is flagged, and learning without it gives exactly the skill of the
     /// other five.
     #[test]
