@@ -262,6 +262,16 @@ impl Message {
         self.payload.len() + self.attachment.as_ref().map_or(0, Vec::len)
     }
 
+    /// Bytes it occupies on a link: key, payload, attachment and framing
+    /// ([`crate::wire::link::wire_bytes`]).
+    pub fn wire_bytes(&self) -> usize {
+        crate::wire::link::wire_bytes(
+            &self.key,
+            self.payload.len(),
+            self.attachment.as_ref().map_or(0, Vec::len),
+        )
+    }
+
     pub fn is_empty(&self) -> bool {
         self.len() == 0
     }

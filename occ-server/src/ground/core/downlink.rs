@@ -7,7 +7,6 @@ use crate::ground::trust::Belief;
 use crate::ground::GroundEvent;
 use serde_json::value::RawValue;
 use shared::wire::keys::{self, KeyKind};
-use shared::wire::link;
 use shared::wire::protocol::{decode, Message, Reply, Status, VideoFrameMeta};
 use std::sync::Arc;
 
@@ -32,13 +31,8 @@ impl GroundCore {
         };
         let vehicle = vehicle.to_string();
         // Everything that crossed the downlink tells how long a reply may wait behind it.
-        let bytes = link::wire_bytes(
-            &m.key,
-            m.payload.len(),
-            m.attachment.as_ref().map_or(0, Vec::len),
-        );
         self.tracker
-            .downlink_carried(bytes, matches!(kind, KeyKind::Reply));
+            .downlink_carried(m.wire_bytes(), matches!(kind, KeyKind::Reply));
         match kind {
             KeyKind::Status => {
                 if let Some(verified) = self.believe(now, &vehicle, &m) {

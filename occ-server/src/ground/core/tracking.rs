@@ -7,7 +7,6 @@ use super::{GroundCore, Sent, UploadState};
 use crate::ground::fleet::AlertLevel;
 use crate::ground::GroundEvent;
 use shared::wire::keys;
-use shared::wire::link::wire_bytes;
 use shared::wire::protocol::{Command, CommandState, Message, SignedCommand, TrackedCommand};
 use std::sync::Arc;
 
@@ -80,12 +79,8 @@ impl GroundCore {
         let msg = SignedCommand::sign(&key, vehicle, command_id, self.next_seq, command.clone());
         self.next_seq += 1;
         let message = Message::new(keys::cmd(vehicle, command.kind()), msg.to_bytes());
-        let bytes = wire_bytes(
-            &message.key,
-            message.payload.len(),
-            message.attachment.as_ref().map_or(0, Vec::len),
-        );
-        self.tracker.transmitted(now, command_id, bytes);
+        self.tracker
+            .transmitted(now, command_id, message.wire_bytes());
         self.out.messages.push(message);
     }
 
