@@ -170,7 +170,9 @@ impl Feed {
         loop {
             let event = tokio::select! {
                 _ = site.tick() => {
-                    self.log_site();
+                    if self.scene_channel.has_sinks() {
+                        self.log_site();
+                    }
                     continue;
                 }
                 event = events.recv() => event,
@@ -189,12 +191,15 @@ impl Feed {
                     ..
                 }) => {
                     let channels = self.channels(&vehicle);
-                    channels.camera.log(&CompressedImage {
-                        timestamp: Some(Timestamp::now()),
-                        frame_id: vehicle.clone(),
-                        data: data.as_slice().to_vec().into(),
-                        format,
-                    });
+                    // Copied only when someone watches (a frame is kilobytes, per vehicle).
+                    if channels.camera.has_sinks() {
+                        channels.camera.log(&CompressedImage {
+                            timestamp: Some(Timestamp::now()),
+                            frame_id: vehicle.clone(),
+                            data: data.as_slice().to_vec().into(),
+                            format,
+                        });
+                    }
                 }
                 Ok(_) => {}
                 Err(broadcast::error::RecvError::Lagged(n)) => {
@@ -219,9 +224,15 @@ impl Feed {
             })
     }
 
+    /// Every status of every vehicle comes here: the transforms (kinematics) and the scene (the
+    /// path's copy) are built only when a client subscribed to them.
     fn on_status(&mut self, vehicle: &str, status: &Status, raw: &[u8], received_s: f64) {
         let now = Timestamp::now();
-        let frames = self.frames(vehicle, status, now);
+        if self.tf.has_sinks() {
+            let transforms = self.frames(vehicle, status, now);
+            self.tf.log(&FrameTransforms { transforms });
+        }
+        let scene_watched = self.scene_channel.has_sinks();
         let channels = self.channels(vehicle);
         for (channel, pose) in [(&channels.pose, &status.pose), (&channels.ee, &status.ee)] {
             channel.log(&PoseInFrame {
@@ -238,9 +249,7 @@ impl Feed {
         if channels.path.len() > PATH_POINTS {
             channels.path.pop_front();
         }
-        self.tf.log(&FrameTransforms { transforms: frames });
-        let channels = self.channels(vehicle);
-        if received_s - channels.last_scene_t >= SCENE_PERIOD_S {
+        if scene_watched && received_s - channels.last_scene_t >= SCENE_PERIOD_S {
             channels.last_scene_t = received_s;
             let path: Vec<Point3> = channels.path.iter().cloned().collect();
             self.scene_channel.log(&SceneUpdate {
@@ -255,8 +264,8 @@ impl Feed {
     /// (a vehicle with another arm gets the chain without them).
     fn frames(&self, vehicle: &str, status: &Status, now: Timestamp) -> Vec<FrameTransform> {
         let body = status.pose.to_isometry();
-        let ee_world = status.ee.to_isometry();
-        let arm_base_world = ee_world * status.ee_base.to_isometry().inverse();
+        let ee_base = status.ee_base.to_isometry();
+        let arm_base_world = status.ee.to_isometry() * ee_base.inverse();
         let arm_base = body.inverse() * arm_base_world;
         let mut out = vec![
             transform(now, MAP_FRAME, WORLD_FRAME, &ned_in_map()),
@@ -267,8 +276,7 @@ impl Feed {
             .ok()
             .filter(|q| {
                 let tip = self.arm.forward(q);
-                (tip.translation.vector - status.ee_base.to_isometry().translation.vector).norm()
-                    < 1e-3
+                (tip.translation.vector - ee_base.translation.vector).norm() < 1e-3
             })
             .map(|q| self.arm.link_poses(&q));
         match links {
@@ -286,19 +294,18 @@ impl Feed {
                     parent = child;
                     parent_pose = *link;
                 }
-                let tip = status.ee_base.to_isometry();
                 out.push(transform(
                     now,
                     &parent,
                     &format!("{vehicle}/ee"),
-                    &(parent_pose.inverse() * tip),
+                    &(parent_pose.inverse() * ee_base),
                 ));
             }
             None => out.push(transform(
                 now,
                 &format!("{vehicle}/arm_base"),
                 &format!("{vehicle}/ee"),
-                &status.ee_base.to_isometry(),
+                &ee_base,
             )),
         }
         out
