@@ -231,6 +231,32 @@ fn the_hardest_cell_of_the_readme_keeps_the_skill_rule_for_both_methods() {
     }
 }
 
+/// One loss-free UDMP run in the moderate current with the skill uploaded before the task, and the
+/// same run as its first use (the upload in the task).
+fn skill_on_board_and_first_use(
+    fixture: &harness::Fixture,
+    delay_s: f64,
+    bandwidth_bps: f64,
+    seed: u64,
+) -> (RunRecord, RunRecord) {
+    let run = |upload: Upload| {
+        let spec = RunSpec {
+            condition: Condition {
+                mode: Mode::Skill,
+                delay_s,
+                bandwidth_bps,
+                loss: 0.0,
+                current: "moderate".into(),
+                upload: Some(upload),
+            },
+            seed,
+            record: false,
+        };
+        harness::run(fixture, &spec).expect("run").0
+    };
+    (run(Upload::BeforeTask), run(Upload::InTask))
+}
+
 /// A skill's first use pays its upload inside the task: the same run with the skill uploaded
 /// before the task and with the upload in it, at 1 s one way. The first use sends the upload's
 /// bytes more, and takes at most the upload's serialisation and 10 % longer: the execute goes
@@ -240,22 +266,7 @@ fn a_skills_first_use_pays_its_upload_and_no_extra_round_trip() {
     let _beside = crate::common::beside();
     let fixture = fixture::build(&[Mode::Skill]).expect("fixture");
     let upload_bytes = fixture.skills[&Mode::Skill].upload.skill.wire_len() as u64;
-    let run = |upload: Upload| {
-        let spec = RunSpec {
-            condition: Condition {
-                mode: Mode::Skill,
-                delay_s: 1.0,
-                bandwidth_bps: 1e6,
-                loss: 0.0,
-                current: "moderate".into(),
-                upload: Some(upload),
-            },
-            seed: 2,
-            record: false,
-        };
-        harness::run(&fixture, &spec).expect("run").0
-    };
-    let (before, first) = (run(Upload::BeforeTask), run(Upload::InTask));
+    let (before, first) = skill_on_board_and_first_use(&fixture, 1.0, 1e6, 2);
     eprintln!(
         "before task: {:?} s, {} B up; in task: {:?} s, {} B up",
         before.completion_time_s, before.uplink_bytes, first.completion_time_s, first.uplink_bytes
@@ -288,22 +299,7 @@ fn a_skills_first_use_over_a_10_kbit_downlink_sends_its_upload_once() {
     let fixture = fixture::build(&[Mode::Skill]).expect("fixture");
     let upload_bytes = fixture.skills[&Mode::Skill].upload.skill.wire_len() as u64;
     for delay_s in [0.0, 3.0] {
-        let run = |upload: Upload| {
-            let spec = RunSpec {
-                condition: Condition {
-                    mode: Mode::Skill,
-                    delay_s,
-                    bandwidth_bps: 1e4,
-                    loss: 0.0,
-                    current: "moderate".into(),
-                    upload: Some(upload),
-                },
-                seed: 0,
-                record: false,
-            };
-            harness::run(&fixture, &spec).expect("run").0
-        };
-        let (before, first) = (run(Upload::BeforeTask), run(Upload::InTask));
+        let (before, first) = skill_on_board_and_first_use(&fixture, delay_s, 1e4, 0);
         eprintln!(
             "{delay_s} s: before task {:?} s, {} B in {} messages up; in task {:?} s, {} B in {}",
             before.completion_time_s,
