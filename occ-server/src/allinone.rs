@@ -7,6 +7,7 @@
 use crate::ground::KeyStore;
 use anyhow::Context;
 use rov_agent::agent::{open_session, run_agent, AgentConfig};
+use shared::models::scene::Scene;
 use tokio::sync::watch;
 use tokio::task::JoinHandle;
 
@@ -24,8 +25,14 @@ impl Agents {
     }
 
     /// Starts `n` vehicles `rov-1` ... `rov-n` joining the vehicle network at `endpoint`, each with
-    /// its key from `keys` (provisioned in the data folder like any other vehicle).
-    pub async fn start(n: u32, endpoint: &str, keys: &KeyStore) -> anyhow::Result<Self> {
+    /// its key from `keys` (provisioned in the data folder like any other vehicle), each
+    /// simulating the work site `scene`.
+    pub async fn start(
+        n: u32,
+        endpoint: &str,
+        keys: &KeyStore,
+        scene: &Scene,
+    ) -> anyhow::Result<Self> {
         let (stop, stop_rx) = watch::channel(false);
         let mut handles = Vec::new();
         for i in 1..=n {
@@ -35,6 +42,7 @@ impl Agents {
                 .with_context(|| format!("vehicle {id} has no credentials"))?;
             let mut config = AgentConfig::new(&id, key);
             config.seed = u64::from(i);
+            config.scene = scene.clone();
             config.validate().with_context(|| format!("vehicle {id}"))?;
             let session = open_session("peer", endpoint).await.with_context(|| {
                 format!("vehicle {id} cannot join the vehicle network at {endpoint}")

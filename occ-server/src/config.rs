@@ -3,6 +3,7 @@
 
 use clap::Args;
 use serde::Deserialize;
+use shared::models::scene::Scene;
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use thiserror::Error;
@@ -58,6 +59,12 @@ pub struct ServeArgs {
     /// it and says so. An address given here must be free.
     #[arg(long, value_name = "ADDR:PORT|off")]
     pub foxglove: Option<String>,
+    /// The work site (JSON: `panels`, `valves`, `vehicle_start`, `depth_m`, as `GET
+    /// /api/v1/scene` shows it). It replaces the site kept in the data folder (`DATA/scene.json`,
+    /// where valves moved with `PUT /api/v1/scene/valves/{id}` are kept); without it the data
+    /// folder's site is used, or the default one.
+    #[arg(long, value_name = "FILE.json")]
+    pub scene: Option<PathBuf>,
 }
 
 /// The TOML file: every key optional, unknown keys are an error (a typo must not pass silently).
@@ -77,6 +84,8 @@ pub struct FileConfig {
     pub site_secret: Option<String>,
     /// Like --foxglove.
     pub foxglove: Option<String>,
+    /// Like --scene.
+    pub scene: Option<PathBuf>,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -92,6 +101,8 @@ pub struct ServerConfig {
     pub record_telemetry: bool,
     pub site_secret: Option<Vec<u8>>,
     pub foxglove: Foxglove,
+    /// The site a scenario file gave (`--scene`), parsed and validated.
+    pub scene: Option<Scene>,
 }
 
 /// Where Foxglove's live connection listens.
@@ -128,6 +139,8 @@ pub enum ConfigError {
     Profile(String),
     #[error("--foxglove {0:?} is neither ADDR:PORT (e.g. 127.0.0.1:8765) nor off")]
     Foxglove(String),
+    #[error("--scene {path}: {message}")]
+    Scene { path: PathBuf, message: String },
 }
 
 impl ServeArgs {
@@ -200,7 +213,12 @@ impl ServeArgs {
                 required: true,
             },
         };
+        let scene = match self.scene.clone().or(file.scene) {
+            Some(path) => Some(read_scene(&path)?),
+            None => None,
+        };
         Ok(ServerConfig {
+            scene,
             foxglove,
             site_secret,
             http,
@@ -218,6 +236,16 @@ impl ServeArgs {
             record_telemetry: !self.no_record && file.record_telemetry.unwrap_or(true),
         })
     }
+}
+
+/// A scenario file, parsed and validated (the error names what is wrong in it).
+pub fn read_scene(path: &Path) -> Result<Scene, ConfigError> {
+    let bad = |message: String| ConfigError::Scene {
+        path: path.to_path_buf(),
+        message,
+    };
+    let text = std::fs::read_to_string(path).map_err(|e| bad(e.to_string()))?;
+    serde_json::from_str(&text).map_err(|e| bad(e.to_string()))
 }
 
 fn read_file(path: &Path) -> Result<FileConfig, ConfigError> {
@@ -360,5 +388,36 @@ mod tests {
             let err = args.resolve().unwrap_err().to_string();
             assert!(err.contains(word), "{err}");
         }
+    }
+
+    #[test]
+    fn a_scenario_file_is_parsed_and_checked_when_the_flags_are() {
+        let dir = std::env::temp_dir().join(format!("occ-config-scene-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("site.json");
+        let mut site = Scene::default();
+        site.valves.truncate(1);
+        std::fs::write(&path, serde_json::to_string(&site).unwrap()).unwrap();
+        let args = ServeArgs {
+            scene: Some(path.clone()),
+            ..Default::default()
+        };
+        assert_eq!(args.resolve().unwrap().scene, Some(site));
+        std::fs::write(&path, "{\"panels\": []}").unwrap();
+        let err = args.resolve().unwrap_err().to_string();
+        assert!(
+            err.starts_with("--scene ") && err.contains("vehicle_start"),
+            "{err}"
+        );
+        let missing = ServeArgs {
+            scene: Some(dir.join("missing.json")),
+            ..Default::default()
+        };
+        assert!(missing
+            .resolve()
+            .unwrap_err()
+            .to_string()
+            .contains("missing.json"));
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -94,6 +94,10 @@ impl From<crate::ground::GroundError> for ApiError {
                 ApiError::unprocessable(e.to_string())
             }
             NotProvisioned(_) | Revoked(_) => ApiError::conflict(e.to_string()),
+            Scene(shared::models::scene::SceneError::UnknownValve(_)) => {
+                ApiError::not_found(e.to_string())
+            }
+            Scene(_) => ApiError::unprocessable(e.to_string()),
             other => ApiError::internal("sending to the vehicle network", other),
         }
     }

@@ -6,7 +6,7 @@
 //!   `/<id>/camera` (foxglove.CompressedImage), `/<id>/status` (the status JSON as received);
 //! - `/tf` (foxglove.FrameTransforms): `map` (z up) -> `world` (NED) -> `<id>` (the vehicle body)
 //!   -> `<id>/arm_base` -> `<id>/link1..6` -> `<id>/ee`;
-//! - `/scene` (foxglove.SceneUpdate): seabed, panel, valve handle, each vehicle's hull and the path
+//! - `/scene` (foxglove.SceneUpdate): seabed, every panel and valve handle (with its id), each vehicle's hull and the path
 //!   its end effector flew;
 //! - `/link` (JSON): the emulated link's configuration and statistics, once a second.
 //!
@@ -17,7 +17,7 @@ use crate::ground::GroundEvent;
 use foxglove::messages::{
     Color, CompressedImage, CubePrimitive, CylinderPrimitive, FrameTransform, FrameTransforms,
     LinePrimitive, Point3, Pose as FxPose, PoseInFrame, Quaternion, SceneEntity, SceneUpdate,
-    Timestamp, Vector3,
+    TextPrimitive, Timestamp, Vector3,
 };
 use foxglove::{Channel, Context, RawChannel, Schema, WebSocketServerHandle};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
@@ -184,6 +184,10 @@ impl Feed {
                     raw,
                     received_s,
                 }) => self.on_status(&vehicle, &status, raw.get().as_bytes(), received_s),
+                Ok(GroundEvent::Scene(scene)) => {
+                    self.scene = (*scene).clone();
+                    self.log_site();
+                }
                 Ok(GroundEvent::Video {
                     vehicle,
                     format,
@@ -311,16 +315,14 @@ impl Feed {
         out
     }
 
-    /// The site itself: seabed, panel and valve, in the world frame, kept until replaced.
+    /// The site itself: seabed, every panel and every valve handle, in the world frame, kept
+    /// until replaced.
     fn log_site(&self) {
         let s = &self.scene;
+        let centre = s.panel().pose.position;
         let seabed = CubePrimitive {
             pose: Some(fx_pose(&Pose {
-                position: [
-                    s.panel.position[0],
-                    s.panel.position[1],
-                    s.seabed_depth_m + 0.05,
-                ],
+                position: [centre[0], centre[1], s.seabed_depth_m + 0.05],
                 orientation: [1.0, 0.0, 0.0, 0.0],
             })),
             size: Some(Vector3 {
@@ -330,32 +332,56 @@ impl Feed {
             }),
             color: Some(rgba(0.45, 0.40, 0.30, 1.0)),
         };
-        let [t, w, h] = s.panel_size_m;
-        let panel = CubePrimitive {
-            pose: Some(fx_pose(&s.panel)),
-            size: Some(Vector3 { x: t, y: w, z: h }),
-            color: Some(rgba(0.75, 0.7, 0.2, 1.0)),
-        };
-        // The handle bar lies along the valve pose's z axis, as foxglove's cylinder does.
-        let valve = CylinderPrimitive {
-            pose: Some(fx_pose(&s.valve)),
-            size: Some(Vector3 {
-                x: 2.0 * s.handle_radius_m,
-                y: 2.0 * s.handle_radius_m,
-                z: s.handle_length_m,
-            }),
-            bottom_scale: 1.0,
-            top_scale: 1.0,
-            color: Some(rgba(0.9, 0.2, 0.6, 1.0)),
-        };
+        let panels = s.panels.iter().map(|p| {
+            let [t, w, h] = p.size_m;
+            CubePrimitive {
+                pose: Some(fx_pose(&p.pose)),
+                size: Some(Vector3 { x: t, y: w, z: h }),
+                color: Some(rgba(0.75, 0.7, 0.2, 1.0)),
+            }
+        });
+        // Each handle bar lies along its valve pose's z axis, as foxglove's cylinder does.
+        let valves = s
+            .valves
+            .iter()
+            .map(|v| CylinderPrimitive {
+                pose: Some(fx_pose(&v.pose)),
+                size: Some(Vector3 {
+                    x: 2.0 * s.handle_radius_m,
+                    y: 2.0 * s.handle_radius_m,
+                    z: s.handle_length_m,
+                }),
+                bottom_scale: 1.0,
+                top_scale: 1.0,
+                color: Some(rgba(0.9, 0.2, 0.6, 1.0)),
+            })
+            .collect();
+        // Each valve's id beside it, so an operator can name it in `PUT /scene/valves/{id}`.
+        let labels = s
+            .valves
+            .iter()
+            .map(|v| {
+                let mut at = v.pose;
+                at.position[2] -= 0.5 * s.handle_length_m + 0.08;
+                TextPrimitive {
+                    pose: Some(fx_pose(&at)),
+                    billboard: true,
+                    font_size: 14.0,
+                    scale_invariant: true,
+                    color: Some(rgba(1.0, 1.0, 1.0, 1.0)),
+                    text: v.id.clone(),
+                }
+            })
+            .collect();
         self.scene_channel.log(&SceneUpdate {
             deletions: vec![],
             entities: vec![SceneEntity {
                 timestamp: Some(Timestamp::now()),
                 frame_id: WORLD_FRAME.into(),
                 id: "site".into(),
-                cubes: vec![seabed, panel],
-                cylinders: vec![valve],
+                cubes: std::iter::once(seabed).chain(panels).collect(),
+                cylinders: valves,
+                texts: labels,
                 ..Default::default()
             }],
         });

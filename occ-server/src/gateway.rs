@@ -38,6 +38,7 @@ impl Gateway {
         link: LinkConfig,
         keys: KeyStore,
         journal: Option<&std::path::Path>,
+        scene: shared::models::scene::Scene,
     ) -> anyhow::Result<Self> {
         use anyhow::Context;
         let emulator = LinkEmulator::start(EmulatorConfig {
@@ -55,6 +56,7 @@ impl Gateway {
         let config = GroundConfig {
             keys,
             link: LinkHint::of(&emulator.config()),
+            scene,
             ..Default::default()
         };
         let ground = Ground::start(session, config, journal)
@@ -176,6 +178,9 @@ pub fn spawn_event_pump(
                 }
                 GroundEvent::Command(c) => {
                     LiveEvent::general(&json!({"type": "command", "command": command_json(c)}))
+                }
+                GroundEvent::Scene(scene) => {
+                    LiveEvent::general(&json!({"type": "scene", "scene": scene.as_ref()}))
                 }
                 GroundEvent::Vehicle { vehicle, alive } => LiveEvent::general(
                     &json!({"type": "vehicle", "vehicle": vehicle, "alive": alive}),

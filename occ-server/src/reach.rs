@@ -4,7 +4,7 @@
 
 use shared::models::kinematics::{is_reachable, ArmModel};
 use shared::models::scene::Scene;
-use shared::models::standoff::{beyond_demonstrated, standoff};
+use shared::models::standoff::{beyond_demonstrated, standoff, transit_clear};
 use shared::pose::Pose;
 use shared::wire::protocol::Status;
 use thiserror::Error;
@@ -46,11 +46,12 @@ pub enum Reach {
 /// A world-frame `execute` target, seen from where the vehicle's arm base is now, or else from
 /// the standoff where the skill's demonstrations put the arm base relative to the valve
 /// (`goal_in_base`, the skill's goal). The vehicle makes the same decision with its own mount,
-/// hull and scene; the ground checks with the work-class profile and the scene `GET /scene` shows.
+/// hull and site; the ground checks with the work-class profile and its site (`GET /scene`).
 pub fn check_world_target(
     status: &Status,
     target: &Pose,
     goal_in_base: &Pose,
+    scene: &Scene,
 ) -> Result<Reach, Unreachable> {
     let base = arm_base_in_world(status).to_isometry();
     let in_base = Pose::from_isometry(&(base.inverse() * target.to_isometry()));
@@ -66,8 +67,12 @@ pub fn check_world_target(
         profile.arm.mount_m,
         profile.size_m,
         &arm,
-        &Scene::default(),
-    );
+        scene,
+    )
+    .and_then(|station| {
+        transit_clear(&status.pose, &station, profile.size_m, scene)?;
+        Ok(station)
+    });
     // Within reach but far from the demonstrated approach, the vehicle repositions when it can
     // and reaches from where it is when it cannot.
     if reachable {
@@ -97,7 +102,7 @@ mod tests {
         let scene = Scene::default();
         let sim = Simulation::new(SimConfig::default(), scene.clone(), 1).unwrap();
         let goal =
-            Pose::from_isometry(&(sim.arm_base_isometry().inverse() * scene.valve.to_isometry()));
+            Pose::from_isometry(&(sim.arm_base_isometry().inverse() * scene.valve().to_isometry()));
         (sim.status("rov-1"), goal)
     }
 
@@ -106,20 +111,20 @@ mod tests {
         let (status, goal) = at_start();
         let scene = Scene::default();
         assert_eq!(
-            check_world_target(&status, &scene.valve, &goal),
+            check_world_target(&status, &scene.valve(), &goal, &scene),
             Ok(Reach::FromHere)
         );
-        let mut across = scene.valve;
+        let mut across = scene.valve();
         across.position[1] += 0.9;
-        match check_world_target(&status, &across, &goal) {
+        match check_world_target(&status, &across, &goal, &scene) {
             Ok(Reach::FromStandoff(station)) => {
                 assert!((station.position[1] - 0.9).abs() < 0.01, "{station:?}")
             }
             other => panic!("{other:?}"),
         }
-        let mut open_water = scene.valve;
+        let mut open_water = scene.valve();
         open_water.position[0] += 20.0;
-        let refused = check_world_target(&status, &open_water, &goal).unwrap_err();
-        assert!(refused.0.contains("not a valve on the panel"), "{refused}");
+        let refused = check_world_target(&status, &open_water, &goal, &scene).unwrap_err();
+        assert!(refused.0.contains("not a valve on a panel"), "{refused}");
     }
 }

@@ -137,6 +137,20 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
     let keys = credentials
         .key_store(config.site_secret.clone())
         .context("cannot read the vehicle credentials")?;
+    // The site: a scenario file given at start replaces the data folder's (and is kept there);
+    // otherwise the data folder's, with the valves moved since, or the default one.
+    let scene = match &config.scene {
+        Some(s) => {
+            store
+                .save_scene(s)
+                .context("cannot keep the site in the data folder")?;
+            s.clone()
+        }
+        None => store
+            .load_scene()
+            .context("the data folder's site does not load (fix or remove it, or give --scene)")?
+            .unwrap_or_default(),
+    };
     let link = shared::wire::link::Profile::parse(&config.link_profile)
         .map_err(|e| anyhow::anyhow!("{e}"))?
         .config();
@@ -147,6 +161,7 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
             link,
             keys.clone(),
             Some(&config.data.join(crate::journal::FILE_NAME)),
+            scene.clone(),
         )
         .await?,
     );
@@ -185,13 +200,7 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
     let (foxglove_live, foxglove) = match config.foxglove {
         Foxglove::Off => (None, Ok(None)),
         Foxglove::Listen { addr, required } => {
-            match FoxgloveLive::start(
-                addr,
-                gateway.clone(),
-                shared::models::scene::Scene::default(),
-            )
-            .await
-            {
+            match FoxgloveLive::start(addr, gateway.clone(), scene.clone()).await {
                 Ok(f) => {
                     let bound = f.addr;
                     (Some(f), Ok(Some(bound)))
@@ -210,7 +219,9 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
         }
     };
     let agents = if config.agent {
-        match crate::allinone::Agents::start(config.vehicles, &vehicle_endpoint, &keys).await {
+        match crate::allinone::Agents::start(config.vehicles, &vehicle_endpoint, &keys, &scene)
+            .await
+        {
             Ok(a) => a,
             // The server is still useful without its own vehicle (split deployment); say so loudly.
             Err(e) => {
@@ -239,6 +250,7 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
         experiments,
         telemetry,
         started: std::time::Instant::now(),
+        site_writes: tokio::sync::Mutex::new(()),
     });
     let app = crate::api::router(state.clone());
     // TCP_NODELAY: WebSocket events are small writes pushed as they arrive. With Nagle's algorithm

@@ -26,6 +26,9 @@ pub struct AppState {
     /// The latency experiment started from the API (one at a time), writing into
     /// `DATA/experiments/latency/`.
     pub experiments: Arc<crate::experiment::job::LatencyJobs>,
+    /// Held while a change of the site is kept in the data folder and applied, so that what is
+    /// on disk is always what the ground holds.
+    pub site_writes: tokio::sync::Mutex<()>,
 }
 
 impl AppState {

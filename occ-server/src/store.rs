@@ -16,12 +16,16 @@
 use crate::mcap_io::{self, DemoMeta};
 use serde::{Deserialize, Serialize};
 use shared::learning::demo::Trajectory;
+use shared::models::scene::Scene;
 use std::collections::BTreeMap;
 use std::fs;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::RwLock;
 use thiserror::Error;
+
+/// The work site's file in the data folder.
+pub const SCENE_FILE: &str = "scene.json";
 
 #[derive(Debug, Error)]
 pub enum StoreError {
@@ -267,6 +271,27 @@ impl Store {
         fs::remove_file(&path).map_err(io_err(&path))?;
         index.remove(id);
         Ok(())
+    }
+
+    /// The work site kept in the data folder (`scene.json`), if any. A file that does not load is
+    /// an error naming it, never silently replaced by the default site.
+    pub fn load_scene(&self) -> Result<Option<Scene>, StoreError> {
+        let path = self.root.join(SCENE_FILE);
+        let text = match fs::read_to_string(&path) {
+            Ok(t) => t,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+            Err(e) => return Err(io_err(&path)(e)),
+        };
+        serde_json::from_str(&text)
+            .map(Some)
+            .map_err(|e| StoreError::Encode(format!("{}: {e}", path.display())))
+    }
+
+    /// Keeps the work site in the data folder, atomically.
+    pub fn save_scene(&self, scene: &Scene) -> Result<(), StoreError> {
+        let bytes =
+            serde_json::to_vec_pretty(scene).map_err(|e| StoreError::Encode(e.to_string()))?;
+        atomic_write(&self.root.join(SCENE_FILE), &bytes)
     }
 
     pub fn add_skill(&self, skill: StoredSkill) -> Result<(), StoreError> {

@@ -73,7 +73,7 @@ fn main() -> Result<()> {
     let mut summary = Vec::new();
     for seed in 1..=seeds {
         let scene = Scene::default();
-        let target = scene.valve;
+        let target = scene.valve();
         let mut sim = Simulation::new(SimConfig::default(), scene, seed)?;
         let mut core = AgentCore::new(CoreConfig::new(VEHICLE, key.clone()));
         // Station keeping first, as the tests do (the agent is up before the command arrives).

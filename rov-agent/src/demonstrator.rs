@@ -173,7 +173,7 @@ pub fn record(
         }
         if t > op.timeout_s {
             let valve = Pose::from_isometry(
-                &(sim.arm_base_isometry().inverse() * scene.valve.to_isometry()),
+                &(sim.arm_base_isometry().inverse() * scene.valve().to_isometry()),
             );
             return Err(DemoError::Timeout {
                 seed,
@@ -184,7 +184,7 @@ pub fn record(
 
         // What the video shows now, and what the operator acts on (the view `reaction` s ago).
         let valve_now = Pose::from_isometry(
-            &(sim.arm_base_isometry().inverse() * sim.scene().valve.to_isometry()),
+            &(sim.arm_base_isometry().inverse() * sim.scene().valve().to_isometry()),
         );
         seen.push_back((ee, valve_now));
         while seen.len() > delay_ticks {
@@ -272,7 +272,7 @@ pub fn record(
     }
 
     let valve =
-        Pose::from_isometry(&(sim.arm_base_isometry().inverse() * scene.valve.to_isometry()));
+        Pose::from_isometry(&(sim.arm_base_isometry().inverse() * scene.valve().to_isometry()));
     let final_distance_m = (sim.ee_pose_base().translation() - valve.translation()).norm();
     Ok(Recording {
         trajectory: traj,

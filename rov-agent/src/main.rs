@@ -2,7 +2,7 @@
 //!
 //! ```text
 //! rov-agent --id rov-1 --connect tcp/127.0.0.1:7448 [--config FILE] [--profile work-class|bluerov2-heavy|FILE]
-//!           [--seed N] [--rate 1.0] [--mode peer|client] [--depth 95] [--status-hz 20]
+//!           [--seed N] [--rate 1.0] [--mode peer|client] [--depth 95 | --scene FILE.json] [--status-hz 20]
 //!           [--video 160x120] [--video-hz 2] [--no-video] [--current moderate|strong|still] [--current-speed M_S]
 //!           (--key-file FILE | --site-secret HEX) [--gate-state FILE] [--teleop-timeout S]
 //!           [--vehicle-state FILE] [--fresh]
@@ -49,9 +49,13 @@ struct Cli {
     /// Zenoh mode: peer or client.
     #[arg(long)]
     mode: Option<String>,
-    /// Working depth (m).
+    /// Working depth (m) of the default site.
     #[arg(long)]
     depth: Option<f64>,
+    /// The work site to simulate (JSON, as the OCC's `GET /api/v1/scene` shows it; its depth is
+    /// the site's own, so not with --depth).
+    #[arg(long, value_name = "FILE.json")]
+    scene: Option<PathBuf>,
     #[arg(long)]
     status_hz: Option<f64>,
     /// Video size WIDTHxHEIGHT.
@@ -121,6 +125,7 @@ struct FileConfig {
     rate: Option<f64>,
     mode: Option<String>,
     depth_m: Option<f64>,
+    scene: Option<PathBuf>,
     status_hz: Option<f64>,
     camera: Option<CameraConfig>,
     video: Option<bool>,
@@ -272,11 +277,21 @@ async fn main() -> anyhow::Result<()> {
         .or_else(|| beside_key(".vehicle"));
     config.fresh = cli.fresh;
     config.sim = sim;
-    config.scene = Scene::at_depth(
-        cli.depth
-            .or(file.depth_m)
-            .unwrap_or(shared::models::scene::DEFAULT_DEPTH_M),
-    );
+    let depth = cli.depth.or(file.depth_m);
+    config.scene = match (cli.scene.or(file.scene), depth) {
+        (Some(_), Some(_)) => {
+            return Err(anyhow!(
+                "--scene and --depth both given: a site file sets its own depth"
+            ))
+        }
+        (Some(path), None) => {
+            let text = std::fs::read_to_string(&path)
+                .with_context(|| format!("cannot read the site file {}", path.display()))?;
+            serde_json::from_str(&text)
+                .with_context(|| format!("the site file {} does not load", path.display()))?
+        }
+        (None, depth) => Scene::at_depth(depth.unwrap_or(shared::models::scene::DEFAULT_DEPTH_M)),
+    };
     config.seed = cli.seed.or(file.seed).unwrap_or(1);
     config.rate = cli.rate.or(file.rate).unwrap_or(1.0);
     config.status_hz = cli.status_hz.or(file.status_hz).unwrap_or(20.0);

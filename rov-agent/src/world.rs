@@ -5,7 +5,7 @@
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use rapier3d::prelude::*;
 use shared::models::kinematics::{ArmModel, Joints, N_JOINTS};
-use shared::models::scene::Scene;
+use shared::models::scene::{Scene, Valve};
 use shared::models::vehicle::{Hydrodynamics, VehicleProfile, G};
 use thiserror::Error;
 
@@ -96,15 +96,22 @@ pub enum BuildError {
     Grip,
 }
 
+/// The sensor colliders of one valve.
+pub struct ValveColliders {
+    pub handle: ColliderHandle,
+    pub stem: ColliderHandle,
+}
+
 pub struct Handles {
     pub vehicle: RigidBodyHandle,
-    /// A fixed body without colliders at the panel's pose: the root of the arm's multibody while
+    /// A fixed body without colliders at the default panel's pose: the root of the arm's multibody while
     /// the jaws grip the valve (the panel's own body stays out of the multibody, so contacts of
     /// the arm with the panel stay contacts with a fixed body, not self-contacts of the chain).
     pub grip_anchor: RigidBodyHandle,
-    pub panel: ColliderHandle,
-    pub valve_handle: ColliderHandle,
-    pub valve_stem: ColliderHandle,
+    /// One collider per panel, in the scene's order.
+    pub panels: Vec<ColliderHandle>,
+    /// Handle and stem of each valve, in the scene's order.
+    pub valves: Vec<ValveColliders>,
     pub links: Vec<RigidBodyHandle>,
     /// The arm's joints in arm order (joint 1 first), as rapier holds them now: see [`ArmJoints`].
     pub joints: ArmJoints,
@@ -355,36 +362,46 @@ pub fn build(
             .collision_groups(env_groups),
     );
 
-    let panel_iso = scene.panel.to_isometry();
-    let [px, py, pz] = scene.panel_size_m;
-    let grip_anchor = w.insert_body(RigidBodyBuilder::fixed().pose(iso_r(&panel_iso)));
-    let (_, panel) = w.insert(
-        RigidBodyBuilder::fixed().pose(iso_r(&panel_iso)),
-        ColliderBuilder::cuboid(f(0.5 * px), f(0.5 * py), f(0.5 * pz))
-            .user_data(TAG_PANEL)
-            .collision_groups(env_groups),
-    );
+    // The arm's root while gripping is a fixed body without colliders; its pose only sets the
+    // frame the grip joint is expressed in.
+    let grip_anchor =
+        w.insert_body(RigidBodyBuilder::fixed().pose(iso_r(&scene.panel().pose.to_isometry())));
+    let mut panels = Vec::new();
+    for p in &scene.panels {
+        let [px, py, pz] = p.size_m;
+        let (_, panel) = w.insert(
+            RigidBodyBuilder::fixed().pose(iso_r(&p.pose.to_isometry())),
+            ColliderBuilder::cuboid(f(0.5 * px), f(0.5 * py), f(0.5 * pz))
+                .user_data(TAG_PANEL)
+                .collision_groups(env_groups),
+        );
+        panels.push(panel);
+    }
 
-    // The valve handle is a sensor: the jaws close around the bar without the contact solver fighting
-    // them, and once closed on it the grip is a clamp force (see sim/gripper.rs).
-    let valve_iso = scene.valve.to_isometry();
-    let valve_handle = w.insert_collider(
-        ColliderBuilder::cylinder(f(0.5 * scene.handle_length_m), f(scene.handle_radius_m))
-            .position(iso_r(&handle_pose(&valve_iso)))
-            .sensor(true)
-            .user_data(TAG_VALVE)
-            .collision_groups(nothing),
-        None,
-    );
-    let stem_len = stem_length(scene);
-    let valve_stem = w.insert_collider(
-        ColliderBuilder::cylinder(f(0.5 * stem_len), f(0.6 * scene.handle_radius_m))
-            .position(iso_r(&stem_pose(&valve_iso, stem_len)))
-            .sensor(true)
-            .user_data(TAG_VALVE)
-            .collision_groups(nothing),
-        None,
-    );
+    // A valve's handle and stem are sensors: the jaws close around the bar without the contact
+    // solver fighting them, and once closed on it the grip is a joint (see sim/gripper.rs).
+    let mut valves = Vec::new();
+    for v in &scene.valves {
+        let valve_iso = v.pose.to_isometry();
+        let handle = w.insert_collider(
+            ColliderBuilder::cylinder(f(0.5 * scene.handle_length_m), f(scene.handle_radius_m))
+                .position(iso_r(&handle_pose(&valve_iso)))
+                .sensor(true)
+                .user_data(TAG_VALVE)
+                .collision_groups(nothing),
+            None,
+        );
+        let stem_len = stem_length(scene, v);
+        let stem = w.insert_collider(
+            ColliderBuilder::cylinder(f(0.5 * stem_len), f(0.6 * scene.handle_radius_m))
+                .position(iso_r(&stem_pose(&valve_iso, stem_len)))
+                .sensor(true)
+                .user_data(TAG_VALVE)
+                .collision_groups(nothing),
+            None,
+        );
+        valves.push(ValveColliders { handle, stem });
+    }
 
     let start = scene.vehicle_start.to_isometry();
     let m_int = hydro.integrator_mass();
@@ -454,9 +471,8 @@ pub fn build(
         handles: Handles {
             vehicle,
             grip_anchor,
-            panel,
-            valve_handle,
-            valve_stem,
+            panels,
+            valves,
             links: link_handles,
             joints: joint_handles,
         },
@@ -464,13 +480,9 @@ pub fn build(
     })
 }
 
-/// Distance from the valve pose (the bar's axis) to the panel face along the valve's x.
-pub fn stem_length(scene: &Scene) -> f64 {
-    let panel = scene.panel.to_isometry();
-    let valve = scene.valve.to_isometry();
-    // Panel face towards the vehicle: the panel's -x face.
-    let face_point = panel * nalgebra::Point3::new(-0.5 * scene.panel_size_m[0], 0.0, 0.0);
-    let normal = panel.rotation * Vector3::x();
-    let d = (face_point.coords - valve.translation.vector).dot(&normal);
-    d.clamp(0.02, 1.0)
+/// Length of a valve's stem, to the face of its panel.
+pub fn stem_length(scene: &Scene, valve: &Valve) -> f64 {
+    scene
+        .panel_of(valve)
+        .map_or(0.1, |p| p.stem_length(&valve.pose))
 }

@@ -302,3 +302,37 @@ async fn a_vehicle_state_that_cannot_be_saved_is_an_alert_in_status_until_it_can
     session.close().await.unwrap();
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_site_file_and_a_depth_together_are_refused_naming_both() {
+    let dir = std::env::temp_dir().join(format!("rov-agent-site-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let site = dir.join("site.json");
+    std::fs::write(
+        &site,
+        serde_json::to_string(&shared::models::scene::Scene::default()).unwrap(),
+    )
+    .unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_rov-agent"))
+        .args([
+            "--id",
+            "rov-s",
+            "--connect",
+            "tcp/127.0.0.1:1",
+            "--no-video",
+        ])
+        .args([
+            "--site-secret",
+            "00112233445566778899aabbccddeeff",
+            "--depth",
+            "90",
+        ])
+        .arg("--scene")
+        .arg(&site)
+        .output()
+        .unwrap();
+    let _ = std::fs::remove_dir_all(&dir);
+    assert!(!out.status.success());
+    let said = String::from_utf8_lossy(&out.stderr);
+    assert!(said.contains("--scene and --depth both given"), "{said}");
+}

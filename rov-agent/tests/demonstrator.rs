@@ -33,7 +33,7 @@ fn a_scripted_demonstration_ends_with_the_gripper_closed_on_the_valve() {
         let sim = Simulation::new(cfg.clone(), scene.clone(), 21).unwrap();
         sim.arm_base_isometry()
     };
-    let valve_in_base = Pose::from_isometry(&(base.inverse() * scene.valve.to_isometry()));
+    let valve_in_base = Pose::from_isometry(&(base.inverse() * scene.valve().to_isometry()));
     let last = rec.trajectory.position.last().copied().unwrap();
     let end_err = ((last[0] - valve_in_base.position[0]).powi(2)
         + (last[1] - valve_in_base.position[1]).powi(2)

@@ -20,7 +20,7 @@ fn run(sim: &mut Simulation, seconds: f64, input: &ControlInput) {
 /// A vehicle holding station whose jaws have closed on the valve bar.
 fn gripping(config: SimConfig, seed: u64) -> Simulation {
     let scene = Scene::default();
-    let valve = scene.valve;
+    let valve = scene.valve();
     let mut sim = Simulation::new(config, scene, seed).unwrap();
     let reach = ControlInput {
         vehicle: VehicleCommand::HoldHere,

@@ -28,11 +28,18 @@ struct Run {
     end: Pose,
     standoff: Option<Pose>,
     grasped: bool,
+    /// The valve the jaws hold at the end.
+    held: Option<String>,
     position_error_m: f64,
 }
 
 /// The bundled skill executed at `target` on a vehicle in `scene`; returns the execute's result.
 fn execute(scene: Scene, target: Pose, seed: u64) -> Run {
+    execute_after_moves(scene, &[], target, seed)
+}
+
+/// The same, after valves were moved by `MoveValve` commands (each must succeed).
+fn execute_after_moves(scene: Scene, moves: &[(&str, Pose)], target: Pose, seed: u64) -> Run {
     let demos = DemonstrationSet::bundled().unwrap();
     let (skill, _) = learn(&demos, &LearnParams::default()).unwrap();
     let SkillUpload {
@@ -57,6 +64,27 @@ fn execute(scene: Scene, target: Pose, seed: u64) -> Run {
         skill: compact,
     };
     core.step(&mut sim, vec![msg("u", 1, upload)]);
+    for (k, (valve, pose)) in moves.iter().enumerate() {
+        let id = format!("m{k}");
+        let moved = Command::MoveValve {
+            valve_id: valve.to_string(),
+            pose: *pose,
+        };
+        let out = core.step(&mut sim, vec![msg(&id, 10 + k as u64, moved)]);
+        let done = out.messages.iter().any(|m| {
+            serde_json::from_slice::<Reply>(&m.payload).is_ok_and(|r| {
+                r.command_id == id
+                    && matches!(
+                        r.body,
+                        ReplyBody::Result {
+                            outcome: Outcome::Succeeded,
+                            ..
+                        }
+                    )
+            })
+        });
+        assert!(done, "moving {valve} did not succeed");
+    }
     let start = sim.vehicle_pose().position;
     let t0 = sim.time();
     let exec = Command::Execute {
@@ -67,7 +95,7 @@ fn execute(scene: Scene, target: Pose, seed: u64) -> Run {
         deadline_s: 120.0,
         upload: None,
     };
-    let mut out = core.step(&mut sim, vec![msg("x", 2, exec)]);
+    let mut out = core.step(&mut sim, vec![msg("x", 100, exec)]);
     let mut phases = Vec::new();
     while sim.time() - t0 < 125.0 {
         for m in &out.messages {
@@ -106,6 +134,7 @@ fn execute(scene: Scene, target: Pose, seed: u64) -> Run {
                         took_s: sim.time() - t0,
                         moved_m: std::array::from_fn(|i| now[i] - start[i]),
                         grasped: sim.gripper().grasped,
+                        held: sim.gripper().valve,
                         position_error_m: final_error.map_or(f64::NAN, |e| e.position_m),
                     };
                 }
@@ -120,7 +149,7 @@ fn execute(scene: Scene, target: Pose, seed: u64) -> Run {
 #[test]
 fn a_valve_half_a_metre_across_the_panel_is_reached_by_repositioning_and_gripped() {
     let default = Scene::default();
-    let mut valve = default.valve;
+    let mut valve = default.valve();
     valve.position[1] += 0.5;
     let run = execute(default.with_valve(valve), valve, 2);
     println!(
@@ -156,17 +185,42 @@ fn a_valve_half_a_metre_across_the_panel_is_reached_by_repositioning_and_gripped
 fn a_target_no_station_serves_is_refused_before_anything_moves() {
     let scene = Scene::default();
     // 3 m in front of the panel, in open water: out of reach, and not a valve on the panel.
-    let mut target = scene.valve;
+    let mut target = scene.valve();
     target.position[0] -= 3.0;
     let run = execute(scene, target, 1);
     assert_eq!(run.outcome, Outcome::Failed);
     let reason = run.reason.unwrap_or_default();
     assert!(
-        reason.contains("no station serves it") && reason.contains("not a valve on the panel"),
+        reason.contains("no station serves it") && reason.contains("not a valve on a panel"),
         "{reason}"
     );
     assert!(run.took_s < 0.1, "refused after {} s", run.took_s);
     let moved = run.moved_m.iter().map(|x| x * x).sum::<f64>().sqrt();
     assert!(moved < 0.01, "the vehicle moved {moved} m");
     assert!(run.phases.is_empty(), "{:?}", run.phases);
+}
+
+#[test]
+fn a_valve_moved_on_the_second_panel_is_reached_by_turning_to_it_and_gripped() {
+    let scene = Scene::default();
+    // valve-4 stands on panel-2, west of the vehicle's start and facing east: the vehicle must
+    // turn 90 deg and cross 2 m. Moved first by a MoveValve command, 0.3 m along that panel.
+    let mut target = scene.valves[3].pose;
+    target.position[0] += 0.3;
+    let run = execute_after_moves(scene, &[("valve-4", target)], target, 3);
+    println!(
+        "{:?} after {:.1} s, phases {:?}, vehicle moved {:?} m, grip error {:.1} mm, holding {:?}",
+        run.outcome,
+        run.took_s,
+        run.phases,
+        run.moved_m,
+        run.position_error_m * 1e3,
+        run.held
+    );
+    assert_eq!(run.outcome, Outcome::Succeeded, "{:?}", run.reason);
+    assert_eq!(run.phases[0], ExecutePhase::Transit);
+    assert_eq!(run.held.as_deref(), Some("valve-4"));
+    let heading = run.end.rotation() * nalgebra::Vector3::x();
+    assert!(heading.y < -0.95, "the vehicle heads {heading:?}, not west");
+    assert!(run.position_error_m < 0.01, "{} m", run.position_error_m);
 }

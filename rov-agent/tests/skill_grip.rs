@@ -38,7 +38,7 @@ fn execute_after(
     } = SkillUpload::of(&skill).unwrap();
     let key = AuthKey::derive(TEST_SECRET, VEHICLE).unwrap();
     let scene = Scene::default();
-    let target = scene.valve;
+    let target = scene.valve();
     let mut sim = Simulation::new(SimConfig::default(), scene, seed).unwrap();
     let mut core = AgentCore::new(CoreConfig::new(VEHICLE, key.clone()));
     for _ in 0..100 {
@@ -271,7 +271,7 @@ fn an_execute_that_arrives_before_its_upload_waits_for_it_and_starts_when_it_lan
     } = SkillUpload::of(&skill).unwrap();
     let key = AuthKey::derive(TEST_SECRET, VEHICLE).unwrap();
     let scene = Scene::default();
-    let target = scene.valve;
+    let target = scene.valve();
     let mut sim = Simulation::new(SimConfig::default(), scene, 1).unwrap();
     let mut core = AgentCore::new(CoreConfig::new(VEHICLE, key.clone()));
     let msg = |id: &str, seq: u64, c: Command| {

@@ -81,7 +81,7 @@ impl Flight {
     }
 
     fn execute(&mut self, id: &str, deadline_s: f64) -> f64 {
-        let target = self.sim.scene().valve;
+        let target = self.sim.scene().valve();
         let exec = Command::Execute {
             skill_id: "grip".into(),
             sha256: self.sha256.clone(),
@@ -157,7 +157,7 @@ fn a_valve_moved_mid_run_is_gripped_after_one_nudge() {
         let mut f = Flight::new(1);
         f.execute("x", 60.0);
         f.run_for(4.0);
-        let valve = f.sim.scene().valve;
+        let valve = f.sim.scene().valve();
         f.sim.set_valve(moved(&valve, shift)).unwrap();
         f.run_for(1.0);
         if nudged {

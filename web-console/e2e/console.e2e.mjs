@@ -328,7 +328,9 @@ try {
   await page.waitForFunction(() => document.querySelector("#tx").value !== "", null, { timeout: 5000 });
   const target = await page.evaluate(() => ["tx", "ty", "tz"].map((k) => Number(document.querySelector(`#${k}`).value)));
   log(`clicked the valve at screen (${valve.x.toFixed(0)}, ${valve.y.toFixed(0)}): target ${target.join(", ")}`);
-  check(/target set to the valve/.test(await messages()), "clicking the valve did not set the target");
+  check(/target set to valve-1 at .* on panel-1/.test(await messages()), "clicking the valve did not set the target (valve-1 on panel-1)");
+  const listed = await page.evaluate(() => [...document.querySelectorAll("#target-valve-id option")].map((o) => o.value));
+  check(listed.length >= 2 && listed[0] === "valve-1", `the Act tab does not list the site's valves: ${JSON.stringify(listed)}`);
   await page.click("#act-preview");
   await page.waitForFunction(() => /preview: \d+ samples/.test(document.querySelector("#messages").innerText), null, { timeout: 30000 });
   const execStart = Date.now();
@@ -364,12 +366,32 @@ try {
   check(lastState === "succeeded", `the skill ended ${lastState}: ${detail}`);
   log(`executed at the clicked valve: succeeded in ${((Date.now() - execStart) / 1000).toFixed(1)} s; ${detail}`);
   // The jaws hold the valve: the status table says so, with the clamp force and the bar's pull.
-  const holding = /holding the valve: [\d.]+ N clamp, the bar pulls [\d.]+ N/;
+  const holding = /holding valve-1: [\d.]+ N clamp, the bar pulls [\d.]+ N/;
   await page.waitForFunction((re) => new RegExp(re).test(document.querySelector("#status-table").textContent), holding.source, { timeout: 10000 });
-  const gripRow = (await page.evaluate(() => document.querySelector("#status-table").textContent)).match(/\d+% open, holding the valve[^\n]*?mm along it/);
+  const gripRow = (await page.evaluate(() => document.querySelector("#status-table").textContent)).match(/\d+% open, holding valve-1[^\n]*?mm along it/);
   log(`gripper: ${gripRow ? gripRow[0] : "?"}`);
   await page.waitForTimeout(500);
   await shot("console-act-succeeded");
+
+  // 6a. A valve moved with the API (PUT /scene/valves/{id}) is drawn where it went: the server
+  // pushes the site to the console, and the click target follows.
+  {
+    const headers = { Authorization: `Bearer ${TOKEN}`, "Content-Type": "application/json" };
+    const site = await (await fetch(`${BASE}/api/v1/scene`)).json();
+    const v3 = site.valves.find((v) => v.id === "valve-3");
+    check(v3, `the site has no valve-3: ${JSON.stringify(site.valves.map((v) => v.id))}`);
+    const moved = { position: [v3.position[0], v3.position[1] + 0.2, v3.position[2]], orientation: v3.orientation };
+    const res = await fetch(`${BASE}/api/v1/scene/valves/valve-3`, { method: "PUT", headers, body: JSON.stringify(moved) });
+    check(res.status === 200, `PUT /scene/valves/valve-3 answered ${res.status}: ${await res.text()}`);
+    await page.waitForFunction((y) => {
+      const v = (window.occConsole.state.scene.valves || []).find((x) => x.id === "valve-3");
+      return v && Math.abs(v.position[1] - y) < 1e-9;
+    }, moved.position[1], { timeout: 10000 });
+    const off = await fetch(`${BASE}/api/v1/scene/valves/valve-3`, { method: "PUT", headers, body: JSON.stringify({ position: [20, 0, 95], orientation: [1, 0, 0, 0] }) });
+    const said = await off.text();
+    check(off.status === 422 && /not on the face of any/.test(said), `a valve moved into open water was not refused: ${off.status} ${said}`);
+    log(`valve-3 moved 0.2 m across its panel: the console drew it there; open water refused (${off.status})`);
+  }
 
   // 6b. The Experiment tab runs the quick preset (one seed per cell: 4 runs) on the server: its
   // progress shows at once, then the two figures (served by the server) and the table of 4 cells.

@@ -5,6 +5,7 @@ pub mod demos;
 pub mod extract;
 pub mod link;
 pub mod openapi;
+pub mod scene;
 pub mod skills;
 pub mod system;
 pub mod vehicles;
@@ -109,7 +110,10 @@ pub fn routes() -> Vec<Route> {
     vec![
         route(Method::GET, "/health", "Liveness: {\"status\":\"ok\",\"version\"}", get(system::health)),
         route(Method::GET, "/openapi.json", "This OpenAPI 3 document", get(openapi::document)),
-        route(Method::GET, "/scene", "The intervention scene in the world frame (NED): valve, panel, vehicle start, depth", get(system::scene)),
+        route(Method::GET, "/scene", "The work site in the world frame (NED): panels, valves (the default one also as valve), vehicle start, depth", get(scene::get)),
+        route(Method::PUT, "/scene/valves/{id}", "Move a valve in the simulation, onto whichever panel's face holds the pose; kept in the data folder and sent to every provisioned vehicle alive", axum::routing::put(scene::move_valve))
+            .body(pose_schema())
+            .responds(&[(200, "{\"valve\": {id, panel, position, orientation}, \"commands\": [{vehicle, command_id}]}"), (401, "no operator token"), (404, "unknown valve"), (422, "invalid pose, or not on a panel's face (named)")]),
         route(Method::POST, "/demonstrations", "Upload demonstrations (JSON set, or one MCAP file as application/x-mcap or application/octet-stream)", post(demos::upload).layer(DefaultBodyLimit::max(DEMO_BODY_LIMIT)))
             .body(json!({"type": "object", "required": ["demonstrations"], "properties": {
                 "name": {"type": "string"}, "demonstrations": {"type": "array", "items": trajectory_schema()}}}))

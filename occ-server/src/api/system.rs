@@ -9,11 +9,6 @@ pub async fn health() -> Json<serde_json::Value> {
     Json(json!({"status": "ok", "version": env!("CARGO_PKG_VERSION")}))
 }
 
-/// The scenario every bundled vehicle runs: valve and panel poses in the world frame (NED).
-pub async fn scene() -> Json<shared::models::scene::Scene> {
-    Json(shared::models::scene::Scene::default())
-}
-
 /// Everything outside `/api/v1` is the console, embedded in the binary by the `web-console` crate.
 /// Each file has a strong ETag (its content hash) and `no-cache`: a browser asks again each time,
 /// and a file it already holds (three.js is 2 MB) is answered 304 without its body.

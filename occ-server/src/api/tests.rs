@@ -32,6 +32,7 @@ struct Bench {
     uplink: mpsc::UnboundedReceiver<Message>,
     sim: Simulation,
     vehicle: AgentCore,
+    data: std::path::PathBuf,
     _stop: watch::Sender<bool>,
 }
 
@@ -51,6 +52,7 @@ impl Bench {
         };
         let config = args.resolve().expect("valid configuration");
         std::fs::create_dir_all(&config.data).unwrap();
+        let data = config.data.clone();
         let (store, _) = Store::open(&config.data).unwrap();
         crate::bundled::ensure_bundled_demos(&store);
         let clock = GroundClock::manual();
@@ -83,6 +85,7 @@ impl Bench {
             stopping,
             started: std::time::Instant::now(),
             experiments,
+            site_writes: tokio::sync::Mutex::new(()),
         });
         let sim = Simulation::new(
             SimConfig::default(),
@@ -105,6 +108,7 @@ impl Bench {
             uplink,
             sim,
             vehicle,
+            data,
             _stop: stop,
         }
     }
@@ -253,4 +257,79 @@ async fn an_execute_through_the_router_runs_on_the_vehicle_core_and_succeeds() {
     // No link emulator here: its endpoints say so instead of failing inside.
     let (code, _) = b.call("GET", "/link", None, None).await;
     assert_eq!(code, StatusCode::SERVICE_UNAVAILABLE);
+}
+
+#[tokio::test]
+async fn a_valve_moved_through_the_router_moves_in_the_vehicle_simulation_and_is_kept() {
+    let mut b = Bench::new("scene");
+    for _ in 0..20 {
+        b.tick();
+    }
+    let (code, site) = b.call("GET", "/scene", None, None).await;
+    assert_eq!(code, StatusCode::OK);
+    assert_eq!(
+        site["valve"],
+        json!({"position": site["valves"][0]["position"], "orientation": site["valves"][0]["orientation"]})
+    );
+    assert_eq!(site["valves"].as_array().unwrap().len(), 4, "{site}");
+    let mut pose = json!({"position": site["valves"][1]["position"], "orientation": site["valves"][1]["orientation"]});
+    pose["position"][1] = json!(0.8);
+
+    let (code, _) = b
+        .call("PUT", "/scene/valves/valve-2", Some(pose.clone()), None)
+        .await;
+    assert_eq!(code, StatusCode::UNAUTHORIZED);
+    let (code, e) = b
+        .call(
+            "PUT",
+            "/scene/valves/valve-9",
+            Some(pose.clone()),
+            Some(TOKEN),
+        )
+        .await;
+    assert_eq!(code, StatusCode::NOT_FOUND, "{e}");
+    let open_water = json!({"position": [20.0, 0.0, 95.0], "orientation": [1.0, 0.0, 0.0, 0.0]});
+    let (code, e) = b
+        .call(
+            "PUT",
+            "/scene/valves/valve-2",
+            Some(open_water),
+            Some(TOKEN),
+        )
+        .await;
+    assert_eq!(code, StatusCode::UNPROCESSABLE_ENTITY, "{e}");
+    assert!(
+        e["error"]
+            .as_str()
+            .is_some_and(|m| m.contains("not on the face of any of the site's 2 panels")),
+        "{e}"
+    );
+    // Nothing changed by the refusals: the vehicle's site and the ground's are the default one.
+    assert_eq!(b.sim.scene(), &shared::models::scene::Scene::default());
+
+    let (code, r) = b
+        .call(
+            "PUT",
+            "/scene/valves/valve-2",
+            Some(pose.clone()),
+            Some(TOKEN),
+        )
+        .await;
+    assert_eq!(code, StatusCode::OK, "{r}");
+    assert_eq!(r["valve"]["panel"], "panel-1");
+    assert_eq!(r["commands"][0]["vehicle"], "rov-1", "{r}");
+    let id = r["commands"][0]["command_id"].as_str().unwrap().to_string();
+    for _ in 0..5 {
+        b.tick();
+    }
+    assert_eq!(b.sim.scene().valves[1].pose.position[1], 0.8);
+    let (_, c) = b.call("GET", &format!("/commands/{id}"), None, None).await;
+    assert_eq!(c["state"], "succeeded", "{c}");
+
+    // Kept in the data folder: a server started on it has the moved valve.
+    let (store, _) = Store::open(&b.data).unwrap();
+    let kept = store.load_scene().unwrap().unwrap();
+    assert_eq!(kept.valves[1].pose.position[1], 0.8);
+    let (_, now) = b.call("GET", "/scene", None, None).await;
+    assert_eq!(now["valves"][1]["position"][1], 0.8);
 }

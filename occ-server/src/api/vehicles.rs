@@ -97,7 +97,12 @@ pub async fn execute(
         .status
         .as_ref()
         .ok_or_else(|| ApiError::conflict(format!("no status from {id} yet")))?;
-    crate::reach::check_world_target(status, &req.target, &skill.goal())?;
+    crate::reach::check_world_target(
+        status,
+        &req.target,
+        &skill.goal(),
+        &st.gateway.ground.scene(),
+    )?;
     // Only what the vehicle needs crosses the link: the skill's compact form, without its band.
     let upload = SkillUpload::of(&skill)
         .map_err(|e| ApiError::internal("preparing a skill for upload", e))?;

@@ -130,7 +130,7 @@ pub fn telemetry_rates(bandwidth_bps: f64, status_bytes: usize, frame_bytes: usi
 
 fn grasp_error(sim: &Simulation) -> (f64, f64) {
     let ee = sim.ee_isometry_world();
-    let target = sim.scene().valve.to_isometry();
+    let target = sim.scene().valve().to_isometry();
     (
         (ee.translation.vector - target.translation.vector).norm(),
         ee.rotation.angle_to(&target.rotation).to_degrees(),
@@ -142,7 +142,7 @@ fn video_view(sim: &Simulation, stamp: f64) -> VideoView {
     let vehicle = sim.vehicle_isometry().inverse();
     VideoView {
         stamp,
-        target_in_vehicle: Pose::from_isometry(&(vehicle * sim.scene().valve.to_isometry())),
+        target_in_vehicle: Pose::from_isometry(&(vehicle * sim.scene().valve().to_isometry())),
         jaws_in_vehicle: Pose::from_isometry(&(vehicle * sim.ee_isometry_world())),
     }
 }
@@ -159,7 +159,7 @@ pub fn run_scene(fixture: &Fixture, seed: u64) -> Scene {
     fixture
         .demo_scene
         .clone()
-        .with_valve(moved_valve(&fixture.demo_scene.valve, seed))
+        .with_valve(moved_valve(&fixture.demo_scene.valve(), seed))
 }
 
 /// How long a task may take before the run counts as failed (s): 90 s plus 25 round trips.
@@ -354,7 +354,7 @@ pub fn run(fixture: &Fixture, spec: &RunSpec) -> Result<(RunRecord, Option<Trace
                         task_start = Some(t);
                         let request = ExecuteRequest {
                             skill_id: skill.id.clone(),
-                            target: sim.scene().valve,
+                            target: sim.scene().valve(),
                             tolerance: Tolerance {
                                 position_m: TOLERANCE_M,
                                 orientation_rad: TOLERANCE_DEG.to_radians(),
@@ -476,7 +476,7 @@ pub fn run(fixture: &Fixture, spec: &RunSpec) -> Result<(RunRecord, Option<Trace
                 vehicle: sim.vehicle_pose(),
                 ee: sim.ee_pose_world(),
                 ee_base: sim.ee_pose_base(),
-                target: sim.scene().valve,
+                target: sim.scene().valve(),
                 gripper_opening: sim.gripper().opening,
                 grasped: sim.gripper().grasped,
                 hand: last_hand,

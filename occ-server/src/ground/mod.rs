@@ -22,7 +22,7 @@ pub mod trust;
 
 pub use self::core::{
     CommandRecord, ExecuteRequest, GroundConfig, GroundCore, GroundError, GroundOutput, Incoming,
-    JOURNAL_VERSION,
+    ValveMoved, JOURNAL_VERSION,
 };
 pub use fleet::{AlertLevel, VehicleInfo};
 pub use keystore::KeyStore;
@@ -30,6 +30,7 @@ pub use net::{Ground, GroundClock};
 pub use teleop::ClientId;
 pub use trust::AuthCounters;
 
+use shared::models::scene::Scene;
 use shared::wire::protocol::{Status, TrackedCommand, VideoFrameMeta};
 use std::sync::Arc;
 
@@ -53,6 +54,8 @@ pub enum GroundEvent {
         received_s: f64,
     },
     Command(TrackedCommand),
+    /// The work site changed (a valve moved): the whole site as it is now.
+    Scene(Arc<Scene>),
     Vehicle {
         vehicle: String,
         alive: bool,

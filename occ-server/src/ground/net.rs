@@ -346,6 +346,21 @@ impl Ground {
             .with_core(Vec::new(), |c, now| c.set_mode(now, vehicle, mode))
     }
 
+    /// The work site as the ground knows it.
+    pub fn scene(&self) -> shared::models::scene::Scene {
+        self.inner.lock().scene().clone()
+    }
+
+    /// See [`GroundCore::move_valve`].
+    pub fn move_valve(
+        &self,
+        id: &str,
+        pose: shared::pose::Pose,
+    ) -> Result<super::ValveMoved, GroundError> {
+        self.inner
+            .with_core(Vec::new(), |c, now| c.move_valve(now, id, pose))
+    }
+
     /// A new teleoperation source (one per console connection).
     pub fn new_client(&self) -> ClientId {
         ClientId(self.inner.next_client.fetch_add(1, Ordering::Relaxed))

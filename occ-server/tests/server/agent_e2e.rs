@@ -110,7 +110,7 @@ async fn a_skill_crosses_a_600_ms_lossy_link_and_the_vehicle_grips_the_valve() {
 
     let skill = learned_skill();
     ground.register_skill("valve-grip", skill);
-    let valve = Scene::default().valve;
+    let valve = Scene::default().valve();
     let tolerance = Tolerance::default();
     let id = ground
         .execute(

@@ -237,5 +237,5 @@ async fn the_live_skill_cell_agrees_with_the_fast_harness_run_of_the_same_seed()
 
 /// The execute target of the live run: the moved valve's world pose, as the harness sends it.
 fn config_valve(fixture: &harness::Fixture) -> shared::pose::Pose {
-    harness::run_scene(fixture, LIVE_SEED).valve
+    harness::run_scene(fixture, LIVE_SEED).valve()
 }

@@ -372,7 +372,7 @@ async fn a_command_lost_several_times_is_delivered_and_executed_exactly_once() {
         "{:?}",
         ground.vehicles()
     );
-    let valve = Scene::default().valve;
+    let valve = Scene::default().valve();
     let distance_to_valve = |s: &Status| {
         let (ee, v) = (s.ee.position, valve.position);
         ((ee[0] - v[0]).powi(2) + (ee[1] - v[1]).powi(2) + (ee[2] - v[2]).powi(2)).sqrt()

@@ -427,3 +427,33 @@ fn learn_flags_an_outlier_and_leaves_it_out_with_exclude() {
 fn stdout_of(o: &Output) -> String {
     String::from_utf8_lossy(&o.stdout).into_owned()
 }
+
+#[test]
+fn a_site_file_that_does_not_hold_together_stops_the_server_naming_the_problem() {
+    let dir = Scratch::new("site");
+    let site = dir.path("site.json");
+    // The default site with valve-3 moved 1.5 m off its panel's face.
+    let mut v = serde_json::to_value(shared::models::scene::Scene::default()).unwrap();
+    v["valves"][2]["position"][0] = 0.8.into();
+    std::fs::write(&site, v.to_string()).unwrap();
+    let o = run(bin()
+        .args([
+            "--http",
+            "127.0.0.1:0",
+            "--no-agent",
+            "--foxglove",
+            "off",
+            "--data",
+        ])
+        .arg(dir.path("data"))
+        .arg("--scene")
+        .arg(&site));
+    assert!(!o.status.success());
+    let said = stderr(&o);
+    assert!(
+        said.contains("--scene") && said.contains("valve-3 is not on the face of panel panel-1"),
+        "{said}"
+    );
+    // Nothing was kept: the data folder holds no site.
+    assert!(!dir.path("data").join("scene.json").exists());
+}

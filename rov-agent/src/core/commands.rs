@@ -1,6 +1,6 @@
 //! One command that passed the gate: acknowledged, then acted on (mode changes, teleoperation
-//! input, skill upload, execute, abort, and the supervision of a running skill: nudge, pause,
-//! resume).
+//! input, skill upload, execute, abort, the supervision of a running skill: nudge, pause,
+//! resume, and a valve of the simulated site moved).
 
 use super::skill::{ExecuteOrder, ParkedExecute, SupervisionRefusal};
 use super::{Activity, AgentCore, SkillRefusal, StepOutput, TeleopState};
@@ -12,7 +12,7 @@ use shared::wire::protocol::{Command, Message, Mode, Outcome, Reply, ReplyBody, 
 impl AgentCore {
     pub(super) fn handle(
         &mut self,
-        sim: &Simulation,
+        sim: &mut Simulation,
         now: f64,
         payload: &[u8],
         out: &mut StepOutput,
@@ -53,7 +53,7 @@ impl AgentCore {
 
     fn act(
         &mut self,
-        sim: &Simulation,
+        sim: &mut Simulation,
         now: f64,
         id: &str,
         command: Command,
@@ -209,6 +209,12 @@ impl AgentCore {
                 }
                 self.result(out, &id, now, Outcome::Succeeded, None, None);
             }
+            // The simulated site changes (a valve moved by the operator's `PUT /scene/valves`);
+            // a skill running at that valve finds its target gone, as it would at sea.
+            Command::MoveValve { valve_id, pose } => match sim.move_valve(&valve_id, pose) {
+                Ok(()) => self.result(out, &id, now, Outcome::Succeeded, None, None),
+                Err(e) => self.result(out, &id, now, Outcome::Failed, None, Some(e.to_string())),
+            },
         }
     }
 }

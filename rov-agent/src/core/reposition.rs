@@ -6,7 +6,7 @@
 //! the jaws stay open.
 
 use nalgebra::{Isometry3, Translation3};
-use shared::models::standoff::{standoff, NoStandoff};
+use shared::models::standoff::{standoff, transit_clear, NoStandoff};
 use shared::pose::Pose;
 use shared::wire::protocol::{GripperCommand, Outcome};
 
@@ -70,21 +70,24 @@ impl Transit {
     }
 }
 
-/// The standoff for `target` with this vehicle's arm mount, hull and scene.
+/// The standoff for `target` with this vehicle's arm mount, hull and scene, and a straight transit
+/// to it from where the vehicle is that keeps the hull clear of every panel.
 pub(super) fn standoff_for(
     sim: &Simulation,
     target: &Pose,
     goal_in_base: &Pose,
 ) -> Result<Pose, NoStandoff> {
     let profile = &sim.config().profile;
-    standoff(
+    let station = standoff(
         target,
         goal_in_base,
         profile.arm.mount_m,
         profile.size_m,
         sim.arm_model(),
         sim.scene(),
-    )
+    )?;
+    transit_clear(&sim.vehicle_pose(), &station, profile.size_m, sim.scene())?;
+    Ok(station)
 }
 
 impl AgentCore {

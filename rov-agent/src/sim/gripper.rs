@@ -35,6 +35,8 @@ pub(super) struct Gripper {
 /// A grip on the bar and what it carries.
 #[derive(Debug, Clone, PartialEq)]
 pub(super) struct Hold {
+    /// Which valve of the scene the jaws hold (index into its valves).
+    pub(super) valve: usize,
     /// The grip frame in the tool link's frame (it moves with the jaws).
     on_link: Isometry3<f64>,
     /// The grip frame when the jaws closed, world frame: origin on the bar's axis level with the
@@ -77,7 +79,7 @@ impl Simulation {
         let step = dt / JAW_STROKE_TIME_S;
         if self.gripper.closing {
             // The jaws stop on the bar when it is between them, and stay on it while they hold it.
-            let stop = if self.gripper.hold.is_some() || self.handle_between_jaws() {
+            let stop = if self.gripper.hold.is_some() || self.valve_between_jaws().is_some() {
                 self.opening_on_bar()
             } else {
                 0.0
@@ -102,21 +104,30 @@ impl Simulation {
             self.read_hold();
         } else if self.gripper.closing
             && (self.gripper.opening - self.opening_on_bar()).abs() < 1e-9
-            && self.handle_between_jaws()
         {
-            self.make_hold();
+            if let Some(valve) = self.valve_between_jaws() {
+                self.make_hold(valve);
+            }
         }
     }
 
-    /// The tool point's position along the bar's axis (m from its centre) and the bar's axis.
-    fn along_bar(&self) -> (f64, Vector3<f64>) {
-        let valve = self.scene.valve.to_isometry();
+    /// The grasp pose of valve `i` (world frame).
+    fn valve_iso(&self, i: usize) -> Isometry3<f64> {
+        self.scene
+            .valves
+            .get(i)
+            .map_or(Isometry3::identity(), |v| v.pose.to_isometry())
+    }
+
+    /// The tool point's position along valve `i`'s bar axis (m from its centre) and that axis.
+    fn along_bar(&self, i: usize) -> (f64, Vector3<f64>) {
+        let valve = self.valve_iso(i);
         let bar_axis = valve.rotation * Vector3::z();
         let p = self.ee_isometry_world().translation.vector;
         ((p - valve.translation.vector).dot(&bar_axis), bar_axis)
     }
 
-    fn make_hold(&mut self) {
+    fn make_hold(&mut self, i: usize) {
         let Some(&tool) = self.h.links.last() else {
             return;
         };
@@ -126,8 +137,8 @@ impl Simulation {
         ) else {
             return;
         };
-        let valve = self.scene.valve.to_isometry();
-        let (s, bar_axis) = self.along_bar();
+        let valve = self.valve_iso(i);
+        let (s, bar_axis) = self.along_bar(i);
         let frame = Isometry3::from_parts(
             Translation3::from(valve.translation.vector + bar_axis * s),
             valve.rotation,
@@ -153,6 +164,7 @@ impl Simulation {
         };
         if self.reroot_arm(&root).is_ok() {
             self.gripper.hold = Some(Hold {
+                valve: i,
                 on_link,
                 frame,
                 closed_at_m: s,
@@ -296,24 +308,38 @@ impl Simulation {
         Some((grip.translation.vector - hold.frame.translation.vector).norm())
     }
 
-    /// True when the valve bar lies between the jaws: within the capture distance of the tool centre
-    /// point, and across the jaws (the bar is not along the approach or the closing direction).
+    /// True when a valve bar lies between the jaws.
     pub fn handle_between_jaws(&self) -> bool {
+        self.valve_between_jaws().is_some()
+    }
+
+    /// The valve (index into the scene's valves) whose bar lies between the jaws: within the
+    /// capture distance of the tool centre point, and across the jaws (the bar is not along the
+    /// approach or the closing direction). Valves stand far apart, so at most one does.
+    pub fn valve_between_jaws(&self) -> Option<usize> {
         if !self.config.arm_enabled {
-            return false;
+            return None;
         }
         let tool = self.ee_isometry_world();
-        let valve = self.scene.valve.to_isometry();
-        let bar_axis = valve.rotation * Vector3::z();
         let half = 0.5 * self.scene.handle_length_m;
-        let c = valve.translation.vector;
         let p = tool.translation.vector;
-        let s = (p - c).dot(&bar_axis).clamp(-half, half);
-        let distance = (p - (c + bar_axis * s)).norm();
         let approach = tool.rotation * Vector3::x();
         let closing = tool.rotation * Vector3::y();
-        distance <= GRASP_CAPTURE_M
-            && approach.dot(&bar_axis).abs() < 0.5
-            && closing.dot(&bar_axis).abs() < 0.5
+        (0..self.scene.valves.len()).find(|&i| {
+            let valve = self.valve_iso(i);
+            let bar_axis = valve.rotation * Vector3::z();
+            let c = valve.translation.vector;
+            let s = (p - c).dot(&bar_axis).clamp(-half, half);
+            let distance = (p - (c + bar_axis * s)).norm();
+            distance <= GRASP_CAPTURE_M
+                && approach.dot(&bar_axis).abs() < 0.5
+                && closing.dot(&bar_axis).abs() < 0.5
+        })
+    }
+
+    /// The id of the valve the jaws hold.
+    pub fn held_valve(&self) -> Option<&str> {
+        let i = self.gripper.hold.as_ref()?.valve;
+        self.scene.valves.get(i).map(|v| v.id.as_str())
     }
 }

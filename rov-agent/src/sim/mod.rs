@@ -375,6 +375,7 @@ impl Simulation {
             },
             hold_wrench: hold.map(|h| h.wrench),
             slid_m: hold.map(|h| h.slid_m),
+            valve: self.held_valve().map(str::to_string),
         }
     }
 

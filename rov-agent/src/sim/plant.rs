@@ -6,6 +6,7 @@ use nalgebra::{Isometry3, Point3, Translation3, Vector3, Vector6};
 use rapier3d::prelude::*;
 use serde::{Deserialize, Serialize};
 use shared::models::kinematics::{Joints, N_JOINTS};
+use shared::models::scene::Scene;
 use shared::pose::Pose;
 
 use super::{SimError, Simulation};
@@ -160,52 +161,71 @@ impl Simulation {
         q
     }
 
-    /// Parts of the vehicle in contact with the panel now.
+    /// Parts of the vehicle in contact with a panel now.
     pub fn panel_contacts(&self) -> Vec<BodyPart> {
         let mut parts = Vec::new();
-        for pair in self.world.narrow_phase.contact_pairs_with(self.h.panel) {
-            if !pair.has_any_active_contact() {
-                continue;
-            }
-            let other = if pair.collider1 == self.h.panel {
-                pair.collider2
-            } else {
-                pair.collider1
-            };
-            if let Some(c) = self.world.colliders.get(other) {
-                match c.user_data {
-                    TAG_VEHICLE => parts.push(BodyPart::Vehicle),
-                    t if (TAG_ARM..TAG_ARM + N_JOINTS as u128).contains(&t) => {
-                        #[allow(clippy::cast_possible_truncation)]
-                        parts.push(BodyPart::ArmLink((t - TAG_ARM) as usize));
+        for &panel in &self.h.panels {
+            for pair in self.world.narrow_phase.contact_pairs_with(panel) {
+                if !pair.has_any_active_contact() {
+                    continue;
+                }
+                let other = if pair.collider1 == panel {
+                    pair.collider2
+                } else {
+                    pair.collider1
+                };
+                if let Some(c) = self.world.colliders.get(other) {
+                    match c.user_data {
+                        TAG_VEHICLE => parts.push(BodyPart::Vehicle),
+                        t if (TAG_ARM..TAG_ARM + N_JOINTS as u128).contains(&t) => {
+                            #[allow(clippy::cast_possible_truncation)]
+                            parts.push(BodyPart::ArmLink((t - TAG_ARM) as usize));
+                        }
+                        _ => {}
                     }
-                    _ => {}
                 }
             }
         }
         parts
     }
 
-    /// Moves the valve (a new target in the same scene).
+    /// Moves the default valve (a new target in the same site).
     pub fn set_valve(&mut self, valve: Pose) -> Result<(), SimError> {
         let scene = self.scene.clone().with_valve(valve);
         scene.validate()?;
-        // A valve that moves leaves the jaws that held it.
-        if self.scene.valve != scene.valve && self.gripper.hold.is_some() {
-            self.release_hold();
-            self.gripper.lost = Some("the valve was moved out of the jaws".to_string());
+        self.place_valves(scene);
+        Ok(())
+    }
+
+    /// Moves the valve `id` onto whichever panel's face holds `pose`.
+    pub fn move_valve(&mut self, id: &str, pose: Pose) -> Result<(), SimError> {
+        let mut scene = self.scene.clone();
+        scene.move_valve(id, pose)?;
+        self.place_valves(scene);
+        Ok(())
+    }
+
+    /// Puts every valve's colliders where `scene` has it; a valve that moves leaves the jaws
+    /// that held it.
+    fn place_valves(&mut self, scene: Scene) {
+        if let Some(i) = self.gripper.hold.as_ref().map(|h| h.valve) {
+            if self.scene.valves.get(i) != scene.valves.get(i) {
+                self.release_hold();
+                self.gripper.lost = Some("the valve was moved out of the jaws".to_string());
+            }
         }
         self.scene = scene;
-        let iso = self.scene.valve.to_isometry();
-        let stem_len = world::stem_length(&self.scene);
-        if let Some(c) = self.world.colliders.get_mut(self.h.valve_handle) {
-            c.set_position(iso_r(&world::handle_pose(&iso)));
-        }
-        if let Some(c) = self.world.colliders.get_mut(self.h.valve_stem) {
-            c.set_position(iso_r(&world::stem_pose(&iso, stem_len)));
+        for (v, c) in self.scene.valves.iter().zip(&self.h.valves) {
+            let iso = v.pose.to_isometry();
+            let stem_len = world::stem_length(&self.scene, v);
+            if let Some(c) = self.world.colliders.get_mut(c.handle) {
+                c.set_position(iso_r(&world::handle_pose(&iso)));
+            }
+            if let Some(c) = self.world.colliders.get_mut(c.stem) {
+                c.set_position(iso_r(&world::stem_pose(&iso, stem_len)));
+            }
         }
         self.world.detect_collisions(&(), &());
-        Ok(())
     }
 
     /// Kinetic energy of vehicle (with its added mass, relative to still water) and arm links (J).

@@ -9,14 +9,11 @@ use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use thiserror::Error;
 
 use crate::models::kinematics::{is_reachable, ArmModel};
-use crate::models::scene::Scene;
+use crate::models::scene::{Scene, MAX_OFF_FACE_M};
 use crate::pose::Pose;
 
 /// Clearance the hull keeps from the panel and the seabed (m).
 pub const HULL_CLEARANCE_M: f64 = 0.1;
-/// How far in front of the panel's face a valve's grasp pose may stand (m).
-pub const MAX_OFF_FACE_M: f64 = 0.5;
-
 /// How far a goal (base frame) may lie from the skill's demonstrated goal before the vehicle
 /// repositions rather than reach for it from where it is. The skill is validated by the latency
 /// experiment over targets up to 12 cm across, 8 cm up and down and 5 deg about the axis from the
@@ -32,21 +29,6 @@ pub fn beyond_demonstrated(goal: &Pose, demonstrated: &Pose) -> bool {
         || goal.rotation().angle_to(&demonstrated.rotation()) > REPOSITION_BEYOND_RAD
 }
 
-/// Whether `target` is a valve on the panel: on its face (the side facing -x of the panel's
-/// frame), within its extent, at most [`MAX_OFF_FACE_M`] in front of it, approached into it.
-pub fn on_panel(target: &Pose, scene: &Scene) -> bool {
-    let panel = scene.panel.to_isometry();
-    let [thick, width, height] = scene.panel_size_m;
-    let local = panel.inverse() * target.to_isometry();
-    let p = local.translation.vector;
-    let off_face = -0.5 * thick - p.x;
-    let approach = local.rotation * Vector3::x();
-    (0.0..=MAX_OFF_FACE_M).contains(&off_face)
-        && p.y.abs() <= 0.5 * width
-        && p.z.abs() <= 0.5 * height
-        && approach.x > 0.5
-}
-
 /// Why no standoff serves a target, in words for the operator.
 #[derive(Debug, Clone, PartialEq, Error)]
 pub enum NoStandoff {
@@ -56,10 +38,11 @@ pub enum NoStandoff {
     )]
     Tilted { tilt_deg: f64 },
     #[error(
-        "the target is not a valve on the panel: it must lie on the panel's face (within its \
-         {width:.1} x {height:.1} m, up to {MAX_OFF_FACE_M} m in front of it) and face into it"
+        "the target is not a valve on a panel: it must lie on the face of one of the site's \
+         {panels} panels (within its width and height, up to {MAX_OFF_FACE_M} m in front of it) \
+         and face into it"
     )]
-    NotOnPanel { width: f64, height: f64 },
+    NotOnPanel { panels: usize },
     #[error(
         "the skill's goal is outside the arm's workspace: no station makes the target reachable"
     )]
@@ -71,6 +54,68 @@ pub enum NoStandoff {
          (clearance {HULL_CLEARANCE_M} m)"
     )]
     BelowSeabed { depth: f64, seabed: f64 },
+    #[error(
+        "the straight transit to the station would take the hull through {panel}, {at_m:.1} m \
+         along its {length_m:.1} m: fly the vehicle clear of it first"
+    )]
+    TransitThroughPanel {
+        panel: String,
+        at_m: f64,
+        length_m: f64,
+    },
+}
+
+/// Where a transit is checked: at most this far (m) and this turn (rad) apart.
+const TRANSIT_STEP_M: f64 = 0.05;
+const TRANSIT_STEP_RAD: f64 = 0.035;
+
+/// Whether the hull stays clear of every panel on the straight transit from `from` to `to`
+/// (body poses, world frame), as the vehicle flies it: position along the line, heading turned
+/// evenly. The hull keeps half the station's clearance on the way; a panel the hull is already
+/// that close to at the start does not stop it leaving.
+pub fn transit_clear(
+    from: &Pose,
+    to: &Pose,
+    hull: [f64; 3],
+    scene: &Scene,
+) -> Result<(), NoStandoff> {
+    let (a, b) = (from.to_isometry(), to.to_isometry());
+    let length = (b.translation.vector - a.translation.vector).norm();
+    let turn = a.rotation.angle_to(&b.rotation);
+    let steps = ((length / TRANSIT_STEP_M)
+        .max(turn / TRANSIT_STEP_RAD)
+        .ceil() as usize)
+        .max(1);
+    let half_hull = Vector3::from(hull) * 0.5 + Vector3::repeat(0.5 * HULL_CLEARANCE_M);
+    let touches = |at: &Isometry3<f64>, p: &crate::models::scene::Panel| {
+        boxes_overlap(
+            at,
+            &half_hull,
+            &p.pose.to_isometry(),
+            &(Vector3::from(p.size_m) * 0.5),
+        )
+    };
+    for p in &scene.panels {
+        if touches(&a, p) {
+            continue;
+        }
+        for k in 1..=steps {
+            #[allow(clippy::cast_precision_loss)]
+            let s = k as f64 / steps as f64;
+            let at = Isometry3::from_parts(
+                Translation3::from(a.translation.vector.lerp(&b.translation.vector, s)),
+                a.rotation.slerp(&b.rotation, s),
+            );
+            if touches(&at, p) {
+                return Err(NoStandoff::TransitThroughPanel {
+                    panel: p.id.clone(),
+                    at_m: s * length,
+                    length_m: length,
+                });
+            }
+        }
+    }
+    Ok(())
 }
 
 /// The vehicle's body pose (world frame) from which the arm base sees `target` as the skill's
@@ -86,10 +131,9 @@ pub fn standoff(
     arm: &ArmModel,
     scene: &Scene,
 ) -> Result<Pose, NoStandoff> {
-    if !on_panel(target, scene) {
+    if scene.panel_holding(target).is_none() {
         return Err(NoStandoff::NotOnPanel {
-            width: scene.panel_size_m[1],
-            height: scene.panel_size_m[2],
+            panels: scene.panels.len(),
         });
     }
     let t = target.to_isometry();
@@ -127,14 +171,16 @@ pub fn standoff(
             seabed: scene.seabed_depth_m,
         });
     }
-    let half_panel = Vector3::from(scene.panel_size_m) * 0.5;
     let margin = Vector3::repeat(HULL_CLEARANCE_M);
-    if boxes_overlap(
-        &body,
-        &(half_hull + margin),
-        &scene.panel.to_isometry(),
-        &half_panel,
-    ) {
+    let in_a_panel = scene.panels.iter().any(|p| {
+        boxes_overlap(
+            &body,
+            &(half_hull + margin),
+            &p.pose.to_isometry(),
+            &(Vector3::from(p.size_m) * 0.5),
+        )
+    });
+    if in_a_panel {
         return Err(NoStandoff::InPanel);
     }
     Ok(Pose::from_isometry(&body))
@@ -181,7 +227,7 @@ mod tests {
     /// The default valve as the arm base sees it from the vehicle's start.
     fn demonstrated_goal(scene: &Scene) -> Pose {
         let base = scene.vehicle_start.to_isometry() * Translation3::from(Vector3::from(MOUNT));
-        Pose::from_isometry(&(base.inverse() * scene.valve.to_isometry()))
+        Pose::from_isometry(&(base.inverse() * scene.valve().to_isometry()))
     }
 
     fn close(a: &Pose, b: &Pose) -> bool {
@@ -194,10 +240,10 @@ mod tests {
         let scene = Scene::default();
         let arm = ArmModel::work_class();
         let goal = demonstrated_goal(&scene);
-        let here = standoff(&scene.valve, &goal, MOUNT, HULL, &arm, &scene).unwrap();
+        let here = standoff(&scene.valve(), &goal, MOUNT, HULL, &arm, &scene).unwrap();
         assert!(close(&here, &scene.vehicle_start), "{here:?}");
         // 0.5 m across the panel and 0.3 m up: the station moves by exactly that.
-        let mut moved = scene.valve;
+        let mut moved = scene.valve();
         moved.position[1] += 0.5;
         moved.position[2] -= 0.3;
         let there = standoff(&moved, &goal, MOUNT, HULL, &arm, &scene).unwrap();
@@ -215,7 +261,7 @@ mod tests {
         // 30 deg about the valve's x (its stem, into the panel): the bar tilts, the station does
         // not roll; the arm's tool roll takes the 30 deg.
         let turn = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 30f64.to_radians());
-        let valve = scene.valve.to_isometry();
+        let valve = scene.valve().to_isometry();
         let turned = Pose::from_isometry(&Isometry3::from_parts(
             valve.translation,
             valve.rotation * turn,
@@ -236,12 +282,11 @@ mod tests {
                 turn_site * iso.rotation,
             ))
         };
-        let turned_site = Scene {
-            panel: about_start(&scene.panel),
-            valve: about_start(&scene.valve),
-            ..scene.clone()
-        };
-        let station = standoff(&turned_site.valve, &goal, MOUNT, HULL, &arm, &turned_site).unwrap();
+        let mut panel = scene.panel().clone();
+        panel.pose = about_start(&panel.pose);
+        let turned_site = Scene::single(panel, about_start(&scene.valve()), &scene);
+        let station =
+            standoff(&turned_site.valve(), &goal, MOUNT, HULL, &arm, &turned_site).unwrap();
         assert!((station.translation() - scene.vehicle_start.translation()).norm() < 1e-9);
         let heading = station.rotation() * Vector3::x();
         assert!(
@@ -264,11 +309,11 @@ mod tests {
         ))
         .orientation;
         assert!(matches!(
-            standoff(&scene.valve, &steep, MOUNT, HULL, &arm, &scene),
+            standoff(&scene.valve(), &steep, MOUNT, HULL, &arm, &scene),
             Err(NoStandoff::Tilted { .. })
         ));
         // Facing up (turned 90 deg about the lateral axis): not a valve on the panel.
-        let valve = scene.valve.to_isometry();
+        let valve = scene.valve().to_isometry();
         let tip = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), 90f64.to_radians());
         let tipped = Pose::from_isometry(&Isometry3::from_parts(
             valve.translation,
@@ -285,12 +330,12 @@ mod tests {
             ..scene.clone()
         };
         assert!(matches!(
-            standoff(&scene.valve, &goal, MOUNT, HULL, &arm, &shallow),
+            standoff(&scene.valve(), &goal, MOUNT, HULL, &arm, &shallow),
             Err(NoStandoff::BelowSeabed { .. })
         ));
         // Behind the panel, or in open water 20 m off: not a valve on the panel.
         for dx in [1.5, -20.0] {
-            let mut off = scene.valve;
+            let mut off = scene.valve();
             off.position[0] += dx;
             assert!(matches!(
                 standoff(&off, &goal, MOUNT, HULL, &arm, &scene),
@@ -303,7 +348,7 @@ mod tests {
         close_goal.position[0] = 0.8;
         assert_eq!(
             standoff(
-                &scene.valve,
+                &scene.valve(),
                 &close_goal,
                 MOUNT,
                 [4.4, 1.3, 1.5],
@@ -316,8 +361,51 @@ mod tests {
         let mut far_goal = goal;
         far_goal.position[0] = 3.0;
         assert_eq!(
-            standoff(&scene.valve, &far_goal, MOUNT, HULL, &arm, &scene),
+            standoff(&scene.valve(), &far_goal, MOUNT, HULL, &arm, &scene),
             Err(NoStandoff::GoalOutOfReach)
+        );
+    }
+
+    #[test]
+    fn a_transit_through_a_panel_is_refused_and_one_around_it_is_not() {
+        let scene = Scene::default();
+        let arm = ArmModel::work_class();
+        let goal = demonstrated_goal(&scene);
+        // From behind panel-1 (north of it) to the station of valve-1 (south of it): straight
+        // through the panel.
+        let station = standoff(&scene.valve(), &goal, MOUNT, HULL, &arm, &scene).unwrap();
+        let mut behind = station;
+        behind.position[0] = 4.5;
+        let refused = transit_clear(&behind, &station, HULL, &scene).unwrap_err();
+        match &refused {
+            NoStandoff::TransitThroughPanel {
+                panel,
+                at_m,
+                length_m,
+            } => {
+                assert_eq!(panel, "panel-1");
+                assert!((length_m - 4.5).abs() < 1e-9);
+                // Half the hull (1.15 m) and 5 cm behind its centre, its stern reaches the panel's
+                // back (x 2.5 m) with the centre at 3.7 m: 0.8 m along.
+                assert!((at_m - 0.8).abs() < 0.06, "{at_m}");
+            }
+            other => panic!("{other:?}"),
+        }
+        assert!(refused.to_string().contains("through panel-1"), "{refused}");
+        // From the start to valve-4's station on panel-2, turning to the west: clear.
+        let v4 = scene.valves[3].pose;
+        let to_v4 = standoff(&v4, &goal, MOUNT, HULL, &arm, &scene).unwrap();
+        assert_eq!(
+            transit_clear(&scene.vehicle_start, &to_v4, HULL, &scene),
+            Ok(())
+        );
+        // Already within the clearance of a panel at the start (the bow 3 cm off its face):
+        // leaving is allowed.
+        let mut close = scene.vehicle_start;
+        close.position[0] = 1.22;
+        assert_eq!(
+            transit_clear(&close, &scene.vehicle_start, HULL, &scene),
+            Ok(())
         );
     }
 

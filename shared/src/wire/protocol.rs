@@ -55,7 +55,7 @@ pub enum Mode {
 }
 
 /// Gripper state as reported in status.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 pub struct GripperStatus {
     /// 0 = closed, 1 = fully open.
     pub opening: f64,
@@ -73,6 +73,9 @@ pub struct GripperStatus {
     /// the bar's axis). A pull beyond the jaws' friction slides them.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub slid_m: Option<f64>,
+    /// While grasped: the id of the valve held (`GET /scene`'s `valves`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub valve: Option<String>,
 }
 
 /// Vehicle status, published on `rov/<id>/status` (contracts: at least v, vehicle, t, mode, pose, ee).
@@ -353,6 +356,13 @@ pub enum Command {
     SetMode {
         mode: Mode,
     },
+    /// A simulated vehicle moves valve `valve_id` of its site to `pose` (world frame), onto
+    /// whichever panel's face holds it (`PUT /api/v1/scene/valves/{id}`). Refused with the reason
+    /// when its site has no such valve or no panel holds the pose.
+    MoveValve {
+        valve_id: String,
+        pose: Pose,
+    },
 }
 
 impl Command {
@@ -367,6 +377,7 @@ impl Command {
             Command::Resume { .. } => "resume",
             Command::Teleop { .. } => "teleop",
             Command::SetMode { .. } => "set_mode",
+            Command::MoveValve { .. } => "move_valve",
         }
     }
 

@@ -13,8 +13,9 @@ import { view } from "./view.js";
 
 export function initAct() {
   $("#target-valve").onclick = () => {
-    if (state.scene) setTarget(state.scene.valve);
-    else notify("error", "the scene (valve pose) is not loaded yet");
+    if (!state.scene) return notify("error", "the site (GET /scene) is not loaded yet");
+    const valve = siteValves(state.scene).find((v) => v.id === $("#target-valve-id").value);
+    onValvePicked(valve || { id: "valve-1", ...state.scene.valve });
   };
 
   action($("#act-preview"), async () => {
@@ -108,10 +109,34 @@ export function setTarget(pose) {
   view.setTarget(pose);
 }
 
-/** A click on the valve in the 3D view. */
+/** A valve picked (a click in the 3D view, or the list): its grasp pose becomes the target. */
 export function onValvePicked(valve) {
-  setTarget(valve);
-  notify("info", `target set to the valve at ${fmtVec(valve.position)}`);
+  setTarget({ position: valve.position, orientation: valve.orientation });
+  const select = $("#target-valve-id");
+  if (valve.id && [...select.options].some((o) => o.value === valve.id)) select.value = valve.id;
+  notify("info", `target set to ${valve.id || "the valve"} at ${fmtVec(valve.position)}${valve.panel ? ` on ${valve.panel}` : ""}`);
+}
+
+/** The site's valves: `valves`, or the one `valve` of a first-format site. */
+function siteValves(scene) {
+  return scene.valves || [{ id: "valve-1", ...scene.valve }];
+}
+
+/** The site arrived or changed (a valve moved): the list of valves follows it. */
+export function onScene(scene) {
+  state.scene = scene;
+  view.setScene(scene);
+  const select = $("#target-valve-id");
+  const keep = select.value;
+  select.replaceChildren(
+    ...siteValves(scene).map((v) => {
+      const o = document.createElement("option");
+      o.value = v.id;
+      o.textContent = v.panel ? `${v.id} (${v.panel})` : v.id;
+      return o;
+    }),
+  );
+  if ([...select.options].some((o) => o.value === keep)) select.value = keep;
 }
 
 /** The typed target, checked: finite numbers and a non-zero quaternion (normalised here). */

@@ -2,7 +2,7 @@
 // ARCHITECTURE.md); state lives in state.js and views are redrawn from it. Every API failure reaches
 // the operator in words (api.js notifies; messages.js lists them).
 
-import { initAct, onValvePicked, setTarget } from "./act.js";
+import { initAct, onScene, onValvePicked, setTarget } from "./act.js";
 import { renderAlerts } from "./alerts.js";
 import { loadCommands } from "./commands.js";
 import { initControl, renderLease } from "./control.js";
@@ -59,8 +59,7 @@ afterEachAction(renderRecording);
 async function start() {
   const results = await Promise.allSettled([
     api.get("/scene").then((s) => {
-      state.scene = s;
-      view.setScene(s);
+      onScene(s);
       if (!state.target) setTarget(s.valve);
     }),
     loadLink(),
@@ -77,9 +76,14 @@ async function start() {
 renderRecording();
 start();
 
-// For the end-to-end test and for operators' own scripts: where the valve is on screen right now.
+// For the end-to-end test and for operators' own scripts: where a valve (the default one without
+// an id) is on screen right now.
 window.occConsole = {
-  valveOnScreen: () => (state.scene ? view.screenOf(state.scene.valve.position) : null),
+  valveOnScreen: (id) => {
+    if (!state.scene) return null;
+    const valve = id ? (state.scene.valves || []).find((v) => v.id === id) : state.scene.valve;
+    return valve ? view.screenOf(valve.position) : null;
+  },
   state,
   view,
   showSkills,

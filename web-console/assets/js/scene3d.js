@@ -72,6 +72,18 @@ function bandTube(centres, radii, color) {
   return new THREE.Mesh(geometry, material);
 }
 
+/** A valve's stem: from the bar's axis to its panel's face along the face's normal (as
+ * shared::scene's Panel::stem_length: at least 2 cm, at most 1 m). */
+function stemLength(valve, panel) {
+  if (!panel) return 0.1;
+  const q = quat(panel.orientation);
+  const normal = new THREE.Vector3(1, 0, 0).applyQuaternion(q);
+  const thick = (panel.size_m || [0.1])[0];
+  const face = vec(panel.position).sub(normal.clone().multiplyScalar(thick / 2));
+  const d = face.sub(vec(valve.position)).dot(normal);
+  return Math.min(1, Math.max(0.02, d));
+}
+
 function disposeChildren(group) {
   for (const child of [...group.children]) {
     group.remove(child);
@@ -354,12 +366,17 @@ export class SceneView {
     this.camera.updateProjectionMatrix();
   }
 
-  /** The fixed scenario: seabed, panel and valve (GET /scene), with the defaults of shared::scene. */
+  /**
+   * The work site (GET /scene, and again on every "scene" live message): seabed, every panel and
+   * every valve, with the defaults of shared::scene. A site of the first format (one `panel`, one
+   * `valve`) is drawn as a site of one panel and one valve.
+   */
   setScene(sceneDef) {
     disposeChildren(this.sceneGroup);
     this.valveMeshes = [];
     this.sceneDef = sceneDef;
-    const size = sceneDef.panel_size_m || [0.1, 2.0, 1.6];
+    const panels = sceneDef.panels || (sceneDef.panel ? [{ id: "panel-1", ...sceneDef.panel, size_m: sceneDef.panel_size_m }] : []);
+    const valves = sceneDef.valves || [{ id: "valve-1", panel: "panel-1", ...sceneDef.valve }];
     const depth = Number.isFinite(sceneDef.depth_m) ? sceneDef.depth_m : sceneDef.valve.position[2];
     const seabedZ = Number.isFinite(sceneDef.seabed_depth_m) ? sceneDef.seabed_depth_m : depth + 2;
     const seabed = new THREE.Mesh(new THREE.PlaneGeometry(80, 80), new THREE.MeshLambertMaterial({ color: 0x2e3b33, side: THREE.DoubleSide }));
@@ -371,46 +388,50 @@ export class SceneView {
     grid.position.set(sceneDef.valve.position[0], sceneDef.valve.position[1], seabedZ - 0.01);
     this.sceneGroup.add(grid);
 
-    if (sceneDef.panel) {
-      // The panel: a plate of panel_size_m (thickness along its x, width y, height z) at its centre,
-      // on a post down to the seabed.
+    const panelMat = new THREE.MeshLambertMaterial({ color: COLORS.panel });
+    for (const p of panels) {
+      // A plate of size_m (thickness along its x, width y, height z) at its centre, on a post down
+      // to the seabed.
+      const size = p.size_m || [0.1, 2.0, 1.6];
       const panel = new THREE.Group();
-      panel.position.copy(vec(sceneDef.panel.position));
-      panel.quaternion.copy(quat(sceneDef.panel.orientation));
-      panel.add(new THREE.Mesh(new THREE.BoxGeometry(size[0], size[1], size[2]), new THREE.MeshLambertMaterial({ color: COLORS.panel })));
+      panel.position.copy(vec(p.position));
+      panel.quaternion.copy(quat(p.orientation));
+      panel.add(new THREE.Mesh(new THREE.BoxGeometry(size[0], size[1], size[2]), panelMat));
       this.sceneGroup.add(panel);
-      const bottom = sceneDef.panel.position[2] + size[2] / 2;
+      const bottom = p.position[2] + size[2] / 2;
       const postLen = seabedZ - bottom;
       if (postLen > 0.05) {
-        const post = new THREE.Mesh(new THREE.CylinderGeometry(0.06, 0.08, postLen, 10), new THREE.MeshLambertMaterial({ color: COLORS.panel }));
+        const post = new THREE.Mesh(new THREE.CylinderGeometry(0.06, 0.08, postLen, 10), panelMat);
         post.rotation.x = Math.PI / 2;
-        post.position.set(sceneDef.panel.position[0], sceneDef.panel.position[1], bottom + postLen / 2);
+        post.position.set(p.position[0], p.position[1], bottom + postLen / 2);
         this.sceneGroup.add(post);
       }
     }
 
-    // The valve handle at its grasp pose: the bar along the valve's z axis, a stem along its x axis
-    // (the approach direction) into the panel. An invisible sphere makes it easy to click.
-    const valve = new THREE.Group();
-    valve.position.copy(vec(sceneDef.valve.position));
-    valve.quaternion.copy(quat(sceneDef.valve.orientation));
-    const mat = new THREE.MeshLambertMaterial({ color: COLORS.valve, emissive: 0x331100 });
     const radius = sceneDef.handle_radius_m || 0.025;
     const length = sceneDef.handle_length_m || 0.2;
-    const handle = new THREE.Mesh(new THREE.CylinderGeometry(radius, radius, length, 12), mat);
-    handle.rotation.x = Math.PI / 2;
-    const stemLen = sceneDef.panel ? Math.max(0.02, Math.abs(sceneDef.panel.position[0] - size[0] / 2 - sceneDef.valve.position[0])) : 0.1;
-    const stem = new THREE.Mesh(new THREE.CylinderGeometry(radius * 1.2, radius * 1.2, stemLen, 12), mat);
-    stem.rotation.z = -Math.PI / 2;
-    stem.position.x = stemLen / 2;
-    const pick = new THREE.Mesh(new THREE.SphereGeometry(Math.max(0.15, length), 12, 8), new THREE.MeshBasicMaterial({ visible: false }));
-    valve.add(handle, stem, pick);
-    for (const m of [handle, stem, pick]) {
-      m.userData.valve = true;
-      this.valveMeshes.push(m);
+    for (const v of valves) {
+      // The handle at its grasp pose: the bar along the valve's z axis, a stem along its x axis (the
+      // approach direction) to its panel's face. An invisible sphere makes it easy to click.
+      const valve = new THREE.Group();
+      valve.position.copy(vec(v.position));
+      valve.quaternion.copy(quat(v.orientation));
+      const mat = new THREE.MeshLambertMaterial({ color: COLORS.valve, emissive: 0x331100 });
+      const handle = new THREE.Mesh(new THREE.CylinderGeometry(radius, radius, length, 12), mat);
+      handle.rotation.x = Math.PI / 2;
+      const stemLen = stemLength(v, panels.find((p) => p.id === v.panel));
+      const stem = new THREE.Mesh(new THREE.CylinderGeometry(radius * 1.2, radius * 1.2, stemLen, 12), mat);
+      stem.rotation.z = -Math.PI / 2;
+      stem.position.x = stemLen / 2;
+      const pick = new THREE.Mesh(new THREE.SphereGeometry(Math.max(0.15, length), 12, 8), new THREE.MeshBasicMaterial({ visible: false }));
+      valve.add(handle, stem, pick);
+      for (const m of [handle, stem, pick]) {
+        m.userData.valve = v;
+        m.userData.material = mat;
+        this.valveMeshes.push(m);
+      }
+      this.sceneGroup.add(valve);
     }
-    this.valveMaterial = mat;
-    this.sceneGroup.add(valve);
     if (!this.framed) this.frameOn(sceneDef.valve.position);
   }
 
@@ -540,23 +561,32 @@ export class SceneView {
     this.raycaster.setFromCamera(this.pointer, this.camera);
   }
 
-  hover(e) {
-    if (!this.valveMaterial) return;
+  /** The valve under the pointer, if any (its entry in the site's `valves`, and its material). */
+  valveAt(e) {
     this.ndc(e);
-    const hit = this.raycaster.intersectObjects(this.valveMeshes, false).length > 0;
-    this.valveMaterial.color.setHex(hit ? COLORS.valveHover : COLORS.valve);
-    this.renderer.domElement.style.cursor = hit ? "pointer" : "";
+    const hit = this.raycaster.intersectObjects(this.valveMeshes, false)[0];
+    return hit ? hit.object.userData : null;
+  }
+
+  hover(e) {
+    if (!this.valveMeshes.length) return;
+    const hit = this.valveAt(e);
+    for (const m of this.valveMeshes) m.userData.material.color.setHex(COLORS.valve);
+    if (hit) hit.material.color.setHex(COLORS.valveHover);
+    const canvas = this.renderer.domElement;
+    canvas.style.cursor = hit ? "pointer" : "";
+    canvas.title = hit ? `${hit.valve.id} on ${hit.valve.panel}: click to make it the target` : "";
   }
 
   click(e) {
-    this.ndc(e);
-    if (this.sceneDef && this.raycaster.intersectObjects(this.valveMeshes, false).length > 0) {
-      this.onValvePicked(this.sceneDef.valve);
+    const hit = this.sceneDef && this.valveAt(e);
+    if (hit) {
+      this.onValvePicked(hit.valve);
       return;
     }
     const hulls = [...this.vehicles.values()].map((m) => m.group.children[0]);
-    const hit = this.raycaster.intersectObjects(hulls, false)[0];
-    if (hit) this.onVehiclePicked(hit.object.userData.vehicle);
+    const vehicle = this.raycaster.intersectObjects(hulls, false)[0];
+    if (vehicle) this.onVehiclePicked(vehicle.object.userData.vehicle);
   }
 
   /** Screen position (CSS pixels, relative to the canvas) of a world point: used by the end-to-end test. */

@@ -1,6 +1,7 @@
 // The live socket: its pill in the top bar, and where each message the server pushes goes.
 
 import { Live, notify } from "./api.js";
+import { onScene } from "./act.js";
 import { onAlert } from "./alerts.js";
 import { onCommand } from "./commands.js";
 import { onLinkMessage } from "./link.js";
@@ -28,6 +29,9 @@ function onLive(msg) {
       break;
     case "command":
       onCommand(msg.command);
+      break;
+    case "scene":
+      onScene(msg.scene);
       break;
     case "vehicle":
       onVehicleMessage(msg);

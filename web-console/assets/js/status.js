@@ -12,11 +12,11 @@ const thrust = new ThrustBars($("#thrust-bars"));
  * the bar on them and how far they slid along it. */
 function gripText(g) {
   const open = `${fmt(100 * g.opening, 0)}% open`;
-  if (!g.grasped) return `${open}, not holding the valve`;
+  if (!g.grasped) return `${open}, not holding a valve`;
   const w = Array.isArray(g.hold_wrench) ? g.hold_wrench : null;
   const pull = w ? `, the bar pulls ${fmt(Math.hypot(w[0], w[1], w[2]), 0)} N (${fmtVec(w.slice(0, 3), 0)} N) and twists ${fmt(Math.hypot(w[3], w[4], w[5]), 0)} N m` : "";
   const slid = Number.isFinite(g.slid_m) ? `, slid ${fmt(1000 * g.slid_m, 1)} mm along it` : "";
-  return `${open}, holding the valve: ${fmt(g.grip_force_n, 0)} N clamp${pull}${slid}`;
+  return `${open}, holding ${g.valve || "the valve"}: ${fmt(g.grip_force_n, 0)} N clamp${pull}${slid}`;
 }
 
 /** The selected vehicle's latest status, or null. */

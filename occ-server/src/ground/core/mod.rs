@@ -9,15 +9,18 @@
 
 mod downlink;
 mod recovery;
+mod site;
 mod tracking;
 
 pub use recovery::{CommandRecord, JOURNAL_VERSION};
+pub use site::ValveMoved;
 
 use super::fleet::{Alert, AlertLevel, Fleet, VehicleInfo};
 use super::keystore::KeyStore;
 use super::teleop::{Admit, ClientId, Forwarder, TeleopTiming};
 use super::trust::{AuthCounters, Trust};
 use super::GroundEvent;
+use shared::models::scene::{Scene, SceneError};
 use shared::pose::Pose;
 use shared::wire::keys;
 use shared::wire::protocol::{
@@ -52,6 +55,9 @@ pub enum GroundError {
     /// The command journal could not be opened (see `crate::journal`).
     #[error("{0}")]
     Journal(String),
+    /// A change of the site that the site refuses (unknown valve, no panel holds the pose).
+    #[error("{0}")]
+    Scene(#[from] SceneError),
 }
 
 #[derive(Debug, Clone)]
@@ -70,6 +76,8 @@ pub struct GroundConfig {
     /// one; later changes go through `GroundCore::set_link`): the retransmission timers wait for
     /// the uplink to carry each command and for the known round trip.
     pub link: LinkHint,
+    /// The work site at start (the data folder's, a scenario file's or the default one).
+    pub scene: Scene,
 }
 
 impl Default for GroundConfig {
@@ -82,6 +90,7 @@ impl Default for GroundConfig {
             status_timeout_s: 3.0,
             teleop: TeleopTiming::default(),
             link: LinkHint::default(),
+            scene: Scene::default(),
         }
     }
 }
@@ -159,6 +168,8 @@ pub struct GroundCore {
     /// Distinguishes this OCC run's command ids from an earlier run's.
     run_id: u64,
     next_seq: u64,
+    /// The work site as the ground knows it: `GET /scene`, and what executes are checked against.
+    scene: Scene,
     out: GroundOutput,
 }
 
@@ -167,6 +178,7 @@ impl GroundCore {
     pub fn new(config: GroundConfig, first_seq: u64) -> Self {
         let mut tracker = CommandTracker::new(config.retransmit);
         tracker.set_link(config.link);
+        let scene = config.scene.clone();
         Self {
             tracker,
             teleop: Forwarder::new(config.teleop),
@@ -184,6 +196,7 @@ impl GroundCore {
             next_command: 1,
             run_id: first_seq,
             next_seq: first_seq,
+            scene,
             out: GroundOutput::default(),
         }
     }
