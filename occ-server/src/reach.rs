@@ -4,7 +4,7 @@
 
 use shared::models::kinematics::{is_reachable, ArmModel};
 use shared::models::scene::Scene;
-use shared::models::standoff::{beyond_demonstrated, standoff, transit_clear};
+use shared::models::standoff::{approach, Approach};
 use shared::pose::Pose;
 use shared::wire::protocol::Status;
 use thiserror::Error;
@@ -34,51 +34,34 @@ pub fn arm_base_in_world(status: &Status) -> Pose {
     Pose::from_isometry(&base)
 }
 
-/// How a world-frame `execute` target will be reached.
-#[derive(Debug, Clone, PartialEq)]
-pub enum Reach {
-    /// The arm reaches it from where the vehicle holds station now.
-    FromHere,
-    /// The vehicle first flies to this standoff (world frame, body pose), then runs the skill.
-    FromStandoff(Pose),
-}
-
 /// A world-frame `execute` target, seen from where the vehicle's arm base is now, or else from
 /// the standoff where the skill's demonstrations put the arm base relative to the valve
-/// (`goal_in_base`, the skill's goal). The vehicle makes the same decision with its own mount,
-/// hull and site; the ground checks with the work-class profile and its site (`GET /scene`).
+/// (`goal_in_base`, the skill's goal): [`approach`], the decision the vehicle makes with its own
+/// mount, hull and site; the ground makes it with the work-class profile and its site (`GET
+/// /scene`).
 pub fn check_world_target(
     status: &Status,
     target: &Pose,
     goal_in_base: &Pose,
     scene: &Scene,
-) -> Result<Reach, Unreachable> {
+) -> Result<Approach, Unreachable> {
     let base = arm_base_in_world(status).to_isometry();
     let in_base = Pose::from_isometry(&(base.inverse() * target.to_isometry()));
     let arm = ArmModel::work_class();
     let reachable = is_reachable(&arm, &in_base);
-    if reachable && !beyond_demonstrated(&in_base, goal_in_base) {
-        return Ok(Reach::FromHere);
-    }
     let profile = rov_agent::config::work_class();
-    let station = standoff(
+    approach(
         target,
+        &in_base,
+        reachable,
+        &status.pose,
         goal_in_base,
         profile.arm.mount_m,
         profile.size_m,
         &arm,
         scene,
     )
-    .and_then(|station| {
-        transit_clear(&status.pose, &station, profile.size_m, scene)?;
-        Ok(station)
-    });
-    // Within reach but far from the demonstrated approach, the vehicle repositions when it can
-    // and reaches from where it is when it cannot.
-    if reachable {
-        return Ok(station.map_or(Reach::FromHere, Reach::FromStandoff));
-    }
-    station.map(Reach::FromStandoff).map_err(|why| {
+    .map_err(|why| {
         let [x, y, z] = target.position;
         let d = in_base.translation().norm();
         Unreachable(format!(
@@ -112,12 +95,12 @@ mod tests {
         let scene = Scene::default();
         assert_eq!(
             check_world_target(&status, &scene.valve(), &goal, &scene),
-            Ok(Reach::FromHere)
+            Ok(Approach::FromHere)
         );
         let mut across = scene.valve();
         across.position[1] += 0.9;
         match check_world_target(&status, &across, &goal, &scene) {
-            Ok(Reach::FromStandoff(station)) => {
+            Ok(Approach::FromStandoff(station)) => {
                 assert!((station.position[1] - 0.9).abs() < 0.01, "{station:?}")
             }
             other => panic!("{other:?}"),

@@ -6,7 +6,6 @@
 //! the jaws stay open.
 
 use nalgebra::{Isometry3, Translation3};
-use shared::models::standoff::{standoff, transit_clear, NoStandoff};
 use shared::pose::Pose;
 use shared::wire::protocol::{GripperCommand, Outcome};
 
@@ -68,26 +67,6 @@ impl Transit {
     fn over(&self, now: f64) -> bool {
         now - self.started >= self.duration
     }
-}
-
-/// The standoff for `target` with this vehicle's arm mount, hull and scene, and a straight transit
-/// to it from where the vehicle is that keeps the hull clear of every panel.
-pub(super) fn standoff_for(
-    sim: &Simulation,
-    target: &Pose,
-    goal_in_base: &Pose,
-) -> Result<Pose, NoStandoff> {
-    let profile = &sim.config().profile;
-    let station = standoff(
-        target,
-        goal_in_base,
-        profile.arm.mount_m,
-        profile.size_m,
-        sim.arm_model(),
-        sim.scene(),
-    )?;
-    transit_clear(&sim.vehicle_pose(), &station, profile.size_m, sim.scene())?;
-    Ok(station)
 }
 
 impl AgentCore {

@@ -12,8 +12,8 @@ use shared::wire::protocol::{
     ExecutePhase, FinalError, GripperCommand, Outcome, ReplyBody, Tolerance, MAX_NUDGE_M,
 };
 
-use super::reposition::{standoff_for, Transit};
-use shared::models::standoff::beyond_demonstrated;
+use super::reposition::Transit;
+use shared::models::standoff::{approach, Approach};
 
 /// Why an execute command is refused before the arm moves (the words go back in the result).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -229,21 +229,30 @@ impl AgentCore {
             return Err(SkillRefusal::BadTarget);
         }
         // A target out of reach from here needs a standoff; one that no standoff serves is
-        // refused before anything moves.
-        let (goal, transit) = match reachable_goal(sim, &target) {
-            // Within reach and near where the demonstrations approached the valve from: run it
-            // from here. Far from it (beyond the region the skill generalises in), fly to the
-            // standoff first when there is one.
-            Ok(goal) if !beyond_demonstrated(&goal, &skill.goal()) => (goal, None),
-            Ok(goal) => match standoff_for(sim, &target, &skill.goal()) {
-                Ok(station) => (skill.goal(), Some(Transit::new(sim, &station, now))),
-                Err(_) => (goal, None),
-            },
-            Err(here) => {
-                let station = standoff_for(sim, &target, &skill.goal()).map_err(|why| {
-                    SkillRefusal::OutOfReach(format!("{here}, and no station serves it: {why}"))
-                })?;
+        // refused before anything moves (the decision the ground checked before it sent).
+        let here = Pose::from_isometry(&(sim.arm_base_isometry().inverse() * target.to_isometry()));
+        let reach = reachable_goal(sim, &target);
+        let profile = &sim.config().profile;
+        let (goal, transit) = match approach(
+            &target,
+            &here,
+            reach.is_ok(),
+            &sim.vehicle_pose(),
+            &skill.goal(),
+            profile.arm.mount_m,
+            profile.size_m,
+            sim.arm_model(),
+            sim.scene(),
+        ) {
+            Ok(Approach::FromHere) => (here, None),
+            Ok(Approach::FromStandoff(station)) => {
                 (skill.goal(), Some(Transit::new(sim, &station, now)))
+            }
+            Err(why) => {
+                let here = reach.err().unwrap_or_default();
+                return Err(SkillRefusal::OutOfReach(format!(
+                    "{here}, and no station serves it: {why}"
+                )));
             }
         };
         // During a transit this executor only stands ready: the motion's starts from where the

@@ -65,6 +65,50 @@ pub enum NoStandoff {
     },
 }
 
+/// How an execute at a world-frame target is carried out.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Approach {
+    /// From where the vehicle holds station now.
+    FromHere,
+    /// The vehicle first flies to this standoff (its body pose, world frame), then runs the skill.
+    FromStandoff(Pose),
+}
+
+/// The vehicle's decision for an execute at `target`, which the ground makes too before it sends.
+/// `here` is the target in the arm base frame now and `reachable_here` whether the arm reaches it
+/// from there; `body` the vehicle's pose now (where a transit starts), `skill_goal` the skill's goal
+/// in the base frame, `mount` and `hull` as for [`standoff`].
+///
+/// Within reach and near where the demonstrations approached the valve from
+/// ([`beyond_demonstrated`]): from here. Otherwise from the standoff, when one serves and the
+/// straight transit to it keeps the hull off every panel ([`transit_clear`]); else from here if the
+/// arm reaches it; else refused with the reason no station serves it.
+#[allow(clippy::too_many_arguments)]
+pub fn approach(
+    target: &Pose,
+    here: &Pose,
+    reachable_here: bool,
+    body: &Pose,
+    skill_goal: &Pose,
+    mount: [f64; 3],
+    hull: [f64; 3],
+    arm: &ArmModel,
+    scene: &Scene,
+) -> Result<Approach, NoStandoff> {
+    if reachable_here && !beyond_demonstrated(here, skill_goal) {
+        return Ok(Approach::FromHere);
+    }
+    let station = standoff(target, skill_goal, mount, hull, arm, scene).and_then(|station| {
+        transit_clear(body, &station, hull, scene)?;
+        Ok(station)
+    });
+    match station {
+        Ok(station) => Ok(Approach::FromStandoff(station)),
+        Err(_) if reachable_here => Ok(Approach::FromHere),
+        Err(why) => Err(why),
+    }
+}
+
 /// Where a transit is checked: at most this far (m) and this turn (rad) apart.
 const TRANSIT_STEP_M: f64 = 0.05;
 const TRANSIT_STEP_RAD: f64 = 0.035;
