@@ -1,6 +1,8 @@
 //! Models of the physical system that both sides use: arm kinematics and IK, the vehicle's
-//! hydrodynamics, thrusters and current, the teleoperation mapping, the scene, and the standoff a skill needs at a target out of reach.
+//! hydrodynamics, thrusters and current, the teleoperation mapping, the scene, the standoff a skill
+//! needs at a target out of reach, and whether a skill's path stays off the panel (`clearance`).
 
+pub mod clearance;
 pub mod kinematics;
 pub mod scene;
 pub mod standoff;
