@@ -1,6 +1,7 @@
-//! `occ-server experiment latency ...`: the clap arguments, kept here so `main.rs` needs one enum
+//! `occ-server experiment latency ...` and `occ-server experiment map ...`: the clap arguments, kept here so `main.rs` needs one enum
 //! variant (`Command::Experiment(ExperimentArgs)`) and one call (`run`).
 
+use super::map::{self, MapOptions, MapSweep};
 use super::{latency, LatencyOptions, McapRequest, Sweep};
 use anyhow::Result;
 use clap::{Args, Subcommand};
@@ -16,6 +17,32 @@ pub struct ExperimentArgs {
 pub enum Experiment {
     /// Direct teleoperation against autonomous skills across injected link delay (docs/experiment.md).
     Latency(LatencyArgs),
+    /// Where the skill works: success over a grid of valve poses across the panel, two panel
+    /// orientations, UDMP and the DMP baseline (docs/experiment.md "Where the skill works").
+    Map(MapArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct MapArgs {
+    /// full (the grid: 5 across x 3 up/down x 3 angles, two sites, both methods, 3
+    /// seeds) or tiny (two cells, UDMP, one seed: the CLI's test).
+    #[arg(long, default_value = "full")]
+    pub preset: String,
+    /// Output folder: summary.json, runs.csv, runs.json, map.svg.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Seeds per cell (overrides the preset's).
+    #[arg(long)]
+    pub seeds: Option<u64>,
+    /// Worker threads for independent runs (results do not depend on it).
+    #[arg(long, default_value_t = 2)]
+    pub threads: usize,
+    /// A line written under the figure (e.g. the date, commit and machine).
+    #[arg(long, default_value = "")]
+    pub note: String,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
 }
 
 #[derive(Debug, Args)]
@@ -44,6 +71,24 @@ pub struct LatencyArgs {
 /// Runs the chosen experiment and prints where its results are.
 pub fn run(args: &ExperimentArgs) -> Result<()> {
     match &args.which {
+        Experiment::Map(a) => {
+            let mut sweep = MapSweep::preset(&a.preset)?;
+            if let Some(n) = a.seeds {
+                anyhow::ensure!(n > 0, "--seeds must be at least 1");
+                sweep.seeds = n;
+            }
+            let opts = MapOptions {
+                sweep,
+                out: a.out.clone(),
+                threads: a.threads.max(1),
+                progress: !a.quiet,
+                note: a.note.clone(),
+            };
+            let summary = map::map(&opts)?;
+            print!("{}", map::summary::table(&summary));
+            println!("results in {}", a.out.display());
+            Ok(())
+        }
         Experiment::Latency(a) => {
             let mut sweep = Sweep::preset(&a.preset)?;
             if let Some(n) = a.seeds {

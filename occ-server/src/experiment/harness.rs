@@ -242,8 +242,18 @@ impl Station {
 /// Runs one cell's run. Errors only for a broken setup (e.g. an invalid scene), never for a failed
 /// task: that is a result.
 pub fn run(fixture: &Fixture, spec: &RunSpec) -> Result<(RunRecord, Option<Trace>)> {
+    run_in(fixture, spec, run_scene(fixture, spec.seed))
+}
+
+/// [`run`] in a given scene (the valve and panel where the caller puts them, e.g. the map of where
+/// the skill works) instead of the demonstrations' scene with the valve moved by seed; the seed
+/// still draws the current and the link.
+pub fn run_in(
+    fixture: &Fixture,
+    spec: &RunSpec,
+    scene: Scene,
+) -> Result<(RunRecord, Option<Trace>)> {
     let c = &spec.condition;
-    let scene = run_scene(fixture, spec.seed);
     let mut sim = Simulation::new(sim_config(fixture, c)?, scene, spec.seed)
         .context("building the simulation")?;
     let key = AuthKey::derive(SITE_SECRET, VEHICLE).context("deriving the vehicle key")?;

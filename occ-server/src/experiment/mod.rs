@@ -2,12 +2,13 @@
 //! (docs/experiment.md). `harness` runs one run on one simulated clock, `report` is the output contract and the
 //! table of runs, `plot` draws the SVG figures, `progress` the terminal bar, `recording` the MCAP of
 //! one run, `simlink` the link model carrying payloads, `job` the one-at-a-time background run the
-//! API starts.
+//! API starts. `map` is the second experiment: where on the panel the skill works (issue #17).
 
 pub mod cli;
 pub mod fixture;
 pub mod harness;
 pub mod job;
+pub mod map;
 pub mod operator;
 pub mod plot;
 pub mod progress;

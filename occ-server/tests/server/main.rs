@@ -21,6 +21,7 @@ mod api_live;
 mod api_store;
 mod experiment_latency;
 mod experiment_live;
+mod experiment_map;
 mod link;
 mod offline_cli;
 mod router;
