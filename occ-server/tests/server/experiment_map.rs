@@ -1,7 +1,7 @@
 //! `occ-server experiment map` as a process, on the tiny preset (two cells of the facing panel,
-//! UDMP, one seed: the valve at the demonstrated place turned 30 deg, and 0.6 m across, which
-//! repositions): it exits 0, prints the table per cell and the goal line, and writes the outputs
-//! the docs name, with a run per cell whose path keeps its clearance from the panel.
+//! UDMP, one seed: the valve where the scene has it, run from where the vehicle is, and 0.6 m
+//! across, which repositions): it exits 0, prints the table per cell and the goal line, and writes
+//! the outputs the docs name, with a run per cell whose path keeps its clearance from the panel.
 #![allow(clippy::unwrap_used)]
 
 use occ_server::experiment::map::summary::MapSummary;
@@ -37,8 +37,9 @@ fn the_map_cli_runs_a_tiny_grid_and_writes_its_outputs() {
         String::from_utf8_lossy(&o.stderr)
     );
     eprintln!("{stdout}took {took:?}");
-    // Recording the demonstrations and two runs of about a minute of simulated time each: the
-    // latency experiment's quick preset (12 runs) takes about 40 s on this machine.
+    // Recording the demonstrations and two runs of 42-66 s simulated time: 3.0 s on 2026-12-22
+    // (8 s beside a two-thread map run). Like the latency experiment's tests this checks no speed (the
+    // time is simulated); the bound only turns a hang into a failure.
     assert!(took < Duration::from_secs(300), "took {took:?}");
     assert!(stdout.contains("goal (UDMP"), "{stdout}");
     assert_eq!(

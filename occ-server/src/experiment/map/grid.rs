@@ -114,13 +114,15 @@ impl Grid {
         }
     }
 
-    /// For the CLI's process test: two cells of the facing site, one of them a reposition.
+    /// For the CLI's process test: two cells of the facing site, the site's own valve (run from
+    /// where the vehicle is) and 0.6 m across (beyond 0.5 m of the demonstrated goal: the vehicle
+    /// repositions).
     pub fn tiny() -> Self {
         Self {
             sites: vec![Site::Facing],
             across_m: vec![0.0, 0.6],
             up_m: vec![0.0],
-            angles_deg: vec![30.0],
+            angles_deg: vec![0.0],
         }
     }
 
