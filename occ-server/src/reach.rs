@@ -2,12 +2,20 @@
 //! sent, so an unreachable target is a 422 naming the problem instead of a failed command minutes
 //! later over the satellite link.
 
-use shared::models::kinematics::{is_reachable, ArmModel};
+use nalgebra::{Translation3, Vector3};
+use shared::learning::demo::Trajectory;
+use shared::learning::skill::{RolloutSpec, Skill};
+use shared::models::clearance::{site_clearance, Clearance, Conflict};
+use shared::models::kinematics::{is_reachable, ArmModel, Joints, N_JOINTS};
 use shared::models::scene::Scene;
-use shared::models::standoff::{approach, Approach};
+use shared::models::standoff::approach;
+pub use shared::models::standoff::Approach;
 use shared::pose::Pose;
 use shared::wire::protocol::Status;
 use thiserror::Error;
+
+/// Time step of the path checked against the panels (s).
+pub const PATH_DT_S: f64 = 0.02;
 
 /// A goal or target the arm cannot reach, in words for the operator.
 #[derive(Debug, Clone, PartialEq, Error)]
@@ -74,6 +82,62 @@ pub fn check_world_target(
     })
 }
 
+/// What an execute will do, as the ground foresees it: from where, the skill's generalised path,
+/// and how close that path comes to the site's panels.
+#[derive(Debug, Clone)]
+pub struct ExecutePlan {
+    pub approach: Approach,
+    /// The arm base in the world when the motion starts (now, or at the standoff).
+    pub base: Pose,
+    /// The target in that base frame: the skill's goal.
+    pub goal: Pose,
+    /// The generalised path in the base frame, from where the arm's tool is now.
+    pub path: Trajectory,
+    /// The path's clearance from every panel, or where it runs into one.
+    pub clearance: Result<Clearance, Conflict>,
+}
+
+/// [`check_world_target`], then the skill's path from there: rolled out from where the arm's tool
+/// is now (the arm holds its configuration through a transit) to the target seen from the base,
+/// followed by the arm from its reported joints and checked against every panel
+/// (`shared::models::clearance`).
+pub fn plan_execute(
+    status: &Status,
+    target: &Pose,
+    skill: &Skill,
+    scene: &Scene,
+) -> Result<ExecutePlan, Unreachable> {
+    let approach = check_world_target(status, target, &skill.goal(), scene)?;
+    let arm = ArmModel::work_class();
+    let base = match approach {
+        Approach::FromHere => arm_base_in_world(status),
+        Approach::FromStandoff(station) => {
+            let mount = rov_agent::config::work_class().arm.mount_m;
+            Pose::from_isometry(&(station.to_isometry() * Translation3::from(Vector3::from(mount))))
+        }
+    };
+    let goal = Pose::from_isometry(&(base.to_isometry().inverse() * target.to_isometry()));
+    let path = skill.rollout(&RolloutSpec {
+        start: Some(status.ee_base),
+        goal: Some(goal),
+        dt: PATH_DT_S,
+        ..RolloutSpec::default()
+    });
+    let start: Joints = if status.joints.len() == N_JOINTS {
+        std::array::from_fn(|i| status.joints[i])
+    } else {
+        arm.ready
+    };
+    let clearance = site_clearance(&path, &base, &arm, &start, scene);
+    Ok(ExecutePlan {
+        approach,
+        base,
+        goal,
+        path,
+        clearance,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -109,5 +173,56 @@ mod tests {
         open_water.position[0] += 20.0;
         let refused = check_world_target(&status, &open_water, &goal, &scene).unwrap_err();
         assert!(refused.0.contains("not a valve on a panel"), "{refused}");
+    }
+}
+
+#[cfg(test)]
+mod plan_tests {
+    use super::*;
+    use rov_agent::{SimConfig, Simulation};
+    use shared::learning::demo::DemonstrationSet;
+    use shared::learning::skill::{learn, LearnParams};
+    use shared::models::scene::Panel;
+
+    #[test]
+    fn a_path_that_would_run_into_a_panel_is_found_and_a_clear_one_keeps_its_distance() {
+        let scene = Scene::default();
+        let sim = Simulation::new(SimConfig::default(), scene.clone(), 1).unwrap();
+        let status = sim.status("rov-1");
+        let (skill, _) = learn(
+            &DemonstrationSet::bundled().unwrap(),
+            &LearnParams::default(),
+        )
+        .unwrap();
+        let here = plan_execute(&status, &scene.valve(), &skill, &scene).unwrap();
+        assert_eq!(here.approach, Approach::FromHere);
+        let least = here.clearance.unwrap().min_m;
+        assert!(least > 0.02 && least < 0.1, "{least}");
+        // valve-4 on the other panel: from a standoff, and clear of both panels.
+        let far = plan_execute(&status, &scene.valves[3].pose, &skill, &scene).unwrap();
+        assert!(matches!(far.approach, Approach::FromStandoff(_)));
+        assert!(far.clearance.is_ok(), "{:?}", far.clearance);
+        // A small plate (20 x 20 cm) standing where the path to valve-1 runs halfway along it.
+        let mid = here.path.position[here.path.position.len() / 2];
+        let at = here.base.to_isometry() * nalgebra::Point3::from(mid);
+        let mut blocked = scene.clone();
+        blocked.panels.push(Panel {
+            id: "plate".into(),
+            pose: Pose::new([at.x, at.y, at.z], [1.0, 0.0, 0.0, 0.0]),
+            size_m: [0.02, 0.2, 0.2],
+        });
+        let conflict = plan_execute(&status, &blocked.valve(), &skill, &blocked)
+            .unwrap()
+            .clearance
+            .unwrap_err();
+        let said = conflict.to_string();
+        assert!(
+            said.contains("would come") && said.contains("the panel"),
+            "{said}"
+        );
+        assert!(
+            conflict.sample < here.path.position.len() / 2 + 1,
+            "{conflict:?}"
+        );
     }
 }

@@ -333,6 +333,9 @@ try {
   check(listed.length >= 2 && listed[0] === "valve-1", `the Act tab does not list the site's valves: ${JSON.stringify(listed)}`);
   await page.click("#act-preview");
   await page.waitForFunction(() => /preview: \d+ samples/.test(document.querySelector("#messages").innerText), null, { timeout: 30000 });
+  const planned = (await messages()).match(/preview: [^\n]*/)[0];
+  check(/from where the vehicle is; the path keeps \d+ mm off the panels/.test(planned), `the preview does not say where from and how close to the panels: ${planned}`);
+  log(planned);
   const execStart = Date.now();
   await page.click("#act-execute");
   await page.waitForFunction(() => document.querySelector("#command-id").textContent !== "none", null, { timeout: 15000 });

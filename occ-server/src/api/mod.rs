@@ -149,6 +149,9 @@ pub fn routes() -> Vec<Route> {
             .responds(&[(200, "the new configuration"), (401, "no operator token"), (422, "invalid configuration (named)")]),
         route(Method::GET, "/link/stats", "Live link statistics per direction", get(link::stats)),
         route(Method::GET, "/vehicles", "Every vehicle seen on the vehicle network, with its latest status", get(vehicles::list)),
+        route(Method::POST, "/vehicles/{id}/plan", "What an execute at a world-frame target would do, without sending it: from here or from a standoff, the skill's path (base frame and world) and its clearance from the site's panels", post(vehicles::plan))
+            .body(json!({"type": "object", "required": ["skill", "target"], "properties": {"skill": {"type": "string"}, "target": pose_schema()}}))
+            .responds(&[(200, "{approach: here|standoff, station, hull_m, base, goal, path, path_world, clearance_m, conflict}"), (401, "no operator token"), (404, "unknown vehicle"), (409, "no status from the vehicle yet"), (422, "invalid target, unknown skill, or no station serves the target (named)")]),
         route(Method::POST, "/vehicles/{id}/execute", "Execute a learned skill at a world-frame target", post(vehicles::execute))
             .body(json!({"type": "object", "required": ["skill", "target"], "properties": {"skill": {"type": "string"}, "target": pose_schema(),
                 "tolerance": {"type": "object", "properties": {"position_m": {"type": "number"}, "orientation_rad": {"type": "number"}}},

@@ -333,3 +333,104 @@ async fn a_valve_moved_through_the_router_moves_in_the_vehicle_simulation_and_is
     let (_, now) = b.call("GET", "/scene", None, None).await;
     assert_eq!(now["valves"][1]["position"][1], 0.8);
 }
+
+#[tokio::test]
+async fn a_plan_says_from_where_an_execute_would_run_and_how_close_its_path_comes_to_the_panels() {
+    let mut b = Bench::new("plan");
+    let (_, demos) = b.call("GET", "/demonstrations", None, None).await;
+    let ids: Vec<Value> = demos
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|d| d["id"].clone())
+        .collect();
+    let (_, skill) = b
+        .call(
+            "POST",
+            "/skills",
+            Some(json!({"name": "grip", "demonstrations": ids, "method": "udmp"})),
+            Some(TOKEN),
+        )
+        .await;
+    let skill = skill["id"].clone();
+    let (_, site) = b.call("GET", "/scene", None, None).await;
+    let plan = |target: &Value| json!({"skill": skill, "target": target});
+    let (code, _) = b
+        .call(
+            "POST",
+            "/vehicles/rov-1/plan",
+            Some(plan(&site["valve"])),
+            None,
+        )
+        .await;
+    assert_eq!(code, StatusCode::UNAUTHORIZED);
+    let (code, e) = b
+        .call(
+            "POST",
+            "/vehicles/rov-1/plan",
+            Some(plan(&site["valve"])),
+            Some(TOKEN),
+        )
+        .await;
+    assert_eq!(code, StatusCode::CONFLICT, "no status yet: {e}");
+    for _ in 0..20 {
+        b.tick();
+    }
+    let (code, here) = b
+        .call(
+            "POST",
+            "/vehicles/rov-1/plan",
+            Some(plan(&site["valve"])),
+            Some(TOKEN),
+        )
+        .await;
+    assert_eq!(code, StatusCode::OK, "{here}");
+    assert_eq!(here["approach"], "here");
+    assert!(
+        here["station"].is_null() && here["conflict"].is_null(),
+        "{here}"
+    );
+    let least = here["clearance_m"].as_f64().unwrap();
+    assert!(least > 0.02, "{least}");
+    // The path ends at the valve, in the world.
+    let last = here["path_world"]
+        .as_array()
+        .unwrap()
+        .last()
+        .unwrap()
+        .clone();
+    let valve = &site["valve"]["position"];
+    let d: f64 = (0..3)
+        .map(|i| (last[i].as_f64().unwrap() - valve[i].as_f64().unwrap()).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    assert!(d < 0.01, "the path ends {d} m from the valve");
+    // valve-4, on the other panel: from a standoff, facing west.
+    let v4 = json!({"position": site["valves"][3]["position"], "orientation": site["valves"][3]["orientation"]});
+    let (code, far) = b
+        .call("POST", "/vehicles/rov-1/plan", Some(plan(&v4)), Some(TOKEN))
+        .await;
+    assert_eq!(code, StatusCode::OK, "{far}");
+    assert_eq!(far["approach"], "standoff");
+    assert!(far["station"]["position"].is_array(), "{far}");
+    assert!(far["clearance_m"].as_f64().unwrap() > 0.02, "{far}");
+    // Open water: refused, naming why.
+    let (code, e) = b
+        .call(
+            "POST",
+            "/vehicles/rov-1/plan",
+            Some(plan(
+                &json!({"position": [20.0, 0.0, 95.0], "orientation": [1.0, 0.0, 0.0, 0.0]}),
+            )),
+            Some(TOKEN),
+        )
+        .await;
+    assert_eq!(code, StatusCode::UNPROCESSABLE_ENTITY, "{e}");
+    assert!(
+        e["error"]
+            .as_str()
+            .unwrap()
+            .contains("no station serves it"),
+        "{e}"
+    );
+}

@@ -95,14 +95,15 @@ pub async fn execute(
     };
     let status = v
         .status
-        .as_ref()
+        .clone()
         .ok_or_else(|| ApiError::conflict(format!("no status from {id} yet")))?;
-    crate::reach::check_world_target(
-        status,
-        &req.target,
-        &skill.goal(),
-        &st.gateway.ground.scene(),
-    )?;
+    let plan = plan_for(&st, status, req.target, skill.clone()).await?;
+    if let Err(conflict) = plan.clearance {
+        return Err(ApiError::unprocessable(format!(
+            "the skill's path to the target does not keep off the panels: {conflict}; \
+             nothing was sent"
+        )));
+    }
     // Only what the vehicle needs crosses the link: the skill's compact form, without its band.
     let upload = SkillUpload::of(&skill)
         .map_err(|e| ApiError::internal("preparing a skill for upload", e))?;
@@ -121,6 +122,86 @@ pub async fn execute(
         StatusCode::ACCEPTED,
         Json(json!({"command_id": command_id})),
     ))
+}
+
+/// The ground's foresight of an execute (`reach::plan_execute`), off the async runtime: the path
+/// check follows the arm through a few hundred samples.
+async fn plan_for(
+    st: &Shared,
+    status: shared::wire::protocol::Status,
+    target: Pose,
+    skill: shared::learning::skill::Skill,
+) -> ApiResult<crate::reach::ExecutePlan> {
+    let scene = st.gateway.ground.scene();
+    tokio::task::spawn_blocking(move || {
+        crate::reach::plan_execute(&status, &target, &skill, &scene)
+    })
+    .await
+    .map_err(|e| ApiError::internal("planning an execute", e))?
+    .map_err(ApiError::from)
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlanRequest {
+    skill: String,
+    target: Pose,
+}
+
+/// `POST /vehicles/{id}/plan`: what an execute at `target` would do, without sending anything:
+/// from where (here, or the standoff the vehicle flies to first), the skill's generalised path in
+/// the world, and how close it comes to the site's panels, or where it would run into one.
+pub async fn plan(
+    _: Operator,
+    State(st): State<Shared>,
+    Id(id): Id,
+    Body(req): Body<PlanRequest>,
+) -> ApiResult<Json<Value>> {
+    check_pose("target", &req.target)?;
+    let v = vehicle(&st, &id, false)?;
+    let (_, skill) = match load(&st, &req.skill) {
+        Err(e) if e.status == StatusCode::NOT_FOUND => {
+            return Err(ApiError::unprocessable(e.message))
+        }
+        other => other?,
+    };
+    let status = v
+        .status
+        .clone()
+        .ok_or_else(|| ApiError::conflict(format!("no status from {id} yet")))?;
+    let plan = plan_for(&st, status, req.target, skill).await?;
+    let base = plan.base.to_isometry();
+    let world: Vec<[f64; 3]> = plan
+        .path
+        .position
+        .iter()
+        .map(|p| {
+            let w = base * nalgebra::Point3::from(*p);
+            [w.x, w.y, w.z]
+        })
+        .collect();
+    let station = match plan.approach {
+        crate::reach::Approach::FromHere => None,
+        crate::reach::Approach::FromStandoff(s) => Some(s),
+    };
+    let (clearance_m, conflict) = match &plan.clearance {
+        Ok(c) => (Some(c.min_m), None),
+        Err(c) => (
+            None,
+            Some(json!({"message": c.to_string(), "sample": c.sample, "t": c.time_s})),
+        ),
+    };
+    Ok(Json(json!({
+        "approach": if station.is_some() { "standoff" } else { "here" },
+        "station": station,
+        "hull_m": rov_agent::config::work_class().size_m,
+        "base": plan.base,
+        "goal": plan.goal,
+        "path": plan.path,
+        "path_world": world,
+        "clearance_m": clearance_m,
+        "conflict": conflict,
+    })))
 }
 
 #[derive(Deserialize, Default)]

@@ -2,7 +2,7 @@
 //! (docs/experiment.md). `harness` runs one run on one simulated clock, `report` is the output contract and the
 //! table of runs, `plot` draws the SVG figures, `progress` the terminal bar, `recording` the MCAP of
 //! one run, `simlink` the link model carrying payloads, `job` the one-at-a-time background run the
-//! API starts. `map` is the second experiment: where on the panel the skill works (issue #17).
+//! API starts. `map` is the second experiment: where on the panel the skill works.
 
 pub mod cli;
 pub mod fixture;

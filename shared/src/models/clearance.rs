@@ -192,9 +192,11 @@ pub struct Conflict {
     pub sample: usize,
     pub time_s: f64,
     pub part: Part,
-    /// How far the part reaches past the kept clearance (m, > 0): into the panel's box grown by
-    /// [`CLEARANCE_MARGIN_M`].
+    /// How far the part reaches past the clearance it must keep (m, > 0).
     pub penetration_m: f64,
+    /// The clearance it must keep (m): [`CLEARANCE_MARGIN_M`], or less when the arm already
+    /// stood closer at the start (see [`path_clearance`]).
+    pub kept_m: f64,
 }
 
 impl std::error::Error for Conflict {}
@@ -202,13 +204,12 @@ impl std::error::Error for Conflict {}
 impl std::fmt::Display for Conflict {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         let mm = |m: f64| 1e3 * m;
-        let how = if self.penetration_m > CLEARANCE_MARGIN_M {
-            format!("{:.0} mm into", mm(self.penetration_m - CLEARANCE_MARGIN_M))
+        // Where the part gets to: its distance from the panel's box (negative inside it).
+        let at = self.kept_m - self.penetration_m;
+        let how = if at < 0.0 {
+            format!("{:.0} mm into", mm(-at))
         } else {
-            format!(
-                "within {:.0} mm of",
-                mm(CLEARANCE_MARGIN_M - self.penetration_m)
-            )
+            format!("within {:.0} mm of", mm(at))
         };
         write!(
             f,
@@ -218,15 +219,25 @@ impl std::fmt::Display for Conflict {
             self.time_s,
             self.sample,
             mm(self.penetration_m),
-            mm(CLEARANCE_MARGIN_M)
+            mm(self.kept_m)
         )
     }
 }
 
+/// How much closer than where it starts a path may bring a part that already stands within
+/// [`CLEARANCE_MARGIN_M`] of the panel (m). An arm left touching the panel (by teleoperation)
+/// presses on it while the skill's motion starts: the simulation's contact stops it at the face,
+/// the check's arm follows the path through it (measured: 21 mm deep in the console's end-to-end
+/// test, where the skill then grips the valve). Up to half of a 10 cm panel is a press, not a
+/// passage.
+pub const START_SLACK_M: f64 = 0.05;
+
 /// Checks `path` (tool poses in the base frame over time) with the arm base at `base` (world)
 /// against `panel`. The arm starts in `start` (the joints it stands in when the motion starts) and
 /// follows the path by damped least squares warm-started from the previous sample; a sample the
-/// arm cannot reach exactly is measured where the arm gets closest (as the arm servo does).
+/// arm cannot reach exactly is measured where the arm gets closest (as the arm servo does). A part
+/// closer than [`CLEARANCE_MARGIN_M`] at the first sample lowers the clearance kept to that
+/// distance less [`START_SLACK_M`].
 pub fn path_clearance(
     path: &Trajectory,
     base: &Pose,
@@ -246,6 +257,7 @@ pub fn path_clearance(
         restarts: false,
         ..IkOptions::default()
     };
+    let mut keep: Option<f64> = None;
     for (i, (position, orientation)) in path.position.iter().zip(&path.orientation).enumerate() {
         let target = Pose::new(*position, *orientation);
         // The first sample may need the restarts (the motion starts wherever the arm is).
@@ -256,12 +268,16 @@ pub fn path_clearance(
             Err(IkError::InvalidTarget) => q,
         };
         let (d, part) = shape.clearance(arm, &q, &base, panel);
-        if d < CLEARANCE_MARGIN_M {
+        // An arm that already stands within the margin when the motion starts (left there by
+        // teleoperation) may leave from there, but not come closer.
+        let kept = *keep.get_or_insert(CLEARANCE_MARGIN_M.min(d - START_SLACK_M));
+        if d < kept {
             return Err(Conflict {
                 sample: i,
                 time_s: path.t.get(i).copied().unwrap_or(f64::NAN),
                 part,
-                penetration_m: CLEARANCE_MARGIN_M - d,
+                penetration_m: kept - d,
+                kept_m: kept,
             });
         }
         if d < best.min_m {
@@ -416,10 +432,30 @@ mod tests {
             &Pose::new([0.6, 0.0, -0.25], [1.0, 0.0, 0.0, 0.0]),
             [1.2, 2.0, 0.1],
         );
-        let path = straight([0.9, 0.0, 0.4], [0.9, 0.0, 0.4], 3);
+        // Starting there, the arm may stay (it stood there already) but not go deeper: raising
+        // the tool 0.3 m pushes the elbow further into the ceiling.
+        let path = straight([0.9, 0.0, 0.4], [0.9, 0.0, 0.1], 31);
         let start = start_for(&arm, &path);
         let e = path_clearance(&path, &Pose::IDENTITY, &arm, &start, &ceiling).unwrap_err();
-        assert_eq!(e.sample, 0);
+        assert!(e.sample > 0, "{e}");
         assert!(matches!(e.part, Part::Link(_)), "{e}");
+        assert!(e.kept_m < 0.0, "it started inside: {e:?}");
+        let stay = straight([0.9, 0.0, 0.4], [0.9, 0.0, 0.4], 3);
+        assert!(path_clearance(&stay, &Pose::IDENTITY, &arm, &start, &ceiling).is_ok());
+    }
+
+    #[test]
+    fn an_arm_that_starts_at_the_face_may_leave_it_but_not_press_into_it() {
+        let arm = ArmModel::work_class();
+        // The gripper's sphere touching the face (tool point 0.065 m off it, x = 1.235), then
+        // backing off 0.3 m: allowed. Pressing on 8 cm into it: not.
+        let leave = straight([1.235, 0.0, 0.1], [0.935, 0.0, 0.1], 31);
+        let start = start_for(&arm, &leave);
+        let c = path_clearance(&leave, &Pose::IDENTITY, &arm, &start, &panel()).unwrap();
+        assert!(c.min_m.abs() < 2e-3 && c.sample == 0, "{c:?}");
+        let press = straight([1.235, 0.0, 0.1], [1.315, 0.0, 0.1], 41);
+        let e = path_clearance(&press, &Pose::IDENTITY, &arm, &start, &panel()).unwrap_err();
+        assert!((e.kept_m + START_SLACK_M).abs() < 2e-3, "{e:?}");
+        assert!(e.to_string().contains("into the panel"), "{e}");
     }
 }

@@ -21,15 +21,19 @@ export function initAct() {
   action($("#act-preview"), async () => {
     const skill = $("#act-skill").value;
     if (!skill) throw new Error("learn a skill first (Learn tab)");
+    if (!state.selected) throw new Error("select a vehicle: the preview is planned from where it is");
     const target = readTarget();
-    const base = baseInWorld(currentStatus());
-    if (!base) throw new Error("no vehicle status yet: the preview needs the arm base pose");
-    // Skills live in the manipulator base frame: the goal is the world target seen from the base now.
-    const goal = compose(inverse(base), target);
-    const traj = await api.post(`/skills/${encodeURIComponent(skill)}/generalize`, { goal });
-    view.setPreview(traj);
+    // The ground plans it as the vehicle will run it: from here or from a standoff, the path the
+    // skill generalises to, and how close that path comes to the site's panels.
+    const plan = await api.post(`/vehicles/${encodeURIComponent(state.selected)}/plan`, { skill, target });
+    view.setPlan(plan);
     showView("view3d");
-    notify("info", `preview: ${traj.t.length} samples over ${fmt(traj.t[traj.t.length - 1] - traj.t[0], 1)} s, drawn in orange (from the arm base as it is now)`);
+    const path = plan.path;
+    const from = plan.station
+      ? `from a standoff ${fmt(Math.hypot(...plan.station.position.map((c, i) => c - (currentStatus()?.pose.position[i] ?? c))), 2)} m away (the vehicle flies there first, drawn as a box)`
+      : "from where the vehicle is";
+    const clear = plan.conflict ? `; CONFLICT: ${plan.conflict.message}` : `; the path keeps ${fmt(Math.max(0, 1000 * plan.clearance_m), 0)} mm off the panels`;
+    notify(plan.conflict ? "error" : "info", `preview: ${path.t.length} samples over ${fmt(path.t[path.t.length - 1] - path.t[0], 1)} s, drawn in orange, ${from}${clear}`);
   });
 
   action($("#act-execute"), async () => {

@@ -306,6 +306,9 @@ export class SceneView {
     this.replayMarker.visible = false;
     this.base.add(this.demoGroup, this.bandGroup, this.previewGroup, this.replayMarker);
 
+    this.planGroup = new THREE.Group();
+    this.world.add(this.planGroup);
+
     this.targetMarker = new THREE.Mesh(new THREE.SphereGeometry(0.06, 16, 10), new THREE.MeshBasicMaterial({ color: COLORS.target, wireframe: true }));
     this.targetMarker.visible = false;
     this.world.add(this.targetMarker);
@@ -496,6 +499,7 @@ export class SceneView {
     this.demoGroup.visible = this.layers.demos;
     this.bandGroup.visible = this.layers.band;
     this.previewGroup.visible = this.layers.preview;
+    this.planGroup.visible = this.layers.preview;
   }
 
   /** Demonstrations in the base frame: [{id, trajectory}]. */
@@ -518,6 +522,27 @@ export class SceneView {
   setPreview(trajectory) {
     disposeChildren(this.previewGroup);
     if (trajectory && trajectory.position.length > 1) this.previewGroup.add(line(trajectory.position, COLORS.preview));
+  }
+
+  /**
+   * An execute's plan (POST /vehicles/{id}/plan): the skill's path in the world (orange, red where
+   * it would run into a panel) and, when the vehicle repositions, its hull at the standoff.
+   */
+  setPlan(plan) {
+    disposeChildren(this.planGroup);
+    disposeChildren(this.previewGroup);
+    if (!plan) return;
+    const pts = plan.path_world || [];
+    const cut = plan.conflict ? Math.max(1, Math.min(pts.length, plan.conflict.sample + 1)) : pts.length;
+    if (cut > 1) this.planGroup.add(line(pts.slice(0, cut), COLORS.preview));
+    if (plan.conflict && pts.length - cut + 1 > 1) this.planGroup.add(line(pts.slice(cut - 1), 0xff3030));
+    if (plan.station) {
+      const [sx, sy, sz] = plan.hull_m || [2.3, 1.3, 1.5];
+      const hull = new THREE.LineSegments(new THREE.EdgesGeometry(new THREE.BoxGeometry(sx, sy, sz)), new THREE.LineBasicMaterial({ color: COLORS.preview }));
+      hull.position.copy(vec(plan.station.position));
+      hull.quaternion.copy(quat(plan.station.orientation));
+      this.planGroup.add(hull);
+    }
   }
 
   setTarget(pose) {

@@ -250,7 +250,7 @@ mod tests {
         assert!((turned.panel().pose.position[1] - 2.45).abs() < 1e-12);
     }
 
-    /// Issue #17: no generalised path over the grid runs into the panel. The bundled
+    /// No generalised path over the grid runs into the panel. The bundled
     /// demonstrations' skill, both methods, every cell of the full grid: the vehicle's station
     /// decided as the vehicle decides it, the rollout from the ready pose, the arm following it.
     #[test]

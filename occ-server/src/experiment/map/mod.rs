@@ -1,4 +1,4 @@
-//! `occ-server experiment map`: where the skill works (issue #17). The skill runs in the fast
+//! `occ-server experiment map`: where the skill works. The skill runs in the fast
 //! harness (`experiment::harness::run_in`, the latency experiment's code: the vehicle's
 //! `Simulation` + `AgentCore`, `SimLink`, `GroundCore`) over a grid of valve poses across the panel
 //! (`grid`), on a direct link without delay, in the seeded moderate current, for UDMP and the DMP
