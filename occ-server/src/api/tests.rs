@@ -126,6 +126,28 @@ impl Bench {
             .deliver(out.messages.into_iter().map(Incoming::Sample).collect());
     }
 
+    /// A UDMP skill learned through the router from the bundled demonstrations: its id.
+    async fn learn_bundled(&self) -> Value {
+        let (code, demos) = self.call("GET", "/demonstrations", None, None).await;
+        assert_eq!(code, StatusCode::OK);
+        let ids: Vec<Value> = demos
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|d| d["id"].clone())
+            .collect();
+        let (code, skill) = self
+            .call(
+                "POST",
+                "/skills",
+                Some(json!({"name": "grip", "demonstrations": ids, "method": "udmp"})),
+                Some(TOKEN),
+            )
+            .await;
+        assert_eq!(code, StatusCode::CREATED, "{skill}");
+        skill["id"].clone()
+    }
+
     async fn call(
         &self,
         method: &str,
@@ -157,24 +179,7 @@ impl Bench {
 #[tokio::test]
 async fn an_execute_through_the_router_runs_on_the_vehicle_core_and_succeeds() {
     let mut b = Bench::new("execute");
-    let (code, demos) = b.call("GET", "/demonstrations", None, None).await;
-    assert_eq!(code, StatusCode::OK);
-    let ids: Vec<Value> = demos
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|d| d["id"].clone())
-        .collect();
-    let (code, skill) = b
-        .call(
-            "POST",
-            "/skills",
-            Some(json!({"name": "grip", "demonstrations": ids, "method": "udmp"})),
-            Some(TOKEN),
-        )
-        .await;
-    assert_eq!(code, StatusCode::CREATED, "{skill}");
-    let skill = skill["id"].clone();
+    let skill = b.learn_bundled().await;
     let (_, scene) = b.call("GET", "/scene", None, None).await;
     let execute = json!({"skill": skill, "target": scene["valve"]});
 
@@ -337,22 +342,7 @@ async fn a_valve_moved_through_the_router_moves_in_the_vehicle_simulation_and_is
 #[tokio::test]
 async fn a_plan_says_from_where_an_execute_would_run_and_how_close_its_path_comes_to_the_panels() {
     let mut b = Bench::new("plan");
-    let (_, demos) = b.call("GET", "/demonstrations", None, None).await;
-    let ids: Vec<Value> = demos
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|d| d["id"].clone())
-        .collect();
-    let (_, skill) = b
-        .call(
-            "POST",
-            "/skills",
-            Some(json!({"name": "grip", "demonstrations": ids, "method": "udmp"})),
-            Some(TOKEN),
-        )
-        .await;
-    let skill = skill["id"].clone();
+    let skill = b.learn_bundled().await;
     let (_, site) = b.call("GET", "/scene", None, None).await;
     let plan = |target: &Value| json!({"skill": skill, "target": target});
     let (code, _) = b

@@ -87,17 +87,7 @@ pub async fn execute(
     if let Some(lease) = &req.lease {
         st.leases.check(&id, Some(lease))?;
     }
-    let (stored, skill) = match load(&st, &req.skill) {
-        Err(e) if e.status == StatusCode::NOT_FOUND => {
-            return Err(ApiError::unprocessable(e.message))
-        }
-        other => other?,
-    };
-    let status = v
-        .status
-        .clone()
-        .ok_or_else(|| ApiError::conflict(format!("no status from {id} yet")))?;
-    let plan = plan_for(&st, status, req.target, skill.clone()).await?;
+    let (stored, skill, plan) = plan_for(&st, &v, &req.skill, req.target).await?;
     if let Err(conflict) = plan.clearance {
         return Err(ApiError::unprocessable(format!(
             "the skill's path to the target does not keep off the panels: {conflict}; \
@@ -124,21 +114,38 @@ pub async fn execute(
     ))
 }
 
-/// The ground's foresight of an execute (`reach::plan_execute`), off the async runtime: the path
-/// check follows the arm through a few hundred samples.
+/// The stored skill `skill_id` (an unknown one is 422: it is named in the body) and the ground's
+/// foresight of an execute of it at `target` on vehicle `v` (`reach::plan_execute`), off the async
+/// runtime: the path check follows the arm through a few hundred samples.
 async fn plan_for(
     st: &Shared,
-    status: shared::wire::protocol::Status,
+    v: &VehicleInfo,
+    skill_id: &str,
     target: Pose,
-    skill: shared::learning::skill::Skill,
-) -> ApiResult<crate::reach::ExecutePlan> {
+) -> ApiResult<(
+    crate::store::StoredSkill,
+    shared::learning::skill::Skill,
+    crate::reach::ExecutePlan,
+)> {
+    let (stored, skill) = match load(st, skill_id) {
+        Err(e) if e.status == StatusCode::NOT_FOUND => {
+            return Err(ApiError::unprocessable(e.message))
+        }
+        other => other?,
+    };
+    let status = v
+        .status
+        .clone()
+        .ok_or_else(|| ApiError::conflict(format!("no status from {} yet", v.id)))?;
     let scene = st.gateway.ground.scene();
-    tokio::task::spawn_blocking(move || {
-        crate::reach::plan_execute(&status, &target, &skill, &scene)
+    let for_plan = skill.clone();
+    let plan = tokio::task::spawn_blocking(move || {
+        crate::reach::plan_execute(&status, &target, &for_plan, &scene)
     })
     .await
     .map_err(|e| ApiError::internal("planning an execute", e))?
-    .map_err(ApiError::from)
+    .map_err(ApiError::from)?;
+    Ok((stored, skill, plan))
 }
 
 #[derive(Deserialize)]
@@ -159,17 +166,7 @@ pub async fn plan(
 ) -> ApiResult<Json<Value>> {
     check_pose("target", &req.target)?;
     let v = vehicle(&st, &id, false)?;
-    let (_, skill) = match load(&st, &req.skill) {
-        Err(e) if e.status == StatusCode::NOT_FOUND => {
-            return Err(ApiError::unprocessable(e.message))
-        }
-        other => other?,
-    };
-    let status = v
-        .status
-        .clone()
-        .ok_or_else(|| ApiError::conflict(format!("no status from {id} yet")))?;
-    let plan = plan_for(&st, status, req.target, skill).await?;
+    let (_, _, plan) = plan_for(&st, &v, &req.skill, req.target).await?;
     let base = plan.base.to_isometry();
     let world: Vec<[f64; 3]> = plan
         .path

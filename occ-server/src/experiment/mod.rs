@@ -19,7 +19,6 @@ pub mod simlink;
 use anyhow::{Context, Result};
 use report::{Condition, Mode, RunRecord, Summary, Upload};
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 
 /// The sweep to run.
@@ -122,48 +121,30 @@ pub fn run_all(
     show_progress: bool,
     tally: Option<&Tally>,
 ) -> Result<Vec<RunRecord>> {
-    let next = AtomicUsize::new(0);
-    let results: Mutex<Vec<Option<Result<RunRecord>>>> =
-        Mutex::new((0..specs.len()).map(|_| None).collect());
-    let progress = Mutex::new(progress::Progress::new(specs.len(), show_progress));
-    std::thread::scope(|scope| {
-        for _ in 0..threads.max(1) {
-            scope.spawn(|| loop {
-                let i = next.fetch_add(1, Ordering::Relaxed);
-                let Some(spec) = specs.get(i) else { break };
-                let outcome = harness::run(fixture, spec).map(|(r, _)| r);
-                if let (Some(t), Ok(record)) = (tally, &outcome) {
-                    t.add(record.clone());
-                }
-                let label = format!(
-                    "{} d={}s bw={} loss={} {} seed {}",
-                    spec.condition.mode.as_str(),
-                    spec.condition.delay_s,
-                    spec.condition.bandwidth_bps,
-                    spec.condition.loss,
-                    spec.condition.current,
-                    spec.seed
-                );
-                if let Ok(mut r) = results.lock() {
-                    r[i] = Some(outcome);
-                }
-                if let Ok(mut p) = progress.lock() {
-                    p.advance(&label);
-                }
-            });
-        }
-    });
-    let results = results
-        .into_inner()
-        .map_err(|_| anyhow::anyhow!("a worker thread panicked"))?;
-    results
-        .into_iter()
-        .zip(specs)
-        .map(|(r, spec)| {
-            r.unwrap_or_else(|| Err(anyhow::anyhow!("run not done")))
-                .with_context(|| format!("run {:?} seed {}", spec.condition, spec.seed))
-        })
-        .collect()
+    progress::run_parallel(
+        specs,
+        threads,
+        show_progress,
+        |spec| {
+            format!(
+                "{} d={}s bw={} loss={} {} seed {}",
+                spec.condition.mode.as_str(),
+                spec.condition.delay_s,
+                spec.condition.bandwidth_bps,
+                spec.condition.loss,
+                spec.condition.current,
+                spec.seed
+            )
+        },
+        |spec| format!("run {:?} seed {}", spec.condition, spec.seed),
+        |spec| {
+            let outcome = harness::run(fixture, spec).map(|(r, _)| r);
+            if let (Some(t), Ok(record)) = (tally, &outcome) {
+                t.add(record.clone());
+            }
+            outcome
+        },
+    )
 }
 
 /// The x categories (delays) of the plots and the per-mode series of one statistic, pooled over the

@@ -87,6 +87,52 @@ fn human(s: f64) -> String {
     }
 }
 
+/// Runs `run` over `specs` on `threads` worker threads (independent runs), the bar advanced with
+/// each run's `label`; the outcomes in spec order, so the output does not depend on the thread
+/// count. Each outcome names its spec (`what`) when it failed.
+pub fn run_parallel<S: Sync, R: Send>(
+    specs: &[S],
+    threads: usize,
+    show: bool,
+    label: impl Fn(&S) -> String + Sync,
+    what: impl Fn(&S) -> String,
+    run: impl Fn(&S) -> anyhow::Result<R> + Sync,
+) -> anyhow::Result<Vec<R>> {
+    use anyhow::Context;
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    use std::sync::Mutex;
+    let next = AtomicUsize::new(0);
+    let results: Mutex<Vec<Option<anyhow::Result<R>>>> =
+        Mutex::new((0..specs.len()).map(|_| None).collect());
+    let bar = Mutex::new(Progress::new(specs.len(), show));
+    std::thread::scope(|scope| {
+        for _ in 0..threads.max(1) {
+            scope.spawn(|| loop {
+                let i = next.fetch_add(1, Ordering::Relaxed);
+                let Some(spec) = specs.get(i) else { break };
+                let outcome = run(spec);
+                if let Ok(mut r) = results.lock() {
+                    r[i] = Some(outcome);
+                }
+                if let Ok(mut p) = bar.lock() {
+                    p.advance(&label(spec));
+                }
+            });
+        }
+    });
+    let results = results
+        .into_inner()
+        .map_err(|_| anyhow::anyhow!("a worker thread panicked"))?;
+    results
+        .into_iter()
+        .zip(specs)
+        .map(|(r, spec)| {
+            r.unwrap_or_else(|| Err(anyhow::anyhow!("run not done")))
+                .with_context(|| what(spec))
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -300,6 +300,23 @@ impl Scene {
         }
     }
 
+    /// The same site with every panel and valve turned by `yaw_rad` about the vertical through the
+    /// vehicle's start (which stays as it is).
+    pub fn turned(mut self, yaw_rad: f64) -> Self {
+        let yaw = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw_rad);
+        let about = self.vehicle_start.translation();
+        let turn = |p: &mut Pose| {
+            let iso = p.to_isometry();
+            *p = Pose::from_isometry(&nalgebra::Isometry3::from_parts(
+                nalgebra::Translation3::from(about + yaw * (iso.translation.vector - about)),
+                yaw * iso.rotation,
+            ));
+        };
+        self.panels.iter_mut().for_each(|p| turn(&mut p.pose));
+        self.valves.iter_mut().for_each(|v| turn(&mut v.pose));
+        self
+    }
+
     /// The default valve's grasp pose.
     pub fn valve(&self) -> Pose {
         self.valves.first().map_or(Pose::IDENTITY, |v| v.pose)

@@ -316,19 +316,8 @@ mod tests {
         assert!(up.z > 1.0 - 1e-12, "not level: body z {up:?}");
         // The whole site turned 90 deg about the vertical through the vehicle's start (the
         // panel now east of it, facing west): the station stays at the start and heads east.
-        let turn_site =
-            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::FRAC_PI_2);
-        let about_start = |p: &Pose| {
-            let start = scene.vehicle_start.translation();
-            let iso = p.to_isometry();
-            Pose::from_isometry(&Isometry3::from_parts(
-                Translation3::from(start + turn_site * (iso.translation.vector - start)),
-                turn_site * iso.rotation,
-            ))
-        };
-        let mut panel = scene.panel().clone();
-        panel.pose = about_start(&panel.pose);
-        let turned_site = Scene::single(panel, about_start(&scene.valve()), &scene);
+        let turned_site = Scene::single(scene.panel().clone(), scene.valve(), &scene)
+            .turned(std::f64::consts::FRAC_PI_2);
         let station =
             standoff(&turned_site.valve(), &goal, MOUNT, HULL, &arm, &turned_site).unwrap();
         assert!((station.translation() - scene.vehicle_start.translation()).norm() < 1e-9);

@@ -43,23 +43,8 @@ impl Site {
     pub fn scene(self, demo: &Scene) -> Scene {
         match self {
             Site::Facing => Scene::single(demo.panel().clone(), demo.valve(), demo),
-            Site::Turned => {
-                let yaw = UnitQuaternion::from_axis_angle(
-                    &Vector3::z_axis(),
-                    std::f64::consts::FRAC_PI_2,
-                );
-                let about = demo.vehicle_start.translation();
-                let turn = |p: &Pose| {
-                    let iso = p.to_isometry();
-                    Pose::from_isometry(&Isometry3::from_parts(
-                        Translation3::from(about + yaw * (iso.translation.vector - about)),
-                        yaw * iso.rotation,
-                    ))
-                };
-                let mut panel = demo.panel().clone();
-                panel.pose = turn(&panel.pose);
-                Scene::single(panel, turn(&demo.valve()), demo)
-            }
+            Site::Turned => Scene::single(demo.panel().clone(), demo.valve(), demo)
+                .turned(std::f64::consts::FRAC_PI_2),
         }
     }
 }

@@ -18,8 +18,6 @@ use grid::{Cell, Grid};
 use serde::{Deserialize, Serialize};
 use shared::models::kinematics::ArmModel;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicUsize, Ordering};
-use std::sync::Mutex;
 use summary::MapSummary;
 
 /// Step of the rollout whose clearance is checked (s).
@@ -204,47 +202,23 @@ pub fn run_map(
     threads: usize,
     show: bool,
 ) -> Result<Vec<MapRecord>> {
-    let specs = runs_of(sweep);
-    let next = AtomicUsize::new(0);
-    let results: Mutex<Vec<Option<Result<MapRecord>>>> =
-        Mutex::new((0..specs.len()).map(|_| None).collect());
-    let bar = Mutex::new(progress::Progress::new(specs.len(), show));
-    std::thread::scope(|scope| {
-        for _ in 0..threads.max(1) {
-            scope.spawn(|| loop {
-                let i = next.fetch_add(1, Ordering::Relaxed);
-                let Some((mode, cell, seed)) = specs.get(i) else {
-                    break;
-                };
-                let outcome = run_one(fixture, sweep, *mode, cell, *seed);
-                let label = format!(
-                    "{} {} across {:+} up {:+} {:+} deg seed {seed}",
-                    mode.as_str(),
-                    cell.site.as_str(),
-                    cell.across_m,
-                    cell.up_m,
-                    cell.angle_deg
-                );
-                if let Ok(mut r) = results.lock() {
-                    r[i] = Some(outcome);
-                }
-                if let Ok(mut p) = bar.lock() {
-                    p.advance(&label);
-                }
-            });
-        }
-    });
-    let results = results
-        .into_inner()
-        .map_err(|_| anyhow::anyhow!("a worker thread panicked"))?;
-    results
-        .into_iter()
-        .zip(&specs)
-        .map(|(r, (mode, cell, seed))| {
-            r.unwrap_or_else(|| Err(anyhow::anyhow!("run not done")))
-                .with_context(|| format!("{} {cell:?} seed {seed}", mode.as_str()))
-        })
-        .collect()
+    progress::run_parallel(
+        &runs_of(sweep),
+        threads,
+        show,
+        |(mode, cell, seed)| {
+            format!(
+                "{} {} across {:+} up {:+} {:+} deg seed {seed}",
+                mode.as_str(),
+                cell.site.as_str(),
+                cell.across_m,
+                cell.up_m,
+                cell.angle_deg
+            )
+        },
+        |(mode, cell, seed)| format!("{} {cell:?} seed {seed}", mode.as_str()),
+        |(mode, cell, seed)| run_one(fixture, sweep, *mode, cell, *seed),
+    )
 }
 
 /// Writes summary.json, runs.csv, runs.json and map.svg into `out`.
