@@ -50,6 +50,10 @@ async fn all_in_one_learns_from_the_bundled_demonstrations_and_a_skill_execution
         .await
         .expect("no status of rov-1 on the WebSocket");
         assert_eq!(st["status"]["v"], 1);
+        assert!(
+            common::listed_alive(&s, "rov-1").await,
+            "no liveliness of rov-1"
+        );
         let (code, list) = h.get("/vehicles").await;
         assert_eq!(code, StatusCode::OK);
         assert!(

@@ -216,6 +216,10 @@ async fn live_vehicle_websocket_recording_learning_lease_and_teleop() {
         let link = next_of_type(&mut watcher, "link", Duration::from_secs(5)).await;
         assert_eq!(link["config"]["profile"], "direct");
 
+        assert!(
+            crate::common::listed_alive(&s, VEHICLE).await,
+            "no liveliness of {VEHICLE}"
+        );
         let (code, list) = h.get("/vehicles").await;
         assert_eq!(code, StatusCode::OK);
         let v = list

@@ -154,6 +154,19 @@ pub async fn wait_for(timeout: Duration, mut cond: impl FnMut() -> bool) -> bool
     cond()
 }
 
+/// Waits up to 10 s for the server to hold `vehicle`'s liveliness token; whether it does. The
+/// token takes its own way across zenoh and may arrive after the vehicle's first status.
+pub async fn listed_alive(s: &RunningServer, vehicle: &str) -> bool {
+    wait_for(Duration::from_secs(10), || {
+        s.state
+            .gateway
+            .ground
+            .vehicle(vehicle)
+            .is_some_and(|v| v.alive)
+    })
+    .await
+}
+
 /// The server's arguments for a test: HTTP and both zenoh networks on free loopback ports, the data
 /// folder `data`, the operator token `token`, no bundled vehicle and no telemetry recording. Tests
 /// that need more override fields with struct-update syntax.

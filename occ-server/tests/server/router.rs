@@ -184,17 +184,10 @@ async fn run(d: Deployment, data: &Path, execute: bool) {
         })
         .await;
         assert!(st.is_some(), "no status of rov-1 through the router");
-        // The liveliness token takes its own way through the router and may arrive after the
-        // first status (seen over QUIC/TLS): the vehicle is alive once the token is.
-        let alive = wait_for(Duration::from_secs(10), || {
-            s.state
-                .gateway
-                .ground
-                .vehicle("rov-1")
-                .is_some_and(|v| v.alive)
-        })
-        .await;
-        assert!(alive, "rov-1's liveliness token never crossed the router");
+        assert!(
+            common::listed_alive(&s, "rov-1").await,
+            "rov-1's liveliness token never crossed the router"
+        );
         let (_, list) = h.get("/vehicles").await;
         assert!(
             list.as_array()
