@@ -18,6 +18,11 @@
 //! LWR ignores that neighbouring basis functions overlap).
 //!
 //! Rollouts integrate with classic RK4 on `(x, v)` with the phase evaluated exactly at each stage.
+//!
+//! A [`Coupling`] adds an acceleration `C(x, x')` to the transformation system, evaluated at every
+//! RK4 stage: `tau v' = ... + tau^2 C` (the coupling term `C_t` of Ijspeert et al. 2013, Neural
+//! Computation 25; the obstacle avoidance of `crate::models::avoidance` is one). [`Uncoupled`] adds nothing and steps
+//! bit for bit as before.
 
 use crate::learning::gmr::Gmr;
 use crate::math::{local_quadratic, Vec3};
@@ -380,6 +385,23 @@ pub fn position_targets(
     (Targets { s, f }, d1[0])
 }
 
+/// An acceleration added to the transformation system (m/s^2, in the DMP's frame), from the
+/// position (m) and velocity (m/s) at each integration stage and the goal the step heads for.
+pub trait Coupling {
+    fn acceleration(&self, x: &Vec3, xdot: &Vec3, goal: &Vec3) -> Vec3;
+}
+
+/// No coupling: the plain DMP.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Uncoupled;
+
+impl Coupling for Uncoupled {
+    #[inline]
+    fn acceleration(&self, _: &Vec3, _: &Vec3, _: &Vec3) -> Vec3 {
+        [0.0; 3]
+    }
+}
+
 /// The extended position DMP: gains plus forcing term.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PositionDmp {
@@ -420,19 +442,34 @@ impl PositionDmp {
 }
 
 impl PositionRun {
+    #[allow(clippy::too_many_arguments)]
     #[inline]
-    fn deriv(&self, x: &Vec3, v: &Vec3, g: &Vec3, vg: &Vec3, s: f64, f: &Vec3) -> (Vec3, Vec3) {
+    fn deriv(
+        &self,
+        x: &Vec3,
+        v: &Vec3,
+        g: &Vec3,
+        vg: &Vec3,
+        s: f64,
+        f: &Vec3,
+        coupling: &(impl Coupling + ?Sized),
+    ) -> (Vec3, Vec3) {
         let gn = &self.dmp.gains;
         let it = 1.0 / self.tau;
         let mut dx = [0.0; 3];
-        let mut dv = [0.0; 3];
         for a in 0..3 {
             dx[a] = v[a] * it;
+        }
+        let c = coupling.acceleration(x, &dx, g);
+        let mut dv = [0.0; 3];
+        for a in 0..3 {
             // The damper acts on the velocity relative to the goal's (`vg = tau g'`, zero for a goal
-            // at rest): a goal moving at constant speed is then followed without lag.
+            // at rest): a goal moving at constant speed is then followed without lag. The
+            // coupling's acceleration `c` enters as `tau v' = ... + tau^2 c` (`v = tau x'`).
             dv[a] = (gn.k * (g[a] - x[a]) - gn.d * (v[a] - vg[a]) - gn.k * (g[a] - self.x0[a]) * s
                 + gn.k * f[a])
-                * it;
+                * it
+                + self.tau * c[a];
         }
         (dx, dv)
     }
@@ -474,22 +511,37 @@ impl PositionRun {
         fm: Vec3,
         f1: Vec3,
     ) {
+        self.step_coupled(g, gdot, dt, ph, fm, f1, &Uncoupled);
+    }
+
+    /// [`PositionRun::step_forced`] with `coupling`'s acceleration added at every stage.
+    #[allow(clippy::too_many_arguments)]
+    pub fn step_coupled(
+        &mut self,
+        g: &Vec3,
+        gdot: &Vec3,
+        dt: f64,
+        ph: &StepPhases,
+        fm: Vec3,
+        f1: Vec3,
+        coupling: &(impl Coupling + ?Sized),
+    ) {
         let vg = [gdot[0] * self.tau, gdot[1] * self.tau, gdot[2] * self.tau];
         let StepPhases { s0, sm, s1 } = *ph;
         let f0 = self.f_next;
         self.f_next = f1;
         self.s_next = s1;
         let (x, v) = (self.x, self.v);
-        let (k1x, k1v) = self.deriv(&x, &v, g, &vg, s0, &f0);
+        let (k1x, k1v) = self.deriv(&x, &v, g, &vg, s0, &f0, coupling);
         let x2 = add_scaled(&x, &k1x, 0.5 * dt);
         let v2 = add_scaled(&v, &k1v, 0.5 * dt);
-        let (k2x, k2v) = self.deriv(&x2, &v2, g, &vg, sm, &fm);
+        let (k2x, k2v) = self.deriv(&x2, &v2, g, &vg, sm, &fm, coupling);
         let x3 = add_scaled(&x, &k2x, 0.5 * dt);
         let v3 = add_scaled(&v, &k2v, 0.5 * dt);
-        let (k3x, k3v) = self.deriv(&x3, &v3, g, &vg, sm, &fm);
+        let (k3x, k3v) = self.deriv(&x3, &v3, g, &vg, sm, &fm, coupling);
         let x4 = add_scaled(&x, &k3x, dt);
         let v4 = add_scaled(&v, &k3v, dt);
-        let (k4x, k4v) = self.deriv(&x4, &v4, g, &vg, s1, &f1);
+        let (k4x, k4v) = self.deriv(&x4, &v4, g, &vg, s1, &f1, coupling);
         for a in 0..3 {
             self.x[a] += dt / 6.0 * (k1x[a] + 2.0 * k2x[a] + 2.0 * k3x[a] + k4x[a]);
             self.v[a] += dt / 6.0 * (k1v[a] + 2.0 * k2v[a] + 2.0 * k3v[a] + k4v[a]);

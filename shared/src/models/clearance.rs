@@ -72,6 +72,25 @@ impl PanelBox {
         outside + inside
     }
 
+    /// Signed distance of a world point from the box and the direction in which it grows fastest
+    /// (unit, world frame): away from the nearest point of the box outside it, out through the
+    /// nearest face inside it.
+    pub fn distance_and_normal(&self, p: &Point3<f64>) -> (f64, Vector3<f64>) {
+        let local = self.pose.inverse_transform_point(p).coords;
+        let half = Vector3::from(self.size) * 0.5;
+        let q = local.abs() - half;
+        let outward = if q.max() > 0.0 {
+            let nearest = local.zip_map(&half, |v, h| v.clamp(-h, h));
+            (local - nearest).normalize()
+        } else {
+            let axis = q.imax();
+            let mut n = Vector3::zeros();
+            n[axis] = if local[axis] < 0.0 { -1.0 } else { 1.0 };
+            n
+        };
+        (self.signed_distance(p), self.pose.rotation * outward)
+    }
+
     /// Signed distance of a capsule (segment `a`-`b`, radius `r`) from the box. The signed
     /// distance of a convex set is convex along the segment, so a golden-section search finds its
     /// minimum.
@@ -138,6 +157,11 @@ impl ArmShape {
             (a, b, r)
         });
         Self { links }
+    }
+
+    /// Radius of the tool link's capsule (m), whose end sphere holds the open jaws.
+    pub fn tool_radius(&self) -> f64 {
+        self.links[N_JOINTS - 1].2
     }
 
     /// Radius of each link's capsule (m), turret first, tool last.

@@ -2,7 +2,7 @@
 //! change every tick, without allocating; and how a [`Skill`] starts one.
 
 use super::{LearnError, Skill};
-use crate::learning::dmp::{Forcing, PositionDmp, PositionRun};
+use crate::learning::dmp::{Coupling, Forcing, PositionDmp, PositionRun, Uncoupled};
 use crate::learning::qdmp::{OrientationDmp, OrientationRun};
 use crate::math::{norm3, qnormalize, rotation_error};
 use crate::pose::Pose;
@@ -56,6 +56,18 @@ impl SkillExecutor {
     /// on a base drifting at 8 mm/s). "Done" then means settled relative to the moving goal. A
     /// non-finite velocity counts as zero.
     pub fn step_moving(&mut self, goal: &Pose, goal_velocity: &[f64; 3]) -> ExecutorStep {
+        self.step_coupled(goal, goal_velocity, &Uncoupled)
+    }
+
+    /// [`SkillExecutor::step_moving`] with `coupling`'s acceleration on the position DMP (base
+    /// frame): the obstacle avoidance of `crate::models::avoidance`. The orientation is not
+    /// coupled.
+    pub fn step_coupled(
+        &mut self,
+        goal: &Pose,
+        goal_velocity: &[f64; 3],
+        coupling: &(impl Coupling + ?Sized),
+    ) -> ExecutorStep {
         if goal.is_valid() {
             self.goal = *goal;
         }
@@ -71,11 +83,15 @@ impl SkillExecutor {
                 let (fpm, fom) = basis.forcing_pair(ph.sm, wp, wo);
                 let (fp1, fo1) = basis.forcing_pair(ph.s1, wp, wo);
                 self.pos
-                    .step_forced(&self.goal.position, &gv, self.dt, &ph, fpm, fp1);
+                    .step_coupled(&self.goal.position, &gv, self.dt, &ph, fpm, fp1, coupling);
                 self.ori.step_forced(&gq, self.dt, &ph, fom, fo1);
             }
             _ => {
-                self.pos.step_moving(&self.goal.position, &gv, self.dt);
+                let ph = self.pos.phases(self.dt);
+                let fm = self.pos.forcing().at(ph.sm);
+                let f1 = self.pos.forcing().at(ph.s1);
+                self.pos
+                    .step_coupled(&self.goal.position, &gv, self.dt, &ph, fm, f1, coupling);
                 self.ori.step(&gq, self.dt);
             }
         }

@@ -2,6 +2,7 @@
 
 use super::Skill;
 use crate::learning::demo::Trajectory;
+use crate::learning::dmp::{Coupling, Uncoupled};
 use crate::math::qnormalize;
 use crate::pose::Pose;
 use serde::{Deserialize, Serialize};
@@ -40,6 +41,16 @@ impl Skill {
     /// An offline rollout: runs the duration, then on until settled at the goal (position within
     /// 0.1 mm, speed under 1 mm/s, orientation within 1 mrad), at most 20 durations.
     pub fn rollout(&self, spec: &RolloutSpec) -> Trajectory {
+        self.rollout_coupled(spec, &Uncoupled)
+    }
+
+    /// [`Skill::rollout`] with `coupling` on the position DMP at every step, exactly as the
+    /// vehicle's executor applies it ([`super::SkillExecutor::step_coupled`]).
+    pub fn rollout_coupled(
+        &self,
+        spec: &RolloutSpec,
+        coupling: &(impl Coupling + ?Sized),
+    ) -> Trajectory {
         let dt = if spec.dt.is_finite() && spec.dt > 0.0 {
             spec.dt
         } else {
@@ -68,7 +79,7 @@ impl Skill {
         let mut position = vec![start.position];
         let mut orientation = vec![qnormalize(&start.orientation).unwrap_or([1.0, 0.0, 0.0, 0.0])];
         for i in 1..=max_steps {
-            let st = ex.step(&goal);
+            let st = ex.step_coupled(&goal, &[0.0; 3], coupling);
             t.push(i as f64 * dt);
             position.push(st.pose.position);
             orientation.push(st.pose.orientation);
