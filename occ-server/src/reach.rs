@@ -5,6 +5,8 @@
 use nalgebra::{Translation3, Vector3};
 use shared::learning::demo::Trajectory;
 use shared::learning::skill::{RolloutSpec, Skill};
+use shared::math::{norm3, sub3};
+use shared::models::avoidance::{bent_path_done, PanelAvoidance, MAX_STRETCH, REACHED_M};
 use shared::models::clearance::{site_clearance, Clearance, Conflict};
 use shared::models::kinematics::{is_reachable, ArmModel, Joints, N_JOINTS};
 use shared::models::scene::Scene;
@@ -95,6 +97,29 @@ pub struct ExecutePlan {
     pub path: Trajectory,
     /// The path's clearance from every panel, or where it runs into one.
     pub clearance: Result<Clearance, Conflict>,
+    /// Whether the path had to bend off the panels, and if it could.
+    pub avoidance: Avoidance,
+}
+
+/// The obstacle coupling ([`PanelAvoidance`]) of an execute's path.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Avoidance {
+    /// The skill's own path keeps clear: the execute runs it unbent.
+    NotNeeded,
+    /// The skill's own path would run into a panel (this conflict); the bent one keeps every part
+    /// clear and reaches the goal within `MAX_STRETCH` times the skill's duration. The execute asks the vehicle to bend it
+    /// the same way (`avoid_panels`).
+    Bent(Conflict),
+    /// The skill's own path would run into a panel and the bent one does not serve either: why,
+    /// in words (the plan's `clearance` keeps the unbent path's conflict).
+    Failed(String),
+}
+
+impl ExecutePlan {
+    /// Whether the execute must ask the vehicle to bend the path.
+    pub fn bends(&self) -> bool {
+        matches!(self.avoidance, Avoidance::Bent(_))
+    }
 }
 
 /// [`check_world_target`], then the skill's path from there: rolled out from where the arm's tool
@@ -117,25 +142,51 @@ pub fn plan_execute(
         }
     };
     let goal = Pose::from_isometry(&(base.to_isometry().inverse() * target.to_isometry()));
-    let path = skill.rollout(&RolloutSpec {
+    let spec = RolloutSpec {
         start: Some(status.ee_base),
         goal: Some(goal),
         dt: PATH_DT_S,
         ..RolloutSpec::default()
-    });
+    };
+    let path = skill.rollout(&spec);
     let start: Joints = if status.joints.len() == N_JOINTS {
         std::array::from_fn(|i| status.joints[i])
     } else {
         arm.ready
     };
     let clearance = site_clearance(&path, &base, &arm, &start, scene);
-    Ok(ExecutePlan {
+    let plan = |path, clearance, avoidance| ExecutePlan {
         approach,
         base,
         goal,
         path,
         clearance,
-    })
+        avoidance,
+    };
+    let Err(conflict) = clearance else {
+        return Ok(plan(path, clearance, Avoidance::NotNeeded));
+    };
+    // The skill's own path runs into a panel: bend it off with the obstacle coupling term, and
+    // take the bent path if the whole arm then keeps clear and it still gets to the goal in time.
+    let bent = skill.rollout_coupled(&spec, &PanelAvoidance::new(scene, &base, &arm));
+    // The first sample where the vehicle would hand over to its terminal servo.
+    let handover = bent
+        .t
+        .iter()
+        .zip(&bent.position)
+        .find(|(t, p)| bent_path_done(p, &goal.position, **t, skill.duration()))
+        .map_or(f64::INFINITY, |(_, p)| norm3(&sub3(p, &goal.position)));
+    let why = match site_clearance(&bent, &base, &arm, &start, scene) {
+        Err(still) => format!("bent off the panels, {still}"),
+        Ok(_) if handover > REACHED_M => format!(
+            "bent off the panels, the path is still {:.0} mm from the target after {MAX_STRETCH} \
+             times the skill's {:.1} s (a panel stands in the way of the target itself)",
+            1e3 * handover,
+            skill.duration()
+        ),
+        Ok(kept) => return Ok(plan(bent, Ok(kept), Avoidance::Bent(conflict))),
+    };
+    Ok(plan(path, Err(conflict), Avoidance::Failed(why)))
 }
 
 #[cfg(test)]
@@ -173,6 +224,29 @@ mod tests {
         open_water.position[0] += 20.0;
         let refused = check_world_target(&status, &open_water, &goal, &scene).unwrap_err();
         assert!(refused.0.contains("not a valve on a panel"), "{refused}");
+    }
+}
+
+/// Sites for tests of paths that must bend.
+#[cfg(test)]
+pub(crate) mod test_sites {
+    use shared::models::scene::{Panel, Scene};
+    use shared::pose::Pose;
+
+    /// The default site with a box on panel-1's face under valve-1, standing out to `front`
+    /// (world north) with its top at `top` (world down): a bracket or a junction box.
+    pub(crate) fn with_bracket(front: f64, top: f64) -> Scene {
+        let mut scene = Scene::default();
+        let (face, bottom) = (2.40, 95.90);
+        scene.panels.push(Panel {
+            id: "bracket".into(),
+            pose: Pose::new(
+                [0.5 * (front + face), 0.0, 0.5 * (top + bottom)],
+                [1.0, 0.0, 0.0, 0.0],
+            ),
+            size_m: [face - front, 0.3, bottom - top],
+        });
+        scene
     }
 }
 
@@ -224,5 +298,79 @@ mod plan_tests {
             conflict.sample < here.path.position.len() / 2 + 1,
             "{conflict:?}"
         );
+    }
+
+    use super::test_sites::with_bracket;
+    use shared::models::clearance::{ArmShape, PanelBox};
+    use shared::models::kinematics::{solve_ik, IkOptions};
+
+    /// How deep (m, positive inside) any part of the arm following `path` from the ready pose
+    /// gets into `panel`.
+    fn deepest_into(path: &Trajectory, base: &Pose, panel: &Panel) -> f64 {
+        let arm = ArmModel::work_class();
+        let shape = ArmShape::of(&arm);
+        let panel = PanelBox::new(&panel.pose, panel.size_m);
+        let mut q = arm.ready;
+        let mut deepest = f64::NEG_INFINITY;
+        for (p, o) in path.position.iter().zip(&path.orientation) {
+            if let Ok(s) = solve_ik(&arm, &Pose::new(*p, *o), &q, &IkOptions::default()) {
+                q = s.joints;
+            }
+            let (d, _) = shape.clearance(&arm, &q, &base.to_isometry(), &panel);
+            deepest = deepest.max(-d);
+        }
+        deepest
+    }
+
+    #[test]
+    fn a_path_that_would_graze_a_box_bends_clear_of_it_and_a_box_in_front_of_the_valve_is_refused()
+    {
+        let scene = Scene::default();
+        let sim = Simulation::new(SimConfig::default(), scene.clone(), 1).unwrap();
+        let status = sim.status("rov-1");
+        let (skill, _) = learn(
+            &DemonstrationSet::bundled().unwrap(),
+            &LearnParams::default(),
+        )
+        .unwrap();
+        let plain = plan_execute(&status, &scene.valve(), &skill, &scene).unwrap();
+        assert_eq!(plain.avoidance, Avoidance::NotNeeded);
+        // The skill's approach runs level into valve-1 at about 95.68 m; a box 9 cm under the
+        // handle, out to 20 cm off the face, is grazed by the jaws' sphere.
+        let site = with_bracket(2.20, 95.74);
+        let bent = plan_execute(&status, &site.valve(), &skill, &site).unwrap();
+        let Avoidance::Bent(would) = &bent.avoidance else {
+            panic!("{:?}", bent.avoidance)
+        };
+        assert_eq!(would.part, shared::models::clearance::Part::Tool, "{would}");
+        // Unbent, the jaws would not only break the margin but run into the box.
+        let deepest = deepest_into(&plain.path, &plain.base, &site.panels[2]);
+        println!(
+            "unbent, the jaws reach {:.0} mm into the box",
+            1e3 * deepest
+        );
+        assert!(deepest > 0.005, "{deepest}");
+        let kept = bent.clearance.as_ref().unwrap();
+        assert!(kept.min_m >= 0.01, "{kept:?}");
+        // Bent, not replaced: it keeps near the skill's own path and still ends on the valve.
+        let end = bent.path.position.last().unwrap();
+        assert!(norm3(&sub3(end, &bent.goal.position)) < 1e-3, "{end:?}");
+        let most = bent
+            .path
+            .position
+            .iter()
+            .zip(&plain.path.position)
+            .map(|(a, b)| norm3(&sub3(a, b)))
+            .fold(0.0, f64::max);
+        println!("the bent path departs from the skill's by at most {most:.3} m");
+        assert!(most > 0.005 && most < 0.1, "{most}");
+        // A box up to the handle's own height: no bending reaches the valve in time.
+        let site = with_bracket(2.20, 95.64);
+        let blocked = plan_execute(&status, &site.valve(), &skill, &site).unwrap();
+        assert!(blocked.clearance.is_err());
+        let Avoidance::Failed(why) = &blocked.avoidance else {
+            panic!("{:?}", blocked.avoidance)
+        };
+        assert!(why.contains("from the target after 2 times"), "{why}");
     }
 }

@@ -92,6 +92,7 @@ fn main() -> Result<()> {
             tolerance: Tolerance::default(),
             deadline_s: 60.0,
             upload: None,
+            avoid_panels: false,
         };
         let inbox = |id: &str, seq: u64, c: Command| {
             let kind = c.kind();

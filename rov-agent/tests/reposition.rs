@@ -94,6 +94,7 @@ fn execute_after_moves(scene: Scene, moves: &[(&str, Pose)], target: Pose, seed:
         tolerance: Tolerance::default(),
         deadline_s: 120.0,
         upload: None,
+        avoid_panels: false,
     };
     let mut out = core.step(&mut sim, vec![msg("x", 100, exec)]);
     let mut phases = Vec::new();

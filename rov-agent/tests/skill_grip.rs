@@ -71,6 +71,7 @@ fn execute_after(
         tolerance: Tolerance::default(),
         deadline_s: 60.0,
         upload: None,
+        avoid_panels: false,
     };
     let mut out = core.step(&mut sim, vec![msg("x", 1_000_000, exec)]);
     while sim.time() - t0 < 65.0 {
@@ -294,6 +295,7 @@ fn an_execute_that_arrives_before_its_upload_waits_for_it_and_starts_when_it_lan
         tolerance: Tolerance::default(),
         deadline_s,
         upload: Some("u".into()),
+        avoid_panels: false,
     };
     for _ in 0..50 {
         core.step(&mut sim, Vec::new());

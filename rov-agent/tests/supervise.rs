@@ -89,6 +89,7 @@ impl Flight {
             tolerance: Tolerance::default(),
             deadline_s,
             upload: None,
+            avoid_panels: false,
         };
         let t0 = self.sim.time();
         self.send(id, exec);

@@ -151,12 +151,12 @@ pub fn routes() -> Vec<Route> {
         route(Method::GET, "/vehicles", "Every vehicle seen on the vehicle network, with its latest status", get(vehicles::list)),
         route(Method::POST, "/vehicles/{id}/plan", "What an execute at a world-frame target would do, without sending it: from here or from a standoff, the skill's path (base frame and world) and its clearance from the site's panels", post(vehicles::plan))
             .body(json!({"type": "object", "required": ["skill", "target"], "properties": {"skill": {"type": "string"}, "target": pose_schema()}}))
-            .responds(&[(200, "{approach: here|standoff, station, hull_m, base, goal, path, path_world, clearance_m, conflict}"), (401, "no operator token"), (404, "unknown vehicle"), (409, "no status from the vehicle yet"), (422, "invalid target, unknown skill, or no station serves the target (named)")]),
+            .responds(&[(200, "{approach: here|standoff, station, hull_m, base, goal, path, path_world, clearance_m, conflict, avoided, unbendable}"), (401, "no operator token"), (404, "unknown vehicle"), (409, "no status from the vehicle yet"), (422, "invalid target, unknown skill, or no station serves the target (named)")]),
         route(Method::POST, "/vehicles/{id}/execute", "Execute a learned skill at a world-frame target", post(vehicles::execute))
             .body(json!({"type": "object", "required": ["skill", "target"], "properties": {"skill": {"type": "string"}, "target": pose_schema(),
                 "tolerance": {"type": "object", "properties": {"position_m": {"type": "number"}, "orientation_rad": {"type": "number"}}},
                 "deadline_s": {"type": "number"}, "lease": {"type": "string"}}}))
-            .responds(&[(202, "{\"command_id\"}"), (401, "no operator token"), (404, "unknown vehicle"), (409, "vehicle not reachable or lease taken over"), (422, "invalid or unreachable target, unknown skill")]),
+            .responds(&[(202, "{\"command_id\"}"), (401, "no operator token"), (404, "unknown vehicle"), (409, "vehicle not reachable or lease taken over"), (422, "invalid or unreachable target, unknown skill, or a path that cannot be kept off the panels even bent (named)")]),
         route(Method::POST, "/vehicles/{id}/abort", "Abort the running skill", post(vehicles::abort))
             .responds(&[(202, "{\"command_id\"}"), (404, "unknown vehicle")]),
         route(Method::POST, "/vehicles/{id}/nudge", "Move the running skill's target by an offset (world frame, m) without restarting it", post(vehicles::nudge))

@@ -38,6 +38,11 @@ struct Bench {
 
 impl Bench {
     fn new(tag: &str) -> Self {
+        Self::at_site(tag, shared::models::scene::Scene::default())
+    }
+
+    /// The bench with ground and vehicle on `scene`.
+    fn at_site(tag: &str, scene: shared::models::scene::Scene) -> Self {
         let data = std::env::temp_dir().join(format!(
             "occ-oneshot-{tag}-{}-{:x}",
             std::process::id(),
@@ -64,6 +69,7 @@ impl Bench {
             GroundConfig {
                 keys,
                 first_seq: Some(1),
+                scene: scene.clone(),
                 ..GroundConfig::default()
             },
             clock.clone(),
@@ -87,12 +93,7 @@ impl Bench {
             experiments,
             site_writes: tokio::sync::Mutex::new(()),
         });
-        let sim = Simulation::new(
-            SimConfig::default(),
-            shared::models::scene::Scene::default(),
-            1,
-        )
-        .unwrap();
+        let sim = Simulation::new(SimConfig::default(), scene, 1).unwrap();
         let mut core_config = CoreConfig::new("rov-1", AuthKey::derive(SECRET, "rov-1").unwrap());
         core_config.video_hz = 0.0;
         let vehicle = AgentCore::new(core_config);
@@ -422,5 +423,85 @@ async fn a_plan_says_from_where_an_execute_would_run_and_how_close_its_path_come
             .unwrap()
             .contains("no station serves it"),
         "{e}"
+    );
+}
+
+/// A box under the valve that the skill's own path would run into: the plan bends the path, the
+/// execute is sent bent and the vehicle grips the valve without touching the box; with the box
+/// up to the handle the execute is refused, saying why bending did not serve.
+#[tokio::test]
+async fn an_execute_whose_path_would_run_into_a_box_is_bent_off_it_and_grips() {
+    let mut b = Bench::at_site("bent", crate::reach::test_sites::with_bracket(2.20, 95.74));
+    let skill = b.learn_bundled().await;
+    for _ in 0..20 {
+        b.tick();
+    }
+    let (_, site) = b.call("GET", "/scene", None, None).await;
+    let request = json!({"skill": skill, "target": site["valve"]});
+    let (code, plan) = b
+        .call(
+            "POST",
+            "/vehicles/rov-1/plan",
+            Some(request.clone()),
+            Some(TOKEN),
+        )
+        .await;
+    assert_eq!(code, StatusCode::OK, "{plan}");
+    assert!(plan["conflict"].is_null(), "{plan}");
+    let unbent = plan["avoided"]["message"].as_str().unwrap_or_default();
+    assert!(unbent.contains("the gripper would come"), "{plan}");
+    assert!(plan["clearance_m"].as_f64().unwrap() >= 0.01, "{plan}");
+    let (code, r) = b
+        .call(
+            "POST",
+            "/vehicles/rov-1/execute",
+            Some(request),
+            Some(TOKEN),
+        )
+        .await;
+    assert_eq!(code, StatusCode::ACCEPTED, "{r}");
+    let id = r["command_id"].as_str().unwrap().to_string();
+    let mut last = Value::Null;
+    let mut touched = false;
+    for _ in 0..6000 {
+        b.tick();
+        touched |= !b.sim.panel_contacts().is_empty() && !b.sim.gripper().grasped;
+        if b.sim.ticks().is_multiple_of(50) {
+            last = b
+                .call("GET", &format!("/commands/{id}"), None, None)
+                .await
+                .1;
+            if !["sent", "acknowledged", "running"].contains(&last["state"].as_str().unwrap_or(""))
+            {
+                break;
+            }
+        }
+    }
+    assert_eq!(last["state"], "succeeded", "{last}");
+    assert_eq!(b.sim.gripper().valve.as_deref(), Some("valve-1"));
+    assert!(!touched, "the arm touched a panel on the way");
+
+    let mut b = Bench::at_site(
+        "unbendable",
+        crate::reach::test_sites::with_bracket(2.20, 95.64),
+    );
+    let skill = b.learn_bundled().await;
+    for _ in 0..20 {
+        b.tick();
+    }
+    let (_, site) = b.call("GET", "/scene", None, None).await;
+    let (code, e) = b
+        .call(
+            "POST",
+            "/vehicles/rov-1/execute",
+            Some(json!({"skill": skill, "target": site["valve"]})),
+            Some(TOKEN),
+        )
+        .await;
+    assert_eq!(code, StatusCode::UNPROCESSABLE_ENTITY, "{e}");
+    let said = e["error"].as_str().unwrap_or_default();
+    assert!(
+        said.contains("does not keep off the panels") && said.contains("bent off the panels"),
+        "{said}"
     );
 }

@@ -88,9 +88,13 @@ pub async fn execute(
         st.leases.check(&id, Some(lease))?;
     }
     let (stored, skill, plan) = plan_for(&st, &v, &req.skill, req.target).await?;
-    if let Err(conflict) = plan.clearance {
+    if let Err(conflict) = &plan.clearance {
+        let bent = match &plan.avoidance {
+            crate::reach::Avoidance::Failed(why) => format!("; {why}"),
+            _ => String::new(),
+        };
         return Err(ApiError::unprocessable(format!(
-            "the skill's path to the target does not keep off the panels: {conflict}; \
+            "the skill's path to the target does not keep off the panels: {conflict}{bent}; \
              nothing was sent"
         )));
     }
@@ -106,6 +110,7 @@ pub async fn execute(
         target: req.target,
         tolerance: req.tolerance.unwrap_or_default(),
         deadline_s,
+        avoid_panels: plan.bends(),
     };
     let command_id = st.gateway.ground.execute(&id, request)?;
     Ok((
@@ -181,12 +186,10 @@ pub async fn plan(
         crate::reach::Approach::FromHere => None,
         crate::reach::Approach::FromStandoff(s) => Some(s),
     };
+    let said = |c: &shared::models::clearance::Conflict| json!({"message": c.to_string(), "sample": c.sample, "t": c.time_s});
     let (clearance_m, conflict) = match &plan.clearance {
         Ok(c) => (Some(c.min_m), None),
-        Err(c) => (
-            None,
-            Some(json!({"message": c.to_string(), "sample": c.sample, "t": c.time_s})),
-        ),
+        Err(c) => (None, Some(said(c))),
     };
     Ok(Json(json!({
         "approach": if station.is_some() { "standoff" } else { "here" },
@@ -198,6 +201,16 @@ pub async fn plan(
         "path_world": world,
         "clearance_m": clearance_m,
         "conflict": conflict,
+        // The skill's own path would have run into a panel and bends off it (`avoided`), or
+        // could not be bent clear (`unbendable`, why).
+        "avoided": match &plan.avoidance {
+            crate::reach::Avoidance::Bent(c) => Some(said(c)),
+            _ => None,
+        },
+        "unbendable": match &plan.avoidance {
+            crate::reach::Avoidance::Failed(why) => Some(why.clone()),
+            _ => None,
+        },
     })))
 }
 

@@ -13,6 +13,7 @@ use crate::ground::{
     ClientId, ExecuteRequest, GroundConfig, GroundCore, GroundEvent, GroundOutput, Incoming,
     KeyStore,
 };
+use crate::reach::{plan_execute, Avoidance, ExecutePlan};
 use anyhow::{Context, Result};
 use nalgebra::{Isometry3, UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
@@ -239,6 +240,24 @@ impl Station {
     }
 }
 
+/// The ground's plan of an execute at `target` from the vehicle's latest status, or the refusal
+/// in words (no status yet, out of reach, or a path that cannot be kept off the panels).
+fn execute_plan(ground: &GroundCore, target: &Pose, skill: &Skill) -> Result<ExecutePlan, String> {
+    let status = ground
+        .vehicle(VEHICLE)
+        .and_then(|v| v.status)
+        .ok_or_else(|| "refused: no status from the vehicle yet".to_string())?;
+    let plan = plan_execute(&status, target, skill, ground.scene())
+        .map_err(|e| format!("refused: {e}"))?;
+    match &plan.clearance {
+        Ok(_) => Ok(plan),
+        Err(conflict) => Err(match &plan.avoidance {
+            Avoidance::Failed(why) => format!("refused: {conflict}; {why}"),
+            _ => format!("refused: {conflict}"),
+        }),
+    }
+}
+
 /// Runs one cell's run. Errors only for a broken setup (e.g. an invalid scene), never for a failed
 /// task: that is a result.
 pub fn run(fixture: &Fixture, spec: &RunSpec) -> Result<(RunRecord, Option<Trace>)> {
@@ -254,7 +273,7 @@ pub fn run_in(
     scene: Scene,
 ) -> Result<(RunRecord, Option<Trace>)> {
     let c = &spec.condition;
-    let mut sim = Simulation::new(sim_config(fixture, c)?, scene, spec.seed)
+    let mut sim = Simulation::new(sim_config(fixture, c)?, scene.clone(), spec.seed)
         .context("building the simulation")?;
     let key = AuthKey::derive(SITE_SECRET, VEHICLE).context("deriving the vehicle key")?;
     let camera = rov_agent::camera::CameraConfig::default();
@@ -285,6 +304,7 @@ pub fn run_in(
         // A ground station configured for its link, as the server is: its timers wait for the
         // upload's serialisation and for replies behind the downlink's telemetry.
         link: LinkHint::of(&link_config(c)),
+        scene,
         ..GroundConfig::default()
     };
     let mut ground = GroundCore::new(ground_config, 1);
@@ -362,17 +382,35 @@ pub fn run_in(
                         setup_up = (link.uplink.bytes, link.uplink.messages);
                         setup_down = (link.downlink.bytes, link.downlink.messages);
                         task_start = Some(t);
+                        // The ground's foresight, as the API's execute has it: refused when the
+                        // path cannot be kept off the panels, bent when it must be.
+                        let target = ground.scene().valve();
+                        let plan = match execute_plan(&ground, &target, &skill.skill) {
+                            Ok(plan) => plan,
+                            Err(refused) => {
+                                station.failure.get_or_insert(refused);
+                                break;
+                            }
+                        };
                         let request = ExecuteRequest {
                             skill_id: skill.id.clone(),
-                            target: sim.scene().valve(),
+                            target,
                             tolerance: Tolerance {
                                 position_m: TOLERANCE_M,
                                 orientation_rad: TOLERANCE_DEG.to_radians(),
                             },
                             deadline_s: max_task_s,
+                            avoid_panels: plan.bends(),
                         };
                         execute_id = Some(ground.execute(t, VEHICLE, request)?);
-                        station.note(t, "execute sent".into());
+                        station.note(
+                            t,
+                            if plan.bends() {
+                                "execute sent, its path bent off the panels".into()
+                            } else {
+                                "execute sent".into()
+                            },
+                        );
                     }
                 }
                 Mode::Teleop => {
@@ -540,4 +578,62 @@ pub fn run_in(
         },
     };
     Ok((record, station.trace))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::experiment::fixture;
+    use crate::reach::test_sites::with_bracket;
+
+    fn run_at(fixture: &Fixture, scene: Scene) -> RunRecord {
+        let spec = RunSpec {
+            condition: Condition {
+                mode: Mode::Skill,
+                delay_s: 0.0,
+                bandwidth_bps: 1e6,
+                loss: 0.0,
+                current: "moderate".into(),
+                upload: Some(Upload::BeforeTask),
+            },
+            seed: 1,
+            record: false,
+        };
+        run_in(fixture, &spec, scene).unwrap().0
+    }
+
+    /// A box under valve-1 that the skill's own path would graze: the ground bends the path, the
+    /// vehicle flies the bent one and grips the valve without touching the box. A box up to the
+    /// handle is refused before anything is sent.
+    #[test]
+    fn a_path_bent_off_a_box_grips_the_valve_and_a_box_before_the_valve_is_refused() {
+        let fixture = fixture::build(&[Mode::Skill]).unwrap();
+        let grazed = with_bracket(2.20, 95.74);
+        let skill = &fixture.skills[&Mode::Skill].skill;
+        let status = {
+            let sim = Simulation::new(fixture.sim.clone(), grazed.clone(), 1).unwrap();
+            sim.status(VEHICLE)
+        };
+        let plan = plan_execute(&status, &grazed.valve(), skill, &grazed).unwrap();
+        assert!(plan.bends(), "{:?}", plan.avoidance);
+        let r = run_at(&fixture, grazed);
+        println!(
+            "bent: success {} in {:?} s, error {:.1} mm, {} panel contacts, {:?}",
+            r.success,
+            r.completion_time_s,
+            1e3 * r.final_position_error_m,
+            r.panel_contacts,
+            r.failure
+        );
+        assert!(r.success, "{:?}", r.failure);
+        assert_eq!(r.panel_contacts, 0);
+        assert!(r.final_position_error_m < 0.01);
+        let r = run_at(&fixture, with_bracket(2.20, 95.64));
+        assert!(!r.success);
+        let said = r.failure.unwrap_or_default();
+        assert!(
+            said.starts_with("refused: ") && said.contains("bent off the panels"),
+            "{said}"
+        );
+    }
 }

@@ -120,6 +120,7 @@ async fn a_skill_crosses_a_600_ms_lossy_link_and_the_vehicle_grips_the_valve() {
                 target: valve,
                 tolerance,
                 deadline_s: 60.0,
+                avoid_panels: false,
             },
         )
         .unwrap();

@@ -174,6 +174,7 @@ async fn the_live_skill_cell_agrees_with_the_fast_harness_run_of_the_same_seed()
                 target,
                 tolerance,
                 deadline_s: harness::max_task_s(c.delay_s),
+                avoid_panels: false,
             },
         )
         .expect("execute sent");

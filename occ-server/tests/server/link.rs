@@ -404,6 +404,7 @@ async fn a_command_lost_several_times_is_delivered_and_executed_exactly_once() {
         target: valve,
         tolerance: Default::default(),
         deadline_s: 60.0,
+        avoid_panels: false,
     };
     let id = ground.execute("rov-1", request).unwrap();
     let attempts = || ground.command(&id).map_or(0, |c| c.attempts);

@@ -84,6 +84,7 @@ impl AgentCore {
                 tolerance,
                 deadline_s,
                 upload,
+                avoid_panels,
             } => {
                 let order = ExecuteOrder {
                     command_id: id.clone(),
@@ -93,6 +94,7 @@ impl AgentCore {
                     tolerance,
                     deadline_s,
                     accepted_at: now,
+                    avoid_panels,
                 };
                 match (self.start_skill(sim, now, &order), upload) {
                     (Ok(()), _) => self.started(out, &id, now),

@@ -6,6 +6,7 @@ use super::{Activity, AgentCore, StepOutput};
 use crate::sim::{ArmCommand, ControlInput, Simulation, VehicleCommand};
 use nalgebra::Isometry3;
 use shared::learning::skill::SkillExecutor;
+use shared::models::avoidance::{bent_path_done, PanelAvoidance};
 use shared::models::kinematics::solve_ik;
 use shared::pose::Pose;
 use shared::wire::protocol::{
@@ -90,6 +91,8 @@ pub(super) struct RunningSkill {
     pub(super) paused_s: f64,
     /// The arm pose the last tick commanded (base frame): what a pause holds.
     pub(super) last_arm: Pose,
+    /// The obstacle coupling that bends the path off the panels, when the execute asked for it.
+    pub(super) avoidance: Option<PanelAvoidance>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -175,6 +178,8 @@ pub(super) struct ExecuteOrder {
     pub(super) deadline_s: f64,
     /// When the gate accepted it: the deadline counts from here.
     pub(super) accepted_at: f64,
+    /// Bend the path off the panels (`Command::Execute::avoid_panels`).
+    pub(super) avoid_panels: bool,
 }
 
 /// An execute that arrived before its skill: the ground sent it right behind the upload `upload`
@@ -211,6 +216,7 @@ impl AgentCore {
             tolerance,
             deadline_s,
             accepted_at,
+            avoid_panels,
         } = order;
         let (target, tolerance, deadline_s) = (*target, *tolerance, *deadline_s);
         if matches!(self.activity, Activity::Skill(_)) {
@@ -286,6 +292,13 @@ impl AgentCore {
             paused: None,
             paused_s: 0.0,
             last_arm: sim.ee_pose_base(),
+            avoidance: avoid_panels.then(|| {
+                PanelAvoidance::new(
+                    sim.scene(),
+                    &Pose::from_isometry(&sim.arm_base_isometry()),
+                    sim.arm_model(),
+                )
+            }),
         }));
         Ok(())
     }
@@ -418,12 +431,31 @@ impl AgentCore {
                 mode,
             };
         }
-        let step = run.executor.step(&goal);
+        let step = match &mut run.avoidance {
+            Some(avoid) => {
+                // The panels stay put in the world while the base sways.
+                avoid.set_base(&sim.arm_base_isometry());
+                run.executor.step_coupled(&goal, &[0.0; 3], avoid)
+            }
+            None => run.executor.step(&goal),
+        };
         // Once past its nominal duration the motion is at the handle: from then on the
         // jaws track the handle itself (terminal servoing). The DMP's own spring-damper
         // would follow a goal that sways with the base only with its time-constant's lag,
         // which in a strong current keeps the jaws ~1 cm off.
-        let past_duration = run.executor.time() >= run.executor.duration();
+        // A path bent off the panels runs longer than the skill: followed until it is at the goal.
+        let past_duration = match run.avoidance {
+            Some(_) => {
+                run.motion_ended
+                    || bent_path_done(
+                        &step.pose.position,
+                        &goal.position,
+                        run.executor.time(),
+                        run.executor.duration(),
+                    )
+            }
+            None => run.executor.time() >= run.executor.duration(),
+        };
         if past_duration && !run.motion_ended {
             run.motion_ended = true;
             out.motion_end_error = Some(error);

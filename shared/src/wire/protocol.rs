@@ -324,6 +324,11 @@ pub enum Command {
         /// within `deadline_s`, instead of refusing it.
         #[serde(default, skip_serializing_if = "Option::is_none")]
         upload: Option<String>,
+        /// Bend the skill's path off the site's panels (`shared::models::avoidance`): the ground
+        /// found that the skill's own path would run into one and that the bent one keeps clear.
+        /// Absent (false) on the wire for every other execute.
+        #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+        avoid_panels: bool,
     },
     /// Stop the running skill at once (or the named command only, if it is the one running).
     Abort {
@@ -778,6 +783,7 @@ mod tests {
             tolerance: Tolerance::default(),
             deadline_s: 120.0,
             upload: None,
+            avoid_panels: false,
         };
         let m = SignedCommand::sign(&key, "rov-1", "c-1", 7, exec);
         let v: serde_json::Value = serde_json::from_slice(&m.to_bytes()).unwrap();

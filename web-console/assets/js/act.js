@@ -32,7 +32,11 @@ export function initAct() {
     const from = plan.station
       ? `from a standoff ${fmt(Math.hypot(...plan.station.position.map((c, i) => c - (currentStatus()?.pose.position[i] ?? c))), 2)} m away (the vehicle flies there first, drawn as a box)`
       : "from where the vehicle is";
-    const clear = plan.conflict ? `; CONFLICT: ${plan.conflict.message}` : `; the path keeps ${fmt(Math.max(0, 1000 * plan.clearance_m), 0)} mm off the panels`;
+    // Bent: the skill's own path would have broken the clearance (`avoided`); the drawn path is
+    // the bent one the execute will fly. Unbendable: why bending did not help either.
+    const clear = plan.conflict
+      ? `; CONFLICT: ${plan.conflict.message}${plan.unbendable ? `; ${plan.unbendable}` : ""}`
+      : `; the path keeps ${fmt(Math.max(0, 1000 * plan.clearance_m), 0)} mm off the panels${plan.avoided ? ` bent off them (unbent, ${plan.avoided.message})` : ""}`;
     notify(plan.conflict ? "error" : "info", `preview: ${path.t.length} samples over ${fmt(path.t[path.t.length - 1] - path.t[0], 1)} s, drawn in orange, ${from}${clear}`);
   });
 

@@ -103,6 +103,8 @@ pub struct ExecuteRequest {
     pub target: Pose,
     pub tolerance: Tolerance,
     pub deadline_s: f64,
+    /// Bend the path off the panels (`reach::ExecutePlan::avoided`).
+    pub avoid_panels: bool,
 }
 
 /// What arrives from the vehicle network.
@@ -342,6 +344,7 @@ impl GroundCore {
             tolerance: request.tolerance,
             deadline_s: request.deadline_s,
             upload: upload.clone(),
+            avoid_panels: request.avoid_panels,
         };
         let id = self.send(
             now,

@@ -104,6 +104,7 @@ fn request() -> ExecuteRequest {
         target: Pose::IDENTITY,
         tolerance: Tolerance::default(),
         deadline_s: 60.0,
+        avoid_panels: false,
     }
 }
 

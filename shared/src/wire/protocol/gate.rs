@@ -264,6 +264,7 @@ mod tests {
             tolerance: Default::default(),
             deadline_s: 60.0,
             upload: None,
+            avoid_panels: false,
         }
     }
 
