@@ -168,7 +168,14 @@ pub fn plan_execute(
     };
     // The skill's own path runs into a panel: bend it off with the obstacle coupling term, and
     // take the bent path if the whole arm then keeps clear and it still gets to the goal in time.
-    let bent = skill.rollout_coupled(&spec, &PanelAvoidance::new(scene, &base, &arm));
+    let mut bent = skill.rollout_coupled(&spec, &PanelAvoidance::new(scene, &base, &arm));
+    // The vehicle's terminal servo takes the jaws onto the target at the end, wherever the bent
+    // path stands then: the check ends there too.
+    if let Some(&t) = bent.t.last() {
+        bent.t.push(t + PATH_DT_S);
+        bent.position.push(goal.position);
+        bent.orientation.push(goal.orientation);
+    }
     // The first sample where the vehicle would hand over to its terminal servo.
     let handover = bent
         .t
@@ -176,15 +183,18 @@ pub fn plan_execute(
         .zip(&bent.position)
         .find(|(t, p)| bent_path_done(p, &goal.position, **t, skill.duration()))
         .map_or(f64::INFINITY, |(_, p)| norm3(&sub3(p, &goal.position)));
-    let why = match site_clearance(&bent, &base, &arm, &start, scene) {
-        Err(still) => format!("bent off the panels, {still}"),
-        Ok(_) if handover > REACHED_M => format!(
+    let why = if handover > REACHED_M {
+        format!(
             "bent off the panels, the path is still {:.0} mm from the target after {MAX_STRETCH} \
              times the skill's {:.1} s (a panel stands in the way of the target itself)",
             1e3 * handover,
             skill.duration()
-        ),
-        Ok(kept) => return Ok(plan(bent, Ok(kept), Avoidance::Bent(conflict))),
+        )
+    } else {
+        match site_clearance(&bent, &base, &arm, &start, scene) {
+            Err(still) => format!("bent off the panels, {still}"),
+            Ok(kept) => return Ok(plan(bent, Ok(kept), Avoidance::Bent(conflict))),
+        }
     };
     Ok(plan(path, Err(conflict), Avoidance::Failed(why)))
 }

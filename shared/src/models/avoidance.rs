@@ -38,8 +38,9 @@ pub const BETA: f64 = 1.0;
 /// The distance the push is computed with never falls below this (m): a tool already touching a
 /// panel (left there by teleoperation) is pushed out hard, not infinitely.
 pub const MIN_DISTANCE_M: f64 = 0.005;
-/// Within this distance of the goal (m) the push fades linearly to nothing.
-pub const FADE_M: f64 = 0.05;
+/// Within this distance of the goal (m) the push fades linearly to nothing: the final approach,
+/// where the clearance check asks only that the jaws stay out of the box.
+pub const FADE_M: f64 = crate::models::clearance::GOAL_ZONE_M;
 /// The push is capped (m/s^2) so a fixed control step stays stable.
 pub const MAX_ACCELERATION_M_S2: f64 = 2.0;
 /// A bent path takes longer than the skill's duration: the arm follows it until it is this near

@@ -18,8 +18,13 @@ use crate::models::kinematics::{solve_ik, ArmModel, IkError, IkOptions, Joints, 
 use crate::models::scene::Scene;
 use crate::pose::Pose;
 
-/// The clearance every part keeps from the panel's box (m).
+/// The clearance every part keeps from the panel's box (m), except near the goal.
 pub const CLEARANCE_MARGIN_M: f64 = 0.01;
+/// Within this distance of the path's goal (m, the tool point's) the jaws are on their final
+/// approach to the handle, which stands on a stem close to a face: there the parts need only stay
+/// out of the box, without the margin. A valve moved 15 mm towards its face already puts the
+/// open jaws' sphere within 1 cm of it at the grasp.
+pub const GOAL_ZONE_M: f64 = 0.05;
 /// Radius of a link with length (m, for the 1.6 m arm; scaled with the reach), and of a joint
 /// housing without length (the turret-to-shoulder, elbow and wrist balls): the colliders of
 /// `rov_agent::world::link_physics`.
@@ -261,7 +266,8 @@ pub const START_SLACK_M: f64 = 0.05;
 /// follows the path by damped least squares warm-started from the previous sample; a sample the
 /// arm cannot reach exactly is measured where the arm gets closest (as the arm servo does). A part
 /// closer than [`CLEARANCE_MARGIN_M`] at the first sample lowers the clearance kept to that
-/// distance less [`START_SLACK_M`].
+/// distance less [`START_SLACK_M`]. Samples within [`GOAL_ZONE_M`] of the path's last one (the goal)
+/// need only keep out of the box.
 pub fn path_clearance(
     path: &Trajectory,
     base: &Pose,
@@ -282,6 +288,7 @@ pub fn path_clearance(
         ..IkOptions::default()
     };
     let mut keep: Option<f64> = None;
+    let goal = path.position.last().copied().unwrap_or([f64::NAN; 3]);
     for (i, (position, orientation)) in path.position.iter().zip(&path.orientation).enumerate() {
         let target = Pose::new(*position, *orientation);
         // The first sample may need the restarts (the motion starts wherever the arm is).
@@ -294,7 +301,10 @@ pub fn path_clearance(
         let (d, part) = shape.clearance(arm, &q, &base, panel);
         // An arm that already stands within the margin when the motion starts (left there by
         // teleoperation) may leave from there, but not come closer.
-        let kept = *keep.get_or_insert(CLEARANCE_MARGIN_M.min(d - START_SLACK_M));
+        let mut kept = *keep.get_or_insert(CLEARANCE_MARGIN_M.min(d - START_SLACK_M));
+        if crate::math::norm3(&crate::math::sub3(position, &goal)) < GOAL_ZONE_M {
+            kept = kept.min(0.0);
+        }
         if d < kept {
             return Err(Conflict {
                 sample: i,
@@ -420,6 +430,23 @@ mod tests {
         assert!((c.min_m - 0.135).abs() < 2e-3, "{c:?}");
         assert_eq!(c.part, Part::Tool);
         assert!((ArmShape::of(&arm).radii()[5] - 0.065).abs() < 1e-12);
+    }
+
+    #[test]
+    fn near_its_goal_a_path_need_only_keep_out_of_the_box() {
+        let arm = ArmModel::work_class();
+        // Straight at the face, ending with the gripper's sphere 5 mm off it (tool point at
+        // x = 1.23): inside the 1 cm margin, but only within 5 cm of the goal.
+        let path = straight([0.9, 0.0, 0.1], [1.23, 0.0, 0.1], 34);
+        let start = start_for(&arm, &path);
+        let c = path_clearance(&path, &Pose::IDENTITY, &arm, &start, &panel()).unwrap();
+        assert!((c.min_m - 0.005).abs() < 2e-3, "{c:?}");
+        // 1 cm further the sphere is 5 mm into the box: a conflict, with no margin asked.
+        let path = straight([0.9, 0.0, 0.1], [1.24, 0.0, 0.1], 35);
+        let e = path_clearance(&path, &Pose::IDENTITY, &arm, &start, &panel()).unwrap_err();
+        assert_eq!(e.kept_m, 0.0, "{e:?}");
+        assert!((e.penetration_m - 0.005).abs() < 2e-3, "{e:?}");
+        assert!(e.to_string().contains("5 mm into the panel"), "{e}");
     }
 
     #[test]
