@@ -36,6 +36,8 @@ pub struct Route {
     pub operator: bool,
     /// JSON schema of the request body, if it takes one.
     pub request: Option<Value>,
+    /// Whether that body must be there (an empty body means the defaults otherwise).
+    pub body_required: bool,
     /// Status codes it answers with and what they mean.
     pub responses: Vec<(u16, &'static str)>,
     pub handler: MethodRouter<Shared>,
@@ -54,6 +56,7 @@ fn route(
         summary,
         operator,
         request: None,
+        body_required: false,
         responses: vec![(200, "OK")],
         handler,
     }
@@ -62,6 +65,13 @@ fn route(
 impl Route {
     fn body(mut self, schema: Value) -> Self {
         self.request = Some(schema);
+        self.body_required = true;
+        self
+    }
+    /// A JSON body that may be left out (`OptionalBody`).
+    fn optional_body(mut self, schema: Value) -> Self {
+        self.request = Some(schema);
+        self.body_required = false;
         self
     }
     fn responds(mut self, codes: &[(u16, &'static str)]) -> Self {
@@ -157,16 +167,17 @@ pub fn routes() -> Vec<Route> {
                 "tolerance": {"type": "object", "properties": {"position_m": {"type": "number"}, "orientation_rad": {"type": "number"}}},
                 "deadline_s": {"type": "number"}, "lease": {"type": "string"}}}))
             .responds(&[(202, "{\"command_id\"}"), (401, "no operator token"), (404, "unknown vehicle"), (409, "vehicle not reachable or lease taken over"), (422, "invalid or unreachable target, unknown skill, or a path that cannot be kept off the panels even bent (named)")]),
-        route(Method::POST, "/vehicles/{id}/abort", "Abort the running skill", post(vehicles::abort))
+        route(Method::POST, "/vehicles/{id}/abort", "Abort the running skill (or only the command named)", post(vehicles::abort))
+            .optional_body(json!({"type": "object", "properties": {"command_id": {"type": "string"}}}))
             .responds(&[(202, "{\"command_id\"}"), (404, "unknown vehicle")]),
         route(Method::POST, "/vehicles/{id}/nudge", "Move the running skill's target by an offset (world frame, m) without restarting it", post(vehicles::nudge))
             .body(supervise_schema(true))
             .responds(&[(202, "{\"command_id\"}: the vehicle's verdict is that command's result"), (401, "no operator token"), (404, "unknown vehicle"), (409, "lease taken over"), (422, "no offset, or over 0.1 m")]),
         route(Method::POST, "/vehicles/{id}/pause", "Pause the running skill (the arm holds, the deadline stops)", post(vehicles::pause))
-            .body(supervise_schema(false))
+            .optional_body(supervise_schema(false))
             .responds(&[(202, "{\"command_id\"}"), (401, "no operator token"), (404, "unknown vehicle"), (409, "lease taken over")]),
         route(Method::POST, "/vehicles/{id}/resume", "Resume the paused skill", post(vehicles::resume))
-            .body(supervise_schema(false))
+            .optional_body(supervise_schema(false))
             .responds(&[(202, "{\"command_id\"}"), (401, "no operator token"), (404, "unknown vehicle"), (409, "lease taken over")]),
         route(Method::GET, "/commands", "Every command, newest first", get(vehicles::commands)),
         route(Method::GET, "/commands/{id}", "One command's state and progress", get(vehicles::command))
@@ -189,7 +200,7 @@ pub fn routes() -> Vec<Route> {
         route(Method::GET, "/experiments/latency/last/{file}", "A file of the last latency experiment: time_vs_delay.svg, success_vs_delay.svg or runs.csv", get(system::experiment_file))
             .responds(&[(200, "the file (SVG or CSV)"), (404, "unknown file, or no experiment yet")]),
         route(Method::POST, "/experiments/latency", "Start the latency experiment in the background ({preset: quick|full, seeds}; empty body = quick)", post(system::start_experiment))
-            .body(json!({"type": "object", "properties": {
+            .optional_body(json!({"type": "object", "properties": {
                 "preset": {"type": "string", "enum": ["quick", "full"]},
                 "seeds": {"type": "integer", "minimum": 1, "maximum": 20}}}))
             .responds(&[(202, "started: {running}"), (401, "no token"), (409, "one is already running"), (422, "bad preset or seeds")]),

@@ -20,18 +20,38 @@ pub fn build() -> Value {
             .filter_map(|seg| seg.strip_prefix('{').and_then(|s| s.strip_suffix('}')))
             .map(|name| json!({"name": name, "in": "path", "required": true, "schema": {"type": "string"}}))
             .collect();
-        if !params.is_empty() {
+        let has_params = !params.is_empty();
+        if has_params {
             op.insert("parameters".into(), Value::Array(params));
         }
         if let Some(schema) = &r.request {
             op.insert(
                 "requestBody".into(),
-                json!({"required": true, "content": {"application/json": {"schema": schema}}}),
+                json!({"required": r.body_required, "content": {"application/json": {"schema": schema}}}),
             );
         }
         let mut responses = Map::new();
         for (code, what) in &r.responses {
             responses.insert(code.to_string(), json!({"description": what}));
+        }
+        // What every operation with a path id or a body may answer besides its own codes (the
+        // extractors' refusals, `api::extract`).
+        let mut also = Vec::new();
+        if has_params {
+            also.push((400, "malformed id in the path"));
+        }
+        if r.request.is_some() {
+            also.extend([
+                (400, "malformed JSON"),
+                (413, "body larger than this endpoint accepts"),
+                (415, "not Content-Type: application/json"),
+                (422, "a body of the wrong shape (named)"),
+            ]);
+        }
+        for (code, what) in also {
+            responses
+                .entry(code.to_string())
+                .or_insert_with(|| json!({"description": what}));
         }
         if r.operator && !r.responses.iter().any(|(c, _)| *c == 401) {
             responses.insert(
