@@ -36,15 +36,37 @@ pub fn content_type(headers: &HeaderMap) -> String {
         .unwrap_or_default()
 }
 
-/// Parses JSON, telling syntax errors (400) from values of the wrong shape (422).
+/// Parses a JSON object, telling syntax errors (400) from values of the wrong shape (422). Every
+/// body of this API is an object; serde would otherwise read a struct from an array of its fields
+/// in order (`[null]` as `{"command_id": null}`), which no client means.
 pub fn parse_json<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, ApiError> {
-    serde_json::from_slice(bytes).map_err(|e| {
-        use serde_json::error::Category;
-        match e.classify() {
-            Category::Data => ApiError::unprocessable(format!("invalid request body: {e}")),
-            _ => ApiError::bad_request(format!("malformed JSON: {e}")),
+    let first = bytes.iter().find(|b| !b.is_ascii_whitespace());
+    if first.is_some_and(|b| *b != b'{') {
+        serde_json::from_slice::<serde::de::IgnoredAny>(bytes).map_err(malformed)?;
+        return Err(ApiError::unprocessable(
+            "invalid request body: expected a JSON object",
+        ));
+    }
+    serde_json::from_slice(bytes).map_err(|e| match e.classify() {
+        serde_json::error::Category::Data => {
+            ApiError::unprocessable(format!("invalid request body: {e}"))
         }
+        _ => malformed(e),
     })
+}
+
+fn malformed(e: serde_json::Error) -> ApiError {
+    ApiError::bad_request(format!("malformed JSON: {e}"))
+}
+
+fn require_json(headers: &HeaderMap) -> Result<(), ApiError> {
+    if content_type(headers) != "application/json" {
+        return Err(ApiError::new(
+            StatusCode::UNSUPPORTED_MEDIA_TYPE,
+            "expected a JSON body with Content-Type: application/json",
+        ));
+    }
+    Ok(())
 }
 
 /// A JSON request body of type `T`.
@@ -54,29 +76,26 @@ impl<T: DeserializeOwned> FromRequest<Shared> for Body<T> {
     type Rejection = ApiError;
 
     async fn from_request(req: Request, state: &Shared) -> Result<Self, ApiError> {
-        let ct = content_type(req.headers());
-        if ct != "application/json" {
-            return Err(ApiError::new(
-                StatusCode::UNSUPPORTED_MEDIA_TYPE,
-                "expected a JSON body with Content-Type: application/json",
-            ));
-        }
+        require_json(req.headers())?;
         let bytes = body_bytes(req, state).await?;
         Ok(Body(parse_json(&bytes)?))
     }
 }
 
-/// A JSON body that may be absent (empty body); present, it must be valid.
+/// A JSON body that may be absent (empty body, any content type); present, it must be valid and
+/// sent as JSON.
 pub struct OptionalBody<T>(pub Option<T>);
 
 impl<T: DeserializeOwned> FromRequest<Shared> for OptionalBody<T> {
     type Rejection = ApiError;
 
     async fn from_request(req: Request, state: &Shared) -> Result<Self, ApiError> {
+        let headers = req.headers().clone();
         let bytes = body_bytes(req, state).await?;
         if bytes.iter().all(|b| b.is_ascii_whitespace()) {
             return Ok(OptionalBody(None));
         }
+        require_json(&headers)?;
         Ok(OptionalBody(Some(parse_json(&bytes)?)))
     }
 }

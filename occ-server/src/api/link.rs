@@ -21,6 +21,14 @@ pub async fn put(
     let obj = body
         .as_object()
         .ok_or_else(|| ApiError::unprocessable("expected a JSON object"))?;
+    if let Some(unknown) = obj
+        .keys()
+        .find(|k| !["profile", "uplink", "downlink"].contains(&k.as_str()))
+    {
+        return Err(ApiError::unprocessable(format!(
+            "unknown field `{unknown}` (expected profile, or uplink and downlink)"
+        )));
+    }
     let config = if obj.len() == 1 && obj.contains_key("profile") {
         let name = obj["profile"]
             .as_str()
@@ -31,10 +39,17 @@ pub async fn put(
     } else {
         let mut c: LinkConfig = serde_json::from_value(body.clone())
             .map_err(|e| ApiError::unprocessable(format!("invalid link configuration: {e}")))?;
-        // An edited configuration is no longer the preset it may have started from.
-        if obj.get("profile").is_none_or(Value::is_null) {
-            c.profile = None;
-        }
+        // The configuration keeps a preset's name only while it is that preset, unedited: a
+        // client that sends back what GET showed with one number changed has left the preset.
+        c.profile = c
+            .profile
+            .as_deref()
+            .and_then(|name| Profile::parse(name).ok())
+            .filter(|p| {
+                let preset = p.config();
+                preset.uplink == c.uplink && preset.downlink == c.downlink
+            })
+            .map(|p| p.name().to_string());
         c
     };
     config

@@ -87,11 +87,21 @@ pub(crate) fn pose_schema() -> Value {
                         "description": "unit quaternion [w, x, y, z]"}}})
 }
 
+/// An optional field that may also be sent as null (serde reads null as absent). OpenAPI 3.0
+/// wants null listed among an enum's values as well.
+fn nullable(mut schema: Value) -> Value {
+    schema["nullable"] = json!(true);
+    if let Some(values) = schema.get_mut("enum").and_then(Value::as_array_mut) {
+        values.push(Value::Null);
+    }
+    schema
+}
+
 /// The body of nudge (`offset` required) and of pause / resume (no `offset`).
 fn supervise_schema(nudge: bool) -> Value {
     let mut properties = json!({
-        "command_id": {"type": "string", "description": "the running skill's execute command (any running skill when absent)"},
-        "lease": {"type": "string"}});
+        "command_id": nullable(json!({"type": "string", "description": "the running skill's execute command (any running skill when absent)"})),
+        "lease": nullable(json!({"type": "string"}))});
     if nudge {
         properties["offset"] = json!({"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3,
             "description": "north, east, down in metres (world frame), at most 0.1 m long"});
@@ -100,11 +110,30 @@ fn supervise_schema(nudge: bool) -> Value {
     json!({"type": "object", "properties": properties})
 }
 
+/// One direction of the link (`shared::wire::link::DirectionConfig`).
 pub(crate) fn link_schema() -> Value {
-    json!({"type": "object", "required": ["delay_ms", "bandwidth_bps"], "properties": {
-        "delay_ms": {"type": "number"}, "jitter_ms": {"type": "number"}, "bandwidth_bps": {"type": "number"},
-        "loss": {"type": "number"}, "queue_bytes": {"type": "integer"}, "queue_messages": {"type": "integer"},
-        "reorder": {"type": "boolean"}, "up": {"type": "boolean"}}})
+    let at_least_zero = json!({"type": "number", "minimum": 0});
+    let probability = json!({"type": "number", "minimum": 0, "maximum": 1});
+    json!({"type": "object", "additionalProperties": false, "required": ["delay_ms", "bandwidth_bps"], "properties": {
+        "delay_ms": at_least_zero, "jitter_ms": at_least_zero, "bandwidth_bps": at_least_zero,
+        "loss": probability,
+        "gilbert_elliott": nullable(json!({"type": "object", "required": ["p_good_to_bad", "p_bad_to_good"], "properties": {
+            "p_good_to_bad": probability, "p_bad_to_good": probability, "loss_good": probability, "loss_bad": probability}})),
+        "queue_bytes": {"type": "integer", "minimum": 0}, "queue_messages": {"type": "integer", "minimum": 0},
+        "reorder": {"type": "boolean"}, "up": {"type": "boolean"},
+        "outages": {"type": "array", "items": {"type": "object", "required": ["start_s", "duration_s"],
+            "properties": {"start_s": at_least_zero, "duration_s": at_least_zero}}}}})
+}
+
+/// `PUT /link`: a preset by name, or both directions (with the name GET showed, or null).
+fn put_link_schema() -> Value {
+    let profile = json!({"type": "string", "enum": ["direct", "leo", "geo", "acoustic"]});
+    json!({"oneOf": [
+        {"type": "object", "additionalProperties": false, "required": ["profile"], "properties": {"profile": profile}},
+        {"type": "object", "additionalProperties": false, "required": ["uplink", "downlink"], "properties": {
+            "uplink": link_schema(), "downlink": link_schema(),
+            "profile": {"type": "string", "nullable": true,
+                "description": "kept only while both directions are that preset's, else null"}}}]})
 }
 
 pub(crate) fn trajectory_schema() -> Value {
@@ -126,7 +155,7 @@ pub fn routes() -> Vec<Route> {
             .responds(&[(200, "{\"valve\": {id, panel, position, orientation}, \"commands\": [{vehicle, command_id}]}"), (401, "no operator token"), (404, "unknown valve"), (422, "invalid pose, or not on a panel's face (named)")]),
         route(Method::POST, "/demonstrations", "Upload demonstrations (JSON set, or one MCAP file as application/x-mcap or application/octet-stream)", post(demos::upload).layer(DefaultBodyLimit::max(DEMO_BODY_LIMIT)))
             .body(json!({"type": "object", "required": ["demonstrations"], "properties": {
-                "name": {"type": "string"}, "demonstrations": {"type": "array", "items": trajectory_schema()}}}))
+                "name": nullable(json!({"type": "string"})), "demonstrations": {"type": "array", "items": trajectory_schema()}}}))
             .responds(&[(201, "{\"ids\": [...]}"), (400, "malformed JSON or MCAP"), (401, "no operator token"), (413, "body over 32 MiB"), (415, "unsupported content type"), (422, "invalid demonstration (named)")]),
         route(Method::GET, "/demonstrations", "List demonstrations", get(demos::list)),
         route(Method::GET, "/demonstrations/{id}", "One demonstration with its trajectory", get(demos::get_one))
@@ -138,8 +167,8 @@ pub fn routes() -> Vec<Route> {
         route(Method::POST, "/skills", "Learn a skill from stored demonstrations", post(skills::create))
             .body(json!({"type": "object", "required": ["name", "demonstrations"], "properties": {
                 "name": {"type": "string"}, "demonstrations": {"type": "array", "items": {"type": "string"}},
-                "method": {"type": "string", "enum": ["udmp", "dmp"]},
-                "params": {"type": "object", "description": "learning parameters (kmax, basis, ...), see docs/learning.md"},
+                "method": nullable(json!({"type": "string", "enum": ["udmp", "dmp"]})),
+                "params": nullable(json!({"type": "object", "description": "learning parameters (kmax, basis, ...), see docs/learning.md"})),
                 "exclude": {"type": "array", "items": {"type": "integer", "minimum": 0},
                     "description": "demonstrations to leave out, by 0-based index into demonstrations (as the report's outliers name them)"}}}))
             .responds(&[(201, "{\"id\", \"report\"}"), (401, "no operator token"), (422, "invalid request, unknown demonstration, or learning failed (named)")]),
@@ -149,13 +178,13 @@ pub fn routes() -> Vec<Route> {
         route(Method::DELETE, "/skills/{id}", "Delete a skill", delete(skills::delete_one))
             .responds(&[(204, "deleted"), (401, "no operator token"), (404, "unknown skill")]),
         route(Method::POST, "/skills/{id}/generalize", "Preview the skill's trajectory for a new goal (manipulator base frame)", post(skills::generalize))
-            .body(json!({"type": "object", "required": ["goal"], "properties": {"goal": pose_schema(), "start": pose_schema(),
-                "duration_s": {"type": "number"}, "dt": {"type": "number"}}}))
+            .body(json!({"type": "object", "required": ["goal"], "properties": {"goal": pose_schema(), "start": nullable(pose_schema()),
+                "duration_s": nullable(json!({"type": "number", "exclusiveMinimum": true, "minimum": 0, "maximum": 600})),
+                "dt": nullable(json!({"type": "number", "minimum": 0.001, "maximum": 0.1}))}}))
             .responds(&[(200, "trajectory {t, position, orientation}"), (404, "unknown skill"), (422, "invalid or unreachable goal")]),
         route(Method::GET, "/link", "Link configuration {uplink, downlink, profile}", get(link::get)),
         route(Method::PUT, "/link", "Set the link: {profile} preset or {uplink, downlink}", axum::routing::put(link::put))
-            .body(json!({"type": "object", "properties": {"profile": {"type": "string", "enum": ["direct", "leo", "geo", "acoustic"]},
-                "uplink": link_schema(), "downlink": link_schema()}}))
+            .body(put_link_schema())
             .responds(&[(200, "the new configuration"), (401, "no operator token"), (422, "invalid configuration (named)")]),
         route(Method::GET, "/link/stats", "Live link statistics per direction", get(link::stats)),
         route(Method::GET, "/vehicles", "Every vehicle seen on the vehicle network, with its latest status", get(vehicles::list)),
@@ -164,11 +193,12 @@ pub fn routes() -> Vec<Route> {
             .responds(&[(200, "{approach: here|standoff, station, hull_m, base, goal, path, path_world, clearance_m, conflict, avoided, unbendable}"), (401, "no operator token"), (404, "unknown vehicle"), (409, "no status from the vehicle yet"), (422, "invalid target, unknown skill, or no station serves the target (named)")]),
         route(Method::POST, "/vehicles/{id}/execute", "Execute a learned skill at a world-frame target", post(vehicles::execute))
             .body(json!({"type": "object", "required": ["skill", "target"], "properties": {"skill": {"type": "string"}, "target": pose_schema(),
-                "tolerance": {"type": "object", "properties": {"position_m": {"type": "number"}, "orientation_rad": {"type": "number"}}},
-                "deadline_s": {"type": "number"}, "lease": {"type": "string"}}}))
+                "tolerance": nullable(json!({"type": "object", "required": ["position_m", "orientation_rad"],
+                    "properties": {"position_m": {"type": "number"}, "orientation_rad": {"type": "number"}}})),
+                "deadline_s": nullable(json!({"type": "number"})), "lease": nullable(json!({"type": "string"}))}}))
             .responds(&[(202, "{\"command_id\"}"), (401, "no operator token"), (404, "unknown vehicle"), (409, "vehicle not reachable or lease taken over"), (422, "invalid or unreachable target, unknown skill, or a path that cannot be kept off the panels even bent (named)")]),
         route(Method::POST, "/vehicles/{id}/abort", "Abort the running skill (or only the command named)", post(vehicles::abort))
-            .optional_body(json!({"type": "object", "properties": {"command_id": {"type": "string"}}}))
+            .optional_body(json!({"type": "object", "properties": {"command_id": nullable(json!({"type": "string"}))}}))
             .responds(&[(202, "{\"command_id\"}"), (404, "unknown vehicle")]),
         route(Method::POST, "/vehicles/{id}/nudge", "Move the running skill's target by an offset (world frame, m) without restarting it", post(vehicles::nudge))
             .body(supervise_schema(true))
@@ -188,10 +218,10 @@ pub fn routes() -> Vec<Route> {
         route(Method::DELETE, "/vehicles/{id}/control", "Release the control lease", delete(vehicles::release_control))
             .responds(&[(204, "released"), (409, "nobody in control")]),
         route(Method::PUT, "/vehicles/{id}/mode", "Set the vehicle's mode (needs the lease)", axum::routing::put(vehicles::set_mode))
-            .body(json!({"type": "object", "required": ["mode"], "properties": {"mode": {"type": "string", "enum": ["station_keeping", "teleoperation", "hold"]}, "lease": {"type": "string"}}}))
+            .body(json!({"type": "object", "required": ["mode"], "properties": {"mode": {"type": "string", "enum": ["station_keeping", "teleoperation", "hold"]}, "lease": nullable(json!({"type": "string"}))}}))
             .responds(&[(202, "{\"command_id\"}"), (404, "unknown vehicle"), (409, "no lease / lease taken over"), (422, "unknown mode")]),
         route(Method::POST, "/vehicles/{id}/recording/start", "Start recording a demonstration from live status", post(vehicles::start_recording))
-            .body(json!({"type": "object", "properties": {"name": {"type": "string"}}}))
+            .optional_body(json!({"type": "object", "properties": {"name": nullable(json!({"type": "string"}))}}))
             .responds(&[(201, "{\"recording_id\"}"), (404, "unknown vehicle"), (409, "already recording or not reachable")]),
         route(Method::POST, "/vehicles/{id}/recording/stop", "Stop recording; store the demonstration", post(vehicles::stop_recording))
             .responds(&[(201, "{\"ids\": [demonstration id]}"), (409, "not recording"), (422, "too few samples")]),
@@ -201,11 +231,11 @@ pub fn routes() -> Vec<Route> {
             .responds(&[(200, "the file (SVG or CSV)"), (404, "unknown file, or no experiment yet")]),
         route(Method::POST, "/experiments/latency", "Start the latency experiment in the background ({preset: quick|full, seeds}; empty body = quick)", post(system::start_experiment))
             .optional_body(json!({"type": "object", "properties": {
-                "preset": {"type": "string", "enum": ["quick", "full"]},
-                "seeds": {"type": "integer", "minimum": 1, "maximum": 20}}}))
+                "preset": nullable(json!({"type": "string", "enum": ["quick", "full"]})),
+                "seeds": nullable(json!({"type": "integer", "minimum": 1, "maximum": 20}))}}))
             .responds(&[(202, "started: {running}"), (401, "no token"), (409, "one is already running"), (422, "bad preset or seeds")]),
         route(Method::GET, "/ws", "WebSocket of live events and teleoperation input (?token=...)", get(ws::upgrade))
-            .responds(&[(101, "switching protocols")]),
+            .responds(&[(101, "switching protocols"), (400, "not a WebSocket upgrade request")]),
     ]
 }
 

@@ -5,11 +5,13 @@
 //! input stops for 0.5 s (or it lets go of the switch, or disconnects) the vehicle is told to hold.
 
 use crate::api::extract::Shared;
+use crate::error::ApiError;
 use crate::ground::{ClientId, GroundError};
 use crate::live::{Watch, WatchError};
+use axum::extract::ws::rejection::WebSocketUpgradeRejection;
 use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
 use axum::extract::{Query, State};
-use axum::response::Response;
+use axum::response::{IntoResponse, Response};
 use serde::Deserialize;
 use serde_json::json;
 use shared::wire::protocol::TeleopSample;
@@ -21,10 +23,17 @@ pub struct WsQuery {
 }
 
 pub async fn upgrade(
-    ws: WebSocketUpgrade,
+    ws: Result<WebSocketUpgrade, WebSocketUpgradeRejection>,
     State(st): State<Shared>,
     query: Result<Query<WsQuery>, axum::extract::rejection::QueryRejection>,
 ) -> Response {
+    let ws = match ws {
+        Ok(ws) => ws,
+        Err(e) => {
+            return ApiError::bad_request(format!("not a WebSocket upgrade request: {e}"))
+                .into_response()
+        }
+    };
     let operator = query
         .ok()
         .and_then(|Query(q)| q.token)

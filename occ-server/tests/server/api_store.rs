@@ -364,6 +364,19 @@ async fn bad_input_gets_a_named_4xx_and_changes_nothing() {
             StatusCode::BAD_REQUEST,
             "MCAP",
         ),
+        // serde would read a struct from the array of its fields; no client means that.
+        (
+            format!("[{text}]"),
+            "application/json",
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "expected a JSON object",
+        ),
+        (
+            "[1,".into(),
+            "application/json",
+            StatusCode::BAD_REQUEST,
+            "malformed JSON",
+        ),
     ];
     for (body, ct, want, words) in raw_cases {
         let (st, v) = c.raw("/demonstrations", ct, body.into_bytes()).await;
@@ -421,7 +434,61 @@ async fn bad_input_gets_a_named_4xx_and_changes_nothing() {
         StatusCode::NOT_FOUND
     );
 
+    // An optional body, when sent, is JSON and an object too.
+    let r = c
+        .http
+        .post(c.url("/experiments/latency"))
+        .bearer_auth(TOKEN)
+        .header("content-type", "text/plain")
+        .body(r#"{"preset":"quick"}"#)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), StatusCode::UNSUPPORTED_MEDIA_TYPE);
+    let (st, v) = c
+        .raw(
+            "/experiments/latency",
+            "application/json",
+            b"[null]".to_vec(),
+        )
+        .await;
+    assert_eq!(st, StatusCode::UNPROCESSABLE_ENTITY, "{v}");
+
     assert_eq!(snapshot(&c, &data).await, before);
+    s.shutdown().await.unwrap();
+    std::fs::remove_dir_all(&data).unwrap();
+}
+
+/// A link configuration sent back as GET showed it keeps its preset's name; edited, it loses it;
+/// a field beside uplink, downlink and profile is refused by name.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn link_keeps_a_preset_name_only_while_unedited() {
+    let _beside = crate::common::beside();
+    let data = temp_dir("link-profile");
+    let s = server(&data).await;
+    let c = Client::new(&s);
+    let put = |body: Value| c.send(reqwest::Method::PUT, "/link", Some(body), true);
+    let (st, geo) = put(json!({"profile": "geo"})).await;
+    assert_eq!(st, StatusCode::OK, "{geo}");
+    assert_eq!(geo["profile"], "geo");
+    let (st, same) = put(geo.clone()).await;
+    assert_eq!(st, StatusCode::OK, "{same}");
+    assert_eq!(same["profile"], "geo", "{same}");
+    let mut edited = geo.clone();
+    edited["uplink"]["delay_ms"] = json!(123.0);
+    let (st, v) = put(edited).await;
+    assert_eq!(st, StatusCode::OK, "{v}");
+    assert_eq!(v["profile"], Value::Null, "{v}");
+    assert_eq!(v["uplink"]["delay_ms"], 123.0);
+    let mut misnamed = geo.clone();
+    misnamed["profile"] = json!("no-such-preset");
+    let (_, v) = put(misnamed).await;
+    assert_eq!(v["profile"], Value::Null, "no preset has that name: {v}");
+    let mut extra = geo.clone();
+    extra["speed"] = json!(1);
+    let (st, v) = put(extra).await;
+    assert_eq!(st, StatusCode::UNPROCESSABLE_ENTITY, "{v}");
+    assert!(v["error"].as_str().unwrap().contains("`speed`"), "{v}");
     s.shutdown().await.unwrap();
     std::fs::remove_dir_all(&data).unwrap();
 }
