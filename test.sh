@@ -7,7 +7,7 @@
 #
 # Each step installs only what is missing or changed, so a second run installs nothing:
 # - Debian packages (as root; otherwise it prints the apt-get command and stops): chromium for the
-#   console's end-to-end test, and nodejs/npm or python3-venv only if they are missing;
+#   console's end-to-end test, and nodejs/npm, python3-venv or jq only if they are missing;
 # - web-console/node_modules by `npm ci` when web-console/package-lock.json changed (stamp in
 #   node_modules/);
 # - a Python virtual environment with tests/requirements.txt at $CACHE/venv, rebuilt when that
@@ -26,6 +26,7 @@ apt=()
 if [ -z "${CHROMIUM:-}" ] && [ ! -x /usr/bin/chromium ]; then apt+=(chromium); fi
 if ! command -v node >/dev/null || ! command -v npm >/dev/null; then apt+=(nodejs npm); fi
 if ! python3 -c 'import ensurepip, venv' 2>/dev/null; then apt+=(python3 python3-venv); fi
+if ! command -v jq >/dev/null; then apt+=(jq); fi  # the README's API examples pick ids out with jq
 if [ "${#apt[@]}" -gt 0 ]; then
   if [ "$(id -u)" -ne 0 ]; then
     echo "test.sh: missing ${apt[*]}; run: sudo apt-get update && sudo apt-get install -y ${apt[*]}" >&2
