@@ -270,14 +270,7 @@ mod plan_tests {
 
     #[test]
     fn a_path_that_would_run_into_a_panel_is_found_and_a_clear_one_keeps_its_distance() {
-        let scene = Scene::default();
-        let sim = Simulation::new(SimConfig::default(), scene.clone(), 1).unwrap();
-        let status = sim.status("rov-1");
-        let (skill, _) = learn(
-            &DemonstrationSet::bundled().unwrap(),
-            &LearnParams::default(),
-        )
-        .unwrap();
+        let (scene, status, skill) = default_site_and_skill();
         let here = plan_execute(&status, &scene.valve(), &skill, &scene).unwrap();
         assert_eq!(here.approach, Approach::FromHere);
         let least = here.clearance.unwrap().min_m;
@@ -310,6 +303,19 @@ mod plan_tests {
         );
     }
 
+    /// The default site, rov-1's status where it starts, and the skill of the bundled set.
+    fn default_site_and_skill() -> (Scene, Status, Skill) {
+        let scene = Scene::default();
+        let sim = Simulation::new(SimConfig::default(), scene.clone(), 1).unwrap();
+        let status = sim.status("rov-1");
+        let (skill, _) = learn(
+            &DemonstrationSet::bundled().unwrap(),
+            &LearnParams::default(),
+        )
+        .unwrap();
+        (scene, status, skill)
+    }
+
     use super::test_sites::with_bracket;
     use shared::models::clearance::{ArmShape, PanelBox};
     use shared::models::kinematics::{solve_ik, IkOptions};
@@ -335,14 +341,7 @@ mod plan_tests {
     #[test]
     fn a_path_that_would_graze_a_box_bends_clear_of_it_and_a_box_in_front_of_the_valve_is_refused()
     {
-        let scene = Scene::default();
-        let sim = Simulation::new(SimConfig::default(), scene.clone(), 1).unwrap();
-        let status = sim.status("rov-1");
-        let (skill, _) = learn(
-            &DemonstrationSet::bundled().unwrap(),
-            &LearnParams::default(),
-        )
-        .unwrap();
+        let (scene, status, skill) = default_site_and_skill();
         let plain = plan_execute(&status, &scene.valve(), &skill, &scene).unwrap();
         assert_eq!(plain.avoidance, Avoidance::NotNeeded);
         // The skill's approach runs level into valve-1 at about 95.68 m; a box 9 cm under the

@@ -46,12 +46,11 @@ pub fn newest_mtime(dir: &Path) -> Option<std::time::SystemTime> {
     newest
 }
 
-/// The server binary. `cargo test --workspace` has built it already (occ-server has integration
-/// tests, so cargo builds its binary with the workspace's features); it is rebuilt here only when it
-/// is missing or older than the sources it is made of (e.g. when only this test was asked for), so
-/// that CI does not build the server a second time with another feature set.
-/// The release binary `name` of this workspace (occ-server, rov-agent), built first when missing or
-/// older than any of its sources.
+/// The release binary `name` of this workspace (occ-server, rov-agent). `cargo test --workspace`
+/// has built it already (occ-server has integration tests, so cargo builds its binary with the
+/// workspace's features); it is built here only when it is missing or older than the sources it is
+/// made of (e.g. when only one test was asked for), with the workspace's selection so that CI does
+/// not build the server a second time with another feature set.
 pub fn binary(name: &str) -> PathBuf {
     let bin = profile_dir().join(name);
     let root = workspace_root();
@@ -114,7 +113,6 @@ pub fn http_get_status(port: u16, path: &str) -> Option<u16> {
     line.split_whitespace().nth(1)?.parse().ok()
 }
 
-/// Kills the child on drop, so that a failing assertion never leaves a server running.
 /// A child process killed and reaped when dropped (a failing test leaves nothing running).
 pub struct Killed(pub Child);
 
@@ -123,6 +121,59 @@ impl Drop for Killed {
         let _ = self.0.kill();
         let _ = self.0.wait();
     }
+}
+
+/// `occ-server` with its bundled vehicle and every listener on loopback: HTTP on `http_port`, the
+/// vehicle and ground zenoh networks on free ports; output piped for [`Started`]. Callers add the
+/// rest (data folder, token, Foxglove).
+pub fn occ_server(http_port: u16) -> Command {
+    let mut c = Command::new(binary("occ-server"));
+    c.arg("--http")
+        .arg(format!("127.0.0.1:{http_port}"))
+        .arg("--vehicle-listen")
+        .arg(format!("tcp/127.0.0.1:{}", free_port()))
+        .arg("--ground-listen")
+        .arg(format!("tcp/127.0.0.1:{}", free_port()))
+        .env("RUST_LOG", "warn")
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped());
+    c
+}
+
+/// A process started with piped output: its lines forwarded to the test's output with a prefix
+/// (stdout's also kept in `out`); killed and reaped when dropped.
+pub struct Started {
+    pub child: Killed,
+    pub out: mpsc::Receiver<String>,
+    _err: mpsc::Receiver<String>,
+}
+
+impl Started {
+    pub fn spawn(mut command: Command, prefix: &'static str) -> Self {
+        let mut child = command
+            .spawn()
+            .unwrap_or_else(|e| panic!("start {prefix}: {e}"));
+        let out = forward(child.stdout.take().expect("piped stdout"), prefix);
+        let _err = forward(child.stderr.take().expect("piped stderr"), prefix);
+        Self {
+            child: Killed(child),
+            out,
+            _err,
+        }
+    }
+}
+
+/// Waits until `GET /api/v1/vehicles` lists `vehicle` alive.
+pub fn wait_listed_alive(port: u16, vehicle: &str, limit: Duration) {
+    wait(&format!("{vehicle} listed alive"), limit, || {
+        let (status, body) = http(port, "GET", "/api/v1/vehicles", None, None)?;
+        let vehicles: Value = serde_json::from_str(&body).ok()?;
+        let alive = vehicles
+            .as_array()?
+            .iter()
+            .any(|v| v["id"] == vehicle && v["alive"] == true);
+        (status == 200 && alive).then_some(())
+    });
 }
 
 /// Forwards a child's output to this test's output with a prefix, and keeps the last lines.

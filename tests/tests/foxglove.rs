@@ -6,32 +6,24 @@
 //! same port refuses to start, naming it.
 
 use serde_json::Value;
-use std::process::{Command, Stdio};
+use std::process::Command;
 use std::time::{Duration, Instant};
-use system_tests::{binary, forward, free_port, workspace_root, Killed};
+use system_tests::{free_port, occ_server, workspace_root, Started};
 
 const TOKEN: &str = "foxglove-test-token";
 /// How long the client may take to see a message on every channel.
 const CLIENT_SECONDS: &str = "40";
 
-fn occ_server(data: &std::path::Path, foxglove: &str) -> Command {
-    let mut c = Command::new(binary("occ-server"));
-    c.arg("--http")
-        .arg(format!("127.0.0.1:{}", free_port()))
-        .arg("--data")
+/// The server with its bundled vehicle, Foxglove's live server at `foxglove`.
+fn server_with_foxglove(data: &std::path::Path, foxglove: &str) -> Command {
+    let mut c = occ_server(free_port());
+    c.arg("--data")
         .arg(data)
         .arg("--token")
         .arg(TOKEN)
-        .arg("--vehicle-listen")
-        .arg(format!("tcp/127.0.0.1:{}", free_port()))
-        .arg("--ground-listen")
-        .arg(format!("tcp/127.0.0.1:{}", free_port()))
         .arg("--no-record")
         .arg("--foxglove")
-        .arg(foxglove)
-        .env("RUST_LOG", "warn")
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped());
+        .arg(foxglove);
     c
 }
 
@@ -43,12 +35,8 @@ fn position(pose: &Value) -> [f64; 3] {
 fn foxglove_sees_every_channel_live_and_a_taken_port_is_refused_by_name() {
     let data = std::env::temp_dir().join(format!("occ-foxglove-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&data);
-    let mut child = occ_server(&data, "127.0.0.1:0")
-        .spawn()
-        .expect("start occ-server");
-    let out = forward(child.stdout.take().expect("stdout"), "[occ-server]");
-    let _err = forward(child.stderr.take().expect("stderr"), "[occ-server]");
-    let _server = Killed(child);
+    let server = Started::spawn(server_with_foxglove(&data, "127.0.0.1:0"), "[occ-server]");
+    let out = &server.out;
     // The server says where Foxglove connects.
     let started = Instant::now();
     let port: u16 = loop {
@@ -212,7 +200,7 @@ fn foxglove_sees_every_channel_live_and_a_taken_port_is_refused_by_name() {
 
     // Asked for a port already in use, a second server refuses to start and names it.
     let other = std::env::temp_dir().join(format!("occ-foxglove-2-{}", std::process::id()));
-    let refused = occ_server(&other, &format!("127.0.0.1:{port}"))
+    let refused = server_with_foxglove(&other, &format!("127.0.0.1:{port}"))
         .output()
         .expect("run a second occ-server");
     let said = String::from_utf8_lossy(&refused.stderr);

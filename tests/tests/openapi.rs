@@ -10,12 +10,11 @@
 //! target can be valid JSON and still out of the arm's reach (422), and a mode change needs the
 //! lease (409); no schema says either.
 
-use serde_json::Value;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 use system_tests::{
-    binary, forward, free_port, json, learn_from_the_bundled_demonstrations, wait, workspace_root,
-    Killed,
+    free_port, json, learn_from_the_bundled_demonstrations, occ_server, wait, wait_listed_alive,
+    workspace_root, Started,
 };
 
 const TOKEN: &str = "schemathesis-test-token";
@@ -29,38 +28,17 @@ fn schemathesis_finds_every_answer_as_the_openapi_document_says() {
     let data = std::env::temp_dir().join(format!("occ-openapi-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&data);
     let port = free_port();
-    let mut child = Command::new(binary("occ-server"))
-        .arg("--http")
-        .arg(format!("127.0.0.1:{port}"))
+    let mut server = occ_server(port);
+    server
         .arg("--data")
         .arg(&data)
         .arg("--token")
         .arg(TOKEN)
-        .arg("--vehicle-listen")
-        .arg(format!("tcp/127.0.0.1:{}", free_port()))
-        .arg("--ground-listen")
-        .arg(format!("tcp/127.0.0.1:{}", free_port()))
         .arg("--no-record")
         .arg("--foxglove")
-        .arg("off")
-        .env("RUST_LOG", "warn")
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("start occ-server");
-    let _out = forward(child.stdout.take().expect("stdout"), "[occ-server]");
-    let _err = forward(child.stderr.take().expect("stderr"), "[occ-server]");
-    let _server = Killed(child);
-
-    wait("rov-1 listed alive", Duration::from_secs(60), || {
-        let (status, vehicles) = system_tests::http(port, "GET", "/api/v1/vehicles", None, None)?;
-        let vehicles: Value = serde_json::from_str(&vehicles).ok()?;
-        let alive = vehicles
-            .as_array()?
-            .iter()
-            .any(|v| v["id"] == "rov-1" && v["alive"] == true);
-        (status == 200 && alive).then_some(())
-    });
+        .arg("off");
+    let _server = Started::spawn(server, "[occ-server]");
+    wait_listed_alive(port, "rov-1", Duration::from_secs(60));
     let skill = learn_from_the_bundled_demonstrations(port, TOKEN);
     let (_, demos) = json(port, "GET", "/api/v1/demonstrations", TOKEN, None);
     let demo = demos[0]["id"]
@@ -76,8 +54,8 @@ fn schemathesis_finds_every_answer_as_the_openapi_document_says() {
         st.display()
     );
     let started = Instant::now();
-    let mut fuzz = Command::new(&st)
-        .arg("--config-file")
+    let mut fuzz = Command::new(&st);
+    fuzz.arg("--config-file")
         .arg(workspace_root().join("tests/schemathesis.toml"))
         .arg("run")
         .arg(format!("http://127.0.0.1:{port}/api/v1/openapi.json"))
@@ -93,18 +71,14 @@ fn schemathesis_finds_every_answer_as_the_openapi_document_says() {
         .env("ST_SKILL", &skill)
         .env("ST_DEMO", &demo)
         .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("run schemathesis");
-    let out = forward(fuzz.stdout.take().expect("stdout"), "[schemathesis]");
-    let _err = forward(fuzz.stderr.take().expect("stderr"), "[schemathesis]");
-    let mut fuzz = Killed(fuzz);
+        .stderr(Stdio::piped());
+    let mut fuzz = Started::spawn(fuzz, "[schemathesis]");
     let status = wait(
         "schemathesis to finish",
         Duration::from_secs(2 * FUZZ_SECONDS + 60),
-        || fuzz.0.try_wait().ok().flatten(),
+        || fuzz.child.0.try_wait().ok().flatten(),
     );
-    let report: Vec<String> = out.try_iter().collect();
+    let report: Vec<String> = fuzz.out.try_iter().collect();
     eprintln!("schemathesis ran {:?}", started.elapsed());
     let tested = report
         .iter()

@@ -4,9 +4,9 @@
 //! (a free one for 8080). `curl` is made to fail on an HTTP error, so a 415 or a 422 that the
 //! reader would have seen fails the test, naming the command.
 
-use std::process::{Command, Stdio};
+use std::process::Command;
 use std::time::Duration;
-use system_tests::{binary, forward, free_port, http, wait, workspace_root, Killed};
+use system_tests::{free_port, http, occ_server, wait_listed_alive, workspace_root, Started};
 
 /// The first ```sh block under `heading` in README.md.
 fn readme_block(heading: &str) -> String {
@@ -30,30 +30,11 @@ fn the_readme_api_examples_work_when_pasted() {
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).expect("temp dir");
     let port = free_port();
-    let mut child = Command::new(binary("occ-server"))
-        .arg("--http")
-        .arg(format!("127.0.0.1:{port}"))
-        .arg("--vehicle-listen")
-        .arg(format!("tcp/127.0.0.1:{}", free_port()))
-        .arg("--ground-listen")
-        .arg(format!("tcp/127.0.0.1:{}", free_port()))
-        .arg("--foxglove")
-        .arg("off")
-        .current_dir(&dir)
-        .env("RUST_LOG", "warn")
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("start occ-server");
-    let _out = forward(child.stdout.take().expect("stdout"), "[occ-server]");
-    let _err = forward(child.stderr.take().expect("stderr"), "[occ-server]");
-    let _server = Killed(child);
+    let mut server = occ_server(port);
+    server.arg("--foxglove").arg("off").current_dir(&dir);
+    let _server = Started::spawn(server, "[occ-server]");
     // What a reader does first: waits for the console URL and the vehicle.
-    wait("rov-1 reporting", Duration::from_secs(60), || {
-        let (status, body) = http(port, "GET", "/api/v1/vehicles", None, None)?;
-        (status == 200 && body.contains("\"rov-1\"") && body.contains("\"alive\":true"))
-            .then_some(())
-    });
+    wait_listed_alive(port, "rov-1", Duration::from_secs(60));
 
     let script = format!(
         "set -euo pipefail\n\
