@@ -90,12 +90,12 @@ impl<T: DeserializeOwned> FromRequest<Shared> for OptionalBody<T> {
     type Rejection = ApiError;
 
     async fn from_request(req: Request, state: &Shared) -> Result<Self, ApiError> {
-        let headers = req.headers().clone();
+        let sent_as_json = require_json(req.headers());
         let bytes = body_bytes(req, state).await?;
         if bytes.iter().all(|b| b.is_ascii_whitespace()) {
             return Ok(OptionalBody(None));
         }
-        require_json(&headers)?;
+        sent_as_json?;
         Ok(OptionalBody(Some(parse_json(&bytes)?)))
     }
 }

@@ -21,14 +21,6 @@ pub async fn put(
     let obj = body
         .as_object()
         .ok_or_else(|| ApiError::unprocessable("expected a JSON object"))?;
-    if let Some(unknown) = obj
-        .keys()
-        .find(|k| !["profile", "uplink", "downlink"].contains(&k.as_str()))
-    {
-        return Err(ApiError::unprocessable(format!(
-            "unknown field `{unknown}` (expected profile, or uplink and downlink)"
-        )));
-    }
     let config = if obj.len() == 1 && obj.contains_key("profile") {
         let name = obj["profile"]
             .as_str()

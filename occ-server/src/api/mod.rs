@@ -18,6 +18,7 @@ use axum::routing::MethodRouter;
 use axum::Router;
 use extract::Shared;
 use serde_json::{json, Value};
+use shared::wire::link::Profile;
 
 /// Body limit of every endpoint but the demonstration upload.
 pub const BODY_LIMIT: usize = 1 << 20;
@@ -127,13 +128,14 @@ pub(crate) fn link_schema() -> Value {
 
 /// `PUT /link`: a preset by name, or both directions (with the name GET showed, or null).
 fn put_link_schema() -> Value {
-    let profile = json!({"type": "string", "enum": ["direct", "leo", "geo", "acoustic"]});
+    let names: Vec<&str> = Profile::ALL.iter().map(|p| p.name()).collect();
+    let profile = json!({"type": "string", "enum": names});
     json!({"oneOf": [
         {"type": "object", "additionalProperties": false, "required": ["profile"], "properties": {"profile": profile}},
         {"type": "object", "additionalProperties": false, "required": ["uplink", "downlink"], "properties": {
             "uplink": link_schema(), "downlink": link_schema(),
-            "profile": {"type": "string", "nullable": true,
-                "description": "kept only while both directions are that preset's, else null"}}}]})
+            "profile": nullable(json!({"type": "string",
+                "description": "kept only while both directions are that preset's, else null"}))}}]})
 }
 
 pub(crate) fn trajectory_schema() -> Value {

@@ -190,6 +190,13 @@ pub enum Profile {
 }
 
 impl Profile {
+    pub const ALL: [Profile; 4] = [
+        Profile::Direct,
+        Profile::Leo,
+        Profile::Geo,
+        Profile::Acoustic,
+    ];
+
     pub fn name(self) -> &'static str {
         match self {
             Profile::Direct => "direct",
@@ -200,13 +207,10 @@ impl Profile {
     }
 
     pub fn parse(name: &str) -> Result<Self, LinkConfigError> {
-        match name {
-            "direct" => Ok(Profile::Direct),
-            "leo" => Ok(Profile::Leo),
-            "geo" => Ok(Profile::Geo),
-            "acoustic" => Ok(Profile::Acoustic),
-            other => Err(LinkConfigError::UnknownProfile(other.to_string())),
-        }
+        Self::ALL
+            .into_iter()
+            .find(|p| p.name() == name)
+            .ok_or_else(|| LinkConfigError::UnknownProfile(name.to_string()))
     }
 
     /// The preset: (uplink, downlink).
@@ -248,6 +252,7 @@ impl Profile {
 
 /// Both directions. Uplink = ground to vehicle (commands), downlink = vehicle to ground.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct LinkConfig {
     pub uplink: DirectionConfig,
     pub downlink: DirectionConfig,
