@@ -93,7 +93,7 @@ impl From<crate::ground::GroundError> for ApiError {
             BadVehicle(_) | BadTarget(_) | BadTeleop(_) | BadSupervision(_) | UnknownSkill(_) => {
                 ApiError::unprocessable(e.to_string())
             }
-            NotProvisioned(_) | Revoked(_) => ApiError::conflict(e.to_string()),
+            NotProvisioned(_) | Revoked(_) | Ros2WatchOnly(_) => ApiError::conflict(e.to_string()),
             Scene(shared::models::scene::SceneError::UnknownValve(_)) => {
                 ApiError::not_found(e.to_string())
             }

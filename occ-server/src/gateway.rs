@@ -82,6 +82,11 @@ impl Gateway {
         guard.as_ref().map(f).ok_or(GatewayError::EmulatorStopped)
     }
 
+    /// Where the ground network listens (the link emulator's ground side, a zenoh router).
+    pub fn ground_endpoint(&self) -> Result<String, GatewayError> {
+        self.with_emulator(|e| e.ground_endpoint().to_string())
+    }
+
     pub fn vehicle_endpoint(&self) -> Result<String, GatewayError> {
         self.with_emulator(|e| e.vehicle_endpoint().to_string())
     }
@@ -157,6 +162,14 @@ pub fn spawn_event_pump(
                     }
                     status_event(vehicle, raw, *received_s)
                 }
+                // The console draws a ROS 2 vehicle from its pose, as from a status (not recorded:
+                // telemetry recordings hold what our vehicles send).
+                GroundEvent::Ros2Pose {
+                    vehicle,
+                    raw,
+                    received_s,
+                    ..
+                } => status_event(vehicle, raw, *received_s),
                 GroundEvent::Video {
                     vehicle,
                     format,

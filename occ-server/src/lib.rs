@@ -19,6 +19,7 @@ pub mod mcap_io;
 pub mod offline;
 pub mod reach;
 pub mod recording;
+pub mod ros2_live;
 pub mod server;
 pub mod state;
 pub mod store;

@@ -5,7 +5,14 @@
 //! sample on the other side once the link model ([`shared::wire::link`]) says it has arrived: uplink =
 //! ground to vehicle (commands), downlink = vehicle to ground (status, video, replies). Vehicle
 //! liveliness tokens (`rov/<id>/alive`) are mirrored onto the ground network after the downlink delay.
-//! Key, payload, encoding, attachment, priority and congestion control are kept.
+//! Key, payload, encoding, attachment, priority and congestion control are kept. A ROS 2 vehicle's
+//! pose (`0/<name>/pose/geometry_msgs::msg::dds_::PoseStamped_/*`, rmw_zenoh's key) crosses the
+//! downlink like a status and arrives under `rov/<name>/ros2/pose` (`keys::ros2::ground_pose`), so
+//! the ground reads as vehicles only what came over the link.
+//!
+//! The ground side is a zenoh router: the OCC's sessions and anything else on the ground network
+//! (an rmw_zenoh ROS 2 node, a second tool) connect to it and it routes between them, as
+//! rmw_zenoh's `rmw_zenohd` does. The vehicle side is a peer, as before.
 //!
 //! Timing: a dedicated forwarder thread sleeps on a condition variable until the model's next event
 //! time (or until a new message is offered) and publishes what is due. Tokio's timer wheel has a
@@ -13,12 +20,13 @@
 //! a futex wait wakes within tens of microseconds. Subscriber callbacks only offer messages to the
 //! model and store their payloads; they never block on the network.
 
-use crate::zenoh_net::{open_peer, resolve_port_zero, ZenohError};
+use crate::zenoh_net::{open, open_peer, resolve_port_zero, ZenohError};
 use shared::wire::keys;
 use shared::wire::link::{
     wire_bytes, Direction, Link, LinkConfig, LinkConfigError, LinkStats, MsgMeta, Outage, Profile,
     TrafficClass,
 };
+use shared::wire::netcfg::SessionMode;
 use std::collections::HashMap;
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
@@ -190,7 +198,7 @@ impl LinkEmulator {
         config.link.validate()?;
         let ground_endpoint = resolve_port_zero(&config.ground_listen)?;
         let vehicle_endpoint = resolve_port_zero(&config.vehicle_listen)?;
-        let ground = open_peer(&[&ground_endpoint], &[]).await?;
+        let ground = open(SessionMode::Router, &[&ground_endpoint], &[]).await?;
         let vehicle = open_peer(&[&vehicle_endpoint], &[]).await?;
         let shared = Arc::new(Shared {
             state: Mutex::new(State {
@@ -215,11 +223,27 @@ impl LinkEmulator {
                 .declare_subscriber(keys::ALL)
                 // Only what other nodes of this network publish: never our own re-publications.
                 .allowed_origin(Locality::Remote)
-                .callback(move |sample: Sample| forward_sample(&sh, direction, sample))
+                .callback(move |sample: Sample| {
+                    let key = sample.key_expr().as_str().to_string();
+                    forward_sample(&sh, direction, key, sample)
+                })
                 .await
                 .map_err(zerr)?;
             subscribers.push(sub);
         }
+        let sh = shared.clone();
+        let ros2_poses = vehicle
+            .declare_subscriber(keys::ros2::vehicle_poses())
+            .allowed_origin(Locality::Remote)
+            .callback(move |sample: Sample| {
+                let name = keys::ros2::vehicle_of_pose_key(sample.key_expr().as_str());
+                if let Some(key) = name.map(keys::ros2::ground_pose) {
+                    forward_sample(&sh, Direction::Downlink, key, sample);
+                }
+            })
+            .await
+            .map_err(zerr)?;
+        subscribers.push(ros2_poses);
         let sh = shared.clone();
         let alive = vehicle
             .liveliness()
@@ -361,8 +385,8 @@ impl Drop for LinkEmulator {
     }
 }
 
-fn forward_sample(shared: &Shared, direction: Direction, sample: Sample) {
-    let key = sample.key_expr().as_str().to_string();
+/// Offers `sample` to the link, to be published under `key` on the other side.
+fn forward_sample(shared: &Shared, direction: Direction, key: String, sample: Sample) {
     let class = TrafficClass::for_key(&key);
     let (bytes, payload) = match sample.kind() {
         SampleKind::Put => {

@@ -99,6 +99,10 @@ fn serve(args: ServeArgs) -> anyhow::Result<()> {
             Ok(None) => println!("Foxglove live: off"),
             Err(said) => println!("{said}"),
         }
+        match &server.ros2 {
+            Ok(endpoint) => println!("ROS 2 (rmw_zenoh, domain 0, publish only): {endpoint}"),
+            Err(said) => println!("ROS 2: off ({said})"),
+        }
         tokio::signal::ctrl_c()
             .await
             .context("cannot wait for Ctrl-C")?;

@@ -7,6 +7,7 @@ use crate::credentials::Credentials;
 use crate::foxglove_live::FoxgloveLive;
 use crate::gateway::{spawn_event_pump, spawn_link_ticker, Gateway};
 use crate::recording::Recordings;
+use crate::ros2_live::Ros2Live;
 use crate::state::AppState;
 use crate::store::Store;
 use crate::telemetry::TelemetryRecorder;
@@ -27,6 +28,9 @@ pub struct RunningServer {
     /// Where Foxglove connects (ws://ADDR), or why it cannot (the default port was taken).
     pub foxglove: Result<Option<SocketAddr>, String>,
     foxglove_live: Option<FoxgloveLive>,
+    /// Where ROS 2 through rmw_zenoh sees the vehicles (the ground network's endpoint), or why not.
+    pub ros2: Result<String, String>,
+    ros2_live: Option<Ros2Live>,
     pub state: Arc<AppState>,
     stop: watch::Sender<bool>,
     http: JoinHandle<std::io::Result<()>>,
@@ -56,6 +60,9 @@ impl RunningServer {
         self.agents.stop().await;
         if let Some(f) = self.foxglove_live {
             f.stop().await;
+        }
+        if let Some(r) = self.ros2_live {
+            r.stop();
         }
         for t in &self.tasks {
             t.abort();
@@ -218,6 +225,15 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
             }
         }
     };
+    // ROS 2 is a view like Foxglove: the OCC works without it, and says why it is missing.
+    let ground_endpoint = gateway.ground_endpoint()?;
+    let (ros2_live, ros2) = match Ros2Live::start(&ground_endpoint, &gateway.ground).await {
+        Ok(r) => (Some(r), Ok(ground_endpoint)),
+        Err(e) => {
+            tracing::warn!("{e}");
+            (None, Err(e.to_string()))
+        }
+    };
     let agents = if config.agent {
         match crate::allinone::Agents::start(config.vehicles, &vehicle_endpoint, &keys, &scene)
             .await
@@ -276,6 +292,8 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
         vehicle_endpoint,
         foxglove,
         foxglove_live,
+        ros2,
+        ros2_live,
         state,
         stop,
         http,

@@ -1,6 +1,7 @@
 //! Opening zenoh sessions the way this system needs them: peers on explicit endpoints, multicast
 //! scouting off (the configuration text comes from `shared::wire::netcfg`, shared with the agent).
 
+use shared::wire::netcfg::SessionMode;
 use thiserror::Error;
 use zenoh::Session;
 
@@ -20,11 +21,20 @@ pub enum ZenohError {
 
 /// Opens a peer session listening on `listen` and connecting to `connect`.
 pub async fn open_peer(listen: &[&str], connect: &[&str]) -> Result<Session, ZenohError> {
+    open(SessionMode::Peer, listen, connect).await
+}
+
+/// Opens a session in `mode` listening on `listen` and connecting to `connect`.
+pub async fn open(
+    mode: SessionMode,
+    listen: &[&str],
+    connect: &[&str],
+) -> Result<Session, ZenohError> {
     for ep in listen.iter().chain(connect) {
         shared::wire::netcfg::validate_endpoint(ep)
             .map_err(|e| ZenohError::Config(e.to_string()))?;
     }
-    let text = shared::wire::netcfg::peer_config_json5(listen, connect);
+    let text = shared::wire::netcfg::session_config_json5(mode, listen, connect);
     let config = zenoh::Config::from_json5(&text).map_err(|e| ZenohError::Config(e.to_string()))?;
     zenoh::open(config).await.map_err(|e| ZenohError::Open {
         listen: listen.iter().map(|s| s.to_string()).collect(),

@@ -127,13 +127,18 @@ impl Drop for Killed {
 /// vehicle and ground zenoh networks on free ports; output piped for [`Started`]. Callers add the
 /// rest (data folder, token, Foxglove).
 pub fn occ_server(http_port: u16) -> Command {
+    occ_server_on(http_port, free_port(), free_port())
+}
+
+/// [`occ_server`] with its vehicle and ground networks on the ports given.
+pub fn occ_server_on(http_port: u16, vehicle_port: u16, ground_port: u16) -> Command {
     let mut c = Command::new(binary("occ-server"));
     c.arg("--http")
         .arg(format!("127.0.0.1:{http_port}"))
         .arg("--vehicle-listen")
-        .arg(format!("tcp/127.0.0.1:{}", free_port()))
+        .arg(format!("tcp/127.0.0.1:{vehicle_port}"))
         .arg("--ground-listen")
-        .arg(format!("tcp/127.0.0.1:{}", free_port()))
+        .arg(format!("tcp/127.0.0.1:{ground_port}"))
         .env("RUST_LOG", "warn")
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped());

@@ -189,42 +189,42 @@ pub fn routes() -> Vec<Route> {
             .body(put_link_schema())
             .responds(&[(200, "the new configuration"), (401, "no operator token"), (422, "invalid configuration (named)")]),
         route(Method::GET, "/link/stats", "Live link statistics per direction", get(link::stats)),
-        route(Method::GET, "/vehicles", "Every vehicle seen on the vehicle network, with its latest status", get(vehicles::list)),
+        route(Method::GET, "/vehicles", "Every vehicle seen on the vehicle network, with its latest status: kind native (this system's protocol) or ros2 (a geometry_msgs/msg/PoseStamped on /<name>/pose through rmw_zenoh, watch only)", get(vehicles::list)),
         route(Method::POST, "/vehicles/{id}/plan", "What an execute at a world-frame target would do, without sending it: from here or from a standoff, the skill's path (base frame and world) and its clearance from the site's panels", post(vehicles::plan))
             .body(json!({"type": "object", "required": ["skill", "target"], "properties": {"skill": {"type": "string"}, "target": pose_schema()}}))
-            .responds(&[(200, "{approach: here|standoff, station, hull_m, base, goal, path, path_world, clearance_m, conflict, avoided, unbendable}"), (401, "no operator token"), (404, "unknown vehicle"), (409, "no status from the vehicle yet"), (422, "invalid target, unknown skill, or no station serves the target (named)")]),
+            .responds(&[(200, "{approach: here|standoff, station, hull_m, base, goal, path, path_world, clearance_m, conflict, avoided, unbendable}"), (401, "no operator token"), (404, "unknown vehicle"), (409, "no status from the vehicle yet, or a ROS 2 vehicle (watch only)"), (422, "invalid target, unknown skill, or no station serves the target (named)")]),
         route(Method::POST, "/vehicles/{id}/execute", "Execute a learned skill at a world-frame target", post(vehicles::execute))
             .body(json!({"type": "object", "required": ["skill", "target"], "properties": {"skill": {"type": "string"}, "target": pose_schema(),
                 "tolerance": nullable(json!({"type": "object", "required": ["position_m", "orientation_rad"],
                     "properties": {"position_m": {"type": "number"}, "orientation_rad": {"type": "number"}}})),
                 "deadline_s": nullable(json!({"type": "number"})), "lease": nullable(json!({"type": "string"}))}}))
-            .responds(&[(202, "{\"command_id\"}"), (401, "no operator token"), (404, "unknown vehicle"), (409, "vehicle not reachable or lease taken over"), (422, "invalid or unreachable target, unknown skill, or a path that cannot be kept off the panels even bent (named)")]),
+            .responds(&[(202, "{\"command_id\"}"), (401, "no operator token"), (404, "unknown vehicle"), (409, "vehicle not reachable, lease taken over, not provisioned, or a ROS 2 vehicle (watch only)"), (422, "invalid or unreachable target, unknown skill, or a path that cannot be kept off the panels even bent (named)")]),
         route(Method::POST, "/vehicles/{id}/abort", "Abort the running skill (or only the command named)", post(vehicles::abort))
             .optional_body(json!({"type": "object", "properties": {"command_id": nullable(json!({"type": "string"}))}}))
-            .responds(&[(202, "{\"command_id\"}"), (404, "unknown vehicle")]),
+            .responds(&[(202, "{\"command_id\"}"), (404, "unknown vehicle"), (409, "a ROS 2 vehicle (watch only)")]),
         route(Method::POST, "/vehicles/{id}/nudge", "Move the running skill's target by an offset (world frame, m) without restarting it", post(vehicles::nudge))
             .body(supervise_schema(true))
-            .responds(&[(202, "{\"command_id\"}: the vehicle's verdict is that command's result"), (401, "no operator token"), (404, "unknown vehicle"), (409, "lease taken over"), (422, "no offset, or over 0.1 m")]),
+            .responds(&[(202, "{\"command_id\"}: the vehicle's verdict is that command's result"), (401, "no operator token"), (404, "unknown vehicle"), (409, "lease taken over, or a ROS 2 vehicle (watch only)"), (422, "no offset, or over 0.1 m")]),
         route(Method::POST, "/vehicles/{id}/pause", "Pause the running skill (the arm holds, the deadline stops)", post(vehicles::pause))
             .optional_body(supervise_schema(false))
-            .responds(&[(202, "{\"command_id\"}"), (401, "no operator token"), (404, "unknown vehicle"), (409, "lease taken over")]),
+            .responds(&[(202, "{\"command_id\"}"), (401, "no operator token"), (404, "unknown vehicle"), (409, "lease taken over, or a ROS 2 vehicle (watch only)")]),
         route(Method::POST, "/vehicles/{id}/resume", "Resume the paused skill", post(vehicles::resume))
             .optional_body(supervise_schema(false))
-            .responds(&[(202, "{\"command_id\"}"), (401, "no operator token"), (404, "unknown vehicle"), (409, "lease taken over")]),
+            .responds(&[(202, "{\"command_id\"}"), (401, "no operator token"), (404, "unknown vehicle"), (409, "lease taken over, or a ROS 2 vehicle (watch only)")]),
         route(Method::GET, "/commands", "Every command, newest first", get(vehicles::commands)),
         route(Method::GET, "/commands/{id}", "One command's state and progress", get(vehicles::command))
             .responds(&[(200, "OK"), (404, "unknown command")]),
         route(Method::POST, "/vehicles/{id}/control", "Take the control lease ({operator}, optional takeover)", post(vehicles::take_control))
             .body(json!({"type": "object", "required": ["operator"], "properties": {"operator": {"type": "string"}, "takeover": {"type": "boolean"}}}))
-            .responds(&[(200, "{\"lease\", \"operator\"}"), (404, "unknown vehicle"), (409, "controlled by someone else")]),
+            .responds(&[(200, "{\"lease\", \"operator\"}"), (404, "unknown vehicle"), (409, "controlled by someone else, or a ROS 2 vehicle (watch only)")]),
         route(Method::DELETE, "/vehicles/{id}/control", "Release the control lease", delete(vehicles::release_control))
             .responds(&[(204, "released"), (409, "nobody in control")]),
         route(Method::PUT, "/vehicles/{id}/mode", "Set the vehicle's mode (needs the lease)", axum::routing::put(vehicles::set_mode))
             .body(json!({"type": "object", "required": ["mode"], "properties": {"mode": {"type": "string", "enum": ["station_keeping", "teleoperation", "hold"]}, "lease": nullable(json!({"type": "string"}))}}))
-            .responds(&[(202, "{\"command_id\"}"), (404, "unknown vehicle"), (409, "no lease / lease taken over"), (422, "unknown mode")]),
+            .responds(&[(202, "{\"command_id\"}"), (404, "unknown vehicle"), (409, "no lease / lease taken over, or a ROS 2 vehicle (watch only)"), (422, "unknown mode")]),
         route(Method::POST, "/vehicles/{id}/recording/start", "Start recording a demonstration from live status", post(vehicles::start_recording))
             .optional_body(json!({"type": "object", "properties": {"name": nullable(json!({"type": "string"}))}}))
-            .responds(&[(201, "{\"recording_id\"}"), (404, "unknown vehicle"), (409, "already recording or not reachable")]),
+            .responds(&[(201, "{\"recording_id\"}"), (404, "unknown vehicle"), (409, "already recording, not reachable, or a ROS 2 vehicle (watch only)")]),
         route(Method::POST, "/vehicles/{id}/recording/stop", "Stop recording; store the demonstration", post(vehicles::stop_recording))
             .responds(&[(201, "{\"ids\": [demonstration id]}"), (409, "not recording"), (422, "too few samples")]),
         route(Method::GET, "/experiments/latency/last", "The last latency experiment's summary.json, with the run in progress (running) and the last failure", get(system::last_experiment))

@@ -6,7 +6,7 @@ use super::extract::{Body, Id, Operator, OptionalBody, Shared};
 use super::skills::{check_pose, load};
 use crate::error::{ApiError, ApiResult};
 use crate::gateway::command_json;
-use crate::ground::{ExecuteRequest, VehicleInfo};
+use crate::ground::{ExecuteRequest, GroundError, VehicleInfo, VehicleKind};
 use axum::extract::State;
 use axum::http::StatusCode;
 use axum::Json;
@@ -17,9 +17,9 @@ use shared::pose::Pose;
 use shared::wire::protocol::{Command, Mode, SkillUpload, Tolerance};
 
 fn vehicle_json(st: &Shared, v: &VehicleInfo) -> Value {
-    json!({"id": v.id, "alive": v.alive, "last_seen_s": v.last_seen_s,
+    json!({"id": v.id, "kind": v.kind, "alive": v.alive, "last_seen_s": v.last_seen_s,
            "status": v.raw_status.as_deref(), "status_received_s": v.status_received_s,
-           "verified": v.verified, "auth": v.auth,
+           "verified": v.verified, "auth": v.auth, "ros2_refused": v.ros2_refused,
            "controller": st.leases.controller(&v.id), "recording": st.recordings.is_recording(&v.id)})
 }
 
@@ -34,13 +34,17 @@ pub async fn list(State(st): State<Shared>) -> Json<Value> {
     ))
 }
 
-/// A vehicle that has been seen; `alive` additionally requires it to hold its liveliness token.
+/// A vehicle that has been seen, to act on (every caller commands, plans for or records it): a
+/// ROS 2 vehicle is watch only. `alive` additionally requires it to hold its liveliness token.
 fn vehicle(st: &Shared, id: &str, alive: bool) -> ApiResult<VehicleInfo> {
     let v = st
         .gateway
         .ground
         .vehicle(id)
         .ok_or_else(|| ApiError::not_found(format!("unknown vehicle {id}")))?;
+    if v.kind == VehicleKind::Ros2 {
+        return Err(GroundError::Ros2WatchOnly(id.to_string()).into());
+    }
     if alive && !v.alive {
         return Err(ApiError::conflict(format!(
             "vehicle {id} is not reachable (no liveliness)"

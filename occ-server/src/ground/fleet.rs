@@ -5,16 +5,29 @@ use super::trust::AuthCounters;
 use shared::wire::protocol::Status;
 use std::collections::BTreeMap;
 
+/// What a vehicle speaks.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum VehicleKind {
+    /// This system's own protocol (docs/protocol.md): status, video, commands.
+    Native,
+    /// A ROS 2 vehicle through rmw_zenoh: its `PoseStamped` only; watch only.
+    Ros2,
+}
+
 /// A vehicle as the ground sees it (`GET /api/v1/vehicles`).
 #[derive(Debug, Clone)]
 pub struct VehicleInfo {
     pub id: String,
-    /// Holds its liveliness token (as mirrored across the link).
+    pub kind: VehicleKind,
+    /// Holds its liveliness token (as mirrored across the link); a ROS 2 vehicle: its pose keeps
+    /// arriving (within the status timeout).
     pub alive: bool,
     /// Ground time of the last status or liveliness change, seconds.
     pub last_seen_s: Option<f64>,
     pub status: Option<Status>,
-    /// The latest status exactly as received (other vehicles may send more fields than we know).
+    /// The latest status exactly as received (other vehicles may send more fields than we know);
+    /// for a ROS 2 vehicle, its pose as [`ros2_status`] writes it.
     pub raw_status: Option<std::sync::Arc<serde_json::value::RawValue>>,
     /// Ground time the latest status arrived.
     pub status_received_s: Option<f64>,
@@ -23,12 +36,15 @@ pub struct VehicleInfo {
     pub verified: bool,
     /// Downlink messages believed and dropped, by cause.
     pub auth: AuthCounters,
+    /// ROS 2 poses under this name refused, by cause.
+    pub ros2_refused: super::core::Ros2Refusals,
 }
 
 impl VehicleInfo {
-    fn new(id: &str, alive: bool) -> Self {
+    fn new(id: &str, kind: VehicleKind, alive: bool) -> Self {
         Self {
             id: id.to_string(),
+            kind,
             alive,
             last_seen_s: None,
             status: None,
@@ -36,6 +52,7 @@ impl VehicleInfo {
             status_received_s: None,
             verified: false,
             auth: AuthCounters::default(),
+            ros2_refused: Default::default(),
         }
     }
 }
@@ -53,6 +70,14 @@ pub struct Alert {
     pub vehicle: String,
     pub level: AlertLevel,
     pub message: String,
+}
+
+/// What [`Fleet::stale`] found.
+#[derive(Debug, Default)]
+pub struct Stale {
+    pub alerts: Vec<Alert>,
+    /// ROS 2 vehicles that went silent, now listed as not alive.
+    pub gone: Vec<String>,
 }
 
 #[derive(Debug, Default)]
@@ -84,7 +109,8 @@ impl Fleet {
         let v = self.vehicles.entry(vehicle.to_string()).or_default();
         let info = v
             .info
-            .get_or_insert_with(|| VehicleInfo::new(vehicle, false));
+            .get_or_insert_with(|| VehicleInfo::new(vehicle, VehicleKind::Native, false));
+        info.kind = VehicleKind::Native;
         info.last_seen_s = Some(now);
         info.status = Some(status.clone());
         info.raw_status = Some(raw.clone());
@@ -122,29 +148,76 @@ impl Fleet {
         let v = self.vehicles.entry(vehicle.to_string()).or_default();
         let info = v
             .info
-            .get_or_insert_with(|| VehicleInfo::new(vehicle, alive));
+            .get_or_insert_with(|| VehicleInfo::new(vehicle, VehicleKind::Native, alive));
         info.alive = alive;
         info.last_seen_s = Some(now);
     }
 
-    /// Live vehicles whose status stopped `timeout_s` ago, alerted once per silence.
-    pub fn stale(&mut self, now: f64, timeout_s: f64) -> Vec<Alert> {
+    /// A ROS 2 vehicle's pose arrived (`raw`: what the console is shown as its status). Returns
+    /// whether it was not alive before (it has just appeared, or come back).
+    pub fn on_ros2_pose(
+        &mut self,
+        now: f64,
+        vehicle: &str,
+        raw: &std::sync::Arc<serde_json::value::RawValue>,
+    ) -> bool {
+        let v = self.vehicles.entry(vehicle.to_string()).or_default();
+        let info = v
+            .info
+            .get_or_insert_with(|| VehicleInfo::new(vehicle, VehicleKind::Ros2, false));
+        let appeared = !info.alive;
+        info.alive = true;
+        info.last_seen_s = Some(now);
+        info.raw_status = Some(raw.clone());
+        info.status_received_s = Some(now);
+        v.stale_alerted = false;
+        appeared
+    }
+
+    /// The vehicles seen speaking this system's protocol (status or liveliness).
+    pub fn native_ids(&self) -> impl Iterator<Item = &str> {
+        self.vehicles
+            .iter()
+            .filter(|(_, v)| {
+                v.info
+                    .as_ref()
+                    .is_some_and(|i| i.kind == VehicleKind::Native)
+            })
+            .map(|(id, _)| id.as_str())
+    }
+
+    /// Live vehicles whose status stopped `timeout_s` ago, alerted once per silence. A ROS 2
+    /// vehicle has no liveliness token of ours: its silence also makes it not alive, and it is
+    /// listed in [`Stale::gone`].
+    pub fn stale(&mut self, now: f64, timeout_s: f64) -> Stale {
         let mut alerts = Vec::new();
+        let mut gone = Vec::new();
         for (id, v) in self.vehicles.iter_mut() {
-            let Some(info) = &v.info else { continue };
+            let Some(info) = &mut v.info else { continue };
             let Some(t) = info.status_received_s else {
                 continue;
             };
             if info.alive && !v.stale_alerted && now - t > timeout_s {
                 v.stale_alerted = true;
+                let message = match info.kind {
+                    VehicleKind::Native => format!("no status from {id} for {:.1} s", now - t),
+                    VehicleKind::Ros2 => {
+                        info.alive = false;
+                        gone.push(id.clone());
+                        format!(
+                            "no ROS 2 pose from {id} for {:.1} s: listed as not alive",
+                            now - t
+                        )
+                    }
+                };
                 alerts.push(Alert {
                     vehicle: id.clone(),
                     level: AlertLevel::Warning,
-                    message: format!("no status from {id} for {:.1} s", now - t),
+                    message,
                 });
             }
         }
-        alerts
+        Stale { alerts, gone }
     }
 
     /// When the next silence would be alerted, if any vehicle is being watched.

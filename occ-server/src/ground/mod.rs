@@ -20,11 +20,12 @@ pub mod net;
 pub mod teleop;
 pub mod trust;
 
+pub use self::core::Ros2Refusals;
 pub use self::core::{
     CommandRecord, ExecuteRequest, GroundConfig, GroundCore, GroundError, GroundOutput, Incoming,
     ValveMoved, JOURNAL_VERSION,
 };
-pub use fleet::{AlertLevel, VehicleInfo};
+pub use fleet::{AlertLevel, VehicleInfo, VehicleKind};
 pub use keystore::KeyStore;
 pub use net::{Ground, GroundClock};
 pub use teleop::ClientId;
@@ -42,6 +43,13 @@ pub enum GroundEvent {
         status: Box<Status>,
         /// The status exactly as received (other vehicles may send more fields than we know),
         /// passed on to the console and the recording without being serialised again.
+        raw: Arc<serde_json::value::RawValue>,
+        received_s: f64,
+    },
+    /// A ROS 2 vehicle's pose (`raw`: as the console is shown it, in place of a status).
+    Ros2Pose {
+        vehicle: String,
+        pose: shared::pose::Pose,
         raw: Arc<serde_json::value::RawValue>,
         received_s: f64,
     },

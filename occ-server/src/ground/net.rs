@@ -194,7 +194,12 @@ impl Ground {
         let inner = &ground.inner;
         let zerr = |e: zenoh::Error| GroundError::Zenoh(e.to_string());
         let mut subscribers = Vec::new();
-        for key in [keys::ALL_STATUS, keys::ALL_REPLY, keys::ALL_VIDEO] {
+        for key in [
+            keys::ALL_STATUS,
+            keys::ALL_REPLY,
+            keys::ALL_VIDEO,
+            keys::ros2::ALL_GROUND_POSES,
+        ] {
             let weak = Arc::downgrade(inner);
             let sub = session
                 .declare_subscriber(key)

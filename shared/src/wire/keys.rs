@@ -50,6 +50,8 @@ pub enum KeyKind<'a> {
     Status,
     Video,
     Reply,
+    /// `rov/<id>/ros2/pose`: a ROS 2 vehicle's pose as the link emulator brought it to the ground.
+    Ros2Pose,
     /// `rov/<id>/cmd/<kind>`
     Command(&'a str),
     /// Any other key under `rov/<id>/`.
@@ -68,6 +70,7 @@ pub fn parse(key: &str) -> Option<(&str, KeyKind<'_>)> {
         "status" => KeyKind::Status,
         "video" => KeyKind::Video,
         "reply" => KeyKind::Reply,
+        "ros2/pose" => KeyKind::Ros2Pose,
         r => match r.strip_prefix("cmd/") {
             Some(kind) if !kind.is_empty() => KeyKind::Command(kind),
             _ => KeyKind::Other,
@@ -90,6 +93,97 @@ pub fn is_valid_vehicle_id(id: &str) -> bool {
         && id
             .bytes()
             .all(|b| b.is_ascii_alphanumeric() || b == b'-' || b == b'_' || b == b'.')
+}
+
+/// The keys of ROS 2 through rmw_zenoh (ros2/rmw_zenoh, docs/design.md and its
+/// `liveliness_utils`): topics `<domain>/<topic>/<dds type>/<type hash>`, liveliness tokens
+/// `@ros2_lv/<domain>/<zid>/<node id>/<entity id>/<NN|MP>/<enclave>/<namespace>/<node>[/<topic>/<dds
+/// type>/<type hash>/<qos>]` with every `/` inside a name written `%` (an empty name is `%`).
+pub mod ros2 {
+    use super::ROOT;
+    use crate::wire::ros2::{RosType, DOMAIN, POSE_STAMPED, QOS_DEFAULT};
+
+    /// Where every rmw_zenoh liveliness token lives.
+    pub const ADMIN_SPACE: &str = "@ros2_lv";
+
+    /// What a ROS 2 vehicle on the vehicle network publishes its pose on (`/<name>/pose`, any
+    /// type hash: Humble's rmw_zenoh writes none), which the link emulator carries to the ground.
+    pub fn vehicle_poses() -> String {
+        format!("{DOMAIN}/*/pose/{}/*", POSE_STAMPED.dds_name)
+    }
+
+    /// The `<name>` of a ROS 2 vehicle's pose key `<domain>/<name>/pose/<type>/<hash>`.
+    pub fn vehicle_of_pose_key(key: &str) -> Option<&str> {
+        let mut parts = key.split('/');
+        let domain = DOMAIN.to_string();
+        match (parts.next(), parts.next(), parts.next(), parts.next()) {
+            (Some(d), Some(name), Some("pose"), Some(t))
+                if d == domain
+                    && t == POSE_STAMPED.dds_name
+                    && super::is_valid_vehicle_id(name) =>
+            {
+                Some(name)
+            }
+            _ => None,
+        }
+    }
+
+    /// Where the emulator republishes a ROS 2 vehicle's pose on the ground network: under the
+    /// vehicle's own prefix, so only what crossed the link is read as a vehicle (a ROS 2 node on
+    /// the ground network publishing `/<x>/pose` is not one).
+    pub fn ground_pose(vehicle: &str) -> String {
+        format!("{ROOT}/{vehicle}/ros2/pose")
+    }
+
+    /// Matches every [`ground_pose`].
+    pub const ALL_GROUND_POSES: &str = "rov/*/ros2/pose";
+
+    /// A topic's key: `<domain>/<topic without its leading slash>/<dds type>/<type hash>`.
+    pub fn topic(name: &str, ty: &RosType) -> String {
+        format!(
+            "{DOMAIN}/{}/{}/{}",
+            name.trim_matches('/'),
+            ty.dds_name,
+            ty.hash
+        )
+    }
+
+    /// A name inside a liveliness token: `/` written `%`, empty written `%`.
+    pub fn mangle(name: &str) -> String {
+        if name.is_empty() {
+            "%".to_string()
+        } else {
+            name.replace('/', "%")
+        }
+    }
+
+    /// A node's liveliness token (its namespace `/`, no enclave).
+    pub fn node_token(zid: &str, node_id: u32, node: &str) -> String {
+        format!(
+            "{ADMIN_SPACE}/{DOMAIN}/{zid}/{node_id}/{node_id}/NN/%/%/{}",
+            mangle(node)
+        )
+    }
+
+    /// A publisher's liveliness token, on node `node_id` of session `zid`, with ROS 2's default
+    /// QoS.
+    pub fn publisher_token(
+        zid: &str,
+        node_id: u32,
+        entity_id: u32,
+        node: &str,
+        topic: &str,
+        ty: &RosType,
+    ) -> String {
+        format!(
+            "{ADMIN_SPACE}/{DOMAIN}/{zid}/{node_id}/{entity_id}/MP/%/%/{}/{}/{}/{}/{}",
+            mangle(node),
+            mangle(topic),
+            ty.dds_name,
+            ty.hash,
+            QOS_DEFAULT
+        )
+    }
 }
 
 #[cfg(test)]
@@ -123,5 +217,51 @@ mod tests {
         assert_eq!(parse("rov/rov-1/cmd"), Some(("rov-1", KeyKind::Other)));
         assert_eq!(parse("rov/rov-1"), Some(("rov-1", KeyKind::Other)));
         assert_eq!(parse("x/rov-1/status"), None);
+        assert_eq!(
+            parse(&ros2::ground_pose("auv_7")),
+            Some(("auv_7", KeyKind::Ros2Pose))
+        );
+    }
+
+    #[test]
+    fn ros2_keys_follow_rmw_zenoh() {
+        use crate::wire::ros2::{JOINT_STATE, POSE_STAMPED};
+        let key = ros2::topic("/rov_1/pose", &POSE_STAMPED);
+        assert_eq!(
+            key,
+            format!(
+                "0/rov_1/pose/geometry_msgs::msg::dds_::PoseStamped_/{}",
+                POSE_STAMPED.hash
+            )
+        );
+        assert_eq!(ros2::vehicle_of_pose_key(&key), Some("rov_1"));
+        assert_eq!(ros2::vehicle_of_pose_key("0/a/b/pose/x/y"), None);
+        assert_eq!(
+            ros2::vehicle_of_pose_key("1/rov_1/pose/geometry_msgs::msg::dds_::PoseStamped_/h"),
+            None
+        );
+        assert_eq!(
+            ros2::vehicle_poses(),
+            "0/*/pose/geometry_msgs::msg::dds_::PoseStamped_/*"
+        );
+        assert_eq!(
+            ros2::node_token("ab12", 0, "occ_server"),
+            "@ros2_lv/0/ab12/0/0/NN/%/%/occ_server"
+        );
+        let token = ros2::publisher_token(
+            "ab12",
+            0,
+            3,
+            "occ_server",
+            "/rov_1/joint_states",
+            &JOINT_STATE,
+        );
+        let parts: Vec<_> = token.split('/').collect();
+        // rmw_zenoh reads 13 parts, none empty.
+        assert_eq!(parts.len(), 13, "{token}");
+        assert!(parts.iter().all(|p| !p.is_empty()), "{token}");
+        assert_eq!(parts[5], "MP");
+        assert_eq!(parts[9], "%rov_1%joint_states");
+        assert_eq!(parts[11], JOINT_STATE.hash);
     }
 }

@@ -32,11 +32,14 @@ pub enum NetcfgError {
 }
 
 /// How a node joins its zenoh network: as a peer (the default everywhere here) or as a client of
-/// a router (a vehicle behind `zenohd`).
+/// a router (a vehicle behind `zenohd`). `Router` is the ground network's listening face (the
+/// link emulator's ground side), which routes between everything connected to it as
+/// rmw_zenoh's `rmw_zenohd` does; it is not a mode a vehicle can ask for.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum SessionMode {
     Peer,
     Client,
+    Router,
 }
 
 impl SessionMode {
@@ -52,6 +55,7 @@ impl SessionMode {
         match self {
             Self::Peer => "peer",
             Self::Client => "client",
+            Self::Router => "router",
         }
     }
 }

@@ -65,6 +65,7 @@ impl GroundCore {
                     received_s: now,
                 });
             }
+            KeyKind::Ros2Pose => self.on_ros2_pose(now, &vehicle, &m.payload),
             _ => {}
         }
     }

@@ -9,13 +9,15 @@
 
 mod downlink;
 mod recovery;
+mod ros2;
+pub use ros2::{ros2_status, Ros2Refusals};
 mod site;
 mod tracking;
 
 pub use recovery::{CommandRecord, JOURNAL_VERSION};
 pub use site::ValveMoved;
 
-use super::fleet::{Alert, AlertLevel, Fleet, VehicleInfo};
+use super::fleet::{Alert, AlertLevel, Fleet, VehicleInfo, VehicleKind};
 use super::keystore::KeyStore;
 use super::teleop::{Admit, ClientId, Forwarder, TeleopTiming};
 use super::trust::{AuthCounters, Trust};
@@ -40,6 +42,11 @@ pub enum GroundError {
     NotProvisioned(String),
     #[error("vehicle {0}'s credentials are revoked: its traffic is dropped and commands refused")]
     Revoked(String),
+    #[error(
+        "vehicle {0} is a ROS 2 vehicle (its pose through rmw_zenoh): watch only, it takes no \
+         commands from this OCC"
+    )]
+    Ros2WatchOnly(String),
     #[error("invalid vehicle id `{0}`")]
     BadVehicle(String),
     #[error("unknown skill {0} (register or upload it first)")]
@@ -149,6 +156,7 @@ pub struct GroundCore {
     tracker: CommandTracker,
     fleet: Fleet,
     trust: Trust,
+    ros2_refused: ros2::Ros2Refused,
     teleop: Forwarder,
     /// Skills known to the ground: id -> (sha256, document).
     skills: HashMap<String, Arc<SkillUpload>>,
@@ -186,6 +194,7 @@ impl GroundCore {
             teleop: Forwarder::new(config.teleop),
             config,
             fleet: Fleet::default(),
+            ros2_refused: Default::default(),
             trust: Trust::default(),
             skills: HashMap::new(),
             uploads: HashMap::new(),
@@ -484,6 +493,7 @@ impl GroundCore {
 
     fn with_trust(&self, mut v: VehicleInfo) -> VehicleInfo {
         v.auth = self.trust.counters(&v.id);
+        v.ros2_refused = self.ros2_refused.get(&v.id);
         v.verified = v.verified && self.config.keys.has_key(&v.id);
         v
     }
@@ -504,6 +514,13 @@ impl GroundCore {
         }
         if self.config.keys.is_revoked(vehicle) {
             return Err(GroundError::Revoked(vehicle.to_string()));
+        }
+        if self
+            .fleet
+            .get(vehicle)
+            .is_some_and(|v| v.kind == VehicleKind::Ros2)
+        {
+            return Err(GroundError::Ros2WatchOnly(vehicle.to_string()));
         }
         if !self.config.keys.has_key(vehicle) {
             return Err(GroundError::NotProvisioned(vehicle.to_string()));

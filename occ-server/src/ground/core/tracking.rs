@@ -124,7 +124,13 @@ impl GroundCore {
         }
         self.reconcile_timeout(now);
         let stale = self.fleet.stale(now, self.config.status_timeout_s);
-        self.raise(stale);
+        self.raise(stale.alerts);
+        for vehicle in stale.gone {
+            self.out.events.push(GroundEvent::Vehicle {
+                vehicle,
+                alive: false,
+            });
+        }
         for vehicle in self.teleop.timed_out(now) {
             self.hold(now, &vehicle, "teleop input stopped");
         }

@@ -645,4 +645,5 @@ fn with_a_site_secret_an_unsigned_stranger_is_shown_until_its_id_has_authenticat
 }
 
 mod recovery;
+mod ros2;
 mod uplink;
