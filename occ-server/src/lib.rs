@@ -1,6 +1,7 @@
 //! The operation control centre as a library, so the binary stays thin and the end-to-end tests can
 //! start every part of it in-process.
 
+pub mod active_skill;
 pub mod allinone;
 pub mod api;
 pub mod auth;

@@ -1,6 +1,7 @@
 //! Starting and stopping the whole server: data folder, token, link emulator and ground side,
 //! event pump, HTTP listener, and (all-in-one) the simulated vehicles.
 
+use crate::active_skill::ActiveSkills;
 use crate::auth::{generate_token, write_token_file, Leases, OperatorToken};
 use crate::config::{Foxglove, ServerConfig};
 use crate::credentials::Credentials;
@@ -197,6 +198,7 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
             gateway.clone(),
         ),
     ];
+    let active_skills = ActiveSkills::default();
     let (foxglove_live, foxglove) = match config.foxglove {
         Foxglove::Off => (None, Ok(None)),
         Foxglove::Listen { addr, required } => {
@@ -251,6 +253,7 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
         telemetry,
         started: std::time::Instant::now(),
         site_writes: tokio::sync::Mutex::new(()),
+        active_skills,
     });
     let app = crate::api::router(state.clone());
     // TCP_NODELAY: WebSocket events are small writes pushed as they arrive. With Nagle's algorithm

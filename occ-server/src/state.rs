@@ -29,6 +29,9 @@ pub struct AppState {
     /// Held while a change of the site is kept in the data folder and applied, so that what is
     /// on disk is always what the ground holds.
     pub site_writes: tokio::sync::Mutex<()>,
+    /// Each accepted execute's drawing (its skill and path in the world), for Foxglove's live
+    /// connection.
+    pub active_skills: crate::active_skill::ActiveSkills,
 }
 
 impl AppState {

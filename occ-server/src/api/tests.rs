@@ -4,6 +4,7 @@
 //! server decides runs; only zenoh and TCP are left out.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+use crate::active_skill::{ActiveSkill, ActiveSkills};
 use crate::auth::{Leases, OperatorToken};
 use crate::config::ServeArgs;
 use crate::gateway::Gateway;
@@ -34,6 +35,8 @@ struct Bench {
     vehicle: AgentCore,
     data: std::path::PathBuf,
     _stop: watch::Sender<bool>,
+    /// What the execute handler hands Foxglove's live connection.
+    drawings: broadcast::Receiver<Arc<ActiveSkill>>,
 }
 
 impl Bench {
@@ -79,6 +82,8 @@ impl Bench {
             config.data.join("experiments"),
             1,
         ));
+        let active_skills = ActiveSkills::default();
+        let drawings = active_skills.subscribe();
         let state = Arc::new(AppState {
             config,
             store,
@@ -92,6 +97,7 @@ impl Bench {
             started: std::time::Instant::now(),
             experiments,
             site_writes: tokio::sync::Mutex::new(()),
+            active_skills,
         });
         let sim = Simulation::new(SimConfig::default(), scene, 1).unwrap();
         let mut core_config = CoreConfig::new("rov-1", AuthKey::derive(SECRET, "rov-1").unwrap());
@@ -111,6 +117,7 @@ impl Bench {
             vehicle,
             data,
             _stop: stop,
+            drawings,
         }
     }
 
@@ -226,6 +233,25 @@ async fn an_execute_through_the_router_runs_on_the_vehicle_core_and_succeeds() {
         .await;
     assert_eq!(code, StatusCode::ACCEPTED, "{r}");
     let id = r["command_id"].as_str().unwrap().to_string();
+    // The accepted execute handed its drawing over once: every bundled demonstration, the band,
+    // and the path it asked for, ending at the valve.
+    let drawn = b.drawings.try_recv().expect("the execute's drawing");
+    assert!(b.drawings.try_recv().is_err(), "one drawing per execute");
+    assert_eq!(
+        (drawn.vehicle.as_str(), drawn.command_id.as_str()),
+        ("rov-1", id.as_str())
+    );
+    assert_eq!(drawn.skill_id, skill.as_str().unwrap());
+    let (_, demos) = b.call("GET", "/demonstrations", None, None).await;
+    assert_eq!(drawn.demonstrations.len(), demos.as_array().unwrap().len());
+    assert!(drawn.band.as_ref().is_some_and(|band| band.mean.len() > 10));
+    let end = drawn.path.last().unwrap();
+    let valve = &scene["valve"]["position"];
+    let off: f64 = (0..3)
+        .map(|i| (end[i] - valve[i].as_f64().unwrap()).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    assert!(off < 0.05, "the path ends {off:.3} m from the valve");
     let mut last = Value::Null;
     // 60 s of vehicle time at most; the skill takes about 12 s.
     for _ in 0..6000 {

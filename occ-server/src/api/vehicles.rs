@@ -4,6 +4,7 @@
 use super::demos::{check_name, new_demos};
 use super::extract::{Body, Id, Operator, OptionalBody, Shared};
 use super::skills::{check_pose, load};
+use crate::active_skill::{to_world, ActiveSkill, WorldBand, WorldDemo};
 use crate::error::{ApiError, ApiResult};
 use crate::gateway::command_json;
 use crate::ground::{ExecuteRequest, VehicleInfo};
@@ -113,10 +114,55 @@ pub async fn execute(
         avoid_panels: plan.bends(),
     };
     let command_id = st.gateway.ground.execute(&id, request)?;
+    if st.active_skills.watched() {
+        st.active_skills
+            .publish(drawing(&st, &id, &command_id, &stored, &skill, &plan));
+    }
     Ok((
         StatusCode::ACCEPTED,
         Json(json!({"command_id": command_id})),
     ))
+}
+
+/// What the accepted execute `command_id` on `vehicle` draws for a viewer: the demonstrations the
+/// skill was learned from (those its report names `excluded` left out, and any deleted since) and
+/// its band where the plan puts the arm base, and the path the vehicle is asked to fly.
+fn drawing(
+    st: &Shared,
+    vehicle: &str,
+    command_id: &str,
+    stored: &crate::store::StoredSkill,
+    skill: &shared::learning::skill::Skill,
+    plan: &crate::reach::ExecutePlan,
+) -> ActiveSkill {
+    let excluded: Vec<usize> = stored
+        .report
+        .get("excluded")
+        .and_then(Value::as_array)
+        .map(|a| {
+            a.iter()
+                .filter_map(|i| i.as_u64().and_then(|i| usize::try_from(i).ok()))
+                .collect()
+        })
+        .unwrap_or_default();
+    let demonstrations = stored
+        .demonstrations
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| !excluded.contains(i))
+        .filter_map(|(_, demo_id)| {
+            let d = st.store.demo(demo_id)?;
+            Some(WorldDemo::place(&plan.base, demo_id, &d.trajectory))
+        })
+        .collect();
+    ActiveSkill {
+        vehicle: vehicle.to_string(),
+        command_id: command_id.to_string(),
+        skill_id: stored.id.clone(),
+        demonstrations,
+        band: skill.band().map(|b| WorldBand::place(&plan.base, b)),
+        path: to_world(&plan.base, &plan.path.position),
+    }
 }
 
 /// The stored skill `skill_id` (an unknown one is 422: it is named in the body) and the ground's
@@ -172,16 +218,8 @@ pub async fn plan(
     check_pose("target", &req.target)?;
     let v = vehicle(&st, &id, false)?;
     let (_, _, plan) = plan_for(&st, &v, &req.skill, req.target).await?;
-    let base = plan.base.to_isometry();
-    let world: Vec<[f64; 3]> = plan
-        .path
-        .position
-        .iter()
-        .map(|p| {
-            let w = base * nalgebra::Point3::from(*p);
-            [w.x, w.y, w.z]
-        })
-        .collect();
+    // The same placement an execute draws its path with (`ActiveSkill::path`).
+    let world = to_world(&plan.base, &plan.path.position);
     let station = match plan.approach {
         crate::reach::Approach::FromHere => None,
         crate::reach::Approach::FromStandoff(s) => Some(s),
