@@ -202,7 +202,14 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
     let (foxglove_live, foxglove) = match config.foxglove {
         Foxglove::Off => (None, Ok(None)),
         Foxglove::Listen { addr, required } => {
-            match FoxgloveLive::start(addr, gateway.clone(), scene.clone()).await {
+            match FoxgloveLive::start(
+                addr,
+                gateway.clone(),
+                scene.clone(),
+                active_skills.subscribe(),
+            )
+            .await
+            {
                 Ok(f) => {
                     let bound = f.addr;
                     (Some(f), Ok(Some(bound)))
