@@ -3,9 +3,11 @@ Foxglove SDK): connects to ws://127.0.0.1:PORT with the subprotocols Foxglove's 
 serverInfo and the advertised channels, subscribes to every channel of TOPICS, and decodes one
 message of each: protobuf channels with the FileDescriptorSet the server advertised, JSON channels
 as JSON. Prints one JSON object: serverInfo, the channels (topic -> schema name, encoding) and what
-each decoded message said. Exits 1 naming what it did not get within the time allowed.
+each decoded message said. With --scene-entities, it also waits for /scene messages carrying
+entities with each of those ids and prints the latest of each under "scene_entities". Exits 1
+naming what it did not get within the time allowed.
 
-Usage: python foxglove_client.py PORT SECONDS TOPIC...
+Usage: python foxglove_client.py [--scene-entities ID,ID...] PORT SECONDS TOPIC...
 """
 
 import asyncio
@@ -40,8 +42,8 @@ def message_class(schema_name, schema_b64):
     return message_factory.GetMessageClass(pool.FindMessageTypeByName(schema_name))
 
 
-async def main(port, seconds, topics):
-    out = {"channels": {}, "messages": {}}
+async def main(port, seconds, topics, entity_ids):
+    out = {"channels": {}, "messages": {}, "scene_entities": {}}
     async with connect(f"ws://127.0.0.1:{port}", subprotocols=SUBPROTOCOLS, max_size=None) as ws:
         out["subprotocol"] = ws.subprotocol
         by_id = {}
@@ -78,7 +80,8 @@ async def main(port, seconds, topics):
                 return
             sub, log_time = struct.unpack_from("<IQ", frame, 1)
             topic = subscribed.get(sub)
-            if topic is None or topic in out["messages"]:
+            wanted_scene = topic == "/scene" and entity_ids
+            if topic is None or (topic in out["messages"] and not wanted_scene):
                 return
             payload = frame[13:]
             channel_id = by_id[("sub", sub)]
@@ -92,19 +95,32 @@ async def main(port, seconds, topics):
                     decoded["data"] = {"bytes": len(raw), "head": raw[:8].hex()}
             else:
                 decoded = json.loads(payload)
-            out["messages"][topic] = {"log_time_ns": log_time, "message": decoded}
+            if wanted_scene:
+                for entity in decoded.get("entities", []):
+                    if entity.get("id") in entity_ids:
+                        out["scene_entities"][entity["id"]] = entity
+            out["messages"].setdefault(topic, {"log_time_ns": log_time, "message": decoded})
+
+        def missing():
+            return [t for t in topics if t not in out["messages"]] + [
+                e for e in entity_ids if e not in out["scene_entities"]
+            ]
 
         async def pump():
-            while not all(t in out["messages"] for t in topics):
+            while missing():
                 await handle(await ws.recv())
 
         try:
             await asyncio.wait_for(pump(), seconds)
         except asyncio.TimeoutError:
-            missing = [t for t in topics if t not in out["messages"]]
             print(json.dumps(out))
-            raise SystemExit(f"no message within {seconds} s on {missing}; advertised {sorted(out['channels'])}")
+            raise SystemExit(f"no message within {seconds} s on {missing()}; advertised {sorted(out['channels'])}")
     print(json.dumps(out))
 
 
-asyncio.run(main(int(sys.argv[1]), float(sys.argv[2]), sys.argv[3:]))
+args = sys.argv[1:]
+entities = []
+if args[:1] == ["--scene-entities"]:
+    entities = args[1].split(",")
+    args = args[2:]
+asyncio.run(main(int(args[0]), float(args[1]), args[2:], entities))

@@ -2,21 +2,33 @@
 //! bundled vehicle, and an independent client (tests/foxglove_client.py: Python `websockets` and
 //! Google's `protobuf`, not the Foxglove SDK) that connects with Foxglove's subprotocol, reads
 //! serverInfo and the advertised channels with their schema names, subscribes, and decodes one
-//! message of each channel with the schema the server advertised. A second server asked for the
-//! same port refuses to start, naming it.
+//! message of each channel with the schema the server advertised. A skill learned from the bundled
+//! demonstrations and executed on rov-1 through the HTTP API is drawn on `/scene`: its
+//! demonstrations, GMR band and generalised path, in the world. A second server asked for the same
+//! port refuses to start, naming it.
 
 use serde_json::Value;
 use std::process::Command;
 use std::time::{Duration, Instant};
-use system_tests::{free_port, occ_server, workspace_root, Started};
+use system_tests::{
+    free_port, json, learn_and_execute_at_the_valve, occ_server, wait, workspace_root, Started,
+};
 
 const TOKEN: &str = "foxglove-test-token";
 /// How long the client may take to see a message on every channel.
 const CLIENT_SECONDS: &str = "40";
 
-/// The server with its bundled vehicle, Foxglove's live server at `foxglove`.
-fn server_with_foxglove(data: &std::path::Path, foxglove: &str) -> Command {
-    let mut c = occ_server(free_port());
+/// The active skill's entities on `/scene`, and the path rov-1 flew.
+const SKILL_ENTITIES: [&str; 4] = [
+    "rov-1/skill/demonstrations",
+    "rov-1/skill/band",
+    "rov-1/skill/path",
+    "rov-1/path",
+];
+
+/// The server with its bundled vehicle on HTTP port `http`, Foxglove's live server at `foxglove`.
+fn server_with_foxglove(data: &std::path::Path, http: u16, foxglove: &str) -> Command {
+    let mut c = occ_server(http);
     c.arg("--data")
         .arg(data)
         .arg("--token")
@@ -28,14 +40,47 @@ fn server_with_foxglove(data: &std::path::Path, foxglove: &str) -> Command {
 }
 
 fn position(pose: &Value) -> [f64; 3] {
-    ["x", "y", "z"].map(|k| pose["position"][k].as_f64().unwrap_or(0.0))
+    point(&pose["position"])
+}
+
+/// A decoded Point3 or Vector3 (protobuf's JSON leaves out a coordinate that is 0).
+fn point(p: &Value) -> [f64; 3] {
+    ["x", "y", "z"].map(|k| p[k].as_f64().unwrap_or(0.0))
+}
+
+/// The points of each line of a decoded scene entity.
+fn lines(entity: &Value) -> Vec<Vec<[f64; 3]>> {
+    entity["lines"]
+        .as_array()
+        .map(|ls| {
+            ls.iter()
+                .map(|l| {
+                    l["points"]
+                        .as_array()
+                        .map_or_else(Vec::new, |ps| ps.iter().map(point).collect())
+                })
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+fn metadata<'a>(entity: &'a Value, key: &str) -> Option<&'a str> {
+    entity["metadata"]
+        .as_array()?
+        .iter()
+        .find(|kv| kv["key"] == key)?["value"]
+        .as_str()
 }
 
 #[test]
 fn foxglove_sees_every_channel_live_and_a_taken_port_is_refused_by_name() {
     let data = std::env::temp_dir().join(format!("occ-foxglove-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&data);
-    let server = Started::spawn(server_with_foxglove(&data, "127.0.0.1:0"), "[occ-server]");
+    let http = free_port();
+    let server = Started::spawn(
+        server_with_foxglove(&data, http, "127.0.0.1:0"),
+        "[occ-server]",
+    );
     let out = &server.out;
     // The server says where Foxglove connects.
     let started = Instant::now();
@@ -49,6 +94,32 @@ fn foxglove_sees_every_channel_live_and_a_taken_port_is_refused_by_name() {
     };
     eprintln!("Foxglove live on port {port} after {:?}", started.elapsed());
 
+    // A skill learned from the bundled demonstrations and executed at the valve, through the
+    // API, once the ground has rov-1's status (it plans from it).
+    wait("rov-1's status", Duration::from_secs(60), || {
+        let (_, v) = json(http, "GET", "/api/v1/vehicles", TOKEN, None);
+        v.as_array()?
+            .iter()
+            .any(|v| v["id"] == "rov-1" && v["alive"] == true && v["status"].is_object())
+            .then_some(())
+    });
+    let executed = Instant::now();
+    let command = learn_and_execute_at_the_valve(http, TOKEN);
+    eprintln!("learned and executed in {:?}", executed.elapsed());
+    let (_, demos) = json(http, "GET", "/api/v1/demonstrations", TOKEN, None);
+    let bundled = demos
+        .as_array()
+        .expect("demonstrations")
+        .iter()
+        .filter(|d| d["source"] == "bundled")
+        .count();
+    let (_, scene) = json(http, "GET", "/api/v1/scene", TOKEN, None);
+    let valve: [f64; 3] = std::array::from_fn(|i| {
+        scene["valve"]["position"][i]
+            .as_f64()
+            .expect("valve position")
+    });
+
     let topics = [
         "/rov-1/pose",
         "/rov-1/ee",
@@ -61,6 +132,8 @@ fn foxglove_sees_every_channel_live_and_a_taken_port_is_refused_by_name() {
     let python = std::env::var("UDMP_PYTHON").unwrap_or_else(|_| "python3".into());
     let client = Command::new(&python)
         .arg(workspace_root().join("tests/foxglove_client.py"))
+        .arg("--scene-entities")
+        .arg(SKILL_ENTITIES.join(","))
         .arg(port.to_string())
         .arg(CLIENT_SECONDS)
         .args(topics)
@@ -157,6 +230,64 @@ fn foxglove_sees_every_channel_live_and_a_taken_port_is_refused_by_name() {
     // The scene: entities with primitives (the site, or the vehicle's hull and path).
     let entities = m("/scene")["entities"].as_array().expect("entities");
     assert!(!entities.is_empty());
+
+    // The execute's skill, drawn in the world frame (the client subscribed after the execute:
+    // the drawing is sent again for it), beside the path the end effector flew.
+    let drawn = |id: &str| &seen["scene_entities"][id];
+    for id in SKILL_ENTITIES {
+        assert_eq!(drawn(id)["frame_id"], "world", "{id}");
+    }
+    for id in &SKILL_ENTITIES[..3] {
+        assert_eq!(
+            metadata(drawn(id), "command"),
+            Some(command.as_str()),
+            "{id}"
+        );
+    }
+    let demo_lines = lines(drawn("rov-1/skill/demonstrations"));
+    assert_eq!(demo_lines.len(), bundled, "one line per demonstration");
+    assert!(demo_lines.iter().all(|l| l.len() > 10), "{demo_lines:?}");
+    let band = drawn("rov-1/skill/band");
+    assert!(
+        lines(band).first().is_some_and(|mean| mean.len() > 10),
+        "{band}"
+    );
+    let ellipsoids = band["spheres"].as_array().map_or(0, Vec::len);
+    assert!(ellipsoids > 10, "{ellipsoids} ellipsoids");
+    let path = lines(drawn("rov-1/skill/path"));
+    let end = path
+        .first()
+        .and_then(|p| p.last())
+        .copied()
+        .expect("a path");
+    let off = (0..3)
+        .map(|i| (end[i] - valve[i]).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    assert!(
+        off < 0.05,
+        "the generalised path ends {off:.3} m from the valve {valve:?}"
+    );
+    // The demonstrations are in the world near the valve too, not at the origin of the base frame.
+    let demo_end = demo_lines[0].last().copied().expect("a point");
+    let demo_off = (0..3)
+        .map(|i| (demo_end[i] - valve[i]).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    assert!(
+        demo_off < 1.0,
+        "a demonstration ends {demo_off:.2} m from the valve"
+    );
+    eprintln!(
+        "skill drawn: {} demonstrations ({} points), band of {} points and {ellipsoids} \
+         ellipsoids, path of {} points ending {:.1} mm from the valve; a demonstration ends \
+         {demo_off:.3} m from it",
+        demo_lines.len(),
+        demo_lines.iter().map(Vec::len).sum::<usize>(),
+        lines(band)[0].len(),
+        path[0].len(),
+        1e3 * off
+    );
     let link = m("/link");
     assert_eq!(link["config"]["profile"], "geo", "{link}");
     assert!(link["stats"]["downlink"].is_object(), "{link}");
@@ -200,7 +331,7 @@ fn foxglove_sees_every_channel_live_and_a_taken_port_is_refused_by_name() {
 
     // Asked for a port already in use, a second server refuses to start and names it.
     let other = std::env::temp_dir().join(format!("occ-foxglove-2-{}", std::process::id()));
-    let refused = server_with_foxglove(&other, &format!("127.0.0.1:{port}"))
+    let refused = server_with_foxglove(&other, free_port(), &format!("127.0.0.1:{port}"))
         .output()
         .expect("run a second occ-server");
     let said = String::from_utf8_lossy(&refused.stderr);
