@@ -2,6 +2,8 @@
 //! child processes that are killed when dropped, and a minimal HTTP/1.1 client (one request per
 //! connection, `Connection: close`).
 
+pub mod pasted;
+
 use serde_json::Value;
 use std::io::{BufRead, BufReader, Read, Write};
 use std::net::{TcpListener, TcpStream};
