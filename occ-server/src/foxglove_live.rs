@@ -4,6 +4,8 @@
 //!
 //! - per vehicle `/<id>/pose` and `/<id>/ee` (foxglove.PoseInFrame, frame `world`: NED),
 //!   `/<id>/camera` (foxglove.CompressedImage), `/<id>/status` (the status JSON as received);
+//!   a ROS 2 vehicle (its PoseStamped through rmw_zenoh) has `/<name>/pose`, `/<name>/status`,
+//!   its frame in `/tf` and its hull in `/scene`;
 //! - `/tf` (foxglove.FrameTransforms): `map` (z up) -> `world` (NED) -> `<id>` (the vehicle body)
 //!   -> `<id>/arm_base` -> `<id>/link1..6` -> `<id>/ee`;
 //! - `/scene` (foxglove.SceneUpdate): seabed, every panel and valve handle (with its id), each
@@ -161,6 +163,13 @@ struct VehicleChannels {
     last_scene_t: f64,
 }
 
+/// A ROS 2 vehicle's channels.
+struct Ros2Channels {
+    pose: Channel<PoseInFrame>,
+    status: Option<Arc<RawChannel>>,
+    last_scene_t: f64,
+}
+
 /// Turns ground events into Foxglove messages.
 struct Feed {
     ctx: Arc<Context>,
@@ -169,6 +178,8 @@ struct Feed {
     scene: Scene,
     arm: ArmModel,
     vehicles: HashMap<String, VehicleChannels>,
+    /// ROS 2 vehicles (their pose only): `/<name>/pose`, `/<name>/status`, their hull.
+    ros2: HashMap<String, Ros2Channels>,
     /// Per vehicle, the entities of its latest execute's skill, kept to send again.
     skills: BTreeMap<String, Vec<SceneEntity>>,
 }
@@ -182,6 +193,7 @@ impl Feed {
             scene,
             arm: ArmModel::work_class(),
             vehicles: HashMap::new(),
+            ros2: HashMap::new(),
             skills: BTreeMap::new(),
         }
     }
@@ -230,6 +242,12 @@ impl Feed {
                     raw,
                     received_s,
                 }) => self.on_status(&vehicle, &status, raw.get().as_bytes(), received_s),
+                Ok(GroundEvent::Ros2Pose {
+                    vehicle,
+                    pose,
+                    raw,
+                    received_s,
+                }) => self.on_ros2_pose(&vehicle, &pose, raw.get().as_bytes(), received_s),
                 Ok(GroundEvent::Scene(scene)) => {
                     self.scene = (*scene).clone();
                     self.log_site();
@@ -305,6 +323,47 @@ impl Feed {
             self.scene_channel.log(&SceneUpdate {
                 deletions: vec![],
                 entities: vehicle_entities(vehicle, path, now),
+            });
+        }
+    }
+
+    /// A ROS 2 vehicle's pose: its pose and status channels, its frame and its hull (no arm,
+    /// camera or path: a ROS 2 vehicle tells us its pose only).
+    fn on_ros2_pose(&mut self, vehicle: &str, pose: &Pose, raw: &[u8], received_s: f64) {
+        let now = Timestamp::now();
+        if self.tf.has_sinks() {
+            let transforms = vec![
+                transform(now, MAP_FRAME, WORLD_FRAME, &ned_in_map()),
+                transform(now, WORLD_FRAME, vehicle, &pose.to_isometry()),
+            ];
+            self.tf.log(&FrameTransforms { transforms });
+        }
+        let ctx = &self.ctx;
+        let channels = self
+            .ros2
+            .entry(vehicle.to_string())
+            .or_insert_with(|| Ros2Channels {
+                pose: ctx.channel_builder(format!("/{vehicle}/pose")).build(),
+                status: json_channel(ctx, &format!("/{vehicle}/status"), "udmp.Ros2Status"),
+                last_scene_t: f64::NEG_INFINITY,
+            });
+        channels.pose.log(&PoseInFrame {
+            timestamp: Some(now),
+            frame_id: WORLD_FRAME.into(),
+            pose: Some(fx_pose(pose)),
+        });
+        if let Some(c) = &channels.status {
+            c.log(raw);
+        }
+        if self.scene_channel.has_sinks() && received_s - channels.last_scene_t >= SCENE_PERIOD_S {
+            channels.last_scene_t = received_s;
+            let hull = vehicle_entities(vehicle, Vec::new(), now)
+                .into_iter()
+                .filter(|e| e.id.ends_with("/hull"))
+                .collect();
+            self.scene_channel.log(&SceneUpdate {
+                deletions: vec![],
+                entities: hull,
             });
         }
     }

@@ -8,7 +8,8 @@
 //! Key, payload, encoding, attachment, priority and congestion control are kept. A ROS 2 vehicle's
 //! pose (`0/<name>/pose/geometry_msgs::msg::dds_::PoseStamped_/*`, rmw_zenoh's key) crosses the
 //! downlink like a status and arrives under `rov/<name>/ros2/pose` (`keys::ros2::ground_pose`), so
-//! the ground reads as vehicles only what came over the link.
+//! the ground reads as vehicles only what came over the link; its pose publisher's rmw_zenoh
+//! liveliness token is mirrored as `rov/<name>/ros2/alive`.
 //!
 //! The ground side is a zenoh router: the OCC's sessions and anything else on the ground network
 //! (an rmw_zenoh ROS 2 node, a second tool) connect to it and it routes between them, as
@@ -269,6 +270,36 @@ impl LinkEmulator {
             .await
             .map_err(zerr)?;
         subscribers.push(alive);
+        // A ROS 2 vehicle's liveliness is its pose publisher's rmw_zenoh token, mirrored under
+        // `rov/<name>/ros2/alive`.
+        let sh = shared.clone();
+        let ros2_alive = vehicle
+            .liveliness()
+            .declare_subscriber(keys::ros2::all_tokens())
+            .history(true)
+            .callback(move |sample: Sample| {
+                let Some(name) = keys::ros2::vehicle_of_pose_token(sample.key_expr().as_str())
+                else {
+                    return;
+                };
+                let key = keys::ros2::ground_alive(name);
+                let bytes = wire_bytes(&key, 0, 0);
+                let payload = match sample.kind() {
+                    SampleKind::Put => Payload::AliveUp,
+                    SampleKind::Delete => Payload::AliveDown,
+                };
+                sh.offer(
+                    Direction::Downlink,
+                    key,
+                    bytes,
+                    TrafficClass::Control,
+                    true,
+                    payload,
+                );
+            })
+            .await
+            .map_err(zerr)?;
+        subscribers.push(ros2_alive);
         let (g, v, sh) = (ground.clone(), vehicle.clone(), shared.clone());
         let forwarder = std::thread::Builder::new()
             .name("link-forwarder".into())

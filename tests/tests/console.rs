@@ -4,7 +4,8 @@
 //!
 //! The script checks: the page loads without console errors; live status updates appear; recording a
 //! demonstration through the page works; learning shows the plots and the error table; executing at
-//! the clicked valve ends with "succeeded" on screen; an API error is shown in words. Screenshots of
+//! the clicked valve ends with "succeeded" on screen; an API error is shown in words; a ROS 2
+//! vehicle publishing its pose on the vehicle network is drawn where it says and listed watch only. Screenshots of
 //! the main views go to `<target>/console-screenshots/`.
 //!
 //! Needs `node`, `/usr/bin/chromium` and `npm ci` in `web-console/`, all installed by `./test.sh` (the
@@ -21,6 +22,8 @@ use system_tests::{
 };
 
 const TOKEN: &str = "console-e2e-token";
+/// The ROS 2 vehicle the script expects to see drawn.
+const ROS2_VEHICLE: &str = "auv_3";
 /// Whole-run budget for the browser script (it has its own, slightly shorter, watchdog).
 const SCRIPT_BUDGET: Duration = Duration::from_secs(300);
 const SERVER_START_BUDGET: Duration = Duration::from_secs(90);
@@ -130,11 +133,26 @@ fn console_end_to_end_in_headless_chromium() {
         .unwrap_or(&root)
         .join("console-screenshots");
     let demo_file = root.join("examples/valve-grip-demos.json");
+    // A ROS 2 vehicle on the vehicle network (tests/ros2_client.py: eclipse-zenoh and rosbags),
+    // which the script finds drawn and listed watch only.
+    let python = std::env::var("UDMP_PYTHON").unwrap_or_else(|_| "python3".into());
+    let _ros2_vehicle = Killed(
+        Command::new(&python)
+            .arg(root.join("tests/ros2_client.py"))
+            .arg("publish")
+            .arg(format!("tcp/127.0.0.1:{vehicle_port}"))
+            .args([ROS2_VEHICLE, "6", "-3", "92"])
+            .args(["--seconds", &SCRIPT_BUDGET.as_secs().to_string()])
+            .spawn()
+            .expect("start tests/ros2_client.py"),
+    );
     let mut node = Command::new("node");
     node.arg("e2e/console.e2e.mjs")
         .current_dir(&console_dir)
         .env("OCC_URL", format!("http://127.0.0.1:{http_port}"))
         .env("OCC_TOKEN", TOKEN)
+        .env("OCC_ROS2_VEHICLE", ROS2_VEHICLE)
+        .env("OCC_ROS2_POSITION", "[6, -3, 92]")
         .env("SCREENSHOT_DIR", &shots)
         .env(
             "OCC_E2E_TIMEOUT_S",

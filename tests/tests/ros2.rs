@@ -2,8 +2,8 @@
 //! bundled vehicle, and tests/ros2_client.py (Eclipse zenoh's Python API and `rosbags`' ROS 2
 //! Jazzy type store, not our code) on the ground network reading rov-1's pose, joint states and
 //! camera (keys, CDR, attachment, RIHS01 type hashes, liveliness tokens), and on the vehicle
-//! network publishing a ROS 2 vehicle's PoseStamped, which the OCC lists watch only and shows on
-//! the ground network. A ROS 2 pose under one of our names is refused and counted.
+//! network publishing a ROS 2 vehicle's PoseStamped, which the OCC lists watch only and shows in
+//! Foxglove and on the ground network. A ROS 2 pose under one of our names is refused and counted.
 
 use serde_json::Value;
 use std::process::Command;
@@ -76,9 +76,16 @@ fn ros2_sees_every_vehicle_and_a_ros2_vehicle_is_listed_watch_only() {
         .arg(TOKEN)
         .arg("--no-record")
         .arg("--foxglove")
-        .arg("off");
+        .arg("127.0.0.1:0");
     let server = Started::spawn(server, "[occ-server]");
-    let said = wait("the ROS 2 line", Duration::from_secs(60), || {
+    let foxglove: u16 = wait("the Foxglove line", Duration::from_secs(60), || {
+        let line = server.out.recv_timeout(Duration::from_secs(1)).ok()?;
+        line.strip_prefix("Foxglove live (watch only): ws://127.0.0.1:")?
+            .trim()
+            .parse()
+            .ok()
+    });
+    let said = wait("the ROS 2 line", Duration::from_secs(10), || {
         server
             .out
             .recv_timeout(Duration::from_secs(1))
@@ -140,6 +147,22 @@ fn ros2_sees_every_vehicle_and_a_ros2_vehicle_is_listed_watch_only() {
             "{answer}"
         );
     }
+    // ... drawn in Foxglove (read by the independent client of tests/foxglove_client.py) ...
+    let out = Command::new("timeout")
+        .arg("60")
+        .arg(python())
+        .arg(system_tests::workspace_root().join("tests/foxglove_client.py"))
+        .arg(foxglove.to_string())
+        .arg("30")
+        .args(["/auv_7/pose", "/auv_7/status"])
+        .output()
+        .expect("run tests/foxglove_client.py");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "Foxglove client: {stdout}");
+    let seen: Value = serde_json::from_str(stdout.trim()).expect("JSON");
+    let p = &seen["messages"]["/auv_7/pose"]["message"]["pose"]["position"];
+    assert_eq!([&p["x"], &p["y"], &p["z"]], [3.0, 4.0, 90.0], "{seen}");
+    assert_eq!(seen["messages"]["/auv_7/status"]["message"]["kind"], "ros2");
     // ... and its pose is on the ground network as a ROS 2 topic again.
     let seen = watch(ground_port, "auv_7", true);
     assert_eq!(

@@ -16,6 +16,9 @@ const BASE = (process.env.OCC_URL || "http://127.0.0.1:8080").replace(/\/$/, "")
 const TOKEN = process.env.OCC_TOKEN || "";
 const SHOTS = process.env.SCREENSHOT_DIR || "";
 const UPLOAD = process.env.OCC_DEMO_FILE || "";
+// A ROS 2 vehicle the test publishes on the vehicle network (tests/ros2_client.py), and its position.
+const ROS2 = process.env.OCC_ROS2_VEHICLE || "";
+const ROS2_AT = JSON.parse(process.env.OCC_ROS2_POSITION || "null");
 const BUDGET_S = Number(process.env.OCC_E2E_TIMEOUT_S || 300);
 const CHROMIUM = process.env.CHROMIUM || "/usr/bin/chromium";
 
@@ -439,6 +442,27 @@ try {
   await page.click("#token-save");
   await page.click("#release-control");
   await page.waitForTimeout(300);
+
+  // 8. A ROS 2 vehicle (its pose through rmw_zenoh) is drawn in the 3D view where it says it is,
+  // listed watch only, and selecting it shows it without an error.
+  if (ROS2) {
+    phase = "ros2";
+    await page.waitForFunction((id) => window.occConsole.view.vehicles?.has(id) && window.occConsole.state.vehicles.get(id)?.status?.kind === "ros2", ROS2, { timeout: 30000 });
+    const drawnAt = await page.evaluate((id) => window.occConsole.view.vehicles.get(id).group.position.toArray(), ROS2);
+    check(drawnAt.every((c, i) => Math.abs(c - ROS2_AT[i]) < 1e-6), `the ROS 2 vehicle is drawn at ${drawnAt}, not at ${ROS2_AT}`);
+    // The deliberate error above stays in the list: only new ones count.
+    const errorsBefore = (await page.locator("#messages li.error").allInnerTexts()).length;
+    await page.evaluate((id) => document.querySelector(`#vehicle-table a[data-vid="${id}"]`).click(), ROS2);
+    await page.waitForFunction(() => /ROS 2, watch only/.test(document.querySelector("#mode-pill").textContent), null, { timeout: 10000 });
+    const row = await page.locator(`#vehicle-table tr:has(a[data-vid="${ROS2}"])`).innerText();
+    check(/ROS 2 \(watch only\)/.test(row), `the vehicle list does not say ${ROS2} is ROS 2: ${row}`);
+    const errorsAfter = await page.locator("#messages li.error").allInnerTexts();
+    check(errorsAfter.length === errorsBefore, `a ROS 2 vehicle selected: the page showed errors: ${errorsAfter.slice(errorsBefore).join(" | ")}`);
+    const ros2Errors = consoleErrors.filter((e) => e.phase === "ros2");
+    check(ros2Errors.length === 0, `console errors with the ROS 2 vehicle: ${ros2Errors.map((e) => e.text).join(" | ")}`);
+    await shot("console-ros2-vehicle");
+    log(`ROS 2 vehicle ${ROS2} drawn at ${drawnAt}`);
+  }
   console.log("PASS: console end-to-end");
 } catch (e) {
   console.log(`FAIL: ${e.message}`);

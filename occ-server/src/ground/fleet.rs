@@ -76,13 +76,15 @@ pub struct Alert {
 #[derive(Debug, Default)]
 pub struct Stale {
     pub alerts: Vec<Alert>,
-    /// ROS 2 vehicles that went silent, now listed as not alive.
+    /// ROS 2 vehicles without a token that went silent, now listed as not alive.
     pub gone: Vec<String>,
 }
 
 #[derive(Debug, Default)]
 struct Tracked {
     info: Option<VehicleInfo>,
+    /// A ROS 2 vehicle's pose publisher token: None until one was seen.
+    ros2_token: Option<bool>,
     stale_alerted: bool,
     rejected_seen: u64,
     alerts_seen: Vec<String>,
@@ -153,6 +155,20 @@ impl Fleet {
         info.last_seen_s = Some(now);
     }
 
+    /// A ROS 2 vehicle's pose publisher token came (`alive`) or went. Returns whether its
+    /// liveliness changed.
+    pub fn on_ros2_token(&mut self, now: f64, vehicle: &str, alive: bool) -> bool {
+        let v = self.vehicles.entry(vehicle.to_string()).or_default();
+        let info = v
+            .info
+            .get_or_insert_with(|| VehicleInfo::new(vehicle, VehicleKind::Ros2, !alive));
+        v.ros2_token = Some(alive);
+        let changed = info.alive != alive;
+        info.alive = alive;
+        info.last_seen_s = Some(now);
+        changed
+    }
+
     /// A ROS 2 vehicle's pose arrived (`raw`: what the console is shown as its status). Returns
     /// whether it was not alive before (it has just appeared, or come back).
     pub fn on_ros2_pose(
@@ -201,11 +217,16 @@ impl Fleet {
                 v.stale_alerted = true;
                 let message = match info.kind {
                     VehicleKind::Native => format!("no status from {id} for {:.1} s", now - t),
+                    // Its token says it is there: it is only silent, as ours can be.
+                    VehicleKind::Ros2 if v.ros2_token.is_some() => {
+                        format!("no ROS 2 pose from {id} for {:.1} s", now - t)
+                    }
                     VehicleKind::Ros2 => {
                         info.alive = false;
                         gone.push(id.clone());
                         format!(
-                            "no ROS 2 pose from {id} for {:.1} s: listed as not alive",
+                            "no ROS 2 pose from {id} for {:.1} s (it declares no liveliness \
+                             token): listed as not alive",
                             now - t
                         )
                     }

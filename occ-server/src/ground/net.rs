@@ -220,27 +220,33 @@ impl Ground {
                 .map_err(zerr)?;
             subscribers.push(sub);
         }
-        let weak = Arc::downgrade(inner);
-        let alive = session
-            .liveliness()
-            .declare_subscriber(keys::ALL_ALIVE)
-            .history(true)
-            .callback(move |sample: Sample| {
-                let Some((vehicle, KeyKind::Alive)) = keys::parse(sample.key_expr().as_str())
-                else {
-                    return;
-                };
-                let incoming = Incoming::Liveliness {
-                    vehicle: vehicle.to_string(),
-                    alive: sample.kind() == SampleKind::Put,
-                };
-                if let Some(inner) = weak.upgrade() {
-                    inner.with_core(vec![incoming], |_, _| ());
-                }
-            })
-            .await
-            .map_err(zerr)?;
-        subscribers.push(alive);
+        for key in [keys::ALL_ALIVE, keys::ros2::ALL_GROUND_ALIVE] {
+            let weak = Arc::downgrade(inner);
+            let alive = session
+                .liveliness()
+                .declare_subscriber(key)
+                .history(true)
+                .callback(move |sample: Sample| {
+                    let up = sample.kind() == SampleKind::Put;
+                    let incoming = match keys::parse(sample.key_expr().as_str()) {
+                        Some((vehicle, KeyKind::Alive)) => Incoming::Liveliness {
+                            vehicle: vehicle.to_string(),
+                            alive: up,
+                        },
+                        Some((vehicle, KeyKind::Ros2Alive)) => Incoming::Ros2Liveliness {
+                            vehicle: vehicle.to_string(),
+                            alive: up,
+                        },
+                        _ => return,
+                    };
+                    if let Some(inner) = weak.upgrade() {
+                        inner.with_core(vec![incoming], |_, _| ());
+                    }
+                })
+                .await
+                .map_err(zerr)?;
+            subscribers.push(alive);
+        }
         tokio::spawn(sender_task(Arc::downgrade(inner), session, outbox_rx));
         Ok(Ground {
             _subscribers: Arc::new(subscribers),

@@ -52,6 +52,8 @@ pub enum KeyKind<'a> {
     Reply,
     /// `rov/<id>/ros2/pose`: a ROS 2 vehicle's pose as the link emulator brought it to the ground.
     Ros2Pose,
+    /// `rov/<id>/ros2/alive`: a ROS 2 vehicle's pose publisher's liveliness, mirrored likewise.
+    Ros2Alive,
     /// `rov/<id>/cmd/<kind>`
     Command(&'a str),
     /// Any other key under `rov/<id>/`.
@@ -71,6 +73,7 @@ pub fn parse(key: &str) -> Option<(&str, KeyKind<'_>)> {
         "video" => KeyKind::Video,
         "reply" => KeyKind::Reply,
         "ros2/pose" => KeyKind::Ros2Pose,
+        "ros2/alive" => KeyKind::Ros2Alive,
         r => match r.strip_prefix("cmd/") {
             Some(kind) if !kind.is_empty() => KeyKind::Command(kind),
             _ => KeyKind::Other,
@@ -137,6 +140,35 @@ pub mod ros2 {
 
     /// Matches every [`ground_pose`].
     pub const ALL_GROUND_POSES: &str = "rov/*/ros2/pose";
+
+    /// Every rmw_zenoh liveliness token of our domain.
+    pub fn all_tokens() -> String {
+        format!("{ADMIN_SPACE}/{DOMAIN}/**")
+    }
+
+    /// The `<name>` of the token of a publisher of `PoseStamped` on `/<name>/pose` (what a ROS 2
+    /// vehicle's pose publisher declares; its node and its other entities are not needed).
+    pub fn vehicle_of_pose_token(key: &str) -> Option<&str> {
+        let parts: Vec<&str> = key.split('/').collect();
+        let domain = DOMAIN.to_string();
+        match parts.as_slice() {
+            [ADMIN_SPACE, d, _zid, _node, _entity, "MP", _enclave, _ns, _node_name, topic, ty, _hash, _qos]
+                if *d == domain && *ty == POSE_STAMPED.dds_name =>
+            {
+                let name = topic.strip_prefix('%')?.strip_suffix("%pose")?;
+                super::is_valid_vehicle_id(name).then_some(name)
+            }
+            _ => None,
+        }
+    }
+
+    /// Where the emulator mirrors a ROS 2 vehicle's pose publisher token on the ground network.
+    pub fn ground_alive(vehicle: &str) -> String {
+        format!("{ROOT}/{vehicle}/ros2/alive")
+    }
+
+    /// Matches every [`ground_alive`].
+    pub const ALL_GROUND_ALIVE: &str = "rov/*/ros2/alive";
 
     /// A topic's key: `<domain>/<topic without its leading slash>/<dds type>/<type hash>`.
     pub fn topic(name: &str, ty: &RosType) -> String {
@@ -263,5 +295,18 @@ mod tests {
         assert_eq!(parts[5], "MP");
         assert_eq!(parts[9], "%rov_1%joint_states");
         assert_eq!(parts[11], JOINT_STATE.hash);
+        // A ROS 2 vehicle's pose publisher, as rmw_zenoh declares it, names the vehicle.
+        let pose_token =
+            ros2::publisher_token("cd34", 0, 1, "auv_7_driver", "/auv_7/pose", &POSE_STAMPED);
+        assert_eq!(ros2::vehicle_of_pose_token(&pose_token), Some("auv_7"));
+        assert_eq!(ros2::vehicle_of_pose_token(&token), None, "not a pose");
+        assert_eq!(
+            ros2::vehicle_of_pose_token("@ros2_lv/0/cd34/0/0/NN/%/%/auv_7_driver"),
+            None
+        );
+        assert_eq!(
+            parse(&ros2::ground_alive("auv_7")),
+            Some(("auv_7", KeyKind::Ros2Alive))
+        );
     }
 }

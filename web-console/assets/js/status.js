@@ -43,13 +43,15 @@ export function renderStatus() {
   drawAttitude($("#attitude"), angles[0], angles[1], angles[2]);
   const age = statusAge(v);
   const modePill = $("#mode-pill");
-  modePill.textContent = s ? `mode ${s.mode}` : "mode —";
+  // A ROS 2 vehicle (through rmw_zenoh) tells its pose only: no mode, arm or thrusters to show.
+  const mode = s ? (s.kind === "ros2" ? "ROS 2, watch only" : s.mode) : "—";
+  modePill.textContent = `mode ${mode}`;
   modePill.className = `pill ${s ? (s.mode === "hold" ? "warn" : "ok") : ""}`;
   const depth = s ? (Number.isFinite(s.depth_m) ? s.depth_m : s.pose.position[2]) : NaN;
   const speed = s && s.current ? Math.hypot(...s.current) : NaN;
   $("#hud-text").innerHTML = s
     ? [
-        `<b>${state.selected}</b> · ${s.mode}`,
+        `<b>${state.selected}</b> · ${mode}`,
         `depth   ${fmt(depth, 2)} m`,
         `heading ${fmt((deg(angles[2]) + 360) % 360, 1)}°`,
         `roll ${fmt(deg(angles[0]), 1)}° pitch ${fmt(deg(angles[1]), 1)}°`,
@@ -58,12 +60,12 @@ export function renderStatus() {
         `status age ${age ? fmt(age.total, 2) : "—"} s`,
       ].join("<br>")
     : "no status yet";
-  if (s) thrust.update(s.thrust_n);
+  if (s && s.thrust_n) thrust.update(s.thrust_n);
 
   const rows = s
     ? [
         ["vehicle", `${state.selected} (${v.alive ? "alive" : "LOST"})`],
-        ["mode", s.mode],
+        ["mode", mode],
         ["vehicle time", `${fmt(s.t, 2)} s · seq ${s.seq ?? "—"}`],
         ["status age", age ? `${fmt(age.total, 2)} s (${fmt(age.down, 2)} s downlink + ${fmt(age.atOcc, 2)} s since it reached the OCC)` : "—"],
         ["position (world)", `${fmtVec(s.pose.position, 2)} m`],
@@ -71,7 +73,7 @@ export function renderStatus() {
         ["depth", `${fmt(depth, 2)} m`],
         ["roll / pitch / yaw", `${fmt(deg(angles[0]), 1)}° / ${fmt(deg(angles[1]), 1)}° / ${fmt(deg(angles[2]), 1)}°`],
         ["velocity u v w", s.velocity ? `${fmtVec(s.velocity.slice(0, 3), 3)} m/s` : "—"],
-        ["ee (world)", `${fmtVec(s.ee.position, 3)} m · q ${fmtVec(s.ee.orientation, 3)}`],
+        ["ee (world)", s.ee ? `${fmtVec(s.ee.position, 3)} m · q ${fmtVec(s.ee.orientation, 3)}` : "—"],
         ["ee (arm base)", s.ee_base ? `${fmtVec(s.ee_base.position, 3)} m · q ${fmtVec(s.ee_base.orientation, 3)}` : "—"],
         ["joints", s.joints && s.joints.length ? `${fmtVec(s.joints.map(deg), 1)}°` : "—"],
         ["gripper", s.gripper ? gripText(s.gripper) : "—"],

@@ -50,7 +50,8 @@ export function onStatusMessage(msg) {
   v.alive = true;
   v.receivedAt = Date.now() / 1000;
   v.received_s = msg.received_s;
-  if (!state.selected) selectVehicle(msg.vehicle);
+  // A ROS 2 vehicle (watch only) is not chosen for the operator by itself; one of ours is.
+  if (!state.selected && msg.status?.kind !== "ros2") selectVehicle(msg.vehicle);
   view.updateVehicle(msg.vehicle, msg.status);
 }
 
@@ -92,12 +93,12 @@ export async function refreshVehicles() {
     }
   }
   renderVehicleSelect();
-  if (!state.selected && list.length) selectVehicle(list[0].id);
+  if (!state.selected && list.length) selectVehicle((list.find((v) => v.kind !== "ros2") || list[0]).id);
   renderVehicleTable();
 }
 
 function renderVehicleTable() {
-  const rows = [...state.vehicles.values()].map((v) => `<tr><td><a href="#" data-vid="${v.id}">${v.id}</a></td><td>${v.alive ? "alive" : "<span style='color:var(--err)'>lost</span>"}</td><td>${v.status ? v.status.mode : "—"}</td><td>${v.controller ?? "nobody"}</td></tr>`);
+  const rows = [...state.vehicles.values()].map((v) => `<tr><td><a href="#" data-vid="${v.id}">${v.id}</a></td><td>${v.alive ? "alive" : "<span style='color:var(--err)'>lost</span>"}</td><td>${v.status ? (v.status.kind === "ros2" ? "ROS 2 (watch only)" : v.status.mode) : "—"}</td><td>${v.controller ?? "nobody"}</td></tr>`);
   $("#vehicle-table").innerHTML = `<tr><th>vehicle</th><th>liveliness</th><th>mode</th><th>controlled by</th></tr>${rows.join("")}`;
   for (const a of $$("#vehicle-table a[data-vid]")) {
     a.onclick = (e) => {

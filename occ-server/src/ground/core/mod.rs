@@ -121,6 +121,9 @@ pub enum Incoming {
     Sample(Message),
     /// A vehicle's liveliness token appeared (`alive`) or went away.
     Liveliness { vehicle: String, alive: bool },
+    /// A ROS 2 vehicle's pose publisher token (rmw_zenoh's, mirrored across the link) appeared
+    /// or went away.
+    Ros2Liveliness { vehicle: String, alive: bool },
 }
 
 /// What one step produced, in the order it was decided.
@@ -247,6 +250,9 @@ impl GroundCore {
             match incoming {
                 Incoming::Sample(m) => self.on_sample(now, m),
                 Incoming::Liveliness { vehicle, alive } => self.on_alive(now, &vehicle, alive),
+                Incoming::Ros2Liveliness { vehicle, alive } => {
+                    self.on_ros2_alive(now, &vehicle, alive)
+                }
             }
         }
         self.run_timers(now);

@@ -7,6 +7,10 @@
 //! that is the ROS name of one (`rov_1` for `rov-1`, which our own ROS 2 topics use), is refused,
 //! counted and alerted; so is a pose that does not decode. A ROS 2 vehicle is never `verified`
 //! and every command to it is refused ([`super::GroundError::Ros2WatchOnly`]).
+//!
+//! Liveliness: a ROS 2 vehicle is alive while its pose publisher's rmw_zenoh token, mirrored
+//! across the link, is there (so a link outage does not make it lost, as it does not ours); one
+//! that never declared a token is alive while its poses keep coming (within the status timeout).
 
 use super::GroundCore;
 use crate::ground::fleet::AlertLevel;
@@ -116,6 +120,20 @@ impl GroundCore {
             raw,
             received_s: now,
         });
+    }
+
+    /// A ROS 2 vehicle's pose publisher token came or went: it is alive while it holds it.
+    pub(super) fn on_ros2_alive(&mut self, now: f64, name: &str, alive: bool) {
+        // A name of ours is refused with its poses (counted and alerted there).
+        if self.name_taken(name) {
+            return;
+        }
+        if self.fleet.on_ros2_token(now, name, alive) {
+            self.out.events.push(GroundEvent::Vehicle {
+                vehicle: name.to_string(),
+                alive,
+            });
+        }
     }
 
     /// ROS 2 poses refused for `name`, by cause.

@@ -1,5 +1,6 @@
 //! ROS 2 vehicles in the ground core: listed from their pose, watch only, refused when they claim
-//! one of our names or send what does not decode, not alive once their poses stop.
+//! one of our names or send what does not decode, alive while their rmw_zenoh token is there (or,
+//! without one, while their poses keep coming).
 
 use super::*;
 use shared::wire::ros2::{encode, Header, PoseStamped, RosPose, Time};
@@ -106,4 +107,56 @@ fn a_ros2_pose_under_one_of_our_names_or_undecodable_is_refused_counted_and_aler
     );
     assert_eq!(g.ros2_refusals("auv_8").undecodable, 2);
     assert!(g.vehicle("auv_8").is_none());
+}
+
+#[test]
+fn a_ros2_vehicle_with_a_liveliness_token_stays_alive_through_silence_and_goes_with_its_token() {
+    let mut g = core();
+    let token = |alive| Incoming::Ros2Liveliness {
+        vehicle: "auv_7".into(),
+        alive,
+    };
+    let out = g.step(0.0, vec![token(true), ros2_pose("auv_7", 3.0, "world_ned")]);
+    assert_eq!(vehicle_events(&out), [("auv_7".to_string(), true)]);
+    // A link outage: no pose for 10 s, but its token is there. Alerted, still alive.
+    let out = g.step(10.0, Vec::new());
+    assert!(
+        alerts(&out)
+            .iter()
+            .any(|a| a == "no ROS 2 pose from auv_7 for 10.0 s"),
+        "{:?}",
+        alerts(&out)
+    );
+    assert!(vehicle_events(&out).is_empty());
+    assert!(g.vehicle("auv_7").expect("listed").alive);
+    // Its publisher goes away (the vehicle's process ended): not alive.
+    let out = g.step(11.0, vec![token(false)]);
+    assert_eq!(vehicle_events(&out), [("auv_7".to_string(), false)]);
+    assert!(!g.vehicle("auv_7").expect("listed").alive);
+    // A token under one of our names changes nothing of ours.
+    let out = g.step(
+        12.0,
+        vec![Incoming::Ros2Liveliness {
+            vehicle: "rov_9".into(),
+            alive: true,
+        }],
+    );
+    assert_eq!(
+        vehicle_events(&out),
+        [("rov_9".to_string(), true)],
+        "not ours: listed"
+    );
+    g.step(
+        12.5,
+        vec![signed_with(vehicle_key("rov-3"), status_at("rov-3", 1.0))],
+    );
+    let out = g.step(
+        13.0,
+        vec![Incoming::Ros2Liveliness {
+            vehicle: "rov_3".into(),
+            alive: true,
+        }],
+    );
+    assert!(vehicle_events(&out).is_empty());
+    assert!(g.vehicle("rov_3").is_none());
 }
