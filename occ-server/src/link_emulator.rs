@@ -245,61 +245,43 @@ impl LinkEmulator {
             .await
             .map_err(zerr)?;
         subscribers.push(ros2_poses);
-        let sh = shared.clone();
-        let alive = vehicle
-            .liveliness()
-            .declare_subscriber(keys::ALL)
-            .history(true)
-            .callback(move |sample: Sample| {
-                let key = sample.key_expr().as_str().to_string();
-                let bytes = wire_bytes(&key, 0, 0);
-                let payload = match sample.kind() {
-                    SampleKind::Put => Payload::AliveUp,
-                    SampleKind::Delete => Payload::AliveDown,
-                };
-                // Liveliness rides zenoh's reliable transport: delayed, never lost at random.
-                sh.offer(
-                    Direction::Downlink,
-                    key,
-                    bytes,
-                    TrafficClass::Control,
-                    true,
-                    payload,
-                );
-            })
-            .await
-            .map_err(zerr)?;
-        subscribers.push(alive);
-        // A ROS 2 vehicle's liveliness is its pose publisher's rmw_zenoh token, mirrored under
-        // `rov/<name>/ros2/alive`.
-        let sh = shared.clone();
-        let ros2_alive = vehicle
-            .liveliness()
-            .declare_subscriber(keys::ros2::all_tokens())
-            .history(true)
-            .callback(move |sample: Sample| {
-                let Some(name) = keys::ros2::vehicle_of_pose_token(sample.key_expr().as_str())
-                else {
-                    return;
-                };
-                let key = keys::ros2::ground_alive(name);
-                let bytes = wire_bytes(&key, 0, 0);
-                let payload = match sample.kind() {
-                    SampleKind::Put => Payload::AliveUp,
-                    SampleKind::Delete => Payload::AliveDown,
-                };
-                sh.offer(
-                    Direction::Downlink,
-                    key,
-                    bytes,
-                    TrafficClass::Control,
-                    true,
-                    payload,
-                );
-            })
-            .await
-            .map_err(zerr)?;
-        subscribers.push(ros2_alive);
+        // Liveliness tokens mirrored onto the ground network: our vehicles' under their own key,
+        // a ROS 2 vehicle's pose publisher token (rmw_zenoh's) as `rov/<name>/ros2/alive`.
+        let mirrored: [(String, GroundKey); 2] = [
+            (keys::ALL.to_string(), |key| Some(key.to_string())),
+            (keys::ros2::all_tokens(), |key| {
+                keys::ros2::vehicle_of_pose_token(key).map(keys::ros2::ground_alive)
+            }),
+        ];
+        for (expr, ground_key) in mirrored {
+            let sh = shared.clone();
+            let alive = vehicle
+                .liveliness()
+                .declare_subscriber(expr)
+                .history(true)
+                .callback(move |sample: Sample| {
+                    let Some(key) = ground_key(sample.key_expr().as_str()) else {
+                        return;
+                    };
+                    let bytes = wire_bytes(&key, 0, 0);
+                    let payload = match sample.kind() {
+                        SampleKind::Put => Payload::AliveUp,
+                        SampleKind::Delete => Payload::AliveDown,
+                    };
+                    // Liveliness rides zenoh's reliable transport: delayed, never lost at random.
+                    sh.offer(
+                        Direction::Downlink,
+                        key,
+                        bytes,
+                        TrafficClass::Control,
+                        true,
+                        payload,
+                    );
+                })
+                .await
+                .map_err(zerr)?;
+            subscribers.push(alive);
+        }
         let (g, v, sh) = (ground.clone(), vehicle.clone(), shared.clone());
         let forwarder = std::thread::Builder::new()
             .name("link-forwarder".into())
@@ -415,6 +397,9 @@ impl Drop for LinkEmulator {
         self.stop_forwarder();
     }
 }
+
+/// The ground-side key a vehicle-side liveliness token is mirrored under (None: not mirrored).
+type GroundKey = fn(&str) -> Option<String>;
 
 /// Offers `sample` to the link, to be published under `key` on the other side.
 fn forward_sample(shared: &Shared, direction: Direction, key: String, sample: Sample) {
