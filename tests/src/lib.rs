@@ -132,6 +132,23 @@ pub fn occ_server(http_port: u16) -> Command {
     occ_server_on(http_port, free_port(), free_port())
 }
 
+/// The flags most tests start `occ-server` with: its data folder, the operator token, no telemetry
+/// recording, and Foxglove live at `foxglove` (`off`, or an address).
+pub fn test_flags<'c>(
+    c: &'c mut Command,
+    data: &Path,
+    token: &str,
+    foxglove: &str,
+) -> &'c mut Command {
+    c.arg("--data")
+        .arg(data)
+        .arg("--token")
+        .arg(token)
+        .arg("--no-record")
+        .arg("--foxglove")
+        .arg(foxglove)
+}
+
 /// [`occ_server`] with its vehicle and ground networks on the ports given.
 pub fn occ_server_on(http_port: u16, vehicle_port: u16, ground_port: u16) -> Command {
     let mut c = Command::new(binary("occ-server"));

@@ -11,7 +11,8 @@ use serde_json::Value;
 use std::process::Command;
 use std::time::{Duration, Instant};
 use system_tests::{
-    free_port, json, learn_and_execute_at_the_valve, occ_server, wait, workspace_root, Started,
+    free_port, json, learn_and_execute_at_the_valve, occ_server, test_flags, wait, workspace_root,
+    Started,
 };
 
 const TOKEN: &str = "foxglove-test-token";
@@ -29,13 +30,7 @@ const SKILL_ENTITIES: [&str; 4] = [
 /// The server with its bundled vehicle on HTTP port `http`, Foxglove's live server at `foxglove`.
 fn server_with_foxglove(data: &std::path::Path, http: u16, foxglove: &str) -> Command {
     let mut c = occ_server(http);
-    c.arg("--data")
-        .arg(data)
-        .arg("--token")
-        .arg(TOKEN)
-        .arg("--no-record")
-        .arg("--foxglove")
-        .arg(foxglove);
+    test_flags(&mut c, data, TOKEN, foxglove);
     c
 }
 

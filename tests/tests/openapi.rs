@@ -13,8 +13,8 @@
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 use system_tests::{
-    free_port, json, learn_from_the_bundled_demonstrations, occ_server, wait, wait_listed_alive,
-    workspace_root, Started,
+    free_port, json, learn_from_the_bundled_demonstrations, occ_server, test_flags, wait,
+    wait_listed_alive, workspace_root, Started,
 };
 
 const TOKEN: &str = "schemathesis-test-token";
@@ -29,14 +29,7 @@ fn schemathesis_finds_every_answer_as_the_openapi_document_says() {
     let _ = std::fs::remove_dir_all(&data);
     let port = free_port();
     let mut server = occ_server(port);
-    server
-        .arg("--data")
-        .arg(&data)
-        .arg("--token")
-        .arg(TOKEN)
-        .arg("--no-record")
-        .arg("--foxglove")
-        .arg("off");
+    test_flags(&mut server, &data, TOKEN, "off");
     let _server = Started::spawn(server, "[occ-server]");
     wait_listed_alive(port, "rov-1", Duration::from_secs(60));
     let skill = learn_from_the_bundled_demonstrations(port, TOKEN);

@@ -8,7 +8,9 @@
 use serde_json::Value;
 use std::process::Command;
 use std::time::Duration;
-use system_tests::{free_port, json, occ_server_on, wait, wait_listed_alive, Killed, Started};
+use system_tests::{
+    free_port, json, occ_server_on, test_flags, wait, wait_listed_alive, Killed, Started,
+};
 
 const TOKEN: &str = "ros2-test-token";
 
@@ -69,14 +71,7 @@ fn ros2_sees_every_vehicle_and_a_ros2_vehicle_is_listed_watch_only() {
     let _ = std::fs::remove_dir_all(&data);
     let (port, vehicle_port, ground_port) = (free_port(), free_port(), free_port());
     let mut server = occ_server_on(port, vehicle_port, ground_port);
-    server
-        .arg("--data")
-        .arg(&data)
-        .arg("--token")
-        .arg(TOKEN)
-        .arg("--no-record")
-        .arg("--foxglove")
-        .arg("127.0.0.1:0");
+    test_flags(&mut server, &data, TOKEN, "127.0.0.1:0");
     let server = Started::spawn(server, "[occ-server]");
     let foxglove: u16 = wait("the Foxglove line", Duration::from_secs(60), || {
         let line = server.out.recv_timeout(Duration::from_secs(1)).ok()?;
@@ -120,7 +115,8 @@ fn ros2_sees_every_vehicle_and_a_ros2_vehicle_is_listed_watch_only() {
     // Inward: a ROS 2 vehicle on the vehicle network is listed, watch only, after the link.
     let auv = ros2_vehicle(vehicle_port, "auv_7", [3.0, 4.0, 90.0]);
     let v = wait("auv_7 listed", Duration::from_secs(30), || {
-        listed(port, "auv_7").filter(|v| v["alive"] == true)
+        // Its token may cross before its first pose: listed alive, then with its pose.
+        listed(port, "auv_7").filter(|v| v["alive"] == true && v["status"]["pose"].is_object())
     });
     assert_eq!(v["kind"], "ros2");
     assert_eq!(v["verified"], false);
