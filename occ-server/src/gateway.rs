@@ -2,7 +2,7 @@
 //! the ground side of the protocol on the ground network, and the pump that turns every ground event
 //! into WebSocket messages, telemetry recordings and demonstration samples as it arrives.
 
-use crate::ground::{Ground, GroundConfig, GroundEvent, KeyStore};
+use crate::ground::{next_event, Ground, GroundConfig, GroundEvent, KeyStore};
 use crate::link_emulator::{EmulatorConfig, LinkEmulator};
 use crate::live::{publish, LiveEvent, LiveKind};
 use crate::recording::Recordings;
@@ -141,13 +141,8 @@ pub fn spawn_event_pump(
     let mut drops = DropReport::default();
     tokio::spawn(async move {
         loop {
-            let ev = match rx.recv().await {
-                Ok(ev) => ev,
-                Err(broadcast::error::RecvError::Lagged(n)) => {
-                    tracing::warn!("event pump lagged: {n} ground events skipped");
-                    continue;
-                }
-                Err(broadcast::error::RecvError::Closed) => break,
+            let Some(ev) = next_event(&mut rx, "event pump").await else {
+                break;
             };
             let event = match &ev {
                 GroundEvent::Status {

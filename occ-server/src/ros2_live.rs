@@ -19,7 +19,7 @@
 //! and the publisher's GID, serialised with zenoh-ext. A vehicle's publishers and tokens go away
 //! when it does. [`outgoing`] decides what to publish (pure); [`Ros2Live`] publishes it.
 
-use crate::ground::{Ground, GroundEvent};
+use crate::ground::{next_event, Ground, GroundEvent};
 use crate::zenoh_net::{open_peer, ZenohError};
 use sha2::{Digest, Sha256};
 use shared::wire::keys::ros2 as ros2_keys;
@@ -207,13 +207,8 @@ async fn publish_loop(
     let mut topics: HashMap<String, TopicPublisher> = HashMap::new();
     let mut next_entity = NODE_ID + 1;
     loop {
-        let event = match events.recv().await {
-            Ok(e) => e,
-            Err(broadcast::error::RecvError::Lagged(n)) => {
-                tracing::warn!("ROS 2 publisher lagged: {n} ground events skipped");
-                continue;
-            }
-            Err(broadcast::error::RecvError::Closed) => return,
+        let Some(event) = next_event(&mut events, "ROS 2 publisher").await else {
+            return;
         };
         if let Some(vehicle) = gone(&event) {
             topics.retain(|_, t| t.vehicle != vehicle);

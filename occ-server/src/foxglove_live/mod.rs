@@ -21,7 +21,7 @@ mod skill;
 
 use crate::active_skill::ActiveSkill;
 use crate::gateway::{link_config_json, link_stats_json, Gateway};
-use crate::ground::GroundEvent;
+use crate::ground::{next_event, GroundEvent};
 use foxglove::messages::{
     Color, CompressedImage, CubePrimitive, CylinderPrimitive, FrameTransform, FrameTransforms,
     LinePrimitive, Point3, Pose as FxPose, PoseInFrame, Quaternion, SceneEntity, SceneUpdate,
@@ -226,31 +226,32 @@ impl Feed {
                     }
                     continue;
                 }
-                event = events.recv() => event,
+                event = next_event(&mut events, "Foxglove feed") => event,
             };
+            let Some(event) = event else { break };
             match event {
-                Ok(GroundEvent::Status {
+                GroundEvent::Status {
                     vehicle,
                     status,
                     raw,
                     received_s,
-                }) => self.on_status(&vehicle, &status, raw.get().as_bytes(), received_s),
-                Ok(GroundEvent::Ros2Pose {
+                } => self.on_status(&vehicle, &status, raw.get().as_bytes(), received_s),
+                GroundEvent::Ros2Pose {
                     vehicle,
                     pose,
                     raw,
                     received_s,
-                }) => self.on_ros2_pose(&vehicle, &pose, raw.get().as_bytes(), received_s),
-                Ok(GroundEvent::Scene(scene)) => {
+                } => self.on_ros2_pose(&vehicle, &pose, raw.get().as_bytes(), received_s),
+                GroundEvent::Scene(scene) => {
                     self.scene = (*scene).clone();
                     self.log_site();
                 }
-                Ok(GroundEvent::Video {
+                GroundEvent::Video {
                     vehicle,
                     format,
                     data,
                     ..
-                }) => {
+                } => {
                     let channels = self.channels(&vehicle);
                     // Copied only when someone watches (a frame is kilobytes, per vehicle).
                     if channels.camera.has_sinks() {
@@ -262,11 +263,7 @@ impl Feed {
                         });
                     }
                 }
-                Ok(_) => {}
-                Err(broadcast::error::RecvError::Lagged(n)) => {
-                    tracing::debug!("Foxglove feed lagged: {n} ground events skipped");
-                }
-                Err(broadcast::error::RecvError::Closed) => break,
+                _ => {}
             }
         }
     }

@@ -159,11 +159,12 @@ impl Fleet {
     /// liveliness changed.
     pub fn on_ros2_token(&mut self, now: f64, vehicle: &str, alive: bool) -> bool {
         let v = self.vehicles.entry(vehicle.to_string()).or_default();
+        let new = v.info.is_none();
         let info = v
             .info
-            .get_or_insert_with(|| VehicleInfo::new(vehicle, VehicleKind::Ros2, !alive));
+            .get_or_insert_with(|| VehicleInfo::new(vehicle, VehicleKind::Ros2, alive));
         v.ros2_token = Some(alive);
-        let changed = info.alive != alive;
+        let changed = new || info.alive != alive;
         info.alive = alive;
         info.last_seen_s = Some(now);
         changed

@@ -27,7 +27,7 @@ pub use self::core::{
 };
 pub use fleet::{AlertLevel, VehicleInfo, VehicleKind};
 pub use keystore::KeyStore;
-pub use net::{Ground, GroundClock};
+pub use net::{next_event, Ground, GroundClock};
 pub use teleop::ClientId;
 pub use trust::AuthCounters;
 

@@ -485,3 +485,20 @@ async fn timer_task(weak: std::sync::Weak<Inner>) {
         }
     }
 }
+
+/// The next ground event for `reader` (named in the warning when it fell behind and events were
+/// skipped); None once the ground has stopped. Cancel-safe, as `broadcast::Receiver::recv` is.
+pub async fn next_event(
+    rx: &mut broadcast::Receiver<GroundEvent>,
+    reader: &str,
+) -> Option<GroundEvent> {
+    loop {
+        match rx.recv().await {
+            Ok(ev) => return Some(ev),
+            Err(broadcast::error::RecvError::Lagged(n)) => {
+                tracing::warn!("{reader} lagged: {n} ground events skipped");
+            }
+            Err(broadcast::error::RecvError::Closed) => return None,
+        }
+    }
+}
