@@ -121,6 +121,7 @@ pub(crate) fn link_schema() -> Value {
         "gilbert_elliott": nullable(json!({"type": "object", "required": ["p_good_to_bad", "p_bad_to_good"], "properties": {
             "p_good_to_bad": probability, "p_bad_to_good": probability, "loss_good": probability, "loss_bad": probability}})),
         "queue_bytes": {"type": "integer", "minimum": 0}, "queue_messages": {"type": "integer", "minimum": 0},
+        "packet_bytes": {"type": "integer", "minimum": 0},
         "reorder": {"type": "boolean"}, "up": {"type": "boolean"},
         "outages": {"type": "array", "items": {"type": "object", "required": ["start_s", "duration_s"],
             "properties": {"start_s": at_least_zero, "duration_s": at_least_zero}}}}})

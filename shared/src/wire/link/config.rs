@@ -63,10 +63,15 @@ pub struct DirectionConfig {
     pub jitter_ms: f64,
     /// Link rate in bit/s; 0 means unlimited (no serialisation delay).
     pub bandwidth_bps: f64,
-    /// Bernoulli loss probability per message (ignored when `gilbert_elliott` is set).
+    /// Bernoulli loss probability per packet (ignored when `gilbert_elliott` is set).
     #[serde(default)]
     pub loss: f64,
-    /// Burst loss model; replaces `loss` when present.
+    /// Packet size on the wire, bytes: a message of n bytes crosses as ceil(n / packet_bytes)
+    /// packets and is lost when any of them is (an acoustic modem's frames). 0: every message is
+    /// one packet, whatever its size.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub packet_bytes: usize,
+    /// Burst loss model (stepped once per packet); replaces `loss` when present.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub gilbert_elliott: Option<GilbertElliott>,
     /// Queue capacity in bytes (messages waiting for the transmitter); 0 means unbounded.
@@ -84,6 +89,10 @@ pub struct DirectionConfig {
     /// Scheduled outages in model time.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub outages: Vec<Outage>,
+}
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
 }
 
 fn default_queue_bytes() -> usize {
@@ -112,6 +121,7 @@ impl DirectionConfig {
             jitter_ms: 0.0,
             bandwidth_bps: 0.0,
             loss: 0.0,
+            packet_bytes: 0,
             gilbert_elliott: None,
             queue_bytes: default_queue_bytes(),
             queue_messages: 0,
@@ -168,11 +178,22 @@ impl DirectionConfig {
         }
     }
 
-    /// The configured long-run random loss rate.
+    /// Packets a message of `bytes` on the wire crosses as (at least one).
+    pub fn packets(&self, bytes: usize) -> usize {
+        match self.packet_bytes {
+            0 => 1,
+            p => bytes.div_ceil(p).max(1),
+        }
+    }
+
+    /// The configured long-run random loss rate, per packet.
     pub fn mean_loss(&self) -> f64 {
         self.gilbert_elliott.map_or(self.loss, |ge| ge.mean_loss())
     }
 }
+
+/// The acoustic profile's packet (modem frame) size, bytes.
+pub const ACOUSTIC_PACKET_BYTES: usize = 256;
 
 /// Named presets (`PUT /api/v1/link {"profile": ...}`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -185,7 +206,8 @@ pub enum Profile {
     /// Geostationary satellite (the default): 260 ms +- 10 ms one way, 512 kbit/s up, 2 Mbit/s down.
     #[default]
     Geo,
-    /// Acoustic modem at ~1.5 km: 1 s one way, 9.6 kbit/s each way, 1 % loss.
+    /// Acoustic modem at ~1.5 km: 1 s one way, 9.6 kbit/s each way, frames of 256 bytes, 1 % of
+    /// them lost (a message is lost with any of its frames).
     Acoustic,
 }
 
@@ -237,9 +259,17 @@ impl Profile {
                 dir(260.0, 10.0, 2e6, 0.0, 250_000),
             ),
             // 0.67 s/km one way at ~1.5 km range; 9.6 kbit/s; a few seconds of buffer.
+            // Modems frame their data in packets of tens to a few hundred bytes, each lost on its
+            // own: 256-byte frames.
             Profile::Acoustic => (
-                dir(1000.0, 50.0, 9600.0, 0.01, 65_536),
-                dir(1000.0, 50.0, 9600.0, 0.01, 8_192),
+                DirectionConfig {
+                    packet_bytes: ACOUSTIC_PACKET_BYTES,
+                    ..dir(1000.0, 50.0, 9600.0, 0.01, 65_536)
+                },
+                DirectionConfig {
+                    packet_bytes: ACOUSTIC_PACKET_BYTES,
+                    ..dir(1000.0, 50.0, 9600.0, 0.01, 8_192)
+                },
             ),
         };
         LinkConfig {

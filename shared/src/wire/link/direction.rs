@@ -295,10 +295,25 @@ impl LinkDirection {
             .map(|o| o.end())
     }
 
-    fn lose_at_random(&mut self) -> bool {
+    /// Whether a message of `bytes` on the wire is lost: it is lost when any of its packets is
+    /// (`packet_bytes`; a message is one packet when that is 0).
+    fn lose_at_random(&mut self, bytes: usize) -> bool {
+        let packets = self.config.packets(bytes);
+        match self.config.gilbert_elliott {
+            // The chain steps once per packet; the message is lost if any packet is.
+            Some(_) => (0..packets).fold(false, |lost, _| self.lose_packet() || lost),
+            None => {
+                let p = 1.0 - (1.0 - self.config.loss).powi(packets as i32);
+                self.config.loss > 0.0 && self.rng.random::<f64>() < p
+            }
+        }
+    }
+
+    /// One packet through the Gilbert-Elliott chain.
+    fn lose_packet(&mut self) -> bool {
         match self.config.gilbert_elliott {
             Some(ge) => {
-                // Step the chain, then draw the loss of this message in the new state.
+                // Step the chain, then draw the loss of this packet in the new state.
                 let flip = if self.ge_bad {
                     ge.p_bad_to_good
                 } else {
@@ -314,7 +329,7 @@ impl LinkDirection {
                 };
                 self.rng.random::<f64>() < p
             }
-            None => self.config.loss > 0.0 && self.rng.random::<f64>() < self.config.loss,
+            None => false,
         }
     }
 
@@ -367,7 +382,7 @@ impl LinkDirection {
                 } else {
                     lost = Some(DropCause::Outage);
                 }
-            } else if !item.meta.reliable && self.lose_at_random() {
+            } else if !item.meta.reliable && self.lose_at_random(item.meta.bytes) {
                 lost = Some(DropCause::Loss);
             }
             if !self.config.reorder {

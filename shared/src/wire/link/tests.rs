@@ -355,3 +355,30 @@ fn bad_configuration_is_named() {
         assert!(v.get(k).is_some(), "{k}");
     }
 }
+
+#[test]
+fn a_message_is_lost_with_any_of_its_packets() {
+    // 1 % per 256-byte packet: a 1,024-byte message is four packets, lost with probability
+    // 1 - 0.99^4 = 3.94 %; a 100-byte one is one packet (1 %).
+    let mut c = cfg(0.0, 0.0);
+    c.loss = 0.01;
+    c.packet_bytes = 256;
+    assert_eq!(c.packets(1024), 4);
+    assert_eq!(c.packets(1025), 5);
+    assert_eq!(c.packets(0), 1);
+    let lost_share = |bytes: usize| {
+        let mut link = LinkDirection::new(c.clone(), 7);
+        let n = 40_000;
+        for i in 0..n {
+            link.offer(i as f64, MsgMeta::new(i, bytes, TrafficClass::Telemetry));
+        }
+        drain(&mut link, n as f64 + 1.0);
+        link.stats().drops.loss as f64 / n as f64
+    };
+    let big = lost_share(1024);
+    let small = lost_share(100);
+    let expected = 1.0 - 0.99f64.powi(4);
+    // Binomial standard error at n = 40,000: about 0.1 percentage points.
+    assert!((big - expected).abs() < 0.004, "{big} vs {expected}");
+    assert!((small - 0.01).abs() < 0.002, "{small}");
+}
