@@ -127,6 +127,7 @@ impl CommandJournal {
         for r in &mut records {
             if r.command.state.is_terminal() {
                 r.body = None;
+                r.upload = None;
             }
         }
         let mut text = line(
@@ -267,6 +268,9 @@ pub fn latest_per_command(records: impl IntoIterator<Item = CommandRecord>) -> V
                 if known.body.is_none() {
                     known.body = r.body;
                 }
+                if known.upload.is_none() {
+                    known.upload = r.upload;
+                }
             }
             None => {
                 order.push(id.clone());
@@ -324,8 +328,10 @@ mod tests {
                 acknowledged_at_s: None,
                 paused: false,
                 phase: None,
+                upload: None,
             },
             body: body.then_some(Command::SetMode { mode: Mode::Hold }),
+            upload: None,
             after: None,
             boot: Some(7),
         }

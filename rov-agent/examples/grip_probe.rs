@@ -59,10 +59,8 @@ fn main() -> Result<()> {
 
     let demos = DemonstrationSet::bundled()?;
     let (skill, _) = learn(&demos, &LearnParams::default())?;
-    let SkillUpload {
-        sha256,
-        skill: compact,
-    } = SkillUpload::of(&skill)?;
+    let upload = SkillUpload::of(&skill)?;
+    let sha256 = upload.sha256.clone();
     let key = AuthKey::derive(b"grip probe site secret (local)..", VEHICLE)?;
     println!(
         "skill duration {:.2} s, learned goal (base) {:?}",
@@ -80,11 +78,6 @@ fn main() -> Result<()> {
         for _ in 0..100 {
             core.step(&mut sim, Vec::new());
         }
-        let upload = Command::UploadSkill {
-            skill_id: "grip".into(),
-            sha256: sha256.clone(),
-            skill: compact.clone(),
-        };
         let exec = Command::Execute {
             skill_id: "grip".into(),
             sha256: sha256.clone(),
@@ -101,7 +94,7 @@ fn main() -> Result<()> {
                 SignedCommand::sign(&key, VEHICLE, id, seq, c).to_bytes(),
             )
         };
-        core.step(&mut sim, vec![inbox("u", 1, upload)]);
+        core.step(&mut sim, upload.messages(&key, VEHICLE, "grip", "u", 1));
         let t0 = sim.time();
         let mut out = core.step(&mut sim, vec![inbox("x", 2, exec)]);
         let mut rows: Vec<Row> = Vec::new();

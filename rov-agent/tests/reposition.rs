@@ -42,10 +42,8 @@ fn execute(scene: Scene, target: Pose, seed: u64) -> Run {
 fn execute_after_moves(scene: Scene, moves: &[(&str, Pose)], target: Pose, seed: u64) -> Run {
     let demos = DemonstrationSet::bundled().unwrap();
     let (skill, _) = learn(&demos, &LearnParams::default()).unwrap();
-    let SkillUpload {
-        sha256,
-        skill: compact,
-    } = SkillUpload::of(&skill).unwrap();
+    let upload = SkillUpload::of(&skill).unwrap();
+    let sha256 = upload.sha256.clone();
     let key = AuthKey::derive(SECRET, VEHICLE).unwrap();
     let mut sim = Simulation::new(SimConfig::default(), scene, seed).unwrap();
     let mut core = AgentCore::new(CoreConfig::new(VEHICLE, key.clone()));
@@ -58,12 +56,7 @@ fn execute_after_moves(scene: Scene, moves: &[(&str, Pose)], target: Pose, seed:
             SignedCommand::sign(&key, VEHICLE, id, seq, c).to_bytes(),
         )
     };
-    let upload = Command::UploadSkill {
-        skill_id: "grip".into(),
-        sha256: sha256.clone(),
-        skill: compact,
-    };
-    core.step(&mut sim, vec![msg("u", 1, upload)]);
+    core.step(&mut sim, upload.messages(&key, VEHICLE, "grip", "u", 1));
     for (k, (valve, pose)) in moves.iter().enumerate() {
         let id = format!("m{k}");
         let moved = Command::MoveValve {

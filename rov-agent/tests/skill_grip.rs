@@ -32,10 +32,8 @@ fn execute_after(
 ) -> (Outcome, FinalError, f64, f64) {
     let demos = DemonstrationSet::bundled().unwrap();
     let (skill, _) = learn(&demos, &LearnParams::default()).unwrap();
-    let SkillUpload {
-        sha256,
-        skill: compact,
-    } = SkillUpload::of(&skill).unwrap();
+    let upload = SkillUpload::of(&skill).unwrap();
+    let sha256 = upload.sha256.clone();
     let key = AuthKey::derive(TEST_SECRET, VEHICLE).unwrap();
     let scene = Scene::default();
     let target = scene.valve();
@@ -53,15 +51,7 @@ fn execute_after(
     before(&mut core, &mut sim, &msg);
     core.step(
         &mut sim,
-        vec![msg(
-            "u",
-            999_999,
-            Command::UploadSkill {
-                skill_id: "grip".into(),
-                sha256: sha256.clone(),
-                skill: compact,
-            },
-        )],
+        upload.messages(&key, VEHICLE, "grip", "u", 999_999),
     );
     let t0 = sim.time();
     let exec = Command::Execute {
@@ -266,10 +256,8 @@ fn status_and_replies_are_signed_and_a_command_captured_before_a_restart_is_refu
 fn an_execute_that_arrives_before_its_upload_waits_for_it_and_starts_when_it_lands() {
     let demos = DemonstrationSet::bundled().unwrap();
     let (skill, _) = learn(&demos, &LearnParams::default()).unwrap();
-    let SkillUpload {
-        sha256,
-        skill: compact,
-    } = SkillUpload::of(&skill).unwrap();
+    let upload = SkillUpload::of(&skill).unwrap();
+    let sha256 = upload.sha256.clone();
     let key = AuthKey::derive(TEST_SECRET, VEHICLE).unwrap();
     let scene = Scene::default();
     let target = scene.valve();
@@ -313,12 +301,7 @@ fn an_execute_that_arrives_before_its_upload_waits_for_it_and_starts_when_it_lan
     assert_eq!(core.mode(), Mode::StationKeeping);
     // The ground's retransmission of the upload lands: the execute starts in the same tick (a
     // command answered at once gets no separate acknowledgement).
-    let upload = Command::UploadSkill {
-        skill_id: "grip".into(),
-        sha256: sha256.clone(),
-        skill: compact.clone(),
-    };
-    let out = core.step(&mut sim, vec![msg("u", 11, upload)]);
+    let out = core.step(&mut sim, upload.messages(&key, VEHICLE, "grip", "u", 11));
     let got = replies(&out);
     assert!(
         matches!(&got[..], [(u, ReplyBody::Result { outcome: Outcome::Succeeded, .. }), (x, ReplyBody::Progress { .. })]

@@ -32,7 +32,8 @@ impl Flight {
     fn new(seed: u64) -> Self {
         let demos = DemonstrationSet::bundled().unwrap();
         let (skill, _) = learn(&demos, &LearnParams::default()).unwrap();
-        let SkillUpload { sha256, skill } = SkillUpload::of(&skill).unwrap();
+        let upload = SkillUpload::of(&skill).unwrap();
+        let sha256 = upload.sha256.clone();
         let key = AuthKey::derive(SECRET, VEHICLE).unwrap();
         let sim = Simulation::new(SimConfig::default(), Scene::default(), seed).unwrap();
         let core = AgentCore::new(CoreConfig::new(VEHICLE, key.clone()));
@@ -47,12 +48,10 @@ impl Flight {
         for _ in 0..100 {
             f.step();
         }
-        let upload = Command::UploadSkill {
-            skill_id: "grip".into(),
-            sha256,
-            skill,
-        };
-        f.send("upload", upload);
+        f.seq += 1;
+        let messages = upload.messages(&f.key, VEHICLE, "grip", "upload", f.seq);
+        let out = f.core.step(&mut f.sim, messages);
+        f.collect(&out.messages);
         assert_eq!(f.outcome("upload").map(|r| r.0), Some(Outcome::Succeeded));
         f
     }

@@ -184,8 +184,8 @@ pub async fn get_one(State(st): State<Shared>, Id(id): Id) -> ApiResult<Json<Val
     v["start"] = json!(skill.start());
     v["goal"] = json!(skill.goal());
     v["duration_s"] = json!(skill.duration());
-    // What an upload of it puts on the link: its compact form, as base64 in the command.
-    v["upload_bytes"] = json!(shared::wire::protocol::CompactSkill(skill.to_compact()).wire_len());
+    // What an upload of it carries: its compact form (in chunks behind the upload's header).
+    v["upload_bytes"] = json!(skill.to_compact().len());
     Ok(Json(v))
 }
 

@@ -2,8 +2,9 @@
 //! both directions), through the real all-in-one server on port 0: a skill learned from the
 //! bundled demonstrations is executed at the valve, so the execute pays the upload. What the
 //! uplink carried for it and the time until the vehicle ran it are held to what the link allows:
-//! its upload once in its compact form and the execute once, and the upload's serialisation plus
-//! two round trips.
+//! its upload (header and chunks) once and the execute once, at most 1.2 times the compact skill
+//! and the execute, and the upload's serialisation plus two round trips; when the link lost a
+//! command or a reply (1 % of its 256-byte packets), what it lost may be sent again, and only that.
 #![allow(clippy::unwrap_used)]
 
 use crate::common;
@@ -61,7 +62,20 @@ async fn the_first_execute_of_a_new_skill_over_the_acoustic_modem_pays_its_uploa
         let compact = stored["upload_bytes"].as_u64().unwrap() as f64;
 
         let offered = |stats: &Value| stats["uplink"]["offered_bytes"].as_u64().unwrap();
-        let before = offered(&h.get("/link/stats").await.1);
+        // Commands and replies the link lost: the uplink's losses, the downlink's in the
+        // command class (its telemetry may be lost without costing the uplink anything).
+        let lost = |stats: &Value| {
+            let downlink_replies = stats["downlink"]["by_class"]
+                .as_array()
+                .into_iter()
+                .flatten()
+                .filter(|c| c[0] == "command")
+                .map(|c| c[1]["dropped"]["loss"].as_u64().unwrap())
+                .sum::<u64>();
+            stats["uplink"]["drops"]["loss"].as_u64().unwrap() + downlink_replies
+        };
+        let at_start = h.get("/link/stats").await.1;
+        let (before, lost_before) = (offered(&at_start), lost(&at_start));
         let target = h.get("/scene").await.1["valve"].clone();
         let sent_at = Instant::now();
         let (code, r) = h
@@ -90,27 +104,26 @@ async fn the_first_execute_of_a_new_skill_over_the_acoustic_modem_pays_its_uploa
         };
         let running_after = running_after.unwrap();
         let stats = h.get("/link/stats").await.1;
-        println!(
-            "DEBUG downlink {}",
-            serde_json::to_string(&stats["downlink"]["by_class"]).unwrap()
-        );
-        println!(
-            "DEBUG downlink delay {}",
-            serde_json::to_string(&stats["downlink"]["delay_ms"]).unwrap()
-        );
         let task_bytes = offered(&stats) - before;
+        let lost_in_task = lost(&stats) - lost_before;
         println!(
-            "acoustic first use: upload {compact} B, uplink {task_bytes} B for the task, running \
-             after {running_after:.2} s, {} after {:.2} s",
+            "acoustic first use: compact skill {compact} B, uplink {task_bytes} B for the task, \
+             {lost_in_task} command(s) or replies lost, running after {running_after:.2} s, {} \
+             after {:.2} s",
             last["state"],
             sent_at.elapsed().as_secs_f64()
         );
         assert_eq!(last["state"], "succeeded", "{last}");
-        // The upload once and the execute once (about 400 B; 600 B allowed with the framing).
+        // The upload once and the execute once (about 480 B on the wire): 1.2 times the compact
+        // skill and 600 B, and a chunk frame (1,500 B on the wire) for each loss.
         assert!(
-            task_bytes as f64 <= 1.2 * compact + 600.0,
-            "the uplink carried {task_bytes} B for a {compact} B upload and its execute"
+            task_bytes as f64 <= 1.2 * compact + 600.0 + 1500.0 * lost_in_task as f64,
+            "the uplink carried {task_bytes} B for a {compact} B skill and its execute"
         );
+        if lost_in_task > 0 {
+            // A loss costs a retransmission timeout; the time bound is for a run that lost none.
+            return;
+        }
         // The issue's bound: the upload's serialisation and two round trips, +10 %. The execute
         // goes right behind the upload, so one round trip is spare for the replies waiting
         // behind a status on the 9.6 kbit/s downlink.

@@ -265,7 +265,7 @@ fn skill_on_board_and_first_use(
 fn a_skills_first_use_pays_its_upload_and_no_extra_round_trip() {
     let _beside = crate::common::beside();
     let fixture = fixture::build(&[Mode::Skill]).expect("fixture");
-    let upload_bytes = fixture.skills[&Mode::Skill].upload.skill.wire_len() as u64;
+    let upload_bytes = fixture.skills[&Mode::Skill].upload.skill.len() as u64;
     let (before, first) = skill_on_board_and_first_use(&fixture, 1.0, 1e6, 2);
     eprintln!(
         "before task: {:?} s, {} B up; in task: {:?} s, {} B up",
@@ -291,13 +291,15 @@ fn a_skills_first_use_pays_its_upload_and_no_extra_round_trip() {
 
 /// Over the sweep's narrowest downlink (10 kbit/s, PNG frames of several kB on it) the upload's
 /// result waits behind a frame on its way back; a ground that knows its link waits for it, so a
-/// loss-free first use sends the upload once: one message and its bytes more than the same run
-/// with the skill on board, at no delay and at 3 s one way.
+/// loss-free first use sends the upload once: its header and chunks, and at most 1.2 times the
+/// compact skill's bytes more than the same run with the skill on board, at no delay and at 3 s
+/// one way.
 #[test]
 fn a_skills_first_use_over_a_10_kbit_downlink_sends_its_upload_once() {
     let _beside = crate::common::beside();
     let fixture = fixture::build(&[Mode::Skill]).expect("fixture");
-    let upload_bytes = fixture.skills[&Mode::Skill].upload.skill.wire_len() as u64;
+    let upload_bytes = fixture.skills[&Mode::Skill].upload.skill.len() as u64;
+    let chunks = u64::from(shared::wire::protocol::chunk_count(upload_bytes as usize));
     for delay_s in [0.0, 3.0] {
         let (before, first) = skill_on_board_and_first_use(&fixture, delay_s, 1e4, 0);
         eprintln!(
@@ -312,11 +314,11 @@ fn a_skills_first_use_over_a_10_kbit_downlink_sends_its_upload_once() {
         assert!(before.success && first.success, "{before:?}\n{first:?}");
         assert_eq!(
             first.uplink_messages,
-            before.uplink_messages + 1,
-            "at {delay_s} s: the upload once, nothing sent again"
+            before.uplink_messages + 1 + chunks,
+            "at {delay_s} s: the upload's header and {chunks} chunks once, nothing sent again"
         );
         assert!(
-            first.uplink_bytes < before.uplink_bytes + upload_bytes + 600,
+            (first.uplink_bytes as f64) < before.uplink_bytes as f64 + 1.2 * upload_bytes as f64,
             "at {delay_s} s: {} B vs {} B + the {upload_bytes} B upload",
             first.uplink_bytes,
             before.uplink_bytes

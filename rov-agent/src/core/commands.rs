@@ -42,7 +42,10 @@ impl AgentCore {
             Verdict::Rejected(_) => return,
         };
         let id = msg.command_id.clone();
-        let tracked = msg.command.is_tracked();
+        // An upload's header is answered at the end of the tick, with the chunks held (or at once
+        // with the verdict): never with a bare acknowledgement.
+        let tracked =
+            msg.command.is_tracked() && !matches!(msg.command, Command::UploadSkill { .. });
         self.act(sim, now, &id, msg.command, out);
         // A command that was answered in the same tick (a result, or a skill's first progress)
         // needs no acknowledgement besides: on a 9.6 kbit/s link each reply is a quarter second.
@@ -64,19 +67,9 @@ impl AgentCore {
             Command::UploadSkill {
                 skill_id,
                 sha256,
-                skill,
-            } => {
-                let (outcome, reason) = match skill.open(&sha256) {
-                    Ok(parsed) => {
-                        self.skills
-                            .insert(skill_id.clone(), (sha256.clone(), parsed));
-                        (Outcome::Succeeded, None)
-                    }
-                    Err(e) => (Outcome::Failed, Some(e.to_string())),
-                };
-                self.result(out, &id, now, outcome, None, reason.clone());
-                self.upload_landed(sim, now, &skill_id, &sha256, reason, out);
-            }
+                bytes,
+                chunks,
+            } => self.upload_header(sim, now, &id, (skill_id, sha256, bytes, chunks), out),
             Command::Execute {
                 skill_id,
                 sha256,
@@ -257,7 +250,7 @@ impl AgentCore {
 
     /// An upload of `skill_id` was handled (`failure` is why it was refused): the execute waiting
     /// for it starts, or fails with the upload's reason.
-    fn upload_landed(
+    pub(super) fn upload_landed(
         &mut self,
         sim: &Simulation,
         now: f64,

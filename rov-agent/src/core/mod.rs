@@ -18,7 +18,7 @@
 use crate::sim::{ControlInput, Simulation};
 use shared::learning::skill::Skill;
 use shared::models::teleop::MasterSample;
-use shared::wire::keys;
+use shared::wire::keys::{self, KeyKind};
 pub use shared::wire::protocol::Message;
 use shared::wire::protocol::{
     AuthKey, CommandGate, DownlinkSigner, FinalError, GripperCommand, Mode, Outcome, Reply,
@@ -29,6 +29,7 @@ use std::collections::HashMap;
 mod commands;
 mod reposition;
 mod skill;
+mod uploads;
 
 use skill::{ParkedExecute, RunningSkill};
 pub use skill::{SkillRefusal, SupervisionRefusal};
@@ -130,6 +131,8 @@ pub struct AgentCore {
     agent_alert: Option<String>,
     /// An execute waiting for the upload it was sent behind.
     parked: Option<ParkedExecute>,
+    /// Skill uploads whose chunks are arriving.
+    uploads: uploads::Uploads,
 }
 
 impl AgentCore {
@@ -162,6 +165,7 @@ impl AgentCore {
             video_seq: 0,
             agent_alert: None,
             parked: None,
+            uploads: uploads::Uploads::default(),
         }
     }
 
@@ -207,11 +211,16 @@ impl AgentCore {
         let mut out = StepOutput::default();
         let now = sim.time();
         for msg in inbox {
-            if keys::vehicle_of(&msg.key) != Some(self.config.vehicle_id.as_str()) {
-                continue;
+            match keys::parse(&msg.key) {
+                Some((id, _)) if id != self.config.vehicle_id => continue,
+                Some((_, KeyKind::Command(keys::CHUNK_KIND))) => {
+                    self.upload_chunk(sim, now, &msg.payload, &mut out)
+                }
+                Some(_) => self.handle(sim, now, &msg.payload, &mut out),
+                None => continue,
             }
-            self.handle(sim, now, &msg.payload, &mut out);
         }
+        self.uploads_advanced(now, &mut out);
         self.expire_parked(now, &mut out);
         let input = self.control(sim, now, &mut out);
         sim.tick(&input);

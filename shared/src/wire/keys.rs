@@ -30,6 +30,15 @@ pub fn cmd(vehicle: &str, kind: &str) -> String {
     format!("{ROOT}/{vehicle}/cmd/{kind}")
 }
 
+/// The last chunk of an upload chunk's key: `rov/<id>/cmd/chunk` (a binary frame, not a
+/// [`crate::wire::protocol::SignedCommand`]).
+pub const CHUNK_KIND: &str = "chunk";
+
+/// A skill upload's chunks: `rov/<id>/cmd/chunk`.
+pub fn upload_chunk(vehicle: &str) -> String {
+    cmd(vehicle, CHUNK_KIND)
+}
+
 /// Matches every command kind of one vehicle.
 pub fn cmd_all(vehicle: &str) -> String {
     format!("{ROOT}/{vehicle}/cmd/**")

@@ -16,15 +16,20 @@ use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 mod auth;
+mod chunks;
 mod downlink;
 mod gate;
 mod tracker;
 mod upload;
 
 pub use auth::{canonical_json, skill_sha256, AuthKey, AuthKeyError};
+pub use chunks::{
+    chunk_count, Assembly, Chunk, ChunkError, ChunkSender, CHUNK_DATA_BYTES, CHUNK_FRAME_VERSION,
+    MAX_EARLY_CHUNKS, MAX_UPLOAD_BYTES,
+};
 pub use downlink::{DownlinkAuth, DownlinkReject, DownlinkSigner, DownlinkVerifier, ReplayWindow};
 pub use gate::{CommandGate, GateCounters, RejectReason, Verdict, REMEMBERED_COMMANDS};
-pub use tracker::{CommandTracker, LinkHint, RetransmitPolicy, TrackedCommand};
+pub use tracker::{CommandTracker, LinkHint, RetransmitPolicy, TrackedCommand, UploadProgress};
 pub use upload::{CompactSkill, SkillUpload, UploadError};
 
 /// The protocol version this build speaks.
@@ -301,13 +306,17 @@ pub const MAX_NUDGE_M: f64 = 0.10;
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum Command {
-    /// The learned skill, sent once; the vehicle caches it by id and content hash.
+    /// The learned skill, sent once; the vehicle caches it by id and content hash. This is the
+    /// upload's header: the skill's compact form ([`SkillUpload`]) follows in `chunks` binary
+    /// [`Chunk`] frames of this command's id on `rov/<id>/cmd/chunk`.
     UploadSkill {
         skill_id: String,
         /// SHA-256 of the skill's JSON upload document ([`skill_sha256`]), hex.
         sha256: String,
-        /// The skill in its compact wire form, base64 ([`SkillUpload`]).
-        skill: CompactSkill,
+        /// Size of the compact form, bytes.
+        bytes: usize,
+        /// Chunks it crosses in ([`chunk_count`] of `bytes`).
+        chunks: u16,
     },
     /// Execute a cached skill with its goal at `target` (world frame).
     Execute {
@@ -526,6 +535,15 @@ pub enum ReplyBody {
         #[serde(default, skip_serializing_if = "Option::is_none")]
         phase: Option<ExecutePhase>,
     },
+    /// The chunks of an upload the vehicle holds (indices, ascending): an upload's
+    /// acknowledgement, sent again as chunks arrive. `header_missing`: the chunks came but their
+    /// header did not (it was lost): not an acknowledgement of the upload, which the ground keeps
+    /// sending until one is.
+    Chunks {
+        held: Vec<u16>,
+        #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+        header_missing: bool,
+    },
     /// The command is over.
     Result {
         outcome: Outcome,
@@ -579,7 +597,7 @@ impl Reply {
     /// The command state this reply implies.
     pub fn state(&self) -> CommandState {
         match &self.body {
-            ReplyBody::Ack { .. } => CommandState::Acknowledged,
+            ReplyBody::Ack { .. } | ReplyBody::Chunks { .. } => CommandState::Acknowledged,
             ReplyBody::Progress { .. } => CommandState::Running,
             ReplyBody::Result { outcome, .. } => (*outcome).into(),
         }
@@ -589,7 +607,7 @@ impl Reply {
     pub fn report(&self) -> CommandReport {
         let (mut paused, mut phase) = (false, None);
         let (progress, final_error, reason) = match &self.body {
-            ReplyBody::Ack { .. } => (0.0, None, None),
+            ReplyBody::Ack { .. } | ReplyBody::Chunks { .. } => (0.0, None, None),
             ReplyBody::Progress {
                 progress,
                 error,

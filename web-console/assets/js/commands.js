@@ -33,7 +33,8 @@ export async function pollCommand(id) {
 export function onCommand(c) {
   if (!c || !c.command_id) return;
   const prev = state.commands.get(c.command_id);
-  state.commands.set(c.command_id, { ...prev, ...c });
+  // Every update is the whole record: an upload that is over leaves no `upload` behind.
+  state.commands.set(c.command_id, { ...prev, ...c, upload: c.upload });
   if (c.command_id === state.command) {
     const merged = state.commands.get(c.command_id);
     $("#command-id").textContent = merged.command_id;
@@ -42,7 +43,9 @@ export function onCommand(c) {
     stateEl.className = `state ${merged.state}`;
     $("#command-bar").style.width = `${(100 * Math.max(0, Math.min(1, merged.progress ?? 0))).toFixed(1)}%`;
     const fe = merged.final_error;
+    const up = merged.upload;
     $("#command-detail").textContent = [
+      up ? uploadText(up) : null,
       `progress ${fmt(100 * (merged.progress ?? 0), 0)}%`,
       fe ? `final error ${fmt(fe.position_m * 1000, 1)} mm, ${fmt(deg(fe.orientation_rad), 2)}°` : null,
       merged.reason ? `reason: ${merged.reason}` : null,
@@ -53,6 +56,13 @@ export function onCommand(c) {
     }
   }
   renderCommands();
+}
+
+/** A skill upload on its way, in words: what the vehicle holds and the time left. */
+export function uploadText(up) {
+  const bytes = (n) => Number(n).toLocaleString("en-US");
+  return `uploading the skill: ${bytes(up.held_bytes)} of ${bytes(up.bytes)} B on board `
+    + `(${up.held_chunks} of ${up.chunks} chunks), about ${fmt(up.eta_s, 1)} s left`;
 }
 
 function renderCommands() {

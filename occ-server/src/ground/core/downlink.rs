@@ -7,7 +7,7 @@ use crate::ground::trust::Belief;
 use crate::ground::GroundEvent;
 use serde_json::value::RawValue;
 use shared::wire::keys::{self, KeyKind};
-use shared::wire::protocol::{decode, Message, Reply, Status, VideoFrameMeta};
+use shared::wire::protocol::{decode, Message, Reply, ReplyBody, Status, VideoFrameMeta};
 use std::sync::Arc;
 
 impl GroundCore {
@@ -43,6 +43,17 @@ impl GroundCore {
             KeyKind::Reply if self.believe(now, &vehicle, &m) != Some(true) => {}
             KeyKind::Reply => match decode::<Reply>(&m.payload) {
                 Ok(reply) if reply.vehicle == vehicle => {
+                    if let ReplyBody::Chunks {
+                        held,
+                        header_missing,
+                    } = &reply.body
+                    {
+                        self.chunks_held(now, &reply.command_id, held);
+                        if *header_missing {
+                            // Not an acknowledgement: the header goes again on its timer.
+                            return;
+                        }
+                    }
                     let update = self.tracker.on_reply(now, &reply);
                     self.apply_update(now, update);
                 }

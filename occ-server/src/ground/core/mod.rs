@@ -13,6 +13,7 @@ mod ros2;
 pub use ros2::{ros2_status, Ros2Refusals};
 mod site;
 mod tracking;
+mod uploads;
 
 pub use recovery::{CommandRecord, JOURNAL_VERSION};
 pub use site::ValveMoved;
@@ -26,8 +27,8 @@ use shared::models::scene::{Scene, SceneError};
 use shared::pose::Pose;
 use shared::wire::keys;
 use shared::wire::protocol::{
-    Command, CommandState, CommandTracker, LinkHint, Message, Mode, RetransmitPolicy, SkillUpload,
-    TeleopSample, Tolerance, TrackedCommand, MAX_NUDGE_M,
+    ChunkSender, Command, CommandState, CommandTracker, LinkHint, Message, Mode, RetransmitPolicy,
+    SkillUpload, TeleopSample, Tolerance, TrackedCommand, MAX_NUDGE_M,
 };
 use std::collections::HashMap;
 use std::sync::Arc;
@@ -165,6 +166,8 @@ pub struct GroundCore {
     skills: HashMap<String, Arc<SkillUpload>>,
     /// Per (vehicle, skill id, sha256): where its upload stands.
     uploads: HashMap<(String, String, String), UploadState>,
+    /// The chunks of every unfinished upload: upload id -> what the vehicle holds of it.
+    chunks: HashMap<String, ChunkSender>,
     /// Executions waiting for an upload command to succeed: upload id -> execute ids.
     waiting: HashMap<String, Vec<String>>,
     /// Every unfinished tracked command, to transmit it again.
@@ -201,6 +204,7 @@ impl GroundCore {
             trust: Trust::default(),
             skills: HashMap::new(),
             uploads: HashMap::new(),
+            chunks: HashMap::new(),
             waiting: HashMap::new(),
             commands: HashMap::new(),
             boots: HashMap::new(),
@@ -263,6 +267,10 @@ impl GroundCore {
     pub fn next_wakeup(&self) -> Option<f64> {
         [
             self.tracker.next_deadline(),
+            self.chunks
+                .values()
+                .filter_map(ChunkSender::next_deadline)
+                .min_by(f64::total_cmp),
             self.fleet.next_stale_check(self.config.status_timeout_s),
             self.teleop.next_deadline(),
             self.reconcile_deadline,
@@ -292,30 +300,6 @@ impl GroundCore {
         let upload = Arc::new(skill);
         self.skills.insert(skill_id.to_string(), upload.clone());
         Ok(self.start_upload(now, vehicle, skill_id, &upload))
-    }
-
-    fn start_upload(
-        &mut self,
-        now: f64,
-        vehicle: &str,
-        skill_id: &str,
-        upload: &SkillUpload,
-    ) -> String {
-        let command = Command::UploadSkill {
-            skill_id: skill_id.to_string(),
-            sha256: upload.sha256.clone(),
-            skill: upload.skill.clone(),
-        };
-        let id = self.send(now, vehicle, command, Some(skill_id), None);
-        self.uploads.insert(
-            (
-                vehicle.to_string(),
-                skill_id.to_string(),
-                upload.sha256.clone(),
-            ),
-            UploadState::InFlight(id.clone()),
-        );
-        id
     }
 
     /// "Execute learned skill at target". Uploads the skill first when this vehicle does not have

@@ -19,7 +19,8 @@ use super::{GroundCore, Sent, UploadState};
 use crate::ground::fleet::AlertLevel;
 use serde::{Deserialize, Serialize};
 use shared::wire::protocol::{
-    Command, CommandReport, CommandState, TrackedCommand, REMEMBERED_COMMANDS,
+    ChunkSender, Command, CommandReport, CommandState, CompactSkill, TrackedCommand,
+    REMEMBERED_COMMANDS,
 };
 use std::sync::Arc;
 
@@ -34,6 +35,9 @@ pub struct CommandRecord {
     /// The command as sent, in the command's first record only.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub body: Option<Command>,
+    /// An upload's skill bytes (its chunks'), with its body.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub upload: Option<CompactSkill>,
     /// The upload this execution was sent behind (it fails if that upload does).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub after: Option<String>,
@@ -66,6 +70,12 @@ impl GroundCore {
                 skill_id, sha256, ..
             } = &body
             {
+                let Some(bytes) = &r.upload else {
+                    self.fail_recovered(now, &id, "the journal holds no skill bytes to send again");
+                    continue;
+                };
+                self.chunks
+                    .insert(id.clone(), ChunkSender::new(&id, &bytes.0));
                 self.uploads.insert(
                     (vehicle.clone(), skill_id.clone(), sha256.clone()),
                     UploadState::InFlight(id.clone()),
@@ -172,7 +182,10 @@ impl GroundCore {
                 (None, Some(b)) => self.learn_boot(&id, b),
                 _ => {}
             }
-            if recovered.contains(&id) && !reports.iter().any(|r| r.command_id == id) {
+            // An upload the vehicle lists unfinished is sent again too: which of its chunks the
+            // vehicle holds is in the answer to its header, and only the others follow again.
+            let listed = reports.iter().any(|r| r.command_id == id);
+            if recovered.contains(&id) && (!listed || self.chunks.contains_key(&id)) {
                 self.send_recovered(now, &id, &sent);
             }
         }
@@ -205,6 +218,7 @@ impl GroundCore {
                 v: JOURNAL_VERSION,
                 command: c,
                 body: None,
+                upload: None,
                 after: sent.after.clone(),
                 boot: Some(boot),
             });

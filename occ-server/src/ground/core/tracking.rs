@@ -7,7 +7,9 @@ use super::{GroundCore, Sent, UploadState};
 use crate::ground::fleet::AlertLevel;
 use crate::ground::GroundEvent;
 use shared::wire::keys;
-use shared::wire::protocol::{Command, CommandState, Message, SignedCommand, TrackedCommand};
+use shared::wire::protocol::{
+    Command, CommandState, CompactSkill, Message, SignedCommand, TrackedCommand,
+};
 use std::sync::Arc;
 
 impl GroundCore {
@@ -21,8 +23,29 @@ impl GroundCore {
         skill: Option<&str>,
         after: Option<&str>,
     ) -> String {
+        let id = self.new_command_id();
+        self.send_as(now, &id, vehicle, command, skill, after);
+        id
+    }
+
+    /// A fresh command id of this run.
+    pub(super) fn new_command_id(&mut self) -> String {
         let id = format!("c{:x}-{}", self.run_id, self.next_command);
         self.next_command += 1;
+        id
+    }
+
+    /// [`send`](Self::send) under an id taken before (an upload's chunks are made with it).
+    pub(super) fn send_as(
+        &mut self,
+        now: f64,
+        id: &str,
+        vehicle: &str,
+        command: Command,
+        skill: Option<&str>,
+        after: Option<&str>,
+    ) {
+        let id = id.to_string();
         let command = Arc::new(command);
         if command.is_tracked() {
             self.tracker
@@ -39,7 +62,6 @@ impl GroundCore {
             }
         }
         self.transmit(now, vehicle, &id, &command);
-        id
     }
 
     /// A command's state or progress changed: report it, journal a new state (the first record
@@ -54,12 +76,18 @@ impl GroundCore {
                 v: JOURNAL_VERSION,
                 command: c.clone(),
                 body: sent.filter(|_| first).map(|s| (*s.command).clone()),
+                upload: self
+                    .chunks
+                    .get(&id)
+                    .filter(|_| first)
+                    .map(|s| CompactSkill(s.bytes())),
                 after: sent.and_then(|s| s.after.clone()),
                 boot: sent.and_then(|s| s.boot),
             });
         }
         if c.state.is_terminal() {
             self.commands.remove(&id);
+            self.chunks.remove(&id);
         }
         self.out.events.push(GroundEvent::Command(c));
     }
@@ -82,9 +110,18 @@ impl GroundCore {
         self.tracker
             .transmitted(now, command_id, message.wire_bytes());
         self.out.messages.push(message);
+        // An upload's chunks follow its header the first time it goes (after a restart of the
+        // ground too); a header sent again alone asks the vehicle which chunks it holds.
+        if let Some(chunks) = self.chunks.get(command_id) {
+            if chunks.transmissions() == 0 {
+                let all = chunks.not_held();
+                self.transmit_chunks(now, vehicle, command_id, &all);
+            }
+        }
     }
 
     pub(super) fn run_timers(&mut self, now: f64) {
+        self.run_chunk_timers(now);
         let (resend, gave_up) = self.tracker.due(now);
         for id in resend {
             let Some(Sent {
@@ -184,8 +221,18 @@ impl GroundCore {
     }
 
     pub(super) fn apply_update(&mut self, now: f64, update: Option<TrackedCommand>) {
-        if let Some(c) = update {
+        if let Some(mut c) = update {
             if c.kind == "upload_skill" {
+                if c.state.is_terminal() {
+                    // Over: neither it nor the executes behind it report its progress any more.
+                    self.tracker.set_upload(now, &c.command_id, None);
+                    c.upload = None;
+                    for id in self.waiting.get(&c.command_id).cloned().unwrap_or_default() {
+                        if let Some(e) = self.tracker.set_upload(now, &id, None) {
+                            self.changed(e);
+                        }
+                    }
+                }
                 self.on_upload_update(now, &c);
             }
             self.changed(c);

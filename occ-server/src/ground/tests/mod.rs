@@ -35,6 +35,7 @@ fn gate(vehicle: &str) -> CommandGate {
 fn accepted(gate: &mut CommandGate, messages: &[Message]) -> Vec<(String, Command)> {
     messages
         .iter()
+        .filter(|m| !m.key.ends_with("/cmd/chunk"))
         .map(|m| match gate.check(&m.payload) {
             Verdict::Execute(c) => {
                 assert_eq!(

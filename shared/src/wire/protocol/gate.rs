@@ -9,7 +9,7 @@
 //! with the latest reply of that command again, and never executed twice.
 
 use super::{decode_value, CommandReport, ProtocolError, Reply, SignedCommand};
-use super::{AuthKey, Command, ReplayWindow};
+use super::{AuthKey, Chunk, ChunkError, Command, ReplayWindow};
 use serde::{Deserialize, Serialize};
 use std::collections::{HashMap, VecDeque};
 
@@ -136,6 +136,20 @@ impl CommandGate {
                 Verdict::Rejected(reason)
             }
         }
+    }
+
+    /// Checks one received upload chunk frame ([`Chunk`]): its tag with this vehicle's key. A
+    /// refusal is counted like a command's (bad tag, or malformed).
+    pub fn check_chunk(&mut self, frame: &[u8]) -> Result<Chunk, ChunkError> {
+        Chunk::decode(frame, &self.key, &self.vehicle).inspect_err(|e| match e {
+            ChunkError::BadTag => self.counters.rejected_auth += 1,
+            _ => self.counters.rejected_malformed += 1,
+        })
+    }
+
+    /// The reply last recorded for a remembered command.
+    pub fn last_reply(&self, command_id: &str) -> Option<&Reply> {
+        self.replies.get(command_id).and_then(Option::as_ref)
     }
 
     fn check_inner(&mut self, bytes: &[u8]) -> Result<Verdict, RejectReason> {

@@ -75,6 +75,26 @@ pub struct TrackedCommand {
     /// What a running execute is doing (transit, settle, skill, grasp), the vehicle's latest word.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub phase: Option<super::ExecutePhase>,
+    /// A skill upload on its way (the upload itself, and an execute sent behind it): how much of
+    /// it the vehicle holds. Absent once the upload is over.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub upload: Option<UploadProgress>,
+}
+
+/// How far a skill upload has come, from the chunks the vehicle says it holds.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct UploadProgress {
+    /// The compact skill's size, bytes.
+    pub bytes: usize,
+    /// Bytes of it the vehicle holds.
+    pub held_bytes: usize,
+    pub chunks: u16,
+    pub held_chunks: u16,
+    /// Chunk transmissions so far (each chunk once on a link that lost nothing).
+    pub chunk_transmissions: u32,
+    /// Estimated time until the vehicle holds it all, s: the bytes it lacks at the uplink's rate
+    /// (when known), behind what the uplink still carries, plus a round trip for the answer.
+    pub eta_s: f64,
 }
 
 /// What the ground knows of its link in advance (from its configuration): the retransmission
@@ -203,6 +223,48 @@ impl CommandTracker {
         }
     }
 
+    /// `bytes` that are not a tracked command (an upload's chunk) were given to the uplink at
+    /// `now`: when they will have crossed it.
+    pub fn carry(&mut self, now: f64, bytes: usize) -> f64 {
+        self.occupy_uplink(now, bytes)
+    }
+
+    /// The time the uplink still needs for what it was given, s (0 when its rate is unknown).
+    pub fn uplink_busy_s(&self, now: f64) -> f64 {
+        (self.uplink_free_at - now).max(0.0)
+    }
+
+    /// What the ground knows of its link.
+    pub fn link(&self) -> LinkHint {
+        self.link
+    }
+
+    pub fn policy(&self) -> &RetransmitPolicy {
+        &self.policy
+    }
+
+    /// The round trip to expect: measured, else the link's propagation, s.
+    pub fn expected_round_trip_s(&self) -> f64 {
+        self.srtt.unwrap_or(self.link.round_trip_s)
+    }
+
+    /// Sets (or, with None, clears) an unfinished command's upload progress; returns the command
+    /// when that changed it.
+    pub fn set_upload(
+        &mut self,
+        now: f64,
+        command_id: &str,
+        upload: Option<UploadProgress>,
+    ) -> Option<TrackedCommand> {
+        let e = self.commands.get_mut(command_id)?;
+        if e.info.upload == upload || (upload.is_some() && e.info.state.is_terminal()) {
+            return None;
+        }
+        e.info.upload = upload;
+        e.info.updated_at_s = now;
+        Some(e.info.clone())
+    }
+
     /// A transmission of `command_id`, `bytes` long on the wire, was given to the uplink at `now`
     /// (after [`track`](Self::track), [`release`](Self::release), [`resume`](Self::resume) or
     /// [`due`](Self::due) decided to send it): its timer runs from when the uplink has carried it.
@@ -249,6 +311,7 @@ impl CommandTracker {
             acknowledged_at_s: None,
             paused: false,
             phase: None,
+            upload: None,
         };
         let next_retransmit = sent.then_some(now + rto);
         self.commands.insert(

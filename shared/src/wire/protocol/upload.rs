@@ -1,15 +1,20 @@
-//! What a skill upload carries: the skill in its compact wire form ([`Skill::to_compact`], base64
-//! in the command's JSON) and the SHA-256 that names it. The hash is, as before the compact form,
-//! that of the skill's JSON upload document ([`Skill::upload_document`]); the vehicle decodes what
-//! it received, hashes the document it decoded and refuses the upload unless the hashes agree.
+//! What a skill upload carries: the skill in its compact wire form ([`Skill::to_compact`], in
+//! binary chunks behind the upload's signed header, [`super::chunks`]) and the SHA-256 that names
+//! it. The hash is, as before the compact form, that of the skill's JSON upload document
+//! ([`Skill::upload_document`]); the vehicle decodes what it received, hashes the document it
+//! decoded and refuses the upload unless the hashes agree.
 
+use super::chunks::{chunk_count, Chunk};
+use super::{AuthKey, Command, Message, SignedCommand};
 use crate::learning::skill::Skill;
+use crate::wire::keys;
 use base64::engine::general_purpose::STANDARD;
 use base64::Engine as _;
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 use thiserror::Error;
 
-/// The compact wire form's bytes; standard padded base64 in JSON.
+/// The compact wire form's bytes; standard padded base64 where it is kept in JSON (the ground's
+/// journal), raw bytes in the chunks on the link.
 #[derive(Clone, PartialEq, Eq)]
 pub struct CompactSkill(pub Vec<u8>);
 
@@ -50,6 +55,39 @@ impl SkillUpload {
             skill: CompactSkill(skill.to_compact()),
         })
     }
+
+    /// The upload's header command for skill `skill_id`.
+    pub fn header(&self, skill_id: &str) -> Command {
+        Command::UploadSkill {
+            skill_id: skill_id.to_string(),
+            sha256: self.sha256.clone(),
+            bytes: self.skill.len(),
+            chunks: chunk_count(self.skill.len()),
+        }
+    }
+
+    /// Every message of the upload as command `command_id` to `vehicle`, signed with `key`: the
+    /// header with sequence number `seq`, then each chunk.
+    pub fn messages(
+        &self,
+        key: &AuthKey,
+        vehicle: &str,
+        skill_id: &str,
+        command_id: &str,
+        seq: u64,
+    ) -> Vec<Message> {
+        let header = SignedCommand::sign(key, vehicle, command_id, seq, self.header(skill_id));
+        std::iter::once(Message::new(
+            keys::cmd(vehicle, "upload_skill"),
+            header.to_bytes(),
+        ))
+        .chain(
+            Chunk::split(command_id, &self.skill.0)
+                .iter()
+                .map(|c| Message::new(keys::upload_chunk(vehicle), c.encode(key, vehicle))),
+        )
+        .collect()
+    }
 }
 
 /// Why the vehicle refused an upload (the reason in its `failed` result).
@@ -62,9 +100,13 @@ pub enum UploadError {
 }
 
 impl CompactSkill {
-    /// Characters it takes in the command's JSON (its base64 text).
-    pub fn wire_len(&self) -> usize {
-        self.0.len().div_ceil(3) * 4
+    /// Bytes of the compact form.
+    pub fn len(&self) -> usize {
+        self.0.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.0.is_empty()
     }
 
     /// Decodes the skill and checks it is the one `sha256` names.
@@ -86,28 +128,41 @@ mod tests {
     use super::*;
     use crate::learning::demo::DemonstrationSet;
     use crate::learning::skill::{learn, LearnParams};
-    use crate::wire::protocol::Command;
+    use crate::wire::protocol::{Assembly, CommandGate, Verdict};
 
     #[test]
-    fn an_upload_crosses_as_json_and_opens_only_under_its_own_hash() {
+    fn an_upload_crosses_as_a_signed_header_and_chunks_and_opens_only_under_its_own_hash() {
         let demos = DemonstrationSet::bundled().unwrap();
         let (skill, _) = learn(&demos, &LearnParams::default()).unwrap();
         let upload = SkillUpload::of(&skill).unwrap();
-        let command = Command::UploadSkill {
-            skill_id: "grip".into(),
-            sha256: upload.sha256.clone(),
-            skill: upload.skill.clone(),
+        let key = AuthKey::from_bytes(&[3u8; 32]).unwrap();
+        let messages = upload.messages(&key, "rov-1", "grip", "c1-1", 1);
+        assert_eq!(
+            messages.len(),
+            1 + usize::from(chunk_count(upload.skill.len()))
+        );
+        let mut gate = CommandGate::new("rov-1", key.clone());
+        let Verdict::Execute(header) = gate.check(&messages[0].payload) else {
+            panic!("header refused")
         };
-        let text = serde_json::to_string(&command).unwrap();
-        let back: Command = serde_json::from_str(&text).unwrap();
         let Command::UploadSkill {
             sha256,
-            skill: compact,
+            bytes,
+            chunks,
             ..
-        } = back
+        } = header.command
         else {
-            panic!("{text}")
+            panic!("{:?}", header.command)
         };
+        let mut assembly = Assembly::new(bytes, chunks).unwrap();
+        for m in messages[1..].iter().rev() {
+            assert_eq!(m.key, "rov/rov-1/cmd/chunk");
+            assembly
+                .add(Chunk::decode(&m.payload, &key, "rov-1").unwrap())
+                .unwrap();
+        }
+        let compact = CompactSkill(assembly.complete().unwrap());
+        assert_eq!(compact, upload.skill);
         assert_eq!(compact.open(&sha256).unwrap(), skill.without_band());
         assert_eq!(
             compact.open(&"0".repeat(64)),
@@ -119,12 +174,14 @@ mod tests {
             damaged.open(&sha256),
             Err(UploadError::DoesNotLoad(e)) if e.contains("cut short")
         ));
+        // Kept as base64 in JSON (the ground's journal).
+        let text = serde_json::to_string(&compact).unwrap();
+        assert_eq!(text.len(), compact.len().div_ceil(3) * 4 + 2);
         assert_eq!(
-            upload.skill.wire_len(),
-            STANDARD.encode(&upload.skill.0).len()
+            serde_json::from_str::<CompactSkill>(&text).unwrap(),
+            compact
         );
-        let not_base64 = text.replace(&STANDARD.encode(&upload.skill.0), "%%%");
-        let e = serde_json::from_str::<Command>(&not_base64).unwrap_err();
+        let e = serde_json::from_str::<CompactSkill>("\"%%%\"").unwrap_err();
         assert!(e.to_string().contains("skill is not base64"), "{e}");
     }
 }
