@@ -283,8 +283,10 @@ fn a_skills_first_use_pays_its_upload_and_no_extra_round_trip() {
         first.completion_time_s.unwrap_or(f64::NAN),
     );
     let serialisation = upload_bytes as f64 * 8.0 / harness::UPLINK_BPS;
+    // The task starts a few milliseconds later in the current's sway, which may move its end
+    // by a tick or two either way.
     assert!(
-        tf >= tb && tf <= 1.1 * (tb + serialisation),
+        tf >= tb - 0.05 && tf <= 1.1 * (tb + serialisation),
         "first use {tf:.2} s, on board {tb:.2} s"
     );
 }
