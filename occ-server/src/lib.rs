@@ -20,6 +20,7 @@ pub mod mcap_io;
 pub mod offline;
 pub mod reach;
 pub mod recording;
+pub mod replay;
 pub mod ros2_live;
 pub mod server;
 pub mod state;
