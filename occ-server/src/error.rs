@@ -85,6 +85,17 @@ impl From<crate::recording::RecordingError> for ApiError {
     }
 }
 
+impl From<crate::replay::ReplayError> for ApiError {
+    fn from(e: crate::replay::ReplayError) -> Self {
+        use crate::replay::ReplayError::*;
+        match e {
+            UnknownRecording(_) | NoFrame { .. } => ApiError::not_found(e.to_string()),
+            BadRequest(_) | Empty { .. } => ApiError::unprocessable(e.to_string()),
+            Unreadable { .. } | Io { .. } => ApiError::internal("reading a recording", e),
+        }
+    }
+}
+
 /// The ground's refusals.
 impl From<crate::ground::GroundError> for ApiError {
     fn from(e: crate::ground::GroundError) -> Self {

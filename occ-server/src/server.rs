@@ -188,9 +188,10 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
     for said in crate::telemetry::repair_cut_recordings(&store.recordings_dir()) {
         tracing::warn!("{said}");
     }
+    let recordings_dir = store.recordings_dir();
     let telemetry = config
         .record_telemetry
-        .then(|| Arc::new(TelemetryRecorder::new(&store.recordings_dir())));
+        .then(|| Arc::new(TelemetryRecorder::new(&recordings_dir)));
     let tasks = vec![
         spawn_event_pump(
             &gateway.ground,
@@ -274,6 +275,7 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
         recordings,
         experiments,
         telemetry,
+        replay: Arc::new(crate::replay::Catalog::new(&recordings_dir)),
         started: std::time::Instant::now(),
         site_writes: tokio::sync::Mutex::new(()),
         active_skills,

@@ -19,6 +19,8 @@ pub struct AppState {
     pub live: broadcast::Sender<crate::live::LiveEvent>,
     pub recordings: Arc<Recordings>,
     pub telemetry: Option<Arc<TelemetryRecorder>>,
+    /// The telemetry recordings, read for replay (`GET /recordings...`).
+    pub replay: Arc<crate::replay::Catalog>,
     /// Becomes true when the server shuts down (long-lived connections end then).
     pub stopping: tokio::sync::watch::Receiver<bool>,
     /// Server start, for `server_time_s`.

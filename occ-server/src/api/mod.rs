@@ -5,6 +5,7 @@ pub mod demos;
 pub mod extract;
 pub mod link;
 pub mod openapi;
+pub mod recordings;
 pub mod scene;
 pub mod skills;
 pub mod system;
@@ -39,6 +40,8 @@ pub struct Route {
     pub request: Option<Value>,
     /// Whether that body must be there (an empty body means the defaults otherwise).
     pub body_required: bool,
+    /// Query parameters: name, JSON schema, what it means (all optional).
+    pub query: Vec<(&'static str, Value, &'static str)>,
     /// Status codes it answers with and what they mean.
     pub responses: Vec<(u16, &'static str)>,
     pub handler: MethodRouter<Shared>,
@@ -58,6 +61,7 @@ fn route(
         operator,
         request: None,
         body_required: false,
+        query: Vec::new(),
         responses: vec![(200, "OK")],
         handler,
     }
@@ -73,6 +77,10 @@ impl Route {
     fn optional_body(mut self, schema: Value) -> Self {
         self.request = Some(schema);
         self.body_required = false;
+        self
+    }
+    fn query(mut self, name: &'static str, schema: Value, what: &'static str) -> Self {
+        self.query.push((name, schema, what));
         self
     }
     fn responds(mut self, codes: &[(u16, &'static str)]) -> Self {
@@ -143,6 +151,11 @@ pub(crate) fn trajectory_schema() -> Value {
         "t": {"type": "array", "items": {"type": "number"}},
         "position": {"type": "array", "items": {"type": "array", "items": {"type": "number"}}},
         "orientation": {"type": "array", "items": {"type": "array", "items": {"type": "number"}}}}})
+}
+
+/// A time in a recording, seconds from its start.
+fn recording_time_schema() -> Value {
+    json!({"type": "number", "minimum": 0, "maximum": 1.0e7})
 }
 
 /// Every endpoint of the API.
@@ -236,6 +249,18 @@ pub fn routes() -> Vec<Route> {
                 "preset": nullable(json!({"type": "string", "enum": ["quick", "full"]})),
                 "seeds": nullable(json!({"type": "integer", "minimum": 1, "maximum": 20}))}}))
             .responds(&[(202, "started: {running}"), (401, "no token"), (409, "one is already running"), (422, "bad preset or seeds")]),
+        route(Method::GET, "/recordings", "The telemetry recordings of the data folder, newest first: [{id, vehicle, file, complete (false while still being written), bytes, messages, start, end, start_unix_s, duration_s}]", get(recordings::list)),
+        route(Method::GET, "/recordings/{id}", "One telemetry recording's description (as listed)", get(recordings::get_one))
+            .responds(&[(200, "{id, vehicle, file, complete, bytes, messages, start, end, start_unix_s, duration_s}"), (404, "unknown recording")]),
+        route(Method::GET, "/recordings/{id}/mcap", "The recording as one MCAP file (for Foxglove and any MCAP reader); one still being written is sent complete up to its last whole chunk", get(recordings::file))
+            .responds(&[(200, "the MCAP file (application/x-mcap)"), (404, "unknown recording")]),
+        route(Method::GET, "/recordings/{id}/statuses", "The statuses recorded in a time window [from, to) (seconds from the recording's start, at most 120 s, at most 3000 statuses), in time order, with the times of the video frames in it", get(recordings::statuses))
+            .query("from", recording_time_schema(), "window start, seconds from the recording's start (default 0)")
+            .query("to", recording_time_schema(), "window end, seconds from the recording's start (default from + 30)")
+            .responds(&[(200, "{recording, vehicle, from, to, statuses: [{t, status}], video: [t], next: where to go on from when cut at 3000 statuses, else null}"), (400, "a time that is not a number"), (404, "unknown recording"), (422, "to not after from, a window over 120 s, a time out of range, or a recording without messages (named)")]),
+        route(Method::GET, "/recordings/{id}/video", "The recording's last video frame at or before a time (looked for 10 s back)", get(recordings::video))
+            .query("at", recording_time_schema(), "seconds from the recording's start (required)")
+            .responds(&[(200, "{recording, t, format, data (base64)}"), (400, "at missing or not a number"), (404, "unknown recording, or no frame in the 10 s up to at"), (422, "a time out of range, or a recording without messages (named)")]),
         route(Method::GET, "/ws", "WebSocket of live events and teleoperation input (?token=...)", get(ws::upgrade))
             .responds(&[(101, "switching protocols"), (400, "not a WebSocket upgrade request")]),
     ]

@@ -21,7 +21,13 @@ pub fn build() -> Value {
             .map(|name| json!({"name": name, "in": "path", "required": true, "schema": {"type": "string", "minLength": 1, "maxLength": 128}}))
             .collect();
         let has_params = !params.is_empty();
-        if has_params {
+        let params: Vec<Value> = params
+            .into_iter()
+            .chain(r.query.iter().map(|(name, schema, what)| {
+                json!({"name": name, "in": "query", "required": false, "schema": schema, "description": what})
+            }))
+            .collect();
+        if !params.is_empty() {
             op.insert("parameters".into(), Value::Array(params));
         }
         if let Some(schema) = &r.request {

@@ -93,6 +93,7 @@ impl Bench {
             live: broadcast::channel(16).0,
             recordings: Arc::new(Recordings::default()),
             telemetry: None,
+            replay: Arc::new(crate::replay::Catalog::new(&data.join("recordings"))),
             stopping,
             started: std::time::Instant::now(),
             experiments,

@@ -9,10 +9,10 @@
 
 pub mod scan;
 
-use scan::{ChunkRef, Outline, ScanError};
+use scan::{ChunkFailure, ChunkRef, Outline, ScanError};
 use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
-use std::io::{self, BufReader, Read, Seek, SeekFrom};
+use std::io::{self, BufReader};
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
@@ -22,8 +22,6 @@ pub const MAX_WINDOW_S: f64 = 120.0;
 pub const MAX_STATUSES: usize = 3000;
 /// How far back from the asked time a video frame is looked for, seconds.
 pub const FRAME_LOOKBACK_S: f64 = 10.0;
-/// A chunk larger than this (uncompressed) is refused rather than read (ours are about 1 MB).
-const CHUNK_MAX_BYTES: u64 = 256 << 20;
 /// Times asked for are within this many seconds of a recording's start.
 const LATEST_S: f64 = 1.0e7;
 
@@ -474,47 +472,27 @@ impl ChunkFile {
         chunk: &ChunkRef,
         each: &mut dyn FnMut(&str, u64, &[u8]),
     ) -> Result<(), ReplayError> {
-        use mcap::records::{op, Record};
-        let io = |source| ReplayError::Io {
-            id: self.found.info.id.clone(),
-            source,
-        };
-        if chunk.length > CHUNK_MAX_BYTES + 1024 {
-            return Err(self.unreadable(format!("a chunk of {} bytes", chunk.length)));
-        }
-        let mut buf = vec![0u8; chunk.length as usize];
-        self.file.seek(SeekFrom::Start(chunk.offset)).map_err(io)?;
-        self.file.read_exact(&mut buf).map_err(io)?;
-        let Some(body) = buf.get(9..).filter(|_| buf[0] == op::CHUNK) else {
-            return Err(self.unreadable("the outline points at a record that is not a chunk"));
-        };
-        let (header, data) = match mcap::parse_record(op::CHUNK, body) {
-            Ok(Record::Chunk { header, data }) => (header, data),
-            Ok(_) => return Err(self.unreadable("not a chunk record")),
-            Err(e) => return Err(self.unreadable(e)),
-        };
-        if header.uncompressed_size > CHUNK_MAX_BYTES {
-            return Err(self.unreadable(format!(
-                "a chunk of {} bytes uncompressed",
-                header.uncompressed_size
-            )));
-        }
-        let records =
-            mcap::read::ChunkReader::new(header, &data).map_err(|e| self.unreadable(e))?;
-        for record in records {
-            match record.map_err(|e| self.unreadable(e))? {
-                Record::Channel(c) => {
-                    self.channels.insert(c.id, c.topic);
-                }
-                Record::Message { header, data } => {
-                    if let Some(topic) = self.channels.get(&header.channel_id) {
-                        each(topic, header.log_time, &data);
-                    }
-                }
-                _ => {}
+        use mcap::records::Record;
+        let channels = &mut self.channels;
+        let read = scan::chunk_records(&mut self.file, chunk, &mut |record| match record {
+            Record::Channel(c) => {
+                channels.insert(c.id, c.topic);
             }
+            Record::Message { header, data } => {
+                if let Some(topic) = channels.get(&header.channel_id) {
+                    each(topic, header.log_time, &data);
+                }
+            }
+            _ => {}
+        });
+        match read {
+            Ok(()) => Ok(()),
+            Err(ChunkFailure::Io(source)) => Err(ReplayError::Io {
+                id: self.found.info.id.clone(),
+                source,
+            }),
+            Err(ChunkFailure::Bad(why)) => Err(self.unreadable(why)),
         }
-        Ok(())
     }
 }
 

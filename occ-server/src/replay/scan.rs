@@ -22,8 +22,11 @@ pub struct ChunkRef {
     /// Log times of its first and last message (Unix ns).
     pub start_ns: u64,
     pub end_ns: u64,
-    /// Messages in it, from the message index records that follow it (0 until they are read).
+    /// Messages in it, from the message index records that follow it, or counted in the chunk
+    /// itself when it is the last of a file not completed (whose indexes may not be whole yet).
     pub messages: u64,
+    /// Counted in the chunk itself: the message index records that follow it add nothing.
+    pub counted: bool,
 }
 
 impl ChunkRef {
@@ -151,10 +154,11 @@ pub fn outline<R: Read + Seek>(
                 start_ns: u64_at(body, 0),
                 end_ns: u64_at(body, 8),
                 messages: 0,
+                counted: false,
             }),
             // channel id (u16), then the entries' byte length (u32), 16 bytes per message.
             op::MESSAGE_INDEX if body.len() >= 6 => {
-                if let Some(last) = outline.chunks.last_mut() {
+                if let Some(last) = outline.chunks.last_mut().filter(|c| !c.counted) {
                     last.messages += u64::from(u32_at(body, 2)) / 16;
                 }
             }
@@ -179,6 +183,69 @@ pub fn outline<R: Read + Seek>(
         }
         pos = end;
         outline.whole_end = end;
+    }
+    // Not completed: the last chunk's message indexes may be cut or not written yet.
+    if let Some(last) = outline.chunks.last_mut().filter(|c| !c.counted) {
+        let mut n = 0;
+        match chunk_records(r, last, &mut |record| {
+            n += u64::from(matches!(record, mcap::records::Record::Message { .. }))
+        }) {
+            Ok(()) => {
+                last.messages = n;
+                last.counted = true;
+            }
+            Err(ChunkFailure::Io(e)) => return Err(e.into()),
+            // Left as its indexes say; reading it will say what is wrong with it.
+            Err(ChunkFailure::Bad(_)) => {}
+        }
+    }
+    Ok(())
+}
+
+/// A chunk larger than this (uncompressed) is refused rather than read (ours are about 1 MB).
+pub const CHUNK_MAX_BYTES: u64 = 256 << 20;
+
+/// Why a chunk could not be read.
+#[derive(Debug)]
+pub enum ChunkFailure {
+    Io(io::Error),
+    Bad(String),
+}
+
+/// Calls `each` with every record inside `chunk` (decompressed), in order.
+pub fn chunk_records<R: Read + Seek>(
+    r: &mut R,
+    chunk: &ChunkRef,
+    each: &mut dyn FnMut(mcap::records::Record<'_>),
+) -> Result<(), ChunkFailure> {
+    use mcap::records::Record;
+    let bad = |why: String| ChunkFailure::Bad(why);
+    if chunk.length > CHUNK_MAX_BYTES + 1024 {
+        return Err(bad(format!("a chunk of {} bytes", chunk.length)));
+    }
+    let mut buf = vec![0u8; chunk.length as usize];
+    r.seek(SeekFrom::Start(chunk.offset))
+        .map_err(ChunkFailure::Io)?;
+    r.read_exact(&mut buf).map_err(ChunkFailure::Io)?;
+    let Some(body) = buf.get(9..).filter(|_| buf[0] == op::CHUNK) else {
+        return Err(bad(
+            "the outline points at a record that is not a chunk".into()
+        ));
+    };
+    let (header, data) = match mcap::parse_record(op::CHUNK, body) {
+        Ok(Record::Chunk { header, data }) => (header, data),
+        Ok(_) => return Err(bad("not a chunk record".into())),
+        Err(e) => return Err(bad(e.to_string())),
+    };
+    if header.uncompressed_size > CHUNK_MAX_BYTES {
+        return Err(bad(format!(
+            "a chunk of {} bytes uncompressed",
+            header.uncompressed_size
+        )));
+    }
+    let records = mcap::read::ChunkReader::new(header, &data).map_err(|e| bad(e.to_string()))?;
+    for record in records {
+        each(record.map_err(|e| bad(e.to_string()))?);
     }
     Ok(())
 }
@@ -271,7 +338,22 @@ mod tests {
         // Written on: the outline goes on from where it stopped and ends as the full file's.
         let mut grown = o.clone();
         outline(&mut Cursor::new(&bytes), bytes.len() as u64, &mut grown).expect("outline");
-        assert_eq!(grown, outline_of(&bytes));
+        let full = outline_of(&bytes);
+        assert_eq!(grown.messages(), full.messages());
+        assert_eq!(
+            (grown.whole_end, grown.chunks.len(), &grown.channels),
+            (full.whole_end, full.chunks.len(), &full.channels)
+        );
+    }
+
+    #[test]
+    fn a_cut_between_a_chunk_and_its_message_indexes_counts_the_chunk_itself() {
+        let bytes = recording(100);
+        let second = &outline_of(&bytes).chunks[1];
+        let cut = &bytes[..(second.offset + second.length + 20) as usize];
+        let o = outline_of(cut);
+        let (_, kept) = crate::mcap_io::repair_cut(cut).expect("repair");
+        assert_eq!((o.chunks.len(), o.messages() as usize), (2, kept));
     }
 
     #[test]

@@ -24,5 +24,6 @@ mod experiment_live;
 mod experiment_map;
 mod link;
 mod offline_cli;
+mod replay;
 mod router;
 mod ws_watch;
