@@ -40,8 +40,8 @@ pub struct Route {
     pub request: Option<Value>,
     /// Whether that body must be there (an empty body means the defaults otherwise).
     pub body_required: bool,
-    /// Query parameters: name, JSON schema, what it means (all optional).
-    pub query: Vec<(&'static str, Value, &'static str)>,
+    /// Query parameters: name, JSON schema, whether it is required, what it means.
+    pub query: Vec<(&'static str, Value, bool, &'static str)>,
     /// Status codes it answers with and what they mean.
     pub responses: Vec<(u16, &'static str)>,
     pub handler: MethodRouter<Shared>,
@@ -79,8 +79,14 @@ impl Route {
         self.body_required = false;
         self
     }
-    fn query(mut self, name: &'static str, schema: Value, what: &'static str) -> Self {
-        self.query.push((name, schema, what));
+    fn query(
+        mut self,
+        name: &'static str,
+        schema: Value,
+        required: bool,
+        what: &'static str,
+    ) -> Self {
+        self.query.push((name, schema, required, what));
         self
     }
     fn responds(mut self, codes: &[(u16, &'static str)]) -> Self {
@@ -255,11 +261,11 @@ pub fn routes() -> Vec<Route> {
         route(Method::GET, "/recordings/{id}/mcap", "The recording as one MCAP file (for Foxglove and any MCAP reader); one still being written is sent complete up to its last whole chunk", get(recordings::file))
             .responds(&[(200, "the MCAP file (application/x-mcap)"), (404, "unknown recording")]),
         route(Method::GET, "/recordings/{id}/statuses", "The statuses recorded in a time window [from, to) (seconds from the recording's start, at most 120 s, at most 3000 statuses), in time order, with the times of the video frames in it", get(recordings::statuses))
-            .query("from", recording_time_schema(), "window start, seconds from the recording's start (default 0)")
-            .query("to", recording_time_schema(), "window end, seconds from the recording's start (default from + 30)")
+            .query("from", recording_time_schema(), false, "window start, seconds from the recording's start (default 0)")
+            .query("to", recording_time_schema(), false, "window end, seconds from the recording's start (default from + 30)")
             .responds(&[(200, "{recording, vehicle, from, to, statuses: [{t, status}], video: [t], next: where to go on from when cut at 3000 statuses, else null}"), (400, "a time that is not a number"), (404, "unknown recording"), (422, "to not after from, a window over 120 s, a time out of range, or a recording without messages (named)")]),
         route(Method::GET, "/recordings/{id}/video", "The recording's last video frame at or before a time (looked for 10 s back)", get(recordings::video))
-            .query("at", recording_time_schema(), "seconds from the recording's start (required)")
+            .query("at", recording_time_schema(), true, "seconds from the recording's start")
             .responds(&[(200, "{recording, t, format, data (base64)}"), (400, "at missing or not a number"), (404, "unknown recording, or no frame in the 10 s up to at"), (422, "a time out of range, or a recording without messages (named)")]),
         route(Method::GET, "/ws", "WebSocket of live events and teleoperation input (?token=...)", get(ws::upgrade))
             .responds(&[(101, "switching protocols"), (400, "not a WebSocket upgrade request")]),

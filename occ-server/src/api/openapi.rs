@@ -23,8 +23,8 @@ pub fn build() -> Value {
         let has_params = !params.is_empty();
         let params: Vec<Value> = params
             .into_iter()
-            .chain(r.query.iter().map(|(name, schema, what)| {
-                json!({"name": name, "in": "query", "required": false, "schema": schema, "description": what})
+            .chain(r.query.iter().map(|(name, schema, required, what)| {
+                json!({"name": name, "in": "query", "required": required, "schema": schema, "description": what})
             }))
             .collect();
         if !params.is_empty() {

@@ -112,6 +112,10 @@ pub fn outline<R: Read + Seek>(
 ) -> Result<(), ScanError> {
     if outline.whole_end == 0 {
         let mut magic = [0u8; 8];
+        if len < magic.len() as u64 {
+            // Just created: nothing written yet (the writer's buffer holds its first bytes).
+            return Ok(());
+        }
         r.seek(SeekFrom::Start(0))?;
         if read_up_to(r, &mut magic)? < magic.len() || magic != mcap::MAGIC {
             return Err(ScanError::NotMcap);
@@ -219,7 +223,7 @@ pub fn chunk_records<R: Read + Seek>(
     each: &mut dyn FnMut(mcap::records::Record<'_>),
 ) -> Result<(), ChunkFailure> {
     use mcap::records::Record;
-    let bad = |why: String| ChunkFailure::Bad(why);
+    let bad = ChunkFailure::Bad;
     if chunk.length > CHUNK_MAX_BYTES + 1024 {
         return Err(bad(format!("a chunk of {} bytes", chunk.length)));
     }
@@ -361,5 +365,8 @@ mod tests {
         let mut o = Outline::default();
         let err = outline(&mut Cursor::new(b"not an mcap file"), 16, &mut o).unwrap_err();
         assert!(matches!(err, ScanError::NotMcap), "{err}");
+        // A file just created holds nothing yet: an empty outline, not an error.
+        outline(&mut Cursor::new(b""), 0, &mut o).expect("empty");
+        assert_eq!((o.whole_end, o.span_ns()), (0, None));
     }
 }
