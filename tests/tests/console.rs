@@ -3,8 +3,10 @@
 //! Chromium through `web-console/e2e/console.e2e.mjs` (playwright-core with Debian's chromium).
 //!
 //! The script checks: the page loads without console errors; live status updates appear; recording a
-//! demonstration through the page works; learning shows the plots and the error table; executing at
-//! the clicked valve ends with "succeeded" on screen; an API error is shown in words; a ROS 2
+//! demonstration through the page works; replaying the vehicle's telemetry recording of that flying
+//! from the Replay tab moves the 3D view's vehicle and the slider, seeking changes the status shown,
+//! and back to live ends it; learning shows the plots and the error table; executing at the clicked
+//! valve ends with "succeeded" on screen; an API error is shown in words; a ROS 2
 //! vehicle publishing its pose on the vehicle network is drawn where it says and listed watch only. Screenshots of
 //! the main views go to `<target>/console-screenshots/`.
 //!

@@ -161,6 +161,7 @@ try {
   await page.waitForFunction(() => /REC/.test(document.querySelector("#record-state").textContent), null, { timeout: 10000 });
   // Keys go to the page, not to a focused field or button.
   await page.evaluate(() => document.activeElement && document.activeElement.blur());
+  const flownAt = Date.now();
   await page.keyboard.down(" ");
   await page.keyboard.down("w");
   await page.waitForTimeout(1200);
@@ -213,6 +214,71 @@ try {
   await tab("tab-teach");
   log(`recorded ${demoName} (${sent})`);
   await noErrorMessages("recording");
+
+  // 4c. Replay: the Replay tab lists the vehicle's telemetry recording (still being written), opens
+  // it, seeks to just before the flying above and plays at 8x: the 3D view's vehicle moves (its arm
+  // follows the keyboard and the gamepad again) and the slider advances; seeking back shows an
+  // earlier vehicle time; every panel says REPLAY; Back to live returns to live.
+  {
+    const vehicle = await page.evaluate(() => document.querySelector("#vehicle-select").value);
+    await tab("tab-replay");
+    await page.waitForFunction((v) => [...document.querySelectorAll("#replay-select option")].some((o) => o.dataset.vehicle === v), vehicle, { timeout: 10000 });
+    const id = await page.evaluate((v) => [...document.querySelectorAll("#replay-select option")].find((o) => o.dataset.vehicle === v).value, vehicle);
+    check(id, `no recording of ${vehicle} listed`);
+    await page.selectOption("#replay-select", id);
+    await page.click("#replay-open");
+    await page.waitForFunction(() => document.body.classList.contains("replaying") && window.occConsole.state.replay && window.occConsole.state.replay.status, null, { timeout: 10000 });
+    check(await page.locator("#replay-banner").isVisible(), "no REPLAY banner over the 3D view");
+    const info = await (await fetch(`${BASE}/api/v1/recordings/${encodeURIComponent(id)}`)).json();
+    const flyAt = Math.max(0, flownAt / 1000 - info.start_unix_s - 1);
+    check(flyAt < info.duration_s, `the recording (${info.duration_s} s) does not reach the flying (${flyAt.toFixed(1)} s in)`);
+    // A seek is what a drag of the slider does: its value set, its input event fired.
+    const seekTo = (t) => page.evaluate((t) => {
+      const s = document.querySelector("#replay-slider");
+      s.value = String(t);
+      s.dispatchEvent(new Event("input"));
+    }, t);
+    const shownAt = (t) => page.waitForFunction((t) => {
+      const r = window.occConsole.state.replay;
+      return r && Math.abs(r.t - t) < 0.2 && r.statusT > t - 1.5 && r.statusT <= t + 0.1;
+    }, t, { timeout: 10000 });
+    await seekTo(flyAt);
+    await shownAt(flyAt);
+    const drawn = () => page.evaluate((v) => {
+      const m = window.occConsole.view.vehicles.get(v);
+      return { hull: m.group.position.toArray(), gripper: m.gripper.position.toArray() };
+    }, vehicle);
+    const vehicleTime = async () => Number((await page.locator("#status-table").textContent()).match(/vehicle time\s*([\d.]+)/)[1]);
+    const before = await drawn();
+    const sliderBefore = Number(await page.locator("#replay-slider").inputValue());
+    const timeBefore = await vehicleTime();
+    await page.selectOption("#replay-speed", "8");
+    await page.click("#replay-play");
+    await page.waitForTimeout(2500);
+    const after = await drawn();
+    const sliderAfter = Number(await page.locator("#replay-slider").inputValue());
+    await page.click("#replay-play");
+    const timeAfter = await vehicleTime();
+    const dist = (a, b) => Math.hypot(...a.map((c, i) => c - b[i]));
+    check(sliderAfter > sliderBefore + 8, `the slider did not advance at 8x for 2.5 s: ${sliderBefore} -> ${sliderAfter} s`);
+    check(timeAfter > timeBefore + 8, `the status shown did not follow the replay: vehicle time ${timeBefore} -> ${timeAfter} s`);
+    const movedBy = Math.max(dist(after.gripper, before.gripper), dist(after.hull, before.hull));
+    check(movedBy > 0.01, `the replayed vehicle did not move in the 3D view (${(movedBy * 1000).toFixed(1)} mm)`);
+    const table = await page.locator("#status-table").innerText();
+    check(/REPLAY/.test(table) && /REPLAY/.test(await page.locator("#hud-text").innerText()) && /REPLAY/.test(await page.locator("#video-caption").innerText()), `a panel is not marked REPLAY: ${table.slice(0, 120)}`);
+    await shot("console-replay");
+    const back = Math.max(1, flyAt - 20);
+    await seekTo(back);
+    await shownAt(back);
+    await page.waitForFunction((t) => Number(document.querySelector("#status-table").textContent.match(/vehicle time\s*([\d.]+)/)[1]) < t, timeBefore, { timeout: 10000 });
+    const timeBack = await vehicleTime();
+    log(`replay of ${id}: played from ${flyAt.toFixed(1)} s at 8x, slider ${sliderBefore.toFixed(1)} -> ${sliderAfter.toFixed(1)} s, vehicle time ${timeBefore} -> ${timeAfter} s, the vehicle drawn moved ${(movedBy * 1000).toFixed(0)} mm; seek to ${back.toFixed(1)} s shows vehicle time ${timeBack} s`);
+    await page.click("#replay-exit");
+    await page.waitForFunction(() => !document.body.classList.contains("replaying") && document.querySelector("#replay-banner").hidden && !/REPLAY/.test(document.querySelector("#status-table").textContent), null, { timeout: 5000 });
+    await page.waitForFunction((t) => Number(document.querySelector("#status-table").textContent.match(/vehicle time\s*([\d.]+)/)[1]) > t, timeAfter, { timeout: 10000 });
+    log("back to live: the REPLAY marks are gone and the live vehicle time shows again");
+    await noErrorMessages("replay");
+  }
 
   // 5. Learn from the bundled demonstrations with both methods: plots and the error table appear.
   let sources = await page.$$eval("#demo-table tr[data-id]", (rows) => rows.map((r) => r.children[4].textContent.trim()));

@@ -12,6 +12,7 @@ import { initFly } from "./fly.js";
 import { initLink, loadLink, renderStatusAge } from "./link.js";
 import { initMessages } from "./messages.js";
 import { initRecording, renderRecording } from "./recording.js";
+import { initReplay } from "./replay.js";
 import { initSkills, loadSkills, showSkills } from "./skills.js";
 import { connectLive } from "./socket.js";
 import { api, state } from "./state.js";
@@ -53,6 +54,7 @@ initRecording();
 initSkills();
 initAct();
 initExperiment();
+initReplay();
 // action() re-enables its button when done; the recording buttons follow the recording instead.
 afterEachAction(renderRecording);
 

@@ -25,6 +25,7 @@ export const state = {
   commands: new Map(),
   alerts: [], // {vehicle, level, message, at}
   video: null,
+  replay: null, // {id, vehicle, t, status, statusT, frameT}: a recording shown instead of live (replay.js)
 };
 
 /** The API client for the current token (a live binding: importers always see the current one). */

@@ -19,8 +19,9 @@ function gripText(g) {
   return `${open}, holding ${g.valve || "the valve"}: ${fmt(g.grip_force_n, 0)} N clamp${pull}${slid}`;
 }
 
-/** The selected vehicle's latest status, or null. */
+/** The selected vehicle's latest status (the recorded one while replaying), or null. */
 export function currentStatus() {
+  if (state.replay) return state.replay.status;
   const v = state.vehicles.get(state.selected);
   return v && v.status ? v.status : null;
 }
@@ -38,36 +39,41 @@ export function statusAge(v) {
 
 export function renderStatus() {
   const s = currentStatus();
-  const v = state.vehicles.get(state.selected);
+  const replay = state.replay;
+  // While replaying, the readouts are the recording's: its vehicle, no live age.
+  const shown = replay ? replay.vehicle : state.selected;
+  const v = replay ? null : state.vehicles.get(state.selected);
   const angles = s ? (s.rpy && s.rpy.length === 3 ? s.rpy : rpy(s.pose.orientation)) : [NaN, NaN, NaN];
   drawAttitude($("#attitude"), angles[0], angles[1], angles[2]);
   const age = statusAge(v);
   const modePill = $("#mode-pill");
   // A ROS 2 vehicle (through rmw_zenoh) tells its pose only: no mode, arm or thrusters to show.
   const mode = s ? (s.kind === "ros2" ? "ROS 2, watch only" : s.mode) : "—";
-  modePill.textContent = `mode ${mode}`;
+  modePill.textContent = replay ? `REPLAY: mode ${mode}` : `mode ${mode}`;
   modePill.className = `pill ${s ? (s.mode === "hold" ? "warn" : "ok") : ""}`;
   const depth = s ? (Number.isFinite(s.depth_m) ? s.depth_m : s.pose.position[2]) : NaN;
   const speed = s && s.current ? Math.hypot(...s.current) : NaN;
   $("#hud-text").innerHTML = s
     ? [
-        `<b>${state.selected}</b> · ${mode}`,
+        replay ? `<b class="replay-mark">REPLAY</b> <b>${shown}</b> · ${mode}` : `<b>${shown}</b> · ${mode}`,
         `depth   ${fmt(depth, 2)} m`,
         `heading ${fmt((deg(angles[2]) + 360) % 360, 1)}°`,
         `roll ${fmt(deg(angles[0]), 1)}° pitch ${fmt(deg(angles[1]), 1)}°`,
         `gripper ${s.gripper ? `${fmt(100 * s.gripper.opening, 0)}% open${s.gripper.grasped ? " · GRASPED" : ""}` : "—"}`,
         `current ${fmt(speed, 2)} m/s`,
-        `status age ${age ? fmt(age.total, 2) : "—"} s`,
+        replay ? `recorded at ${fmt(replay.statusT, 2)} s` : `status age ${age ? fmt(age.total, 2) : "—"} s`,
       ].join("<br>")
     : "no status yet";
   if (s && s.thrust_n) thrust.update(s.thrust_n);
 
   const rows = s
     ? [
-        ["vehicle", `${state.selected} (${v.alive ? "alive" : "LOST"})`],
+        ["vehicle", replay ? `<b class="replay-mark">REPLAY</b> ${shown}, recording ${replay.id}` : `${shown} (${v.alive ? "alive" : "LOST"})`],
         ["mode", mode],
         ["vehicle time", `${fmt(s.t, 2)} s · seq ${s.seq ?? "—"}`],
-        ["status age", age ? `${fmt(age.total, 2)} s (${fmt(age.down, 2)} s downlink + ${fmt(age.atOcc, 2)} s since it reached the OCC)` : "—"],
+        replay
+          ? ["recorded at", `${fmt(replay.statusT, 2)} s into the recording`]
+          : ["status age", age ? `${fmt(age.total, 2)} s (${fmt(age.down, 2)} s downlink + ${fmt(age.atOcc, 2)} s since it reached the OCC)` : "—"],
         ["position (world)", `${fmtVec(s.pose.position, 2)} m`],
         ["holding station", Array.isArray(s.hold_position) ? `at ${fmtVec(s.hold_position, 2)} m, ${fmt(1000 * Math.hypot(...s.pose.position.map((x, i) => x - s.hold_position[i])), 0)} mm off` : "no (flying)"],
         ["depth", `${fmt(depth, 2)} m`],
@@ -80,6 +86,6 @@ export function renderStatus() {
         ["thrust", s.thrust_n && s.thrust_n.length ? `${fmtVec(s.thrust_n, 0)} N` : "—"],
         ["current", s.current ? `${fmtVec(s.current, 3)} m/s` : "—"],
       ]
-    : [["vehicle", state.selected ? `${state.selected}: no status yet` : "no vehicle seen yet"]];
+    : [["vehicle", shown ? `${shown}: no status yet${replay ? " (REPLAY)" : ""}` : "no vehicle seen yet"]];
   $("#status-table").innerHTML = rows.map(([k, val]) => `<tr><td>${k}</td><td>${val}</td></tr>`).join("");
 }

@@ -31,7 +31,7 @@ function vehicle(id) {
 
 export function selectVehicle(id) {
   state.selected = id;
-  view.select(id);
+  if (!state.replay) view.select(id);
   $("#vehicle-select").value = id;
   for (const fn of selectListeners) fn(id);
 }
@@ -52,7 +52,8 @@ export function onStatusMessage(msg) {
   v.received_s = msg.received_s;
   // A ROS 2 vehicle (watch only) is not chosen for the operator by itself; one of ours is.
   if (!state.selected && msg.status?.kind !== "ros2") selectVehicle(msg.vehicle);
-  view.updateVehicle(msg.vehicle, msg.status);
+  // While a recording is replayed the view shows it; live is drawn again when the replay ends.
+  if (!state.replay) view.updateVehicle(msg.vehicle, msg.status);
 }
 
 /** A pushed liveliness change. */
@@ -83,7 +84,7 @@ export async function refreshVehicles() {
     }
     if (item.status && !v.status) {
       v.status = item.status;
-      view.updateVehicle(item.id, item.status);
+      if (!state.replay) view.updateVehicle(item.id, item.status);
     }
   }
   for (const id of [...state.vehicles.keys()]) {

@@ -4,9 +4,9 @@ import { fmt } from "./geom.js";
 import { state } from "./state.js";
 import { $ } from "./ui.js";
 
-/** A pushed frame: shown when it is from the selected vehicle. */
+/** A pushed frame: shown when it is from the selected vehicle (and no recording is replayed). */
 export function onVideo(msg) {
-  if (msg.vehicle === state.selected) {
+  if (msg.vehicle === state.selected && !state.replay) {
     $("#video").src = `data:image/${msg.format};base64,${msg.data}`;
     $("#video").hidden = false;
     $("#video-none").hidden = true;
@@ -16,7 +16,8 @@ export function onVideo(msg) {
 
 /** The caption: size, format and age of the frame shown. */
 export function renderVideo() {
-  if (state.video) {
+  // While replaying, replay.js writes the caption.
+  if (state.video && !state.replay) {
     const ago = Date.now() / 1000 - state.video.at;
     $("#video-caption").textContent = `video ${state.video.width}x${state.video.height} ${state.video.format}, ${fmt(ago, 1)} s ago`;
   }
