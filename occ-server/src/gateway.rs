@@ -200,6 +200,15 @@ pub fn spawn_event_pump(
                 } => LiveEvent::general(
                     &json!({"type": "alert", "vehicle": vehicle, "level": level, "message": message}),
                 ),
+                GroundEvent::Prediction {
+                    vehicle,
+                    prediction,
+                    gripper,
+                } => LiveEvent::about(
+                    LiveKind::Prediction,
+                    vehicle,
+                    &json!({"type": "prediction", "vehicle": vehicle, "prediction": prediction, "gripper": gripper}),
+                ),
                 // The ground's log says why; the console sees the vehicle's mode change in its status.
                 GroundEvent::Held { .. } => continue,
             };

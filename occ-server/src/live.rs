@@ -22,6 +22,9 @@ pub const MAX_WATCHED: usize = 256;
 pub enum LiveKind {
     Status,
     Video,
+    /// The predictive display's ghost (`GroundEvent::Prediction`): like video, only for clients
+    /// that watch its vehicle (or everything).
+    Prediction,
     /// Commands, alerts, liveliness, link statistics: small, rare, always sent.
     Other,
 }
@@ -118,7 +121,7 @@ impl Watch {
         match event.kind {
             LiveKind::Other => true,
             _ if watched.contains(vehicle.as_ref()) => true,
-            LiveKind::Video => false,
+            LiveKind::Video | LiveKind::Prediction => false,
             LiveKind::Status => {
                 let last = self.last_status_s.get(vehicle).copied();
                 let due = last.is_none_or(|t| now_s - t >= UNWATCHED_STATUS_PERIOD_S);

@@ -31,7 +31,7 @@ pub fn demonstrations(sim: &SimConfig, scene: &Scene) -> Result<DemonstrationSet
 pub fn build(modes: &[Mode]) -> Result<Fixture> {
     let sim = SimConfig::default();
     let demo_scene = Scene::default();
-    let needs_skill = modes.iter().any(|m| *m != Mode::Teleop);
+    let needs_skill = modes.iter().any(|m| !m.is_teleop());
     let demos = if needs_skill {
         demonstrations(&sim, &demo_scene)?
     } else {
@@ -44,7 +44,7 @@ pub fn build(modes: &[Mode]) -> Result<Fixture> {
         let method = match mode {
             Mode::Skill => Method::Udmp,
             Mode::SkillDmp => Method::Dmp,
-            Mode::Teleop => continue,
+            Mode::Teleop | Mode::TeleopPredictive => continue,
         };
         let params = LearnParams {
             method,

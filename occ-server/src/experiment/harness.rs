@@ -5,7 +5,9 @@
 //! simulated operator at its master device in the teleoperation modes. Nothing waits for the wall
 //! clock; a run is a pure function of its spec and seed.
 
-use super::operator::{GripperButton, Operator, OperatorParams, StatusView, VideoView};
+use super::operator::{
+    Aid, GripperButton, Operator, OperatorParams, PredictedView, StatusView, VideoView,
+};
 use super::recording::{Trace, TraceEvent, TraceFrame};
 use super::report::{Condition, Mode, RunRecord, Upload};
 use super::simlink::SimLink;
@@ -210,6 +212,13 @@ impl Station {
                         grasped: status.gripper.grasped,
                     },
                 ),
+                // The predictive display's ghost, as the console draws it.
+                GroundEvent::Prediction { prediction, .. } => {
+                    self.operator.see_prediction(PredictedView {
+                        made_at: t,
+                        ee_base: prediction.ee_base,
+                    })
+                }
                 GroundEvent::Video {
                     meta: Some(meta), ..
                 } => {
@@ -313,7 +322,14 @@ pub fn run_in(
     params.arm_base_in_vehicle =
         Pose::from_isometry(&(sim.vehicle_isometry().inverse() * sim.arm_base_isometry()));
     let mut station = Station {
-        operator: Operator::new(params, spec.seed),
+        operator: Operator::with_aid(
+            params,
+            spec.seed,
+            match c.mode {
+                Mode::TeleopPredictive => Aid::Predictive,
+                _ => Aid::None,
+            },
+        ),
         frames: HashMap::new(),
         trace: spec.record.then(Trace::default),
         failure: None,
@@ -413,7 +429,7 @@ pub fn run_in(
                         );
                     }
                 }
-                Mode::Teleop => {
+                Mode::Teleop | Mode::TeleopPredictive => {
                     if task_start.is_none() {
                         task_start = Some(t);
                         setup_up = (link.uplink.bytes, link.uplink.messages);
@@ -458,7 +474,7 @@ pub fn run_in(
                     }
                 }
             }
-            Mode::Teleop => {
+            Mode::Teleop | Mode::TeleopPredictive => {
                 if task_start.is_some() && station.operator.is_finished() {
                     match station.operator.stats().done_at {
                         Some(_) => completion = task_start.map(|s| t - s),

@@ -35,10 +35,11 @@ pub struct Sweep {
 }
 
 impl Sweep {
-    /// For CI: both modes at 0 and 1 s one-way delay, a good link, the default current, 3 seeds.
+    /// For CI: the skill and both teleoperation modes at 0 and 1 s one-way delay, a good link,
+    /// the default current, 3 seeds.
     pub fn quick() -> Self {
         Self {
-            modes: vec![Mode::Skill, Mode::Teleop],
+            modes: vec![Mode::Skill, Mode::Teleop, Mode::TeleopPredictive],
             delays_s: vec![0.0, 1.0],
             bandwidths_bps: vec![1e6],
             losses: vec![0.0],
@@ -75,7 +76,7 @@ impl Sweep {
         let mut out = Vec::new();
         let cells = self.modes.iter().flat_map(|&mode| {
             let uploads = match mode {
-                Mode::Teleop => vec![None],
+                Mode::Teleop | Mode::TeleopPredictive => vec![None],
                 Mode::Skill if self.first_use => {
                     vec![Some(Upload::BeforeTask), Some(Upload::InTask)]
                 }
@@ -273,11 +274,8 @@ impl std::str::FromStr for McapRequest {
         let [mode, delay, seed] = parts.as_slice() else {
             anyhow::bail!("expected MODE,DELAY,SEED (e.g. teleop,1,0), got {s:?}");
         };
-        let mode = match *mode {
-            "skill" => Mode::Skill,
-            "skill-dmp" => Mode::SkillDmp,
-            "teleop" => Mode::Teleop,
-            other => anyhow::bail!("unknown mode {other:?} (skill, skill-dmp, teleop)"),
+        let Some(mode) = Mode::parse(mode) else {
+            anyhow::bail!("unknown mode {mode:?} (skill, skill-dmp, teleop, teleop-predictive)");
         };
         let delay_s: f64 = delay
             .parse()
@@ -363,12 +361,12 @@ pub fn latency(opts: &LatencyOptions) -> Result<Summary> {
                     .first()
                     .cloned()
                     .unwrap_or_else(|| "moderate".into()),
-                upload: (req.mode != Mode::Teleop).then_some(Upload::BeforeTask),
+                upload: (!req.mode.is_teleop()).then_some(Upload::BeforeTask),
             },
             seed: req.seed,
             record: true,
         };
-        let fixture = if fixture.skills.contains_key(&req.mode) || req.mode == Mode::Teleop {
+        let fixture = if fixture.skills.contains_key(&req.mode) || req.mode.is_teleop() {
             fixture
         } else {
             fixture::build(&[req.mode])?

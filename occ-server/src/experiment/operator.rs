@@ -29,6 +29,14 @@
 //!   grasp shows, check it on a picture taken after it took; if it did not take, or the picture shows
 //!   the jaws off the handle by more than the task allows, open and correct again.
 //!
+//! - With a predictive display ([`Aid::Predictive`], Sheridan 1993; Hu et al. 2016): after each
+//!   movement the operator looks first at the ghost of the arm, which shows where the input already
+//!   sent puts the jaws, against the handle in the latest (delayed) picture, and corrects from it at
+//!   once, without waiting a round trip for the arm's own motion. What the ghost cannot show, the
+//!   vehicle's sway and whether the jaws are really on the handle, it still reads from the delayed
+//!   picture: every grasp waits for a fresh picture taken after the arm came to rest, and every grasp's
+//!   result is seen through the link.
+//!
 //! Pure and deterministic: time is an argument, randomness comes from a seeded ChaCha RNG.
 
 use nalgebra::{Isometry3, UnitQuaternion, Vector3};
@@ -89,6 +97,18 @@ pub struct OperatorParams {
     pub verify_angle_rad: f64,
     /// Grasp attempts before the operator gives up.
     pub max_grasp_attempts: u32,
+    /// With a predictive display: corrections in a row decided on the ghost before the operator
+    /// looks at the delayed picture again.
+    pub max_predicted_moves: u32,
+    /// With a predictive display: the ghost knows the arm, not the vehicle's sway, which moves the
+    /// handle in the arm's frame. The operator reads the sway from the last two pictures (how
+    /// fast the handle moved relative to the vehicle) and acts on the ghost only when the error it
+    /// shows exceeds this many times how far the sway may have taken the handle by the time the
+    /// correction lands (the picture's age plus one latency).
+    pub sway_margin: f64,
+    /// With a predictive display: how long after a movement ends the operator waits for the ghost
+    /// to show it before reading the delayed picture instead (s).
+    pub prediction_wait_s: f64,
     /// Where the manipulator base sits in the vehicle body frame (known mounting geometry).
     pub arm_base_in_vehicle: Pose,
 }
@@ -120,6 +140,9 @@ impl Default for OperatorParams {
             verify_position_m: 0.008,
             verify_angle_rad: 2.4_f64.to_radians(),
             max_grasp_attempts: 5,
+            max_predicted_moves: 4,
+            prediction_wait_s: 0.5,
+            sway_margin: 2.0,
             arm_base_in_vehicle: Pose::IDENTITY,
         }
     }
@@ -150,6 +173,24 @@ pub struct VideoView {
     pub target_in_vehicle: Pose,
     /// The jaws (tool centre point) in the same picture.
     pub jaws_in_vehicle: Pose,
+}
+
+/// The predictive display's ghost as the operator reads it: where the input already sent puts the
+/// jaws (manipulator base frame), and when the ghost was drawn (ground clock).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PredictedView {
+    pub made_at: f64,
+    pub ee_base: Pose,
+}
+
+/// What the operator's console offers beyond the delayed picture.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Aid {
+    /// The delayed picture only.
+    None,
+    /// A predictive display: the ghost arm over the delayed picture (`shared::models::predict`).
+    Predictive,
 }
 
 /// Gripper button state.
@@ -204,6 +245,8 @@ pub struct OperatorStats {
     pub clutches: u32,
     /// Times the gripper was closed.
     pub grasp_attempts: u32,
+    /// Of the aimed movements, those decided on the predictive display's ghost.
+    pub predicted_moves: u32,
     /// Grasps that took but that the check on the next picture showed off the handle (re-tried).
     pub rejected_grasps: u32,
     /// Device samples produced (one per `step`).
@@ -276,12 +319,21 @@ pub struct Operator {
     gripper: GripperButton,
     statuses: VecDeque<StatusView>,
     video: Option<VideoView>,
+    /// The picture before `video`, to see whether the handle holds still relative to the vehicle.
+    previous_video: Option<VideoView>,
     stats: OperatorStats,
     last_t: f64,
     /// The one-way latency the console shows (age of the newest status on arrival); the operator
     /// assumes the uplink takes as long, so a result can show only in frames stamped one latency
     /// after the hand stopped.
     latency_s: f64,
+    aid: Aid,
+    /// The predictive display's latest ghost.
+    prediction: Option<PredictedView>,
+    /// The end of the last movement, while the ghost has not yet been consulted about it.
+    look_ahead: Option<f64>,
+    /// Corrections decided on the ghost since the last look at the delayed picture.
+    predicted_in_a_row: u32,
 }
 
 /// The handle's grasp pose relative to the jaws, both in one frame: position offset, and the rotation
@@ -304,7 +356,16 @@ pub const MINIMUM_JERK_PEAK: f64 = 1.875;
 
 impl Operator {
     pub fn new(params: OperatorParams, seed: u64) -> Self {
+        Self::with_aid(params, seed, Aid::None)
+    }
+
+    /// An operator whose console offers `aid`.
+    pub fn with_aid(params: OperatorParams, seed: u64, aid: Aid) -> Self {
         Self {
+            aid,
+            prediction: None,
+            look_ahead: None,
+            predicted_in_a_row: 0,
             params,
             rng: ChaCha8Rng::seed_from_u64(seed),
             state: State::Waiting {
@@ -318,6 +379,7 @@ impl Operator {
             gripper: GripperButton::Open,
             statuses: VecDeque::new(),
             video: None,
+            previous_video: None,
             stats: OperatorStats::default(),
             last_t: 0.0,
             latency_s: 0.0,
@@ -373,10 +435,17 @@ impl Operator {
         }
     }
 
+    /// The predictive display drew a new ghost (ignored without [`Aid::Predictive`]).
+    pub fn see_prediction(&mut self, view: PredictedView) {
+        if self.aid == Aid::Predictive {
+            self.prediction = Some(view);
+        }
+    }
+
     /// A video frame arrived on the screen.
     pub fn see_video(&mut self, _now: f64, frame: VideoView) {
         if self.video.is_none_or(|v| v.stamp < frame.stamp) {
-            self.video = Some(frame);
+            self.previous_video = self.video.replace(frame);
         }
     }
 
@@ -416,6 +485,21 @@ impl Operator {
                 result_seen_at,
                 need_fresh,
             } => {
+                if let Some(moved_at) = self.look_ahead {
+                    // Predictive display: the ghost shows the movement's result at once.
+                    let drawn = self.prediction.is_some_and(|p| p.made_at >= moved_at);
+                    if !drawn && t - moved_at < self.params.prediction_wait_s {
+                        return false;
+                    }
+                    self.look_ahead = None;
+                    if let Some(action) = drawn.then(|| self.decide_predicted()).flatten() {
+                        self.state = State::Reacting {
+                            until: t + self.params.reaction_time_s,
+                            action,
+                        };
+                    }
+                    return true;
+                }
                 let Some(latest) = self.statuses.back().copied() else {
                     return false;
                 };
@@ -504,6 +588,9 @@ impl Operator {
                     result_seen_at: None,
                     need_fresh: false,
                 };
+                if self.aid == Aid::Predictive {
+                    self.look_ahead = Some(end);
+                }
                 true
             }
             State::Grasping { since } => {
@@ -611,6 +698,7 @@ impl Operator {
     /// then placed by the newest status (dead reckoning), good enough for a correction but not for a
     /// grasp: `None` means "on the handle, but wait for a fresh picture before closing".
     fn decide(&mut self, since: f64) -> Option<Action> {
+        self.predicted_in_a_row = 0;
         let (Some(status), Some(video)) = (self.statuses.back().copied(), self.video) else {
             return Some(Action::Move {
                 hand_delta: Vector3::zeros(),
@@ -632,6 +720,55 @@ impl Operator {
         {
             return fresh.then_some(Action::Grasp);
         }
+        Some(Action::Move {
+            hand_delta: pos_err / self.params.k_arm,
+            rot_delta: rot_err,
+        })
+    }
+
+    /// What the predictive display calls for: the ghost's jaws against the handle in the latest
+    /// picture (whatever its age: the ghost is drawn over it), read with the same perception error.
+    /// A correction when they are apart; `None` when they are together (then the delayed picture
+    /// decides whether to grasp), when there is no picture yet, or after `max_predicted_moves`
+    /// corrections in a row on the ghost alone, or when the error is within what the vehicle's sway
+    /// (which the ghost does not know) may have moved the handle since the picture.
+    fn decide_predicted(&mut self) -> Option<Action> {
+        let (Some(ghost), Some(video)) = (self.prediction, self.video) else {
+            return None;
+        };
+        if self.predicted_in_a_row >= self.params.max_predicted_moves {
+            return None;
+        }
+        let base_in_vehicle: Isometry3<f64> = self.params.arm_base_in_vehicle.to_isometry();
+        let target = base_in_vehicle.inverse() * video.target_in_vehicle.to_isometry();
+        let (pos_err, rot_err) = offset(&target, &ghost.ee_base.to_isometry());
+        let pos_err = pos_err + self.gauss3(self.params.perception_sd_m);
+        let rot_err = rot_err + self.gauss3(self.params.perception_sd_rad);
+        if pos_err.norm() < self.params.accept_position_m
+            && rot_err.norm() < self.params.accept_angle_rad
+        {
+            return None;
+        }
+        // The vehicle sways: the handle moves in the arm's frame, and the ghost cannot know where
+        // it will be. Two pictures tell how fast; an error smaller than the sway's reach is the
+        // delayed picture's to judge.
+        let Some(before) = self.previous_video else {
+            return None;
+        };
+        let gap = video.stamp - before.stamp;
+        let moved =
+            (video.target_in_vehicle.translation() - before.target_in_vehicle.translation()).norm();
+        let sway_speed = if gap > 0.0 {
+            moved / gap
+        } else {
+            f64::INFINITY
+        };
+        let reach = sway_speed * ((self.last_t - video.stamp).max(0.0) + self.latency_s);
+        if pos_err.norm() <= self.params.sway_margin * reach {
+            return None;
+        }
+        self.predicted_in_a_row += 1;
+        self.stats.predicted_moves += 1;
         Some(Action::Move {
             hand_delta: pos_err / self.params.k_arm,
             rot_delta: rot_err,

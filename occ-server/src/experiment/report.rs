@@ -18,6 +18,10 @@ pub enum Mode {
     /// Direct teleoperation by the simulated operator through the master device.
     #[serde(rename = "teleop")]
     Teleop,
+    /// The same operator with a predictive display: the ghost of the arm where the input already
+    /// sent puts it (`shared::models::predict`, computed by the ground core).
+    #[serde(rename = "teleop-predictive")]
+    TeleopPredictive,
 }
 
 impl Mode {
@@ -26,10 +30,28 @@ impl Mode {
             Mode::Skill => "skill",
             Mode::SkillDmp => "skill-dmp",
             Mode::Teleop => "teleop",
+            Mode::TeleopPredictive => "teleop-predictive",
         }
     }
 
-    pub const ALL: [Mode; 3] = [Mode::Skill, Mode::SkillDmp, Mode::Teleop];
+    /// Whether the simulated operator flies the task through the master device.
+    pub fn is_teleop(self) -> bool {
+        matches!(self, Mode::Teleop | Mode::TeleopPredictive)
+    }
+
+    /// Every mode, in the order of the outputs (new modes last, so that the runs of the others
+    /// keep their order and seeds).
+    pub const ALL: [Mode; 4] = [
+        Mode::Skill,
+        Mode::SkillDmp,
+        Mode::Teleop,
+        Mode::TeleopPredictive,
+    ];
+
+    /// The mode of its name in the outputs.
+    pub fn parse(name: &str) -> Option<Mode> {
+        Mode::ALL.into_iter().find(|m| m.as_str() == name)
+    }
 }
 
 /// When a skill run uploads its skill.
@@ -293,7 +315,7 @@ mod tests {
                 bandwidth_bps: 1e6,
                 loss: 0.0,
                 current: "moderate".into(),
-                upload: (mode != Mode::Teleop).then_some(Upload::BeforeTask),
+                upload: (!mode.is_teleop()).then_some(Upload::BeforeTask),
             },
             seed,
             success,

@@ -73,6 +73,14 @@ pub enum GroundEvent {
         level: AlertLevel,
         message: String,
     },
+    /// The predictive display: where the teleoperation input already sent will put the arm and
+    /// the vehicle (`shared::models::predict`), made for every sample sent and for every status
+    /// while a vehicle is flown; `gripper` is the gripper command last sent.
+    Prediction {
+        vehicle: String,
+        prediction: Box<shared::models::predict::Prediction>,
+        gripper: Option<shared::wire::protocol::GripperCommand>,
+    },
     /// The vehicle was told to hold because its teleoperation input stopped or its console left.
     Held {
         vehicle: String,

@@ -168,14 +168,8 @@ impl AgentCore {
                 }
                 // The deadman (enabling) switch released = the clutch: the mapping goes idle and
                 // the arm holds; teleoperation resumes from the next engaged sample.
-                let sample = MasterSample {
-                    position: input.master,
-                    orientation: input.master_orientation,
-                    target: input.target,
-                    engaged: input.deadman,
-                };
                 self.activity = Activity::Teleop(TeleopState {
-                    sample,
+                    sample: input.master_sample(),
                     gripper: input.gripper,
                     received_at: Some(now),
                 });

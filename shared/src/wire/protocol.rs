@@ -219,6 +219,17 @@ impl TeleopSample {
         }
     }
 
+    /// The master-device sample the mapping (`shared::models::teleop`) reads: the enabling switch
+    /// is its clutch. The vehicle applies it, the ground's predictive display replays it.
+    pub fn master_sample(&self) -> crate::models::teleop::MasterSample {
+        crate::models::teleop::MasterSample {
+            position: self.master,
+            orientation: self.master_orientation,
+            target: self.target,
+            engaged: self.deadman,
+        }
+    }
+
     /// Finite, inside the master's workspace, with a usable orientation.
     pub fn check(&self) -> Result<(), TeleopSampleError> {
         if self

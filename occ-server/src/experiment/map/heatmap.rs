@@ -37,6 +37,7 @@ fn method_name(m: Mode) -> &'static str {
         Mode::Skill => "UDMP",
         Mode::SkillDmp => "DMP baseline [12]",
         Mode::Teleop => "teleoperation",
+        Mode::TeleopPredictive => "teleoperation, predictive display",
     }
 }
 

@@ -101,12 +101,17 @@ impl GroundCore {
             self.on_run(now, vehicle, boot, &status.commands);
         }
         self.raise(alerts);
+        // Only our own vehicles are flown, so only their status anchors a prediction.
+        let prediction = verified
+            .then(|| self.predict_status(now, vehicle, &status))
+            .flatten();
         self.out.events.push(GroundEvent::Status {
             vehicle: vehicle.to_string(),
             status: Box::new(status),
             raw,
             received_s: now,
         });
+        self.out.events.extend(prediction);
     }
 
     pub(super) fn on_alive(&mut self, now: f64, vehicle: &str, alive: bool) {

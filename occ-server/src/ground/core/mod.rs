@@ -8,6 +8,7 @@
 //! simulated clock run the same decisions.
 
 mod downlink;
+mod predict;
 mod recovery;
 mod ros2;
 pub use ros2::{ros2_status, Ros2Refusals};
@@ -183,6 +184,8 @@ pub struct GroundCore {
     next_seq: u64,
     /// The work site as the ground knows it: `GET /scene`, and what executes are checked against.
     scene: Scene,
+    /// The predictive display's model of each vehicle (`predict`).
+    flying: HashMap<String, predict::Flying>,
     out: GroundOutput,
 }
 
@@ -211,6 +214,7 @@ impl GroundCore {
             run_id: first_seq,
             next_seq: first_seq,
             scene,
+            flying: HashMap::new(),
             out: GroundOutput::default(),
         }
     }

@@ -38,6 +38,9 @@ impl GroundCore {
                 self.changed(c);
             }
         }
+        if let Command::Teleop(sample) = command.as_ref() {
+            self.predict_sent(now, vehicle, sample);
+        }
         self.transmit(now, vehicle, &id, &command);
         id
     }
