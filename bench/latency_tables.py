@@ -13,7 +13,7 @@ import sys
 from collections import defaultdict
 
 FIRST_USE = "skill, first use"
-MODES = ["skill", FIRST_USE, "skill-dmp", "teleop"]
+MODES = ["skill", FIRST_USE, "skill-dmp", "teleop", "teleop-predictive"]
 
 
 def load(path):
@@ -85,22 +85,41 @@ def main():
         m, bw, loss, cur = key
         print(f"| {m} | {bw:.0e} | {loss:g} | {cur} | {100 * s['ok'] / s['runs']:.0f} % | {fmt_time(s['time'])} | {s['up']:.0f} | {s['err_mm']:.1f} |")
 
-    print("\nTeleoperation's success (successful / runs, median time of the successful ones) by downlink and current, loss pooled:\n")
-    print("| downlink | current | " + " | ".join(f"{d:g} s" for d in delays) + " |")
-    print("|---:|---|" + "---:|" * len(delays))
-    grid = defaultdict(list)
-    for r in rows:
-        if r["mode"] == "teleop":
-            grid[(r["bandwidth_bps"], r["current"], r["delay_s"])].append(r)
-    for bw in sorted({k[0] for k in grid}):
-        for cur in sorted({k[1] for k in grid}):
-            cells_txt = []
-            for d in delays:
-                s = summary(grid[(bw, cur, d)])
-                t = f" ({s['time']:.0f} s)" if s["time"] is not None else ""
-                cells_txt.append(f"{s['ok']}/{s['runs']}{t}")
-            print(f"| {bw:.0e} | {cur} | " + " | ".join(cells_txt) + " |")
+    for tele in ("teleop", "teleop-predictive"):
+        grid = defaultdict(list)
+        for r in rows:
+            if r["mode"] == tele:
+                grid[(r["bandwidth_bps"], r["current"], r["delay_s"])].append(r)
+        if not grid:
+            continue
+        print(f"\n{tele}: success (successful / runs, median time of the successful ones) by downlink and current, loss pooled:\n")
+        print("| downlink | current | " + " | ".join(f"{d:g} s" for d in delays) + " |")
+        print("|---:|---|" + "---:|" * len(delays))
+        for bw in sorted({k[0] for k in grid}):
+            for cur in sorted({k[1] for k in grid}):
+                cells_txt = []
+                for d in delays:
+                    s = summary(grid[(bw, cur, d)])
+                    t = f" ({s['time']:.0f} s)" if s["time"] is not None else ""
+                    cells_txt.append(f"{s['ok']}/{s['runs']}{t}")
+                print(f"| {bw:.0e} | {cur} | " + " | ".join(cells_txt) + " |")
 
+    # The product's goal against the predictive display: at 1 s and 3 s one way, the skill's
+    # median time at most half of teleop-predictive's, at least 10x fewer uplink bytes, success
+    # at least 98 %.
+    for d in (1.0, 3.0):
+        sk, tp = pooled.get(("skill", d)), pooled.get(("teleop-predictive", d))
+        if not sk or not tp or sk["time"] is None or tp["time"] is None:
+            continue
+        ok = 100 * sk["ok"] / sk["runs"]
+        met = sk["time"] <= 0.5 * tp["time"] and tp["up"] >= 10 * sk["up"] and ok >= 98
+        print(f"\nProduct goal at {d:g} s: skill {sk['time']:.1f} s vs teleop-predictive {tp['time']:.1f} s"
+              f" (ratio {sk['time'] / tp['time']:.2f}, goal <= 0.5); uplink {sk['up']:.0f} B vs {tp['up']:.0f} B"
+              f" = {tp['up'] / sk['up']:.0f}x (goal >= 10x); skill success {ok:.0f} % (goal >= 98 %):"
+              f" {'met' if met else 'NOT met'}")
+
+    if ("skill", 0.0) not in pooled or ("teleop", 0.0) not in pooled:
+        return
     sk0, sk3, tp0, tp3 = pooled[("skill", 0.0)], pooled[("skill", top)], pooled[("teleop", 0.0)], pooled[("teleop", top)]
     rtt = 2 * top
     print(f"\nGoals at {top:g} s: skill success {sk3['ok']}/{sk3['runs']} = {100 * sk3['ok'] / sk3['runs']:.0f} %;"
@@ -121,6 +140,8 @@ def main():
                 ratios.append((s["time"], 1.1 * (z["time"] + rtt)))
         ok = [r["completion_time_s"] for r in rows if r["mode"] == mode and r["delay_s"] == top and r["success"]]
         failed = [r for r in rows if r["mode"] == mode and r["delay_s"] == top and not r["success"]]
+        if not ratios:
+            continue
         print(f"{mode} at {top:g} s: per cell median {min(a for a, _ in ratios):.1f}-{max(a for a, _ in ratios):.1f} s vs allowed "
               f"{min(b for _, b in ratios):.2f}-{max(b for _, b in ratios):.2f} s, every cell within: {all(a <= b for a, b in ratios)}; "
               f"slowest successful run {max(ok):.1f} s")

@@ -208,6 +208,59 @@ try {
   });
   await page.waitForFunction(() => /no gamepad/.test(document.querySelector("#gamepad-state").textContent), null, { timeout: 5000 });
 
+  // 4c. The predictive display (docs/console.md): over a link of 1 s each way, the dead-man and 's'
+  // fly the arm back towards the vehicle; at once a translucent ghost leads the live (delayed)
+  // arm, with its horizon and last disagreement under the HUD; when the input stops the ghost meets
+  // the live arm. Then 'w' brings the master (and so the arm) back where it was for the next steps.
+  {
+    const headers = { Authorization: `Bearer ${TOKEN}`, "Content-Type": "application/json" };
+    const saved = await (await fetch(`${BASE}/api/v1/link`, { headers })).json();
+    const slow = JSON.parse(JSON.stringify(saved));
+    for (const d of ["uplink", "downlink"]) {
+      slow[d].delay_ms = 1000;
+      slow[d].jitter_ms = 0;
+    }
+    let res = await fetch(`${BASE}/api/v1/link`, { method: "PUT", headers, body: JSON.stringify(slow) });
+    check(res.ok, `PUT /api/v1/link (1 s delay): ${res.status} ${await res.text()}`);
+    await page.waitForTimeout(2500);
+    const vid = await page.evaluate(() => document.querySelector("#vehicle-select").value);
+    const ghost = (id) => window.occConsole.view.ghostState(id);
+    // The ghost of the flights before has gone (nothing is flown now).
+    await page.waitForFunction((id) => window.occConsole.view.ghostState(id)?.visible !== true, vid, { timeout: 15000 });
+    const masterX = async () => Number((await page.locator("#master-readout").innerText()).match(/master x (-?[\d.]+) cm/)[1]);
+    const x0 = await masterX();
+    await page.evaluate(() => document.activeElement && document.activeElement.blur());
+    await page.keyboard.down(" ");
+    await page.keyboard.down("s");
+    await page.waitForFunction((id) => {
+      const g = window.occConsole.view.ghostState(id);
+      return g && g.visible && g.flying && g.gap_m > 0.03;
+    }, vid, { timeout: 10000 });
+    const lead = await page.evaluate(ghost, vid);
+    const readout = await page.locator("#prediction-readout").innerText();
+    check(/s ahead · last disagreement/.test(readout), `the prediction readout says ${JSON.stringify(readout)}`);
+    check(lead.horizon_s >= 1.0, `the ghost reaches ${lead.horizon_s} s ahead over a 1 s link`);
+    await page.keyboard.up("s");
+    await page.waitForTimeout(300);
+    await shot("console-fly-predictive");
+    await page.keyboard.up(" ");
+    await page.waitForFunction((id) => {
+      const g = window.occConsole.view.ghostState(id);
+      return g && !g.flying && g.gap_m !== null && g.gap_m < 0.01;
+    }, vid, { timeout: 20000 });
+    const met = await page.evaluate(ghost, vid);
+    await page.keyboard.down(" ");
+    await page.keyboard.down("w");
+    await page.waitForFunction((x) => Number(document.querySelector("#master-readout").innerText.match(/master x (-?[\d.]+) cm/)[1]) >= x, x0, { timeout: 10000 });
+    await page.keyboard.up("w");
+    await page.keyboard.up(" ");
+    log(`predictive display: ghost ${(lead.gap_m * 100).toFixed(1)} cm ahead of the live arm, horizon ${lead.horizon_s.toFixed(1)} s ("${readout}"); input stopped: it meets the live arm within ${(met.gap_m * 1000).toFixed(1)} mm (last disagreement ${met.disagreement_m === null ? "none" : (met.disagreement_m * 1000).toFixed(0) + " mm"})`);
+    await page.waitForFunction((id) => !window.occConsole.view.ghostState(id).flying, vid, { timeout: 20000 });
+    res = await fetch(`${BASE}/api/v1/link`, { method: "PUT", headers, body: JSON.stringify(saved) });
+    check(res.ok, `PUT /api/v1/link (restored): ${res.status} ${await res.text()}`);
+    await page.waitForTimeout(2500);
+  }
+
   await page.click("[data-mode=station_keeping]");
   await page.waitForFunction(() => /station_keeping/.test(document.querySelector("#mode-pill").textContent), null, { timeout: 15000 });
   await tab("tab-teach");
@@ -399,21 +452,21 @@ try {
     log(`valve-3 moved 0.2 m across its panel: the console drew it there; open water refused (${off.status})`);
   }
 
-  // 6b. The Experiment tab runs the quick preset (one seed per cell: 4 runs) on the server: its
-  // progress shows at once, then the two figures (served by the server) and the table of 4 cells.
+  // 6b. The Experiment tab runs the quick preset (one seed per cell: 6 runs) on the server: its
+  // progress shows at once, then the two figures (served by the server) and the table of 6 cells.
   await tab("tab-experiment");
   await page.selectOption("#exp-preset", "quick");
   await page.fill("#exp-seeds", "1");
   const expStart = Date.now();
   await page.click("#exp-start");
-  await page.waitForFunction(() => /of 4 runs done/.test(document.querySelector("#exp-state").textContent), null, { timeout: 10000 });
+  await page.waitForFunction(() => /of 6 runs done/.test(document.querySelector("#exp-state").textContent), null, { timeout: 10000 });
   log(`experiment started: ${await page.locator("#exp-state").innerText()}`);
   await page.waitForFunction(() => document.body.dataset.experiment === "done", null, { timeout: 180000 });
   await page.waitForFunction(() => [...document.querySelectorAll("#exp-figures img")].filter((i) => i.complete && i.naturalWidth > 0).length === 2, null, { timeout: 10000 });
   const cells = await page.locator("#exp-table tr").count() - 1;
-  check(cells === 4, `the experiment's table has ${cells} cells, want 4`);
+  check(cells === 6, `the experiment's table has ${cells} cells, want 6`);
   const expText = await page.locator("#exp-state").innerText();
-  check(/4 cells/.test(expText), `the Experiment tab says ${expText}`);
+  check(/6 cells/.test(expText), `the Experiment tab says ${expText}`);
   log(`experiment done in ${((Date.now() - expStart) / 1000).toFixed(1)} s: ${expText}; 2 figures shown`);
   await shot("console-experiment");
 

@@ -2,6 +2,7 @@
 //! variant (`Command::Experiment(ExperimentArgs)`) and one call (`run`).
 
 use super::map::{self, MapOptions, MapSweep};
+use super::report::Mode;
 use super::{latency, LatencyOptions, McapRequest, Sweep};
 use anyhow::Result;
 use clap::{Args, Subcommand};
@@ -47,9 +48,15 @@ pub struct MapArgs {
 
 #[derive(Debug, Args)]
 pub struct LatencyArgs {
-    /// quick (CI: skill and teleop at 0 and 1 s, 3 seeds) or full (the sweep, 10 seeds).
+    /// quick (CI: skill, teleop and teleop-predictive at 0 and 1 s, 3 seeds) or full (the issue's
+    /// sweep, 10 seeds).
     #[arg(long, default_value = "quick")]
     pub preset: String,
+    /// Only these of the preset's modes, comma-separated (skill, skill-dmp, teleop,
+    /// teleop-predictive): each run is a function of its cell and seed, so a subset's runs are the
+    /// whole sweep's.
+    #[arg(long, value_delimiter = ',')]
+    pub modes: Option<Vec<String>>,
     /// Output folder: summary.json, runs.csv, runs.json, time_vs_delay.svg, success_vs_delay.svg.
     #[arg(long)]
     pub out: PathBuf,
@@ -95,6 +102,22 @@ pub fn run(args: &ExperimentArgs) -> Result<()> {
                 anyhow::ensure!(n > 0, "--seeds must be at least 1");
                 sweep.seeds = n;
             }
+            if let Some(names) = &a.modes {
+                let mut modes = Vec::new();
+                for name in names {
+                    let Some(mode) = Mode::parse(name) else {
+                        anyhow::bail!(
+                            "unknown mode {name:?} (skill, skill-dmp, teleop, teleop-predictive)"
+                        );
+                    };
+                    modes.push(mode);
+                }
+                sweep.modes.retain(|m| modes.contains(m));
+                anyhow::ensure!(
+                    !sweep.modes.is_empty(),
+                    "--modes names none of the preset's modes"
+                );
+            }
             let opts = LatencyOptions {
                 sweep,
                 out: a.out.clone(),
@@ -106,7 +129,7 @@ pub fn run(args: &ExperimentArgs) -> Result<()> {
             let summary = latency(&opts)?;
             for row in &summary.rows {
                 println!(
-                    "{:<9} delay {:>4} s  bw {:>9} bit/s  loss {:>4}  {:<8}  runs {:>2}  success {:>5.1} %  median time {}  uplink {:>9.0} B  error {:.1} mm",
+                    "{:<17} delay {:>4} s  bw {:>9} bit/s  loss {:>4}  {:<8}  runs {:>2}  success {:>5.1} %  median time {}  uplink {:>9.0} B  error {:.1} mm",
                     row.mode.as_str(),
                     row.delay_s,
                     row.bandwidth_bps,

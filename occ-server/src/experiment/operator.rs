@@ -991,13 +991,54 @@ mod tests {
     /// The same with a given plant, a video stream that sends a frame stamped t only when
     /// `video_on(t)`, for at most `duration` seconds; returns the operator and the plant.
     fn run_with(
-        mut plant: Plant,
+        plant: Plant,
         delay: f64,
         seed: u64,
         video_on: impl Fn(f64) -> bool,
         duration: f64,
     ) -> (Operator, Plant) {
-        let mut op = Operator::new(OperatorParams::default(), seed);
+        run_aided(plant, delay, seed, Aid::None, video_on, duration)
+    }
+
+    /// The ideal predictive display of this plant: every hand sample moves the ghost by the
+    /// mapping's increment the moment it is sent (what the plant will do once it arrives).
+    struct Ghost {
+        k_arm: f64,
+        last: Option<HandSample>,
+        pose: Isometry3<f64>,
+    }
+
+    impl Ghost {
+        fn sent(&mut self, h: HandSample) {
+            if let Some(prev) = self.last {
+                if h.engaged && prev.engaged {
+                    let d = Vector3::from(h.position) - Vector3::from(prev.position);
+                    self.pose.translation.vector += self.k_arm * d;
+                    let q = Pose::new([0.0; 3], h.orientation).rotation();
+                    let qp = Pose::new([0.0; 3], prev.orientation).rotation();
+                    self.pose.rotation = q * qp.inverse() * self.pose.rotation;
+                }
+            }
+            self.last = Some(h);
+        }
+    }
+
+    /// [`run_with`] with the console's `aid`: with a predictive display the operator sees the
+    /// plant's ghost after every sample it sends.
+    fn run_aided(
+        mut plant: Plant,
+        delay: f64,
+        seed: u64,
+        aid: Aid,
+        video_on: impl Fn(f64) -> bool,
+        duration: f64,
+    ) -> (Operator, Plant) {
+        let mut op = Operator::with_aid(OperatorParams::default(), seed, aid);
+        let mut ghost = Ghost {
+            k_arm: plant.k_arm,
+            last: None,
+            pose: plant.cmd,
+        };
         let dt = 0.01;
         for k in 0..(duration / dt) as u64 {
             let t = k as f64 * dt;
@@ -1041,6 +1082,11 @@ mod tests {
             if k % 4 == 0 {
                 let h = op.step(t);
                 plant.uplink.push_back((t + delay, h));
+                ghost.sent(h);
+                op.see_prediction(PredictedView {
+                    made_at: t,
+                    ee_base: Pose::from_isometry(&ghost.pose),
+                });
             }
             if op.is_finished() {
                 break;
@@ -1105,6 +1151,59 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn a_predictive_display_saves_round_trips_on_free_motion_but_not_on_the_grasp() {
+        // With the ghost the operator corrects its own hand's errors at once; it still waits a
+        // round trip for the picture before each grasp and for the grasp's result. Without sway
+        // (this plant's handle holds still) and with an instant plant every correction is seen
+        // in the ghost, so at delay d: T = T(0) + d + (looks + grasps) 2d, looks <= grasps + 1.
+        for seed in [1, 2, 3] {
+            let aided = |delay: f64| {
+                let (op, plant) = run_aided(
+                    Plant::new(0.0),
+                    delay,
+                    seed,
+                    Aid::Predictive,
+                    |_| true,
+                    300.0,
+                );
+                (op.stats(), plant.error())
+            };
+            let (s0, _) = aided(0.0);
+            let t0 = s0.done_at.expect("finishes at zero delay");
+            for delay in [1.0, 3.0] {
+                let (plain, _, _) = run(delay, 0.0, seed);
+                let plain = plain.expect("the unaided operator finishes");
+                let (s, (pe, ae)) = aided(delay);
+                let t = s
+                    .done_at
+                    .unwrap_or_else(|| panic!("seed {seed} d {delay}: {s:?}"));
+                assert!(pe < 0.01 && ae < 3f64.to_radians(), "{pe} m {ae} rad");
+                assert!(s.predicted_moves >= 1, "{s:?}");
+                assert!(
+                    t < plain,
+                    "seed {seed} d {delay}: {t} s aided, {plain} s unaided"
+                );
+                // The round trips it still waits: one per grasp attempt and one per look at the
+                // delayed picture before a grasp.
+                let waits = (t - t0 - delay) / (2.0 * delay);
+                assert!(
+                    waits <= f64::from(2 * s.grasp_attempts) + 1.0 + 0.2,
+                    "seed {seed} d {delay}: {waits:.2} round trips, {s:?}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn the_predictive_operator_repeats_exactly() {
+        let go = || {
+            let (op, plant) = run_aided(Plant::new(0.15), 1.0, 7, Aid::Predictive, |_| true, 300.0);
+            (op.stats(), plant.error())
+        };
+        assert_eq!(go(), go());
     }
 
     #[test]

@@ -71,10 +71,10 @@ async fn the_api_runs_the_latency_experiment_in_the_background_one_at_a_time() {
         StatusCode::UNPROCESSABLE_ENTITY
     );
 
-    // The quick preset with one seed per cell: 4 runs.
+    // The quick preset with one seed per cell: 6 runs.
     let (s, v) = post(Some(json!({"preset": "quick", "seeds": 1})), true).await;
     assert_eq!(s, StatusCode::ACCEPTED, "{v}");
-    assert_eq!(v["running"]["runs"], 4, "{v}");
+    assert_eq!(v["running"]["runs"], 6, "{v}");
     assert_eq!(v["running"]["preset"], "quick");
     let (s, v) = post(None, true).await;
     assert_eq!(s, StatusCode::CONFLICT, "{v}");
@@ -87,7 +87,7 @@ async fn the_api_runs_the_latency_experiment_in_the_background_one_at_a_time() {
     let (s, v) = last().await;
     assert_eq!(s, StatusCode::OK, "{v}");
     assert_eq!(
-        v["running"]["runs"], 4,
+        v["running"]["runs"], 6,
         "running is shown while it runs: {v}"
     );
     assert_eq!(v["rows"], json!([]));
@@ -107,15 +107,15 @@ async fn the_api_runs_the_latency_experiment_in_the_background_one_at_a_time() {
         partial_seen = partial_seen.max(partial);
         tokio::time::sleep(Duration::from_millis(500)).await;
     }
-    eprintln!("partial rows seen while running: up to {partial_seen} of 4");
+    eprintln!("partial rows seen while running: up to {partial_seen} of 6");
     assert!(v["running"].is_null(), "still running after 150 s: {v}");
     assert!(v["last_failure"].is_null(), "{v}");
     let rows = v["rows"].as_array().expect("rows");
-    assert_eq!(rows.len(), 4, "{v}");
+    assert_eq!(rows.len(), 6, "{v}");
     for row in rows {
         assert_eq!(row["runs"], 1);
         assert!(
-            ["skill", "teleop"].contains(&row["mode"].as_str().unwrap_or("")),
+            ["skill", "teleop", "teleop-predictive"].contains(&row["mode"].as_str().unwrap_or("")),
             "{row}"
         );
         assert!(

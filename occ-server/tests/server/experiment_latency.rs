@@ -39,7 +39,7 @@ fn quick_preset_meets_the_issue_checks_and_writes_the_contract_outputs() {
     let runs: Vec<RunRecord> =
         serde_json::from_slice(&std::fs::read(out.join("runs.json")).expect("runs.json"))
             .expect("runs parse");
-    assert_eq!(runs.len(), 12);
+    assert_eq!(runs.len(), 18);
     for r in &runs {
         eprintln!(
             "{} d={} seed={} ok={} t={:?} err={:.1}mm/{:.2}deg up={}B inputs={} moves={} fail={:?}",
@@ -60,7 +60,9 @@ fn quick_preset_meets_the_issue_checks_and_writes_the_contract_outputs() {
     for r in &runs {
         let own = r.motion_end_position_error_m;
         match r.condition.mode {
-            Mode::Teleop => assert_eq!(own, None, "teleop seed {}", r.seed),
+            Mode::Teleop | Mode::TeleopPredictive => {
+                assert_eq!(own, None, "{} seed {}", r.condition.mode.as_str(), r.seed)
+            }
             _ => assert!(
                 own.is_some_and(|e| e.is_finite() && e < 0.05),
                 "{} seed {}: motion end error {own:?}",
@@ -69,8 +71,8 @@ fn quick_preset_meets_the_issue_checks_and_writes_the_contract_outputs() {
             ),
         }
     }
-    // At zero delay both modes succeed.
-    for mode in [Mode::Skill, Mode::Teleop] {
+    // At zero delay every mode succeeds.
+    for mode in [Mode::Skill, Mode::Teleop, Mode::TeleopPredictive] {
         for r in cell(&runs, mode, 0.0) {
             assert!(
                 r.success,
@@ -98,14 +100,24 @@ fn quick_preset_meets_the_issue_checks_and_writes_the_contract_outputs() {
         tele1 > tele0 + 2.0,
         "teleop {tele0:.2} s at 0 s, {tele1:.2} s at 1 s"
     );
+    // With the predictive display every run at 1 s succeeds too, and its decisions on the ghost
+    // are in the record (it makes aimed moves without waiting for the picture).
+    for r in cell(&runs, Mode::TeleopPredictive, 1.0) {
+        assert!(
+            r.success,
+            "teleop-predictive at 1 s, seed {}: {:?}",
+            r.seed, r.failure
+        );
+        assert!(r.operator_moves > 0);
+    }
 
     // summary.json: the contract's fields, one row per cell; a skill row also says when its
     // skill was uploaded.
     let text = std::fs::read_to_string(out.join("summary.json")).expect("summary.json");
     let v: serde_json::Value = serde_json::from_str(&text).expect("summary parses");
     let rows = v["rows"].as_array().expect("rows");
-    assert_eq!(rows.len(), 4);
-    assert_eq!(summary.rows.len(), 4);
+    assert_eq!(rows.len(), 6);
+    assert_eq!(summary.rows.len(), 6);
     for row in rows {
         let mut keys: Vec<&str> = row
             .as_object()
@@ -114,7 +126,7 @@ fn quick_preset_meets_the_issue_checks_and_writes_the_contract_outputs() {
             .map(String::as_str)
             .collect();
         keys.sort_unstable();
-        let skill = row["mode"] != "teleop";
+        let skill = row["mode"] != "teleop" && row["mode"] != "teleop-predictive";
         if skill {
             assert_eq!(row["upload"], "before task", "{row}");
             keys.retain(|k| *k != "upload");
@@ -147,7 +159,10 @@ fn quick_preset_meets_the_issue_checks_and_writes_the_contract_outputs() {
     }
     let svg = std::fs::read_to_string(out.join("time_vs_delay.svg")).expect("svg");
     assert!(
-        svg.contains(">skill<") && svg.contains(">teleop<") && svg.contains("one-way delay (s)")
+        svg.contains(">skill<")
+            && svg.contains(">teleop<")
+            && svg.contains(">teleop-predictive<")
+            && svg.contains("one-way delay (s)")
     );
     let _ = std::fs::remove_dir_all(&out);
 }
@@ -156,7 +171,7 @@ fn quick_preset_meets_the_issue_checks_and_writes_the_contract_outputs() {
 fn one_seed_repeats_exactly() {
     let _beside = crate::common::beside();
     let fixture = fixture::build(&[Mode::Skill]).expect("fixture");
-    for mode in [Mode::Skill, Mode::Teleop] {
+    for mode in [Mode::Skill, Mode::Teleop, Mode::TeleopPredictive] {
         let spec = RunSpec {
             condition: Condition {
                 mode,
@@ -164,7 +179,7 @@ fn one_seed_repeats_exactly() {
                 bandwidth_bps: 1e6,
                 loss: 0.02,
                 current: "strong".into(),
-                upload: (mode != Mode::Teleop).then_some(Upload::BeforeTask),
+                upload: (!mode.is_teleop()).then_some(Upload::BeforeTask),
             },
             seed: 5,
             record: false,

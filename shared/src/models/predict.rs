@@ -45,7 +45,8 @@ pub struct PredictorConfig {
     pub rest_window_s: f64,
     /// ... or at the latest this long after the input arrived, s.
     pub settle_s: f64,
-    /// Predictions stop this long after the last sample sent (nothing is being flown), s.
+    /// Predictions stop this long (and a round trip) after the last sample sent, once the ghost has
+    /// met the arm, s.
     pub idle_after_s: f64,
 }
 
@@ -217,7 +218,8 @@ impl Predictor {
     }
 
     /// A status arrived. Returns the prediction as it stands now while something is being flown
-    /// (samples sent within `idle_after_s`), else None.
+    /// (samples sent within `idle_after_s` and a round trip) and until the ghost has met the arm,
+    /// else None.
     pub fn observed(&mut self, status: Observed) -> Option<Prediction> {
         let now = status.received_at;
         let shows = now - self.delay_s;
@@ -242,15 +244,17 @@ impl Predictor {
             self.recent.pop_front();
         }
         self.latest = Some(status);
-        self.settled = self.settles();
+        // Once settled, settled until the next input moves something (a delay that grows later
+        // does not make old input pending again).
+        self.settled = self.settled || self.settles();
         if self.settled {
             // All input has arrived and the arm has had time to track it: the ghost is the arm.
             self.target = None;
             self.velocities.clear();
         }
-        let active = self
-            .last_sent_at
-            .is_some_and(|t| now - t <= self.config.idle_after_s + 2.0 * self.delay_s);
+        let active = self.last_sent_at.is_some_and(|t| {
+            now - t <= self.config.idle_after_s + 2.0 * self.delay_s || !self.settled
+        });
         if !active {
             return None;
         }

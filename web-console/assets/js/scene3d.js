@@ -8,6 +8,7 @@ import * as THREE from "three";
 import { OrbitControls } from "three/addons/controls/OrbitControls.js";
 import { armChain, baseInWorld, compose, norm } from "./geom.js";
 import { FrameBudget } from "./framebudget.js";
+import { Ghost } from "./ghost.js";
 
 const COLORS = {
   vehicle: 0xf2c230, vehicleOther: 0x9aa7b4, arm: 0xd8dde3, panel: 0x46586b, valve: 0xff7a1a,
@@ -137,6 +138,9 @@ class VehicleModel {
 
     this.current = new THREE.ArrowHelper(new THREE.Vector3(1, 0, 0), new THREE.Vector3(), 1, COLORS.current, 0.3, 0.15);
     parent.add(this.current);
+
+    // The predictive display's ghost while the vehicle is flown over a delayed link (ghost.js).
+    this.ghost = new Ghost(parent, HULL);
   }
 
   setSelected(selected) {
@@ -145,6 +149,8 @@ class VehicleModel {
 
   update(status, layers) {
     if (!status || !status.pose) return;
+    this.status = status;
+    this.ghost.expire(performance.now() / 1000);
     this.group.position.copy(vec(status.pose.position));
     this.group.quaternion.copy(quat(status.pose.orientation));
 
@@ -472,10 +478,23 @@ export class SceneView {
     }
   }
 
+  /** A prediction from the server (`{"type": "prediction"}`): the vehicle's ghost. */
+  updatePrediction(id, msg) {
+    const model = this.vehicles.get(id);
+    if (model) model.ghost.update(msg, model.status, performance.now() / 1000);
+  }
+
+  /** What the vehicle's ghost shows (visible, flying, horizon, disagreement, lead over the live arm). */
+  ghostState(id) {
+    const model = this.vehicles.get(id);
+    return model ? model.ghost.state : null;
+  }
+
   removeVehicle(id) {
     const model = this.vehicles.get(id);
     if (!model) return;
     for (const o of [model.group, model.arm, model.flown, model.current]) this.world.remove(o);
+    model.ghost.dispose(this.world);
     this.vehicles.delete(id);
   }
 

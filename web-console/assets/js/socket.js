@@ -8,7 +8,7 @@ import { onLinkMessage } from "./link.js";
 import { state } from "./state.js";
 import { onHello } from "./token.js";
 import { $ } from "./ui.js";
-import { onSelect, onStatusMessage, onVehicleMessage, refreshVehicles } from "./vehicles.js";
+import { onPrediction, onSelect, onStatusMessage, onVehicleMessage, refreshVehicles } from "./vehicles.js";
 import { onVideo } from "./video.js";
 
 function onLive(msg) {
@@ -23,6 +23,9 @@ function onLive(msg) {
       break;
     case "video":
       onVideo(msg);
+      break;
+    case "prediction":
+      onPrediction(msg);
       break;
     case "link":
       onLinkMessage(msg);

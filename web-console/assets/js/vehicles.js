@@ -55,6 +55,24 @@ export function onStatusMessage(msg) {
   view.updateVehicle(msg.vehicle, msg.status);
 }
 
+/**
+ * A pushed prediction (the predictive display, docs/console.md): the vehicle's ghost in the view,
+ * and for the selected vehicle how far ahead it reaches and how far the last status was from what
+ * it predicted for that moment.
+ */
+export function onPrediction(msg) {
+  view.updatePrediction(msg.vehicle, msg);
+  if (msg.vehicle !== state.selected) return;
+  const ghost = view.ghostState(msg.vehicle);
+  const readout = $("#prediction-readout");
+  readout.hidden = !ghost || !ghost.visible;
+  if (readout.hidden) return;
+  const off = ghost.disagreement_m === null ? "–" : (ghost.disagreement_m * 1000).toFixed(0);
+  readout.textContent = ghost.flying
+    ? `ghost: ${ghost.horizon_s.toFixed(1)} s ahead · last disagreement ${off} mm${ghost.reachable ? "" : " · out of reach"}`
+    : `ghost meets the live arm · last disagreement ${off} mm`;
+}
+
 /** A pushed liveliness change. */
 export function onVehicleMessage(msg) {
   const v = vehicle(msg.vehicle);

@@ -36,6 +36,6 @@ function createView(handlers) {
     $("#three-host").innerHTML = `<p class="hint" style="padding:300px 20px 0;text-align:center">The 3D view needs WebGL, which this browser refused (${e.message}). Everything else works; use "Use this valve" in Act to target.</p>`;
     notify("warning", "3D view unavailable: WebGL is off in this browser");
     const nothing = () => {};
-    return new Proxy({}, { get: (_, name) => (name === "screenOf" ? () => null : nothing) });
+    return new Proxy({}, { get: (_, name) => (name === "screenOf" || name === "ghostState" ? () => null : nothing) });
   }
 }
