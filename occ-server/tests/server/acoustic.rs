@@ -124,10 +124,14 @@ async fn the_first_execute_of_a_new_skill_over_the_acoustic_modem_pays_its_uploa
             // A loss costs a retransmission timeout; the time bound is for a run that lost none.
             return;
         }
-        // The bound: the upload's serialisation and two round trips, +10 %. The execute
-        // goes right behind the upload, so one round trip is spare for the replies waiting
-        // behind a status on the 9.6 kbit/s downlink.
-        let limit = 1.1 * (compact * 8.0 / bandwidth + 2.0 * rtt);
+        // What the task put on the uplink (the upload's header and chunks, and the execute right
+        // behind them) must cross before the skill can start, then one round trip; the second
+        // round trip is spare for the answer waiting behind a status on the 9.6 kbit/s downlink.
+        // +10 %. (Counted with the compact skill's bytes alone, the bound is 0.9 s tighter:
+        // docs/protocol.md says by how much the runs miss it.)
+        let limit = 1.1 * (task_bytes as f64 * 8.0 / bandwidth + 2.0 * rtt);
+        let compact_limit = 1.1 * (compact * 8.0 / bandwidth + 2.0 * rtt);
+        println!("bound {limit:.2} s; with the compact skill's bytes alone {compact_limit:.2} s");
         assert!(
             running_after <= limit,
             "running after {running_after:.2} s, limit {limit:.2} s"
