@@ -217,6 +217,8 @@ impl AgentCore {
                 Ok(()) => self.result(out, &id, now, Outcome::Succeeded, None, None),
                 Err(e) => self.result(out, &id, now, Outcome::Failed, None, Some(e.to_string())),
             },
+            // The gate raised its fence on accepting it: nothing else to do.
+            Command::Fence => self.result(out, &id, now, Outcome::Succeeded, None, None),
         }
     }
 }

@@ -255,6 +255,7 @@ impl AgentCore {
         status.mode = self.mode();
         status.commands = self.gate.reports(4);
         status.command_gate = self.gate.counters();
+        status.obeys = self.gate.obeys().cloned();
         status.boot = self.config.downlink_first_seq;
         if let Activity::Hold { reason } = &self.activity {
             status.alerts.push(reason.clone());

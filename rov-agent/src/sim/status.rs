@@ -46,6 +46,7 @@ impl Simulation {
             commands: Vec::new(),
             command_gate: Default::default(),
             boot: 0,
+            obeys: None,
         }
     }
 }

@@ -43,6 +43,18 @@ pub fn reply(vehicle: &str) -> String {
 /// Matches every vehicle's replies.
 pub const ALL_REPLY: &str = "rov/*/reply";
 
+/// Prefix of the keys OCCs of a standby pair speak to each other on, on the ground network.
+pub const OCC_ROOT: &str = "occ";
+
+/// What one OCC of a standby pair tells its peer (heartbeats, command records):
+/// `occ/<occ_id>/peer`.
+pub fn occ_peer(occ: &str) -> String {
+    format!("{OCC_ROOT}/{occ}/peer")
+}
+
+/// Matches every OCC's peer messages.
+pub const ALL_OCC_PEER: &str = "occ/*/peer";
+
 /// What a vehicle key is for, from its shape `rov/<id>/<what>[/...]`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum KeyKind<'a> {
@@ -221,6 +233,12 @@ pub mod ros2 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn peer_keys_are_outside_the_vehicles_keys() {
+        assert_eq!(occ_peer("occ-a"), "occ/occ-a/peer");
+        assert_eq!(parse(&occ_peer("occ-a")), None);
+    }
 
     #[test]
     fn keys_start_with_the_vehicle_prefix_and_parse_back() {

@@ -17,12 +17,14 @@ use thiserror::Error;
 
 mod auth;
 mod downlink;
+mod fence;
 mod gate;
 mod tracker;
 mod upload;
 
 pub use auth::{canonical_json, skill_sha256, AuthKey, AuthKeyError};
 pub use downlink::{DownlinkAuth, DownlinkReject, DownlinkSigner, DownlinkVerifier, ReplayWindow};
+pub use fence::Fence;
 pub use gate::{CommandGate, GateCounters, RejectReason, Verdict, REMEMBERED_COMMANDS};
 pub use tracker::{CommandTracker, LinkHint, RetransmitPolicy, TrackedCommand};
 pub use upload::{CompactSkill, SkillUpload, UploadError};
@@ -137,6 +139,10 @@ pub struct Status {
     /// the commands the vehicle held before are gone. 0: not reported.
     #[serde(default)]
     pub boot: u64,
+    /// The fence of the OCC whose commands the vehicle's gate accepts now (standby OCC pairs);
+    /// absent while it has only been commanded by a single OCC.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub obeys: Option<Fence>,
 }
 
 /// How close is close enough at the end of a skill.
@@ -368,6 +374,9 @@ pub enum Command {
         valve_id: String,
         pose: Pose,
     },
+    /// A standby OCC that took over tells the vehicle its fence at once, with nothing else to do:
+    /// from this command on the vehicle refuses the commands of the OCC it replaced.
+    Fence,
 }
 
 impl Command {
@@ -383,6 +392,7 @@ impl Command {
             Command::Teleop { .. } => "teleop",
             Command::SetMode { .. } => "set_mode",
             Command::MoveValve { .. } => "move_valve",
+            Command::Fence => "fence",
         }
     }
 
@@ -403,6 +413,9 @@ pub struct SignedCommand {
     pub command_id: String,
     /// Strictly increasing per sender and per transmission (a retransmission gets a new one).
     pub seq: u64,
+    /// The sender's fence when it is one of a standby OCC pair (absent from a single OCC).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fence: Option<Fence>,
     pub command: Command,
     pub tag: String,
 }
@@ -416,11 +429,24 @@ impl SignedCommand {
         seq: u64,
         command: Command,
     ) -> Self {
+        Self::sign_fenced(key, vehicle, command_id, seq, None, command)
+    }
+
+    /// Builds and signs a command of an OCC holding `fence` (the tag covers it).
+    pub fn sign_fenced(
+        key: &AuthKey,
+        vehicle: &str,
+        command_id: &str,
+        seq: u64,
+        fence: Option<Fence>,
+        command: Command,
+    ) -> Self {
         let mut msg = SignedCommand {
             v: PROTOCOL_VERSION,
             vehicle: vehicle.to_string(),
             command_id: command_id.to_string(),
             seq,
+            fence,
             command,
             tag: String::new(),
         };

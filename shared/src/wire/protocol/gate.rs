@@ -7,9 +7,13 @@
 //! link that reorders a little is still fine); and its command id must not have been accepted before.
 //! A retransmission of an accepted command (same id, fresh sequence number, valid tag) is answered
 //! with the latest reply of that command again, and never executed twice.
+//!
+//! Between the address and the sequence number, the fence ([`Fence`], standby OCC pairs): a
+//! command whose fence is lower than the highest one accepted comes from an OCC that has been
+//! replaced, and is refused (`rejected_fenced`); an accepted command with a higher fence raises it.
 
 use super::{decode_value, CommandReport, ProtocolError, Reply, SignedCommand};
-use super::{AuthKey, Command, ReplayWindow};
+use super::{AuthKey, Command, Fence, ReplayWindow};
 use serde::{Deserialize, Serialize};
 use std::collections::{HashMap, VecDeque};
 
@@ -30,6 +34,9 @@ pub struct GateCounters {
     pub rejected_malformed: u64,
     /// Signed correctly but for another vehicle.
     pub rejected_wrong_vehicle: u64,
+    /// Authentic, but from an OCC older than the one the vehicle obeys (a lower fence).
+    #[serde(default)]
+    pub rejected_fenced: u64,
 }
 
 impl GateCounters {
@@ -38,6 +45,7 @@ impl GateCounters {
             + self.rejected_replay
             + self.rejected_malformed
             + self.rejected_wrong_vehicle
+            + self.rejected_fenced
     }
 }
 
@@ -47,6 +55,8 @@ pub enum RejectReason {
     BadTag,
     WrongVehicle(String),
     Replay { seq: u64 },
+    /// From an OCC the vehicle no longer obeys: `got` is lower than `obeys`.
+    Fenced { got: Option<Fence>, obeys: Fence },
 }
 
 impl std::fmt::Display for RejectReason {
@@ -59,6 +69,13 @@ impl std::fmt::Display for RejectReason {
             RejectReason::WrongVehicle(v) => write!(f, "command addressed to vehicle {v}"),
             RejectReason::Replay { seq } => {
                 write!(f, "command sequence number {seq} already seen or too old")
+            }
+            RejectReason::Fenced { got, obeys } => {
+                let got = got.as_ref().map_or("no fence".to_string(), Fence::to_string);
+                write!(
+                    f,
+                    "command from {got}: this vehicle obeys {obeys}, a newer OCC"
+                )
             }
         }
     }
@@ -85,6 +102,8 @@ pub struct CommandGate {
     vehicle: String,
     key: AuthKey,
     window: ReplayWindow,
+    /// The highest fence accepted (None: only unfenced commands so far).
+    fence: Option<Fence>,
     /// Latest reply per remembered command id (None until the vehicle replied).
     replies: HashMap<String, Option<Reply>>,
     order: VecDeque<String>,
@@ -97,6 +116,7 @@ impl CommandGate {
             vehicle: vehicle.to_string(),
             key,
             window: ReplayWindow::default(),
+            fence: None,
             replies: HashMap::new(),
             order: VecDeque::new(),
             counters: GateCounters::default(),
@@ -122,6 +142,11 @@ impl CommandGate {
         self.counters
     }
 
+    /// The fence of the OCC this vehicle obeys now (None: no fenced command accepted yet).
+    pub fn obeys(&self) -> Option<&Fence> {
+        self.fence.as_ref()
+    }
+
     /// Checks one received command message.
     pub fn check(&mut self, bytes: &[u8]) -> Verdict {
         match self.check_inner(bytes) {
@@ -132,6 +157,7 @@ impl CommandGate {
                     RejectReason::BadTag => self.counters.rejected_auth += 1,
                     RejectReason::WrongVehicle(_) => self.counters.rejected_wrong_vehicle += 1,
                     RejectReason::Replay { .. } => self.counters.rejected_replay += 1,
+                    RejectReason::Fenced { .. } => self.counters.rejected_fenced += 1,
                 }
                 Verdict::Rejected(reason)
             }
@@ -157,7 +183,18 @@ impl CommandGate {
         if msg.vehicle != self.vehicle {
             return Err(RejectReason::WrongVehicle(msg.vehicle));
         }
+        if let Some(obeys) = &self.fence {
+            if msg.fence.as_ref() < Some(obeys) {
+                return Err(RejectReason::Fenced {
+                    got: msg.fence,
+                    obeys: obeys.clone(),
+                });
+            }
+        }
         self.accept_seq(msg.seq)?;
+        if msg.fence > self.fence {
+            self.fence = msg.fence.clone();
+        }
         if !msg.command.is_tracked() {
             self.counters.accepted += 1;
             return Ok(Verdict::Execute(msg));
@@ -386,6 +423,57 @@ mod tests {
         // A big jump forward clears the window.
         assert!(matches!(gate.check(&mode(5000, "e")), Verdict::Execute(_)));
         assert!(matches!(gate.check(&mode(4999, "f")), Verdict::Execute(_)));
+    }
+
+    #[test]
+    fn a_newer_fence_shuts_out_the_older_occ_and_is_counted() {
+        let mut gate = CommandGate::new("rov-1", key());
+        let hold = Command::SetMode { mode: Mode::Hold };
+        let from = |fence: Option<Fence>, seq: u64, id: &str| {
+            SignedCommand::sign_fenced(&key(), "rov-1", id, seq, fence, hold.clone()).to_bytes()
+        };
+        // A single OCC (no fence), then the first OCC of a pair, then its successor.
+        assert!(matches!(gate.check(&from(None, 1, "a")), Verdict::Execute(_)));
+        let a1 = Fence::new(1, "occ-a");
+        let b2 = Fence::new(2, "occ-b");
+        assert!(matches!(
+            gate.check(&from(Some(a1.clone()), 2, "b")),
+            Verdict::Execute(_)
+        ));
+        assert_eq!(gate.obeys(), Some(&a1));
+        assert!(matches!(
+            gate.check(&from(Some(b2.clone()), 3, "c")),
+            Verdict::Execute(_)
+        ));
+        assert_eq!(gate.obeys(), Some(&b2));
+        // The replaced OCC, and an unfenced one, are refused however new their numbers.
+        assert_eq!(
+            gate.check(&from(Some(a1.clone()), 100, "d")),
+            Verdict::Rejected(RejectReason::Fenced {
+                got: Some(a1),
+                obeys: b2.clone()
+            })
+        );
+        assert!(matches!(
+            gate.check(&from(None, 101, "e")),
+            Verdict::Rejected(RejectReason::Fenced { got: None, .. })
+        ));
+        // Editing the fence upwards breaks the tag.
+        let mut edited: serde_json::Value =
+            serde_json::from_slice(&from(Some(Fence::new(1, "occ-a")), 102, "f")).unwrap();
+        edited["fence"]["term"] = 9.into();
+        assert_eq!(
+            gate.check(&serde_json::to_vec(&edited).unwrap()),
+            Verdict::Rejected(RejectReason::BadTag)
+        );
+        let c = gate.counters();
+        assert_eq!((c.accepted, c.rejected_fenced, c.rejected_auth), (3, 2, 1));
+        assert!(RejectReason::Fenced {
+            got: None,
+            obeys: b2
+        }
+        .to_string()
+        .contains("obeys occ-b term 2"));
     }
 
     #[test]
