@@ -104,6 +104,35 @@ impl Leases {
             .is_some()
     }
 
+    /// Every lease, for the standby OCC (carried in the heartbeats).
+    pub fn list(&self) -> Vec<crate::ground::peer::ControlLease> {
+        let map = self.by_vehicle.lock().unwrap_or_else(|p| p.into_inner());
+        let mut list: Vec<_> = map
+            .iter()
+            .map(|(vehicle, l)| crate::ground::peer::ControlLease {
+                vehicle: vehicle.clone(),
+                lease: l.lease.clone(),
+                operator: l.operator.clone(),
+            })
+            .collect();
+        list.sort_by(|a, b| a.vehicle.cmp(&b.vehicle));
+        list
+    }
+
+    /// The leases the OCC this one took over from held: the consoles keep them here.
+    pub fn install(&self, leases: &[crate::ground::peer::ControlLease]) {
+        let mut map = self.by_vehicle.lock().unwrap_or_else(|p| p.into_inner());
+        for l in leases {
+            map.insert(
+                l.vehicle.clone(),
+                Lease {
+                    lease: l.lease.clone(),
+                    operator: l.operator.clone(),
+                },
+            );
+        }
+    }
+
     pub fn controller(&self, vehicle: &str) -> Option<String> {
         self.by_vehicle
             .lock()

@@ -65,6 +65,17 @@ pub struct ServeArgs {
     /// folder's site is used, or the default one.
     #[arg(long, value_name = "FILE.json")]
     pub scene: Option<PathBuf>,
+    /// Join the ground network at this zenoh router instead of running the link emulator in this
+    /// process (a standalone `occ-server link`, or a ground station's router before a real link).
+    #[arg(long, value_name = "ZENOH_ENDPOINT")]
+    pub ground_connect: Option<String>,
+    /// This OCC's id in a standby pair (with --ground-connect; the pair's secret in
+    /// DATA/occ-peer.key, `occ-server pair key`). Without it the OCC is a single OCC, as always.
+    #[arg(long, value_name = "ID")]
+    pub occ_id: Option<String>,
+    /// Start as the standby of the pair (watches, takes over when the active OCC stops answering).
+    #[arg(long)]
+    pub standby: bool,
 }
 
 /// The TOML file: every key optional, unknown keys are an error (a typo must not pass silently).
@@ -86,6 +97,9 @@ pub struct FileConfig {
     pub foxglove: Option<String>,
     /// Like --scene.
     pub scene: Option<PathBuf>,
+    pub ground_connect: Option<String>,
+    pub occ_id: Option<String>,
+    pub standby: Option<bool>,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -103,6 +117,17 @@ pub struct ServerConfig {
     pub foxglove: Foxglove,
     /// The site a scenario file gave (`--scene`), parsed and validated.
     pub scene: Option<Scene>,
+    /// The ground network's router this OCC joins instead of running the link emulator.
+    pub ground_connect: Option<String>,
+    /// One of a standby pair.
+    pub pair: Option<PairSettings>,
+}
+
+/// How this OCC is one of a standby pair (`--occ-id`, `--standby`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct PairSettings {
+    pub occ_id: String,
+    pub standby: bool,
 }
 
 /// Where Foxglove's live connection listens.
@@ -141,6 +166,15 @@ pub enum ConfigError {
     Foxglove(String),
     #[error("--scene {path}: {message}")]
     Scene { path: PathBuf, message: String },
+    #[error("--occ-id {0:?}: letters, digits, - _ . only, at most 64")]
+    OccId(String),
+    #[error("--standby needs --occ-id (the standby's id in the pair)")]
+    StandbyWithoutId,
+    #[error(
+        "--occ-id needs --ground-connect: the two OCCs of a pair and the vehicles meet on a \
+         router that outlives either OCC (docs/deployment.md, \"A standby OCC\")"
+    )]
+    PairWithoutRouter,
 }
 
 impl ServeArgs {
@@ -217,7 +251,23 @@ impl ServeArgs {
             Some(path) => Some(read_scene(&path)?),
             None => None,
         };
+        let ground_connect = self.ground_connect.clone().or(file.ground_connect);
+        if let Some(g) = &ground_connect {
+            check_endpoint("--ground-connect", g)?;
+        }
+        let standby = self.standby || file.standby.unwrap_or(false);
+        let pair = match self.occ_id.clone().or(file.occ_id) {
+            Some(id) if !shared::wire::keys::is_valid_vehicle_id(&id) => {
+                return Err(ConfigError::OccId(id))
+            }
+            Some(_) if ground_connect.is_none() => return Err(ConfigError::PairWithoutRouter),
+            Some(occ_id) => Some(PairSettings { occ_id, standby }),
+            None if standby => return Err(ConfigError::StandbyWithoutId),
+            None => None,
+        };
         Ok(ServerConfig {
+            ground_connect,
+            pair,
             scene,
             foxglove,
             site_secret,
@@ -387,6 +437,36 @@ mod tests {
         ]) {
             let err = args.resolve().unwrap_err().to_string();
             assert!(err.contains(word), "{err}");
+        }
+    }
+
+    #[test]
+    fn a_pair_needs_an_id_and_a_router() {
+        let args = |occ: Option<&str>, standby: bool, connect: Option<&str>| ServeArgs {
+            occ_id: occ.map(str::to_string),
+            standby,
+            ground_connect: connect.map(str::to_string),
+            ..Default::default()
+        };
+        let c = args(Some("occ-b"), true, Some("tcp/127.0.0.1:7449"))
+            .resolve()
+            .unwrap();
+        assert_eq!(
+            c.pair,
+            Some(PairSettings {
+                occ_id: "occ-b".into(),
+                standby: true
+            })
+        );
+        assert_eq!(ServeArgs::default().resolve().unwrap().pair, None);
+        for (a, word) in [
+            (args(None, true, Some("tcp/127.0.0.1:7449")), "--standby"),
+            (args(Some("occ-a"), false, None), "--ground-connect"),
+            (args(Some("occ/a"), false, Some("tcp/127.0.0.1:7449")), "--occ-id"),
+            (args(Some("occ-a"), false, Some("7449")), "--ground-connect"),
+        ] {
+            let e = a.resolve().unwrap_err().to_string();
+            assert!(e.contains(word), "{e}");
         }
     }
 

@@ -93,7 +93,9 @@ impl From<crate::ground::GroundError> for ApiError {
             BadVehicle(_) | BadTarget(_) | BadTeleop(_) | BadSupervision(_) | UnknownSkill(_) => {
                 ApiError::unprocessable(e.to_string())
             }
-            NotProvisioned(_) | Revoked(_) | Ros2WatchOnly(_) => ApiError::conflict(e.to_string()),
+            NotProvisioned(_) | Revoked(_) | Ros2WatchOnly(_) | Standby { .. } => {
+                ApiError::conflict(e.to_string())
+            }
             Scene(shared::models::scene::SceneError::UnknownValve(_)) => {
                 ApiError::not_found(e.to_string())
             }
@@ -108,6 +110,7 @@ impl From<crate::gateway::GatewayError> for ApiError {
         use crate::gateway::GatewayError::*;
         match e {
             EmulatorStopped => ApiError::unavailable(e.to_string()),
+            NoEmulator(_) => ApiError::conflict(e.to_string()),
             BadLink(_) => ApiError::unprocessable(e.to_string()),
         }
     }

@@ -19,12 +19,20 @@ use tokio::sync::broadcast;
 pub struct Gateway {
     pub ground: Ground,
     emulator: Mutex<Option<LinkEmulator>>,
+    /// Without an emulator of its own (`--ground-connect`): the ground network it joined and the
+    /// vehicle network's endpoint as configured (where the link serves the vehicles).
+    joined: Option<(String, String)>,
 }
 
 #[derive(Debug, thiserror::Error)]
 pub enum GatewayError {
     #[error("the link emulator has stopped")]
     EmulatorStopped,
+    #[error(
+        "this OCC runs no link emulator: it joined the ground network at {0} (--ground-connect); \
+         the link is set where it runs"
+    )]
+    NoEmulator(String),
     #[error("{0}")]
     BadLink(String),
 }
@@ -65,6 +73,32 @@ impl Gateway {
         Ok(Self {
             ground,
             emulator: Mutex::new(Some(emulator)),
+            joined: None,
+        })
+    }
+
+    /// Joins a ground network that exists already (a zenoh router at `ground_connect`: a
+    /// standalone link, `occ-server link`, or the ground station's router before a real
+    /// satellite link) instead of running the link emulator: what both OCCs of a standby pair do,
+    /// so that neither one's death cuts the vehicles off. `link` is what the ground assumes of
+    /// the link for its retransmission timers.
+    pub async fn join(
+        ground_connect: &str,
+        vehicle_endpoint: &str,
+        config: GroundConfig,
+        journal: Option<&std::path::Path>,
+    ) -> anyhow::Result<Self> {
+        use anyhow::Context;
+        let session = crate::zenoh_net::open_peer(&[], &[ground_connect])
+            .await
+            .with_context(|| format!("cannot join the ground network at {ground_connect}"))?;
+        let ground = Ground::start(session, config, journal)
+            .await
+            .map_err(|e| anyhow::anyhow!("cannot start the ground side: {e}"))?;
+        Ok(Self {
+            ground,
+            emulator: Mutex::new(None),
+            joined: Some((ground_connect.to_string(), vehicle_endpoint.to_string())),
         })
     }
 
@@ -74,20 +108,31 @@ impl Gateway {
         Self {
             ground,
             emulator: Mutex::new(None),
+            joined: None,
         }
     }
 
     fn with_emulator<T>(&self, f: impl FnOnce(&LinkEmulator) -> T) -> Result<T, GatewayError> {
+        if let Some((ground, _)) = &self.joined {
+            return Err(GatewayError::NoEmulator(ground.clone()));
+        }
         let guard = self.emulator.lock().unwrap_or_else(|p| p.into_inner());
         guard.as_ref().map(f).ok_or(GatewayError::EmulatorStopped)
     }
 
-    /// Where the ground network listens (the link emulator's ground side, a zenoh router).
+    /// Where the ground network listens (the link emulator's ground side, a zenoh router), or the
+    /// router this OCC joined.
     pub fn ground_endpoint(&self) -> Result<String, GatewayError> {
+        if let Some((ground, _)) = &self.joined {
+            return Ok(ground.clone());
+        }
         self.with_emulator(|e| e.ground_endpoint().to_string())
     }
 
     pub fn vehicle_endpoint(&self) -> Result<String, GatewayError> {
+        if let Some((_, vehicle)) = &self.joined {
+            return Ok(vehicle.clone());
+        }
         self.with_emulator(|e| e.vehicle_endpoint().to_string())
     }
 
@@ -202,6 +247,9 @@ pub fn spawn_event_pump(
                 ),
                 // The ground's log says why; the console sees the vehicle's mode change in its status.
                 GroundEvent::Held { .. } => continue,
+                GroundEvent::Role { role, said } => LiveEvent::general(
+                    &json!({"type": "occ", "role": role, "message": said}),
+                ),
             };
             publish(&live, event);
             // A disk slower than the telemetry drops recording, never the live view: say so.

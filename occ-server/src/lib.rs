@@ -18,6 +18,7 @@ pub mod link_emulator;
 pub mod live;
 pub mod mcap_io;
 pub mod offline;
+pub mod pair_cli;
 pub mod reach;
 pub mod recording;
 pub mod ros2_live;

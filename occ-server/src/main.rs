@@ -36,6 +36,11 @@ enum Command {
     Experiment(ExperimentArgs),
     /// Provision vehicles: `vehicles add ID` prints the command that starts it; `list`, `revoke`.
     Vehicles(occ_server::vehicles_cli::VehiclesArgs),
+    /// A standby OCC pair: `pair key` makes the secret the two OCCs share.
+    Pair(occ_server::pair_cli::PairArgs),
+    /// The link emulator as a process of its own: the ground network's router both OCCs of a
+    /// pair join (--ground-connect), and the vehicle network.
+    Link(occ_server::pair_cli::LinkArgs),
 }
 
 fn main() -> ExitCode {
@@ -60,6 +65,11 @@ fn main() -> ExitCode {
         Some(Command::SampleDemos(args)) => offline::sample_command(&args),
         Some(Command::Experiment(args)) => experiment_cli::run(&args),
         Some(Command::Vehicles(args)) => occ_server::vehicles_cli::run(&args),
+        Some(Command::Pair(args)) => occ_server::pair_cli::run(&args),
+        Some(Command::Link(args)) => {
+            init_log();
+            occ_server::pair_cli::link(&args)
+        }
         Some(Command::Serve(args)) => serve(args),
         None => serve(cli.serve),
     };
@@ -73,14 +83,18 @@ fn main() -> ExitCode {
     }
 }
 
-fn serve(args: ServeArgs) -> anyhow::Result<()> {
-    let config = args.resolve()?;
+fn init_log() {
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env()
                 .unwrap_or_else(|_| "info,zenoh=warn".into()),
         )
         .init();
+}
+
+fn serve(args: ServeArgs) -> anyhow::Result<()> {
+    let config = args.resolve()?;
+    init_log();
     let runtime = tokio::runtime::Runtime::new().context("cannot start the async runtime")?;
     runtime.block_on(async move {
         let server = occ_server::server::start(config).await?;
@@ -94,6 +108,12 @@ fn serve(args: ServeArgs) -> anyhow::Result<()> {
             );
         }
         println!("vehicle network: {}", server.vehicle_endpoint);
+        if let Some(pair) = server.state.gateway.ground.pair_view() {
+            println!(
+                "standby pair: this OCC is {} ({:?}), takeover after {:.1} s without the active's heartbeat",
+                pair.occ, pair.role, pair.takeover_after_s
+            );
+        }
         match &server.foxglove {
             Ok(Some(addr)) => println!("Foxglove live (watch only): ws://{addr}"),
             Ok(None) => println!("Foxglove live: off"),

@@ -115,6 +115,26 @@ fn spawn_credentials_watch(
     })
 }
 
+/// One of a standby pair: the operators' control leases held by the active OCC move over at a
+/// takeover (a console holding one keeps it at the new active OCC).
+fn spawn_lease_handover(state: Arc<AppState>) -> JoinHandle<()> {
+    let mut rx = state.gateway.ground.subscribe();
+    tokio::spawn(async move {
+        while let Some(ev) = crate::ground::next_event(&mut rx, "lease handover").await {
+            if let crate::ground::GroundEvent::Role {
+                role: crate::ground::lease::Role::Active,
+                ..
+            } = ev
+            {
+                let leases = state.gateway.ground.peer_control_leases();
+                tracing::info!("{} control lease(s) taken over", leases.len());
+                state.leases.install(&leases);
+                state.gateway.ground.set_control_leases(state.leases.list());
+            }
+        }
+    })
+}
+
 /// Starts everything the configuration asks for and returns once the HTTP listener is bound.
 pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
     std::fs::create_dir_all(&config.data)
@@ -162,17 +182,45 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
     let link = shared::wire::link::Profile::parse(&config.link_profile)
         .map_err(|e| anyhow::anyhow!("{e}"))?
         .config();
-    let gateway = Arc::new(
-        Gateway::start(
-            &config.vehicle_listen,
-            &config.ground_listen,
-            link,
-            keys.clone(),
-            Some(&config.data.join(crate::journal::FILE_NAME)),
-            scene.clone(),
-        )
-        .await?,
-    );
+    let journal = config.data.join(crate::journal::FILE_NAME);
+    let gateway = Arc::new(match &config.ground_connect {
+        None => {
+            Gateway::start(
+                &config.vehicle_listen,
+                &config.ground_listen,
+                link,
+                keys.clone(),
+                Some(&journal),
+                scene.clone(),
+            )
+            .await?
+        }
+        Some(ground) => {
+            let pair = match &config.pair {
+                Some(p) => Some(crate::ground::PairConfig {
+                    lease: crate::ground::lease::LeaseConfig::new(
+                        &p.occ_id,
+                        if p.standby {
+                            crate::ground::lease::Role::Standby
+                        } else {
+                            crate::ground::lease::Role::Active
+                        },
+                    ),
+                    key: crate::pair_cli::read_peer_key(&config.data)?,
+                    epoch_unix_s: 0.0,
+                }),
+                None => None,
+            };
+            let ground_config = crate::ground::GroundConfig {
+                keys: keys.clone(),
+                link: shared::wire::protocol::LinkHint::of(&link),
+                scene: scene.clone(),
+                pair,
+                ..Default::default()
+            };
+            Gateway::join(ground, &config.vehicle_listen, ground_config, Some(&journal)).await?
+        }
+    });
     let vehicle_endpoint = gateway.vehicle_endpoint()?;
     crate::store::atomic_write(
         &config.data.join(VEHICLE_NETWORK_FILE),
@@ -191,7 +239,7 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
     let telemetry = config
         .record_telemetry
         .then(|| Arc::new(TelemetryRecorder::new(&store.recordings_dir())));
-    let tasks = vec![
+    let mut tasks = vec![
         spawn_event_pump(
             &gateway.ground,
             live.clone(),
@@ -278,6 +326,9 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
         site_writes: tokio::sync::Mutex::new(()),
         active_skills,
     });
+    if state.gateway.ground.pair_view().is_some() {
+        tasks.push(spawn_lease_handover(state.clone()));
+    }
     let app = crate::api::router(state.clone());
     // TCP_NODELAY: WebSocket events are small writes pushed as they arrive. With Nagle's algorithm
     // a write waits for the ACK of the previous one, which the client delays by up to 40 ms

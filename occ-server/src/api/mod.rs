@@ -149,7 +149,8 @@ pub(crate) fn trajectory_schema() -> Value {
 pub fn routes() -> Vec<Route> {
     use axum::routing::{delete, get, post};
     vec![
-        route(Method::GET, "/health", "Liveness: {\"status\":\"ok\",\"version\"}", get(system::health)),
+        route(Method::GET, "/health", "Liveness: {\"status\":\"ok\",\"version\",\"role\":\"active\"|\"standby\"}", get(system::health)),
+        route(Method::GET, "/occ", "This OCC in a standby pair: role active|standby, fence (term), the peer and when it was last heard, takeover time, replication, peer messages refused ({\"pair\": false} for a single OCC)", get(system::occ)),
         route(Method::GET, "/openapi.json", "This OpenAPI 3 document", get(openapi::document)),
         route(Method::GET, "/scene", "The work site in the world frame (NED): panels, valves (the default one also as valve), vehicle start, depth", get(scene::get)),
         route(Method::PUT, "/scene/valves/{id}", "Move a valve in the simulation, onto whichever panel's face holds the pose; kept in the data folder and sent to every provisioned vehicle alive", axum::routing::put(scene::move_valve))

@@ -5,8 +5,34 @@ use axum::response::{IntoResponse, Response};
 use axum::Json;
 use serde_json::json;
 
-pub async fn health() -> Json<serde_json::Value> {
-    Json(json!({"status": "ok", "version": env!("CARGO_PKG_VERSION")}))
+/// Liveness, and which OCC commands: `role` is `active` for a single OCC, and for one of a
+/// standby pair the role it holds now (`occ`: its id, `active`: the active OCC it knows).
+pub async fn health(
+    axum::extract::State(st): axum::extract::State<super::extract::Shared>,
+) -> Json<serde_json::Value> {
+    let mut v = json!({"status": "ok", "version": env!("CARGO_PKG_VERSION"), "role": "active"});
+    if let Some(p) = st.gateway.ground.pair_view() {
+        v["role"] = json!(p.role);
+        v["occ"] = json!(p.occ);
+        v["active"] = json!(p.active);
+    }
+    Json(v)
+}
+
+/// The OCC's place in a standby pair: role, fence (term), the peer and when it was last heard,
+/// the lease's timings, replication, peer messages refused. A single OCC: `{"pair": false,
+/// "role": "active"}`.
+pub async fn occ(
+    axum::extract::State(st): axum::extract::State<super::extract::Shared>,
+) -> Json<serde_json::Value> {
+    match st.gateway.ground.pair_view() {
+        Some(p) => {
+            let mut v = serde_json::to_value(&p).unwrap_or_default();
+            v["pair"] = json!(true);
+            Json(v)
+        }
+        None => Json(json!({"pair": false, "role": "active"})),
+    }
 }
 
 /// Everything outside `/api/v1` is the console, embedded in the binary by the `web-console` crate.

@@ -393,7 +393,10 @@ pub async fn take_control(
 ) -> ApiResult<Json<Value>> {
     let operator = check_name(&req.operator)?;
     vehicle(&st, &id, false)?;
+    // A standby controls nothing: the console is told which OCC is active.
+    st.gateway.ground.check_active()?;
     let lease = st.leases.acquire(&id, &operator, req.takeover)?;
+    st.gateway.ground.set_control_leases(st.leases.list());
     Ok(Json(
         json!({"lease": lease.lease, "operator": lease.operator, "vehicle": id}),
     ))
@@ -404,7 +407,9 @@ pub async fn release_control(
     State(st): State<Shared>,
     Id(id): Id,
 ) -> ApiResult<StatusCode> {
+    st.gateway.ground.check_active()?;
     if st.leases.release(&id) {
+        st.gateway.ground.set_control_leases(st.leases.list());
         Ok(StatusCode::NO_CONTENT)
     } else {
         Err(ApiError::conflict(format!("nobody controls {id}")))

@@ -16,14 +16,16 @@
 pub mod core;
 pub mod fleet;
 pub mod keystore;
+pub mod lease;
 pub mod net;
+pub mod peer;
 pub mod teleop;
 pub mod trust;
 
 pub use self::core::Ros2Refusals;
 pub use self::core::{
     CommandRecord, ExecuteRequest, GroundConfig, GroundCore, GroundError, GroundOutput, Incoming,
-    ValveMoved, JOURNAL_VERSION,
+    PairConfig, PairView, ValveMoved, JOURNAL_VERSION,
 };
 pub use fleet::{AlertLevel, VehicleInfo, VehicleKind};
 pub use keystore::KeyStore;
@@ -78,6 +80,8 @@ pub enum GroundEvent {
         vehicle: String,
         reason: String,
     },
+    /// This OCC of a standby pair took over or stepped down.
+    Role { role: lease::Role, said: String },
 }
 
 #[cfg(test)]

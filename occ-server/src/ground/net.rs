@@ -162,13 +162,17 @@ impl Ground {
     /// live in memory only).
     pub async fn start(
         session: Session,
-        config: GroundConfig,
+        mut config: GroundConfig,
         journal: Option<&Path>,
     ) -> Result<Ground, GroundError> {
         let epoch = Instant::now();
         let epoch_unix_s = std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
             .map_or(0.0, |d| d.as_secs_f64());
+        if let Some(pair) = &mut config.pair {
+            pair.epoch_unix_s = epoch_unix_s;
+        }
+        let paired = config.pair.is_some();
         let opened = match journal {
             Some(path) => {
                 let opened = CommandJournal::open(path, epoch_unix_s)
@@ -194,12 +198,18 @@ impl Ground {
         let inner = &ground.inner;
         let zerr = |e: zenoh::Error| GroundError::Zenoh(e.to_string());
         let mut subscribers = Vec::new();
+        let peer_keys: &[&str] = if paired { &[keys::ALL_OCC_PEER] } else { &[] };
         for key in [
             keys::ALL_STATUS,
             keys::ALL_REPLY,
             keys::ALL_VIDEO,
             keys::ros2::ALL_GROUND_POSES,
-        ] {
+        ]
+        .iter()
+        .chain(peer_keys)
+        {
+            let key = *key;
+            let peer = key == keys::ALL_OCC_PEER;
             let weak = Arc::downgrade(inner);
             let sub = session
                 .declare_subscriber(key)
@@ -213,7 +223,12 @@ impl Ground {
                             payload: sample.payload().to_bytes().into_owned(),
                             attachment: sample.attachment().map(|a| a.to_bytes().into_owned()),
                         };
-                        inner.with_core(vec![Incoming::Sample(message)], |_, _| ());
+                        let incoming = if peer {
+                            Incoming::Peer(message)
+                        } else {
+                            Incoming::Sample(message)
+                        };
+                        inner.with_core(vec![incoming], |_, _| ());
                     }
                 })
                 .await
@@ -279,7 +294,7 @@ impl Ground {
         let (outbox, outbox_rx) = mpsc::unbounded_channel();
         let mut core = GroundCore::new(config, first_seq);
         let journal = journal.map(|o| {
-            core.recover(clock.now(), o.recovered);
+            core.restore_journal(clock.now(), o.recovered);
             o.journal
         });
         let inner = Arc::new(Inner {
@@ -425,6 +440,27 @@ impl Ground {
     /// The smoothed command round trip measured so far, seconds.
     pub fn round_trip_s(&self) -> Option<f64> {
         self.inner.lock().round_trip_s()
+    }
+
+    /// See [`GroundCore::check_active`].
+    pub fn check_active(&self) -> Result<(), GroundError> {
+        self.inner.lock().check_active()
+    }
+
+    /// See [`GroundCore::pair_view`].
+    pub fn pair_view(&self) -> Option<super::PairView> {
+        let now = self.inner.now();
+        self.inner.lock().pair_view(now)
+    }
+
+    /// See [`GroundCore::set_control_leases`].
+    pub fn set_control_leases(&self, leases: Vec<super::peer::ControlLease>) {
+        self.inner.lock().set_control_leases(leases);
+    }
+
+    /// See [`GroundCore::peer_control_leases`].
+    pub fn peer_control_leases(&self) -> Vec<super::peer::ControlLease> {
+        self.inner.lock().peer_control_leases()
     }
 }
 

@@ -99,6 +99,9 @@ impl GroundCore {
             }
             let boot = (status.boot != 0).then_some(status.boot);
             self.on_run(now, vehicle, boot, &status.commands);
+            if let Some(fence) = &status.obeys {
+                self.on_obeys(now, vehicle, fence);
+            }
         }
         self.raise(alerts);
         self.out.events.push(GroundEvent::Status {

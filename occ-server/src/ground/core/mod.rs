@@ -8,12 +8,14 @@
 //! simulated clock run the same decisions.
 
 mod downlink;
+mod pair;
 mod recovery;
 mod ros2;
 pub use ros2::{ros2_status, Ros2Refusals};
 mod site;
 mod tracking;
 
+pub use pair::{PairConfig, PairView};
 pub use recovery::{CommandRecord, JOURNAL_VERSION};
 pub use site::ValveMoved;
 
@@ -59,6 +61,9 @@ pub enum GroundError {
     BadSupervision(String),
     #[error("zenoh: {0}")]
     Zenoh(String),
+    /// One of a standby pair, not the active one: it commands nothing.
+    #[error("this OCC ({occ}) is the standby: {}", match active { Some(a) => format!("the active OCC is {a}; send commands there"), None => "no active OCC is heard now; it takes over when the lease says so".to_string() })]
+    Standby { occ: String, active: Option<String> },
     /// The command journal could not be opened (see `crate::journal`).
     #[error("{0}")]
     Journal(String),
@@ -85,6 +90,8 @@ pub struct GroundConfig {
     pub link: LinkHint,
     /// The work site at start (the data folder's, a scenario file's or the default one).
     pub scene: Scene,
+    /// One of a standby OCC pair (None: a single OCC, as always).
+    pub pair: Option<PairConfig>,
 }
 
 impl Default for GroundConfig {
@@ -98,6 +105,7 @@ impl Default for GroundConfig {
             teleop: TeleopTiming::default(),
             link: LinkHint::default(),
             scene: Scene::default(),
+            pair: None,
         }
     }
 }
@@ -124,6 +132,8 @@ pub enum Incoming {
     /// A ROS 2 vehicle's pose publisher token (rmw_zenoh's, mirrored across the link) appeared
     /// or went away.
     Ros2Liveliness { vehicle: String, alive: bool },
+    /// A message of the other OCC of a standby pair, on `occ/<id>/peer`.
+    Peer(Message),
 }
 
 /// What one step produced, in the order it was decided.
@@ -183,6 +193,8 @@ pub struct GroundCore {
     next_seq: u64,
     /// The work site as the ground knows it: `GET /scene`, and what executes are checked against.
     scene: Scene,
+    /// The standby pair this OCC is one of, if any.
+    pair: Option<pair::Pair>,
     out: GroundOutput,
 }
 
@@ -192,7 +204,9 @@ impl GroundCore {
         let mut tracker = CommandTracker::new(config.retransmit);
         tracker.set_link(config.link);
         let scene = config.scene.clone();
+        let pair = config.pair.clone().map(pair::Pair::new);
         Self {
+            pair,
             tracker,
             teleop: Forwarder::new(config.teleop),
             config,
@@ -253,9 +267,11 @@ impl GroundCore {
                 Incoming::Ros2Liveliness { vehicle, alive } => {
                     self.on_ros2_alive(now, &vehicle, alive)
                 }
+                Incoming::Peer(m) => self.on_peer(now, &m),
             }
         }
         self.run_timers(now);
+        self.run_pair(now);
         std::mem::take(&mut self.out)
     }
 
@@ -266,6 +282,7 @@ impl GroundCore {
             self.fleet.next_stale_check(self.config.status_timeout_s),
             self.teleop.next_deadline(),
             self.reconcile_deadline,
+            self.pair_wakeup(),
         ]
         .into_iter()
         .flatten()
@@ -515,6 +532,7 @@ impl GroundCore {
     }
 
     fn check_vehicle(&self, vehicle: &str) -> Result<(), GroundError> {
+        self.check_active()?;
         if !keys::is_valid_vehicle_id(vehicle) {
             return Err(GroundError::BadVehicle(vehicle.to_string()));
         }

@@ -30,6 +30,7 @@ impl GroundCore {
         id: &str,
         pose: Pose,
     ) -> Result<ValveMoved, GroundError> {
+        self.check_active()?;
         self.scene.move_valve(id, pose)?;
         self.out
             .events

@@ -76,7 +76,18 @@ impl GroundCore {
         let Some(key) = self.config.keys.key_for(vehicle) else {
             return;
         };
-        let msg = SignedCommand::sign(&key, vehicle, command_id, self.next_seq, command.clone());
+        // A standby sends nothing (its requests are refused before they get here).
+        if self.check_active().is_err() {
+            return;
+        }
+        let msg = SignedCommand::sign_fenced(
+            &key,
+            vehicle,
+            command_id,
+            self.next_seq,
+            self.fence(),
+            command.clone(),
+        );
         self.next_seq += 1;
         let message = Message::new(keys::cmd(vehicle, command.kind()), msg.to_bytes());
         self.tracker
