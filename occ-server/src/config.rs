@@ -462,7 +462,10 @@ mod tests {
         for (a, word) in [
             (args(None, true, Some("tcp/127.0.0.1:7449")), "--standby"),
             (args(Some("occ-a"), false, None), "--ground-connect"),
-            (args(Some("occ/a"), false, Some("tcp/127.0.0.1:7449")), "--occ-id"),
+            (
+                args(Some("occ/a"), false, Some("tcp/127.0.0.1:7449")),
+                "--occ-id",
+            ),
             (args(Some("occ-a"), false, Some("7449")), "--ground-connect"),
         ] {
             let e = a.resolve().unwrap_err().to_string();

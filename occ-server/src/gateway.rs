@@ -89,9 +89,15 @@ impl Gateway {
         journal: Option<&std::path::Path>,
     ) -> anyhow::Result<Self> {
         use anyhow::Context;
-        let session = crate::zenoh_net::open_peer(&[], &[ground_connect])
-            .await
-            .with_context(|| format!("cannot join the ground network at {ground_connect}"))?;
+        // A client of that router: the router routes everything between its clients, so the two
+        // OCCs of a pair hear each other through it without a connection of their own.
+        let session = crate::zenoh_net::open(
+            shared::wire::netcfg::SessionMode::Client,
+            &[],
+            &[ground_connect],
+        )
+        .await
+        .with_context(|| format!("cannot join the ground network at {ground_connect}"))?;
         let ground = Ground::start(session, config, journal)
             .await
             .map_err(|e| anyhow::anyhow!("cannot start the ground side: {e}"))?;
@@ -247,9 +253,9 @@ pub fn spawn_event_pump(
                 ),
                 // The ground's log says why; the console sees the vehicle's mode change in its status.
                 GroundEvent::Held { .. } => continue,
-                GroundEvent::Role { role, said } => LiveEvent::general(
-                    &json!({"type": "occ", "role": role, "message": said}),
-                ),
+                GroundEvent::Role { role, said } => {
+                    LiveEvent::general(&json!({"type": "occ", "role": role, "message": said}))
+                }
             };
             publish(&live, event);
             // A disk slower than the telemetry drops recording, never the live view: say so.

@@ -68,11 +68,17 @@ pub fn run(args: &PairArgs) -> anyhow::Result<()> {
                         let entry = entry?;
                         if entry.file_type()?.is_file() {
                             let text = std::fs::read_to_string(entry.path())?;
-                            crate::credentials::write_private(&into.join(entry.file_name()), &text)?;
+                            crate::credentials::write_private(
+                                &into.join(entry.file_name()),
+                                &text,
+                            )?;
                         }
                     }
                 }
-                println!("copied to {} (with the vehicles' credentials)", to.display());
+                println!(
+                    "copied to {} (with the vehicles' credentials)",
+                    to.display()
+                );
             }
             Ok(())
         }
@@ -127,7 +133,10 @@ pub fn link(args: &LinkArgs) -> anyhow::Result<()> {
         })
         .await
         .context("cannot start the link emulator")?;
-        println!("ground network (OCCs join with --ground-connect): {}", emulator.ground_endpoint());
+        println!(
+            "ground network (OCCs join with --ground-connect): {}",
+            emulator.ground_endpoint()
+        );
         println!("vehicle network: {}", emulator.vehicle_endpoint());
         tokio::signal::ctrl_c()
             .await

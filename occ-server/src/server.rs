@@ -218,7 +218,13 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
                 pair,
                 ..Default::default()
             };
-            Gateway::join(ground, &config.vehicle_listen, ground_config, Some(&journal)).await?
+            Gateway::join(
+                ground,
+                &config.vehicle_listen,
+                ground_config,
+                Some(&journal),
+            )
+            .await?
         }
     });
     let vehicle_endpoint = gateway.vehicle_endpoint()?;

@@ -9,8 +9,9 @@
 //!   the folder they are in, so `${CARGO_TARGET_DIR:-$PWD/target}/release` finds them;
 //! - a command that runs until stopped (`cargo run --release`, `occ-server` with no subcommand or
 //!   `serve`, `rov-agent` with no subcommand), which the reader starts in a terminal of its own,
-//!   runs in the background; the script goes on once it has printed its start-up line
-//!   (`occ-server`: "OCC console:", `rov-agent`: ": joined ") and, when its comment says
+//!   runs in the background, and so does `occ-server link` (the link emulator alone); the script
+//!   goes on once it has printed its start-up line (`occ-server`: "OCC console:", `occ-server
+//!   link`: "vehicle network: ", `rov-agent`: ": joined ") and, when its comment says
 //!   `prints "TEXT"`, TEXT as well. At the end of its block it is stopped with Ctrl-C (SIGINT), as
 //!   the reader stops it before going on, and must then exit, with status 0, within 30 s;
 //! - the project files the docs read (`examples/`) are copied into the folder.
@@ -226,6 +227,7 @@ fn long_running(line: &str) -> Option<&'static str> {
         "occ-server" if next.is_none_or(|w| w.starts_with('-') || *w == "serve") => {
             Some("occ-server")
         }
+        "occ-server" if next.is_some_and(|w| *w == "link") => Some("occ-server-link"),
         "rov-agent" if next.is_some_and(|w| w.starts_with('-')) => Some("rov-agent"),
         _ => None,
     }
@@ -291,6 +293,7 @@ pub fn script(blocks: &[Block], ports: &Ports, occ_server: &Path, logs: &Path) -
                 }
                 let mut ready = vec![match program {
                     "occ-server" => "OCC console: ".to_string(),
+                    "occ-server-link" => "vehicle network: ".to_string(),
                     _ => ": joined ".to_string(),
                 }];
                 ready.extend(says_it_prints(&line));
@@ -596,10 +599,15 @@ mod tests {
         ] {
             assert!(long_running(serves).is_some(), "{serves}");
         }
+        assert_eq!(
+            long_running("occ-server link --ground-listen tcp/127.0.0.1:7449"),
+            Some("occ-server-link")
+        );
         for tool in [
             "occ-server vehicles add rov-1",
             "/t/release/occ-server experiment map",
             "rov-agent demonstrate --count 3",
+            "occ-server pair key --data ./occ-a --to ./occ-b",
             "curl $B/health",
         ] {
             assert!(long_running(tool).is_none(), "{tool}");

@@ -37,6 +37,10 @@ pub async fn list(State(st): State<Shared>) -> Json<Value> {
 
 /// A vehicle that has been seen, to act on (every caller commands, plans for or records it): a
 /// ROS 2 vehicle is watch only. `alive` additionally requires it to hold its liveliness token.
+/// The longest a commanding request of a standby pair's active OCC waits for its standby to hold
+/// the command's record before it is answered anyway.
+const REPLICATION_WAIT: std::time::Duration = std::time::Duration::from_millis(500);
+
 fn vehicle(st: &Shared, id: &str, alive: bool) -> ApiResult<VehicleInfo> {
     let v = st
         .gateway
@@ -90,6 +94,8 @@ pub async fn execute(
     }
     let v = vehicle(&st, &id, true)?;
     if let Some(lease) = &req.lease {
+        // A standby commands nothing: the operator is told which OCC is active.
+        st.gateway.ground.check_active()?;
         st.leases.check(&id, Some(lease))?;
     }
     let (stored, skill, plan) = plan_for(&st, &v, &req.skill, req.target).await?;
@@ -118,6 +124,8 @@ pub async fn execute(
         avoid_panels: plan.bends(),
     };
     let command_id = st.gateway.ground.execute(&id, request)?;
+    // One of a standby pair answers once its standby holds the command's record.
+    st.gateway.ground.replicated(REPLICATION_WAIT).await;
     if st.active_skills.watched() {
         st.active_skills
             .publish(drawing(&st, &id, &command_id, &stored, &skill, &plan));
@@ -271,6 +279,8 @@ pub async fn abort(
     vehicle(&st, &id, false)?;
     let req = req.unwrap_or_default();
     let command_id = st.gateway.ground.abort(&id, req.command_id.as_deref())?;
+    // One of a standby pair answers once its standby holds the command's record.
+    st.gateway.ground.replicated(REPLICATION_WAIT).await;
     Ok((
         StatusCode::ACCEPTED,
         Json(json!({"command_id": command_id})),
@@ -305,6 +315,8 @@ pub async fn supervise(
     let req = req.unwrap_or_default();
     vehicle(&st, &id, false)?;
     if let Some(lease) = &req.lease {
+        // A standby commands nothing: the operator is told which OCC is active.
+        st.gateway.ground.check_active()?;
         st.leases.check(&id, Some(lease))?;
     }
     let command_id = req.command_id;
@@ -324,6 +336,8 @@ pub async fn supervise(
         (Supervision::Resume, None) => Command::Resume { command_id },
     };
     let command_id = st.gateway.ground.supervise(&id, command)?;
+    // One of a standby pair answers once its standby holds the command's record.
+    st.gateway.ground.replicated(REPLICATION_WAIT).await;
     Ok((
         StatusCode::ACCEPTED,
         Json(json!({"command_id": command_id})),
@@ -440,8 +454,12 @@ pub async fn set_mode(
         }
     };
     vehicle(&st, &id, true)?;
+    // A standby commands nothing: the operator is told which OCC is active.
+    st.gateway.ground.check_active()?;
     st.leases.check(&id, req.lease.as_deref())?;
     let command_id = st.gateway.ground.set_mode(&id, mode)?;
+    // One of a standby pair answers once its standby holds the command's record.
+    st.gateway.ground.replicated(REPLICATION_WAIT).await;
     Ok((
         StatusCode::ACCEPTED,
         Json(json!({"command_id": command_id})),

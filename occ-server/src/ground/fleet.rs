@@ -126,8 +126,10 @@ impl Fleet {
                 vehicle: vehicle.to_string(),
                 level: AlertLevel::Warning,
                 message: format!(
-                    "{vehicle} refused {} command(s) that failed authentication or replay checks",
-                    rejected - v.rejected_seen
+                    "{vehicle} refused {} command(s) that failed authentication or replay checks, \
+                     or came from an OCC it no longer obeys ({} so far)",
+                    rejected - v.rejected_seen,
+                    status.command_gate.rejected_fenced
                 ),
             });
         }

@@ -228,7 +228,7 @@ impl Lease {
                     p.occ,
                     now - p.last_heard_s
                 ),
-                None => format!("no active OCC heard for {silent:.1} s since start"),
+                None => format!("no heartbeat of any active OCC for {silent:.1} s"),
             };
             change = Some(self.take_over(why));
         }
@@ -256,7 +256,9 @@ mod tests {
 
     fn pair() -> (Lease, Lease) {
         let (a, took) = Lease::new(LeaseConfig::new("occ-a", Role::Active), 0.0);
-        assert!(matches!(took, Some(Change::TookOver { ref fence, .. }) if *fence == Fence::new(1, "occ-a")));
+        assert!(
+            matches!(took, Some(Change::TookOver { ref fence, .. }) if *fence == Fence::new(1, "occ-a"))
+        );
         let (b, none) = Lease::new(LeaseConfig::new("occ-b", Role::Standby), 0.0);
         assert!(none.is_none());
         (a, b)
@@ -312,7 +314,10 @@ mod tests {
             panic!("{change:?}")
         };
         assert_eq!(*fence, Fence::new(2, "occ-b"));
-        assert!(why.contains("no heartbeat") && why.contains("occ-a"), "{why}");
+        assert!(
+            why.contains("no heartbeat") && why.contains("occ-a"),
+            "{why}"
+        );
         let limit = 5.0 + b.config().takeover_after_s() + b.config().heartbeat_period_s;
         assert!(*t <= limit + 1e-9 && *t >= 5.0 + 0.8, "took over at {t}");
         assert_eq!(b.role(), Role::Active);
@@ -345,7 +350,9 @@ mod tests {
     #[test]
     fn a_vehicle_obeying_a_newer_fence_makes_the_active_step_down_even_unheard_by_its_peer() {
         let (mut a, _) = pair();
-        assert!(a.on_vehicle_obeys(0.0, "rov-1", &Fence::new(1, "occ-a")).is_none());
+        assert!(a
+            .on_vehicle_obeys(0.0, "rov-1", &Fence::new(1, "occ-a"))
+            .is_none());
         let c = a.on_vehicle_obeys(10.0, "rov-1", &Fence::new(2, "occ-b"));
         assert!(
             matches!(c, Some(Change::SteppedDown { ref why, .. }) if why.contains("rov-1 obeys occ-b term 2")),
@@ -356,7 +363,9 @@ mod tests {
         assert!(a.tick(10.5).0.is_none());
         // A later takeover claims above everything it has seen.
         let (c, _) = a.tick(100.0);
-        assert!(matches!(c, Some(Change::TookOver { fence, .. }) if fence == Fence::new(3, "occ-a")));
+        assert!(
+            matches!(c, Some(Change::TookOver { fence, .. }) if fence == Fence::new(3, "occ-a"))
+        );
     }
 
     #[test]
@@ -376,7 +385,9 @@ mod tests {
     #[test]
     fn a_stale_active_heartbeat_does_not_keep_the_standby_waiting() {
         let (mut b, _) = Lease::new(LeaseConfig::new("occ-b", Role::Standby), 0.0);
-        assert!(b.on_vehicle_obeys(0.0, "rov-1", &Fence::new(4, "occ-c")).is_none());
+        assert!(b
+            .on_vehicle_obeys(0.0, "rov-1", &Fence::new(4, "occ-c"))
+            .is_none());
         for i in 0..10 {
             let t = f64::from(i) * 0.2;
             b.on_heartbeat(t, "occ-a", Role::Active, Some(Fence::new(1, "occ-a")));

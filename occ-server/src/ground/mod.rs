@@ -81,7 +81,10 @@ pub enum GroundEvent {
         reason: String,
     },
     /// This OCC of a standby pair took over or stepped down.
-    Role { role: lease::Role, said: String },
+    Role {
+        role: lease::Role,
+        said: String,
+    },
 }
 
 #[cfg(test)]

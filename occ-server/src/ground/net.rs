@@ -65,6 +65,8 @@ struct Inner {
     journal: Mutex<Option<CommandJournal>>,
     /// The last journal write failed (alerted once, until a write succeeds again).
     journal_failing: AtomicBool,
+    /// The batch of command records the standby of a pair acknowledged (0: none).
+    replicated: tokio::sync::watch::Sender<u64>,
 }
 
 impl Inner {
@@ -83,6 +85,12 @@ impl Inner {
         let mut core = self.lock();
         let result = f(&mut core, now);
         let out = core.step(now, inbox);
+        self.replicated.send_if_modified(|seen| {
+            let upto = core.replicated_upto();
+            let moved = upto != *seen;
+            *seen = upto;
+            moved
+        });
         self.dispatch(out);
         result
     }
@@ -306,6 +314,7 @@ impl Ground {
             next_client: AtomicU64::new(1),
             journal: Mutex::new(journal),
             journal_failing: AtomicBool::new(false),
+            replicated: tokio::sync::watch::channel(0).0,
         });
         tokio::spawn(timer_task(Arc::downgrade(&inner)));
         (
@@ -445,6 +454,27 @@ impl Ground {
     /// See [`GroundCore::check_active`].
     pub fn check_active(&self) -> Result<(), GroundError> {
         self.inner.lock().check_active()
+    }
+
+    /// Waits (at most `limit`) until the standby of a pair holds the records of every command
+    /// accepted so far, so that an answered request survives the active OCC's death. Returns false
+    /// when the standby did not acknowledge in time (it is said in the log; the request stands).
+    pub async fn replicated(&self, limit: Duration) -> bool {
+        let mark = {
+            let now = self.inner.now();
+            self.inner.lock().replication_mark(now)
+        };
+        let Some(mark) = mark else { return true };
+        let mut rx = self.inner.replicated.subscribe();
+        let ok = tokio::time::timeout(limit, rx.wait_for(|upto| *upto >= mark))
+            .await
+            .is_ok_and(|r| r.is_ok());
+        if !ok {
+            tracing::warn!(
+                "the standby OCC did not acknowledge command records (batch {mark}) within {limit:?}"
+            );
+        }
+        ok
     }
 
     /// See [`GroundCore::pair_view`].

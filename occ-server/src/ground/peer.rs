@@ -66,6 +66,9 @@ pub enum PeerBody {
         epoch_unix_s: f64,
         records: Vec<CommandRecord>,
     },
+    /// The standby holds every batch of `run` up to `upto` (sent as soon as a batch is applied:
+    /// the active OCC answers a commanding request once its records are there).
+    Ack { run: u64, upto: u64 },
     /// A standby missing batches asks for every record.
     Resync,
     /// Every command record the active OCC holds (the latest of each), up to batch `upto`.
@@ -162,7 +165,11 @@ impl PeerVerifier {
             serde_json::from_slice(bytes).map_err(|e| malformed(e.to_string()))?;
         match value.get("v").and_then(serde_json::Value::as_u64) {
             Some(v) if v == u64::from(PEER_VERSION) => {}
-            other => return Err(malformed(format!("version {other:?}, this OCC reads {PEER_VERSION}"))),
+            other => {
+                return Err(malformed(format!(
+                    "version {other:?}, this OCC reads {PEER_VERSION}"
+                )))
+            }
         }
         let from = value
             .get("from")
@@ -221,11 +228,16 @@ mod tests {
         let good = PeerMessage::sign(&pair, "occ-a", 100, 1000.0, beat(Role::Active));
         assert_eq!(v.check(&good.to_bytes(), 1000.5).unwrap(), good);
         // The same bytes again.
-        assert!(matches!(v.check(&good.to_bytes(), 1000.6), Err(PeerReject::Replay { .. })));
+        assert!(matches!(
+            v.check(&good.to_bytes(), 1000.6),
+            Err(PeerReject::Replay { .. })
+        ));
         // Another secret: a forged heartbeat.
         let forger = key(b"not the pair's secret, but long..");
         let forged = PeerMessage::sign(&forger, "occ-a", 101, 1000.0, beat(Role::Active));
-        assert!(matches!(v.check(&forged.to_bytes(), 1000.6), Err(PeerReject::BadTag(f)) if f == "occ-a"));
+        assert!(
+            matches!(v.check(&forged.to_bytes(), 1000.6), Err(PeerReject::BadTag(f)) if f == "occ-a")
+        );
         // An authentic message with its fence raised in transit.
         let mut edited: serde_json::Value = serde_json::from_slice(&good.to_bytes()).unwrap();
         edited["seq"] = 102.into();
@@ -236,8 +248,14 @@ mod tests {
         ));
         // A capture from long ago, new to this receiver.
         let old = PeerMessage::sign(&pair, "occ-a", 103, 100.0, beat(Role::Active));
-        assert!(matches!(v.check(&old.to_bytes(), 1000.6), Err(PeerReject::Stale { .. })));
-        assert!(matches!(v.check(b"{\"v\":2}", 1000.6), Err(PeerReject::Malformed(_))));
+        assert!(matches!(
+            v.check(&old.to_bytes(), 1000.6),
+            Err(PeerReject::Stale { .. })
+        ));
+        assert!(matches!(
+            v.check(b"{\"v\":2}", 1000.6),
+            Err(PeerReject::Malformed(_))
+        ));
         assert_eq!(
             v.counters,
             PeerCounters {

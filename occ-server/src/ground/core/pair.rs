@@ -75,6 +75,8 @@ pub(super) struct Pair {
     leases: Vec<ControlLease>,
     peer_leases: Vec<ControlLease>,
     pending: Option<Change>,
+    /// A heartbeat goes at the end of this step, whatever the period says (the leases changed).
+    beat_now: bool,
     last_change: Option<(f64, String)>,
     forged_alerted: bool,
 }
@@ -99,6 +101,7 @@ impl Pair {
             leases: Vec::new(),
             peer_leases: Vec::new(),
             pending,
+            beat_now: false,
             last_change: None,
             forged_alerted: false,
         }
@@ -166,9 +169,30 @@ impl GroundCore {
         })
     }
 
+    /// What a commanding request waits for before it is answered: the batch that carried its
+    /// records, while a standby is heard (None: no standby to wait for, or a single OCC).
+    pub fn replication_mark(&self, now: f64) -> Option<u64> {
+        let p = self.pair.as_ref()?;
+        let standby_heard = p.lease.peer().is_some_and(|v| {
+            v.role == Role::Standby && now - v.last_heard_s < p.lease.config().takeover_after_s()
+        });
+        (p.lease.role() == Role::Active && standby_heard && p.batches > 0).then_some(p.batches)
+    }
+
+    /// The batch up to which the standby holds this run's records.
+    pub fn replicated_upto(&self) -> u64 {
+        self.pair
+            .as_ref()
+            .and_then(|p| p.acked.filter(|(run, _)| *run == p.run))
+            .map_or(0, |(_, b)| b)
+    }
+
     /// The operators' control leases held here, carried to the peer in every heartbeat.
     pub fn set_control_leases(&mut self, leases: Vec<ControlLease>) {
         if let Some(p) = &mut self.pair {
+            // At once, not at the next period: a console that takes control and commands at once
+            // must find its lease at the standby if this OCC dies right after.
+            p.beat_now = p.leases != leases;
             p.leases = leases;
         }
     }
@@ -212,7 +236,9 @@ impl GroundCore {
         if newer {
             self.tracker.restore(record.command.clone());
             self.journaled.insert(id, record.command.state);
-            self.out.events.push(GroundEvent::Command(record.command.clone()));
+            self.out
+                .events
+                .push(GroundEvent::Command(record.command.clone()));
         }
         // Kept in our own journal too: a restart of this OCC still knows it.
         self.out.journal.push(record.clone());
@@ -233,7 +259,9 @@ impl GroundCore {
                     self.alert(
                         None,
                         AlertLevel::Warning,
-                        format!("{e}: dropped (peer messages refused are counted in GET /api/v1/occ)"),
+                        format!(
+                            "{e}: dropped (peer messages refused are counted in GET /api/v1/occ)"
+                        ),
                     );
                 }
                 return;
@@ -293,11 +321,15 @@ impl GroundCore {
                     Some((occ, r, b)) if *occ == msg.from && *r == run => *b,
                     _ => 0,
                 };
-                if batch == held + 1 {
+                let in_order = batch == held + 1;
+                if in_order {
                     p.held = Some((msg.from.clone(), run, batch));
                 }
                 for r in records {
                     self.view(shift(epoch_unix_s, r, own));
+                }
+                if in_order {
+                    self.send_peer(now, PeerBody::Ack { run, upto: batch });
                 }
             }
             PeerBody::Snapshot {
@@ -314,6 +346,12 @@ impl GroundCore {
                 p.behind = 0;
                 for r in records {
                     self.view(shift(epoch_unix_s, r, own));
+                }
+                self.send_peer(now, PeerBody::Ack { run, upto });
+            }
+            PeerBody::Ack { run, upto } => {
+                if p.lease.role() == Role::Active && run == p.run {
+                    p.acked = Some((run, upto.max(p.acked.map_or(0, |a| a.1))));
                 }
             }
             PeerBody::Resync => {
@@ -373,7 +411,11 @@ impl GroundCore {
             };
             self.send_peer(now, body);
         }
-        if heartbeat {
+        let beat_now = self
+            .pair
+            .as_mut()
+            .is_some_and(|p| std::mem::take(&mut p.beat_now));
+        if heartbeat || beat_now {
             let Some(p) = &self.pair else { return };
             let body = PeerBody::Heartbeat {
                 role: p.lease.role(),
@@ -445,7 +487,9 @@ impl GroundCore {
         }
         let open: Vec<CommandRecord> = records
             .into_iter()
-            .filter(|r| !r.command.state.is_terminal() && !self.commands.contains_key(&r.command.command_id))
+            .filter(|r| {
+                !r.command.state.is_terminal() && !self.commands.contains_key(&r.command.command_id)
+            })
             .collect();
         self.recover(now, open);
         let vehicles: Vec<String> = self

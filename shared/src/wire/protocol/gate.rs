@@ -54,9 +54,14 @@ pub enum RejectReason {
     Malformed(String),
     BadTag,
     WrongVehicle(String),
-    Replay { seq: u64 },
+    Replay {
+        seq: u64,
+    },
     /// From an OCC the vehicle no longer obeys: `got` is lower than `obeys`.
-    Fenced { got: Option<Fence>, obeys: Fence },
+    Fenced {
+        got: Option<Fence>,
+        obeys: Fence,
+    },
 }
 
 impl std::fmt::Display for RejectReason {
@@ -71,7 +76,9 @@ impl std::fmt::Display for RejectReason {
                 write!(f, "command sequence number {seq} already seen or too old")
             }
             RejectReason::Fenced { got, obeys } => {
-                let got = got.as_ref().map_or("no fence".to_string(), Fence::to_string);
+                let got = got
+                    .as_ref()
+                    .map_or("no fence".to_string(), Fence::to_string);
                 write!(
                     f,
                     "command from {got}: this vehicle obeys {obeys}, a newer OCC"
@@ -433,7 +440,10 @@ mod tests {
             SignedCommand::sign_fenced(&key(), "rov-1", id, seq, fence, hold.clone()).to_bytes()
         };
         // A single OCC (no fence), then the first OCC of a pair, then its successor.
-        assert!(matches!(gate.check(&from(None, 1, "a")), Verdict::Execute(_)));
+        assert!(matches!(
+            gate.check(&from(None, 1, "a")),
+            Verdict::Execute(_)
+        ));
         let a1 = Fence::new(1, "occ-a");
         let b2 = Fence::new(2, "occ-b");
         assert!(matches!(
