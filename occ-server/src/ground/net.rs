@@ -65,6 +65,8 @@ struct Inner {
     journal: Mutex<Option<CommandJournal>>,
     /// The last journal write failed (alerted once, until a write succeeds again).
     journal_failing: AtomicBool,
+    /// The batch of command records the standby of a pair acknowledged (0: none).
+    replicated: tokio::sync::watch::Sender<u64>,
 }
 
 impl Inner {
@@ -83,6 +85,12 @@ impl Inner {
         let mut core = self.lock();
         let result = f(&mut core, now);
         let out = core.step(now, inbox);
+        self.replicated.send_if_modified(|seen| {
+            let upto = core.replicated_upto();
+            let moved = upto != *seen;
+            *seen = upto;
+            moved
+        });
         self.dispatch(out);
         result
     }
@@ -162,13 +170,17 @@ impl Ground {
     /// live in memory only).
     pub async fn start(
         session: Session,
-        config: GroundConfig,
+        mut config: GroundConfig,
         journal: Option<&Path>,
     ) -> Result<Ground, GroundError> {
         let epoch = Instant::now();
         let epoch_unix_s = std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
             .map_or(0.0, |d| d.as_secs_f64());
+        if let Some(pair) = &mut config.pair {
+            pair.epoch_unix_s = epoch_unix_s;
+        }
+        let paired = config.pair.is_some();
         let opened = match journal {
             Some(path) => {
                 let opened = CommandJournal::open(path, epoch_unix_s)
@@ -194,12 +206,18 @@ impl Ground {
         let inner = &ground.inner;
         let zerr = |e: zenoh::Error| GroundError::Zenoh(e.to_string());
         let mut subscribers = Vec::new();
+        let peer_keys: &[&str] = if paired { &[keys::ALL_OCC_PEER] } else { &[] };
         for key in [
             keys::ALL_STATUS,
             keys::ALL_REPLY,
             keys::ALL_VIDEO,
             keys::ros2::ALL_GROUND_POSES,
-        ] {
+        ]
+        .iter()
+        .chain(peer_keys)
+        {
+            let key = *key;
+            let peer = key == keys::ALL_OCC_PEER;
             let weak = Arc::downgrade(inner);
             let sub = session
                 .declare_subscriber(key)
@@ -213,7 +231,12 @@ impl Ground {
                             payload: sample.payload().to_bytes().into_owned(),
                             attachment: sample.attachment().map(|a| a.to_bytes().into_owned()),
                         };
-                        inner.with_core(vec![Incoming::Sample(message)], |_, _| ());
+                        let incoming = if peer {
+                            Incoming::Peer(message)
+                        } else {
+                            Incoming::Sample(message)
+                        };
+                        inner.with_core(vec![incoming], |_, _| ());
                     }
                 })
                 .await
@@ -279,7 +302,7 @@ impl Ground {
         let (outbox, outbox_rx) = mpsc::unbounded_channel();
         let mut core = GroundCore::new(config, first_seq);
         let journal = journal.map(|o| {
-            core.recover(clock.now(), o.recovered);
+            core.restore_journal(clock.now(), o.recovered);
             o.journal
         });
         let inner = Arc::new(Inner {
@@ -291,6 +314,7 @@ impl Ground {
             next_client: AtomicU64::new(1),
             journal: Mutex::new(journal),
             journal_failing: AtomicBool::new(false),
+            replicated: tokio::sync::watch::channel(0).0,
         });
         tokio::spawn(timer_task(Arc::downgrade(&inner)));
         (
@@ -425,6 +449,48 @@ impl Ground {
     /// The smoothed command round trip measured so far, seconds.
     pub fn round_trip_s(&self) -> Option<f64> {
         self.inner.lock().round_trip_s()
+    }
+
+    /// See [`GroundCore::check_active`].
+    pub fn check_active(&self) -> Result<(), GroundError> {
+        self.inner.lock().check_active()
+    }
+
+    /// Waits (at most `limit`) until the standby of a pair holds the records of every command
+    /// accepted so far, so that an answered request survives the active OCC's death. Returns false
+    /// when the standby did not acknowledge in time (it is said in the log; the request stands).
+    pub async fn replicated(&self, limit: Duration) -> bool {
+        let mark = {
+            let now = self.inner.now();
+            self.inner.lock().replication_mark(now)
+        };
+        let Some(mark) = mark else { return true };
+        let mut rx = self.inner.replicated.subscribe();
+        let ok = tokio::time::timeout(limit, rx.wait_for(|upto| *upto >= mark))
+            .await
+            .is_ok_and(|r| r.is_ok());
+        if !ok {
+            tracing::warn!(
+                "the standby OCC did not acknowledge command records (batch {mark}) within {limit:?}"
+            );
+        }
+        ok
+    }
+
+    /// See [`GroundCore::pair_view`].
+    pub fn pair_view(&self) -> Option<super::PairView> {
+        let now = self.inner.now();
+        self.inner.lock().pair_view(now)
+    }
+
+    /// See [`GroundCore::set_control_leases`].
+    pub fn set_control_leases(&self, leases: Vec<super::peer::ControlLease>) {
+        self.inner.lock().set_control_leases(leases);
+    }
+
+    /// See [`GroundCore::peer_control_leases`].
+    pub fn peer_control_leases(&self) -> Vec<super::peer::ControlLease> {
+        self.inner.lock().peer_control_leases()
     }
 }
 

@@ -18,6 +18,7 @@ use thiserror::Error;
 mod auth;
 mod chunks;
 mod downlink;
+mod fence;
 mod gate;
 mod tracker;
 mod upload;
@@ -28,6 +29,7 @@ pub use chunks::{
     MAX_EARLY_CHUNKS, MAX_UPLOAD_BYTES,
 };
 pub use downlink::{DownlinkAuth, DownlinkReject, DownlinkSigner, DownlinkVerifier, ReplayWindow};
+pub use fence::Fence;
 pub use gate::{CommandGate, GateCounters, RejectReason, Verdict, REMEMBERED_COMMANDS};
 pub use tracker::{CommandTracker, LinkHint, RetransmitPolicy, TrackedCommand, UploadProgress};
 pub use upload::{CompactSkill, SkillUpload, UploadError};
@@ -142,6 +144,10 @@ pub struct Status {
     /// the commands the vehicle held before are gone. 0: not reported.
     #[serde(default)]
     pub boot: u64,
+    /// The fence of the OCC whose commands the vehicle's gate accepts now (standby OCC pairs);
+    /// absent while it has only been commanded by a single OCC.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub obeys: Option<Fence>,
 }
 
 /// How close is close enough at the end of a skill.
@@ -388,6 +394,9 @@ pub enum Command {
         valve_id: String,
         pose: Pose,
     },
+    /// A standby OCC that took over tells the vehicle its fence at once, with nothing else to do:
+    /// from this command on the vehicle refuses the commands of the OCC it replaced.
+    Fence,
 }
 
 impl Command {
@@ -403,6 +412,7 @@ impl Command {
             Command::Teleop { .. } => "teleop",
             Command::SetMode { .. } => "set_mode",
             Command::MoveValve { .. } => "move_valve",
+            Command::Fence => "fence",
         }
     }
 
@@ -423,6 +433,9 @@ pub struct SignedCommand {
     pub command_id: String,
     /// Strictly increasing per sender and per transmission (a retransmission gets a new one).
     pub seq: u64,
+    /// The sender's fence when it is one of a standby OCC pair (absent from a single OCC).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fence: Option<Fence>,
     pub command: Command,
     pub tag: String,
 }
@@ -436,11 +449,24 @@ impl SignedCommand {
         seq: u64,
         command: Command,
     ) -> Self {
+        Self::sign_fenced(key, vehicle, command_id, seq, None, command)
+    }
+
+    /// Builds and signs a command of an OCC holding `fence` (the tag covers it).
+    pub fn sign_fenced(
+        key: &AuthKey,
+        vehicle: &str,
+        command_id: &str,
+        seq: u64,
+        fence: Option<Fence>,
+        command: Command,
+    ) -> Self {
         let mut msg = SignedCommand {
             v: PROTOCOL_VERSION,
             vehicle: vehicle.to_string(),
             command_id: command_id.to_string(),
             seq,
+            fence,
             command,
             tag: String::new(),
         };

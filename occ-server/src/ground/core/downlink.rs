@@ -110,6 +110,9 @@ impl GroundCore {
             }
             let boot = (status.boot != 0).then_some(status.boot);
             self.on_run(now, vehicle, boot, &status.commands);
+            if let Some(fence) = &status.obeys {
+                self.on_obeys(now, vehicle, fence);
+            }
         }
         self.raise(alerts);
         // Only our own vehicles are flown, so only their status anchors a prediction.
