@@ -8,8 +8,8 @@
 //! simulated clock run the same decisions.
 
 mod downlink;
-mod predict;
 mod pair;
+mod predict;
 mod recovery;
 mod ros2;
 pub use ros2::{ros2_status, Ros2Refusals};

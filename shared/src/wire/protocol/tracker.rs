@@ -279,11 +279,6 @@ impl CommandTracker {
         }
     }
 
-    /// The link as last set.
-    pub fn link(&self) -> LinkHint {
-        self.link
-    }
-
     /// Smoothed round-trip time measured so far.
     pub fn srtt(&self) -> Option<f64> {
         self.srtt
