@@ -396,11 +396,12 @@ mod tests {
     #[test]
     fn presets_have_the_issues_cells() {
         let q = Sweep::quick();
-        assert_eq!(q.runs().len(), 2 * 2 * 3);
+        // Skill, teleop and teleop-predictive at 0 and 1 s, 3 seeds.
+        assert_eq!(q.runs().len(), 3 * 2 * 3);
         let f = Sweep::full();
         assert_eq!(f.delays_s, [0.0, 0.1, 0.3, 1.0, 3.0]);
-        // Three modes, and UDMP's first use (upload in the task) on every cell.
-        assert_eq!(f.runs().len(), 4 * 5 * 3 * 2 * 2 * 10);
+        // Four modes, and UDMP's first use (upload in the task) on every cell.
+        assert_eq!(f.runs().len(), 5 * 5 * 3 * 2 * 2 * 10);
         assert!(Sweep::preset("medium").is_err());
     }
 
