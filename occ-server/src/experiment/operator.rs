@@ -752,9 +752,7 @@ impl Operator {
         // The vehicle sways: the handle moves in the arm's frame, and the ghost cannot know where
         // it will be. Two pictures tell how fast; an error smaller than the sway's reach is the
         // delayed picture's to judge.
-        let Some(before) = self.previous_video else {
-            return None;
-        };
+        let before = self.previous_video?;
         let gap = video.stamp - before.stamp;
         let moved =
             (video.target_in_vehicle.translation() - before.target_in_vehicle.translation()).norm();
