@@ -62,6 +62,8 @@ export function onStatusMessage(msg) {
  * it predicted for that moment.
  */
 export function onPrediction(msg) {
+  // A replay shows the recorded vehicle: no live ghost over it.
+  if (state.replay) return;
   view.updatePrediction(msg.vehicle, msg);
   if (msg.vehicle !== state.selected) return;
   const ghost = view.ghostState(msg.vehicle);
