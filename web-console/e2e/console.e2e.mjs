@@ -323,7 +323,9 @@ try {
     const back = Math.max(1, flyAt - 20);
     await seekTo(back);
     await shownAt(back);
-    await page.waitForFunction((t) => Number(document.querySelector("#status-table").textContent.match(/vehicle time\s*([\d.]+)/)[1]) < t, timeBefore, { timeout: 10000 });
+    // Earlier than where the playing stopped (the flying may have begun within the recording's
+    // first seconds, so `back` is not always before where the playing started).
+    await page.waitForFunction((t) => Number(document.querySelector("#status-table").textContent.match(/vehicle time\s*([\d.]+)/)[1]) < t, timeAfter, { timeout: 10000 });
     const timeBack = await vehicleTime();
     log(`replay of ${id}: played from ${flyAt.toFixed(1)} s at 8x, slider ${sliderBefore.toFixed(1)} -> ${sliderAfter.toFixed(1)} s, vehicle time ${timeBefore} -> ${timeAfter} s, the vehicle drawn moved ${(movedBy * 1000).toFixed(0)} mm; seek to ${back.toFixed(1)} s shows vehicle time ${timeBack} s`);
     await page.click("#replay-exit");
