@@ -19,7 +19,7 @@ use axum::routing::MethodRouter;
 use axum::Router;
 use extract::Shared;
 use serde_json::{json, Value};
-use shared::wire::link::Profile;
+use shared::wire::link::{Profile, MAX_DELAY_MS};
 
 /// Body limit of every endpoint but the demonstration upload.
 pub const BODY_LIMIT: usize = 1 << 20;
@@ -128,9 +128,10 @@ fn supervise_schema(nudge: bool) -> Value {
 /// One direction of the link (`shared::wire::link::DirectionConfig`).
 pub(crate) fn link_schema() -> Value {
     let at_least_zero = json!({"type": "number", "minimum": 0});
+    let milliseconds = json!({"type": "number", "minimum": 0, "maximum": MAX_DELAY_MS});
     let probability = json!({"type": "number", "minimum": 0, "maximum": 1});
     json!({"type": "object", "additionalProperties": false, "required": ["delay_ms", "bandwidth_bps"], "properties": {
-        "delay_ms": at_least_zero, "jitter_ms": at_least_zero, "bandwidth_bps": at_least_zero,
+        "delay_ms": milliseconds, "jitter_ms": milliseconds, "bandwidth_bps": at_least_zero,
         "loss": probability,
         "gilbert_elliott": nullable(json!({"type": "object", "required": ["p_good_to_bad", "p_bad_to_good"], "properties": {
             "p_good_to_bad": probability, "p_bad_to_good": probability, "loss_good": probability, "loss_bad": probability}})),

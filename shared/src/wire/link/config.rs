@@ -107,6 +107,12 @@ fn yes() -> bool {
 pub enum LinkConfigError {
     #[error("{field} must be a finite number >= 0, got {value}")]
     Negative { field: &'static str, value: f64 },
+    #[error("{field} must be at most {max} (one hour; the slowest link to anywhere is Mars at conjunction, 22 min), got {value}")]
+    TooLong {
+        field: &'static str,
+        value: f64,
+        max: f64,
+    },
     #[error("{field} is a probability and must be within [0, 1], got {value}")]
     Probability { field: &'static str, value: f64 },
     #[error("unknown link profile `{0}` (known: direct, leo, geo, acoustic)")]
@@ -140,6 +146,17 @@ impl DirectionConfig {
         ] {
             if !(value.is_finite() && value >= 0.0) {
                 return Err(LinkConfigError::Negative { field, value });
+            }
+        }
+        // Bounded so every time the model computes stays finite (a jitter band of +-1e308 ms has
+        // no uniform distribution).
+        for (field, value) in [("delay_ms", self.delay_ms), ("jitter_ms", self.jitter_ms)] {
+            if value > MAX_DELAY_MS {
+                return Err(LinkConfigError::TooLong {
+                    field,
+                    value,
+                    max: MAX_DELAY_MS,
+                });
             }
         }
         let mut probabilities = vec![("loss", self.loss)];
@@ -191,6 +208,9 @@ impl DirectionConfig {
         self.gilbert_elliott.map_or(self.loss, |ge| ge.mean_loss())
     }
 }
+
+/// The longest one-way delay and jitter amplitude a link may be given, milliseconds (one hour).
+pub const MAX_DELAY_MS: f64 = 3_600_000.0;
 
 /// The acoustic profile's packet (modem frame) size, bytes.
 pub const ACOUSTIC_PACKET_BYTES: usize = 256;

@@ -29,7 +29,9 @@ mod stats;
 #[cfg(test)]
 mod tests;
 
-pub use config::{DirectionConfig, GilbertElliott, LinkConfig, LinkConfigError, Outage, Profile};
+pub use config::{
+    DirectionConfig, GilbertElliott, LinkConfig, LinkConfigError, Outage, Profile, MAX_DELAY_MS,
+};
 pub use direction::LinkDirection;
 pub use stats::{
     ClassCounters, DelayHistogram, DelaySummary, DirectionStats, Drops, HistogramBucket, LinkStats,

@@ -332,6 +332,26 @@ fn bad_configuration_is_named() {
     c.loss = 0.0;
     c.delay_ms = f64::NAN;
     assert!(c.validate().unwrap_err().to_string().contains("delay_ms"));
+    c.delay_ms = 0.0;
+    // A jitter band this wide has no uniform distribution; the model once panicked on it.
+    c.jitter_ms = 1e308;
+    assert_eq!(
+        c.validate(),
+        Err(LinkConfigError::TooLong {
+            field: "jitter_ms",
+            value: 1e308,
+            max: MAX_DELAY_MS
+        })
+    );
+    c.jitter_ms = MAX_DELAY_MS;
+    c.validate().unwrap();
+    let mut link = LinkDirection::new(c.clone(), 7);
+    assert!(link
+        .offer(0.0, MsgMeta::new(1, 100, TrafficClass::Command))
+        .is_accepted());
+    link.advance_to(1.0);
+    let due = link.next_event_time().expect("in flight");
+    assert!(due.is_finite() && due <= 2.0 * MAX_DELAY_MS * 1e-3, "{due}");
     assert!(Profile::parse("moon").is_err());
     for p in [
         Profile::Direct,
