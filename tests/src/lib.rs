@@ -298,6 +298,18 @@ pub fn sh(line: &str, dir: &Path, path_env: &str) -> Command {
     c
 }
 
+/// Runs an `occ-server vehicles add ...` line as typed and returns the vehicle's command line it
+/// prints last (the one the operator copies to the vehicle).
+pub fn add_vehicle(line: &str, dir: &Path, path_env: &str) -> String {
+    let add = sh(line, dir, path_env).output().expect("vehicles add");
+    assert!(add.status.success(), "{add:?}");
+    String::from_utf8_lossy(&add.stdout)
+        .lines()
+        .last()
+        .expect("the vehicle's line")
+        .to_string()
+}
+
 /// One API request with the operator token: (status, JSON body or the text as a JSON string).
 pub fn json(port: u16, method: &str, path: &str, token: &str, body: Option<&str>) -> (u16, Value) {
     let (status, text) = http(port, method, path, Some(token), body)
@@ -410,4 +422,46 @@ impl SplitSetup {
 pub fn with_ports(line: &str, http_port: u16, vehicle_port: u16) -> String {
     line.replace("127.0.0.1:8080", &format!("127.0.0.1:{http_port}"))
         .replace("127.0.0.1:7448", &format!("127.0.0.1:{vehicle_port}"))
+}
+
+/// A missing tool of the console's browser tests: fails with the one command that installs
+/// everything, unless the developer's opt-out `OCC_SKIP_CONSOLE_E2E=1` is set outside CI; then the
+/// SKIPPED line is written past the test harness's capture, so that it shows in the run's output
+/// even though the test reports "ok".
+pub fn fail_or_opt_out(msg: &str) {
+    let opt_out = std::env::var("OCC_SKIP_CONSOLE_E2E").is_ok_and(|v| v == "1");
+    let ci = std::env::var("CI").is_ok_and(|v| v == "true");
+    if opt_out && !ci {
+        let _ = writeln!(
+            std::io::stderr(),
+            "\n!!!!!!!! SKIPPED (developer opt-out OCC_SKIP_CONSOLE_E2E=1): {msg} !!!!!!!!\n"
+        );
+        return;
+    }
+    panic!(
+        "{msg}. Run ./test.sh (the README's test command): it installs them, then runs the tests"
+    );
+}
+
+/// What the console's browser tests need and this machine lacks: node, Debian's chromium, and
+/// playwright-core in `console_dir` (web-console/).
+pub fn missing_browser_tools(console_dir: &Path) -> Vec<String> {
+    let mut missing = Vec::new();
+    if Command::new("node")
+        .arg("--version")
+        .output()
+        .map(|o| !o.status.success())
+        .unwrap_or(true)
+    {
+        missing.push("node".to_string());
+    }
+    let chromium = std::env::var("CHROMIUM").unwrap_or_else(|_| "/usr/bin/chromium".into());
+    if !Path::new(&chromium).exists() {
+        missing.push(format!("{chromium} (apt-get install -y chromium)"));
+    }
+    if !console_dir.join("node_modules/playwright-core").exists() {
+        missing
+            .push("web-console/node_modules/playwright-core (npm ci in web-console/)".to_string());
+    }
+    missing
 }

@@ -15,12 +15,11 @@
 //! `OCC_SKIP_CONSOLE_E2E=1` is a developer's opt-out on a machine without them, which CI never sets
 //! (it is ignored under `CI=true`): the tests then skip with a SKIPPED line in the run's output.
 
-use std::io::Write;
-use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 use system_tests::{
-    binary, forward, free_port, http_get_status, profile_dir, workspace_root, Killed,
+    binary, fail_or_opt_out, forward, free_port, http_get_status, missing_browser_tools,
+    profile_dir, workspace_root, Killed,
 };
 
 const TOKEN: &str = "console-e2e-token";
@@ -30,50 +29,11 @@ const ROS2_VEHICLE: &str = "auv_3";
 const SCRIPT_BUDGET: Duration = Duration::from_secs(300);
 const SERVER_START_BUDGET: Duration = Duration::from_secs(90);
 
-/// A missing tool: fails with the one command that installs everything, unless the developer's
-/// opt-out `OCC_SKIP_CONSOLE_E2E=1` is set outside CI; then the SKIPPED line is written past the test
-/// harness's capture, so that it shows in the run's output even though the test reports "ok".
-fn fail_or_opt_out(msg: &str) {
-    let opt_out = std::env::var("OCC_SKIP_CONSOLE_E2E").is_ok_and(|v| v == "1");
-    let ci = std::env::var("CI").is_ok_and(|v| v == "true");
-    if opt_out && !ci {
-        let _ = writeln!(
-            std::io::stderr(),
-            "\n!!!!!!!! SKIPPED (developer opt-out OCC_SKIP_CONSOLE_E2E=1): {msg} !!!!!!!!\n"
-        );
-        return;
-    }
-    panic!(
-        "{msg}. Run ./test.sh (the README's test command): it installs them, then runs the tests"
-    );
-}
-
-fn missing_tools(console_dir: &Path) -> Vec<String> {
-    let mut missing = Vec::new();
-    if Command::new("node")
-        .arg("--version")
-        .output()
-        .map(|o| !o.status.success())
-        .unwrap_or(true)
-    {
-        missing.push("node".to_string());
-    }
-    let chromium = std::env::var("CHROMIUM").unwrap_or_else(|_| "/usr/bin/chromium".into());
-    if !Path::new(&chromium).exists() {
-        missing.push(format!("{chromium} (apt-get install -y chromium)"));
-    }
-    if !console_dir.join("node_modules/playwright-core").exists() {
-        missing
-            .push("web-console/node_modules/playwright-core (npm ci in web-console/)".to_string());
-    }
-    missing
-}
-
 #[test]
 fn console_end_to_end_in_headless_chromium() {
     let root = workspace_root();
     let console_dir = root.join("web-console");
-    let missing = missing_tools(&console_dir);
+    let missing = missing_browser_tools(&console_dir);
     if !missing.is_empty() {
         // A skip that reports "ok" hid a real failure once (the tools were looked up under another
         // clone's path): missing tools fail the test unless the skip is asked for by name.

@@ -19,9 +19,9 @@ use std::process::{Child, Stdio};
 use std::sync::mpsc::Receiver;
 use std::time::{Duration, Instant};
 use system_tests::{
-    command_state, execute_at_the_valve, forward, free_port, json, learn_and_execute_at_the_valve,
-    learn_from_the_bundled_demonstrations, sh, split_deployment_commands, wait, with_ports, Killed,
-    SplitSetup,
+    add_vehicle, command_state, execute_at_the_valve, forward, free_port, json,
+    learn_and_execute_at_the_valve, learn_from_the_bundled_demonstrations, sh,
+    split_deployment_commands, wait, with_ports, Killed, SplitSetup,
 };
 
 const BUDGET: Duration = Duration::from_secs(300);
@@ -74,15 +74,10 @@ impl Deployment {
         } = SplitSetup::new(name);
         let ports = |l: &str| with_ports(l, http_port, vehicle_port);
         let lines = split_deployment_commands();
-        let add = sh(&ports(&lines[0]), &dir, &path_env)
-            .output()
-            .expect("vehicles add");
-        assert!(add.status.success(), "{add:?}");
-        let vehicle_line = String::from_utf8_lossy(&add.stdout)
-            .lines()
-            .last()
-            .map(|l| format!("{} {vehicle_flags}", ports(l)))
-            .expect("the vehicle's line");
+        let vehicle_line = format!(
+            "{} {vehicle_flags}",
+            ports(&add_vehicle(&ports(&lines[0]), &dir, &path_env))
+        );
         let server_line = format!(
             "{} --ground-listen tcp/127.0.0.1:{}",
             ports(&lines[1]),

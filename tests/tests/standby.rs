@@ -3,8 +3,9 @@
 //! `occ-a` and the standby `occ-b`, every listener on a free loopback port.
 //! - the active OCC killed (SIGKILL) while rov-1 runs a skill: the standby takes over within the
 //!   lease's takeover time, knows the command, settles it at the vehicle's final state, and the
-//!   vehicle's gate accepted the execute once; the operator's control lease moved over; the takeover
-//!   is timed over several kills (each OCC in turn), printed as a table;
+//!   vehicle's gate accepted the execute once; the operator's control lease moved over; the
+//!   standby's console (headless Chromium) shows it as the standby, then as active, and says the
+//!   takeover; the takeover is timed over several kills (each OCC in turn), printed as a table;
 //! - the active OCC frozen (SIGSTOP) until the standby took over, then resumed (SIGCONT): the
 //!   vehicle obeys the new OCC and refuses the old one's commands, the old one steps down and says
 //!   why; never two OCCs active at once after it;
@@ -13,11 +14,13 @@
 
 use serde_json::Value;
 use std::path::PathBuf;
-use std::process::Command;
+use std::process::{Command, Stdio};
+use std::sync::mpsc::Receiver;
 use std::time::{Duration, Instant};
 use system_tests::{
-    execute_at_the_valve, free_port, http, json, learn_from_the_bundled_demonstrations, sh, wait,
-    Killed, SplitSetup, Started,
+    add_vehicle, execute_at_the_valve, fail_or_opt_out, forward, free_port, http, json,
+    learn_from_the_bundled_demonstrations, missing_browser_tools, sh, wait, Killed, SplitSetup,
+    Started,
 };
 
 const TOKEN: &str = "standby-test-token";
@@ -116,22 +119,14 @@ impl Pair {
         let (dir, path_env, vehicle_port) = (setup.dir, setup.path_env, setup.vehicle_port);
         let ground = format!("tcp/127.0.0.1:{}", free_port());
         let (data_a, data_b) = (dir.join("occ-a"), dir.join("occ-b"));
-        let add = sh(
+        let vehicle_line = add_vehicle(
             &format!(
                 "occ-server vehicles add rov-1 --data {} --connect tcp/127.0.0.1:{vehicle_port}",
                 data_a.display()
             ),
             &dir,
             &path_env,
-        )
-        .output()
-        .expect("vehicles add");
-        assert!(add.status.success(), "{add:?}");
-        let vehicle_line = String::from_utf8_lossy(&add.stdout)
-            .lines()
-            .last()
-            .expect("the vehicle's line")
-            .to_string();
+        );
         let key = sh(
             &format!(
                 "occ-server pair key --data {} --to {}",
@@ -259,6 +254,89 @@ fn obeys(occ: &Occ) -> Option<(Value, Value)> {
     ))
 }
 
+/// An OCC's console in headless Chromium (`web-console/e2e/occ-role.e2e.mjs`) waiting for its OCC
+/// pill to show each of a list of texts in turn.
+struct ConsoleWatch {
+    node: Killed,
+    lines: Receiver<String>,
+    log: Vec<String>,
+}
+
+impl ConsoleWatch {
+    const BUDGET: Duration = Duration::from_secs(60);
+
+    fn open(http_port: u16, expect: &[&str]) -> Self {
+        let console_dir = system_tests::workspace_root().join("web-console");
+        let missing = missing_browser_tools(&console_dir);
+        if !missing.is_empty() {
+            fail_or_opt_out(&format!(
+                "the standby's console check cannot run: missing {}",
+                missing.join(", ")
+            ));
+        }
+        let mut node = Command::new("node");
+        node.arg("e2e/occ-role.e2e.mjs")
+            .current_dir(&console_dir)
+            .env("OCC_URL", format!("http://127.0.0.1:{http_port}"))
+            .env("OCC_EXPECT", serde_json::to_string(expect).expect("json"))
+            .env("OCC_E2E_TIMEOUT_S", Self::BUDGET.as_secs().to_string())
+            .stdout(Stdio::piped());
+        let mut node = Killed(node.spawn().expect("start node"));
+        let lines = forward(node.0.stdout.take().expect("stdout"), "[occ-role-e2e]");
+        Self {
+            node,
+            lines,
+            log: Vec::new(),
+        }
+    }
+
+    /// Waits until the script printed `prefix` (or failed).
+    fn line(&mut self, prefix: &str) {
+        let deadline = Instant::now() + Self::BUDGET;
+        while Instant::now() < deadline {
+            if let Ok(l) = self.lines.recv_timeout(Duration::from_millis(200)) {
+                let done = l.starts_with(prefix);
+                assert!(
+                    !l.starts_with("FAIL"),
+                    "the console: {l} (after {:?})",
+                    self.log
+                );
+                self.log.push(l);
+                if done {
+                    return;
+                }
+            }
+        }
+        panic!(
+            "the console did not print `{prefix}` in {:?}: {:?}",
+            Self::BUDGET,
+            self.log
+        );
+    }
+
+    fn seen(&mut self, n: usize) {
+        self.line(&format!("seen {n}:"));
+    }
+
+    fn finished(&mut self) {
+        self.line("OK");
+        let status = self.node.0.wait().expect("node");
+        assert!(status.success(), "{:?}", self.log);
+        let said = self
+            .log
+            .iter()
+            .find(|l| l.starts_with("messages:"))
+            .cloned()
+            .unwrap_or_default();
+        assert!(
+            said.contains("this OCC is active at occ-b term 2"),
+            "the takeover is said in the console's messages: {said}"
+        );
+        // A joined OCC has no link emulator: its Link panel says so, not an error message.
+        assert!(!said.contains("failed"), "{said}");
+    }
+}
+
 /// Kills the active OCC `from` and times the standby `to` taking over: (to active, the vehicle
 /// obeying it: its first accepted command).
 fn kill_and_time(pair: &mut Pair, from: usize, to: usize) -> (Duration, Duration) {
@@ -318,8 +396,20 @@ fn the_standby_takes_over_a_killed_active_and_settles_its_command_from_the_vehic
         .as_f64()
         .expect("takeover time");
 
+    // The standby's console, in Chromium, says it is the standby and who commands.
+    let mut console = ConsoleWatch::open(
+        b.http_port,
+        &[
+            "occ-b · STANDBY · commands go through occ-a",
+            "occ-b · active · term 2",
+        ],
+    );
+    console.seen(1);
+
     let mut runs = Vec::new();
     runs.push(kill_and_time(&mut pair, 0, 1));
+    // ... and that it took over, in the pill and the messages.
+    console.finished();
     let b = &pair.occs[1];
     let view = b.occ().expect("occ");
     eprintln!("occ-b after the takeover: {view}");

@@ -117,6 +117,8 @@ try {
   check((await page.evaluate(() => document.body.dataset.ready)) === "true", `not every initial request succeeded: ${await messages()}`);
   check(!page.url().includes("token="), "the token stays in the address bar");
   check((await page.evaluate(() => localStorage.getItem("occ-operator-token"))) === TOKEN, "the token from ?token= is not stored");
+  // A single OCC shows no OCC pill (only one of a standby pair does: tests/tests/standby.rs).
+  check(await page.locator("#occ-pill").isHidden(), "a single OCC shows the standby pair's OCC pill");
   log("page loaded");
 
   // 2. Live status updates appear: the vehicle time shown advances.

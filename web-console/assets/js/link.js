@@ -36,7 +36,19 @@ export function initLink() {
 }
 
 export async function loadLink() {
-  state.link = await api.get("/link");
+  try {
+    state.link = await api.get("/link", { quiet: true });
+  } catch (err) {
+    // An OCC that joined a ground network (one of a standby pair) runs no link emulator: the link
+    // is real and not ours to set. Said in the panel; the profile controls are disabled.
+    if (err.status !== 409) {
+      notify("error", err.message);
+      throw err;
+    }
+    $("#link-table").innerHTML = `<tr><td class="muted">${err.detail}</td></tr>`;
+    for (const el of [$("#profile-select"), $("#profile-apply"), $("#link-apply")]) el.disabled = true;
+    return;
+  }
   fillLinkForm();
   renderLink();
 }

@@ -11,6 +11,7 @@ import { initExperiment, loadExperiment } from "./experiment.js";
 import { initFly } from "./fly.js";
 import { initLink, loadLink, renderStatusAge } from "./link.js";
 import { initMessages } from "./messages.js";
+import { initOcc } from "./occ.js";
 import { initRecording, renderRecording } from "./recording.js";
 import { initReplay } from "./replay.js";
 import { initSkills, loadSkills, showSkills } from "./skills.js";
@@ -43,6 +44,7 @@ function redraw() {
 setInterval(redraw, 100);
 
 initLink();
+initOcc();
 const teleop = initFly(live);
 initControl();
 onSelect((id) => {

@@ -5,6 +5,7 @@ import { onScene } from "./act.js";
 import { onAlert } from "./alerts.js";
 import { onCommand } from "./commands.js";
 import { onLinkMessage } from "./link.js";
+import { onOccMessage } from "./occ.js";
 import { state } from "./state.js";
 import { onHello } from "./token.js";
 import { $ } from "./ui.js";
@@ -41,6 +42,9 @@ function onLive(msg) {
       break;
     case "alert":
       onAlert(msg);
+      break;
+    case "occ":
+      onOccMessage(msg);
       break;
     case "error":
       notify("error", `server: ${msg.message}`);

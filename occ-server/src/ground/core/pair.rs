@@ -123,6 +123,14 @@ impl Pair {
         }
     }
 
+    /// The last batch this OCC holds of `occ`'s run `run` in order (0: none of that run).
+    fn held_of(&self, occ: &str, run: u64) -> u64 {
+        match &self.held {
+            Some((o, r, b)) if o == occ && *r == run => *b,
+            _ => 0,
+        }
+    }
+
     fn records(&self) -> Vec<CommandRecord> {
         self.order
             .iter()
@@ -293,10 +301,7 @@ impl GroundCore {
                 }
                 if role == Role::Active {
                     p.peer_leases = leases;
-                    let held = match &p.held {
-                        Some((occ, r, b)) if *occ == msg.from && *r == run => *b,
-                        _ => 0,
-                    };
+                    let held = p.held_of(&msg.from, run);
                     p.behind = if held < batches { p.behind + 1 } else { 0 };
                     // Two heartbeats in a row ahead of us: a batch was lost, ask for everything.
                     if p.behind >= 2 && p.lease.role() == Role::Standby {
@@ -317,10 +322,7 @@ impl GroundCore {
                     return;
                 }
                 let own = p.epoch_unix_s;
-                let held = match &p.held {
-                    Some((occ, r, b)) if *occ == msg.from && *r == run => *b,
-                    _ => 0,
-                };
+                let held = p.held_of(&msg.from, run);
                 let in_order = batch == held + 1;
                 if in_order {
                     p.held = Some((msg.from.clone(), run, batch));

@@ -6,7 +6,7 @@
 
 use super::GroundCore;
 use crate::ground::GroundEvent;
-use shared::models::predict::{Observed, Predictor, PredictorConfig};
+use shared::models::predict::{Observed, Prediction, Predictor, PredictorConfig};
 use shared::wire::protocol::{GripperCommand, Status, TeleopSample};
 
 /// One vehicle being flown: its predictor and the gripper command last sent.
@@ -20,6 +20,14 @@ impl Flying {
         Self {
             predictor: Predictor::new(PredictorConfig::default()),
             gripper: None,
+        }
+    }
+
+    fn event(&self, vehicle: &str, prediction: Prediction) -> GroundEvent {
+        GroundEvent::Prediction {
+            vehicle: vehicle.to_string(),
+            prediction: Box::new(prediction),
+            gripper: self.gripper,
         }
     }
 }
@@ -36,24 +44,27 @@ impl GroundCore {
         }
     }
 
-    /// A teleoperation sample left for `vehicle` at `now`.
-    pub(super) fn predict_sent(&mut self, now: f64, vehicle: &str, sample: &TeleopSample) {
+    /// The vehicle's predictor (made on first use), assuming the link's delay as it is now.
+    fn flying_for(&mut self, vehicle: &str) -> &mut Flying {
         let delay = self.one_way_delay_s();
         let flying = self
             .flying
             .entry(vehicle.to_string())
             .or_insert_with(Flying::new);
         flying.predictor.set_delay(delay);
+        flying
+    }
+
+    /// A teleoperation sample left for `vehicle` at `now`.
+    pub(super) fn predict_sent(&mut self, now: f64, vehicle: &str, sample: &TeleopSample) {
+        let flying = self.flying_for(vehicle);
         let changed = sample.gripper.is_some() && sample.gripper != flying.gripper;
         if sample.gripper.is_some() {
             flying.gripper = sample.gripper;
         }
         if let Some(prediction) = flying.predictor.sent(now, &sample.master_sample(), changed) {
-            self.out.events.push(GroundEvent::Prediction {
-                vehicle: vehicle.to_string(),
-                prediction: Box::new(prediction),
-                gripper: flying.gripper,
-            });
+            let event = flying.event(vehicle, prediction);
+            self.out.events.push(event);
         }
     }
 
@@ -65,12 +76,7 @@ impl GroundCore {
         vehicle: &str,
         status: &Status,
     ) -> Option<GroundEvent> {
-        let delay = self.one_way_delay_s();
-        let flying = self
-            .flying
-            .entry(vehicle.to_string())
-            .or_insert_with(Flying::new);
-        flying.predictor.set_delay(delay);
+        let flying = self.flying_for(vehicle);
         let observed = Observed {
             received_at: now,
             pose: status.pose,
@@ -79,10 +85,6 @@ impl GroundCore {
             joints: status.joints.clone(),
         };
         let prediction = flying.predictor.observed(observed)?;
-        Some(GroundEvent::Prediction {
-            vehicle: vehicle.to_string(),
-            prediction: Box::new(prediction),
-            gripper: flying.gripper,
-        })
+        Some(flying.event(vehicle, prediction))
     }
 }
