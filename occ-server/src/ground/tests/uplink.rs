@@ -11,8 +11,10 @@ use rov_agent::{SimConfig, Simulation};
 use shared::learning::demo::DemonstrationSet;
 use shared::learning::skill::{learn, LearnParams};
 use shared::models::scene::Scene;
+use shared::wire::link::Outage;
 use shared::wire::link::{Direction, LinkConfig, Profile};
-use shared::wire::protocol::{chunk_count, LinkHint, CHUNK_DATA_BYTES};
+use shared::wire::protocol::{chunk_count, Chunk, LinkHint, CHUNK_DATA_BYTES};
+use std::collections::BTreeMap;
 
 struct Run {
     uplink_messages: u64,
@@ -26,6 +28,8 @@ struct Run {
     execute_bytes: u64,
     /// When the ground knew the execute was running, s.
     running_at: f64,
+    /// Transmissions of each chunk, by index.
+    chunk_sends: BTreeMap<u16, u32>,
 }
 
 /// What the server uploads: the skill learned from the bundled demonstrations, without its plot band.
@@ -74,6 +78,7 @@ fn run(link_config: LinkConfig, seed: u64, skill: &SkillUpload, knows_link: bool
     };
     let exec = g.execute(t0, "rov-1", request).expect("accepted");
     let (mut upload_wire_bytes, mut upload_bytes, mut execute_bytes) = (0, 0, 0);
+    let mut chunk_sends = BTreeMap::new();
     let before = (link.uplink.messages, link.uplink.bytes);
     while sim.time() < t0 + 120.0 {
         let t = sim.time();
@@ -84,6 +89,11 @@ fn run(link_config: LinkConfig, seed: u64, skill: &SkillUpload, knows_link: bool
             }
             if m.key.ends_with("/execute") {
                 execute_bytes += m.len() as u64;
+            }
+            if m.key.ends_with("/chunk") {
+                let chunk = Chunk::decode(&m.payload, &vehicle_key("rov-1"), "rov-1")
+                    .expect("a chunk frame for rov-1");
+                *chunk_sends.entry(chunk.index).or_insert(0) += 1;
             }
             link.send(t, Direction::Uplink, m);
         }
@@ -105,6 +115,7 @@ fn run(link_config: LinkConfig, seed: u64, skill: &SkillUpload, knows_link: bool
                 upload_bytes,
                 execute_bytes,
                 running_at: t - t0,
+                chunk_sends,
             };
         }
     }
@@ -218,4 +229,52 @@ fn a_first_use_over_the_lossy_acoustic_modem_resends_only_what_was_lost() {
         lossy_runs += usize::from(r.uplink_lost > 0);
     }
     println!("{lossy_runs} of 12 runs lost something on the uplink");
+}
+
+/// The acoustic modem's uplink goes down for 30 s while the upload crosses, after its first chunk
+/// arrived: the upload resumes when the link is back. The vehicle keeps the chunk it holds, so only
+/// what the outage swallowed (the second chunk, the execute, and the repeats sent into the outage)
+/// goes again, and the execute runs once the link is back.
+#[test]
+fn an_upload_cut_by_an_outage_resumes_with_what_the_vehicle_lacks() {
+    let skill = learned_skill();
+    let mut link = without_loss(Profile::Acoustic);
+    // The vehicle is reporting from 0 s and the execute leaves at 3 s: its header (about 0.3 s on
+    // the wire at 9.6 kbit/s) and first chunk (1.25 s) are through by 4.6 s; the second is not.
+    let outage = Outage {
+        start_s: 4.6,
+        duration_s: 30.0,
+    };
+    link.uplink.outages = vec![outage];
+    let r = run(link.clone(), 1, &skill, true);
+    println!(
+        "outage {:.1}-{:.1} s: {} uplink messages, {} B, chunk sends {:?}, running after {:.2} s",
+        outage.start_s,
+        outage.start_s + outage.duration_s,
+        r.uplink_messages,
+        r.uplink_bytes,
+        r.chunk_sends,
+        r.running_at
+    );
+    assert_eq!(
+        r.chunk_sends.get(&0),
+        Some(&1),
+        "the chunk the vehicle held before the outage is never sent again: {:?}",
+        r.chunk_sends
+    );
+    assert!(
+        r.chunk_sends.get(&1).is_some_and(|n| *n >= 2),
+        "{:?}",
+        r.chunk_sends
+    );
+    // Running after the link is back (t0 = 3 s), and within one timeout of the longest (30 s: a
+    // doubling timer waits no longer) and a crossing (the chunk and the execute, 1.6 s on the
+    // wire, and a round trip) after it.
+    let back = outage.start_s + outage.duration_s - 3.0;
+    assert!(r.running_at > back, "running at {:.2} s", r.running_at);
+    assert!(
+        r.running_at < back + 30.0 + 5.0,
+        "running at {:.2} s",
+        r.running_at
+    );
 }
