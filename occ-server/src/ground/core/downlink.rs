@@ -1,6 +1,7 @@
 //! What arrives from the vehicle network, judged and applied: status, replies, video and
 //! liveliness. Part of [`GroundCore`]'s step; no I/O, time an argument.
 
+use super::tracking::HEARD_AGAIN_AFTER_S;
 use super::{GroundCore, UploadState};
 use crate::ground::fleet::AlertLevel;
 use crate::ground::trust::Belief;
@@ -101,6 +102,11 @@ impl GroundCore {
         if status.vehicle != vehicle {
             return;
         }
+        let silent_s = self
+            .fleet
+            .get(vehicle)
+            .and_then(|v| v.status_received_s)
+            .map(|t| now - t);
         let alerts = self.fleet.on_status(now, vehicle, &status, &raw, verified);
         // A vehicle without our credentials has no commands of ours, and says nothing about them.
         if verified {
@@ -112,6 +118,9 @@ impl GroundCore {
             self.on_run(now, vehicle, boot, &status.commands);
             if let Some(fence) = &status.obeys {
                 self.on_obeys(now, vehicle, fence);
+            }
+            if silent_s.is_some_and(|s| s >= HEARD_AGAIN_AFTER_S) {
+                self.heard_again(now, vehicle);
             }
         }
         self.raise(alerts);

@@ -12,6 +12,11 @@ use shared::wire::protocol::{
 };
 use std::sync::Arc;
 
+/// A vehicle not heard for this long was cut off (an outage), s. Not a status late on a narrow
+/// link: on the acoustic modem's downlink, statuses queued behind replies came up to 5.6 s apart
+/// with the link up (`ground::tests::uplink`).
+pub(super) const HEARD_AGAIN_AFTER_S: f64 = 10.0;
+
 impl GroundCore {
     /// Assigns an id, tracks it (tracked kinds), and transmits it. `after` is the upload it was
     /// sent behind: if that upload fails, so does this command.
@@ -250,6 +255,30 @@ impl GroundCore {
                 self.on_upload_update(now, &c);
             }
             self.changed(c);
+        }
+    }
+
+    /// `vehicle` is heard again after a silence of at least [`HEARD_AGAIN_AFTER_S`]: whatever of
+    /// ours it has not acknowledged (commands, chunks) goes again now. Repeats sent into an outage
+    /// were lost and doubled their timers, up to 30 s; without this the first one after the link
+    /// came back could wait that long. (After a silence of the downlink alone, what went again
+    /// may already have arrived: the vehicle answers it as a duplicate.)
+    pub(super) fn heard_again(&mut self, now: f64, vehicle: &str) {
+        let commands = self.tracker.due_now(now, vehicle);
+        let mut uploads = 0;
+        for (id, sender) in &mut self.chunks {
+            if self.tracker.get(id).is_some_and(|c| c.vehicle == vehicle) {
+                sender.due_now(now);
+                uploads += 1;
+            }
+        }
+        if commands + uploads > 0 {
+            tracing::info!(
+                vehicle,
+                commands,
+                uploads,
+                "heard again after a silence: unacknowledged commands and chunks go again now"
+            );
         }
     }
 }

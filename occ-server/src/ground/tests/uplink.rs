@@ -231,50 +231,77 @@ fn a_first_use_over_the_lossy_acoustic_modem_resends_only_what_was_lost() {
     println!("{lossy_runs} of 12 runs lost something on the uplink");
 }
 
-/// The acoustic modem's uplink goes down for 30 s while the upload crosses, after its first chunk
-/// arrived: the upload resumes when the link is back. The vehicle keeps the chunk it holds, so only
-/// what the outage swallowed (the second chunk, the execute, and the repeats sent into the outage)
-/// goes again, and the execute runs once the link is back.
+/// The acoustic modem goes down for 30 s (both ways) while the upload crosses, after its first
+/// chunk arrived and was answered: the upload resumes as soon as the vehicle is heard again. The vehicle keeps the
+/// chunk it holds, so only what the outage swallowed (the second chunk, the execute, and the
+/// repeats sent into the outage) goes again; with the uplink alone down, the statuses keep coming
+/// and the doubled timers decide.
 #[test]
 fn an_upload_cut_by_an_outage_resumes_with_what_the_vehicle_lacks() {
     let skill = learned_skill();
-    let mut link = without_loss(Profile::Acoustic);
     // The vehicle is reporting from 0 s and the execute leaves at 3 s: its header (about 0.3 s on
     // the wire at 9.6 kbit/s) and first chunk (1.25 s) are through by 4.6 s; the second is not.
     let outage = Outage {
         start_s: 4.6,
         duration_s: 30.0,
     };
-    link.uplink.outages = vec![outage];
-    let r = run(link.clone(), 1, &skill, true);
-    println!(
-        "outage {:.1}-{:.1} s: {} uplink messages, {} B, chunk sends {:?}, running after {:.2} s",
-        outage.start_s,
-        outage.start_s + outage.duration_s,
-        r.uplink_messages,
-        r.uplink_bytes,
-        r.chunk_sends,
-        r.running_at
-    );
-    assert_eq!(
-        r.chunk_sends.get(&0),
-        Some(&1),
-        "the chunk the vehicle held before the outage is never sent again: {:?}",
-        r.chunk_sends
-    );
-    assert!(
-        r.chunk_sends.get(&1).is_some_and(|n| *n >= 2),
-        "{:?}",
-        r.chunk_sends
-    );
-    // Running after the link is back (t0 = 3 s), and within one timeout of the longest (30 s: a
-    // doubling timer waits no longer) and a crossing (the chunk and the execute, 1.6 s on the
-    // wire, and a round trip) after it.
     let back = outage.start_s + outage.duration_s - 3.0;
-    assert!(r.running_at > back, "running at {:.2} s", r.running_at);
+    let mut runs = Vec::new();
+    for both_ways in [true, false] {
+        let mut link = without_loss(Profile::Acoustic);
+        link.uplink.outages = vec![outage];
+        if both_ways {
+            // Down to the same end, from after the vehicle's answer for the first chunk crossed
+            // (the ground cannot know of a chunk whose answer was lost).
+            link.downlink.outages = vec![Outage {
+                start_s: 7.5,
+                duration_s: outage.start_s + outage.duration_s - 7.5,
+            }];
+        }
+        let r = run(link, 1, &skill, true);
+        println!(
+            "outage {:.1}-{:.1} s {}: {} uplink messages, {} B, chunk sends {:?}, running after \
+             {:.2} s ({:.2} s after the link was back)",
+            outage.start_s,
+            outage.start_s + outage.duration_s,
+            if both_ways {
+                "both ways"
+            } else {
+                "uplink only"
+            },
+            r.uplink_messages,
+            r.uplink_bytes,
+            r.chunk_sends,
+            r.running_at,
+            r.running_at - back
+        );
+        assert_eq!(
+            r.chunk_sends.get(&0),
+            Some(&1),
+            "the chunk the vehicle held before the outage is never sent again: {:?}",
+            r.chunk_sends
+        );
+        assert!(
+            r.chunk_sends.get(&1).is_some_and(|n| *n >= 2),
+            "{:?}",
+            r.chunk_sends
+        );
+        assert!(r.running_at > back, "running at {:.2} s", r.running_at);
+        runs.push(r.running_at - back);
+    }
+    // Both ways down: the first status after it (1 s of propagation, up to 1.4 s behind another
+    // on the wire) sends the chunk and the execute at once; they cross (1.6 s on the wire, 1 s)
+    // and the answer comes back (1 s, up to 1.4 s behind a status).
     assert!(
-        r.running_at < back + 30.0 + 5.0,
-        "running at {:.2} s",
-        r.running_at
+        runs[0] < 8.0,
+        "running {:.2} s after the link was back",
+        runs[0]
+    );
+    // The uplink alone down: within the longest timeout (30 s: a doubling timer waits no longer)
+    // and a crossing.
+    assert!(
+        runs[1] < 30.0 + 5.0,
+        "running {:.2} s after the link was back",
+        runs[1]
     );
 }

@@ -334,6 +334,15 @@ impl ChunkSender {
             .collect()
     }
 
+    /// Every chunk sent and not held is due now (its vehicle is heard again after an outage).
+    pub fn due_now(&mut self, now: f64) {
+        for p in self.parts.iter_mut().filter(|p| !p.held) {
+            if let Some(d) = &mut p.due {
+                *d = d.min(now);
+            }
+        }
+    }
+
     /// Chunks never sent (an upload restored after a restart of the ground) or not held.
     pub fn not_held(&self) -> Vec<u16> {
         self.parts

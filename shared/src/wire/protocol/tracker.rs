@@ -445,6 +445,20 @@ impl CommandTracker {
         (resend, gave_up)
     }
 
+    /// `vehicle` is heard again after a silence (an outage): every command of it still waiting
+    /// for its acknowledgement is due now, instead of when its timer, doubled at each repeat sent
+    /// into the silence (up to `max_rto_s`), would have fired. Returns how many.
+    pub fn due_now(&mut self, now: f64, vehicle: &str) -> usize {
+        let mut n = 0;
+        for e in self.commands.values_mut() {
+            if e.info.vehicle == vehicle && e.next_retransmit.is_some_and(|at| at > now) {
+                e.next_retransmit = Some(now);
+                n += 1;
+            }
+        }
+        n
+    }
+
     /// The earliest retransmission time, if any command waits for an acknowledgement.
     pub fn next_deadline(&self) -> Option<f64> {
         self.commands
@@ -600,6 +614,29 @@ mod tests {
         assert_eq!(t.next_deadline(), None);
         // Karn's rule: no RTT sample from a retransmitted command.
         assert_eq!(t.srtt(), None);
+    }
+
+    #[test]
+    fn a_vehicle_heard_again_makes_its_waiting_commands_due_and_no_others() {
+        let policy = RetransmitPolicy {
+            initial_rto_s: 1.0,
+            ..Default::default()
+        };
+        let mut t = CommandTracker::new(policy);
+        t.track(0.0, "a", "rov-1", "execute", Some("s"), true);
+        t.track(0.0, "b", "rov-2", "execute", Some("s"), true);
+        t.track(0.0, "c", "rov-1", "set_mode", None, true);
+        t.on_reply(0.5, &reply("c", ReplyBody::Ack { duplicate: false }));
+        // Repeats into an outage: the timers of a and b double to 8 s.
+        for now in [1.0, 3.0, 7.0] {
+            t.due(now);
+        }
+        assert_eq!(t.next_deadline(), Some(15.0));
+        assert_eq!(t.due_now(9.0, "rov-1"), 1, "a only: c was acknowledged");
+        assert_eq!(t.next_deadline(), Some(9.0));
+        assert_eq!(t.due(9.0).0, vec!["a".to_string()]);
+        assert_eq!(t.get("a").unwrap().attempts, 5);
+        assert_eq!(t.get("b").unwrap().attempts, 4);
     }
 
     #[test]
