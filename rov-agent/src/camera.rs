@@ -6,7 +6,7 @@ use nalgebra::{Point3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-use crate::sim::Simulation;
+use crate::sim::{RayTarget, Simulation};
 use crate::world::{TAG_ARM, TAG_PANEL, TAG_SEABED, TAG_VALVE, TAG_VEHICLE};
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -94,13 +94,105 @@ fn base_colour(tag: u128) -> [f64; 3] {
     }
 }
 
+/// The columns and rows of the image (inclusive) where a box can appear, with a margin of
+/// [`CULL_MARGIN_PX`]; `None` when no pixel's ray can reach it. A box that reaches the camera's
+/// plane (or behind it on both sides) may cover any pixel: the whole image.
+#[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
+fn screen_rect(
+    target: &RayTarget,
+    origin: &Point3<f64>,
+    to_camera: &UnitQuaternion<f64>,
+    half: f64,
+    aspect: f64,
+    (w, h): (usize, usize),
+) -> Option<[usize; 4]> {
+    let whole = Some([0, w - 1, 0, h - 1]);
+    let (lo, hi) = (target.min, target.max);
+    let mut corners = [Vector3::zeros(); 8];
+    for (i, c) in corners.iter_mut().enumerate() {
+        let p = Point3::new(
+            if i & 1 == 0 { lo.x } else { hi.x },
+            if i & 2 == 0 { lo.y } else { hi.y },
+            if i & 4 == 0 { lo.z } else { hi.z },
+        );
+        *c = to_camera * (p - origin);
+    }
+    // Every ray leaves the camera forwards (x > 0 in the camera frame).
+    if corners.iter().all(|c| c.x < 0.0) {
+        return None;
+    }
+    if corners.iter().any(|c| c.x < 1e-3) {
+        return whole;
+    }
+    let (mut u0, mut u1, mut v0, mut v1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+    for c in &corners {
+        let (u, v) = (c.y / c.x, c.z / c.x);
+        u0 = u0.min(u);
+        u1 = u1.max(u);
+        v0 = v0.min(v);
+        v1 = v1.max(v);
+    }
+    // Pixel centre col + 0.5 looks along u = (2 (col + 0.5) / w - 1) half, rows likewise.
+    let col = |u: f64| (u / half + 1.0) * 0.5 * w as f64 - 0.5;
+    let row = |v: f64| (v / (half * aspect) + 1.0) * 0.5 * h as f64 - 0.5;
+    let span = |a: f64, b: f64, n: usize| -> Option<[usize; 2]> {
+        let (a, b) = (a.floor() - CULL_MARGIN_PX, b.ceil() + CULL_MARGIN_PX);
+        if b < 0.0 || a > (n - 1) as f64 || !(a.is_finite() && b.is_finite()) {
+            return None;
+        }
+        Some([a.max(0.0) as usize, (b.min((n - 1) as f64)) as usize])
+    };
+    let [c0, c1] = span(col(u0), col(u1), w)?;
+    let [r0, r1] = span(row(v0), row(v1), h)?;
+    Some([c0, c1, r0, r1])
+}
+
+/// Pixels added around a box's projection before culling it: rounding of the rays' f32
+/// directions is a tiny fraction of one.
+const CULL_MARGIN_PX: f64 = 2.0;
+
 /// Renders the camera image at the vehicle's current pose.
+///
+/// Each pixel's ray is tested only against the colliders whose bounds project onto that pixel
+/// (`Simulation::cast_ray_among`, the same answer as `Simulation::cast_ray` to the last bit:
+/// the test `culled_rendering_is_the_ray_queries_to_the_last_bit` checks whole frames), which
+/// is most of the cost of a frame.
 pub fn render(sim: &Simulation, cfg: &CameraConfig) -> Image {
+    let (origin, cam_rot) = camera_pose(sim);
+    let (w, h) = (cfg.width as usize, cfg.height as usize);
+    let half = (cfg.fov_deg.to_radians() * 0.5).tan();
+    let aspect = cfg.height as f64 / cfg.width as f64;
+    let targets = sim.ray_targets();
+    let to_camera = cam_rot.inverse();
+    let rects: Vec<Option<[usize; 4]>> = targets
+        .iter()
+        .map(|t| screen_rect(t, &origin, &to_camera, half, aspect, (w, h)))
+        .collect();
+    shade(cfg, cam_rot, |col, row, dir| {
+        let seen = targets.iter().zip(&rects).filter_map(|(t, r)| {
+            r.filter(|[c0, c1, r0, r1]| (*c0..=*c1).contains(&col) && (*r0..=*r1).contains(&row))
+                .map(|_| t)
+        });
+        sim.cast_ray_among(seen, &origin, dir, cfg.range_m)
+    })
+}
+
+/// Where the camera is and how it is turned (camera frame: x forward, y right, z down).
+fn camera_pose(sim: &Simulation) -> (Point3<f64>, UnitQuaternion<f64>) {
     let profile = &sim.config().profile;
     let body = sim.vehicle_isometry();
     let tilt = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), -profile.camera_tilt_rad);
-    let cam_rot = body.rotation * tilt;
     let origin = body * Point3::from(Vector3::from(profile.camera_position_m));
+    (origin, body.rotation * tilt)
+}
+
+/// The image, each pixel coloured from what `cast` says its ray (column, row, direction) hits:
+/// (tag, distance, surface normal).
+fn shade(
+    cfg: &CameraConfig,
+    cam_rot: UnitQuaternion<f64>,
+    cast: impl Fn(usize, usize, &Vector3<f64>) -> Option<(u128, f64, Vector3<f64>)>,
+) -> Image {
     let (w, h) = (cfg.width as usize, cfg.height as usize);
     let half = (cfg.fov_deg.to_radians() * 0.5).tan();
     let aspect = cfg.height as f64 / cfg.width as f64;
@@ -117,7 +209,7 @@ pub fn render(sim: &Simulation, cfg: &CameraConfig) -> Image {
             let up = (-dir.z * 0.5 + 0.5).clamp(0.0, 1.0);
             let water: [f64; 3] =
                 std::array::from_fn(|k| water_bottom[k] + (water_top[k] - water_bottom[k]) * up);
-            let colour = match sim.cast_ray(&origin, &dir, cfg.range_m) {
+            let colour = match cast(col, row, &dir) {
                 None => water,
                 Some((tag, dist, normal)) => {
                     let lambert = 0.35 + 0.65 * (-normal.dot(&dir)).max(0.0);
@@ -177,6 +269,58 @@ pub fn video_frame(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::{ArmCommand, ControlInput, SimConfig};
+    use shared::models::scene::Scene;
+
+    /// The image as the ray queries alone make it: every pixel asks the physics world.
+    fn render_by_queries(sim: &Simulation, cfg: &CameraConfig) -> Image {
+        let (origin, cam_rot) = camera_pose(sim);
+        shade(cfg, cam_rot, |_, _, dir| {
+            sim.cast_ray(&origin, dir, cfg.range_m)
+        })
+    }
+
+    /// Culling is only a speed-up: frame after frame of a vehicle swaying in the strong current
+    /// with its arm reaching across the picture, and at a larger size, the culled image is the
+    /// ray queries' image byte for byte (so is the PNG the link carries).
+    #[test]
+    fn culled_rendering_is_the_ray_queries_to_the_last_bit() {
+        let mut config = SimConfig::default();
+        config.current = shared::models::vehicle::current::CurrentConfig::named("strong").unwrap();
+        let mut sim = Simulation::new(config, Scene::default(), 3).unwrap();
+        let sizes = [
+            CameraConfig::default(),
+            CameraConfig {
+                width: 320,
+                height: 240,
+                fov_deg: 100.0,
+                ..CameraConfig::default()
+            },
+        ];
+        let mut frames = 0;
+        let ready = sim.joints();
+        for tick in 0..600 {
+            // Sweep the arm's joints so its links cross the picture.
+            let s = f64::from(tick) / 600.0;
+            let mut joints = ready;
+            for (i, q) in joints.iter_mut().enumerate() {
+                *q += 0.6 * (6.0 * s + i as f64).sin();
+            }
+            let input = ControlInput {
+                arm: ArmCommand::Joints(joints),
+                ..ControlInput::station_keeping()
+            };
+            sim.tick(&input);
+            if tick % 25 == 0 {
+                for cfg in &sizes {
+                    let fast = render(&sim, cfg);
+                    assert_eq!(fast, render_by_queries(&sim, cfg), "tick {tick}, {cfg:?}");
+                    frames += 1;
+                }
+            }
+        }
+        assert_eq!(frames, 48);
+    }
 
     #[test]
     fn camera_settings_out_of_range_are_named_with_the_value() {

@@ -46,7 +46,7 @@ pub use divergence::{
     DIVERGENCE_MAX_SPEED_M_S,
 };
 pub use gripper::{GRASP_CAPTURE_M, JAW_FRICTION, JAW_MAX_OPENING_M};
-pub use plant::BodyPart;
+pub use plant::{BodyPart, RayTarget, RAY_TARGET_MARGIN_M, RAY_TIE_M};
 
 use gripper::Gripper;
 

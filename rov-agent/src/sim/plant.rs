@@ -255,4 +255,119 @@ impl Simulation {
         let tag = self.world.colliders.get(hit.0).map_or(0, |c| c.user_data);
         Some((tag, scalar_na(hit.1.time_of_impact), vec_na(hit.1.normal)))
     }
+
+    /// Every collider [`cast_ray`](Self::cast_ray) considers (all but the vehicle's own body),
+    /// with its world bounds grown by [`RAY_TARGET_MARGIN_M`]: what a camera frame culls per pixel
+    /// before [`cast_ray_among`](Self::cast_ray_among).
+    pub fn ray_targets(&self) -> Vec<RayTarget> {
+        let filter = QueryFilter::default().exclude_rigid_body(self.h.vehicle);
+        self.world
+            .colliders
+            .iter()
+            .filter(|(h, co)| co.is_enabled() && filter.test(&self.world.bodies, *h, co))
+            .map(|(handle, co)| {
+                let aabb = co.compute_aabb();
+                let grow = Vector3::repeat(RAY_TARGET_MARGIN_M);
+                RayTarget {
+                    handle,
+                    min: Point3::from(vec_na(aabb.mins) - grow),
+                    max: Point3::from(vec_na(aabb.maxs) + grow),
+                }
+            })
+            .collect()
+    }
+
+    /// [`cast_ray`](Self::cast_ray) tested against `candidates` only, with the same answer to the
+    /// last bit as long as they include every collider the ray can hit (the camera's per-pixel
+    /// culling guarantees that with a margin). Each candidate is cast exactly as the query
+    /// pipeline casts its leaves; the nearest hit wins. When the two nearest hits lie within
+    /// [`RAY_TIE_M`] of each other, which one the query pipeline's tree walk keeps is its own
+    /// business, so the pipeline answers that ray itself.
+    pub fn cast_ray_among<'a>(
+        &self,
+        candidates: impl Iterator<Item = &'a RayTarget>,
+        origin: &Point3<f64>,
+        dir: &Vector3<f64>,
+        max: f64,
+    ) -> Option<(u128, f64, Vector3<f64>)> {
+        let ray = Ray::new(vec_r(&origin.coords), vec_r(dir));
+        let max_r = scalar_r(max);
+        let mut best: Option<(&Collider, RayIntersection)> = None;
+        let mut runner_up = f32::MAX;
+        let inv_dir = dir.map(|d| 1.0 / d);
+        for t in candidates {
+            // Where the ray enters the target's bounds: a target it misses, or enters beyond the
+            // nearest hit so far by more than a tie, can be neither the nearest hit nor a tie.
+            let Some(enter) = t.entry(origin, &inv_dir, max) else {
+                continue;
+            };
+            if best
+                .as_ref()
+                .is_some_and(|(_, b)| enter > scalar_na(b.time_of_impact) + RAY_TIE_M)
+            {
+                continue;
+            }
+            let Some(co) = self.world.colliders.get(t.handle) else {
+                continue;
+            };
+            let Some(hit) = co
+                .shape()
+                .cast_ray_and_get_normal(co.position(), &ray, max_r, true)
+            else {
+                continue;
+            };
+            if hit.time_of_impact >= max_r {
+                continue;
+            }
+            match &best {
+                Some((_, b)) if b.time_of_impact <= hit.time_of_impact => {
+                    runner_up = runner_up.min(hit.time_of_impact);
+                }
+                _ => {
+                    if let Some((_, b)) = &best {
+                        runner_up = runner_up.min(b.time_of_impact);
+                    }
+                    best = Some((co, hit));
+                }
+            }
+        }
+        let (co, hit) = best?;
+        if scalar_na(runner_up - hit.time_of_impact) <= RAY_TIE_M {
+            return self.cast_ray(origin, dir, max);
+        }
+        Some((
+            co.user_data,
+            scalar_na(hit.time_of_impact),
+            vec_na(hit.normal),
+        ))
+    }
+}
+
+/// How much a ray target's bounds are grown (m): far more than f32 rounding of a pose.
+pub const RAY_TARGET_MARGIN_M: f64 = 0.01;
+/// Two hits nearer than this (m) along one ray are left to the query pipeline to order.
+pub const RAY_TIE_M: f64 = 1e-3;
+
+/// A collider that rays may hit, with its world bounds (grown by [`RAY_TARGET_MARGIN_M`]).
+#[derive(Debug, Clone, Copy)]
+pub struct RayTarget {
+    handle: ColliderHandle,
+    pub min: Point3<f64>,
+    pub max: Point3<f64>,
+}
+
+impl RayTarget {
+    /// The distance along the ray (unit `dir`, given as its component-wise inverse) at which it
+    /// enters these bounds, if it does within `max` (slab test).
+    fn entry(&self, origin: &Point3<f64>, inv_dir: &Vector3<f64>, max: f64) -> Option<f64> {
+        let (mut near, mut far) = (0.0_f64, max);
+        for k in 0..3 {
+            let a = (self.min[k] - origin[k]) * inv_dir[k];
+            let b = (self.max[k] - origin[k]) * inv_dir[k];
+            // NaN (a zero direction component on a slab's face) keeps the ray in: min/max skip it.
+            near = near.max(a.min(b));
+            far = far.min(a.max(b));
+        }
+        (near <= far).then_some(near)
+    }
 }
