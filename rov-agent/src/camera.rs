@@ -285,8 +285,10 @@ mod tests {
     /// ray queries' image byte for byte (so is the PNG the link carries).
     #[test]
     fn culled_rendering_is_the_ray_queries_to_the_last_bit() {
-        let mut config = SimConfig::default();
-        config.current = shared::models::vehicle::current::CurrentConfig::named("strong").unwrap();
+        let config = SimConfig {
+            current: shared::models::vehicle::current::CurrentConfig::named("strong").unwrap(),
+            ..SimConfig::default()
+        };
         let mut sim = Simulation::new(config, Scene::default(), 3).unwrap();
         let sizes = [
             CameraConfig::default(),

@@ -112,9 +112,29 @@ impl Sweep {
     }
 }
 
-/// Runs `specs` on `threads` worker threads (independent runs; results in spec order, so the output
-/// does not depend on the thread count). `tally`, when given, keeps each finished run (for the
-/// API's progress and partial results).
+/// How long a run may take, relative to the others: teleoperation up to its task limit (which
+/// grows with the delay), a skill about its execute and a round trip. Only the order the workers
+/// take runs in follows it.
+fn expected_cost(spec: &harness::RunSpec) -> f64 {
+    let c = &spec.condition;
+    if c.mode.is_teleop() {
+        harness::max_task_s(c.delay_s)
+    } else {
+        20.0 + 4.0 * c.delay_s
+    }
+}
+
+/// The order workers take `specs` in: the longest expected first, so no long run is left to one
+/// worker at the end while the others are idle (ties keep the spec order).
+fn longest_first(specs: &[harness::RunSpec]) -> Vec<usize> {
+    let mut order: Vec<usize> = (0..specs.len()).collect();
+    order.sort_by(|&a, &b| expected_cost(&specs[b]).total_cmp(&expected_cost(&specs[a])));
+    order
+}
+
+/// Runs `specs` on `threads` worker threads (independent runs, longest expected first; results in
+/// spec order, so the output does not depend on the thread count or the order they ran in).
+/// `tally`, when given, keeps each finished run (for the API's progress and partial results).
 pub fn run_all(
     fixture: &harness::Fixture,
     specs: &[harness::RunSpec],
@@ -122,8 +142,10 @@ pub fn run_all(
     show_progress: bool,
     tally: Option<&Tally>,
 ) -> Result<Vec<RunRecord>> {
-    progress::run_parallel(
-        specs,
+    let order = longest_first(specs);
+    let queued: Vec<&harness::RunSpec> = order.iter().map(|&i| &specs[i]).collect();
+    let done = progress::run_parallel(
+        &queued,
         threads,
         show_progress,
         |spec| {
@@ -145,7 +167,15 @@ pub fn run_all(
             }
             outcome
         },
-    )
+    )?;
+    let mut in_spec_order: Vec<Option<RunRecord>> = (0..specs.len()).map(|_| None).collect();
+    for (&i, record) in order.iter().zip(done) {
+        in_spec_order[i] = Some(record);
+    }
+    in_spec_order
+        .into_iter()
+        .map(|r| r.context("a run of the sweep was not done"))
+        .collect()
 }
 
 /// The x categories (delays) of the plots and the per-mode series of one statistic, pooled over the
@@ -403,6 +433,21 @@ mod tests {
         // Four modes, and UDMP's first use (upload in the task) on every cell.
         assert_eq!(f.runs().len(), 5 * 5 * 3 * 2 * 2 * 10);
         assert!(Sweep::preset("medium").is_err());
+    }
+
+    #[test]
+    fn the_longest_runs_go_first_and_every_run_once() {
+        let specs = Sweep::full().runs();
+        let order = longest_first(&specs);
+        let mut seen = order.clone();
+        seen.sort_unstable();
+        assert_eq!(seen, (0..specs.len()).collect::<Vec<_>>());
+        let first = &specs[order[0]].condition;
+        assert!(first.mode.is_teleop() && first.delay_s == 3.0, "{first:?}");
+        let costs: Vec<f64> = order.iter().map(|&i| expected_cost(&specs[i])).collect();
+        assert!(costs.windows(2).all(|w| w[0] >= w[1]));
+        let last = &specs[*order.last().unwrap()].condition;
+        assert!(!last.mode.is_teleop() && last.delay_s == 0.0, "{last:?}");
     }
 
     #[test]
