@@ -63,6 +63,17 @@ pub struct EmOptions {
     pub reg_covar: f64,
     pub init: Init,
     pub kmeans_iter: usize,
+    /// How much more dimension 0 (time) counts than each other dimension in the k-means start, in
+    /// the standardised units EM works in (1: all alike). Above 1 the starting clusters are
+    /// nearer to slices of time across all the series than to pieces of single series; EM then
+    /// moves on from there. scikit-learn's k-means start, in the data's own units, is dominated by
+    /// time (seconds against metres) for the same reason (docs/learning.md, "Set size").
+    #[serde(default = "unit_weight")]
+    pub kmeans_time_weight: f64,
+}
+
+fn unit_weight() -> f64 {
+    1.0
 }
 
 impl Default for EmOptions {
@@ -73,6 +84,7 @@ impl Default for EmOptions {
             reg_covar: 1e-6,
             init: Init::KMeans { seed: 7 },
             kmeans_iter: 20,
+            kmeans_time_weight: 1.0,
         }
     }
 }
@@ -392,7 +404,23 @@ fn initial_responsibilities<const D: usize>(
 ) -> Vec<f64> {
     let labels = match opts.init {
         Init::TimeBins => time_bins(z, k),
-        Init::KMeans { seed } => kmeans(z, k, seed.wrapping_add(k as u64), opts.kmeans_iter),
+        Init::KMeans { seed } => {
+            let w = opts.kmeans_time_weight;
+            let seed = seed.wrapping_add(k as u64);
+            if w.is_finite() && w > 0.0 && w != 1.0 {
+                let weighted: Vec<SVector<f64, D>> = z
+                    .iter()
+                    .map(|x| {
+                        let mut y = *x;
+                        y[0] *= w;
+                        y
+                    })
+                    .collect();
+                kmeans(&weighted, k, seed, opts.kmeans_iter)
+            } else {
+                kmeans(z, k, seed, opts.kmeans_iter)
+            }
+        }
     };
     let mut resp = vec![0.0; z.len() * k];
     for (i, l) in labels.iter().enumerate() {

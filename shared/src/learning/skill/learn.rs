@@ -25,6 +25,7 @@ use super::{
 use crate::learning::align::{align, Aligned};
 use crate::learning::demo::{DemonstrationSet, Trajectory};
 use crate::learning::dmp::{position_targets, Basis};
+use crate::learning::gmm::EmOptions;
 use crate::learning::outliers::outliers;
 use crate::learning::qdmp::orientation_targets;
 use crate::math::{local_quadratic, qdot, rotate_by, rotation_error, Quat, Vec3};
@@ -66,6 +67,15 @@ fn baseline_sweeps(
     }
     // The baseline samples every demonstration's forcing term at the same phases (as its
     // reference [12] does), so its points are not scaled for BIC: one sample stands for itself.
+    // Its k-means start is the plain one (all dimensions alike), as published: the time weight
+    // is UDMP's ([`super::params::TYPICAL_KMEANS_TIME_WEIGHT`]).
+    let params = &LearnParams {
+        em: EmOptions {
+            kmeans_time_weight: 1.0,
+            ..params.em
+        },
+        ..params.clone()
+    };
     encode_both(
         &[pts_p],
         &[pts_o],

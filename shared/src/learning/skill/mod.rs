@@ -32,7 +32,7 @@ pub use error::LearnError;
 pub use executor::{ExecutorStep, SkillExecutor};
 pub use format::{ForcingSpec, GmmSpec, GmrBand, PartSpec, SKILL_FORMAT, SKILL_VERSION};
 pub use learn::{learn, learn_excluding};
-pub use params::{GmmState, LearnParams, Method};
+pub use params::{GmmState, LearnParams, Method, TYPICAL_KMEANS_TIME_WEIGHT};
 pub use report::{
     set_warnings, Axes, ErrorStats, LearnReport, Timings, GOAL_ORIENTATION_SPREAD_RAD,
     GOAL_POSITION_SPREAD_M,

@@ -59,6 +59,16 @@ pub enum GmmState {
     PoseVelocityAcceleration,
 }
 
+/// UDMP's k-means start counts time this many times as much as each pose axis (standardised;
+/// [`EmOptions::kmeans_time_weight`]). With 1, the starting clusters follow single demonstrations
+/// and EM stays near that layout, so the GMR leans towards whichever demonstrations its components
+/// follow at each instant; weighted, they start as slices of time across the demonstrations,
+/// which is also where scikit-learn's k-means start (in seconds and metres) puts them. Measured
+/// over seeds 1-4 with 2-100 demonstrations (docs/learning.md, "Set size"): 3 brings UDMP within
+/// the Python peer's GMR + 0.5 mm on all 72 set-axes (1 missed 3, 2 gave one 5 mm vs-typical
+/// spike, 4 missed 1, 5 none) and closer to the plain mean at every set size.
+pub const TYPICAL_KMEANS_TIME_WEIGHT: f64 = 3.0;
+
 /// Everything `learn` can be told. `Default` is what reproduces best (see docs/learning.md);
 /// [`LearnParams::table2`] is the paper's Table 2.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -150,6 +160,7 @@ impl Default for LearnParams {
                 reg_covar: 1e-6,
                 init: Init::KMeans { seed: 7 },
                 kmeans_iter: 20,
+                kmeans_time_weight: TYPICAL_KMEANS_TIME_WEIGHT,
             },
             em_runs: 8,
             baseline_em_runs: 1,
