@@ -10,7 +10,7 @@ use shared::learning::sample::{detour, valve_grip_demos, SampleSpec};
 const SEEDS: u64 = 30;
 
 fn main() {
-    println!("set size | median bend (mm, min-max over sets) | largest / median, clean | clean sets flagged | detoured and flagged alone, by detour peak: 5 / 8 / 12 / 16 cm");
+    println!("set size | median bend (mm, min-max over sets) | largest excess, clean | clean sets flagged | detoured and flagged alone, by detour peak: 5 / 8 / 12 / 16 cm");
     for n in [4usize, 6, 20, 50] {
         let (mut ratio_max, mut false_sets) = (0.0f64, 0);
         let mut medians = Vec::new();
@@ -31,7 +31,10 @@ fn main() {
             v.sort_by(f64::total_cmp);
             let med = v[v.len() / 2];
             medians.push(med);
-            ratio_max = ratio_max.max(v[v.len() - 1] / med);
+            ratio_max = departures(&set)
+                .unwrap()
+                .iter()
+                .fold(ratio_max, |a, x| a.max(x.excess));
             false_sets += usize::from(!outliers(&set).unwrap().is_empty());
             for (slot, peak) in [0.05, 0.08, 0.12, 0.16].iter().enumerate() {
                 let dir = [

@@ -9,12 +9,19 @@
 //! [`PHASE_TOLERANCE`] of the same phase (operators are faster or slower in different parts of a
 //! motion; without the tolerance a demonstration that is merely early would depart where the
 //! motion is fast). Its bend at a phase is that departure less the mean of its departures
-//! [`BEND_WINDOW`] of the motion before and after, and its distance is its largest bend. Ordinary
-//! variation (a higher lift, a wider swing, a swaying base) departs smoothly over most of the
-//! motion and bends little at that scale; a slip (a detour over a third of the motion) bends by
-//! its whole size. The set's own spread is the median of these distances over the demonstrations,
-//! and a demonstration is flagged when its distance is more than [`OUTLIER_RATIO`] times that and
-//! more than [`OUTLIER_FLOOR_M`] (so a tight set does not flag millimetres).
+//! [`BEND_WINDOW`] of the motion before and after. Ordinary variation (a higher lift, a wider
+//! swing, a swaying base) departs smoothly over most of the motion and bends little at that scale;
+//! a slip (a detour over a third of the motion) bends by its whole size.
+//!
+//! How much bending is ordinary depends on the phase: the base sways most at the start (the
+//! operator compensates as the hand nears the valve), so early in the motion every demonstration
+//! bends more. The set's **scale** at a phase is the median over the demonstrations of their
+//! largest bend within [`SCALE_WINDOW`] of it, but never below the median of that scale over all
+//! phases (so it only rises where the whole set varies more than usual). A demonstration's
+//! **excess** is its largest bend relative to the scale at the same phase, and it is flagged when
+//! its excess is more than [`OUTLIER_RATIO`] times the set's median excess and its bend there is
+//! more than [`OUTLIER_FLOOR_M`] (so a tight set does not flag millimetres). Its distance is that
+//! bend.
 //!
 //! Orientation is not part of the distance: a slip moves the gripper; a wrong grasp orientation at
 //! the end is a goal warning ([`super::skill::set_warnings`]).
@@ -38,13 +45,21 @@ pub const PHASE_TOLERANCE: f64 = 0.1;
 
 /// Half the span a bend is measured over, as a fraction of the motion: a departure is compared
 /// with the mean of the departures this far before and after it. On generated sets of 6 / 20 / 50
-/// (docs/learning.md "Outliers") an 8 cm detour was flagged alone in 12 / 24 / 27 of 30 sets,
-/// against 4 / 7 / 7 by the largest departure; 10 % and 22.5 % did worse.
+/// (docs/learning.md "Outliers", before the per-phase scale) an 8 cm detour was flagged alone in
+/// 12 / 24 / 27 of 30 sets, against 4 / 7 / 7 by the largest departure; 10 % and 22.5 % did worse.
 pub const BEND_WINDOW: f64 = 0.15;
 
-/// A demonstration is flagged when its distance is more than this many times the set's median
-/// distance...
-pub const OUTLIER_RATIO: f64 = 2.5;
+/// Half the span over which each demonstration's largest bend enters the set's scale at a phase,
+/// as a fraction of the motion. Measured 2.5-30 % (docs/learning.md "Outliers"): wider spans
+/// flatten the scale towards one figure for the whole motion, narrower ones follow single
+/// corrections.
+pub const SCALE_WINDOW: f64 = 0.05;
+
+/// A demonstration is flagged when its excess (its largest bend relative to the set's scale at
+/// that phase) is more than this many times the set's median excess... Chosen on generated seeds
+/// 1-30 for no flag in clean sets of 4-50 and then checked on seeds 31-90 (docs/learning.md
+/// "Outliers").
+pub const OUTLIER_RATIO: f64 = 2.4;
 
 /// ... and more than this, metres.
 pub const OUTLIER_FLOOR_M: f64 = 0.02;
@@ -63,10 +78,15 @@ pub struct Outlier {
 /// How far one demonstration bends away from the others, and where.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Departure {
-    /// Largest bend away from the others' path, metres.
+    /// Its bend away from the others' path where it most exceeds the set's scale, metres.
     pub distance: f64,
     /// Where, as a fraction of the motion.
     pub phase: f64,
+    /// That bend divided by the set's scale at that phase (module docs), and by the median of
+    /// this figure over the set: the ratio compared with [`OUTLIER_RATIO`].
+    pub excess: f64,
+    /// The set's scale at that phase, metres.
+    pub scale: f64,
 }
 
 /// Each demonstration's departure from the others. Fewer than [`OUTLIER_MIN_DEMONSTRATIONS`]: empty.
@@ -117,51 +137,97 @@ pub fn departures(set: &DemonstrationSet) -> Result<Vec<Departure>, DemoError> {
             *rik = norm3(&sub3(&e[k], &around));
         }
     }
-    Ok(r.iter()
+    Ok(relative_to_the_set(&r, SCALE_WINDOW))
+}
+
+/// Each demonstration's largest bend relative to the set's scale at the same phase, that ratio
+/// relative to its median over the set (module docs). `r[i][k]`: demonstration `i`'s bend at
+/// phase `k`.
+fn relative_to_the_set(r: &[Vec<f64>], window: f64) -> Vec<Departure> {
+    let m = r.first().map_or(0, Vec::len);
+    if m == 0 {
+        return Vec::new();
+    }
+    let w = ((window * (m - 1) as f64).round() as usize).max(1);
+    // Each demonstration's largest bend within the window around each phase.
+    let envelope: Vec<Vec<f64>> = r
+        .iter()
         .map(|ri| {
-            let (mut distance, mut at) = (0.0f64, 0usize);
-            for (k, rik) in ri.iter().enumerate() {
-                if *rik > distance {
-                    distance = *rik;
+            (0..m)
+                .map(|k| {
+                    ri[k.saturating_sub(w)..=(k + w).min(m - 1)]
+                        .iter()
+                        .fold(0.0f64, |a, b| a.max(*b))
+                })
+                .collect()
+        })
+        .collect();
+    let mut column = Vec::with_capacity(r.len());
+    let mut scale: Vec<f64> = (0..m)
+        .map(|k| {
+            column.clear();
+            column.extend(envelope.iter().map(|e| e[k]));
+            median(&mut column)
+        })
+        .collect();
+    let mut sorted = scale.clone();
+    let typical = median(&mut sorted).max(1e-12);
+    for s in &mut scale {
+        *s = s.max(typical);
+    }
+    let mut out: Vec<Departure> = r
+        .iter()
+        .map(|ri| {
+            let (mut excess, mut at) = (0.0f64, 0usize);
+            for (k, (rik, sk)) in ri.iter().zip(&scale).enumerate() {
+                if rik / sk > excess {
+                    excess = rik / sk;
                     at = k;
                 }
             }
             Departure {
-                distance,
-                phase: at as f64 / (m - 1) as f64,
+                distance: ri[at],
+                phase: at as f64 / (m - 1).max(1) as f64,
+                excess,
+                scale: scale[at],
             }
         })
-        .collect())
+        .collect();
+    column.clear();
+    column.extend(out.iter().map(|d| d.excess));
+    let set_median = median(&mut column).max(1e-12);
+    for d in &mut out {
+        d.excess /= set_median;
+    }
+    out
 }
 
 /// The demonstrations of `set` that depart from the others (module docs: distance and threshold).
 pub fn outliers(set: &DemonstrationSet) -> Result<Vec<Outlier>, DemoError> {
     let n = set.demonstrations.len();
     let d = departures(set)?;
-    let mut all: Vec<f64> = d.iter().map(|x| x.distance).collect();
-    if all.is_empty() {
+    if d.is_empty() {
         return Ok(Vec::new());
     }
-    let spread = median(&mut all);
-    let threshold = (OUTLIER_RATIO * spread).max(OUTLIER_FLOOR_M);
     let duration = set.demonstrations.iter().map(|t| t.duration()).sum::<f64>() / n as f64;
     Ok(d.iter()
         .enumerate()
-        .filter(|(_, x)| x.distance > threshold)
+        .filter(|(_, x)| x.excess > OUTLIER_RATIO && x.distance > OUTLIER_FLOOR_M)
         .map(|(index, x)| Outlier {
             index,
             distance: x.distance,
             reason: format!(
                 "bends {:.0} mm away from the other {} demonstrations' path, at {:.0} % of the \
-                 motion (t = {:.1} s of {:.1} s): {:.1} times the set's median bend of {:.0} mm (an \
-                 outlier bends more than {OUTLIER_RATIO} times that, and more than {:.0} mm)",
+                 motion (t = {:.1} s of {:.1} s), where the set's bends reach {:.0} mm: {:.1} \
+                 times the set's median excess over its bends (an outlier bends more than \
+                 {OUTLIER_RATIO} times that, and more than {:.0} mm)",
                 x.distance * 1e3,
                 n - 1,
                 x.phase * 100.0,
                 x.phase * duration,
                 duration,
-                x.distance / spread,
-                spread * 1e3,
+                x.scale * 1e3,
+                x.excess,
                 OUTLIER_FLOOR_M * 1e3,
             ),
         })
@@ -264,6 +330,36 @@ mod tests {
         let v = serde_json::to_value(&r).unwrap();
         assert_eq!(v["outliers"][0]["index"], 3);
         assert!(v["outliers"][0]["distance"].is_f64() && v["outliers"][0]["reason"].is_string());
+    }
+
+    /// An 8 cm slip in the middle of the motion, among six generated demonstrations whose swaying
+    /// base makes every one of them bend by 30-40 mm early on: measured against the set's scale at
+    /// its own phase it stands out (excess 2.6-2.9), where against one figure for the whole motion
+    /// (the set's median bend) it did not (2.3-2.5 times it, under the 2.5 then required). The
+    /// probe's sets (`outlier_probe`: seed % 5 picks the direction, seed % 6 the start).
+    #[test]
+    fn an_8_cm_slip_is_measured_against_the_sets_variation_at_its_own_phase() {
+        for (seed, dir) in [(2u64, [0.0, 0.707, 0.707]), (8, [0.0, -1.0, 0.0])] {
+            let spec = SampleSpec {
+                rate_hz: 50.0,
+                seed,
+                ..SampleSpec::default()
+            };
+            let clean = valve_grip_demos(&spec);
+            assert!(outliers(&clean).unwrap().is_empty(), "seed {seed}");
+            let mut set = clean;
+            let from = 0.2 + 0.05 * (seed % 6) as f64;
+            detour(&mut set.demonstrations[2], dir.map(|a| a * 0.08), from, from + 0.3);
+            let d = departures(&set).unwrap();
+            let mut bends: Vec<f64> = d.iter().map(|x| x.distance).collect();
+            let median_bend = median(&mut bends);
+            // The former test: more than 2.5 times the set's median bend.
+            assert!(d[2].distance < 2.5 * median_bend, "seed {seed}: {d:?}");
+            let o = outliers(&set).unwrap();
+            assert_eq!(o.len(), 1, "seed {seed}: {o:#?}");
+            assert_eq!(o[0].index, 2, "seed {seed}: {o:#?}");
+            assert!(d[2].excess > OUTLIER_RATIO && d[2].scale < d[2].distance, "{d:?}");
+        }
     }
 
     #[test]
