@@ -3,6 +3,8 @@
 //! the one flagged, over seeds, set sizes and detour sizes.
 //!
 //!     cargo run --release -p shared --example outlier_probe
+//!
+//! `SEED0=N` takes seeds N+1..=N+30 instead of 1..=30 (the held-out check of docs/learning.md).
 #![allow(clippy::unwrap_used)] // a failed setup step should abort the probe
 use shared::learning::outliers::{departures, outliers};
 use shared::learning::sample::{detour, valve_grip_demos, SampleSpec};
@@ -15,7 +17,11 @@ fn main() {
         let (mut ratio_max, mut false_sets) = (0.0f64, 0);
         let mut medians = Vec::new();
         let mut found = [0; 4];
-        for seed in 1..=SEEDS {
+        let first: u64 = std::env::var("SEED0")
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(0);
+        for seed in first + 1..=first + SEEDS {
             let spec = SampleSpec {
                 demonstrations: n,
                 rate_hz: 50.0,

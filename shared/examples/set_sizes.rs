@@ -6,7 +6,10 @@
 //! start velocity (m/s). Run from the workspace root:
 //! `SEEDS=1,2,3,4 SIZES=2,3,6,20,50,100 cargo run --release -p shared --example set_sizes`
 //! (defaults: seed 1, those sizes). `GMAX=N` sets `gmm_max_points`; `DUMP=DIR` writes every set
-//! to `DIR/s<seed>-n<size>.json` (for bench/peer_gmr_vs_mean.py).
+//! to `DIR/s<seed>-n<size>.json` (for bench/peer_gmr_vs_mean.py). One setting at a time, for the
+//! measurements of "Set size": `ALIGN=0` (no endpoint alignment), `INIT=bins` (time-bin start of
+//! the BIC sweep), `EMSEED=N` (its k-means seed), `KMW=W` (`EmOptions::kmeans_time_weight`),
+//! `EMRUNS=N`, `PTS=N` (`gmm_points`), `TOL=X`.
 #![allow(clippy::unwrap_used)] // a failed setup step should abort the probe
 use shared::learning::align::align;
 use shared::learning::sample::{valve_grip_demos, SampleSpec};
@@ -27,6 +30,28 @@ fn main() {
     let mut p = LearnParams::default();
     if let Some(v) = std::env::var("GMAX").ok().and_then(|v| v.parse().ok()) {
         p.gmm_max_points = v;
+    }
+    let env = |k: &str| std::env::var(k).ok();
+    if env("ALIGN").as_deref() == Some("0") {
+        p.align_endpoints = false;
+    }
+    if env("INIT").as_deref() == Some("bins") {
+        p.em.init = shared::learning::gmm::Init::TimeBins;
+    }
+    if let Some(v) = env("EMRUNS").and_then(|v| v.parse().ok()) {
+        p.em_runs = v;
+    }
+    if let Some(v) = env("PTS").and_then(|v| v.parse().ok()) {
+        p.gmm_points = v;
+    }
+    if let Some(v) = env("TOL").and_then(|v| v.parse().ok()) {
+        p.em.tol = v;
+    }
+    if let Some(v) = env("KMW").and_then(|v| v.parse().ok()) {
+        p.em.kmeans_time_weight = v;
+    }
+    if let Some(v) = env("EMSEED").and_then(|v| v.parse().ok()) {
+        p.em.init = shared::learning::gmm::Init::KMeans { seed: v };
     }
     println!("seed demos | vs typical rmse x y z / max x y z (mm) | vs mean rmse x y z (mm) | typical-vs-mean x y z | K | ms");
     for seed in seeds {

@@ -327,10 +327,38 @@ mod tests {
     /// 6-demonstration one plus 0.5 mm (docs/learning.md, "Set size").
     #[test]
     fn quality_does_not_fall_as_demonstrations_are_added() {
+        // The Python peer's GMR typical trajectory against the plain mean on the same sets (RMSE
+        // x y z, mm; seeds 1-3 by row, 2 / 3 / 6 / 20 / 50 demonstrations by column), measured
+        // with `DUMP=/tmp/sets SEEDS=1,2,3 cargo run --release -p shared --example set_sizes`
+        // and then `bench/peer_gmr_vs_mean.py /tmp/sets/*.json` (scikit-learn 1.9.1, gmr 2.0.3;
+        // docs/learning.md, "Set size"). UDMP must come within it + 0.5 mm on every set and axis.
+        const PEER_MM: [[[f64; 3]; 5]; 3] = [
+            [
+                [1.38, 1.14, 1.94],
+                [1.52, 1.75, 1.81],
+                [1.21, 2.25, 2.41],
+                [0.92, 0.57, 0.83],
+                [0.40, 0.29, 0.33],
+            ],
+            [
+                [2.60, 1.26, 1.92],
+                [1.71, 0.94, 1.12],
+                [1.76, 1.04, 1.45],
+                [1.02, 0.60, 1.26],
+                [0.63, 0.35, 0.55],
+            ],
+            [
+                [1.45, 1.62, 1.21],
+                [4.38, 2.23, 2.09],
+                [2.57, 1.63, 1.47],
+                [1.06, 0.97, 0.87],
+                [0.39, 0.38, 0.27],
+            ],
+        ];
         let mut failures = Vec::new();
-        for seed in [1u64, 2, 3] {
+        for (row, seed) in [1u64, 2, 3].into_iter().enumerate() {
             let mut vs_mean = Vec::new();
-            for n in [2usize, 3, 6, 20, 50] {
+            for (col, n) in [2usize, 3, 6, 20, 50].into_iter().enumerate() {
                 let set = valve_grip_demos(&SampleSpec {
                     demonstrations: n,
                     rate_hz: 100.0,
@@ -359,7 +387,18 @@ mod tests {
                         failures.push(format!("seed {seed}, {n} demos: {what} {v:?} >= {bound}"));
                     }
                 }
-                vs_mean.push([m.rmse.x, m.rmse.y, m.rmse.z]);
+                let udmp = [m.rmse.x, m.rmse.y, m.rmse.z];
+                let peer = PEER_MM[row][col];
+                for a in 0..3 {
+                    if udmp[a] * 1e3 > peer[a] + 0.5 {
+                        failures.push(format!(
+                            "seed {seed}, {n} demos: vs mean {:.2} mm on axis {a} > the peer's {:.2} + 0.5",
+                            udmp[a] * 1e3,
+                            peer[a]
+                        ));
+                    }
+                }
+                vs_mean.push(udmp);
             }
             for a in 0..3 {
                 if vs_mean[4][a] > vs_mean[2][a] + 0.5e-3 {
