@@ -284,7 +284,7 @@ mod tests {
 
     /// The case on generated sets: one of six demonstrations detoured. Clean sets of six
     /// (seeds 1-5) flag nothing; with demonstration 3 of seed 1 detoured by 15 cm across the path
-    /// (the generated demonstrations already bend away from each other by 25-57 mm, docs/learning.md
+    /// (the generated sets' median bends are 22-40 mm, the largest up to 70 mm, docs/learning.md
     /// "Outliers"), it alone is flagged, and learning without it gives exactly the skill of the
     /// other five.
     #[test]
@@ -349,7 +349,12 @@ mod tests {
             assert!(outliers(&clean).unwrap().is_empty(), "seed {seed}");
             let mut set = clean;
             let from = 0.2 + 0.05 * (seed % 6) as f64;
-            detour(&mut set.demonstrations[2], dir.map(|a| a * 0.08), from, from + 0.3);
+            detour(
+                &mut set.demonstrations[2],
+                dir.map(|a| a * 0.08),
+                from,
+                from + 0.3,
+            );
             let d = departures(&set).unwrap();
             let mut bends: Vec<f64> = d.iter().map(|x| x.distance).collect();
             let median_bend = median(&mut bends);
@@ -358,7 +363,10 @@ mod tests {
             let o = outliers(&set).unwrap();
             assert_eq!(o.len(), 1, "seed {seed}: {o:#?}");
             assert_eq!(o[0].index, 2, "seed {seed}: {o:#?}");
-            assert!(d[2].excess > OUTLIER_RATIO && d[2].scale < d[2].distance, "{d:?}");
+            assert!(
+                d[2].excess > OUTLIER_RATIO && d[2].scale < d[2].distance,
+                "{d:?}"
+            );
         }
     }
 
