@@ -119,7 +119,10 @@ impl GroundCore {
             if let Some(fence) = &status.obeys {
                 self.on_obeys(now, vehicle, fence);
             }
-            if silent_s.is_some_and(|s| s >= HEARD_AGAIN_AFTER_S) {
+            // Longer than a status may wait behind the largest message on the downlink's wire
+            // (a video frame takes 16 s at 10 kbit/s), and than a late status on a narrow link.
+            let outage_s = HEARD_AGAIN_AFTER_S + self.tracker.reply_wait_s();
+            if silent_s.is_some_and(|s| s >= outage_s) {
                 self.heard_again(now, vehicle);
             }
         }

@@ -12,9 +12,10 @@ use shared::wire::protocol::{
 };
 use std::sync::Arc;
 
-/// A vehicle not heard for this long was cut off (an outage), s. Not a status late on a narrow
-/// link: on the acoustic modem's downlink, statuses queued behind replies came up to 5.6 s apart
-/// with the link up (`ground::tests::uplink`).
+/// A vehicle not heard for this long, beyond the longest a message may wait behind another on
+/// the downlink, was cut off (an outage), s. Not a status late on a narrow link: on the acoustic
+/// modem's downlink, statuses queued behind replies came up to 5.6 s apart with the link up
+/// (`ground::tests::uplink`), and at 10 kbit/s a status waits out a whole video frame.
 pub(super) const HEARD_AGAIN_AFTER_S: f64 = 10.0;
 
 impl GroundCore {
@@ -258,11 +259,12 @@ impl GroundCore {
         }
     }
 
-    /// `vehicle` is heard again after a silence of at least [`HEARD_AGAIN_AFTER_S`]: whatever of
-    /// ours it has not acknowledged (commands, chunks) goes again now. Repeats sent into an outage
-    /// were lost and doubled their timers, up to 30 s; without this the first one after the link
-    /// came back could wait that long. (After a silence of the downlink alone, what went again
-    /// may already have arrived: the vehicle answers it as a duplicate.)
+    /// `vehicle` is heard again after a silence of at least [`HEARD_AGAIN_AFTER_S`] and the
+    /// downlink's longest wait: whatever of ours it has not acknowledged (commands, chunks) goes
+    /// again now. Repeats sent into an outage were lost and doubled their timers, up to 30 s;
+    /// without this the first one after the link came back could wait that long. (After a silence
+    /// of the downlink alone, what went again may already have arrived: the vehicle answers it as
+    /// a duplicate.)
     pub(super) fn heard_again(&mut self, now: f64, vehicle: &str) {
         let commands = self.tracker.due_now(now, vehicle);
         let mut uploads = 0;
