@@ -40,8 +40,10 @@ try {
   }
   // A change of role is also said in the message list.
   if (EXPECT.length > 1) {
-    const said = (await page.locator("#messages").textContent().catch(() => "")) || "";
-    console.log(`messages: ${said.replace(/\s+/g, " ").trim().slice(0, 300)}`);
+    // Only the lines about the OCC: a vehicle's alerts may fill the list.
+    const lines = await page.locator("#messages li").allTextContents();
+    const said = lines.filter((l) => /OCC/.test(l)).join(" | ");
+    console.log(`messages: ${said.replace(/\s+/g, " ").trim()}`);
   }
   console.log("OK");
 } catch (e) {
