@@ -100,6 +100,12 @@ impl Occ {
         json(self.http_port, method, path, TOKEN, body)
     }
 
+    /// `POST /api/v1/vehicles/rov-1/control` for `operator`: the status and the answer.
+    fn take_control(&self, operator: &str) -> (u16, Value) {
+        let body = format!(r#"{{"operator": "{operator}"}}"#);
+        self.json("POST", "/api/v1/vehicles/rov-1/control", Some(&body))
+    }
+
     /// rov-1 as this OCC lists it.
     fn rov1(&self) -> Option<Value> {
         let (status, list) = self.json("GET", "/api/v1/vehicles", None);
@@ -358,18 +364,10 @@ fn the_standby_takes_over_a_killed_active_and_settles_its_command_from_the_vehic
     let mut pair = Pair::start("occ-standby-kill");
     let (a, b) = (&pair.occs[0], &pair.occs[1]);
     // The operator's control lease, at the active OCC.
-    let (status, lease) = a.json(
-        "POST",
-        "/api/v1/vehicles/rov-1/control",
-        Some(r#"{"operator": "alice"}"#),
-    );
+    let (status, lease) = a.take_control("alice");
     assert_eq!(status, 200, "{lease}");
     // The standby commands nothing and says who does.
-    let (status, refused) = b.json(
-        "POST",
-        "/api/v1/vehicles/rov-1/control",
-        Some(r#"{"operator": "bob"}"#),
-    );
+    let (status, refused) = b.take_control("bob");
     assert_eq!(status, 409, "{refused}");
     assert!(
         refused["error"].as_str().unwrap_or("").contains("occ-a"),
@@ -485,11 +483,7 @@ fn the_standby_takes_over_a_killed_active_and_settles_its_command_from_the_vehic
 fn a_frozen_active_is_shut_out_by_the_vehicle_and_steps_down_when_resumed() {
     let pair = Pair::start("occ-standby-freeze");
     let (a, b) = (&pair.occs[0], &pair.occs[1]);
-    let (status, lease) = a.json(
-        "POST",
-        "/api/v1/vehicles/rov-1/control",
-        Some(r#"{"operator": "alice"}"#),
-    );
+    let (status, lease) = a.take_control("alice");
     assert_eq!(status, 200, "{lease}");
     let mode = format!(
         r#"{{"mode": "hold", "lease": "{}"}}"#,

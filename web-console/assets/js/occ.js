@@ -7,7 +7,12 @@
 import { api } from "./state.js";
 import { $ } from "./ui.js";
 
-const POLL_MS = 2000;
+// A pair's roles can change any second; a single OCC only becomes one of a pair by a restart, so
+// it is asked again rarely.
+const PAIR_POLL_MS = 2000;
+const SINGLE_POLL_MS = 30000;
+
+let timer = null;
 
 function render(occ) {
   const pill = $("#occ-pill");
@@ -32,11 +37,16 @@ function render(occ) {
 }
 
 async function poll() {
+  let paired = true;
   try {
-    render(await api.get("/occ", { quiet: true }));
+    const occ = await api.get("/occ", { quiet: true });
+    paired = Boolean(occ && occ.pair);
+    render(occ);
   } catch {
     // The server is away: the live pill says so; keep the last role shown.
   }
+  clearTimeout(timer);
+  timer = setTimeout(poll, paired ? PAIR_POLL_MS : SINGLE_POLL_MS);
 }
 
 /** The WebSocket's `{"type": "occ", "role", "message"}`: the role changed now. */
@@ -46,5 +56,4 @@ export function onOccMessage() {
 
 export function initOcc() {
   poll();
-  setInterval(poll, POLL_MS);
 }

@@ -255,6 +255,22 @@ impl GroundCore {
         }
     }
 
+    /// The peer's records, their times moved from its clock (started at `peer_epoch_unix_s`) to
+    /// ours, into the command view.
+    fn view_peer_records(&mut self, peer_epoch_unix_s: f64, records: Vec<CommandRecord>) {
+        let Some(own_epoch_unix_s) = self.pair.as_ref().map(|p| p.epoch_unix_s) else {
+            return;
+        };
+        let d = peer_epoch_unix_s - own_epoch_unix_s;
+        for mut r in records {
+            let c = &mut r.command;
+            c.sent_at_s += d;
+            c.updated_at_s += d;
+            c.acknowledged_at_s = c.acknowledged_at_s.map(|t| t + d);
+            self.view(r);
+        }
+    }
+
     /// A peer message (`occ/<id>/peer`).
     pub(super) fn on_peer(&mut self, now: f64, m: &Message) {
         let Some(p) = &mut self.pair else { return };
@@ -279,14 +295,6 @@ impl GroundCore {
         if msg.from == me || keys::occ_peer(&msg.from) != m.key {
             return;
         }
-        let shift = |epoch: f64, mut r: CommandRecord, own: f64| {
-            let d = epoch - own;
-            let c = &mut r.command;
-            c.sent_at_s += d;
-            c.updated_at_s += d;
-            c.acknowledged_at_s = c.acknowledged_at_s.map(|t| t + d);
-            r
-        };
         match msg.body {
             PeerBody::Heartbeat {
                 role,
@@ -321,15 +329,12 @@ impl GroundCore {
                 if p.lease.role() == Role::Active {
                     return;
                 }
-                let own = p.epoch_unix_s;
                 let held = p.held_of(&msg.from, run);
                 let in_order = batch == held + 1;
                 if in_order {
                     p.held = Some((msg.from.clone(), run, batch));
                 }
-                for r in records {
-                    self.view(shift(epoch_unix_s, r, own));
-                }
+                self.view_peer_records(epoch_unix_s, records);
                 if in_order {
                     self.send_peer(now, PeerBody::Ack { run, upto: batch });
                 }
@@ -343,12 +348,9 @@ impl GroundCore {
                 if p.lease.role() == Role::Active {
                     return;
                 }
-                let own = p.epoch_unix_s;
                 p.held = Some((msg.from.clone(), run, upto));
                 p.behind = 0;
-                for r in records {
-                    self.view(shift(epoch_unix_s, r, own));
-                }
+                self.view_peer_records(epoch_unix_s, records);
                 self.send_peer(now, PeerBody::Ack { run, upto });
             }
             PeerBody::Ack { run, upto } => {
