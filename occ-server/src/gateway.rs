@@ -4,7 +4,7 @@
 
 use crate::ground::{next_event, Ground, GroundConfig, GroundEvent, KeyStore};
 use crate::link_emulator::{EmulatorConfig, LinkEmulator};
-use crate::live::{publish, LiveEvent, LiveKind};
+use crate::live::{LiveEvent, LiveHub, LiveKind};
 use crate::recording::Recordings;
 use crate::telemetry::{DropReport, TelemetryRecorder};
 use base64::Engine;
@@ -14,7 +14,6 @@ use shared::wire::protocol::LinkHint;
 use std::sync::atomic::Ordering;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
-use tokio::sync::broadcast;
 
 pub struct Gateway {
     pub ground: Ground,
@@ -183,7 +182,7 @@ pub fn command_json(c: &shared::wire::protocol::TrackedCommand) -> Value {
 /// the demonstration recordings. Ends when the ground's channel closes.
 pub fn spawn_event_pump(
     ground: &Ground,
-    live: broadcast::Sender<LiveEvent>,
+    live: Arc<LiveHub>,
     telemetry: Option<Arc<TelemetryRecorder>>,
     recordings: Arc<Recordings>,
 ) -> tokio::task::JoinHandle<()> {
@@ -266,7 +265,7 @@ pub fn spawn_event_pump(
                     LiveEvent::general(&json!({"type": "occ", "role": role, "message": said}))
                 }
             };
-            publish(&live, event);
+            live.publish(event);
             // A disk slower than the telemetry drops recording, never the live view: say so.
             let dropped = telemetry
                 .as_ref()
@@ -275,12 +274,9 @@ pub fn spawn_event_pump(
                 dropped.and_then(|d| drops.check(d, started.elapsed().as_secs_f64()))
             {
                 tracing::warn!("{said}");
-                publish(
-                    &live,
-                    LiveEvent::general(
-                        &json!({"type": "alert", "vehicle": null, "level": "warning", "message": said}),
-                    ),
-                );
+                live.publish(LiveEvent::general(
+                    &json!({"type": "alert", "vehicle": null, "level": "warning", "message": said}),
+                ));
             }
         }
     })
@@ -309,10 +305,7 @@ fn status_event(vehicle: &str, raw: &serde_json::value::RawValue, received_s: f6
 }
 
 /// Pushes link statistics and configuration to the WebSocket clients once a second.
-pub fn spawn_link_ticker(
-    gateway: Arc<Gateway>,
-    live: broadcast::Sender<LiveEvent>,
-) -> tokio::task::JoinHandle<()> {
+pub fn spawn_link_ticker(gateway: Arc<Gateway>, live: Arc<LiveHub>) -> tokio::task::JoinHandle<()> {
     tokio::spawn(async move {
         let mut tick = tokio::time::interval(Duration::from_secs(1));
         loop {
@@ -320,15 +313,12 @@ pub fn spawn_link_ticker(
             let (Ok(stats), Ok(config)) = (gateway.link_stats(), gateway.link_config()) else {
                 break;
             };
-            if live.receiver_count() == 0 {
+            if live.client_count() == 0 {
                 continue;
             }
-            publish(
-                &live,
-                LiveEvent::general(
-                    &json!({"type": "link", "stats": link_stats_json(&stats), "config": link_config_json(&config)}),
-                ),
-            );
+            live.publish(LiveEvent::general(
+                &json!({"type": "link", "stats": link_stats_json(&stats), "config": link_config_json(&config)}),
+            ));
         }
     })
 }

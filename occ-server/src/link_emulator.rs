@@ -21,7 +21,7 @@
 //! a futex wait wakes within tens of microseconds. Subscriber callbacks only offer messages to the
 //! model and store their payloads; they never block on the network.
 
-use crate::zenoh_net::{open, open_peer, resolve_port_zero, ZenohError};
+use crate::zenoh_net::{open, open_peer, resolve_port_zero, RouteCache, ZenohError};
 use shared::wire::keys;
 use shared::wire::link::{
     wire_bytes, Direction, Link, LinkConfig, LinkConfigError, LinkStats, MsgMeta, Outage, Profile,
@@ -430,6 +430,10 @@ fn forward_sample(shared: &Shared, direction: Direction, key: String, sample: Sa
 fn forward_loop(shared: &Shared, ground: &Session, vehicle: &Session) {
     let mut tokens: HashMap<String, LivelinessToken> = HashMap::new();
     let mut publishers: Publishers = HashMap::new();
+    let mut routes = Routes {
+        ground: RouteCache::new(ground.clone()),
+        vehicle: RouteCache::new(vehicle.clone()),
+    };
     let recording = shared.lock().log.is_some();
     let mut due: Vec<(Pending, shared::wire::link::Delivered)> = Vec::new();
     loop {
@@ -493,6 +497,7 @@ fn forward_loop(shared: &Shared, ground: &Session, vehicle: &Session) {
                 express,
                 &mut publishers,
                 &mut tokens,
+                &mut routes,
             );
             if recording {
                 records.push(DeliveryRecord {
@@ -531,6 +536,14 @@ impl Pending {
     }
 }
 
+/// Both sides' declared keys: each data key is declared where it arrives and where it is published
+/// again ([`RouteCache`]).
+struct Routes {
+    ground: RouteCache,
+    vehicle: RouteCache,
+}
+
+#[allow(clippy::too_many_arguments)]
 fn publish(
     session: &Session,
     direction: Direction,
@@ -539,6 +552,7 @@ fn publish(
     express: bool,
     publishers: &mut Publishers,
     tokens: &mut HashMap<String, LivelinessToken>,
+    routes: &mut Routes,
 ) {
     let result = match payload {
         Payload::Put {
@@ -554,8 +568,16 @@ fn publish(
                 if publishers.len() >= MAX_PUBLISHERS {
                     publishers.clear();
                 }
-                match session
-                    .declare_publisher(key.to_string())
+                let (from, to) = match direction {
+                    Direction::Uplink => (&mut routes.ground, &mut routes.vehicle),
+                    Direction::Downlink => (&mut routes.vehicle, &mut routes.ground),
+                };
+                from.declared(key);
+                let builder = match to.declared(key) {
+                    Some(declared) => session.declare_publisher(declared.clone()),
+                    None => session.declare_publisher(key.to_string()),
+                };
+                match builder
                     .priority(priority)
                     .congestion_control(congestion)
                     .express(express)

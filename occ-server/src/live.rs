@@ -6,11 +6,17 @@
 //! sent that vehicle's status and video at full rate, every other vehicle's status at most once a
 //! second (enough for a complete vehicle list) and no other vehicle's video; commands, alerts,
 //! liveliness changes and link statistics always. A client that never says is sent everything.
+//!
+//! The [`LiveHub`] applies each client's watch as it publishes, so a client's task wakes only for
+//! what it sends: at a hundred vehicles a console watching one is woken ~120 times a second, not
+//! ~2,200 (every wake also looked at its socket for input).
 
 use serde_json::Value;
 use std::collections::{BTreeSet, HashMap};
-use std::sync::Arc;
-use tokio::sync::broadcast;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::Instant;
+use tokio::sync::mpsc;
 
 /// Interval between two statuses of a vehicle a client does not watch (s).
 pub const UNWATCHED_STATUS_PERIOD_S: f64 = 1.0;
@@ -64,9 +70,103 @@ impl LiveEvent {
     }
 }
 
-/// Sends an event to every WebSocket client (none connected is fine).
-pub fn publish(tx: &broadcast::Sender<LiveEvent>, event: LiveEvent) {
-    let _ = tx.send(event);
+/// Every WebSocket client's queue and watch.
+pub struct LiveHub {
+    clients: Mutex<Vec<Arc<Slot>>>,
+    /// Events one client may have queued before further ones are skipped (and it is told).
+    capacity: usize,
+    epoch: Instant,
+}
+
+struct Slot {
+    watch: Mutex<Watch>,
+    tx: mpsc::Sender<LiveEvent>,
+    skipped: AtomicU64,
+}
+
+impl Slot {
+    fn watch(&self) -> MutexGuard<'_, Watch> {
+        self.watch.lock().unwrap_or_else(|p| p.into_inner())
+    }
+}
+
+/// One client's end of the hub; leaving is dropping it.
+pub struct LiveClient {
+    slot: Arc<Slot>,
+    rx: mpsc::Receiver<LiveEvent>,
+}
+
+impl LiveHub {
+    pub fn new(capacity: usize) -> Self {
+        Self {
+            clients: Mutex::new(Vec::new()),
+            capacity: capacity.max(1),
+            epoch: Instant::now(),
+        }
+    }
+
+    fn clients(&self) -> MutexGuard<'_, Vec<Arc<Slot>>> {
+        self.clients.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    /// A new client, watching everything.
+    pub fn join(&self) -> LiveClient {
+        let (tx, rx) = mpsc::channel(self.capacity);
+        let slot = Arc::new(Slot {
+            watch: Mutex::new(Watch::default()),
+            tx,
+            skipped: AtomicU64::new(0),
+        });
+        self.clients().push(slot.clone());
+        LiveClient { slot, rx }
+    }
+
+    /// Clients connected now.
+    pub fn client_count(&self) -> usize {
+        let mut clients = self.clients();
+        clients.retain(|c| !c.tx.is_closed());
+        clients.len()
+    }
+
+    /// Queues `event` for every client whose watch admits it (none connected is fine). A client
+    /// whose queue is full misses it rather than slowing everyone; it is told how many it missed.
+    pub fn publish(&self, event: LiveEvent) {
+        let now_s = self.epoch.elapsed().as_secs_f64();
+        let mut clients = self.clients();
+        clients.retain(|c| !c.tx.is_closed());
+        for c in clients.iter() {
+            if !c.watch().admits(&event, now_s) {
+                continue;
+            }
+            if let Err(mpsc::error::TrySendError::Full(_)) = c.tx.try_send(event.clone()) {
+                c.skipped.fetch_add(1, Ordering::Relaxed);
+            }
+        }
+    }
+}
+
+impl LiveClient {
+    /// The next event for this client; `None` once the hub is gone.
+    pub async fn recv(&mut self) -> Option<LiveEvent> {
+        self.rx.recv().await
+    }
+
+    /// Events skipped since the last call because this client's queue was full.
+    pub fn take_skipped(&self) -> u64 {
+        self.slot.skipped.swap(0, Ordering::Relaxed)
+    }
+
+    /// What this client watches from now on ([`Watch::set`]); the list now watched.
+    pub fn set_watch(
+        &self,
+        vehicles: Option<Vec<String>>,
+    ) -> Result<Option<Vec<String>>, WatchError> {
+        let mut watch = self.slot.watch();
+        watch.set(vehicles)?;
+        Ok(watch
+            .vehicles()
+            .map(|l| l.into_iter().map(str::to_string).collect()))
+    }
 }
 
 /// Why a watch request was refused.
@@ -184,6 +284,35 @@ mod tests {
         // Back to everything.
         w.set(None).unwrap();
         assert!(w.admits(&video("rov-2"), 10.0));
+    }
+
+    #[tokio::test]
+    async fn the_hub_queues_for_each_client_what_its_watch_admits_and_counts_what_a_full_queue_skips(
+    ) {
+        let hub = LiveHub::new(3);
+        let mut all = hub.join();
+        let mut one = hub.join();
+        assert_eq!(
+            one.set_watch(Some(vec!["rov-1".into()])),
+            Ok(Some(vec!["rov-1".to_string()]))
+        );
+        hub.publish(video("rov-2"));
+        hub.publish(video("rov-1"));
+        assert_eq!(all.recv().await.map(|e| e.text), Some(video("rov-2").text));
+        assert_eq!(all.recv().await.map(|e| e.text), Some(video("rov-1").text));
+        assert_eq!(one.recv().await.map(|e| e.text), Some(video("rov-1").text));
+        assert!(
+            one.rx.try_recv().is_err(),
+            "rov-2's video is not queued for rov-1's watcher"
+        );
+        // Five more into a queue of three: two skipped, counted once.
+        for _ in 0..5 {
+            hub.publish(video("rov-1"));
+        }
+        assert_eq!((one.take_skipped(), one.take_skipped()), (2, 0));
+        assert_eq!(hub.client_count(), 2);
+        drop(all);
+        assert_eq!(hub.client_count(), 1, "a client that left is forgotten");
     }
 
     #[test]

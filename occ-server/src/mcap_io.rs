@@ -61,21 +61,92 @@ struct DemoSample {
     orientation: [f64; 4],
 }
 
-fn timestamp(ns: u64) -> serde_json::Value {
-    serde_json::json!({"sec": ns / 1_000_000_000, "nsec": ns % 1_000_000_000})
+// Foxglove's JSON messages, written straight from these types (keys in the order a JSON map would
+// sort them): a hundred vehicles' telemetry is ~8,000 of them a second, and building a
+// `serde_json::Value` tree for each cost an allocation per field.
+#[derive(Serialize)]
+struct Time {
+    nsec: u64,
+    sec: u64,
+}
+
+fn timestamp(ns: u64) -> Time {
+    Time {
+        nsec: ns % 1_000_000_000,
+        sec: ns / 1_000_000_000,
+    }
+}
+
+#[derive(Serialize)]
+struct Vector3 {
+    x: f64,
+    y: f64,
+    z: f64,
+}
+
+impl From<[f64; 3]> for Vector3 {
+    fn from([x, y, z]: [f64; 3]) -> Self {
+        Self { x, y, z }
+    }
 }
 
 /// Foxglove's quaternions are x, y, z, w; ours are scalar first.
-fn pose_json(p: &Pose) -> serde_json::Value {
-    let [w, x, y, z] = p.orientation;
-    serde_json::json!({
-        "position": {"x": p.position[0], "y": p.position[1], "z": p.position[2]},
-        "orientation": {"x": x, "y": y, "z": z, "w": w},
-    })
+#[derive(Serialize)]
+struct Quaternion {
+    w: f64,
+    x: f64,
+    y: f64,
+    z: f64,
 }
 
-fn pose_in_frame(ns: u64, frame: &str, p: &Pose) -> serde_json::Value {
-    serde_json::json!({"timestamp": timestamp(ns), "frame_id": frame, "pose": pose_json(p)})
+impl From<[f64; 4]> for Quaternion {
+    fn from([w, x, y, z]: [f64; 4]) -> Self {
+        Self { w, x, y, z }
+    }
+}
+
+#[derive(Serialize)]
+struct FoxglovePose {
+    orientation: Quaternion,
+    position: Vector3,
+}
+
+/// `foxglove.PoseInFrame`.
+#[derive(Serialize)]
+struct PoseInFrame<'a> {
+    frame_id: &'a str,
+    pose: FoxglovePose,
+    timestamp: Time,
+}
+
+fn pose_in_frame<'a>(ns: u64, frame: &'a str, p: &Pose) -> PoseInFrame<'a> {
+    PoseInFrame {
+        frame_id: frame,
+        pose: FoxglovePose {
+            orientation: p.orientation.into(),
+            position: p.position.into(),
+        },
+        timestamp: timestamp(ns),
+    }
+}
+
+/// `foxglove.FrameTransform`.
+#[derive(Serialize)]
+struct FrameTransform<'a> {
+    child_frame_id: &'a str,
+    parent_frame_id: &'a str,
+    rotation: Quaternion,
+    timestamp: Time,
+    translation: Vector3,
+}
+
+/// `foxglove.CompressedImage` (`data` in base64, as Foxglove's JSON encoding has it).
+#[derive(Serialize)]
+struct CompressedImage<'a> {
+    data: &'a str,
+    format: &'a str,
+    frame_id: &'a str,
+    timestamp: Time,
 }
 
 /// Writes one demonstration as a complete MCAP file in memory (the caller writes it atomically).
@@ -273,12 +344,20 @@ pub struct TelemetryWriter<W: Write + Seek> {
     writer: Writer<W>,
     channels: HashMap<&'static str, u16>,
     sequence: u32,
-    vehicle: String,
+    /// The vehicle's frames, `<vehicle>/base_link` and `<vehicle>/camera`.
+    base_link: String,
+    camera: String,
 }
 
 impl<W: Write + Seek> TelemetryWriter<W> {
     pub fn new(out: W, vehicle: &str) -> Result<Self, McapIoError> {
-        let mut writer = WriteOptions::new().profile("").create(out)?;
+        // LZ4, not the crate's default zstd: at a hundred vehicles compression was the recorder's
+        // largest cost (zstd level 3 with a worker pool per open file: 14 % of the server's CPU;
+        // level 1 in the writer's thread: 7 %). Foxglove and the MCAP libraries read both.
+        let mut writer = WriteOptions::new()
+            .profile("")
+            .compression(Some(mcap::Compression::Lz4))
+            .create(out)?;
         let none = BTreeMap::new();
         let mut channels = HashMap::new();
         let status = writer.add_schema(
@@ -315,7 +394,8 @@ impl<W: Write + Seek> TelemetryWriter<W> {
             writer,
             channels,
             sequence: 0,
-            vehicle: vehicle.to_string(),
+            base_link: format!("{vehicle}/base_link"),
+            camera: format!("{vehicle}/camera"),
         })
     }
 
@@ -352,22 +432,26 @@ impl<W: Write + Seek> TelemetryWriter<W> {
             ns,
             &serde_json::to_vec(&pose_in_frame(ns, "world", ee))?,
         )?;
-        let [w, x, y, z] = pose.orientation;
-        let tf = serde_json::json!({
-            "timestamp": timestamp(ns), "parent_frame_id": "world", "child_frame_id": format!("{}/base_link", self.vehicle),
-            "translation": {"x": pose.position[0], "y": pose.position[1], "z": pose.position[2]},
-            "rotation": {"x": x, "y": y, "z": z, "w": w},
-        });
+        let tf = FrameTransform {
+            child_frame_id: &self.base_link,
+            parent_frame_id: "world",
+            rotation: pose.orientation.into(),
+            timestamp: timestamp(ns),
+            translation: pose.position.into(),
+        };
         self.put("tf", ns, &serde_json::to_vec(&tf)?)
     }
 
     /// Records one encoded video frame (`format` e.g. "png").
     pub fn video(&mut self, ns: u64, format: &str, data: &[u8]) -> Result<(), McapIoError> {
         use base64::Engine;
-        let msg = serde_json::json!({
-            "timestamp": timestamp(ns), "frame_id": format!("{}/camera", self.vehicle),
-            "data": base64::engine::general_purpose::STANDARD.encode(data), "format": format,
-        });
+        let data = base64::engine::general_purpose::STANDARD.encode(data);
+        let msg = CompressedImage {
+            data: &data,
+            format,
+            frame_id: &self.camera,
+            timestamp: timestamp(ns),
+        };
         self.put("video", ns, &serde_json::to_vec(&msg)?)
     }
 

@@ -28,6 +28,8 @@ use shared::wire::ros2::{
     COMPRESSED_IMAGE, JOINT_STATE, POSE_STAMPED, WORLD_FRAME,
 };
 use std::collections::HashMap;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 use tokio::sync::broadcast;
 use tokio::task::JoinHandle;
 use zenoh::liveliness::LivelinessToken;
@@ -52,51 +54,64 @@ pub struct Outgoing {
     pub payload: Vec<u8>,
 }
 
-/// What a ground event becomes on ROS 2, stamped `stamp`.
-pub fn outgoing(event: &GroundEvent, stamp: Time) -> Vec<Outgoing> {
+/// What a ground event becomes on ROS 2, stamped `stamp`: the messages of the topics `wanted`
+/// (by name) admits; the others are not encoded at all.
+pub fn outgoing(event: &GroundEvent, stamp: Time, wanted: impl Fn(&str) -> bool) -> Vec<Outgoing> {
     let header = || Header {
         stamp,
         frame_id: WORLD_FRAME.to_string(),
     };
     let mut out = Vec::new();
-    let mut push = |vehicle: &str, suffix: &str, ty: RosType, payload| match payload {
-        Ok(payload) => out.push(Outgoing {
-            vehicle: vehicle.to_string(),
-            topic: format!("/{}/{suffix}", ros_id(vehicle)),
-            ty,
-            payload,
-        }),
-        Err(e) => tracing::warn!(vehicle, suffix, "ROS 2 message not encoded: {e}"),
+    let mut push = |vehicle: &str, suffix: &str, ty: RosType, encoded: &dyn Fn() -> _| {
+        let topic = format!("/{}/{suffix}", ros_id(vehicle));
+        if !wanted(&topic) {
+            return;
+        }
+        match encoded() {
+            Ok(payload) => out.push(Outgoing {
+                vehicle: vehicle.to_string(),
+                topic,
+                ty,
+                payload,
+            }),
+            Err(e) => tracing::warn!(vehicle, suffix, "ROS 2 message not encoded: {e}"),
+        }
     };
     match event {
         GroundEvent::Status {
             vehicle, status, ..
         } => {
-            let pose = PoseStamped {
-                header: header(),
-                pose: RosPose::from(&status.pose),
+            let pose = || {
+                encode(&PoseStamped {
+                    header: header(),
+                    pose: RosPose::from(&status.pose),
+                })
             };
-            push(vehicle, "pose", POSE_STAMPED, encode(&pose));
-            let joints = JointState {
-                header: Header {
-                    stamp,
-                    frame_id: String::new(),
-                },
-                name: (1..=status.joints.len())
-                    .map(|i| format!("joint{i}"))
-                    .collect(),
-                position: status.joints.clone(),
-                velocity: Vec::new(),
-                effort: Vec::new(),
+            push(vehicle, "pose", POSE_STAMPED, &pose);
+            let joints = || {
+                encode(&JointState {
+                    header: Header {
+                        stamp,
+                        frame_id: String::new(),
+                    },
+                    name: (1..=status.joints.len())
+                        .map(|i| format!("joint{i}"))
+                        .collect(),
+                    position: status.joints.clone(),
+                    velocity: Vec::new(),
+                    effort: Vec::new(),
+                })
             };
-            push(vehicle, "joint_states", JOINT_STATE, encode(&joints));
+            push(vehicle, "joint_states", JOINT_STATE, &joints);
         }
         GroundEvent::Ros2Pose { vehicle, pose, .. } => {
-            let pose = PoseStamped {
-                header: header(),
-                pose: RosPose::from(pose),
+            let pose = || {
+                encode(&PoseStamped {
+                    header: header(),
+                    pose: RosPose::from(pose),
+                })
             };
-            push(vehicle, "pose", POSE_STAMPED, encode(&pose));
+            push(vehicle, "pose", POSE_STAMPED, &pose);
         }
         GroundEvent::Video {
             vehicle,
@@ -104,20 +119,17 @@ pub fn outgoing(event: &GroundEvent, stamp: Time) -> Vec<Outgoing> {
             data,
             ..
         } => {
-            let image = CompressedImage {
-                header: Header {
-                    stamp,
-                    frame_id: format!("{}/camera", ros_id(vehicle)),
-                },
-                format: format.clone(),
-                data: data.as_ref().clone(),
+            let image = || {
+                encode(&CompressedImage {
+                    header: Header {
+                        stamp,
+                        frame_id: format!("{}/camera", ros_id(vehicle)),
+                    },
+                    format: format.clone(),
+                    data: data.as_ref().clone(),
+                })
             };
-            push(
-                vehicle,
-                "camera/image/compressed",
-                COMPRESSED_IMAGE,
-                encode(&image),
-            );
+            push(vehicle, "camera/image/compressed", COMPRESSED_IMAGE, &image);
         }
         _ => {}
     }
@@ -158,6 +170,9 @@ pub fn attachment(sequence: i64, timestamp_ns: i64, gid: &[u8; 16]) -> zenoh::by
 struct TopicPublisher {
     vehicle: String,
     publisher: Publisher<'static>,
+    /// Some subscriber on the ground network takes this topic; nothing is sent while none does
+    /// (at a hundred vehicles, publishing to nobody was 4 % of the server's CPU).
+    matching: Arc<AtomicBool>,
     _token: LivelinessToken,
     gid: [u8; 16],
     sequence: i64,
@@ -219,7 +234,13 @@ async fn publish_loop(
             .unwrap_or_default();
         let stamp = Time::from_secs(now.as_secs_f64());
         let now_ns = i64::try_from(now.as_nanos()).unwrap_or(i64::MAX);
-        for msg in outgoing(&event, stamp) {
+        // A topic declared and taken by nobody is not encoded; a new one is, to be declared.
+        let wanted = |topic: &str| {
+            topics
+                .get(topic)
+                .is_none_or(|t| t.matching.load(Ordering::Relaxed))
+        };
+        for msg in outgoing(&event, stamp, wanted) {
             if !topics.contains_key(&msg.topic) {
                 match declare(&session, &zid, next_entity, &msg).await {
                     Ok(p) => {
@@ -258,9 +279,19 @@ async fn declare(
         .congestion_control(CongestionControl::Drop)
         .await?;
     let token = session.liveliness().declare_token(&token_key).await?;
+    let matching = Arc::new(AtomicBool::new(
+        publisher.matching_status().await?.matching(),
+    ));
+    let flag = matching.clone();
+    publisher
+        .matching_listener()
+        .callback(move |status| flag.store(status.matching(), Ordering::Relaxed))
+        .background()
+        .await?;
     Ok(TopicPublisher {
         vehicle: msg.vehicle.clone(),
         publisher,
+        matching,
         _token: token,
         gid: gid(&token_key),
         sequence: 0,
@@ -284,7 +315,7 @@ mod tests {
         let status: Status = shared::wire::protocol::decode(text.as_bytes()).expect("a status");
         GroundEvent::Status {
             vehicle: vehicle.into(),
-            status: Box::new(status),
+            status: Arc::new(status),
             raw: Arc::from(serde_json::value::RawValue::from_string(text).expect("JSON")),
             received_s: 1.0,
         }
@@ -296,8 +327,17 @@ mod tests {
             sec: 10,
             nanosec: 5,
         };
-        let out = outgoing(&status_event("rov-1"), stamp);
+        let out = outgoing(&status_event("rov-1"), stamp, |_| true);
         let topics: Vec<_> = out.iter().map(|o| (o.topic.as_str(), o.ty.name)).collect();
+        // A topic nobody takes is left out (and not encoded).
+        let only_pose = outgoing(&status_event("rov-1"), stamp, |t| t.ends_with("/pose"));
+        assert_eq!(
+            only_pose
+                .iter()
+                .map(|o| o.topic.as_str())
+                .collect::<Vec<_>>(),
+            ["/rov_1/pose"]
+        );
         assert_eq!(
             topics,
             [
@@ -322,7 +362,7 @@ mod tests {
             data: Arc::new(vec![0x89, b'P', b'N', b'G']),
             received_s: 1.0,
         };
-        let out = outgoing(&video, stamp);
+        let out = outgoing(&video, stamp, |_| true);
         assert_eq!(out[0].topic, "/rov_1/camera/image/compressed");
         let image: CompressedImage = cdr::deserialize(&out[0].payload).expect("decodes");
         assert_eq!((image.format.as_str(), image.data.len()), ("png", 4));
@@ -331,7 +371,7 @@ mod tests {
             vehicle: "rov-1".into(),
             alive: false,
         };
-        assert!(outgoing(&alert, stamp).is_empty());
+        assert!(outgoing(&alert, stamp, |_| true).is_empty());
         assert_eq!(gone(&alert), Some("rov-1"));
     }
 

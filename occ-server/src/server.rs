@@ -15,7 +15,7 @@ use crate::telemetry::TelemetryRecorder;
 use anyhow::Context;
 use std::net::SocketAddr;
 use std::sync::Arc;
-use tokio::sync::{broadcast, watch};
+use tokio::sync::watch;
 use tokio::task::JoinHandle;
 
 /// A running server. Dropping it does not stop it; call [`RunningServer::shutdown`].
@@ -237,7 +237,7 @@ pub async fn start(config: ServerConfig) -> anyhow::Result<RunningServer> {
         .await
         .with_context(|| format!("cannot listen on {}", config.http))?;
     let addr = listener.local_addr()?;
-    let (live, _) = broadcast::channel(1024);
+    let live = Arc::new(crate::live::LiveHub::new(1024));
     let recordings = Arc::new(Recordings::default());
     for said in crate::telemetry::repair_cut_recordings(&store.recordings_dir()) {
         tracing::warn!("{said}");

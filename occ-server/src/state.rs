@@ -7,7 +7,6 @@ use crate::recording::Recordings;
 use crate::store::Store;
 use crate::telemetry::TelemetryRecorder;
 use std::sync::Arc;
-use tokio::sync::broadcast;
 
 pub struct AppState {
     pub config: ServerConfig,
@@ -15,8 +14,9 @@ pub struct AppState {
     pub token: OperatorToken,
     pub leases: Leases,
     pub gateway: Arc<Gateway>,
-    /// Every live event as WebSocket JSON text, serialised once for all clients.
-    pub live: broadcast::Sender<crate::live::LiveEvent>,
+    /// Every live event as WebSocket JSON text, serialised once and queued for each client that
+    /// watches it.
+    pub live: Arc<crate::live::LiveHub>,
     pub recordings: Arc<Recordings>,
     pub telemetry: Option<Arc<TelemetryRecorder>>,
     /// The telemetry recordings, read for replay (`GET /recordings...`).

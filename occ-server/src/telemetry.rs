@@ -28,6 +28,8 @@ const CHUNK_EVERY: Duration = Duration::from_secs(1);
 /// Messages waiting for the writer, all vehicles together (about 4 s of 100 vehicles' status and
 /// video).
 const QUEUE: usize = 8192;
+/// How long the writer lets messages gather before it writes them (100 vehicles: ~110 messages).
+const GATHER: Duration = Duration::from_millis(50);
 
 enum Item {
     Status {
@@ -186,43 +188,49 @@ impl TelemetryRecorder {
         let written = self.written.clone();
         let thread = std::thread::spawn(move || {
             let mut files: HashMap<String, OpenFile> = HashMap::new();
-            for (vehicle, item) in rx {
-                if files
-                    .get(&vehicle)
-                    .is_some_and(|f| f.since.elapsed() > ROTATE_AFTER)
-                {
-                    if let Some(f) = files.remove(&vehicle) {
-                        close(f.writer, &f.part);
-                    }
-                }
-                if !files.contains_key(&vehicle) {
-                    match open(&dir.join(&vehicle), &vehicle) {
-                        Ok(f) => {
-                            files.insert(vehicle.clone(), f);
-                        }
-                        Err(e) => {
-                            tracing::warn!("cannot record telemetry of {vehicle}: {e}");
-                            continue;
+            // Woken once per batch, not once per message: once something arrives the thread lets
+            // more gather for a moment, then writes all that is queued (woken 2,200 times a second
+            // at a hundred vehicles, it cost more in the kernel than in the writing).
+            while let Ok(first) = rx.recv() {
+                std::thread::sleep(GATHER);
+                for (vehicle, item) in std::iter::once(first).chain(rx.try_iter()) {
+                    if files
+                        .get(&vehicle)
+                        .is_some_and(|f| f.since.elapsed() > ROTATE_AFTER)
+                    {
+                        if let Some(f) = files.remove(&vehicle) {
+                            close(f.writer, &f.part);
                         }
                     }
-                }
-                let Some(f) = files.get_mut(&vehicle) else {
-                    continue;
-                };
-                let r = match &item {
-                    Item::Status { ns, raw, pose, ee } => f.writer.status(*ns, raw, pose, ee),
-                    Item::Video { ns, format, data } => f.writer.video(*ns, format, data),
-                };
-                match r {
-                    Ok(()) => {
-                        written.fetch_add(1, Ordering::Relaxed);
+                    if !files.contains_key(&vehicle) {
+                        match open(&dir.join(&vehicle), &vehicle) {
+                            Ok(f) => {
+                                files.insert(vehicle.clone(), f);
+                            }
+                            Err(e) => {
+                                tracing::warn!("cannot record telemetry of {vehicle}: {e}");
+                                continue;
+                            }
+                        }
                     }
-                    Err(e) => tracing::warn!("telemetry of {vehicle}: {e}"),
-                }
-                if f.flushed.elapsed() >= CHUNK_EVERY {
-                    f.flushed = Instant::now();
-                    if let Err(e) = f.writer.flush() {
-                        tracing::warn!("telemetry of {vehicle}: {e}");
+                    let Some(f) = files.get_mut(&vehicle) else {
+                        continue;
+                    };
+                    let r = match &item {
+                        Item::Status { ns, raw, pose, ee } => f.writer.status(*ns, raw, pose, ee),
+                        Item::Video { ns, format, data } => f.writer.video(*ns, format, data),
+                    };
+                    match r {
+                        Ok(()) => {
+                            written.fetch_add(1, Ordering::Relaxed);
+                        }
+                        Err(e) => tracing::warn!("telemetry of {vehicle}: {e}"),
+                    }
+                    if f.flushed.elapsed() >= CHUNK_EVERY {
+                        f.flushed = Instant::now();
+                        if let Err(e) = f.writer.flush() {
+                            tracing::warn!("telemetry of {vehicle}: {e}");
+                        }
                     }
                 }
             }

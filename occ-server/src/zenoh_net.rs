@@ -64,3 +64,85 @@ pub fn resolve_port_zero(endpoint: &str) -> Result<String, ZenohError> {
         Ok(endpoint.to_string())
     }
 }
+
+/// The keys a session carries data on, declared to it once each, so that zenoh keeps their routes.
+/// Data on a key with no declared resource has its route worked out again for every message, by
+/// matching the key against every subscription: at a hundred vehicles that was the largest share of
+/// the server's CPU (about 18 % of its samples, `Resource::get_matches` and key intersection).
+/// A declared key is a node of the session's routing tree that caches its route.
+pub struct RouteCache {
+    session: Session,
+    declared: std::collections::HashMap<String, zenoh::key_expr::KeyExpr<'static>>,
+}
+
+impl RouteCache {
+    /// Keys declared at most (a vehicle has a few; this bounds what a flood of keys can cost).
+    pub const MAX_KEYS: usize = 4096;
+
+    pub fn new(session: Session) -> Self {
+        Self {
+            session,
+            declared: std::collections::HashMap::new(),
+        }
+    }
+
+    /// Whether `key` is declared (or cannot be: the cache is full).
+    pub fn has(&self, key: &str) -> bool {
+        self.declared.contains_key(key) || self.declared.len() >= Self::MAX_KEYS
+    }
+
+    /// `key` declared (once); `None` when it cannot be (the cache is full, or zenoh refused it).
+    pub fn declared(&mut self, key: &str) -> Option<&zenoh::key_expr::KeyExpr<'static>> {
+        use zenoh::Wait;
+        if !self.declared.contains_key(key) {
+            if self.declared.len() >= Self::MAX_KEYS {
+                return None;
+            }
+            match self.session.declare_keyexpr(key.to_string()).wait() {
+                Ok(k) => {
+                    self.declared.insert(key.to_string(), k);
+                }
+                Err(e) => {
+                    tracing::debug!(key, error = %e, "key not declared");
+                    return None;
+                }
+            }
+        }
+        self.declared.get(key)
+    }
+}
+
+/// A [`RouteCache`] fed from subscriber callbacks, which must not declare anything themselves
+/// (zenoh may call them while it holds its routing tables): each new key is handed to a thread
+/// that declares it. The thread ends when the last clone of this is dropped.
+#[derive(Clone)]
+pub struct RouteWarmer {
+    seen: std::sync::Arc<std::sync::Mutex<std::collections::HashSet<String>>>,
+    tx: std::sync::mpsc::Sender<String>,
+}
+
+impl RouteWarmer {
+    pub fn start(session: Session) -> Self {
+        let (tx, rx) = std::sync::mpsc::channel::<String>();
+        std::thread::spawn(move || {
+            let mut cache = RouteCache::new(session);
+            for key in rx {
+                cache.declared(&key);
+            }
+        });
+        Self {
+            seen: Default::default(),
+            tx,
+        }
+    }
+
+    /// Data arrived on `key`: declare it, the first time.
+    pub fn saw(&self, key: &str) {
+        let mut seen = self.seen.lock().unwrap_or_else(|p| p.into_inner());
+        if seen.len() >= RouteCache::MAX_KEYS || seen.contains(key) {
+            return;
+        }
+        seen.insert(key.to_string());
+        let _ = self.tx.send(key.to_string());
+    }
+}

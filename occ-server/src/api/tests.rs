@@ -90,7 +90,7 @@ impl Bench {
             token: OperatorToken::new(TOKEN),
             leases: Leases::default(),
             gateway: Arc::new(Gateway::without_link(ground.clone())),
-            live: broadcast::channel(16).0,
+            live: Arc::new(crate::live::LiveHub::new(16)),
             recordings: Arc::new(Recordings::default()),
             telemetry: None,
             replay: Arc::new(crate::replay::Catalog::new(&data.join("recordings"))),

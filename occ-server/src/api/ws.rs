@@ -7,7 +7,7 @@
 use crate::api::extract::Shared;
 use crate::error::ApiError;
 use crate::ground::{ClientId, GroundError};
-use crate::live::{Watch, WatchError};
+use crate::live::{LiveClient, WatchError};
 use axum::extract::ws::rejection::WebSocketUpgradeRejection;
 use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
 use axum::extract::{Query, State};
@@ -15,7 +15,6 @@ use axum::response::{IntoResponse, Response};
 use serde::Deserialize;
 use serde_json::json;
 use shared::wire::protocol::TeleopSample;
-use tokio::sync::broadcast::error::RecvError;
 
 #[derive(Deserialize)]
 pub struct WsQuery {
@@ -39,6 +38,10 @@ pub async fn upgrade(
         .and_then(|Query(q)| q.token)
         .is_some_and(|t| st.token.matches(&t));
     ws.max_message_size(64 * 1024)
+        // Every look at the socket for client input zero-fills this much buffer (tungstenite's
+        // default is 128 KiB): at 100 vehicles and 10 consoles that was 8.5 % of the server's
+        // CPU. Client messages are small; a longer frame is still read whole.
+        .read_buffer_size(4 * 1024)
         .on_upgrade(move |socket| session(socket, st, operator))
 }
 
@@ -79,7 +82,7 @@ enum ClientError {
 }
 
 async fn session(mut socket: WebSocket, st: Shared, operator: bool) {
-    let mut events = st.live.subscribe();
+    let mut events = st.live.join();
     let mut stopping = st.stopping.clone();
     // The guard `wait_for` returns must not live across an await: finish it inside its own future.
     let mut stop_signal = Box::pin(async move {
@@ -97,24 +100,23 @@ async fn session(mut socket: WebSocket, st: Shared, operator: bool) {
     // The ground core rate-limits this connection's teleop input and holds what it flies when the
     // input stops or the connection ends.
     let client = st.gateway.ground.new_client();
-    let mut watch = Watch::default();
     loop {
         tokio::select! {
             ev = events.recv() => match ev {
-                Ok(event) => {
-                    if !watch.admits(&event, st.now_s()) { continue; }
+                Some(event) => {
+                    // A slow client misses events rather than slowing everyone; it is told so.
+                    let n = events.take_skipped();
+                    if n > 0 {
+                        let m = json!({"type": "error", "message": format!("connection too slow: {n} events skipped")});
+                        if socket.send(Message::Text(m.to_string().into())).await.is_err() { break; }
+                    }
                     if socket.send(Message::Text(event.text.as_ref().into())).await.is_err() { break; }
                 }
-                // A slow client misses events rather than slowing everyone; it is told so.
-                Err(RecvError::Lagged(n)) => {
-                    let m = json!({"type": "error", "message": format!("connection too slow: {n} events skipped")});
-                    if socket.send(Message::Text(m.to_string().into())).await.is_err() { break; }
-                }
-                Err(RecvError::Closed) => break,
+                None => break,
             },
             msg = socket.recv() => match msg {
                 Some(Ok(Message::Text(text))) => {
-                    let reply = match on_client_text(&st, operator, client, &mut watch, text.as_str()) {
+                    let reply = match on_client_text(&st, operator, client, &events, text.as_str()) {
                         Ok(reply) => reply,
                         Err(e) => Some(json!({"type": "error", "message": e.to_string()})),
                     };
@@ -144,18 +146,16 @@ fn on_client_text(
     st: &Shared,
     operator: bool,
     client: ClientId,
-    watch: &mut Watch,
+    live: &LiveClient,
     text: &str,
 ) -> Result<Option<serde_json::Value>, ClientError> {
     let msg: ClientMessage = serde_json::from_str(text).map_err(ClientError::Unreadable)?;
     match msg {
         // Watching is open to watch-only connections too: it only narrows what they are sent.
         ClientMessage::Watch { vehicles } => {
-            watch.set(vehicles).map_err(ClientError::Watch)?;
-            Ok(Some(
-                json!({"type": "watching", "vehicles": watch.vehicles(),
-                           "others": "status once a second, no video"}),
-            ))
+            let watching = live.set_watch(vehicles).map_err(ClientError::Watch)?;
+            Ok(Some(json!({"type": "watching", "vehicles": watching,
+                           "others": "status once a second, no video"})))
         }
         ClientMessage::Teleop(input) => {
             if !operator {

@@ -25,7 +25,8 @@ pub struct VehicleInfo {
     pub alive: bool,
     /// Ground time of the last status or liveliness change, seconds.
     pub last_seen_s: Option<f64>,
-    pub status: Option<Status>,
+    /// Shared with the status event it came in (not copied per reader).
+    pub status: Option<std::sync::Arc<Status>>,
     /// The latest status exactly as received (other vehicles may send more fields than we know);
     /// for a ROS 2 vehicle, its pose as [`ros2_status`] writes it.
     pub raw_status: Option<std::sync::Arc<serde_json::value::RawValue>>,
@@ -104,7 +105,7 @@ impl Fleet {
         &mut self,
         now: f64,
         vehicle: &str,
-        status: &Status,
+        status: &std::sync::Arc<Status>,
         raw: &std::sync::Arc<serde_json::value::RawValue>,
         verified: bool,
     ) -> Vec<Alert> {

@@ -42,7 +42,7 @@ use std::sync::Arc;
 pub enum GroundEvent {
     Status {
         vehicle: String,
-        status: Box<Status>,
+        status: Arc<Status>,
         /// The status exactly as received (other vehicles may send more fields than we know),
         /// passed on to the console and the recording without being serialised again.
         raw: Arc<serde_json::value::RawValue>,

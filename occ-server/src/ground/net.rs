@@ -206,6 +206,7 @@ impl Ground {
         let inner = &ground.inner;
         let zerr = |e: zenoh::Error| GroundError::Zenoh(e.to_string());
         let mut subscribers = Vec::new();
+        let routes = crate::zenoh_net::RouteWarmer::start(session.clone());
         let peer_keys: &[&str] = if paired { &[keys::ALL_OCC_PEER] } else { &[] };
         for key in [
             keys::ALL_STATUS,
@@ -219,12 +220,14 @@ impl Ground {
             let key = *key;
             let peer = key == keys::ALL_OCC_PEER;
             let weak = Arc::downgrade(inner);
+            let routes = routes.clone();
             let sub = session
                 .declare_subscriber(key)
                 .callback(move |sample: Sample| {
                     if sample.kind() != SampleKind::Put {
                         return;
                     }
+                    routes.saw(sample.key_expr().as_str());
                     if let Some(inner) = weak.upgrade() {
                         let message = Message {
                             key: sample.key_expr().as_str().to_string(),

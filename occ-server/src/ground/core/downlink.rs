@@ -102,6 +102,7 @@ impl GroundCore {
         if status.vehicle != vehicle {
             return;
         }
+        let status = Arc::new(status);
         let silent_s = self
             .fleet
             .get(vehicle)
@@ -133,7 +134,7 @@ impl GroundCore {
             .flatten();
         self.out.events.push(GroundEvent::Status {
             vehicle: vehicle.to_string(),
-            status: Box::new(status),
+            status,
             raw,
             received_s: now,
         });
