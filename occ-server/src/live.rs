@@ -8,8 +8,9 @@
 //! liveliness changes and link statistics always. A client that never says is sent everything.
 //!
 //! The [`LiveHub`] applies each client's watch as it publishes, so a client's task wakes only for
-//! what it sends: at a hundred vehicles a console watching one is woken ~120 times a second, not
-//! ~2,200 (every wake also looked at its socket for input).
+//! what it sends: at a hundred vehicles a console watching one is sent ~120 events a second (its
+//! vehicle's 20 statuses and 2 frames, 99 others' one status each), and was woken for all ~2,200
+//! (every wake also looked at its socket for input).
 
 use serde_json::Value;
 use std::collections::{BTreeSet, HashMap};

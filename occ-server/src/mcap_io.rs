@@ -113,13 +113,14 @@ struct FoxglovePose {
 
 /// `foxglove.PoseInFrame`.
 #[derive(Serialize)]
-struct PoseInFrame<'a> {
+pub(crate) struct PoseInFrame<'a> {
     frame_id: &'a str,
     pose: FoxglovePose,
     timestamp: Time,
 }
 
-fn pose_in_frame<'a>(ns: u64, frame: &'a str, p: &Pose) -> PoseInFrame<'a> {
+/// `p` in `frame` at `ns` (Unix ns), as Foxglove's PoseInFrame.
+pub(crate) fn pose_in_frame<'a>(ns: u64, frame: &'a str, p: &Pose) -> PoseInFrame<'a> {
     PoseInFrame {
         frame_id: frame,
         pose: FoxglovePose {
@@ -352,8 +353,8 @@ pub struct TelemetryWriter<W: Write + Seek> {
 impl<W: Write + Seek> TelemetryWriter<W> {
     pub fn new(out: W, vehicle: &str) -> Result<Self, McapIoError> {
         // LZ4, not the crate's default zstd: at a hundred vehicles compression was the recorder's
-        // largest cost (zstd level 3 with a worker pool per open file: 14 % of the server's CPU;
-        // level 1 in the writer's thread: 7 %). Foxglove and the MCAP libraries read both.
+        // largest cost (zstd level 3: 8-14 % of the server's CPU samples in two profiles; level 1:
+        // about 7 %). Foxglove and the MCAP libraries read both.
         let mut writer = WriteOptions::new()
             .profile("")
             .compression(Some(mcap::Compression::Lz4))

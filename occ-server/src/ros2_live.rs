@@ -170,8 +170,8 @@ pub fn attachment(sequence: i64, timestamp_ns: i64, gid: &[u8; 16]) -> zenoh::by
 struct TopicPublisher {
     vehicle: String,
     publisher: Publisher<'static>,
-    /// Some subscriber on the ground network takes this topic; nothing is sent while none does
-    /// (at a hundred vehicles, publishing to nobody was 4 % of the server's CPU).
+    /// Some subscriber on the ground network takes this topic; nothing is sent while none does (at
+    /// a hundred vehicles, encoding and publishing for nobody was 5 % of the server's CPU samples).
     matching: Arc<AtomicBool>,
     _token: LivelinessToken,
     gid: [u8; 16],

@@ -188,49 +188,13 @@ impl TelemetryRecorder {
         let written = self.written.clone();
         let thread = std::thread::spawn(move || {
             let mut files: HashMap<String, OpenFile> = HashMap::new();
-            // Woken once per batch, not once per message: once something arrives the thread lets
-            // more gather for a moment, then writes all that is queued (woken 2,200 times a second
-            // at a hundred vehicles, it cost more in the kernel than in the writing).
+            // Woken once per batch, not once per message (a hundred vehicles send ~2,200 a
+            // second): once something arrives, more gathers for a moment, then all is written.
             while let Ok(first) = rx.recv() {
                 std::thread::sleep(GATHER);
                 for (vehicle, item) in std::iter::once(first).chain(rx.try_iter()) {
-                    if files
-                        .get(&vehicle)
-                        .is_some_and(|f| f.since.elapsed() > ROTATE_AFTER)
-                    {
-                        if let Some(f) = files.remove(&vehicle) {
-                            close(f.writer, &f.part);
-                        }
-                    }
-                    if !files.contains_key(&vehicle) {
-                        match open(&dir.join(&vehicle), &vehicle) {
-                            Ok(f) => {
-                                files.insert(vehicle.clone(), f);
-                            }
-                            Err(e) => {
-                                tracing::warn!("cannot record telemetry of {vehicle}: {e}");
-                                continue;
-                            }
-                        }
-                    }
-                    let Some(f) = files.get_mut(&vehicle) else {
-                        continue;
-                    };
-                    let r = match &item {
-                        Item::Status { ns, raw, pose, ee } => f.writer.status(*ns, raw, pose, ee),
-                        Item::Video { ns, format, data } => f.writer.video(*ns, format, data),
-                    };
-                    match r {
-                        Ok(()) => {
-                            written.fetch_add(1, Ordering::Relaxed);
-                        }
-                        Err(e) => tracing::warn!("telemetry of {vehicle}: {e}"),
-                    }
-                    if f.flushed.elapsed() >= CHUNK_EVERY {
-                        f.flushed = Instant::now();
-                        if let Err(e) = f.writer.flush() {
-                            tracing::warn!("telemetry of {vehicle}: {e}");
-                        }
+                    if write_item(&mut files, &dir, &vehicle, &item) {
+                        written.fetch_add(1, Ordering::Relaxed);
                     }
                 }
             }
@@ -247,6 +211,55 @@ impl TelemetryRecorder {
         if let Some(w) = writer {
             drop(w.tx);
             let _ = w.thread.join();
+        }
+    }
+}
+
+/// Writes one message into its vehicle's file (opened, or rotated after [`ROTATE_AFTER`], as
+/// needed), cutting a chunk every [`CHUNK_EVERY`]; whether it was written.
+fn write_item(
+    files: &mut HashMap<String, OpenFile>,
+    dir: &Path,
+    vehicle: &str,
+    item: &Item,
+) -> bool {
+    if files
+        .get(vehicle)
+        .is_some_and(|f| f.since.elapsed() > ROTATE_AFTER)
+    {
+        if let Some(f) = files.remove(vehicle) {
+            close(f.writer, &f.part);
+        }
+    }
+    if !files.contains_key(vehicle) {
+        match open(&dir.join(vehicle), vehicle) {
+            Ok(f) => {
+                files.insert(vehicle.to_string(), f);
+            }
+            Err(e) => {
+                tracing::warn!("cannot record telemetry of {vehicle}: {e}");
+                return false;
+            }
+        }
+    }
+    let Some(f) = files.get_mut(vehicle) else {
+        return false;
+    };
+    let r = match item {
+        Item::Status { ns, raw, pose, ee } => f.writer.status(*ns, raw, pose, ee),
+        Item::Video { ns, format, data } => f.writer.video(*ns, format, data),
+    };
+    if f.flushed.elapsed() >= CHUNK_EVERY {
+        f.flushed = Instant::now();
+        if let Err(e) = f.writer.flush() {
+            tracing::warn!("telemetry of {vehicle}: {e}");
+        }
+    }
+    match r {
+        Ok(()) => true,
+        Err(e) => {
+            tracing::warn!("telemetry of {vehicle}: {e}");
+            false
         }
     }
 }

@@ -68,7 +68,8 @@ pub fn resolve_port_zero(endpoint: &str) -> Result<String, ZenohError> {
 /// The keys a session carries data on, declared to it once each, so that zenoh keeps their routes.
 /// Data on a key with no declared resource has its route worked out again for every message, by
 /// matching the key against every subscription: at a hundred vehicles that was the largest share of
-/// the server's CPU (about 18 % of its samples, `Resource::get_matches` and key intersection).
+/// the server's CPU (15-17 % of its samples in two profiles, `Resource::get_matches` and key
+/// intersection).
 /// A declared key is a node of the session's routing tree that caches its route.
 pub struct RouteCache {
     session: Session,
@@ -84,11 +85,6 @@ impl RouteCache {
             session,
             declared: std::collections::HashMap::new(),
         }
-    }
-
-    /// Whether `key` is declared (or cannot be: the cache is full).
-    pub fn has(&self, key: &str) -> bool {
-        self.declared.contains_key(key) || self.declared.len() >= Self::MAX_KEYS
     }
 
     /// `key` declared (once); `None` when it cannot be (the cache is full, or zenoh refused it).

@@ -40,7 +40,7 @@ pub async fn upgrade(
     ws.max_message_size(64 * 1024)
         // Every look at the socket for client input zero-fills this much buffer (tungstenite's
         // default is 128 KiB): at 100 vehicles and 10 consoles that was 8.5 % of the server's
-        // CPU. Client messages are small; a longer frame is still read whole.
+        // CPU samples. Client messages are small; a longer frame is still read whole.
         .read_buffer_size(4 * 1024)
         .on_upgrade(move |socket| session(socket, st, operator))
 }

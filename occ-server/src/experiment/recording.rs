@@ -62,18 +62,13 @@ fn nanos(t: f64) -> u64 {
     (t.max(0.0) * 1e9).round() as u64
 }
 
-/// A pose as Foxglove's PoseInFrame JSON (quaternion x, y, z, w).
-pub fn pose_in_frame(t: f64, frame_id: &str, pose: &Pose) -> serde_json::Value {
-    let n = nanos(t);
-    let [w, x, y, z] = pose.orientation;
-    json!({
-        "timestamp": {"sec": n / 1_000_000_000, "nsec": n % 1_000_000_000},
-        "frame_id": frame_id,
-        "pose": {
-            "position": {"x": pose.position[0], "y": pose.position[1], "z": pose.position[2]},
-            "orientation": {"x": x, "y": y, "z": z, "w": w}
-        }
-    })
+/// A pose at `t` s as Foxglove's PoseInFrame JSON (the telemetry recorder's message).
+fn pose_in_frame(t: f64, frame_id: &str, pose: &Pose) -> Result<serde_json::Value> {
+    Ok(serde_json::to_value(crate::mcap_io::pose_in_frame(
+        nanos(t),
+        frame_id,
+        pose,
+    ))?)
 }
 
 /// Writes `trace` and the run's record as one MCAP file.
@@ -124,16 +119,16 @@ pub fn write_mcap<W: Write + Seek>(out: W, record: &RunRecord, trace: &Trace) ->
             &mut w,
             vehicle,
             f.t,
-            pose_in_frame(f.t, "world", &f.vehicle),
+            pose_in_frame(f.t, "world", &f.vehicle)?,
         )?;
-        put(&mut w, ee, f.t, pose_in_frame(f.t, "world", &f.ee))?;
+        put(&mut w, ee, f.t, pose_in_frame(f.t, "world", &f.ee)?)?;
         put(
             &mut w,
             ee_base,
             f.t,
-            pose_in_frame(f.t, "arm_base", &f.ee_base),
+            pose_in_frame(f.t, "arm_base", &f.ee_base)?,
         )?;
-        put(&mut w, target, f.t, pose_in_frame(f.t, "world", &f.target))?;
+        put(&mut w, target, f.t, pose_in_frame(f.t, "world", &f.target)?)?;
         put(
             &mut w,
             gripper,
