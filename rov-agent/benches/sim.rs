@@ -1,9 +1,11 @@
 //! Simulation speed: one vehicle with its arm at 250 Hz physics / 50 Hz control, for several solver
-//! settings, with the arm tracking checked against the IK tolerance; then the cost of N vehicles.
-//! Prints a table. Run: `cargo bench -p rov-agent --bench sim` (one thread; the simulation is serial).
+//! settings, with the arm tracking checked against the IK tolerance; then the cost of N vehicles
+//! and of a camera frame (the video stand-in the latency experiment renders twice a second).
+//! Prints tables. Run: `cargo bench -p rov-agent --bench sim` (one thread; the simulation is serial).
 
 use std::time::Instant;
 
+use rov_agent::camera::{self, CameraConfig};
 use rov_agent::config::{SimConfig, SolverConfig};
 use rov_agent::sim::{ArmCommand, ControlInput, Simulation};
 use shared::models::scene::Scene;
@@ -127,4 +129,53 @@ fn main() {
             wall / (ticks * n) as f64 * 1e6
         );
     }
+    camera_frames();
+}
+
+/// The cost of one camera frame (ray casting, then PNG), averaged over frames of a vehicle in the
+/// strong current with its arm sweeping across the picture (the frames the culling test checks).
+fn camera_frames() {
+    let config = SimConfig {
+        current: shared::models::vehicle::current::CurrentConfig::named("strong").expect("current"),
+        ..SimConfig::default()
+    };
+    let cfg = CameraConfig::default();
+    let mut sim = Simulation::new(config, Scene::default(), 3).expect("sim");
+    let ready = sim.joints();
+    let (mut render_s, mut png_s, mut png_bytes, mut frames) = (0.0, 0.0, 0usize, 0u32);
+    for tick in 0..1500u32 {
+        let s = f64::from(tick) / 1500.0;
+        let mut joints = ready;
+        for (i, q) in joints.iter_mut().enumerate() {
+            *q += 0.6 * (6.0 * s + i as f64).sin();
+        }
+        sim.tick(&ControlInput {
+            arm: ArmCommand::Joints(joints),
+            ..ControlInput::station_keeping()
+        });
+        if tick % 25 == 0 {
+            let start = Instant::now();
+            let image = camera::render(&sim, &cfg);
+            let rendered = Instant::now();
+            let png = camera::encode_png(&image).expect("png");
+            png_s += rendered.elapsed().as_secs_f64();
+            render_s += (rendered - start).as_secs_f64();
+            png_bytes += png.len();
+            frames += 1;
+        }
+    }
+    let per = |s: f64| 1e3 * s / f64::from(frames);
+    println!(
+        "\ncamera frame {}x{}, {} ray targets, {frames} frames (strong current, arm sweeping)",
+        cfg.width,
+        cfg.height,
+        sim.ray_targets().len()
+    );
+    println!("{:>12} {:>12} {:>12}", "render ms", "png ms", "png bytes");
+    println!(
+        "{:>12.2} {:>12.2} {:>12}",
+        per(render_s),
+        per(png_s),
+        png_bytes / frames as usize
+    );
 }

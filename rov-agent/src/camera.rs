@@ -156,25 +156,61 @@ const CULL_MARGIN_PX: f64 = 2.0;
 /// Each pixel's ray is tested only against the colliders whose bounds project onto that pixel
 /// (`Simulation::cast_ray_among`, the same answer as `Simulation::cast_ray` to the last bit:
 /// the test `culled_rendering_is_the_ray_queries_to_the_last_bit` checks whole frames), which
-/// is most of the cost of a frame.
+/// is most of the cost of a frame. The candidates of a pixel come from its tile's list, nearest
+/// bounds first, so a near hit (the arm, a valve) lets the ray skip what lies behind it.
 pub fn render(sim: &Simulation, cfg: &CameraConfig) -> Image {
     let (origin, cam_rot) = camera_pose(sim);
     let (w, h) = (cfg.width as usize, cfg.height as usize);
     let half = (cfg.fov_deg.to_radians() * 0.5).tan();
     let aspect = cfg.height as f64 / cfg.width as f64;
-    let targets = sim.ray_targets();
+    let mut targets = sim.ray_targets();
+    targets.sort_by(|a, b| a.distance_to(&origin).total_cmp(&b.distance_to(&origin)));
     let to_camera = cam_rot.inverse();
     let rects: Vec<Option<[usize; 4]>> = targets
         .iter()
         .map(|t| screen_rect(t, &origin, &to_camera, half, aspect, (w, h)))
         .collect();
+    let tiles = Tiles::new(&rects, (w, h));
     shade(cfg, cam_rot, |col, row, dir| {
-        let seen = targets.iter().zip(&rects).filter_map(|(t, r)| {
-            r.filter(|[c0, c1, r0, r1]| (*c0..=*c1).contains(&col) && (*r0..=*r1).contains(&row))
-                .map(|_| t)
+        let seen = tiles.at(col, row).iter().filter_map(|&i| {
+            rects[i]
+                .filter(|[c0, c1, r0, r1]| (*c0..=*c1).contains(&col) && (*r0..=*r1).contains(&row))
+                .map(|_| &targets[i])
         });
         sim.cast_ray_among(seen, &origin, dir, cfg.range_m)
     })
+}
+
+/// Side of the square tiles whose candidate lists a frame builds (pixels).
+const TILE_PX: usize = 8;
+
+/// For each tile of the image, the targets (by index, in the targets' order) whose screen
+/// rectangle overlaps it: a pixel looks through its tile's few instead of all of them.
+struct Tiles {
+    across: usize,
+    lists: Vec<Vec<usize>>,
+}
+
+impl Tiles {
+    fn new(rects: &[Option<[usize; 4]>], (w, h): (usize, usize)) -> Self {
+        let across = w.div_ceil(TILE_PX);
+        let mut lists = vec![Vec::new(); across * h.div_ceil(TILE_PX)];
+        for (i, rect) in rects.iter().enumerate() {
+            let Some([c0, c1, r0, r1]) = *rect else {
+                continue;
+            };
+            for ty in r0 / TILE_PX..=r1 / TILE_PX {
+                for tx in c0 / TILE_PX..=c1 / TILE_PX {
+                    lists[ty * across + tx].push(i);
+                }
+            }
+        }
+        Self { across, lists }
+    }
+
+    fn at(&self, col: usize, row: usize) -> &[usize] {
+        &self.lists[(row / TILE_PX) * self.across + col / TILE_PX]
+    }
 }
 
 /// Where the camera is and how it is turned (camera frame: x forward, y right, z down).

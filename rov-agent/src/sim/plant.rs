@@ -370,4 +370,11 @@ impl RayTarget {
         }
         (near <= far).then_some(near)
     }
+
+    /// The distance from `p` to these bounds (0 inside them): no ray from `p` enters them nearer.
+    pub fn distance_to(&self, p: &Point3<f64>) -> f64 {
+        let outside =
+            Vector3::from_fn(|k, _| (self.min[k] - p[k]).max(p[k] - self.max[k]).max(0.0));
+        outside.norm()
+    }
 }
