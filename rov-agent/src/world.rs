@@ -97,11 +97,13 @@ pub enum BuildError {
 }
 
 /// The sensor colliders of one valve.
+#[derive(Clone)]
 pub struct ValveColliders {
     pub handle: ColliderHandle,
     pub stem: ColliderHandle,
 }
 
+#[derive(Clone)]
 pub struct Handles {
     pub vehicle: RigidBodyHandle,
     /// A fixed body without colliders at the default panel's pose: the root of the arm's multibody while

@@ -11,6 +11,7 @@ use super::operator::{
 use super::recording::{Trace, TraceEvent, TraceFrame};
 use super::report::{Condition, Mode, RunRecord, Upload};
 use super::simlink::SimLink;
+use super::vehicle::{grasp_error, Vehicle, Warmups, SITE_SECRET, TELEOP_HZ, VEHICLE};
 use crate::ground::{
     ClientId, ExecuteRequest, GroundConfig, GroundCore, GroundEvent, GroundOutput, Incoming,
     KeyStore,
@@ -20,21 +21,17 @@ use anyhow::{Context, Result};
 use nalgebra::{Isometry3, UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use rov_agent::core::{AgentCore, CoreConfig};
-use rov_agent::{SimConfig, Simulation};
+use rov_agent::SimConfig;
 use shared::learning::skill::Skill;
 use shared::models::scene::Scene;
 use shared::models::vehicle::current::CurrentConfig;
 use shared::pose::Pose;
 use shared::wire::link::{Direction, DirectionConfig, LinkConfig};
 use shared::wire::protocol::{
-    AuthKey, CommandState, GripperCommand, LinkHint, SkillUpload, TeleopSample, TeleopTarget,
-    Tolerance,
+    CommandState, GripperCommand, LinkHint, SkillUpload, TeleopSample, TeleopTarget, Tolerance,
 };
 use std::collections::HashMap;
 
-/// The vehicle of every run.
-pub const VEHICLE: &str = "rov-1";
 /// Task tolerance (docs/experiment.md): within 1 cm and 3 degrees, gripper closed on the handle.
 pub const TOLERANCE_M: f64 = 0.01;
 pub const TOLERANCE_DEG: f64 = 3.0;
@@ -44,8 +41,6 @@ pub const TOLERANCE_DEG: f64 = 3.0;
 /// warm-up had the operator chase a vehicle sinking at up to 9 cm/s); the arm's load is fed forward
 /// now, and the warm-up leaves the integrators time to take up the current.
 pub const WARMUP_S: f64 = 30.0;
-/// Console input rate of the master device (MAVLink MANUAL_CONTROL: 25 Hz).
-const TELEOP_HZ: f64 = 25.0;
 /// Uplink bandwidth of every cell (the GEO profile's 512 kbit/s); the sweep varies the downlink.
 pub const UPLINK_BPS: f64 = 512e3;
 /// Share of the downlink the vehicle budgets for status and for video each.
@@ -131,25 +126,6 @@ pub fn telemetry_rates(bandwidth_bps: f64, status_bytes: usize, frame_bytes: usi
     (status, video)
 }
 
-fn grasp_error(sim: &Simulation) -> (f64, f64) {
-    let ee = sim.ee_isometry_world();
-    let target = sim.scene().valve().to_isometry();
-    (
-        (ee.translation.vector - target.translation.vector).norm(),
-        ee.rotation.angle_to(&target.rotation).to_degrees(),
-    )
-}
-
-/// What a video frame shows: the handle's grasp pose and the jaws, relative to the vehicle body.
-fn video_view(sim: &Simulation, stamp: f64) -> VideoView {
-    let vehicle = sim.vehicle_isometry().inverse();
-    VideoView {
-        stamp,
-        target_in_vehicle: Pose::from_isometry(&(vehicle * sim.scene().valve().to_isometry())),
-        jaws_in_vehicle: Pose::from_isometry(&(vehicle * sim.ee_isometry_world())),
-    }
-}
-
 /// The vehicle's simulation settings of a cell (the fixture's, with the cell's current).
 pub fn sim_config(fixture: &Fixture, c: &Condition) -> Result<SimConfig> {
     let mut sim_config = fixture.sim.clone();
@@ -170,8 +146,6 @@ pub fn max_task_s(delay_s: f64) -> f64 {
     90.0 + 50.0 * delay_s
 }
 
-/// The site secret of every run (the vehicle's key is derived from it as in a deployment).
-const SITE_SECRET: &[u8] = b"latency-experiment-site-secret!!";
 /// The simulated operator's console, as the ground core sees it.
 const CONSOLE: ClientId = ClientId(0);
 
@@ -273,6 +247,17 @@ pub fn run(fixture: &Fixture, spec: &RunSpec) -> Result<(RunRecord, Option<Trace
     run_in(fixture, spec, run_scene(fixture, spec.seed))
 }
 
+/// [`run`] with the vehicle's warm-up shared with the sweep's other runs of the same vehicle
+/// (`experiment::vehicle`): the same result to the last bit, without simulating the warm-up again.
+pub fn run_sharing(
+    fixture: &Fixture,
+    spec: &RunSpec,
+    warmups: &Warmups,
+) -> Result<(RunRecord, Option<Trace>)> {
+    let vehicle = warmups.vehicle(fixture, spec)?;
+    run_with(fixture, spec, run_scene(fixture, spec.seed), vehicle)
+}
+
 /// [`run`] in a given scene (the valve and panel where the caller puts them, e.g. the map of where
 /// the skill works) instead of the demonstrations' scene with the valve moved by seed; the seed
 /// still draws the current and the link.
@@ -281,27 +266,18 @@ pub fn run_in(
     spec: &RunSpec,
     scene: Scene,
 ) -> Result<(RunRecord, Option<Trace>)> {
+    let vehicle = Vehicle::simulated(fixture, &spec.condition, scene.clone(), spec.seed)?;
+    run_with(fixture, spec, scene, vehicle)
+}
+
+/// One run with `vehicle` in `scene`: the ground, the link and the operator around it.
+fn run_with(
+    fixture: &Fixture,
+    spec: &RunSpec,
+    scene: Scene,
+    mut vehicle: Vehicle,
+) -> Result<(RunRecord, Option<Trace>)> {
     let c = &spec.condition;
-    let mut sim = Simulation::new(sim_config(fixture, c)?, scene.clone(), spec.seed)
-        .context("building the simulation")?;
-    let key = AuthKey::derive(SITE_SECRET, VEHICLE).context("deriving the vehicle key")?;
-    let camera = rov_agent::camera::CameraConfig::default();
-
-    // Size the telemetry to the downlink like a vehicle configured for its link.
-    let status_bytes = serde_json::to_vec(&sim.status(VEHICLE))
-        .map(|v| v.len())
-        .unwrap_or(1000);
-    let frame_bytes = rov_agent::camera::encode_png(&rov_agent::camera::render(&sim, &camera))
-        .map_or(0, |png| png.len())
-        + 120;
-    let (status_hz, video_hz) = telemetry_rates(c.bandwidth_bps, status_bytes, frame_bytes);
-    let mut core_config = CoreConfig::new(VEHICLE, key);
-    core_config.status_hz = status_hz;
-    core_config.video_hz = video_hz;
-    // Teleoperation input crosses the same link; a slow status stream is no reason to hold.
-    core_config.teleop_timeout_s = 3.0_f64.max(2.0 / TELEOP_HZ);
-    let mut core = AgentCore::new(core_config);
-
     let mut link = SimLink::new(link_config(c), spec.seed);
     let rtt = 2.0 * c.delay_s;
     let upload = fixture.skills.get(&c.mode);
@@ -319,8 +295,7 @@ pub fn run_in(
     let mut ground = GroundCore::new(ground_config, 1);
 
     let mut params = fixture.operator.clone();
-    params.arm_base_in_vehicle =
-        Pose::from_isometry(&(sim.vehicle_isometry().inverse() * sim.arm_base_isometry()));
+    params.arm_base_in_vehicle = vehicle.arm_base();
     let mut station = Station {
         operator: Operator::with_aid(
             params,
@@ -353,7 +328,7 @@ pub fn run_in(
     let mut last_hand = None;
 
     loop {
-        let t = sim.time();
+        let t = vehicle.time();
         // ---- ground side: what arrived (the operator sees it), then the operator's or the
         // script's requests, sent in the same instant.
         let inbox = link
@@ -503,38 +478,31 @@ pub fn run_in(
         }
 
         // ---- vehicle side: one control tick.
-        let inbox = link.receive(t, Direction::Uplink);
-        let out = core.step(&mut sim, inbox);
-        if let Some(e) = out.motion_end_error {
-            motion_end = Some((e.position_m, e.orientation_rad.to_degrees()));
+        let tick = vehicle.step(link.receive(t, Direction::Uplink))?;
+        if let Some(e) = tick.motion_end {
+            motion_end = Some(e);
         }
-        // A diverged simulation ends the run with an error naming the body, never with NaN results.
-        sim.check().context("the vehicle simulation")?;
-        let now = sim.time();
-        for m in out.messages {
+        let now = tick.now;
+        for m in tick.messages {
             link.send(now, Direction::Downlink, m);
         }
-        if let Some(meta) = out.video {
-            let seq = meta.seq;
-            // Encoding an in-memory RGB image cannot fail for a valid size; a run without the
-            // frame would only make the link cheaper, never the operator better informed.
-            if let Ok(frame) = rov_agent::camera::video_frame(&sim, &camera, meta) {
-                station.frames.insert(seq, video_view(&sim, now));
-                link.send(now, Direction::Downlink, frame);
+        if let Some((seq, view, frame)) = tick.video {
+            station.frames.insert(seq, view);
+            link.send(now, Direction::Downlink, frame);
+        }
+        match tick.grasp_error {
+            Some(e) => {
+                grip.get_or_insert(e);
             }
+            None => grip = None,
         }
-        if sim.gripper().grasped {
-            grip.get_or_insert_with(|| grasp_error(&sim));
-        } else {
-            grip = None;
-        }
-        let touching = !sim.panel_contacts().is_empty();
-        if touching && !in_contact {
+        if tick.touching && !in_contact {
             contacts += 1;
             station.note(now, "contact with the panel".into());
         }
-        in_contact = touching;
+        in_contact = tick.touching;
         if let Some(tr) = station.trace.as_mut() {
+            let sim = vehicle.sim()?;
             tr.frames.push(TraceFrame {
                 t: now,
                 vehicle: sim.vehicle_pose(),
@@ -556,10 +524,11 @@ pub fn run_in(
     // would drag the jaws along the bar for as long as the news takes to reach the ground (a
     // downlink delay's worth, for both modes alike). The error that counts is therefore the one at
     // the moment the grasp took, provided the grip still holds at the end.
+    let sim = vehicle.sim()?;
     let grasped = sim.gripper().grasped;
     let (pos_err, ang_err) = match grip {
         Some(e) if grasped => e,
-        _ => grasp_error(&sim),
+        _ => grasp_error(sim),
     };
     let success =
         completion.is_some() && grasped && pos_err <= TOLERANCE_M && ang_err <= TOLERANCE_DEG;
@@ -627,7 +596,7 @@ mod tests {
         let grazed = with_bracket(2.20, 95.74);
         let skill = &fixture.skills[&Mode::Skill].skill;
         let status = {
-            let sim = Simulation::new(fixture.sim.clone(), grazed.clone(), 1).unwrap();
+            let sim = rov_agent::Simulation::new(fixture.sim.clone(), grazed.clone(), 1).unwrap();
             sim.status(VEHICLE)
         };
         let plan = plan_execute(&status, &grazed.valve(), skill, &grazed).unwrap();

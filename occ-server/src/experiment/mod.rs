@@ -15,6 +15,7 @@ pub mod progress;
 pub mod recording;
 pub mod report;
 pub mod simlink;
+pub mod vehicle;
 
 use anyhow::{Context, Result};
 use report::{Condition, Mode, RunRecord, Summary, Upload};
@@ -143,6 +144,7 @@ pub fn run_all(
     tally: Option<&Tally>,
 ) -> Result<Vec<RunRecord>> {
     let order = longest_first(specs);
+    let warmups = vehicle::Warmups::for_runs(specs);
     let queued: Vec<&harness::RunSpec> = order.iter().map(|&i| &specs[i]).collect();
     let done = progress::run_parallel(
         &queued,
@@ -161,7 +163,7 @@ pub fn run_all(
         },
         |spec| format!("run {:?} seed {}", spec.condition, spec.seed),
         |spec| {
-            let outcome = harness::run(fixture, spec).map(|(r, _)| r);
+            let outcome = harness::run_sharing(fixture, spec, &warmups).map(|(r, _)| r);
             if let (Some(t), Ok(record)) = (tally, &outcome) {
                 t.add(record.clone());
             }

@@ -25,6 +25,7 @@ use common::wait_for;
 use occ_server::experiment::fixture;
 use occ_server::experiment::harness::{self, RunSpec, TOLERANCE_DEG, TOLERANCE_M, WARMUP_S};
 use occ_server::experiment::report::{Condition, Mode, Upload};
+use occ_server::experiment::vehicle;
 use occ_server::ground::{ExecuteRequest, Ground, GroundConfig, KeyStore};
 use occ_server::link_emulator::{EmulatorConfig, LinkEmulator};
 use occ_server::zenoh_net::open_peer;
@@ -115,8 +116,8 @@ async fn the_live_skill_cell_agrees_with_the_fast_harness_run_of_the_same_seed()
     .expect("ground starts");
 
     let mut config = AgentConfig::new(
-        harness::VEHICLE,
-        AuthKey::derive(SECRET, harness::VEHICLE).expect("key"),
+        vehicle::VEHICLE,
+        AuthKey::derive(SECRET, vehicle::VEHICLE).expect("key"),
     );
     config.sim = harness::sim_config(&fixture, &c).expect("sim config");
     config.scene = harness::run_scene(&fixture, LIVE_SEED);
@@ -132,7 +133,7 @@ async fn the_live_skill_cell_agrees_with_the_fast_harness_run_of_the_same_seed()
     // The status it sees is one way old, so it waits for a status stamped WARMUP_S - delay.
     let vehicle_time = || {
         ground
-            .vehicle(harness::VEHICLE)
+            .vehicle(vehicle::VEHICLE)
             .and_then(|v| v.status)
             .map_or(0.0, |s| s.t)
     };
@@ -148,7 +149,7 @@ async fn the_live_skill_cell_agrees_with_the_fast_harness_run_of_the_same_seed()
 
     // Setup (not timed, as in the harness): the upload; then the task: one execute command.
     let upload = ground
-        .upload_skill(harness::VEHICLE, &skill.id, skill.upload.clone())
+        .upload_skill(vehicle::VEHICLE, &skill.id, skill.upload.clone())
         .expect("upload sent");
     let uploaded = wait_for(Duration::from_secs(15), || {
         ground
@@ -168,7 +169,7 @@ async fn the_live_skill_cell_agrees_with_the_fast_harness_run_of_the_same_seed()
     let target = config_valve(&fixture);
     let id = ground
         .execute(
-            harness::VEHICLE,
+            vehicle::VEHICLE,
             ExecuteRequest {
                 skill_id: skill.id.clone(),
                 target,

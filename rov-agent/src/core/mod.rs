@@ -100,6 +100,7 @@ pub struct StepOutput {
     pub motion_end_error: Option<FinalError>,
 }
 
+#[derive(Clone)]
 struct TeleopState {
     sample: MasterSample,
     gripper: Option<GripperCommand>,
@@ -107,6 +108,7 @@ struct TeleopState {
     received_at: Option<f64>,
 }
 
+#[derive(Clone)]
 enum Activity {
     StationKeeping,
     Skill(Box<RunningSkill>),
@@ -114,6 +116,7 @@ enum Activity {
     Hold { reason: String },
 }
 
+#[derive(Clone)]
 pub struct AgentCore {
     config: CoreConfig,
     gate: CommandGate,

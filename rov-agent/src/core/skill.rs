@@ -70,6 +70,7 @@ impl SkillPhase {
     }
 }
 
+#[derive(Clone)]
 pub(super) struct RunningSkill {
     pub(super) command_id: String,
     pub(super) skill_id: String,

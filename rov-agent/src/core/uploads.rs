@@ -11,6 +11,7 @@ use shared::wire::protocol::{Assembly, Chunk, CompactSkill, Outcome, ReplyBody, 
 use std::collections::VecDeque;
 
 /// An upload whose header arrived and whose chunks are coming.
+#[derive(Clone)]
 pub(super) struct PendingUpload {
     skill_id: String,
     sha256: String,
@@ -18,7 +19,7 @@ pub(super) struct PendingUpload {
 }
 
 /// The uploads in progress and the chunks that came early.
-#[derive(Default)]
+#[derive(Clone, Default)]
 pub(super) struct Uploads {
     pending: Vec<(String, PendingUpload)>,
     early: VecDeque<Chunk>,

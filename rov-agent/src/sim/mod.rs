@@ -35,6 +35,7 @@ mod arm;
 mod command;
 mod divergence;
 mod gripper;
+mod physics;
 mod plant;
 mod positioning;
 mod status;
@@ -64,12 +65,13 @@ pub enum SimError {
     Diverged(#[from] Divergence),
 }
 
+#[derive(Clone)]
 pub struct Simulation {
     config: SimConfig,
     scene: Scene,
     hydro: Hydrodynamics,
     arm: ArmModel,
-    world: PhysicsWorld,
+    world: physics::Physics,
     h: Handles,
     links: [LinkPhysics; N_JOINTS],
     mount: Isometry3<f64>,
@@ -199,7 +201,7 @@ impl Simulation {
         let start = scene.vehicle_start.to_isometry();
         let mut sim = Self {
             hydro,
-            world: built.physics,
+            world: physics::Physics(built.physics),
             h: built.handles,
             links: built.links,
             mount,
