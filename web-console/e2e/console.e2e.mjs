@@ -307,7 +307,11 @@ try {
       const m = window.occConsole.view.vehicles.get(v);
       return { hull: m.group.position.toArray(), gripper: m.gripper.position.toArray() };
     }, vehicle);
-    const vehicleTime = async () => Number((await page.locator("#status-table").textContent()).match(/vehicle time\s*([\d.]+)/)[1]);
+    // Right after a seek the status table may not show the replayed status yet: wait until it does.
+    const vehicleTime = async () => {
+      await page.waitForFunction(() => /vehicle time\s*[\d.]+/.test(document.querySelector("#status-table").textContent), null, { timeout: 10000 });
+      return Number((await page.locator("#status-table").textContent()).match(/vehicle time\s*([\d.]+)/)[1]);
+    };
     const before = await drawn();
     const sliderBefore = Number(await page.locator("#replay-slider").inputValue());
     const timeBefore = await vehicleTime();
