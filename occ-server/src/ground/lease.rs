@@ -127,7 +127,10 @@ impl Lease {
         &self.config
     }
 
-    /// The active OCC as this one knows it: itself, or the peer it last heard active.
+    /// The active OCC as this one knows it: itself; the peer it last heard active; or else the
+    /// OCC whose fence the vehicles obey. The last is what an active OCC that was frozen knows
+    /// when it steps down on a vehicle's word before it hears its peer again (its peer view still
+    /// says standby): a refusal then names the OCC to send commands to.
     pub fn active_occ(&self) -> Option<&str> {
         match self.role {
             Role::Active => Some(&self.config.occ_id),
@@ -135,7 +138,13 @@ impl Lease {
                 .peer
                 .as_ref()
                 .filter(|p| p.role == Role::Active)
-                .map(|p| p.occ.as_str()),
+                .map(|p| p.occ.as_str())
+                .or_else(|| {
+                    self.highest
+                        .as_ref()
+                        .filter(|f| f.occ != self.config.occ_id)
+                        .map(|f| f.occ.as_str())
+                }),
         }
     }
 
@@ -359,6 +368,8 @@ mod tests {
             "{c:?}"
         );
         assert_eq!(a.role(), Role::Standby);
+        // Unheard, the newer OCC is still the one to send commands to: the vehicles obey it.
+        assert_eq!(a.active_occ(), Some("occ-b"));
         // The newer OCC gets a whole takeover time to be heard.
         assert!(a.tick(10.5).0.is_none());
         // A later takeover claims above everything it has seen.
