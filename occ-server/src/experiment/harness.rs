@@ -490,11 +490,11 @@ fn run_with(
             station.frames.insert(seq, view);
             link.send(now, Direction::Downlink, frame);
         }
-        match tick.grasp_error {
-            Some(e) => {
-                grip.get_or_insert(e);
-            }
-            None => grip = None,
+        // No grasp happens in a shared warm-up, so the simulation is there when one does.
+        if !tick.grasped {
+            grip = None;
+        } else if grip.is_none() {
+            grip = Some(grasp_error(vehicle.sim()?));
         }
         if tick.touching && !in_contact {
             contacts += 1;

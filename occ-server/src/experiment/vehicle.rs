@@ -43,8 +43,8 @@ pub struct VehicleTick {
     pub video: Option<(u64, VideoView, Message)>,
     /// The skill's own error when its motion ended this tick (position m, angle deg).
     pub motion_end: Option<(f64, f64)>,
-    /// The jaws' error from the handle while they hold it (position m, angle deg).
-    pub grasp_error: Option<(f64, f64)>,
+    /// Whether the jaws hold the handle after the tick.
+    pub grasped: bool,
     /// Whether the vehicle or its arm touches a panel.
     pub touching: bool,
 }
@@ -123,7 +123,7 @@ impl Live {
             messages: out.messages,
             video,
             motion_end,
-            grasp_error: self.sim.gripper().grasped.then(|| grasp_error(&self.sim)),
+            grasped: self.sim.gripper().grasped,
             touching: !self.sim.panel_contacts().is_empty(),
         })
     }

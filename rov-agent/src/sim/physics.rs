@@ -98,8 +98,9 @@ mod tests {
         for tick in 400..1000 {
             sim.tick(&input(tick));
             copy.tick(&input(tick));
-            assert_eq!(state_bits(&sim), state_bits(&copy), "tick {tick}");
-            diverged_from_start |= state_bits(&sim) != start;
+            let now = state_bits(&sim);
+            assert_eq!(now, state_bits(&copy), "tick {tick}");
+            diverged_from_start |= now != start;
         }
         assert!(diverged_from_start, "the bodies never moved");
         assert_eq!(
